@@ -1,0 +1,110 @@
+"""The command line `curved-sections`: the contract that scripts and pipelines use.
+
+  curved-sections ruled --volume FILE --curve FILE [--rotation DEG] [--half-width MM] [--step MM]
+                        [--interpolation nearest|linear|cubic] [--labelmap] [--overwrite] --out DIR
+  curved-sections demo --out DIR [--spacing MM] [--overwrite]
+
+Bad input gives one line on stderr and exit code 2; an unexpected failure gives one line and exit
+code 1 (with the traceback only under --debug).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from .Errors import CurvedSectionsError
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL_ERROR = 1
+
+
+def _addRuledArguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--volume", required=True, metavar="FILE", help="volume file (NRRD, NIfTI, MHA, ...)")
+    parser.add_argument("--curve", required=True, metavar="FILE", help="Slicer markups curve (.mrk.json)")
+    parser.add_argument("--rotation", type=float, default=0.0, metavar="DEG",
+                        help="rotation of the ruling from the PCA default, degrees (default 0)")
+    parser.add_argument("--half-width", type=float, default=40.0, metavar="MM",
+                        help="extent along the ruling on each side of the curve, mm (default 40)")
+    parser.add_argument("--step", type=float, default=1.0, metavar="MM",
+                        help="pixel spacing along the curve and the ruling, mm (default 1)")
+    parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
+    parser.add_argument("--labelmap", action="store_true", help="treat the volume as a label map (nearest)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
+
+
+def buildParser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="curved-sections",
+                                     description="Curved cross-sections of volume images, flattened.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug messages")
+    parser.add_argument("--verbose", action="store_true", help="show progress messages")
+    commands = parser.add_subparsers(dest="command", required=True)
+    _addRuledArguments(commands.add_parser("ruled", help="ruled surface along one curve (paper section 3)"))
+    demo = commands.add_parser("demo", help="build the synthetic phantom and compute example sections")
+    demo.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    demo.add_argument("--spacing", type=float, default=1.0, metavar="MM", help="phantom voxel size (default 1)")
+    demo.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
+    return parser
+
+
+def runRuled(arguments) -> dict:
+    from . import FileIO
+    from .Logic import CurvedSectionsLogic, RuledSectionParameters
+    from .MrmlAdapters import createScene
+    from .Outputs import prepareOutputFolder, writeSectionFolder
+
+    prepareOutputFolder(arguments.out, overwrite=arguments.overwrite)  # fail before the work
+    scene = createScene()
+    volumeNode = FileIO.readVolume(scene, arguments.volume, labelmap=arguments.labelmap)
+    curveNode = FileIO.readCurve(scene, arguments.curve)
+    parameters = RuledSectionParameters(rotationDeg=arguments.rotation, halfWidthMm=arguments.half_width,
+                                        stepMm=arguments.step, interpolation=arguments.interpolation)
+    result = CurvedSectionsLogic(scene).computeRuledSection(volumeNode, curveNode, parameters)
+    report = writeSectionFolder(arguments.out, result, {"inputs": {"volume": arguments.volume,
+                                                                   "curve": arguments.curve}},
+                                overwrite=arguments.overwrite)
+    sys.stdout.write(f"ruled section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels, "
+                     f"curve length {report['curveLengthMm']:.1f} mm -> {arguments.out}\n")
+    return report
+
+
+def runDemo(arguments) -> None:
+    from .Demo import runDemo as demo
+
+    demo(arguments.out, spacingMm=arguments.spacing, overwrite=arguments.overwrite)
+
+
+def _quietVtk() -> None:
+    """MRML reports problems through VTK's logger; the CLI reports them itself, in one line."""
+    import vtk
+
+    vtk.vtkObject.GlobalWarningDisplayOff()
+    vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
+
+
+def main(argv=None) -> int:
+    arguments = buildParser().parse_args(argv)
+    level = logging.DEBUG if arguments.debug else logging.INFO if arguments.verbose else logging.WARNING
+    logging.basicConfig(level=level, format="%(levelname)s: %(message)s")
+    if not arguments.debug:
+        _quietVtk()
+    try:
+        {"ruled": runRuled, "demo": runDemo}[arguments.command](arguments)
+    except CurvedSectionsError as error:
+        if arguments.debug:
+            raise
+        sys.stderr.write(f"curved-sections: error: {error}\n")
+        return EXIT_BAD_INPUT
+    except Exception as error:  # one readable line, not a traceback, for pipeline logs
+        if arguments.debug:
+            raise
+        sys.stderr.write(f"curved-sections: internal error: {type(error).__name__}: {error} "
+                         "(run with --debug for details)\n")
+        return EXIT_INTERNAL_ERROR
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
