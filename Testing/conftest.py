@@ -32,7 +32,7 @@ def an_aorta_curve_node(a_scene, a_small_phantom):
     return addCurve(a_scene, a_small_phantom.aortaControlPoints_RAS, "Aorta")
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def real_data_dir():
     if not (REAL_DATA_DIR / "ct_cropped.nii.gz").exists():
         pytest.skip(f"real CT angiogram not found in {REAL_DATA_DIR}")

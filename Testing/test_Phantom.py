@@ -161,9 +161,9 @@ def test_each_branch_starts_on_the_arch_centerline_and_its_lumen_is_bright(phant
 
 def test_tooth_centres_read_the_tooth_value(phantom):
     assert phantom.toothCenters_RAS.shape == (14, 3)
-    np.testing.assert_allclose(sampleAnatomy(phantom.toothCenters_RAS), phantom.toothHu, atol=5.0)  # 3 mm semi-axis, 1 mm soft edge
+    np.testing.assert_allclose(sampleAnatomy(phantom.toothCenters_RAS), phantom.toothHu, atol=10.0)  # 2.8 mm semi-axis, 1 mm soft edge
     kji, _ = _nearestVoxels(phantom, phantom.toothCenters_RAS)
-    assert _valuesAt(phantom, kji).min() > phantom.toothHu - 30.0
+    assert _valuesAt(phantom, kji).min() > phantom.toothHu - 150.0  # nearest 2 mm voxel may be 1.7 mm off centre
     aboveTeeth = phantom.toothCenters_RAS + [0.0, 0.0, 9.0 + 4.0]
     np.testing.assert_allclose(sampleAnatomy(aboveTeeth), phantom.tissueHu, atol=0.5)
 

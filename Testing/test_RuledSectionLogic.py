@@ -254,3 +254,15 @@ def test_control_point_moved_changes_the_section(a_scene, a_phantom_volume_node,
         an_aorta_curve_node.GetNthControlPointPositionWorld(4)) + [0, 0, 15.0])))
     second = logic.computeRuledSection(a_phantom_volume_node, an_aorta_curve_node, outputs=first.outputs)
     assert second.image.shape != before.shape or not np.array_equal(second.image, before)
+
+
+def test_panoramic_section_along_the_dental_arch_shows_all_fourteen_teeth_in_one_image(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    curve = addCurve(a_scene, a_small_phantom.dentalArchControlPoints_RAS, "DentalArch")
+    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+        a_phantom_volume_node, curve, RuledSectionParameters(halfWidthMm=15, stepMm=0.5, interpolation="cubic"))
+    np.testing.assert_allclose(result.grid.ruling_RAS, [0, 0, 1], atol=1e-9)  # planar arch: vertical rulings
+    row = result.image[int(round(result.grid.directrixRows[0]))]
+    bright = row > (a_small_phantom.toothHu + a_small_phantom.tissueHu) / 2
+    runs = np.count_nonzero(np.diff(bright.astype(int)) == 1) + int(bright[0])
+    assert runs == 14

@@ -27,18 +27,23 @@ RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 
 
 def softwareVersions() -> dict:
-    import scipy
     import SimpleITK
     import vtk
 
-    return {
+    versions = {
         "curvedSections": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
-        "scipy": scipy.__version__,
         "vtk": vtk.vtkVersion.GetVTKVersion(),
         "SimpleITK": SimpleITK.Version_VersionString(),
     }
+    try:
+        from importlib.metadata import version
+
+        versions["slicerCore"] = version("slicer-core")
+    except Exception:  # inside the Slicer application there is no slicer-core distribution
+        pass
+    return versions
 
 
 def prepareOutputFolder(outDir: str, fileNames=SECTION_FILES, overwrite: bool = False) -> None:

@@ -79,7 +79,9 @@ dentalArchApexYMm = 60.0
 dentalArchCurvatureMm = 36.0
 dentalArchHalfWidthMm = 36.0
 toothCount = 14
-toothSemiAxesMm = np.array([3.5, 3.5, 9.0])  # centres 8.2 mm apart: gaps between teeth
+# Along the arch, across it (buccal-lingual) and vertical: centres are 8.2 mm apart along the arch,
+# so neighbouring teeth leave a 2.6 mm gap that a panoramic section shows.
+toothSemiAxesMm = np.array([2.8, 4.5, 9.0])
 
 bodyCenter_RA = np.array([0.0, -10.0])
 bodySemiAxesMm = np.array([65.0, 85.0])  # x, y
@@ -299,10 +301,16 @@ def _tubePrimitive(piece, radiusMm):
 
 
 def _toothPrimitive(center_RAS):
-    def signedDistance(points_RAS):
-        return _ellipseLikeSignedDistance(points_RAS - center_RAS, toothSemiAxesMm)
+    """An ellipsoid whose first axis follows the dental arch at its centre."""
+    tangent = np.array([1.0, -2.0 * center_RAS[0] / dentalArchCurvatureMm, 0.0])  # d/dx of the parabola
+    tangent /= np.linalg.norm(tangent)
+    axes = np.column_stack([tangent, np.cross([0.0, 0.0, 1.0], tangent), [0.0, 0.0, 1.0]])
 
-    return center_RAS - toothSemiAxesMm, center_RAS + toothSemiAxesMm, signedDistance
+    def signedDistance(points_RAS):
+        return _ellipseLikeSignedDistance((points_RAS - center_RAS) @ axes, toothSemiAxesMm)
+
+    reach = np.array([toothSemiAxesMm[1], toothSemiAxesMm[1], toothSemiAxesMm[2]])
+    return center_RAS - reach, center_RAS + reach, signedDistance
 
 
 def _boundsOf(primitives):

@@ -1,0 +1,27 @@
+cmake_minimum_required(VERSION 3.16.3...3.19.7 FATAL_ERROR)
+
+project(CurvedSections)
+
+#-----------------------------------------------------------------------------
+# Extension meta-information
+set(EXTENSION_HOMEPAGE "https://github.com/curved-sections/SlicerCurvedSections")
+set(EXTENSION_CATEGORY "Utilities")
+set(EXTENSION_CONTRIBUTORS "CurvedSections developers")
+set(EXTENSION_DESCRIPTION "Curved cross-sections of volume images: the volume is cut with a ruled surface that follows a markups curve (for example along the aorta or the dental arch) and the section is shown flattened as a 2D image, after Saroul, Gerlach and Hersch, Exploring curved anatomic structures with surface sections, IEEE Visualization 2003.")
+set(EXTENSION_ICONURL "https://github.com/curved-sections/SlicerCurvedSections/raw/main/Resources/Icons/CurvedSections.png")
+set(EXTENSION_SCREENSHOTURLS "https://github.com/curved-sections/SlicerCurvedSections/raw/main/Screenshots/1.png")
+set(EXTENSION_DEPENDS "NA") # Specified as a list or "NA" if no dependencies
+
+#-----------------------------------------------------------------------------
+# Extension dependencies
+find_package(Slicer REQUIRED)
+include(${Slicer_USE_FILE})
+
+#-----------------------------------------------------------------------------
+# Extension modules
+add_subdirectory(CurvedSections)
+## NEXT_MODULE
+
+#-----------------------------------------------------------------------------
+include(${Slicer_EXTENSION_GENERATE_CONFIG})
+include(${Slicer_EXTENSION_CPACK})

@@ -1,0 +1,41 @@
+#-----------------------------------------------------------------------------
+set(MODULE_NAME CurvedSections)
+
+#-----------------------------------------------------------------------------
+# Every Python file of the module and of its library package, listed explicitly
+# (Testing/test_SlicerModuleFiles.py checks that each library file is listed).
+set(MODULE_PYTHON_SCRIPTS
+  ${MODULE_NAME}.py
+  ${MODULE_NAME}Lib/__init__.py
+  ${MODULE_NAME}Lib/Errors.py
+  ${MODULE_NAME}Lib/Curves.py
+  ${MODULE_NAME}Lib/RuledSurface.py
+  ${MODULE_NAME}Lib/Sampling.py
+  ${MODULE_NAME}Lib/Phantom.py
+  ${MODULE_NAME}Lib/MrmlAdapters.py
+  ${MODULE_NAME}Lib/Logic.py
+  ${MODULE_NAME}Lib/FileIO.py
+  ${MODULE_NAME}Lib/Outputs.py
+  ${MODULE_NAME}Lib/Cli.py
+  ${MODULE_NAME}Lib/Demo.py
+  )
+
+set(MODULE_PYTHON_RESOURCES
+  Resources/Icons/${MODULE_NAME}.png
+  Resources/UI/${MODULE_NAME}.ui
+  )
+
+#-----------------------------------------------------------------------------
+slicerMacroBuildScriptedModule(
+  NAME ${MODULE_NAME}
+  SCRIPTS ${MODULE_PYTHON_SCRIPTS}
+  RESOURCES ${MODULE_PYTHON_RESOURCES}
+  WITH_GENERIC_TESTS
+  )
+
+#-----------------------------------------------------------------------------
+if(BUILD_TESTING)
+  # Register the unittest subclass in the main script as a ctest.
+  # Note that the test will also be available at runtime.
+  slicer_add_python_unittest(SCRIPT ${MODULE_NAME}.py)
+endif()

@@ -1,0 +1,147 @@
+"""The command line: files in (LPS), files out (LPS), one-line errors."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import SimpleITK as sitk
+import vtk
+
+from CurvedSectionsLib import FileIO
+from CurvedSectionsLib.Cli import EXIT_BAD_INPUT, main
+from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.MrmlAdapters import addCurve, createScene
+from CurvedSectionsLib.Outputs import SECTION_FILES
+
+
+@pytest.fixture(scope="module")
+def phantom_files(tmp_path_factory, a_small_phantom):
+    """The phantom as NIfTI and the aorta curve as markups JSON in LPS and in RAS."""
+    folder = tmp_path_factory.mktemp("inputs")
+    FileIO.writeImage(str(folder / "phantom.nii.gz"), a_small_phantom.array_KJI, a_small_phantom.ijkToRas)
+    scene = createScene()
+    curve = addCurve(scene, a_small_phantom.aortaControlPoints_RAS, "Aorta")
+    FileIO.writeCurve(str(folder / "aorta-lps.mrk.json"), curve, "LPS")
+    FileIO.writeCurve(str(folder / "aorta-ras.mrk.json"), curve, "RAS")
+    return folder
+
+
+def runCli(*arguments):
+    return main([str(argument) for argument in arguments])
+
+
+def test_ruled_command_writes_every_output_in_lps_with_true_millimetre_spacing(phantom_files, tmp_path,
+                                                                               a_small_phantom):
+    out = tmp_path / "out"
+    assert runCli("ruled", "--volume", phantom_files / "phantom.nii.gz", "--curve", phantom_files / "aorta-lps.mrk.json",
+                  "--half-width", 25, "--step", 0.8, "--rotation", 10, "--out", out) == 0
+    assert sorted(os.listdir(out)) == sorted(SECTION_FILES)
+
+    report = json.loads((out / "report.json").read_text())
+    columns, rows = report["imageSize"]
+    assert report["parameters"] == {"rotationDeg": 10.0, "halfWidthMm": 25.0, "stepMm": 0.8, "interpolation": "linear"}
+    assert report["coordinateSystem"] == "LPS" and {"vtk", "numpy", "python"} <= set(report["softwareVersions"])
+    assert report["curveLengthMm"] > 300 and report["seconds"] > 0
+
+    flattened = sitk.ReadImage(str(out / "flattened.nrrd"))
+    assert flattened.GetSize() == (columns, rows, 1)
+    np.testing.assert_allclose(flattened.GetSpacing(), [0.8, 0.8, 0.8])
+
+    # The mapping holds LPS positions; the same section computed in memory gives them in RAS.
+    mapping = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "mapping.nrrd")))[0]
+    scene = createScene()
+    volume = FileIO.readVolume(scene, str(phantom_files / "phantom.nii.gz"))
+    curve = FileIO.readCurve(scene, str(phantom_files / "aorta-lps.mrk.json"))
+    expected = CurvedSectionsLogic(scene).computeRuledSection(
+        volume, curve, RuledSectionParameters(rotationDeg=10, halfWidthMm=25, stepMm=0.8))
+    np.testing.assert_allclose(mapping, expected.mapping_RAS * [-1, -1, 1], atol=1e-6)
+    np.testing.assert_allclose(report["ruling_LPS"], expected.grid.ruling_RAS * [-1, -1, 1], atol=1e-12)
+    np.testing.assert_allclose(sitk.GetArrayFromImage(flattened)[0], expected.image, atol=1e-4)
+
+    reader = vtk.vtkPolyDataReader()
+    reader.SetFileName(str(out / "surface.vtk"))
+    reader.Update()
+    assert "SPACE=LPS" in reader.GetHeader()
+    points = vtk.util.numpy_support.vtk_to_numpy(reader.GetOutput().GetPoints().GetData()).reshape(rows, columns, 3)
+    on = expected.grid.onSurface
+    np.testing.assert_allclose(points[on], (expected.mapping_RAS * [-1, -1, 1])[on], atol=1e-3)
+    assert reader.GetOutput().GetPointData().GetArray("Intensity") is not None
+
+    png = vtk.vtkPNGReader()
+    png.SetFileName(str(out / "preview.png"))
+    png.Update()
+    assert png.GetOutput().GetDimensions()[:2] == (columns, rows)
+
+
+def test_markups_in_ras_and_in_lps_give_the_same_section(phantom_files, tmp_path):
+    for system in ("lps", "ras"):
+        assert runCli("ruled", "--volume", phantom_files / "phantom.nii.gz",
+                      "--curve", phantom_files / f"aorta-{system}.mrk.json", "--out", tmp_path / system) == 0
+    images = [sitk.GetArrayFromImage(sitk.ReadImage(str(tmp_path / system / "flattened.nrrd"))) for system in ("lps", "ras")]
+    np.testing.assert_allclose(images[0], images[1], atol=1e-3)
+
+
+def test_lumen_is_bright_along_the_directrix_in_the_written_image(phantom_files, tmp_path):
+    assert runCli("ruled", "--volume", phantom_files / "phantom.nii.gz", "--curve",
+                  phantom_files / "aorta-lps.mrk.json", "--out", tmp_path) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    image = sitk.GetArrayFromImage(sitk.ReadImage(str(tmp_path / "flattened.nrrd")))[0]
+    low, high = report["directrixRowRange"]
+    # The directrix stays within these rows; where it is on the middle of the band the lumen shows.
+    assert 0 < low <= high < image.shape[0]
+    assert np.mean(image[int(round((low + high) / 2))] > 170) > 0.5
+
+
+def test_existing_outputs_are_not_overwritten_without_the_flag(phantom_files, tmp_path, capsys):
+    arguments = ["ruled", "--volume", phantom_files / "phantom.nii.gz", "--curve", phantom_files / "aorta-lps.mrk.json",
+                 "--out", tmp_path]
+    assert runCli(*arguments) == 0
+    before = (tmp_path / "flattened.nrrd").stat().st_mtime_ns
+    capsys.readouterr()
+    assert runCli(*arguments) == EXIT_BAD_INPUT
+    assert "--overwrite" in capsys.readouterr().err
+    assert (tmp_path / "flattened.nrrd").stat().st_mtime_ns == before
+    assert runCli(*arguments, "--overwrite") == 0
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"--volume": "missing.nrrd"}, "volume file not found"),
+    ({"--curve": "missing.mrk.json"}, "curve file not found"),
+    ({"--step": "0"}, "step must be > 0"),
+    ({"--half-width": "-3"}, "half-width must be > 0"),
+    ({"--curve": "fiducials.mrk.json"}, "holds no curve"),
+    ({"--curve": "broken.mrk.json"}, "not a markups JSON"),
+    ({"--volume": "broken.nrrd"}, "cannot read volume"),
+])
+def test_bad_input_gives_one_line_and_a_non_zero_exit_without_traceback(phantom_files, tmp_path, change, message):
+    (tmp_path / "fiducials.mrk.json").write_text(json.dumps({"markups": [{"type": "Fiducial", "controlPoints": []}]}))
+    (tmp_path / "broken.mrk.json").write_text('{"markups": [')
+    (tmp_path / "broken.nrrd").write_bytes(b"NRRD0004\ntype: short\ndimension: 3\nsizes: 10 10 10\n"
+                                           b"encoding: raw\n\n\x00\x01")
+    arguments = {"--volume": str(phantom_files / "phantom.nii.gz"), "--curve": str(phantom_files / "aorta-lps.mrk.json"),
+                 "--out": str(tmp_path / "out")}
+    for key, value in change.items():
+        arguments[key] = value if value.replace("-", "").replace(".", "").isdigit() else str(tmp_path / value)
+    command = [sys.executable, "-m", "CurvedSectionsLib.Cli", "ruled"] + [item for pair in arguments.items() for item in pair]
+    completed = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert completed.returncode == EXIT_BAD_INPUT
+    lines = completed.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], completed.stderr
+    assert "Traceback" not in completed.stderr
+    assert not (tmp_path / "out" / "flattened.nrrd").exists()
+
+
+def test_console_script_is_installed_and_runs_the_demo(tmp_path):
+    script = os.path.join(os.path.dirname(sys.executable), "curved-sections")
+    completed = subprocess.run([script, "demo", "--out", str(tmp_path), "--spacing", "2"], capture_output=True,
+                               text=True, timeout=300)
+    assert completed.returncode == 0, completed.stderr
+    for name in ("phantom.nrrd", "aorta-curve.mrk.json", "dental-curve.mrk.json", "CurvedSectionsDemo.mrml"):
+        assert (tmp_path / name).exists()
+    for section in ("aorta", "dental"):
+        assert sorted(os.listdir(tmp_path / section)) == sorted(SECTION_FILES)
+    dental = json.loads((tmp_path / "dental" / "report.json").read_text())
+    np.testing.assert_allclose(dental["ruling_LPS"], [0, 0, 1], atol=1e-9)  # a panoramic: vertical rulings

@@ -1,0 +1,82 @@
+"""The real CT angiogram in ../shared/data/ts_aorta_cta (skipped where it is absent)."""
+
+import numpy as np
+import pytest
+import slicer
+from scipy import ndimage
+
+from CurvedSectionsLib import FileIO
+from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.MrmlAdapters import addCurve, ijkToRasMatrix, worldToIjkMatrix
+from CurvedSectionsLib.Sampling import applyHomogeneous, sampleArray
+
+
+def aortaCentroidPath_IJK(mask_KJI, everySlices=3):
+    """Centroids of the aorta mask slice by slice, ordered ascending -> arch -> descending.
+
+    Below the arch an axial slice cuts the aorta twice (ascending and descending parts); at the arch
+    once. The two chains are followed from the top of the two-part slices down, the arch is one
+    point: the centroid of the mask above the two-part slices.
+    """
+    ascending, descending = [], []
+    twoPartSlices = []
+    for k in range(mask_KJI.shape[0]):
+        labels, count = ndimage.label(mask_KJI[k])
+        if count == 0:
+            continue
+        sizes = ndimage.sum(mask_KJI[k], labels, range(1, count + 1))
+        order = np.argsort(sizes)[::-1]
+        centroids = [np.array(ndimage.center_of_mass(mask_KJI[k], labels, index + 1))[::-1] for index in order[:2]]
+        parts = [np.array([c[0], c[1], k]) for c, size in zip(centroids, sizes[order[:2]]) if size > 30]
+        if len(parts) == 2:
+            twoPartSlices.append(k)
+            ascending.append(parts)
+        elif parts:
+            descending.append((k, parts[0]))
+    topOfTwoParts = max(twoPartSlices)
+    # Tell the chains apart at the top two-part slice by their continuity downward.
+    chainA, chainB = [ascending[-1][0]], [ascending[-1][1]]
+    for parts in reversed(ascending[:-1]):
+        first, second = parts
+        if np.linalg.norm(first - chainA[-1]) + np.linalg.norm(second - chainB[-1]) > \
+                np.linalg.norm(second - chainA[-1]) + np.linalg.norm(first - chainB[-1]):
+            first, second = second, first
+        chainA.append(first)
+        chainB.append(second)
+    lowSingle = [point for k, point in descending if k < min(twoPartSlices)]
+    # The single-part slices below the two-part ones continue the descending aorta.
+    if lowSingle and np.linalg.norm(chainA[-1] - lowSingle[-1]) < np.linalg.norm(chainB[-1] - lowSingle[-1]):
+        chainA, chainB = chainB, chainA
+    archRegion = np.argwhere(mask_KJI[topOfTwoParts + 1:]) + [topOfTwoParts + 1, 0, 0]
+    archPoint = archRegion.mean(axis=0)[::-1]
+    path = chainA[::-1][::everySlices] + [archPoint] + chainB[::everySlices] + lowSingle[::-1][::everySlices]
+    return np.array(path, dtype=float)
+
+
+@pytest.fixture(scope="module")
+def ct_scene(real_data_dir):
+    from CurvedSectionsLib.MrmlAdapters import createScene
+
+    scene = createScene()
+    ct = FileIO.readVolume(scene, str(real_data_dir / "ct_cropped.nii.gz"), "CT")
+    aorta = FileIO.readVolume(scene, str(real_data_dir / "aorta.nii.gz"), "aorta", labelmap=True)
+    return scene, ct, aorta
+
+
+def test_section_along_the_real_aorta_keeps_the_directrix_inside_the_aorta_mask(ct_scene):
+    scene, ct, aorta = ct_scene
+    mask = slicer.util.arrayFromVolume(aorta) > 0
+    path_IJK = aortaCentroidPath_IJK(mask)
+    path_RAS = applyHomogeneous(ijkToRasMatrix(aorta), path_IJK)
+    curve = addCurve(scene, path_RAS, "AortaCentroids")
+    result = CurvedSectionsLogic(scene).computeRuledSection(
+        ct, curve, RuledSectionParameters(halfWidthMm=40, stepMm=1.0, interpolation="linear"))
+    assert result.curveLengthMm > 250  # ascending, arch and descending aorta
+    columns = np.arange(result.image.shape[1])
+    directrix_RAS = result.mapping_RAS[np.rint(result.grid.directrixRows).astype(int), columns]
+    inMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(worldToIjkMatrix(aorta), directrix_RAS),
+                            "nearest", outputDtype=None)
+    assert inMask.mean() >= 0.9
+    # Where the directrix is in the aorta the flattened CT shows contrast-enhanced blood.
+    values = result.image[np.rint(result.grid.directrixRows).astype(int), columns]
+    assert np.median(values[inMask.astype(bool)]) > 200
