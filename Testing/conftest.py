@@ -7,6 +7,7 @@ import pytest
 
 from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsLib.Phantom import makePhantom
+from sectionKinds import SECTION_KINDS
 
 REAL_DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "ts_aorta_cta"
 
@@ -30,6 +31,12 @@ def a_phantom_volume_node(a_scene, a_small_phantom):
 @pytest.fixture
 def an_aorta_curve_node(a_scene, a_small_phantom):
     return addCurve(a_scene, a_small_phantom.aortaControlPoints_RAS, "Aorta")
+
+
+@pytest.fixture(params=SECTION_KINDS)
+def section_kind(request):
+    """Each kind of section (only "ruled" now; see sectionKinds.py)."""
+    return request.param
 
 
 @pytest.fixture(scope="session")

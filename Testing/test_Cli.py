@@ -145,3 +145,59 @@ def test_console_script_is_installed_and_runs_the_demo(tmp_path):
         assert sorted(os.listdir(tmp_path / section)) == sorted(SECTION_FILES)
     dental = json.loads((tmp_path / "dental" / "report.json").read_text())
     np.testing.assert_allclose(dental["ruling_LPS"], [0, 0, 1], atol=1e-9)  # a panoramic: vertical rulings
+
+
+@pytest.fixture(scope="module")
+def axial_curve_files(tmp_path_factory, a_small_phantom):
+    """Four curves across the descending aorta, alternately drawn right-to-left and left-to-right."""
+    from test_FreeformSectionLogic import acrossLumenCurves
+
+    folder = tmp_path_factory.mktemp("axial")
+    scene = createScene()
+    paths = []
+    for index, curve in enumerate(acrossLumenCurves(scene, a_small_phantom)):
+        paths.append(folder / f"axial{index}.mrk.json")
+        FileIO.writeCurve(str(paths[-1]), curve, "LPS" if index % 2 else "RAS")
+    return paths
+
+
+def test_freeform_command_writes_the_surface_in_lps_and_a_report_with_its_area(
+        phantom_files, axial_curve_files, tmp_path):
+    out = tmp_path / "freeform"
+    curveArguments = [item for path in axial_curve_files for item in ("--curve", path)]
+    assert runCli("freeform", "--volume", phantom_files / "phantom.nii.gz", *curveArguments, "--step", 1.5,
+                  "--out", out) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["curveCount"] == 4 and report["sectionType"] == "freeform"
+    assert [curve["reversed"] for curve in report["curves"]] == [False, True, False, True]
+    columns, rows = report["gridSize"]
+    reader = vtk.vtkPolyDataReader()
+    reader.SetFileName(str(out / "surface.vtk"))
+    reader.Update()
+    assert "SPACE=LPS" in reader.GetHeader()
+    polyData = reader.GetOutput()
+    assert polyData.GetNumberOfPoints() == rows * columns
+    points_LPS = vtk.util.numpy_support.vtk_to_numpy(polyData.GetPoints().GetData()).reshape(rows, columns, 3)
+    # The area in the report is the area of the written mesh.
+    from CurvedSectionsLib.CoonsSurface import gridAreaMm2
+
+    assert report["surfaceAreaMm2"] == pytest.approx(gridAreaMm2(points_LPS.astype(float)), rel=1e-4)
+    # The first curve's first control point (written in RAS) is the mesh corner, in LPS.
+    first = json.loads(axial_curve_files[0].read_text())["markups"][0]["controlPoints"][0]["position"]
+    np.testing.assert_allclose(points_LPS[0, 0], np.array(first) * [-1, -1, 1], atol=1e-3)
+    preview = sitk.ReadImage(str(out / "parameter-space.nrrd"))
+    assert preview.GetSize() == (columns, rows, 1)
+
+    # --no-orient keeps the drawn directions: a twisted surface, of another area.
+    assert runCli("freeform", "--volume", phantom_files / "phantom.nii.gz", *curveArguments, "--step", 1.5,
+                  "--no-orient", "--out", tmp_path / "twisted") == 0
+    twisted = json.loads((tmp_path / "twisted" / "report.json").read_text())
+    assert not any(curve["reversed"] for curve in twisted["curves"])
+    assert abs(twisted["surfaceAreaMm2"] - report["surfaceAreaMm2"]) > 0.1 * report["surfaceAreaMm2"]
+
+
+def test_freeform_command_with_one_curve_says_so_in_one_line(phantom_files, axial_curve_files, tmp_path, capsys):
+    assert runCli("freeform", "--volume", phantom_files / "phantom.nii.gz", "--curve", axial_curve_files[0],
+                  "--out", tmp_path) == EXIT_BAD_INPUT
+    assert "at least 2 boundary curves" in capsys.readouterr().err
+    assert not (tmp_path / "report.json").exists()

@@ -2,6 +2,8 @@
 
   curved-sections ruled --volume FILE --curve FILE [--rotation DEG] [--half-width MM] [--step MM]
                         [--interpolation nearest|linear|cubic] [--labelmap] [--overwrite] --out DIR
+  curved-sections freeform --volume FILE --curve FILE --curve FILE [...] [--step MM]
+                           [--interpolation nearest|linear|cubic] [--no-orient] [--labelmap] [--overwrite] --out DIR
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
 
 Bad input gives one line on stderr and exit code 2; an unexpected failure gives one line and exit
@@ -20,19 +22,31 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 1
 
 
-def _addRuledArguments(parser: argparse.ArgumentParser) -> None:
+def _addCommonArguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--volume", required=True, metavar="FILE", help="volume file (NRRD, NIfTI, MHA, ...)")
+    parser.add_argument("--step", type=float, default=1.0, metavar="MM",
+                        help="pixel (or mesh) spacing on the surface, mm (default 1)")
+    parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
+    parser.add_argument("--labelmap", action="store_true", help="treat the volume as a label map (nearest)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
+
+
+def _addRuledArguments(parser: argparse.ArgumentParser) -> None:
+    _addCommonArguments(parser)
     parser.add_argument("--curve", required=True, metavar="FILE", help="Slicer markups curve (.mrk.json)")
     parser.add_argument("--rotation", type=float, default=0.0, metavar="DEG",
                         help="rotation of the ruling from the PCA default, degrees (default 0)")
     parser.add_argument("--half-width", type=float, default=40.0, metavar="MM",
                         help="extent along the ruling on each side of the curve, mm (default 40)")
-    parser.add_argument("--step", type=float, default=1.0, metavar="MM",
-                        help="pixel spacing along the curve and the ruling, mm (default 1)")
-    parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
-    parser.add_argument("--labelmap", action="store_true", help="treat the volume as a label map (nearest)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
+
+
+def _addFreeformArguments(parser: argparse.ArgumentParser) -> None:
+    _addCommonArguments(parser)
+    parser.add_argument("--curve", required=True, action="append", metavar="FILE",
+                        help="a boundary curve (.mrk.json); give two or more, in order")
+    parser.add_argument("--no-orient", action="store_true",
+                        help="keep each curve's direction (by default curves drawn the other way are reversed)")
 
 
 def buildParser() -> argparse.ArgumentParser:
@@ -42,6 +56,8 @@ def buildParser() -> argparse.ArgumentParser:
     parser.add_argument("--verbose", action="store_true", help="show progress messages")
     commands = parser.add_subparsers(dest="command", required=True)
     _addRuledArguments(commands.add_parser("ruled", help="ruled surface along one curve (paper section 3)"))
+    _addFreeformArguments(commands.add_parser(
+        "freeform", help="Coons surface through several boundary curves (paper section 4)"))
     demo = commands.add_parser("demo", help="build the synthetic phantom and compute example sections")
     demo.add_argument("--out", required=True, metavar="DIR", help="output folder")
     demo.add_argument("--spacing", type=float, default=1.0, metavar="MM", help="phantom voxel size (default 1)")
@@ -70,6 +86,29 @@ def runRuled(arguments) -> dict:
     return report
 
 
+def runFreeform(arguments) -> dict:
+    from . import FileIO
+    from .Logic import CurvedSectionsLogic, FreeformSectionParameters
+    from .MrmlAdapters import createScene
+    from .Outputs import FREEFORM_FILES, prepareOutputFolder, writeFreeformFolder
+
+    prepareOutputFolder(arguments.out, FREEFORM_FILES, overwrite=arguments.overwrite)  # fail before the work
+    scene = createScene()
+    volumeNode = FileIO.readVolume(scene, arguments.volume, labelmap=arguments.labelmap)
+    curveNodes = [FileIO.readCurve(scene, path) for path in arguments.curve]
+    parameters = FreeformSectionParameters(stepMm=arguments.step, interpolation=arguments.interpolation,
+                                           orientCurves=not arguments.no_orient)
+    result = CurvedSectionsLogic(scene).computeFreeformSection(volumeNode, curveNodes, parameters)
+    report = writeFreeformFolder(arguments.out, result, {"inputs": {"volume": arguments.volume,
+                                                                    "curves": list(arguments.curve)}},
+                                 overwrite=arguments.overwrite)
+    for warning in report["warnings"]:
+        sys.stderr.write(f"curved-sections: warning: {warning}\n")
+    sys.stdout.write(f"free-form section: {report['curveCount']} curves, {report['surfaceAreaMm2']:.0f} mm2, "
+                     f"grid {report['gridSize'][0]} x {report['gridSize'][1]} -> {arguments.out}\n")
+    return report
+
+
 def runDemo(arguments) -> None:
     from .Demo import runDemo as demo
 
@@ -91,7 +130,7 @@ def main(argv=None) -> int:
     if not arguments.debug:
         _quietVtk()
     try:
-        {"ruled": runRuled, "demo": runDemo}[arguments.command](arguments)
+        {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo}[arguments.command](arguments)
     except CurvedSectionsError as error:
         if arguments.debug:
             raise

@@ -6,6 +6,7 @@ failure leaves the scene as it was.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
@@ -14,10 +15,11 @@ import time
 import numpy as np
 
 from . import MrmlAdapters as mrml
+from .CoonsSurface import CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
 from .Curves import cumulativeArcLengthMm, validatedPolyline
 from .Errors import CurvedSectionsError
 from .RuledSurface import RuledSurfaceGrid, checkPixelCount, ruledSurfaceGrid
-from .Sampling import applyHomogeneous, sampleArray, validateInterpolation
+from .Sampling import sampleArray, validateInterpolation
 
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
@@ -46,10 +48,25 @@ class RuledSectionParameters:
 
 
 @dataclasses.dataclass
+class FreeformSectionParameters:
+    stepMm: float = 1.0  # mesh spacing on the surface, mm
+    interpolation: str = "linear"  # nearest | linear | cubic
+    orientCurves: bool = True  # reverse curves drawn the other way round
+    includeCurvesModel: bool = False  # also output the boundary and side curves as a model
+
+    def validate(self) -> None:
+        if not isinstance(self.stepMm, (int, float)) or not np.isfinite(self.stepMm) or self.stepMm <= 0:
+            raise CurvedSectionsError(f"step must be > 0 mm, got {self.stepMm}")
+        validateInterpolation(self.interpolation)
+
+
+@dataclasses.dataclass
 class SectionOutputs:
     surfaceModelNode: object = None
     flattenedVolumeNode: object = None
     mappingVolumeNode: object = None
+    parameterSpaceVolumeNode: object = None  # free-form: the texture in (u, v), a preview, not a flattening
+    curvesModelNode: object = None  # free-form: boundary and side curves
 
 
 @dataclasses.dataclass
@@ -93,6 +110,39 @@ class RuledSectionResult:
         }
 
 
+@dataclasses.dataclass
+class FreeformSectionResult:
+    outputs: SectionOutputs
+    surface: CoonsSurface
+    grid: CoonsGrid
+    texture: np.ndarray  # (rows, columns): the volume sampled at the grid points (v rows, u columns)
+    insideMask: np.ndarray
+    interpolation: str
+    parameters: FreeformSectionParameters
+    window: float
+    level: float
+    warnings: list
+    seconds: float
+
+    def summary(self) -> dict:
+        rows, columns = self.grid.shape
+        return {
+            "sectionType": "freeform",
+            "parameters": dataclasses.asdict(self.parameters),
+            "interpolationUsed": self.interpolation,
+            "curveCount": self.surface.curveCount,
+            "curves": [{"name": curve.name, "lengthMm": curve.lengthMm, "reversed": flipped}
+                       for curve, flipped in zip(self.surface.curves, self.surface.reversedFlags)],
+            "distancesBetweenCurvesMm": np.diff(self.surface.knotsMm).tolist(),
+            "surfaceAreaMm2": gridAreaMm2(self.grid.points_RAS),
+            "gridSize": [columns, rows],
+            "curveRows": self.grid.curveRows.tolist(),
+            "pixelsOutsideVolume": int((~self.insideMask).sum()),
+            "warnings": list(self.warnings),
+            "seconds": self.seconds,
+        }
+
+
 class CurvedSectionsLogic:
     """Computes curved sections of volume nodes in the given scene."""
 
@@ -121,11 +171,8 @@ class CurvedSectionsLogic:
 
         grid = ruledSurfaceGrid(curvePoints, parameters.stepMm, parameters.halfWidthMm,
                                 parameters.rotationDeg, curveName, maxPixels=MAX_OUTPUT_PIXELS)
-        labelmap = mrml.isLabelmap(volumeNode)
-        interpolation = "nearest" if labelmap else parameters.interpolation
-        image, inside = sampleArray(
-            volumeArray, applyHomogeneous(mrml.worldToIjkMatrix(volumeNode), grid.points_RAS),
-            interpolation, mrml.fillValue(volumeNode), outputDtype=None if labelmap else np.float32)
+        image, inside, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
+                                                          parameters.interpolation)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = RuledSectionResult(outputs, grid, image, inside, curveLengthMm, interpolation, parameters,
                                     window, level, 0.0)
@@ -134,6 +181,95 @@ class CurvedSectionsLogic:
         logging.info("Ruled section of %s along %s: %d x %d pixels in %.3f s", mrml.nodeName(volumeNode),
                      mrml.nodeName(curveNode), image.shape[1], image.shape[0], result.seconds)
         return result
+
+    def computeFreeformSection(self, volumeNode, curveNodes, parameters: FreeformSectionParameters | None = None,
+                               outputs: SectionOutputs | None = None) -> FreeformSectionResult:
+        """Coons surface through the curves (in the order given), textured with the volume."""
+        startTime = time.perf_counter()
+        parameters = dataclasses.replace(parameters) if parameters else FreeformSectionParameters()
+        parameters.validate()
+        outputs = dataclasses.replace(outputs) if outputs else SectionOutputs()
+        volumeArray = mrml.scalarVolumeArray(volumeNode)
+        curveNodes = list(curveNodes or [])
+        if len(curveNodes) < 2:
+            raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curveNodes)}")
+        self._checkOutputsAreNotInputs(outputs, volumeNode, *curveNodes)
+        names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
+        surface = CoonsSurface([mrml.curvePoints_World(node) for node in curveNodes], names,
+                               orient=parameters.orientCurves)
+        grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_OUTPUT_PIXELS)
+        texture, inside, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
+                                                            parameters.interpolation)
+        warnings = foldWarnings(surface, grid)
+        for warning in warnings:
+            logging.warning("Free-form section: %s", warning)
+        window, level = mrml.windowLevel(volumeNode, volumeArray)
+        result = FreeformSectionResult(outputs, surface, grid, texture, inside, interpolation, parameters,
+                                       window, level, warnings, 0.0)
+        self._writeFreeformOutputs(result, volumeNode, mrml.nodeName(curveNodes[0]))
+        result.seconds = time.perf_counter() - startTime
+        return result
+
+    def _writeFreeformOutputs(self, result: FreeformSectionResult, volumeNode, baseName: str) -> None:
+        with self._outputNodes(result.outputs, baseName) as ensure:
+            labelmap = mrml.isLabelmap(volumeNode)
+            surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "free-form surface")
+            preview = ensure("parameterSpaceVolumeNode",
+                             "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode",
+                             "parameter-space preview (not a flattening)")
+            grid = result.grid
+            mrml.updateVolumeNode(preview, result.texture[np.newaxis], mrml.parameterSpaceIjkToRas(grid.stepMm))
+            preview.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
+            colorNodeId = self._showLikeInput(preview, volumeNode, result.window, result.level)
+            mrml.updateSurfaceModelNode(surface, grid.points_RAS, np.ones(grid.shape, bool), result.texture,
+                                        result.window, result.level, colorNodeId)
+            if result.parameters.includeCurvesModel:
+                curvesModel = ensure("curvesModelNode", "vtkMRMLModelNode", "free-form curves")
+                mrml.updatePolylinesModelNode(curvesModel, self._boundaryAndSideCurves(result))
+
+    @staticmethod
+    def _boundaryAndSideCurves(result: FreeformSectionResult) -> list:
+        points = result.grid.points_RAS
+        return [points[row] for row in result.grid.curveRows] + [points[:, 0], points[:, -1]]
+
+    @staticmethod
+    def _showLikeInput(outputVolumeNode, volumeNode, window: float, level: float):
+        """Grey with the input's window/level, or the input's colour table for label maps."""
+        if mrml.isLabelmap(volumeNode):
+            mrml.setLabelDisplay(outputVolumeNode, volumeNode)
+            return volumeNode.GetDisplayNode().GetColorNodeID() if volumeNode.GetDisplayNode() else None
+        mrml.setGreyDisplay(outputVolumeNode, window, level)
+        return None
+
+    @contextlib.contextmanager
+    def _outputNodes(self, outputs: SectionOutputs, baseName: str):
+        """Yields ensure(field, className, suffix): the given output node or a new one; new ones are
+        removed again if anything fails."""
+        created = []
+
+        def ensure(fieldName: str, className: str, suffix: str):
+            if getattr(outputs, fieldName) is None:
+                node = mrml.addNode(self.scene, className, f"{baseName} {suffix}")
+                created.append(node)
+                setattr(outputs, fieldName, node)
+            return getattr(outputs, fieldName)
+
+        try:
+            yield ensure
+        except Exception:
+            for node in created:
+                self.scene.RemoveNode(node)
+            raise
+
+    @staticmethod
+    def _sampleVolume(volumeNode, volumeArray, points_RAS, interpolation: str):
+        """(values, inside mask, interpolation used) of the volume at world points; NaN points are outside."""
+        labelmap = mrml.isLabelmap(volumeNode)
+        interpolation = "nearest" if labelmap else interpolation
+        values, inside = sampleArray(
+            volumeArray, mrml.worldToIjkPoints(volumeNode, points_RAS),
+            interpolation, mrml.fillValue(volumeNode), outputDtype=None if labelmap else np.float32)
+        return values, inside, interpolation
 
     @staticmethod
     def _checkOutputsAreNotInputs(outputs: SectionOutputs, *inputNodes) -> None:
@@ -145,20 +281,8 @@ class CurvedSectionsLogic:
 
     def _writeOutputs(self, result: RuledSectionResult, volumeNode, curveNode) -> None:
         """Creates missing output nodes and fills all of them; removes the new ones on failure."""
-        outputs = result.outputs
-        labelmap = mrml.isLabelmap(volumeNode)
-        baseName = mrml.nodeName(curveNode)
-        created = []
-
-        def ensure(fieldName: str, className: str, suffix: str):
-            if getattr(outputs, fieldName) is None:
-                node = mrml.addNode(self.scene, className, f"{baseName} {suffix}")
-                created.append(node)
-                setattr(outputs, fieldName, node)
-            return getattr(outputs, fieldName)
-
-        try:
-            flattenedClass = "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode"
+        with self._outputNodes(result.outputs, mrml.nodeName(curveNode)) as ensure:
+            flattenedClass = "vtkMRMLLabelMapVolumeNode" if mrml.isLabelmap(volumeNode) else "vtkMRMLScalarVolumeNode"
             flattened = ensure("flattenedVolumeNode", flattenedClass, "flattened")
             mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
             surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "surface")
@@ -168,15 +292,6 @@ class CurvedSectionsLogic:
             mapping.SetHideFromEditors(True)  # an internal companion of the flattened volume
             flattened.SetNodeReferenceID(mrml.MAPPING_REFERENCE_ROLE, mapping.GetID())
             flattened.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
-            colorNodeId = None
-            if labelmap:
-                mrml.setLabelDisplay(flattened, volumeNode)
-                colorNodeId = volumeNode.GetDisplayNode().GetColorNodeID() if volumeNode.GetDisplayNode() else None
-            else:
-                mrml.setGreyDisplay(flattened, result.window, result.level)
+            colorNodeId = self._showLikeInput(flattened, volumeNode, result.window, result.level)
             mrml.updateSurfaceModelNode(surface, result.grid.surfacePointsClamped_RAS(), result.grid.onSurface,
                                         result.image, result.window, result.level, colorNodeId)
-        except Exception:
-            for node in created:
-                self.scene.RemoveNode(node)
-            raise

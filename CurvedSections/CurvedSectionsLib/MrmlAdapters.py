@@ -14,6 +14,7 @@ import vtk
 from vtk.util import numpy_support
 
 from .Errors import CurvedSectionsError
+from .Sampling import applyHomogeneous
 
 MAPPING_REFERENCE_ROLE = "CurvedSectionsMapping"
 GREY_COLOR_NODE_ID = "vtkMRMLColorTableNodeGrey"
@@ -87,11 +88,54 @@ def worldToIjkMatrix(volumeNode) -> np.ndarray:
         if not transformNode.IsTransformToWorldLinear():
             raise CurvedSectionsError(
                 f"volume {nodeName(volumeNode)} is under the non-linear transform {nodeName(transformNode)}, "
-                "which is not supported yet: harden the transform on the volume first")
+                "which no matrix represents: use worldToIjkPoints")
         fromWorld = vtk.vtkMatrix4x4()
         transformNode.GetMatrixTransformFromWorld(fromWorld)
         worldToLocal = _matrixToNumpy(fromWorld)
     return _matrixToNumpy(rasToIjk) @ worldToLocal
+
+
+def worldToIjkPoints(volumeNode, points_RAS: np.ndarray) -> np.ndarray:
+    """Continuous (i, j, k) of world RAS points (..., 3) in the volume, through its parent transforms.
+
+    No transform or linear ones: one 4x4 matrix. A non-linear one (grid, B-spline, thin-plate, or a
+    chain holding one): every point is mapped into the volume's local frame with the transform from
+    world (its inverse where the transform is stored toward the parent), as Slicer's slice views
+    resample it. NaN points (off the surface) stay NaN and are not passed to the transform.
+    """
+    points_RAS = np.asarray(points_RAS, dtype=float)
+    transformNode = volumeNode.GetParentTransformNode()
+    if transformNode is None or transformNode.IsTransformToWorldLinear():
+        return applyHomogeneous(worldToIjkMatrix(volumeNode), points_RAS)
+    rasToIjk = vtk.vtkMatrix4x4()
+    volumeNode.GetRASToIJKMatrix(rasToIjk)
+    return applyHomogeneous(_matrixToNumpy(rasToIjk), transformPointsFromWorld(transformNode, points_RAS))
+
+
+# Points passed to a VTK transform at a time: bounds the temporary vtkPoints (2 x 24 bytes a point).
+_TRANSFORM_CHUNK_POINTS = 1 << 20
+
+
+def transformPointsFromWorld(transformNode, points_RAS: np.ndarray) -> np.ndarray:
+    """World RAS points (..., 3) mapped into the local frame of nodes under transformNode (NaN kept)."""
+    points_RAS = np.asarray(points_RAS, dtype=float)
+    fromWorld = vtk.vtkGeneralTransform()
+    transformNode.GetTransformFromWorld(fromWorld)
+    flat = points_RAS.reshape(-1, 3)
+    local = np.full(flat.shape, np.nan)
+    finite = np.flatnonzero(np.all(np.isfinite(flat), axis=1))
+    for start in range(0, len(finite), _TRANSFORM_CHUNK_POINTS):
+        indices = finite[start:start + _TRANSFORM_CHUNK_POINTS]
+        inputPoints = vtk.vtkPoints()
+        inputPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(flat[indices]), deep=True))
+        outputPoints = vtk.vtkPoints()
+        outputPoints.SetDataTypeToDouble()
+        fromWorld.TransformPoints(inputPoints, outputPoints)
+        if outputPoints.GetNumberOfPoints() != len(indices):
+            raise CurvedSectionsError(f"transform {nodeName(transformNode)} could not map the sample points "
+                                      "into the volume")
+        local[indices] = numpy_support.vtk_to_numpy(outputPoints.GetData())
+    return local.reshape(points_RAS.shape)
 
 
 def ijkToRasMatrix(volumeNode) -> np.ndarray:
@@ -158,6 +202,13 @@ def flattenedIjkToRas(stepMm: float, firstRowOffsetMm: float) -> np.ndarray:
     return matrix
 
 
+def parameterSpaceIjkToRas(stepMm: float) -> np.ndarray:
+    """Geometry of a parameter-space preview: u toward patient left, v downward (toward posterior)."""
+    matrix = np.eye(4)
+    matrix[:3, :3] = np.diag([-stepMm, -stepMm, -stepMm])
+    return matrix
+
+
 def addNode(scene, className: str, name: str):
     node = scene.AddNewNodeByClass(className, scene.GenerateUniqueName(name))
     if node is None:
@@ -213,6 +264,28 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray)
     scalarArray.SetName(SURFACE_SCALARS_NAME)
     polyData.GetPointData().SetScalars(scalarArray)
     return polyData
+
+
+def updatePolylinesModelNode(modelNode, polylines_RAS: list) -> None:
+    """A model made of polylines (e.g. boundary and side curves), each an (N, 3) array."""
+    points = np.concatenate(polylines_RAS)
+    lines = vtk.vtkCellArray()
+    start = 0
+    for polyline in polylines_RAS:
+        lines.InsertNextCell(len(polyline))
+        for index in range(start, start + len(polyline)):
+            lines.InsertCellPoint(index)
+        start += len(polyline)
+    vtkPoints = vtk.vtkPoints()
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(points, dtype=np.float64), deep=True))
+    polyData = vtk.vtkPolyData()
+    polyData.SetPoints(vtkPoints)
+    polyData.SetLines(lines)
+    modelNode.SetAndObservePolyData(polyData)
+    if modelNode.GetDisplayNode() is None:
+        modelNode.CreateDefaultDisplayNodes()
+    modelNode.GetDisplayNode().SetColor(1.0, 0.35, 0.1)
+    modelNode.GetDisplayNode().SetLineWidth(3)
 
 
 def updateSurfaceModelNode(modelNode, points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,

@@ -19,7 +19,7 @@ import numpy as np
 from . import __version__
 from . import FileIO
 from .Errors import CurvedSectionsError
-from .MrmlAdapters import flattenedIjkToRas
+from .MrmlAdapters import flattenedIjkToRas, parameterSpaceIjkToRas
 
 SECTION_FILES = ("flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json")
 
@@ -60,36 +60,75 @@ def prepareOutputFolder(outDir: str, fileNames=SECTION_FILES, overwrite: bool = 
                                   "use --overwrite to replace them or choose another folder")
 
 
+def _toLps(value):
+    """A RAS vector, or a dict of them, in LPS."""
+    if isinstance(value, dict):
+        return {key: _toLps(item) for key, item in value.items()}
+    return (np.array(value) * RAS_TO_LPS + 0.0).tolist()
+
+
 def sectionReport(result, extra: dict | None = None) -> dict:
     """report.json content: the result summary with vectors in LPS, as files are."""
-    report = result.summary()
-    report["ruling_LPS"] = (np.array(report.pop("ruling_RAS")) * RAS_TO_LPS + 0.0).tolist()
-    report["pcaAxes_LPS"] = {key: (np.array(value) * RAS_TO_LPS + 0.0).tolist()
-                             for key, value in report.pop("pcaAxes_RAS").items()}
+    report = {}
+    for key, value in result.summary().items():
+        if key.endswith("_RAS"):
+            report[key[:-len("_RAS")] + "_LPS"] = _toLps(value)
+        else:
+            report[key] = value
     report["coordinateSystem"] = "LPS"
     report["softwareVersions"] = softwareVersions()
     report.update(extra or {})
     return report
 
 
-def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False) -> dict:
-    """Writes the files of one section into outDir; returns the report."""
-    prepareOutputFolder(outDir, SECTION_FILES, overwrite)
+def _writeFolder(outDir: str, writers: dict, overwrite: bool) -> None:
+    """Calls each writer(path) on a temporary name inside outDir, then moves all files in place."""
+    prepareOutputFolder(outDir, tuple(writers), overwrite)
     temporaryDir = tempfile.mkdtemp(prefix=".curved-sections-", dir=outDir)
     try:
-        ijkToRas = flattenedIjkToRas(result.grid.stepMm, result.grid.firstRowOffsetMm)
-        path = lambda name: os.path.join(temporaryDir, name)  # noqa: E731
-        FileIO.writeImage(path("flattened.nrrd"), result.image[np.newaxis], ijkToRas)
-        mapping_LPS = result.mapping_RAS * RAS_TO_LPS
-        FileIO.writeImage(path("mapping.nrrd"), mapping_LPS[np.newaxis], ijkToRas, isVector=True)
-        FileIO.writeImage(path("mask.nrrd"), result.insideMask[np.newaxis].astype(np.uint8), ijkToRas)
-        FileIO.writeModel(path("surface.vtk"), result.outputs.surfaceModelNode)
-        FileIO.writePreviewPng(path("preview.png"), result.image, result.window, result.level)
-        report = sectionReport(result, extra)
-        with open(path("report.json"), "w", encoding="utf-8") as file:
-            json.dump(report, file, indent=2)
-        for name in SECTION_FILES:
-            os.replace(path(name), os.path.join(outDir, name))
+        for name, writer in writers.items():
+            writer(os.path.join(temporaryDir, name))
+        for name in writers:
+            os.replace(os.path.join(temporaryDir, name), os.path.join(outDir, name))
     finally:
         shutil.rmtree(temporaryDir, ignore_errors=True)
+
+
+def _writeJson(content: dict):
+    def write(path: str) -> None:
+        with open(path, "w", encoding="utf-8") as file:
+            json.dump(content, file, indent=2)
+    return write
+
+
+def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False) -> dict:
+    """Writes the files of one ruled section into outDir (SECTION_FILES); returns the report."""
+    ijkToRas = flattenedIjkToRas(result.grid.stepMm, result.grid.firstRowOffsetMm)
+    report = sectionReport(result, extra)
+    writers = {
+        "flattened.nrrd": lambda path: FileIO.writeImage(path, result.image[np.newaxis], ijkToRas),
+        "mapping.nrrd": lambda path: FileIO.writeImage(path, (result.mapping_RAS * RAS_TO_LPS)[np.newaxis],
+                                                       ijkToRas, isVector=True),
+        "mask.nrrd": lambda path: FileIO.writeImage(path, result.insideMask[np.newaxis].astype(np.uint8), ijkToRas),
+        "surface.vtk": lambda path: FileIO.writeModel(path, result.outputs.surfaceModelNode),
+        "preview.png": lambda path: FileIO.writePreviewPng(path, result.image, result.window, result.level),
+        "report.json": _writeJson(report),
+    }
+    _writeFolder(outDir, writers, overwrite)
+    return report
+
+
+FREEFORM_FILES = ("surface.vtk", "parameter-space.nrrd", "report.json")
+
+
+def writeFreeformFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False) -> dict:
+    """Writes a free-form section: the surface, its texture in parameter space (a preview), the report."""
+    report = sectionReport(result, extra)
+    previewIjkToRas = parameterSpaceIjkToRas(result.grid.stepMm)
+    writers = {
+        "surface.vtk": lambda path: FileIO.writeModel(path, result.outputs.surfaceModelNode),
+        "parameter-space.nrrd": lambda path: FileIO.writeImage(path, result.texture[np.newaxis], previewIjkToRas),
+        "report.json": _writeJson(report),
+    }
+    _writeFolder(outDir, writers, overwrite)
     return report

@@ -1,0 +1,292 @@
+"""Free-form Coons surfaces through n >= 2 boundary curves (paper section 4). Pure numpy, no MRML.
+
+Construction:
+- Each boundary curve C_k (as the user sees it: Slicer's interpolated polyline) is parameterized by
+  normalized arc length u in [0, 1]. Curves drawn in opposite directions are common; by default each
+  curve is reversed where that brings its ends closer to the previous curve's ends.
+- The two other boundaries are natural C2 cubic splines S0 and S1 through the first and through the
+  last points of the n curves. Both use one common chord-length parameter t (mm): t_0 = 0 and
+  t_{k+1} - t_k = mean over u of |C_{k+1}(u) - C_k(u)|, the average distance between neighbouring
+  curves. The index parameter v in [0, n-1] (v = k on curve k) maps piecewise linearly onto t.
+- Patch k, between C_k and C_{k+1}, is the bilinearly blended Coons patch (paper eq. 4) in the local
+  parameter s = (t - t_k) / (t_{k+1} - t_k), with the cubic Hermite blending functions
+  f0(x) = 2x^3 - 3x^2 + 1 and f1(x) = -2x^3 + 3x^2 (eq. 5).
+
+Why one common t for both side splines: on a shared curve the v-derivative of the surface is
+S0'(t) f0(u) + S1'(t) f1(u) (eq. 6). It is continuous across the curve when S0 and S1 are C1 in
+the same parameter on both sides of it, which the two splines in t are. In the index v the
+derivative would jump by the ratio of the two patches' lengths: a matter of parameter speed, not of
+shape. Derivatives below are taken with respect to t.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .Curves import cumulativeArcLengthMm, validatedPolyline
+from .Errors import CurvedSectionsError
+
+
+def hermiteBlend0(x):
+    return 2.0 * x**3 - 3.0 * x**2 + 1.0
+
+
+def hermiteBlend1(x):
+    return -2.0 * x**3 + 3.0 * x**2
+
+
+def hermiteBlend0Derivative(x):
+    return 6.0 * x**2 - 6.0 * x
+
+
+def hermiteBlend1Derivative(x):
+    return -6.0 * x**2 + 6.0 * x
+
+
+# Blending functions (f0, f1, f0', f1'). "hermite" is the paper's choice (eq. 5): f' = 0 at both
+# ends, which makes neighbouring patches join with C1 continuity (eq. 6), but it reproduces only
+# affine patches (a plane from straight coplanar edges), not bilinear ones. "linear" reproduces
+# bilinear patches (a hyperbolic paraboloid from its four edges) but joins patches only with C0.
+BLENDINGS = {
+    "hermite": (hermiteBlend0, hermiteBlend1, hermiteBlend0Derivative, hermiteBlend1Derivative),
+    "linear": (lambda x: 1.0 - x, lambda x: x + 0.0 * x, lambda x: -1.0 + 0.0 * x, lambda x: 1.0 + 0.0 * x),
+}
+
+
+class NaturalCubicSpline:
+    """C2 interpolating cubic spline of 3D points with natural end conditions (no scipy needed)."""
+
+    def __init__(self, knots: np.ndarray, values: np.ndarray):
+        self.knots = np.asarray(knots, dtype=float)
+        self.values = np.asarray(values, dtype=float)
+        count = len(self.knots)
+        intervals = np.diff(self.knots)
+        if np.any(intervals <= 0):
+            raise CurvedSectionsError("spline knots must increase")
+        # Second derivatives M at the knots: natural ends (M = 0), tridiagonal system inside.
+        self.secondDerivatives = np.zeros_like(self.values)
+        if count > 2:
+            matrix = np.zeros((count - 2, count - 2))
+            rightSide = np.zeros((count - 2, self.values.shape[1]))
+            for row in range(count - 2):
+                h0, h1 = intervals[row], intervals[row + 1]
+                matrix[row, row] = 2.0 * (h0 + h1)
+                if row > 0:
+                    matrix[row, row - 1] = h0
+                if row < count - 3:
+                    matrix[row, row + 1] = h1
+                rightSide[row] = 6.0 * ((self.values[row + 2] - self.values[row + 1]) / h1
+                                        - (self.values[row + 1] - self.values[row]) / h0)
+            self.secondDerivatives[1:-1] = np.linalg.solve(matrix, rightSide)
+
+    def _locate(self, t):
+        t = np.asarray(t, dtype=float)
+        index = np.clip(np.searchsorted(self.knots, t, side="right") - 1, 0, len(self.knots) - 2)
+        return t, index
+
+    def __call__(self, t, derivative: int = 0, interval=None) -> np.ndarray:
+        """Value (or first derivative) at t; interval forces the polynomial piece (one-sided limits)."""
+        t, index = self._locate(t)
+        if interval is not None:
+            index = np.full(t.shape, interval, dtype=int)
+        t0, t1 = self.knots[index], self.knots[index + 1]
+        h = (t1 - t0)[..., None]
+        a = ((t1 - t) / (t1 - t0))[..., None]
+        b = 1.0 - a
+        y0, y1 = self.values[index], self.values[index + 1]
+        m0, m1 = self.secondDerivatives[index], self.secondDerivatives[index + 1]
+        if derivative == 0:
+            return a * y0 + b * y1 + ((a**3 - a) * m0 + (b**3 - b) * m1) * h * h / 6.0
+        if derivative == 1:
+            return (y1 - y0) / h + (-(3 * a * a - 1) * m0 + (3 * b * b - 1) * m1) * h / 6.0
+        raise ValueError("derivative must be 0 or 1")
+
+    def arcLengthMm(self, t0: float, t1: float, samples: int = 64) -> float:
+        return float(cumulativeArcLengthMm(self(np.linspace(t0, t1, samples)))[-1])
+
+
+class BoundaryCurve:
+    """A polyline parameterized by normalized arc length u in [0, 1]."""
+
+    def __init__(self, points: np.ndarray, name: str):
+        points = validatedPolyline(points, name)
+        lengths = cumulativeArcLengthMm(points)
+        keep = np.concatenate(([True], np.diff(lengths) > 0))
+        self.points, lengths = points[keep], lengths[keep]
+        self.lengthMm = float(lengths[-1])
+        self.normalizedArcLength = lengths / self.lengthMm
+        self.name = name
+
+    def reversed(self) -> "BoundaryCurve":
+        return BoundaryCurve(self.points[::-1], self.name)
+
+    def __call__(self, u) -> np.ndarray:
+        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        return np.stack([np.interp(u, self.normalizedArcLength, self.points[:, axis]) for axis in range(3)], axis=-1)
+
+    @property
+    def start(self):
+        return self.points[0]
+
+    @property
+    def end(self):
+        return self.points[-1]
+
+
+def orientCurves(curves: list[BoundaryCurve]) -> tuple[list[BoundaryCurve], list[bool]]:
+    """Reverses each curve whose ends lie closer to the previous curve's ends the other way round."""
+    oriented, reversedFlags = [curves[0]], [False]
+    for curve in curves[1:]:
+        previous = oriented[-1]
+        straight = np.linalg.norm(curve.start - previous.start) + np.linalg.norm(curve.end - previous.end)
+        crossed = np.linalg.norm(curve.end - previous.start) + np.linalg.norm(curve.start - previous.end)
+        flip = crossed < straight
+        oriented.append(curve.reversed() if flip else curve)
+        reversedFlags.append(bool(flip))
+    return oriented, reversedFlags
+
+
+@dataclasses.dataclass(frozen=True)
+class CoonsGrid:
+    """The surface sampled on a (v rows, u columns) grid of about stepMm spacing."""
+
+    points_RAS: np.ndarray  # (rows, columns, 3)
+    u: np.ndarray  # (columns,) in [0, 1]
+    v: np.ndarray  # (rows,) index parameter in [0, n-1]
+    curveRows: np.ndarray  # (n,): the row of each boundary curve (v = k)
+    stepMm: float
+
+    @property
+    def shape(self):
+        return self.points_RAS.shape[:2]
+
+
+class CoonsSurface:
+    """n - 1 Coons patches through n boundary curves, joined with C1 continuity."""
+
+    # Samples of u used to measure distances between curves (for the knots and the row counts).
+    _MEASURE_SAMPLES = 101
+
+    def __init__(self, curves_RAS: list, curveNames: list[str] | None = None, orient: bool = True,
+                 blending: str = "hermite"):
+        if blending not in BLENDINGS:
+            raise CurvedSectionsError(f"blending must be one of {', '.join(BLENDINGS)}; got {blending!r}")
+        self.blending = blending
+        self._f0, self._f1, self._d0, self._d1 = BLENDINGS[blending]
+        if len(curves_RAS) < 2:
+            raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curves_RAS)}")
+        curveNames = curveNames or [f"curve {index + 1}" for index in range(len(curves_RAS))]
+        curves = [BoundaryCurve(points, name) for points, name in zip(curves_RAS, curveNames)]
+        self.curves, self.reversedFlags = orientCurves(curves) if orient else (curves, [False] * len(curves))
+        uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
+        samples = np.stack([curve(uMeasure) for curve in self.curves])
+        gaps = np.linalg.norm(np.diff(samples, axis=0), axis=-1)  # (n - 1, samples)
+        meanGaps = gaps.mean(axis=1)
+        for index, gap in enumerate(meanGaps):
+            if gap <= 1e-9:
+                raise CurvedSectionsError(f"{self.curves[index].name} and {self.curves[index + 1].name} coincide: "
+                                          "there is no surface between them")
+        self.knotsMm = np.concatenate(([0.0], np.cumsum(meanGaps)))
+        self.minimumGapsMm = gaps.min(axis=1)
+        self.side0 = NaturalCubicSpline(self.knotsMm, samples[:, 0])
+        self.side1 = NaturalCubicSpline(self.knotsMm, samples[:, -1])
+
+    @property
+    def curveCount(self) -> int:
+        return len(self.curves)
+
+    def tFromV(self, v):
+        return np.interp(v, np.arange(self.curveCount), self.knotsMm)
+
+    def _patchAndLocal(self, t, patch=None):
+        t = np.asarray(t, dtype=float)
+        if patch is None:
+            patch = np.clip(np.searchsorted(self.knotsMm, t, side="right") - 1, 0, self.curveCount - 2)
+        else:
+            patch = np.full(t.shape, patch, dtype=int)
+        t0, t1 = self.knotsMm[patch], self.knotsMm[patch + 1]
+        return patch, (t - t0) / (t1 - t0), t1 - t0
+
+    def evaluate(self, u, t, patch=None) -> np.ndarray:
+        """Surface points at (u, t), u in [0, 1] and t in [0, knotsMm[-1]] (broadcast); (..., 3)."""
+        u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
+        patchIndex, s, _ = self._patchAndLocal(t, patch)
+        result = np.empty(u.shape + (3,))
+        for k in np.unique(patchIndex):
+            select = patchIndex == k
+            result[select] = self._patchPoints(int(k), u[select], s[select], t[select])
+        return result
+
+    def _patchPoints(self, k: int, u, s, t) -> np.ndarray:
+        lower, upper = self.curves[k], self.curves[k + 1]
+        f0u, f1u = self._f0(u)[:, None], self._f1(u)[:, None]
+        f0s, f1s = self._f0(s)[:, None], self._f1(s)[:, None]
+        side0, side1 = self.side0(t, interval=k), self.side1(t, interval=k)
+        corners = (f0u * (lower.start * f0s + upper.start * f1s) + f1u * (lower.end * f0s + upper.end * f1s))
+        return lower(u) * f0s + upper(u) * f1s + side0 * f0u + side1 * f1u - corners
+
+    def derivativeT(self, u, t, patch: int) -> np.ndarray:
+        """dP/dt on the given patch (one-sided at a shared curve), analytic."""
+        u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
+        _, s, length = self._patchAndLocal(t, patch)
+        lower, upper = self.curves[patch], self.curves[patch + 1]
+        f0u, f1u = self._f0(u)[..., None], self._f1(u)[..., None]
+        d0s, d1s = (self._d0(s) / length)[..., None], (self._d1(s) / length)[..., None]
+        corners = f0u * (lower.start * d0s + upper.start * d1s) + f1u * (lower.end * d0s + upper.end * d1s)
+        return (lower(u) * d0s + upper(u) * d1s + self.side0(t, 1, interval=patch) * f0u
+                + self.side1(t, 1, interval=patch) * f1u - corners)
+
+    def sampleGrid(self, stepMm: float, maxPixels: int | None = None) -> CoonsGrid:
+        """The surface on a grid: u every ~stepMm along the longest curve, v every ~stepMm across."""
+        from .RuledSurface import checkPixelCount
+
+        if not stepMm > 0:
+            raise CurvedSectionsError(f"step must be > 0 mm, got {stepMm}")
+        columns = int(np.ceil(max(curve.lengthMm for curve in self.curves) / stepMm)) + 1
+        uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
+        rowsPerPatch = []
+        for k in range(self.curveCount - 1):
+            t0, t1 = self.knotsMm[k], self.knotsMm[k + 1]
+            widest = max(np.linalg.norm(self.curves[k + 1](uMeasure) - self.curves[k](uMeasure), axis=-1).max(),
+                         self.side0.arcLengthMm(t0, t1), self.side1.arcLengthMm(t0, t1))
+            rowsPerPatch.append(max(1, int(np.ceil(widest / stepMm))))
+        rows = sum(rowsPerPatch) + 1
+        if maxPixels is not None:
+            checkPixelCount(rows, columns, maxPixels)
+        u = np.linspace(0.0, 1.0, columns)
+        v = np.concatenate([k + np.arange(count) / count for k, count in enumerate(rowsPerPatch)]
+                           + [[self.curveCount - 1.0]])
+        curveRows = np.concatenate(([0], np.cumsum(rowsPerPatch)))
+        t = self.tFromV(v)
+        points = self.evaluate(u[None, :], t[:, None])
+        # Exactly on the boundary curves (v = k) use the patch below, whose s = 1 is the curve itself.
+        return CoonsGrid(points, u, v, curveRows, float(stepMm))
+
+
+def gridAreaMm2(points: np.ndarray) -> float:
+    """Area of the triangulated grid (two triangles per quad)."""
+    a, b = points[:-1, :-1], points[:-1, 1:]
+    c, d = points[1:, 1:], points[1:, :-1]
+    return float(0.5 * (np.linalg.norm(np.cross(b - a, c - a), axis=-1)
+                        + np.linalg.norm(np.cross(c - a, d - a), axis=-1)).sum())
+
+
+def foldWarnings(surface: CoonsSurface, grid: CoonsGrid) -> list[str]:
+    """Signs that the surface folds over itself: touching curves, or quads whose normal flips."""
+    warnings = []
+    for k, gap in enumerate(surface.minimumGapsMm):
+        if gap < 0.5 * grid.stepMm:
+            warnings.append(f"{surface.curves[k].name} and {surface.curves[k + 1].name} cross or touch "
+                            f"(closest {gap:.2f} mm): the surface folds there")
+    points = grid.points_RAS
+    normals = np.cross(points[:-1, 1:] - points[:-1, :-1], points[1:, :-1] - points[:-1, :-1])
+    for k in range(surface.curveCount - 1):
+        patchNormals = normals[grid.curveRows[k]:grid.curveRows[k + 1]]
+        meanNormal = patchNormals.reshape(-1, 3).sum(axis=0)
+        flipped = int((patchNormals @ meanNormal < 0).sum())
+        if flipped:
+            warnings.append(f"the patch between {surface.curves[k].name} and {surface.curves[k + 1].name} folds "
+                            f"over itself ({flipped} of {patchNormals.shape[0] * patchNormals.shape[1]} quads flipped)")
+    return warnings

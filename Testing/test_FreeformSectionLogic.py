@@ -1,0 +1,133 @@
+"""Free-form (Coons) sections through real MRML nodes, against the phantom's geometry."""
+
+import numpy as np
+import pytest
+import slicer
+
+from conftest import nodeCount
+from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
+from CurvedSectionsLib.MrmlAdapters import addCurve
+from CurvedSectionsLib.Phantom import sampleAnatomy
+
+LUMEN_THRESHOLD_HU = 200.0
+
+
+def distanceToPolyline(points, polyline):
+    """Distance of each point to the nearest segment of a polyline."""
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    t = np.clip(np.einsum("psx,sx->ps", points[:, None] - a[None], ab) / np.einsum("sx,sx->s", ab, ab), 0, 1)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None] - closest, axis=-1).min(axis=1)
+
+
+def descendingCentre(phantom, heightMm):
+    """The aorta centreline point at a height on the descending part (below the arch)."""
+    centreline = phantom.aortaCenterline_RAS
+    descending = centreline[np.argmax(centreline[:, 2]):]
+    index = np.argmin(np.abs(descending[:, 2] - heightMm))
+    return descending[index]
+
+
+def acrossLumenCurves(scene, phantom, heights=(-100.0, -70.0, -40.0, 10.0), halfLengthMm=25.0):
+    """One curve per axial slice, crossing the descending aorta from right to left (alternating)."""
+    curves = []
+    for index, height in enumerate(heights):
+        centre = descendingCentre(phantom, height)
+        ends = [centre + [halfLengthMm, 3.0, 0.0], centre + [0.0, -2.0, 0.0], centre - [halfLengthMm, -3.0, 0.0]]
+        curves.append(addCurve(scene, ends if index % 2 == 0 else ends[::-1], f"axial{index}"))
+    return curves
+
+
+def test_surface_across_the_aorta_in_four_axial_slices_follows_the_lumen(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+        a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+    assert result.surface.reversedFlags == [False, True, False, True]
+    middle = result.texture[:, result.texture.shape[1] // 2]
+    assert np.mean(middle > LUMEN_THRESHOLD_HU) >= 0.9
+    # The surface passes through each curve: its rows v = k are the curves.
+    for k, curveNode in enumerate(curves):
+        row = result.grid.points_RAS[result.grid.curveRows[k]]
+        curvePoints = slicer.util.arrayFromMarkupsCurvePoints(curveNode)
+        assert distanceToPolyline(row, curvePoints).max() < 1e-4
+    assert not result.warnings
+
+
+def test_surface_across_the_arch_and_its_three_branches_is_continuous_and_shows_each_branch(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    phantom = a_small_phantom
+    centreline = phantom.aortaCenterline_RAS
+    top = np.argmax(centreline[:, 2])
+    archPart = centreline[top - 90:top + 90:15]  # the arch itself, ascending side to descending side
+    curves = [addCurve(a_scene, archPart, "arch")]
+    for height in (88.0, 100.0):
+        centres = []
+        for branch in phantom.branchCenterlines_RAS:
+            centres.append(branch[np.argmin(np.abs(branch[:, 2] - height))])
+        centres = np.array(centres)
+        outward = (centres[0] - centres[-1]) / np.linalg.norm(centres[0] - centres[-1])
+        points = np.vstack([centres[0] + 12 * outward, centres, centres[-1] - 12 * outward])
+        curves.append(addCurve(a_scene, points, f"branches{int(height)}"))
+    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+        a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=0.5, interpolation="cubic",
+                                                                 includeCurvesModel=True))
+    grid = result.grid
+    assert np.isfinite(grid.points_RAS).all()
+    rows, columns = grid.shape
+    model = result.outputs.surfaceModelNode.GetPolyData()
+    assert model.GetNumberOfCells() == 2 * (rows - 1) * (columns - 1)  # no gaps
+    # The texture shows the arch lumen along the first curve and three branch lumens on the others.
+    assert np.mean(result.texture[grid.curveRows[0]] > LUMEN_THRESHOLD_HU) > 0.9
+    for k in (1, 2):
+        bright = result.texture[grid.curveRows[k]] > LUMEN_THRESHOLD_HU
+        runs = np.count_nonzero(np.diff(bright.astype(int)) == 1) + int(bright[0])
+        assert runs == 3, f"curve {k}: {runs} bright runs"
+    # Between the curves, every branch stays visible: its lumen crosses the surface.
+    assert result.outputs.curvesModelNode.GetPolyData().GetNumberOfLines() == 5
+    truth = sampleAnatomy(grid.points_RAS)
+    assert np.median(np.abs(truth - result.texture)) < 5
+
+
+def test_free_form_outputs_are_a_textured_surface_and_a_named_parameter_space_preview(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    logic = CurvedSectionsLogic(a_scene)
+    result = logic.computeFreeformSection(a_phantom_volume_node, curves)
+    preview = result.outputs.parameterSpaceVolumeNode
+    assert "parameter-space preview" in preview.GetName() and "not a flattening" in preview.GetName()
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(preview)[0], result.texture)
+    scalars = slicer.util.arrayFromModelPointData(result.outputs.surfaceModelNode, "Intensity")
+    np.testing.assert_allclose(scalars.reshape(result.texture.shape), result.texture)
+    summary = result.summary()
+    assert summary["curveCount"] == 4 and summary["surfaceAreaMm2"] > 0
+    # Again with the same outputs: no new nodes.
+    count = nodeCount(a_scene)
+    again = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=2.0),
+                                         result.outputs)
+    assert nodeCount(a_scene) == count and again.outputs.surfaceModelNode is result.outputs.surfaceModelNode
+
+
+def test_crossing_curves_give_a_warning_in_the_report_not_a_crash(a_scene, a_phantom_volume_node):
+    first = addCurve(a_scene, [[-20, 0, 0], [20, 0, 0]], "first")
+    second = addCurve(a_scene, [[-20, 0, -10], [20, 0, 10]], "second")
+    result = CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, [first, second])
+    assert any("cross or touch" in warning for warning in result.summary()["warnings"])
+
+
+@pytest.mark.parametrize("makeCurves, message", [
+    (lambda scene: [addCurve(scene, [[0, 0, 0], [10, 0, 0]], "only")], "at least 2 boundary curves"),
+    (lambda scene: [addCurve(scene, [[0, 0, 0], [10, 0, 0]], "a"), addCurve(scene, [[0, 0, 5]], "lonely")],
+     "lonely needs at least 2 control points"),
+    (lambda scene: [addCurve(scene, [[0, 0, 0], [10, 0, 0]], "a"), addCurve(scene, [[3, 3, 3]] * 3, "dot")],
+     "dot: all points coincide"),
+])
+def test_bad_boundary_curves_are_refused_naming_the_curve_and_leave_the_scene_as_it_was(
+        a_scene, a_phantom_volume_node, makeCurves, message):
+    curves = makeCurves(a_scene)
+    count = nodeCount(a_scene)
+    with pytest.raises(CurvedSectionsError, match=message):
+        CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves)
+    assert nodeCount(a_scene) == count
