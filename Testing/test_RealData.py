@@ -60,6 +60,8 @@ def ct_scene(real_data_dir):
     scene = createScene()
     ct = FileIO.readVolume(scene, str(real_data_dir / "ct_cropped.nii.gz"), "CT")
     aorta = FileIO.readVolume(scene, str(real_data_dir / "aorta.nii.gz"), "aorta", labelmap=True)
+    trueLumen = FileIO.readVolume(scene, str(real_data_dir / "aorta_true_lumen.nii.gz"), "trueLumen", labelmap=True)
+    scene.trueLumenNode = trueLumen
     return scene, ct, aorta
 
 
@@ -80,3 +82,37 @@ def test_section_along_the_real_aorta_keeps_the_directrix_inside_the_aorta_mask(
     # Where the directrix is in the aorta the flattened CT shows contrast-enhanced blood.
     values = result.image[np.rint(result.grid.directrixRows).astype(int), columns]
     assert np.median(values[inMask.astype(bool)]) > 200
+
+
+def acrossMaskCurve_IJK(sliceMask, k):
+    """A straight curve across the largest part of a mask slice, along its main axis, inside it."""
+    labels, count = ndimage.label(sliceMask)
+    sizes = ndimage.sum(sliceMask, labels, range(1, count + 1))
+    part = np.argwhere(labels == 1 + int(np.argmax(sizes)))[:, ::-1].astype(float)  # (i, j)
+    centre = part.mean(axis=0)
+    _, _, axes = np.linalg.svd(part - centre)
+    extent = (part - centre) @ axes[0]
+    low, high = np.percentile(extent, [3, 97])
+    ends = [centre + low * axes[0], centre + high * axes[0]]
+    return np.array([[end[0], end[1], k] for end in ends])
+
+
+def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
+    from CurvedSectionsLib.Logic import FreeformSectionParameters
+
+    scene, ct, aorta = ct_scene
+    mask = slicer.util.arrayFromVolume(aorta) > 0
+    ijkToRas = ijkToRasMatrix(aorta)
+    # Axial slices through the descending aorta (the lower part of the volume holds only it).
+    curves = [addCurve(scene, applyHomogeneous(ijkToRas, acrossMaskCurve_IJK(mask[k], k)), f"slice{k}")
+              for k in (6, 22, 38, 54, 70)]
+    result = CurvedSectionsLogic(scene).computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
+    inMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(worldToIjkMatrix(aorta), result.grid.points_RAS),
+                            "nearest", outputDtype=None)
+    assert inMask.mean() >= 0.8
+    # Where the surface crosses the contrast-filled true lumen of the dissection, it is bright.
+    trueLumen = slicer.util.arrayFromVolume(scene.trueLumenNode) > 0
+    inTrueLumen, _ = sampleArray(trueLumen.astype(np.uint8), applyHomogeneous(
+        worldToIjkMatrix(scene.trueLumenNode), result.grid.points_RAS), "nearest", outputDtype=None)
+    assert inTrueLumen.mean() > 0.1
+    assert np.median(result.texture[inTrueLumen.astype(bool)]) > 300
