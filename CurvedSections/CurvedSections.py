@@ -34,7 +34,7 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 
 # Library submodules, dependencies first, reloaded by the "Reload" button of developer mode.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
-LIBRARY_SUBMODULES = ["Errors", "Curves", "RuledSurface", "CoonsSurface", "Sampling", "Phantom", "MrmlAdapters", "FileIO",
+LIBRARY_SUBMODULES = ["Errors", "Curves", "RuledSurface", "CoonsSurface", "Flattening", "Sampling", "Phantom", "MrmlAdapters", "FileIO",
                       "Logic", "Outputs", "Demo", "Cli"]
 
 

@@ -185,8 +185,20 @@ def test_freeform_command_writes_the_surface_in_lps_and_a_report_with_its_area(
     # The first curve's first control point (written in RAS) is the mesh corner, in LPS.
     first = json.loads(axial_curve_files[0].read_text())["markups"][0]["controlPoints"][0]["position"]
     np.testing.assert_allclose(points_LPS[0, 0], np.array(first) * [-1, -1, 1], atol=1e-3)
-    preview = sitk.ReadImage(str(out / "parameter-space.nrrd"))
-    assert preview.GetSize() == (columns, rows, 1)
+    from CurvedSectionsLib.Outputs import FREEFORM_FILES
+
+    assert sorted(os.listdir(out)) == sorted(FREEFORM_FILES)
+    imageColumns, imageRows = report["imageSize"]
+    for name, components in (("flattened.nrrd", 1), ("mapping.nrrd", 3), ("grid.nrrd", 1), ("distortion.nrrd", 3)):
+        image = sitk.ReadImage(str(out / name))
+        assert image.GetSize() == (imageColumns, imageRows, 1) and image.GetNumberOfComponentsPerPixel() == components
+    np.testing.assert_allclose(sitk.ReadImage(str(out / "flattened.nrrd")).GetSpacing(), [1.5, 1.5, 1.5])
+    distortion = report["distortion"]["angularDistortion"]
+    assert 1.0 <= distortion["band"]["mean"] <= distortion["overall"]["max"]
+    # Mapping (LPS) of the pixels on C'_u0 lies on the surface written in surface.vtk.
+    mapping = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "mapping.nrrd")))[0]
+    covered = np.isfinite(mapping[..., 0])
+    assert covered.mean() > 0.8
 
     # --no-orient keeps the drawn directions: a twisted surface, of another area.
     assert runCli("freeform", "--volume", phantom_files / "phantom.nii.gz", *curveArguments, "--step", 1.5,

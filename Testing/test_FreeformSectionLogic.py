@@ -91,28 +91,48 @@ def test_surface_across_the_arch_and_its_three_branches_is_continuous_and_shows_
     assert np.median(np.abs(truth - result.texture)) < 5
 
 
-def test_free_form_outputs_are_a_textured_surface_and_a_named_parameter_space_preview(
+def test_free_form_outputs_are_a_textured_surface_a_flattened_volume_its_mapping_grid_and_distortion(
         a_scene, a_phantom_volume_node, a_small_phantom):
+    from CurvedSectionsLib.Logic import DISTORTION_REFERENCE_ROLE, GRID_REFERENCE_ROLE
+    from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE
+
     curves = acrossLumenCurves(a_scene, a_small_phantom)
     logic = CurvedSectionsLogic(a_scene)
     result = logic.computeFreeformSection(a_phantom_volume_node, curves)
-    preview = result.outputs.parameterSpaceVolumeNode
-    assert "parameter-space preview" in preview.GetName() and "not a flattening" in preview.GetName()
-    np.testing.assert_array_equal(slicer.util.arrayFromVolume(preview)[0], result.texture)
-    scalars = slicer.util.arrayFromModelPointData(result.outputs.surfaceModelNode, "Intensity")
+    outputs = result.outputs
+    flattened = outputs.flattenedVolumeNode
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(flattened)[0], result.image)
+    np.testing.assert_allclose(flattened.GetSpacing(), [1.0, 1.0, 1.0])
+    assert flattened.GetNodeReference(MAPPING_REFERENCE_ROLE) is outputs.mappingVolumeNode
+    assert flattened.GetNodeReference(GRID_REFERENCE_ROLE) is outputs.gridOverlayVolumeNode
+    assert flattened.GetNodeReference(DISTORTION_REFERENCE_ROLE) is outputs.distortionVolumeNode
+    assert outputs.gridOverlayVolumeNode.IsA("vtkMRMLLabelMapVolumeNode")
+    assert set(np.unique(slicer.util.arrayFromVolume(outputs.gridOverlayVolumeNode))) == {0, 1, 2}
+    assert slicer.util.arrayFromVolume(outputs.distortionVolumeNode).shape == (1,) + result.image.shape + (3,)
+    scalars = slicer.util.arrayFromModelPointData(outputs.surfaceModelNode, "Intensity")
     np.testing.assert_allclose(scalars.reshape(result.texture.shape), result.texture)
+    # The flattened image samples the volume at the mapped points; it shows the lumen along C'_u0.
+    covered = result.flattening.covered
+    truth = sampleAnatomy(result.mapping_RAS[covered])
+    assert np.median(np.abs(truth - result.image[covered])) < 2
     summary = result.summary()
     assert summary["curveCount"] == 4 and summary["surfaceAreaMm2"] > 0
-    # Again with the same outputs: no new nodes.
+    assert summary["distortion"]["angularDistortion"]["band"]["max"] >= 1.0
+    # Again with the same outputs: no new nodes; a new u0 reuses the surface.
     count = nodeCount(a_scene)
-    again = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=2.0),
-                                         result.outputs)
-    assert nodeCount(a_scene) == count and again.outputs.surfaceModelNode is result.outputs.surfaceModelNode
+    again = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(referenceU=0.3),
+                                         outputs)
+    assert nodeCount(a_scene) == count and again.outputs.flattenedVolumeNode is flattened
+    assert again.surfaceReused and again.surface is result.surface
+    assert not np.array_equal(again.flattening.reference.points_RAS, result.flattening.reference.points_RAS)
+    moved = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=2.0),
+                                         outputs)
+    assert not moved.surfaceReused
 
 
 def test_crossing_curves_give_a_warning_in_the_report_not_a_crash(a_scene, a_phantom_volume_node):
     first = addCurve(a_scene, [[-20, 0, 0], [20, 0, 0]], "first")
-    second = addCurve(a_scene, [[-20, 0, -10], [20, 0, 10]], "second")
+    second = addCurve(a_scene, [[-20, 0, -15], [20, 0, 5]], "second")  # crosses the first at u = 0.75
     result = CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, [first, second])
     assert any("cross or touch" in warning for warning in result.summary()["warnings"])
 

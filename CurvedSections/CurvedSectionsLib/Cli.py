@@ -3,7 +3,8 @@
   curved-sections ruled --volume FILE --curve FILE [--rotation DEG] [--half-width MM] [--step MM]
                         [--interpolation nearest|linear|cubic] [--labelmap] [--overwrite] --out DIR
   curved-sections freeform --volume FILE --curve FILE --curve FILE [...] [--step MM]
-                           [--interpolation nearest|linear|cubic] [--no-orient] [--labelmap] [--overwrite] --out DIR
+                           [--interpolation nearest|linear|cubic] [--no-orient] [--reference U0]
+                           [--plane-normal X,Y,Z] [--band MM] [--labelmap] [--overwrite] --out DIR
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
 
 Bad input gives one line on stderr and exit code 2; an unexpected failure gives one line and exit
@@ -14,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import shutil
 import sys
 
 from .Errors import CurvedSectionsError
@@ -47,6 +50,13 @@ def _addFreeformArguments(parser: argparse.ArgumentParser) -> None:
                         help="a boundary curve (.mrk.json); give two or more, in order")
     parser.add_argument("--no-orient", action="store_true",
                         help="keep each curve's direction (by default curves drawn the other way are reversed)")
+    parser.add_argument("--reference", type=float, default=0.5, metavar="U0",
+                        help="position u0 in [0, 1] of the reference curve along the boundary curves (default 0.5)")
+    parser.add_argument("--plane-normal", metavar="X,Y,Z",
+                        help="normal of the planes along which distances are kept, LPS like the files "
+                             "(default: the main axis of the reference curve)")
+    parser.add_argument("--band", type=float, default=10.0, metavar="MM",
+                        help="half-width of the band around the reference curve in the distortion summary")
 
 
 def buildParser() -> argparse.ArgumentParser:
@@ -86,26 +96,41 @@ def runRuled(arguments) -> dict:
     return report
 
 
+def _planeNormal_RAS(text):
+    """--plane-normal X,Y,Z (LPS, as files are) as an RAS vector, or None."""
+    if text is None:
+        return None
+    try:
+        values = [float(value) for value in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise CurvedSectionsError(f"--plane-normal takes three numbers X,Y,Z; got {text!r}")
+    return (-values[0], -values[1], values[2])
+
+
 def runFreeform(arguments) -> dict:
     from . import FileIO
     from .Logic import CurvedSectionsLogic, FreeformSectionParameters
     from .MrmlAdapters import createScene
-    from .Outputs import FREEFORM_FILES, prepareOutputFolder, writeFreeformFolder
+    from .Outputs import FREEFORM_FILES, prepareOutputFolder, writeSectionFolder
 
     prepareOutputFolder(arguments.out, FREEFORM_FILES, overwrite=arguments.overwrite)  # fail before the work
     scene = createScene()
     volumeNode = FileIO.readVolume(scene, arguments.volume, labelmap=arguments.labelmap)
     curveNodes = [FileIO.readCurve(scene, path) for path in arguments.curve]
     parameters = FreeformSectionParameters(stepMm=arguments.step, interpolation=arguments.interpolation,
-                                           orientCurves=not arguments.no_orient)
+                                           orientCurves=not arguments.no_orient, referenceU=arguments.reference,
+                                           planeNormal_RAS=_planeNormal_RAS(arguments.plane_normal),
+                                           bandMm=arguments.band)
     result = CurvedSectionsLogic(scene).computeFreeformSection(volumeNode, curveNodes, parameters)
-    report = writeFreeformFolder(arguments.out, result, {"inputs": {"volume": arguments.volume,
+    report = writeSectionFolder(arguments.out, result, {"inputs": {"volume": arguments.volume,
                                                                     "curves": list(arguments.curve)}},
                                  overwrite=arguments.overwrite)
     for warning in report["warnings"]:
         sys.stderr.write(f"curved-sections: warning: {warning}\n")
     sys.stdout.write(f"free-form section: {report['curveCount']} curves, {report['surfaceAreaMm2']:.0f} mm2, "
-                     f"grid {report['gridSize'][0]} x {report['gridSize'][1]} -> {arguments.out}\n")
+                     f"flattened {report['imageSize'][0]} x {report['imageSize'][1]} pixels -> {arguments.out}\n")
     return report
 
 
@@ -123,20 +148,32 @@ def _quietVtk() -> None:
     vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
 
 
+def _removeFolderIfNothingWritten(outDir: str | None, existedBefore: bool) -> None:
+    """A failed run leaves no trace: the output folder it created goes again if it holds no file."""
+    if outDir is None or existedBefore or not os.path.isdir(outDir):
+        return
+    if not any(files for _, _, files in os.walk(outDir)):
+        shutil.rmtree(outDir, ignore_errors=True)
+
+
 def main(argv=None) -> int:
     arguments = buildParser().parse_args(argv)
     level = logging.DEBUG if arguments.debug else logging.INFO if arguments.verbose else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s")
     if not arguments.debug:
         _quietVtk()
+    outDir = getattr(arguments, "out", None)
+    outDirExisted = outDir is not None and os.path.exists(outDir)
     try:
         {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo}[arguments.command](arguments)
     except CurvedSectionsError as error:
+        _removeFolderIfNothingWritten(outDir, outDirExisted)
         if arguments.debug:
             raise
         sys.stderr.write(f"curved-sections: error: {error}\n")
         return EXIT_BAD_INPUT
     except Exception as error:  # one readable line, not a traceback, for pipeline logs
+        _removeFolderIfNothingWritten(outDir, outDirExisted)
         if arguments.debug:
             raise
         sys.stderr.write(f"curved-sections: internal error: {type(error).__name__}: {error} "

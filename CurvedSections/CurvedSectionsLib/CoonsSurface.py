@@ -81,26 +81,25 @@ class NaturalCubicSpline:
                                         - (self.values[row + 1] - self.values[row]) / h0)
             self.secondDerivatives[1:-1] = np.linalg.solve(matrix, rightSide)
 
-    def _locate(self, t):
-        t = np.asarray(t, dtype=float)
-        index = np.clip(np.searchsorted(self.knots, t, side="right") - 1, 0, len(self.knots) - 2)
-        return t, index
-
     def __call__(self, t, derivative: int = 0, interval=None) -> np.ndarray:
         """Value (or first derivative) at t; interval forces the polynomial piece (one-sided limits)."""
-        t, index = self._locate(t)
-        if interval is not None:
-            index = np.full(t.shape, interval, dtype=int)
-        t0, t1 = self.knots[index], self.knots[index + 1]
-        h = (t1 - t0)[..., None]
-        a = ((t1 - t) / (t1 - t0))[..., None]
+        t = np.asarray(t, dtype=float)
+        if interval is None:
+            index = np.clip(np.searchsorted(self.knots, t, side="right") - 1, 0, len(self.knots) - 2)
+            t0, t1 = self.knots[index][..., None], self.knots[index + 1][..., None]
+            y0, y1 = self.values[index], self.values[index + 1]
+            m0, m1 = self.secondDerivatives[index], self.secondDerivatives[index + 1]
+        else:  # one piece for all t: scalars broadcast, no gathers
+            t0, t1 = self.knots[interval], self.knots[interval + 1]
+            y0, y1 = self.values[interval], self.values[interval + 1]
+            m0, m1 = self.secondDerivatives[interval], self.secondDerivatives[interval + 1]
+        h = t1 - t0
+        a = (t1 - t[..., None]) / h
         b = 1.0 - a
-        y0, y1 = self.values[index], self.values[index + 1]
-        m0, m1 = self.secondDerivatives[index], self.secondDerivatives[index + 1]
         if derivative == 0:
-            return a * y0 + b * y1 + ((a**3 - a) * m0 + (b**3 - b) * m1) * h * h / 6.0
+            return a * y0 + b * y1 + ((a**3 - a) * m0 + (b**3 - b) * m1) * (h * h / 6.0)
         if derivative == 1:
-            return (y1 - y0) / h + (-(3 * a * a - 1) * m0 + (3 * b * b - 1) * m1) * h / 6.0
+            return (y1 - y0) / h + (-(3 * a * a - 1) * m0 + (3 * b * b - 1) * m1) * (h / 6.0)
         raise ValueError("derivative must be 0 or 1")
 
     def arcLengthMm(self, t0: float, t1: float, samples: int = 64) -> float:
@@ -227,16 +226,31 @@ class CoonsSurface:
         corners = (f0u * (lower.start * f0s + upper.start * f1s) + f1u * (lower.end * f0s + upper.end * f1s))
         return lower(u) * f0s + upper(u) * f1s + side0 * f0u + side1 * f1u - corners
 
-    def derivativeT(self, u, t, patch: int) -> np.ndarray:
-        """dP/dt on the given patch (one-sided at a shared curve), analytic."""
+    def derivativeT(self, u, t, patch=None) -> np.ndarray:
+        """dP/dt (analytic); at a shared curve, the given patch gives the one-sided derivative."""
         u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
-        _, s, length = self._patchAndLocal(t, patch)
-        lower, upper = self.curves[patch], self.curves[patch + 1]
-        f0u, f1u = self._f0(u)[..., None], self._f1(u)[..., None]
-        d0s, d1s = (self._d0(s) / length)[..., None], (self._d1(s) / length)[..., None]
+        patchIndex, s, length = self._patchAndLocal(t, patch)
+        result = np.empty(u.shape + (3,))
+        for k in np.unique(patchIndex):
+            select = patchIndex == k
+            result[select] = self._patchDerivativeT(int(k), u[select], s[select], t[select], length[select])
+        return result
+
+    def _patchDerivativeT(self, k: int, u, s, t, length) -> np.ndarray:
+        lower, upper = self.curves[k], self.curves[k + 1]
+        f0u, f1u = self._f0(u)[:, None], self._f1(u)[:, None]
+        d0s, d1s = (self._d0(s) / length)[:, None], (self._d1(s) / length)[:, None]
         corners = f0u * (lower.start * d0s + upper.start * d1s) + f1u * (lower.end * d0s + upper.end * d1s)
-        return (lower(u) * d0s + upper(u) * d1s + self.side0(t, 1, interval=patch) * f0u
-                + self.side1(t, 1, interval=patch) * f1u - corners)
+        return (lower(u) * d0s + upper(u) * d1s + self.side0(t, 1, interval=k) * f0u
+                + self.side1(t, 1, interval=k) * f1u - corners)
+
+    def normals(self, u, t, deltaU: float = 1e-4) -> np.ndarray:
+        """Unit surface normals dP/du x dP/dt (dP/du by central differences, one-sided at u = 0, 1)."""
+        u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
+        low, high = np.clip(u - deltaU, 0.0, 1.0), np.clip(u + deltaU, 0.0, 1.0)
+        derivativeU = (self.evaluate(high, t) - self.evaluate(low, t)) / (high - low)[..., None]
+        normal = np.cross(derivativeU, self.derivativeT(u, t))
+        return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
 
     def sampleGrid(self, stepMm: float, maxPixels: int | None = None) -> CoonsGrid:
         """The surface on a grid: u every ~stepMm along the longest curve, v every ~stepMm across."""

@@ -16,7 +16,7 @@ from .Errors import CurvedSectionsError
 from .Logic import CurvedSectionsLogic, RuledSectionParameters
 from .MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from .Outputs import prepareOutputFolder, writeSectionFolder
-from .Phantom import makePhantom
+from .Phantom import makePhantom, phantomGridDimensions
 
 DEMO_FILES = ("phantom.nrrd", "aorta-curve.mrk.json", "dental-curve.mrk.json", "CurvedSectionsDemo.mrml")
 
@@ -27,6 +27,7 @@ AORTA_PARAMETERS = RuledSectionParameters(halfWidthMm=40.0, stepMm=1.0, interpol
 
 def runDemo(outDir: str, spacingMm: float = 1.0, overwrite: bool = False) -> dict:
     """Builds the phantom, writes the inputs and both sections; returns the two reports."""
+    phantomGridDimensions(spacingMm)  # a bad or too fine spacing is refused before any folder is made
     prepareOutputFolder(outDir, DEMO_FILES, overwrite)
     for sectionFolder in ("aorta", "dental"):
         prepareOutputFolder(os.path.join(outDir, sectionFolder), overwrite=overwrite)

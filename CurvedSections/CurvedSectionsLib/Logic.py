@@ -17,6 +17,8 @@ import numpy as np
 from . import MrmlAdapters as mrml
 from .CoonsSurface import CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
 from .Curves import cumulativeArcLengthMm, validatedPolyline
+from .Flattening import (DISTORTION_COMPONENTS, FlattenedSurface, distanceToReferenceMm, distortionMaps,
+                         distortionSummary, flattenSurface, gridOverlay)
 from .Errors import CurvedSectionsError
 from .RuledSurface import RuledSurfaceGrid, checkPixelCount, ruledSurfaceGrid
 from .Sampling import sampleArray, validateInterpolation
@@ -26,6 +28,8 @@ from .Sampling import sampleArray, validateInterpolation
 MAX_OUTPUT_PIXELS = 4096 * 4096
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"
+GRID_REFERENCE_ROLE = "CurvedSectionsGridOverlay"
+DISTORTION_REFERENCE_ROLE = "CurvedSectionsDistortion"
 
 
 @dataclasses.dataclass
@@ -49,14 +53,22 @@ class RuledSectionParameters:
 
 @dataclasses.dataclass
 class FreeformSectionParameters:
-    stepMm: float = 1.0  # mesh spacing on the surface, mm
+    stepMm: float = 1.0  # pixel spacing of the flattened image and mesh spacing on the surface, mm
     interpolation: str = "linear"  # nearest | linear | cubic
     orientCurves: bool = True  # reverse curves drawn the other way round
+    referenceU: float = 0.5  # u0 of the reference curve C_u0, in [0, 1]
+    planeNormal_RAS: tuple | None = None  # normal of the planes along which distances are kept; None: automatic
+    bandMm: float = 10.0  # half-width of the band around C'_u0 summarized in the distortion report
+    gridSpacingMm: float = 10.0  # spacing along C_u0 of the lines drawn in the grid overlay
     includeCurvesModel: bool = False  # also output the boundary and side curves as a model
 
     def validate(self) -> None:
-        if not isinstance(self.stepMm, (int, float)) or not np.isfinite(self.stepMm) or self.stepMm <= 0:
-            raise CurvedSectionsError(f"step must be > 0 mm, got {self.stepMm}")
+        for name in ("stepMm", "bandMm", "gridSpacingMm"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+                raise CurvedSectionsError(f"{name} must be a number > 0, got {value!r}")
+        if not isinstance(self.referenceU, (int, float)) or not 0.0 <= self.referenceU <= 1.0:
+            raise CurvedSectionsError(f"the reference curve position u0 must lie in [0, 1], got {self.referenceU!r}")
         validateInterpolation(self.interpolation)
 
 
@@ -65,7 +77,8 @@ class SectionOutputs:
     surfaceModelNode: object = None
     flattenedVolumeNode: object = None
     mappingVolumeNode: object = None
-    parameterSpaceVolumeNode: object = None  # free-form: the texture in (u, v), a preview, not a flattening
+    gridOverlayVolumeNode: object = None  # free-form: label map of the lines C'_h and the reference curve
+    distortionVolumeNode: object = None  # free-form: area ratio, angular distortion, length ratio across lines
     curvesModelNode: object = None  # free-form: boundary and side curves
 
 
@@ -86,6 +99,10 @@ class RuledSectionResult:
     def mapping_RAS(self) -> np.ndarray:
         """(rows, columns, 3): the world RAS point each flattened pixel was sampled from (NaN off the surface)."""
         return self.grid.points_RAS
+
+    @property
+    def imageIjkToRas(self) -> np.ndarray:
+        return mrml.flattenedIjkToRas(self.grid.stepMm, self.grid.firstRowOffsetMm)
 
     def summary(self) -> dict:
         rows, columns = self.image.shape
@@ -114,18 +131,35 @@ class RuledSectionResult:
 class FreeformSectionResult:
     outputs: SectionOutputs
     surface: CoonsSurface
-    grid: CoonsGrid
-    texture: np.ndarray  # (rows, columns): the volume sampled at the grid points (v rows, u columns)
-    insideMask: np.ndarray
+    grid: CoonsGrid  # the (v, u) grid of the 3D mesh
+    texture: np.ndarray  # (grid rows, grid columns): the volume sampled at the mesh points
+    flattening: FlattenedSurface
+    image: np.ndarray  # (rows, columns): the flattened image
+    insideMask: np.ndarray  # (rows, columns): True where a quad covers the pixel and its point is in the volume
+    distortion: np.ndarray  # (rows, columns, 3): DISTORTION_COMPONENTS
+    distortionSummary: dict
+    gridLabels: np.ndarray  # (rows, columns) uint8: 1 lines C'_h, 2 reference curve C'_u0
     interpolation: str
     parameters: FreeformSectionParameters
     window: float
     level: float
     warnings: list
+    surfaceReused: bool  # the surface came from the cache: only the flattening was recomputed
     seconds: float
 
+    @property
+    def mapping_RAS(self) -> np.ndarray:
+        """(rows, columns, 3): the world RAS point of each flattened pixel (NaN where no quad covers it)."""
+        return self.flattening.mapping_RAS
+
+    @property
+    def imageIjkToRas(self) -> np.ndarray:
+        return mrml.flattenedIjkToRas(self.flattening.stepMm, self.flattening.originYMm)
+
     def summary(self) -> dict:
-        rows, columns = self.grid.shape
+        gridRows, gridColumns = self.grid.shape
+        rows, columns = self.image.shape
+        flattening = self.flattening
         return {
             "sectionType": "freeform",
             "parameters": dataclasses.asdict(self.parameters),
@@ -135,10 +169,19 @@ class FreeformSectionResult:
                        for curve, flipped in zip(self.surface.curves, self.surface.reversedFlags)],
             "distancesBetweenCurvesMm": np.diff(self.surface.knotsMm).tolist(),
             "surfaceAreaMm2": gridAreaMm2(self.grid.points_RAS),
-            "gridSize": [columns, rows],
+            "gridSize": [gridColumns, gridRows],
             "curveRows": self.grid.curveRows.tolist(),
-            "pixelsOutsideVolume": int((~self.insideMask).sum()),
+            "imageSize": [columns, rows],
+            "spacingMm": [flattening.stepMm, flattening.stepMm],
+            "planeNormal_RAS": flattening.planeNormal_RAS.tolist(),
+            "referenceCurveLengthMm": float(np.linalg.norm(np.diff(flattening.reference.points_RAS, axis=0),
+                                                           axis=1).sum()),
+            "rowsAlongIncreasingU": flattening.rowsAlongIncreasingU,
+            "pixelsUncovered": int((~flattening.covered).sum()),
+            "pixelsOutsideVolume": int((flattening.covered & ~self.insideMask).sum()),
+            "distortion": self.distortionSummary,
             "warnings": list(self.warnings),
+            "surfaceReused": self.surfaceReused,
             "seconds": self.seconds,
         }
 
@@ -184,7 +227,8 @@ class CurvedSectionsLogic:
 
     def computeFreeformSection(self, volumeNode, curveNodes, parameters: FreeformSectionParameters | None = None,
                                outputs: SectionOutputs | None = None) -> FreeformSectionResult:
-        """Coons surface through the curves (in the order given), textured with the volume."""
+        """Coons surface through the curves (in the order given), textured with the volume, and its
+        flattening that keeps distances along the planes and along the reference curve."""
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else FreeformSectionParameters()
         parameters.validate()
@@ -194,33 +238,66 @@ class CurvedSectionsLogic:
         if len(curveNodes) < 2:
             raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curveNodes)}")
         self._checkOutputsAreNotInputs(outputs, volumeNode, *curveNodes)
-        names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
-        surface = CoonsSurface([mrml.curvePoints_World(node) for node in curveNodes], names,
-                               orient=parameters.orientCurves)
-        grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_OUTPUT_PIXELS)
-        texture, inside, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
-                                                            parameters.interpolation)
-        warnings = foldWarnings(surface, grid)
-        for warning in warnings:
-            logging.warning("Free-form section: %s", warning)
+        (surface, grid, texture, interpolation, warnings), reused = self._freeformSurface(
+            volumeNode, volumeArray, curveNodes, parameters)
+        flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
+                                    maxPixels=MAX_OUTPUT_PIXELS)
+        image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation)
+        distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
+        summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
-        result = FreeformSectionResult(outputs, surface, grid, texture, inside, interpolation, parameters,
-                                       window, level, warnings, 0.0)
+        result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
+                                       summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,
+                                       parameters, window, level, warnings, reused, 0.0)
         self._writeFreeformOutputs(result, volumeNode, mrml.nodeName(curveNodes[0]))
         result.seconds = time.perf_counter() - startTime
         return result
 
+    def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters):
+        """The Coons surface, its mesh and texture; reused while curves, volume and sampling are unchanged
+        (changing only u0, the plane orientation, the band or the grid recomputes the flattening alone)."""
+        curvePoints = [mrml.curvePoints_World(node) for node in curveNodes]
+        key = (tuple(points.tobytes() for points in curvePoints), parameters.stepMm, parameters.orientCurves,
+               parameters.interpolation, volumeNode.GetID(), volumeNode.GetImageData().GetMTime(),
+               tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel()))  # the volume's geometry and transforms
+        cached = getattr(self, "_surfaceCache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1], True
+        names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
+        surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves)
+        grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_OUTPUT_PIXELS)
+        texture, _, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
+                                                       parameters.interpolation)
+        warnings = foldWarnings(surface, grid)
+        for warning in warnings:
+            logging.warning("Free-form section: %s", warning)
+        self._surfaceCache = (key, (surface, grid, texture, interpolation, warnings))
+        return self._surfaceCache[1], False
+
     def _writeFreeformOutputs(self, result: FreeformSectionResult, volumeNode, baseName: str) -> None:
         with self._outputNodes(result.outputs, baseName) as ensure:
             labelmap = mrml.isLabelmap(volumeNode)
+            flattened = ensure("flattenedVolumeNode",
+                               "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode", "flattened")
+            mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
+            overlay = ensure("gridOverlayVolumeNode", "vtkMRMLLabelMapVolumeNode", "flattening grid")
+            distortion = ensure("distortionVolumeNode", "vtkMRMLVectorVolumeNode", "distortion")
             surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "free-form surface")
-            preview = ensure("parameterSpaceVolumeNode",
-                             "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode",
-                             "parameter-space preview (not a flattening)")
+            ijkToRas = result.imageIjkToRas
+            mrml.updateVolumeNode(flattened, result.image[np.newaxis], ijkToRas)
+            mrml.updateVolumeNode(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
+            mrml.updateVolumeNode(overlay, result.gridLabels[np.newaxis], ijkToRas)
+            mrml.updateVolumeNode(distortion, result.distortion[np.newaxis].astype(np.float32), ijkToRas)
+            mapping.SetHideFromEditors(True)
+            distortion.SetAttribute("CurvedSections.Components", ",".join(DISTORTION_COMPONENTS))
+            flattened.SetNodeReferenceID(mrml.MAPPING_REFERENCE_ROLE, mapping.GetID())
+            flattened.SetNodeReferenceID(GRID_REFERENCE_ROLE, overlay.GetID())
+            flattened.SetNodeReferenceID(DISTORTION_REFERENCE_ROLE, distortion.GetID())
+            flattened.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
+            colorNodeId = self._showLikeInput(flattened, volumeNode, result.window, result.level)
+            if overlay.GetDisplayNode() is None:
+                overlay.CreateDefaultDisplayNodes()
             grid = result.grid
-            mrml.updateVolumeNode(preview, result.texture[np.newaxis], mrml.parameterSpaceIjkToRas(grid.stepMm))
-            preview.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
-            colorNodeId = self._showLikeInput(preview, volumeNode, result.window, result.level)
             mrml.updateSurfaceModelNode(surface, grid.points_RAS, np.ones(grid.shape, bool), result.texture,
                                         result.window, result.level, colorNodeId)
             if result.parameters.includeCurvesModel:
@@ -286,7 +363,7 @@ class CurvedSectionsLogic:
             flattened = ensure("flattenedVolumeNode", flattenedClass, "flattened")
             mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
             surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "surface")
-            ijkToRas = mrml.flattenedIjkToRas(result.grid.stepMm, result.grid.firstRowOffsetMm)
+            ijkToRas = result.imageIjkToRas
             mrml.updateVolumeNode(flattened, result.image[np.newaxis], ijkToRas)
             mrml.updateVolumeNode(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
             mapping.SetHideFromEditors(True)  # an internal companion of the flattened volume

@@ -28,8 +28,10 @@ def createScene() -> slicer.vtkMRMLScene:
     applicationLogic.SetMRMLScene(scene)
     colorLogic = slicer.vtkMRMLColorLogic()
     colorLogic.SetMRMLScene(scene)
-    # The logics only need to live while nodes are being set up, but keep them with the scene.
-    scene._curvedSectionsLogics = (applicationLogic, colorLogic)
+    # The logics are only needed while they add their nodes. Detached, they leave the nodes in place;
+    # kept with the scene, they would hold it (logic -> scene -> logic) and no scene would ever be freed.
+    colorLogic.SetMRMLScene(None)
+    applicationLogic.SetMRMLScene(None)
     # In Slicer the Markups module registers its storage nodes; headless, we do.
     for className in ("vtkMRMLMarkupsJsonStorageNode", "vtkMRMLMarkupsPlaneJsonStorageNode",
                       "vtkMRMLMarkupsROIJsonStorageNode"):
@@ -199,13 +201,6 @@ def flattenedIjkToRas(stepMm: float, firstRowOffsetMm: float) -> np.ndarray:
     matrix = np.eye(4)
     matrix[:3, :3] = np.diag([-stepMm, stepMm, -stepMm])
     matrix[:3, 3] = [0.0, firstRowOffsetMm, 0.0]
-    return matrix
-
-
-def parameterSpaceIjkToRas(stepMm: float) -> np.ndarray:
-    """Geometry of a parameter-space preview: u toward patient left, v downward (toward posterior)."""
-    matrix = np.eye(4)
-    matrix[:3, :3] = np.diag([-stepMm, -stepMm, -stepMm])
     return matrix
 
 

@@ -19,7 +19,6 @@ import numpy as np
 from . import __version__
 from . import FileIO
 from .Errors import CurvedSectionsError
-from .MrmlAdapters import flattenedIjkToRas, parameterSpaceIjkToRas
 
 SECTION_FILES = ("flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json")
 
@@ -102,8 +101,12 @@ def _writeJson(content: dict):
 
 
 def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False) -> dict:
-    """Writes the files of one ruled section into outDir (SECTION_FILES); returns the report."""
-    ijkToRas = flattenedIjkToRas(result.grid.stepMm, result.grid.firstRowOffsetMm)
+    """Writes the files of a ruled or free-form section into outDir; returns the report.
+
+    Both: SECTION_FILES. Free-form sections add grid.nrrd (label map: 1 the lines C'_h, 2 the reference
+    curve) and distortion.nrrd (3 components: area ratio, angular distortion, length ratio across lines).
+    """
+    ijkToRas = result.imageIjkToRas
     report = sectionReport(result, extra)
     writers = {
         "flattened.nrrd": lambda path: FileIO.writeImage(path, result.image[np.newaxis], ijkToRas),
@@ -114,21 +117,12 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
         "preview.png": lambda path: FileIO.writePreviewPng(path, result.image, result.window, result.level),
         "report.json": _writeJson(report),
     }
+    if hasattr(result, "flattening"):
+        writers["grid.nrrd"] = lambda path: FileIO.writeImage(path, result.gridLabels[np.newaxis], ijkToRas)
+        writers["distortion.nrrd"] = lambda path: FileIO.writeImage(
+            path, result.distortion[np.newaxis].astype(np.float32), ijkToRas, isVector=True)
     _writeFolder(outDir, writers, overwrite)
     return report
 
 
-FREEFORM_FILES = ("surface.vtk", "parameter-space.nrrd", "report.json")
-
-
-def writeFreeformFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False) -> dict:
-    """Writes a free-form section: the surface, its texture in parameter space (a preview), the report."""
-    report = sectionReport(result, extra)
-    previewIjkToRas = parameterSpaceIjkToRas(result.grid.stepMm)
-    writers = {
-        "surface.vtk": lambda path: FileIO.writeModel(path, result.outputs.surfaceModelNode),
-        "parameter-space.nrrd": lambda path: FileIO.writeImage(path, result.texture[np.newaxis], previewIjkToRas),
-        "report.json": _writeJson(report),
-    }
-    _writeFolder(outDir, writers, overwrite)
-    return report
+FREEFORM_FILES = SECTION_FILES + ("grid.nrrd", "distortion.nrrd")

@@ -437,11 +437,32 @@ class Phantom:
         return np.linalg.inv(self.ijkToRas)
 
 
+# Largest phantom built: 1 mm voxels give 9 million voxels, 0.5 mm 71 million (int16, 2 bytes each).
+MAX_PHANTOM_VOXELS = 128 * 1024 * 1024
+
+
 def _spacingVector(spacingMm):
     spacing = np.broadcast_to(np.asarray(spacingMm, dtype=float), (3,)).copy()
-    if not np.all(spacing > 0.0):
-        raise CurvedSectionsError(f"spacingMm must be positive, got {spacingMm}")
+    if not np.all(np.isfinite(spacing) & (spacing > 0.0)):
+        raise CurvedSectionsError(f"spacingMm must be positive and finite, got {spacingMm}")
     return spacing
+
+
+def phantomGridDimensions(spacingMm: float | Sequence[float] = 1.0, directionMatrix=None,
+                          marginMm: float = 10.0) -> tuple:
+    """(ni, nj, nk) of the grid makePhantom would sample; refuses one over MAX_PHANTOM_VOXELS."""
+    spacing = _spacingVector(spacingMm)
+    if not math.isfinite(float(marginMm)) or not float(marginMm) >= 0.0:
+        raise CurvedSectionsError(f"marginMm must be >= 0, got {marginMm}")
+    lower, upper = _anatomy.bounds
+    _, dimensions = _gridCovering(lower - marginMm, upper + marginMm, spacing, _directionMatrix(directionMatrix))
+    dimensions = tuple(int(n) for n in dimensions)
+    voxels = math.prod(dimensions)
+    if voxels > MAX_PHANTOM_VOXELS:
+        raise CurvedSectionsError(
+            f"a phantom on {spacingMm} mm voxels would be {' x '.join(map(str, dimensions))} = {voxels:,} voxels "
+            f"({voxels * 2 / 1e9:.1f} GB), over the limit of {MAX_PHANTOM_VOXELS:,}; use larger voxels")
+    return dimensions
 
 
 def _directionMatrix(directionMatrix):
@@ -508,6 +529,7 @@ def makePhantom(
     edgeWidthMm = _checkEdgeWidth(edgeWidthMm)
     if not float(noiseHu) >= 0.0 or not float(marginMm) >= 0.0:
         raise CurvedSectionsError(f"noiseHu and marginMm must be >= 0, got {noiseHu}, {marginMm}")
+    phantomGridDimensions(spacing, direction, marginMm)  # refuses a grid too large, before allocating it
     lower, upper = _anatomy.bounds
     origin, dimensions = _gridCovering(lower - marginMm, upper + marginMm, spacing, direction)
     logging.debug("Phantom grid: dimensions %s, spacing %s mm", tuple(dimensions), tuple(spacing))

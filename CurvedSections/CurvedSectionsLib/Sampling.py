@@ -15,6 +15,10 @@ Conventions:
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .Errors import CurvedSectionsError
@@ -68,13 +72,12 @@ def _neighbourIndicesAndWeights(coordinates: np.ndarray, size: int, interpolatio
     return [(np.clip(base + offset, 0, size - 1), weight) for offset, weight in taps]
 
 
-def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: str = "linear",
-                fillValue: float = 0.0, outputDtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
-    """Samples array_KJI at points_IJK (..., 3).
+def sampleArrayReference(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: str = "linear",
+                         fillValue: float = 0.0, outputDtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
+    """sampleArray written plainly, in float64 (the reference the fast path is tested against).
 
-    Returns (values with shape points_IJK.shape[:-1], inside mask of the same shape). Values of
-    points outside the volume are fillValue. With outputDtype None the array's own type is kept
-    (meant for nearest sampling of label maps).
+    Also the fallback for arrays whose memory layout the fast path does not handle (negative or
+    zero strides).
     """
     validateInterpolation(interpolation)
     if array_KJI.ndim != 3:
@@ -109,3 +112,445 @@ def _weightedGather(array_KJI: np.ndarray, perAxis, dtype) -> np.ndarray:
         info = np.iinfo(dtype)
         accumulator = np.clip(np.rint(accumulator), info.min, info.max)
     return accumulator.astype(dtype)
+
+
+# --- Fast path -------------------------------------------------------------------------------
+#
+# The same semantics as sampleArrayReference, computed differently:
+# - points are processed in chunks of CHUNK_POINTS, with per-thread buffers reused from chunk to
+#   chunk (no temporaries: every numpy call writes into a buffer with out=), so the work stays in
+#   the processor's cache and the chunks run on several threads (numpy releases the GIL);
+# - the volume is read through one flat view of its own memory with np.take (mode="clip", so an
+#   index can never leave the array), a view shifted by each kernel tap's constant offset;
+# - weights and sums are float32 where that is exact for the voxel type (8 and 16 bit integers,
+#   float32 volumes), float64 otherwise;
+# - a chunk whose points all lie well inside the volume skips clamping and the inside test; other
+#   chunks clamp coordinates so that every kernel tap is a valid index. For linear interpolation
+#   clamping the coordinate to [0, n - 1] is the same as repeating the border voxel; for cubic the
+#   taps themselves are clamped, as in the reference.
+# Results agree with the reference to float32 rounding (about 1e-7 of the value range).
+
+CHUNK_POINTS = 16384
+
+# Voxel types whose values float32 holds exactly.
+_FLOAT32_EXACT_DTYPES = frozenset(np.dtype(name) for name in ("bool", "int8", "uint8", "int16", "uint16", "float32"))
+
+_threadCount = max(1, min(os.cpu_count() or 1, 4))
+_executor = None
+_executorLock = threading.Lock()
+_workspaces = threading.local()
+
+
+def threadCount() -> int:
+    """Threads used by sampleArray and sampleRuledGrid (default: the CPU count, at most 4)."""
+    return _threadCount
+
+
+def setThreadCount(count: int) -> None:
+    """Sets the number of sampling threads (1 samples in the calling thread only)."""
+    global _threadCount, _executor
+    count = max(1, int(count))
+    with _executorLock:
+        if count != _threadCount and _executor is not None:
+            _executor.shutdown(wait=False)
+            _executor = None
+        _threadCount = count
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _executor
+    with _executorLock:
+        if _executor is None:
+            _executor = ThreadPoolExecutor(max_workers=_threadCount, thread_name_prefix="CurvedSectionsSampling")
+        return _executor
+
+
+def _flatView(array_KJI: np.ndarray):
+    """(1D view of the array's memory, element strides (k, j, i)), or None where no such view exists."""
+    if array_KJI.flags.c_contiguous:
+        _, nj, ni = array_KJI.shape
+        return array_KJI.reshape(-1), (nj * ni, ni, 1)
+    itemSize = array_KJI.itemsize
+    if any(stride <= 0 or stride % itemSize for stride in array_KJI.strides):
+        return None
+    strides = tuple(stride // itemSize for stride in array_KJI.strides)
+    span = sum((size - 1) * stride for size, stride in zip(array_KJI.shape, strides)) + 1
+    return np.lib.stride_tricks.as_strided(array_KJI, shape=(span,), strides=(itemSize,), writeable=False), strides
+
+
+class _Workspace:
+    """Per-thread buffers of CHUNK_POINTS elements, by name and type."""
+
+    def __init__(self):
+        self.buffers = {}
+
+    def get(self, name: str, dtype, count: int) -> np.ndarray:
+        key = (name, np.dtype(dtype))
+        buffer = self.buffers.get(key)
+        if buffer is None or len(buffer) < count:
+            buffer = self.buffers[key] = np.empty(max(count, CHUNK_POINTS), dtype)
+        return buffer[:count]
+
+
+def _workspace() -> _Workspace:
+    workspace = getattr(_workspaces, "workspace", None)
+    if workspace is None:
+        workspace = _workspaces.workspace = _Workspace()
+    return workspace
+
+
+class _SamplingPlan:
+    """What every chunk of one sampling call shares: the volume's flat view, types, kernel offsets."""
+
+    def __init__(self, array_KJI: np.ndarray, flatView, interpolation: str, fillValue: float, outputDtype):
+        self.flat, (strideK, strideJ, strideI) = flatView
+        nk, nj, ni = array_KJI.shape
+        self.sizes = (ni, nj, nk)  # per axis of the points: i, j, k
+        self.strides = (strideI, strideJ, strideK)
+        self.interpolation = interpolation
+        self.arrayDtype = array_KJI.dtype
+        self.outputDtype = array_KJI.dtype if outputDtype is None else np.dtype(outputDtype)
+        self.outputIsInteger = not np.issubdtype(self.outputDtype, np.inexact)
+        smallInteger = self.outputIsInteger and self.outputDtype.itemsize <= 2
+        float32Output = self.outputDtype == np.float32 or smallInteger or self.outputDtype == np.bool_
+        self.computeDtype = np.dtype(np.float32 if array_KJI.dtype in _FLOAT32_EXACT_DTYPES and float32Output
+                                     else np.float64)
+        self.fill = np.full(1, fillValue, dtype=self.outputDtype)[0]  # cast as np.full casts it
+        # Kernel taps: offsets of the shifted views, per axis the step to the next tap (0 on an axis of
+        # one voxel, whose taps all repeat it).
+        self.tapSteps = tuple(stride if size > 1 else 0 for size, stride in zip(self.sizes, self.strides))
+        stepI, stepJ, stepK = self.tapSteps
+        taps = {"nearest": 1, "linear": 2, "cubic": 4}[interpolation]
+        self.offsets = [[[a * stepK + b * stepJ + c * stepI for c in range(taps)] for b in range(taps)]
+                        for a in range(taps)]
+        self.views = {offset: self.flat[offset:] for plane in self.offsets for row in plane for offset in row}
+        # Chunks whose every point satisfies low <= coordinate < size - high need no clamping.
+        self.interiorMargins = {"nearest": (-0.5, 0.5), "linear": (0.0, 1.0), "cubic": (1.0, 2.0)}[interpolation]
+        self.kernel = {"nearest": _nearestChunk, "linear": _linearChunk, "cubic": _cubicChunk}[interpolation]
+
+    def isInterior(self, coordinates) -> bool:
+        low, high = self.interiorMargins
+        return all(bool(c.min() >= low) and bool(c.max() < size - high)
+                   for c, size in zip(coordinates, self.sizes))
+
+    def writeResult(self, workspace: _Workspace, result: np.ndarray, values: np.ndarray) -> None:
+        """Stores a chunk's interpolated values (computeDtype) in values (outputDtype), as the reference
+        does: integers rounded and clipped to their range."""
+        if self.outputIsInteger and self.outputDtype != np.bool_:
+            info = np.iinfo(self.outputDtype)
+            np.rint(result, out=result)
+            np.clip(result, info.min, info.max, out=result)
+        np.copyto(values, result, casting="unsafe")
+
+
+def _insideAlongAxis(coordinate, size, inside, scratch) -> None:
+    """inside &= (-0.5 <= coordinate <= size - 0.5); NaN is outside."""
+    np.greater_equal(coordinate, -0.5, out=scratch)
+    inside &= scratch
+    np.less_equal(coordinate, size - 0.5, out=scratch)
+    inside &= scratch
+
+
+def _fillOutside(plan: _SamplingPlan, workspace: _Workspace, values, inside) -> None:
+    outside = workspace.get("outside", bool, len(inside))
+    np.logical_not(inside, out=outside)
+    if outside.any():
+        np.copyto(values, plan.fill, where=outside, casting="unsafe")
+
+
+def _accumulateIndex(index, floor, stride, first: bool) -> None:
+    if first:
+        np.multiply(floor, stride, out=index)
+    else:
+        if stride != 1:
+            np.multiply(floor, stride, out=floor)
+        index += floor
+
+
+def _nearestChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside) -> None:
+    count = len(values)
+    border = not plan.isInterior(coordinates)
+    inside.fill(True)
+    scratch = workspace.get("scratch", bool, count)
+    index = workspace.get("index", np.float64, count)
+    for axis in (2, 1, 0):
+        coordinate, size = coordinates[axis], plan.sizes[axis]
+        if border:
+            _insideAlongAxis(coordinate, size, inside, scratch)
+        np.add(coordinate, 0.5, out=coordinate)
+        np.floor(coordinate, out=coordinate)
+        if border:  # fmax/fmin also turn NaN into a valid index (the point is masked anyway)
+            np.fmax(coordinate, 0.0, out=coordinate)
+            np.fmin(coordinate, size - 1.0, out=coordinate)
+        _accumulateIndex(index, coordinate, plan.strides[axis], axis == 2)
+    base = workspace.get("base", np.intp, count)
+    np.copyto(base, index, casting="unsafe")
+    if values.dtype == plan.arrayDtype:
+        np.take(plan.flat, base, out=values, mode="clip")
+    else:
+        tap = workspace.get("tap0", plan.arrayDtype, count)
+        np.take(plan.flat, base, out=tap, mode="clip")
+        np.copyto(values, tap, casting="unsafe")
+    if border:
+        _fillOutside(plan, workspace, values, inside)
+
+
+def _lerp(low, high, fraction, out, dtype) -> np.ndarray:
+    """out = low + fraction * (high - low), computed in dtype (exactly low where fraction is 0)."""
+    np.subtract(high, low, out=out, dtype=dtype)
+    np.multiply(out, fraction, out=out)
+    np.add(out, low, out=out, dtype=dtype)
+    return out
+
+
+def _linearChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside) -> None:
+    count = len(values)
+    computeDtype = plan.computeDtype
+    border = not plan.isInterior(coordinates)
+    inside.fill(True)
+    scratch = workspace.get("scratch", bool, count)
+    index = workspace.get("index", np.float64, count)
+    floor = workspace.get("floor", np.float64, count)
+    fractions = [None, None, None]
+    for axis in (2, 1, 0):
+        coordinate, size = coordinates[axis], plan.sizes[axis]
+        if border:
+            # Clamping to [0, n - 1] repeats the border voxel out to the footprint's edge.
+            _insideAlongAxis(coordinate, size, inside, scratch)
+            np.fmax(coordinate, 0.0, out=coordinate)
+            np.fmin(coordinate, size - 1.0, out=coordinate)
+        np.floor(coordinate, out=floor)
+        if border:  # at n - 1 itself: the last cell with fraction 1, so that the upper tap exists
+            np.minimum(floor, max(size - 2, 0), out=floor)
+        fractions[axis] = workspace.get(f"fraction{axis}", computeDtype, count)
+        np.subtract(coordinate, floor, out=fractions[axis], casting="same_kind")
+        _accumulateIndex(index, floor, plan.strides[axis], axis == 2)
+    base = workspace.get("base", np.intp, count)
+    np.copyto(base, index, casting="unsafe")
+
+    low = workspace.get("tap0", plan.arrayDtype, count)
+    high = workspace.get("tap1", plan.arrayDtype, count)
+    views, offsets = plan.views, plan.offsets
+    fractionI, fractionJ, fractionK = fractions
+    planes = []
+    for a in range(2):
+        rows = []
+        for b in range(2):
+            np.take(views[offsets[a][b][0]], base, out=low, mode="clip")
+            np.take(views[offsets[a][b][1]], base, out=high, mode="clip")
+            rows.append(_lerp(low, high, fractionI, workspace.get(f"row{a}{b}", computeDtype, count), computeDtype))
+        planes.append(_lerp(rows[0], rows[1], fractionJ, workspace.get(f"plane{a}", computeDtype, count),
+                            computeDtype))
+    if values.dtype == computeDtype:
+        _lerp(planes[0], planes[1], fractionK, values, computeDtype)
+    else:
+        total = _lerp(planes[0], planes[1], fractionK, workspace.get("total", computeDtype, count), computeDtype)
+        plan.writeResult(workspace, total, values)
+    if border:
+        _fillOutside(plan, workspace, values, inside)
+
+
+def _keysWeightsInto(fraction, weights, scratch) -> None:
+    """The four Keys (a = -0.5) weights of fraction, written into weights[0..3] (w1 = 1 - the others,
+    so that the weights are (0, 1, 0, 0) exactly at a voxel centre)."""
+    w0, w1, w2, w3 = weights
+    np.multiply(fraction, -0.5, out=w0)  # w0 = ((-t / 2 + 1) t - 1 / 2) t
+    w0 += 1.0
+    w0 *= fraction
+    w0 -= 0.5
+    w0 *= fraction
+    np.multiply(fraction, -1.5, out=w2)  # w2 = ((-3 t / 2 + 2) t + 1 / 2) t
+    w2 += 2.0
+    w2 *= fraction
+    w2 += 0.5
+    w2 *= fraction
+    np.subtract(fraction, 1.0, out=w3)  # w3 = (t - 1) t^2 / 2
+    w3 *= fraction
+    w3 *= fraction
+    w3 *= 0.5
+    np.add(w0, w2, out=scratch)
+    scratch += w3
+    np.subtract(1.0, scratch, out=w1)
+
+
+def _cubicChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside) -> None:
+    count = len(values)
+    computeDtype = plan.computeDtype
+    border = not plan.isInterior(coordinates)
+    inside.fill(True)
+    scratchBool = workspace.get("scratch", bool, count)
+    scratch = workspace.get("scratchValue", computeDtype, count)
+    index = workspace.get("index", np.float64, count)
+    floor = workspace.get("floor", np.float64, count)
+    weights = [None, None, None]
+    tapIndices = [None, None, None]  # border chunks: per axis, the clamped index (times stride) of each tap
+    for axis in (2, 1, 0):
+        coordinate, size, stride = coordinates[axis], plan.sizes[axis], plan.strides[axis]
+        if border:
+            _insideAlongAxis(coordinate, size, inside, scratchBool)
+            np.fmax(coordinate, -1.0, out=coordinate)  # leaves inside points as they are; NaN -> -1
+            np.fmin(coordinate, float(size), out=coordinate)
+        np.floor(coordinate, out=floor)
+        fraction = workspace.get(f"fraction{axis}", computeDtype, count)
+        np.subtract(coordinate, floor, out=fraction, casting="same_kind")
+        weights[axis] = [workspace.get(f"weight{axis}{tap}", computeDtype, count) for tap in range(4)]
+        _keysWeightsInto(fraction, weights[axis], scratch)
+        if border:
+            tapIndices[axis] = []
+            for tap in range(4):
+                tapIndex = workspace.get(f"tapIndex{axis}{tap}", np.float64, count)
+                np.add(floor, tap - 1.0, out=tapIndex)
+                np.clip(tapIndex, 0.0, size - 1.0, out=tapIndex)
+                np.multiply(tapIndex, stride, out=tapIndex)
+                tapIndices[axis].append(tapIndex)
+        else:
+            floor -= 1.0  # the first tap
+            _accumulateIndex(index, floor, stride, axis == 2)
+    base = workspace.get("base", np.intp, count)
+    if not border:
+        np.copyto(base, index, casting="unsafe")
+
+    tap = workspace.get("tap0", plan.arrayDtype, count)
+    term = workspace.get("term", computeDtype, count)
+    rowSum = workspace.get("rowSum", computeDtype, count)
+    planeSum = workspace.get("planeSum", computeDtype, count)
+    total = values if values.dtype == computeDtype else workspace.get("total", computeDtype, count)
+    weightsI, weightsJ, weightsK = weights
+    for a in range(4):
+        for b in range(4):
+            if border:
+                np.add(tapIndices[2][a], tapIndices[1][b], out=index)
+            for c in range(4):
+                if border:
+                    np.add(index, tapIndices[0][c], out=floor)
+                    np.copyto(base, floor, casting="unsafe")
+                    np.take(plan.flat, base, out=tap, mode="clip")
+                else:
+                    np.take(plan.views[plan.offsets[a][b][c]], base, out=tap, mode="clip")
+                if c == 0:
+                    np.multiply(tap, weightsI[0], out=rowSum, dtype=computeDtype)
+                else:
+                    np.multiply(tap, weightsI[c], out=term, dtype=computeDtype)
+                    rowSum += term
+            if b == 0:
+                np.multiply(rowSum, weightsJ[0], out=planeSum)
+            else:
+                rowSum *= weightsJ[b]
+                planeSum += rowSum
+        if a == 0:
+            np.multiply(planeSum, weightsK[0], out=total)
+        else:
+            planeSum *= weightsK[a]
+            total += planeSum
+    if total is not values:
+        plan.writeResult(workspace, total, values)
+    if border:
+        _fillOutside(plan, workspace, values, inside)
+
+
+def _runChunks(work, chunks) -> None:
+    if _threadCount > 1 and len(chunks) > 1:
+        for _ in _pool().map(work, chunks):
+            pass
+    else:
+        for chunk in chunks:
+            work(chunk)
+
+
+def _prepare(array_KJI: np.ndarray, interpolation: str, fillValue: float, outputDtype):
+    """A sampling plan, or None where the array's layout needs the reference implementation."""
+    validateInterpolation(interpolation)
+    if array_KJI.ndim != 3:
+        raise CurvedSectionsError(f"expected a 3D scalar array, got {array_KJI.ndim} dimensions")
+    if array_KJI.size == 0 or array_KJI.dtype.kind not in "biuf":
+        return None
+    flatView = _flatView(array_KJI)
+    if flatView is None:
+        return None
+    return _SamplingPlan(array_KJI, flatView, interpolation, fillValue, outputDtype)
+
+
+def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: str = "linear",
+                fillValue: float = 0.0, outputDtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
+    """Samples array_KJI at points_IJK (..., 3).
+
+    Returns (values with shape points_IJK.shape[:-1], inside mask of the same shape). Values of
+    points outside the volume are fillValue. With outputDtype None the array's own type is kept
+    (meant for nearest sampling of label maps).
+    """
+    plan = _prepare(array_KJI, interpolation, fillValue, outputDtype)
+    if plan is None:
+        return sampleArrayReference(array_KJI, points_IJK, interpolation, fillValue, outputDtype)
+    points_IJK = np.asarray(points_IJK, dtype=float)
+    if points_IJK.shape[-1:] != (3,):
+        raise CurvedSectionsError(f"expected points of shape (..., 3), got {points_IJK.shape}")
+    outShape = points_IJK.shape[:-1]
+    flatPoints = points_IJK.reshape(-1, 3)
+    values = np.empty(len(flatPoints), plan.outputDtype)
+    inside = np.empty(len(flatPoints), bool)
+
+    def work(start):
+        stop = min(start + CHUNK_POINTS, len(flatPoints))
+        workspace = _workspace()
+        coordinates = [workspace.get(f"coordinate{axis}", np.float64, stop - start) for axis in range(3)]
+        for axis in range(3):
+            np.copyto(coordinates[axis], flatPoints[start:stop, axis])
+        plan.kernel(plan, workspace, coordinates, values[start:stop], inside[start:stop])
+
+    _runChunks(work, range(0, len(flatPoints), CHUNK_POINTS))
+    return values.reshape(outShape), inside.reshape(outShape)
+
+
+def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowStep_IJK: np.ndarray, rowCount: int,
+                    interpolation: str = "linear", fillValue: float = 0.0, outputDtype=np.float32,
+                    valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """sampleArray at the grid points_IJK[r, c] = columnOrigins_IJK[c] + r * rowStep_IJK, without
+    making that (rows, columns, 3) array: the grid of a ruled surface, whose rows are translates of
+    its directrix.
+
+    Returns (values, inside), both (rowCount, columns). Where valid (rows, columns) is False, the
+    pixel gets the fill value and is not inside (pixels off the surface).
+    """
+    columnOrigins_IJK = np.asarray(columnOrigins_IJK, dtype=float).reshape(-1, 3)
+    rowStep_IJK = np.asarray(rowStep_IJK, dtype=float).reshape(3)
+    rowCount = int(rowCount)
+    plan = _prepare(array_KJI, interpolation, fillValue, outputDtype)
+    if plan is None:
+        points = columnOrigins_IJK[np.newaxis] + np.arange(rowCount)[:, np.newaxis, np.newaxis] * rowStep_IJK
+        values, inside = sampleArrayReference(array_KJI, points, interpolation, fillValue, outputDtype)
+    else:
+        columns = len(columnOrigins_IJK)
+        values = np.empty((rowCount, columns), plan.outputDtype)
+        inside = np.empty((rowCount, columns), bool)
+        originsByAxis = np.ascontiguousarray(columnOrigins_IJK.T)  # (3, columns)
+        rowTerms = np.arange(rowCount)[:, np.newaxis] * rowStep_IJK  # (rows, 3)
+        # Tiles of whole rows (or pieces of one row when a row is longer than a chunk): contiguous in
+        # the output, so each tile writes straight into values and inside.
+        if columns <= CHUNK_POINTS:
+            rowsPerTile = max(1, CHUNK_POINTS // max(columns, 1))
+            tiles = [(row, min(row + rowsPerTile, rowCount), 0, columns) for row in range(0, rowCount, rowsPerTile)]
+        else:
+            tiles = [(row, row + 1, column, min(column + CHUNK_POINTS, columns))
+                     for row in range(rowCount) for column in range(0, columns, CHUNK_POINTS)]
+
+        def work(tile):
+            firstRow, endRow, firstColumn, endColumn = tile
+            shape = (endRow - firstRow, endColumn - firstColumn)
+            workspace = _workspace()
+            coordinates = []
+            for axis in range(3):
+                coordinate = workspace.get(f"coordinate{axis}", np.float64, shape[0] * shape[1])
+                np.add(originsByAxis[axis, firstColumn:endColumn], rowTerms[firstRow:endRow, axis:axis + 1],
+                       out=coordinate.reshape(shape))
+                coordinates.append(coordinate)
+            plan.kernel(plan, workspace, coordinates, values[firstRow:endRow, firstColumn:endColumn].reshape(-1),
+                        inside[firstRow:endRow, firstColumn:endColumn].reshape(-1))
+
+        if rowCount and columns:
+            _runChunks(work, tiles)
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        if not valid.all():
+            inside &= valid
+            np.copyto(values, np.full(1, fillValue, values.dtype)[0], where=~valid, casting="unsafe")
+    return values, inside
