@@ -143,6 +143,11 @@ def test_console_script_is_installed_and_runs_the_demo(tmp_path):
         assert (tmp_path / name).exists()
     for section in ("aorta", "dental"):
         assert sorted(os.listdir(tmp_path / section)) == sorted(SECTION_FILES)
+    from CurvedSectionsLib.Outputs import FREEFORM_FILES
+
+    assert sorted(os.listdir(tmp_path / "aorta-tree")) == sorted(FREEFORM_FILES)
+    tree = json.loads((tmp_path / "aorta-tree" / "report.json").read_text())
+    assert tree["sectionType"] == "freeform" and tree["curveCount"] == 3
     dental = json.loads((tmp_path / "dental" / "report.json").read_text())
     np.testing.assert_allclose(dental["ruling_LPS"], [0, 0, 1], atol=1e-9)  # a panoramic: vertical rulings
 

@@ -56,21 +56,48 @@ def test_surface_across_the_aorta_in_four_axial_slices_follows_the_lumen(
     assert not result.warnings
 
 
+def aortaTreeCurves(scene, phantom):
+    """The paper's figure 8: a curve along the arch, two across the three branches above it."""
+    from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
+
+    return [addCurve(scene, points, name) for points, name in
+            zip(aortaTreeBoundaryCurves_RAS(phantom), ("arch", "branches88", "branches100"))]
+
+
+def quadsCovering(flattened, x, y):
+    """How many quads between consecutive flattened lines contain the image point (x, y) (mm)."""
+    X, Y = flattened.lineX, flattened.lineY
+    inColumn = (X[:-1] <= x) & (x <= X[1:])
+    count = 0
+    for j in np.flatnonzero(inColumn):
+        weight = (x - X[j]) / (X[j + 1] - X[j])
+        blended = (1 - weight) * Y[j] + weight * Y[j + 1]  # NaN where either line has ended
+        low, high = np.minimum(blended[:-1], blended[1:]), np.maximum(blended[:-1], blended[1:])
+        count += int(np.sum((low <= y) & (y < high)))
+    return count
+
+
+@pytest.mark.parametrize("makeCurves", [acrossLumenCurves, aortaTreeCurves])
+def test_no_two_quads_of_the_raster_overlap_on_the_aorta_and_the_aorta_tree(
+        a_scene, a_phantom_volume_node, a_small_phantom, makeCurves):
+    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+        a_phantom_volume_node, makeCurves(a_scene, a_small_phantom), FreeformSectionParameters(stepMm=1.0))
+    flattened = result.flattening
+    assert np.all(np.diff(flattened.lineX) > 0)
+    rows, columns = flattened.shape
+    rng = np.random.default_rng(0)
+    counts = []
+    for _ in range(300):
+        x = flattened.originXMm + rng.uniform(0, columns - 1) * flattened.stepMm
+        y = flattened.originYMm + rng.uniform(0, rows - 1) * flattened.stepMm
+        counts.append(quadsCovering(flattened, x, y))
+    counts = np.array(counts)
+    assert counts.max() == 1 and np.mean(counts == 1) > 0.6
+
+
 def test_surface_across_the_arch_and_its_three_branches_is_continuous_and_shows_each_branch(
         a_scene, a_phantom_volume_node, a_small_phantom):
-    phantom = a_small_phantom
-    centreline = phantom.aortaCenterline_RAS
-    top = np.argmax(centreline[:, 2])
-    archPart = centreline[top - 90:top + 90:15]  # the arch itself, ascending side to descending side
-    curves = [addCurve(a_scene, archPart, "arch")]
-    for height in (88.0, 100.0):
-        centres = []
-        for branch in phantom.branchCenterlines_RAS:
-            centres.append(branch[np.argmin(np.abs(branch[:, 2] - height))])
-        centres = np.array(centres)
-        outward = (centres[0] - centres[-1]) / np.linalg.norm(centres[0] - centres[-1])
-        points = np.vstack([centres[0] + 12 * outward, centres, centres[-1] - 12 * outward])
-        curves.append(addCurve(a_scene, points, f"branches{int(height)}"))
+    curves = aortaTreeCurves(a_scene, a_small_phantom)
     result = CurvedSectionsLogic(a_scene).computeFreeformSection(
         a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=0.5, interpolation="cubic",
                                                                  includeCurvesModel=True))

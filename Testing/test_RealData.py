@@ -84,17 +84,22 @@ def test_section_along_the_real_aorta_keeps_the_directrix_inside_the_aorta_mask(
     assert np.median(values[inMask.astype(bool)]) > 200
 
 
-def acrossMaskCurve_IJK(sliceMask, k):
-    """A straight curve across the largest part of a mask slice, along its main axis, inside it."""
+def acrossMaskCurve_IJK(sliceMask, k, sliceTrueLumen):
+    """A straight curve across the largest part of a mask slice through its centroid and the centroid of
+    the true lumen (as a reader would click it across both lumens), from one side of the mask to the other."""
     labels, count = ndimage.label(sliceMask)
     sizes = ndimage.sum(sliceMask, labels, range(1, count + 1))
-    part = np.argwhere(labels == 1 + int(np.argmax(sizes)))[:, ::-1].astype(float)  # (i, j)
-    centre = part.mean(axis=0)
-    _, _, axes = np.linalg.svd(part - centre)
-    extent = (part - centre) @ axes[0]
-    low, high = np.percentile(extent, [3, 97])
-    ends = [centre + low * axes[0], centre + high * axes[0]]
-    return np.array([[end[0], end[1], k] for end in ends])
+    part = labels == 1 + int(np.argmax(sizes))
+    centre = np.argwhere(part)[:, ::-1].mean(axis=0)  # (i, j)
+    lumen = np.argwhere(part & sliceTrueLumen)[:, ::-1]
+    direction = lumen.mean(axis=0) - centre if len(lumen) else np.array([1.0, 0.0])
+    direction /= np.linalg.norm(direction)
+    steps = np.arange(-60, 60.01, 0.25)
+    samples = centre + steps[:, None] * direction
+    inside = part[np.clip(np.rint(samples[:, 1]).astype(int), 0, part.shape[0] - 1),
+                  np.clip(np.rint(samples[:, 0]).astype(int), 0, part.shape[1] - 1)]
+    first, last = np.flatnonzero(inside)[[0, -1]]
+    return np.array([[*samples[first], k], [*samples[last], k]])
 
 
 def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
@@ -102,17 +107,24 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
 
     scene, ct, aorta = ct_scene
     mask = slicer.util.arrayFromVolume(aorta) > 0
+    trueLumen = slicer.util.arrayFromVolume(scene.trueLumenNode) > 0
     ijkToRas = ijkToRasMatrix(aorta)
     # Axial slices through the descending aorta (the lower part of the volume holds only it).
-    curves = [addCurve(scene, applyHomogeneous(ijkToRas, acrossMaskCurve_IJK(mask[k], k)), f"slice{k}")
+    curves = [addCurve(scene, applyHomogeneous(ijkToRas, acrossMaskCurve_IJK(mask[k], k, trueLumen[k])), f"slice{k}")
               for k in (6, 22, 38, 54, 70)]
     result = CurvedSectionsLogic(scene).computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
     inMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(worldToIjkMatrix(aorta), result.grid.points_RAS),
                             "nearest", outputDtype=None)
     assert inMask.mean() >= 0.8
     # Where the surface crosses the contrast-filled true lumen of the dissection, it is bright.
-    trueLumen = slicer.util.arrayFromVolume(scene.trueLumenNode) > 0
     inTrueLumen, _ = sampleArray(trueLumen.astype(np.uint8), applyHomogeneous(
         worldToIjkMatrix(scene.trueLumenNode), result.grid.points_RAS), "nearest", outputDtype=None)
     assert inTrueLumen.mean() > 0.1
     assert np.median(result.texture[inTrueLumen.astype(bool)]) > 300
+    # The flattening: the pixels on the flattened reference curve map back inside the aorta.
+    from CurvedSectionsLib.Flattening import REFERENCE_CURVE_LABEL
+
+    onReference = result.gridLabels == REFERENCE_CURVE_LABEL
+    referenceInMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(
+        worldToIjkMatrix(aorta), result.mapping_RAS[onReference]), "nearest", outputDtype=None)
+    assert referenceInMask.mean() >= 0.95

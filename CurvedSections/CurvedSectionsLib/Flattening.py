@@ -147,14 +147,13 @@ def _cutsOnColumn(heights, tGrid, levels, select):
     if np.all(np.diff(heights) > 0):  # the common case: one crossing per plane, found by interpolation
         return np.interp(levels, heights, tGrid, left=np.nan, right=np.nan)
     result = np.full(len(levels), np.nan)
-    offsets = heights[:, None] - levels[None, :]
-    for j in range(len(levels)):
-        column = offsets[:, j]
-        crossing = np.flatnonzero((column[:-1] <= 0) & (column[1:] > 0) | (column[:-1] >= 0) & (column[1:] < 0))
-        if len(crossing) == 0:
-            continue
-        fraction = column[crossing] / (column[crossing] - column[crossing + 1])
-        candidates = tGrid[crossing] + fraction * (tGrid[crossing + 1] - tGrid[crossing])
+    offsets = heights[:, None] - levels[None, :]  # (B, J)
+    crossing = (offsets[:-1] <= 0) & (offsets[1:] > 0) | (offsets[:-1] >= 0) & (offsets[1:] < 0)
+    counts = crossing.sum(axis=0)
+    for j in np.flatnonzero(counts):  # planes in order: select may look at the cut of plane j - 1
+        brackets = np.flatnonzero(crossing[:, j])
+        fraction = offsets[brackets, j] / (offsets[brackets, j] - offsets[brackets + 1, j])
+        candidates = tGrid[brackets] + fraction * (tGrid[brackets + 1] - tGrid[brackets])
         result[j] = candidates[select(j, candidates, result) if len(candidates) > 1 else 0]
     return result
 
@@ -170,14 +169,20 @@ def transversalCuts(surface, reference: ReferenceCurve, normal, u, referenceColu
     cuts[:, referenceColumn] = reference.t
 
     def nearestTo(a, neighbour):
+        columnPoints = []  # the iso-curve's points on tGrid, computed once, only if a choice is needed
+
+        def pointsAt(t):
+            if not columnPoints:
+                columnPoints.append(surface.evaluate(u[a], tGrid))
+            return np.stack([np.interp(t, tGrid, columnPoints[0][:, axis]) for axis in range(3)], axis=-1)
+
         def select(j, candidates, chosenSoFar):
             # Paper footnote 1: the cut closest to the previous transversal curve; for the first
             # plane (or where the previous one has ended) the one closest to the neighbouring cut.
             anchor = chosenSoFar[j - 1] if j > 0 and np.isfinite(chosenSoFar[j - 1]) else cuts[j, neighbour]
             if not np.isfinite(anchor):
                 return 0
-            points = surface.evaluate(u[a], candidates)
-            return int(np.argmin(np.linalg.norm(points - surface.evaluate(u[a], anchor), axis=-1)))
+            return int(np.argmin(np.linalg.norm(pointsAt(candidates) - pointsAt(anchor), axis=-1)))
         return select
 
     for direction in (1, -1):

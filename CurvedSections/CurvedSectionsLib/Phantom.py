@@ -563,3 +563,18 @@ def makePhantom(
         noiseHu=float(noiseHu),
         seed=seed,
     )
+
+
+def aortaTreeBoundaryCurves_RAS(phantom: Phantom, heightsMm=(88.0, 100.0), overhangMm: float = 12.0) -> list:
+    """Boundary curves for a free-form section through the arch and its three branches (the paper's
+    figure 8): one along the arch, then one per height across the three branches, from the
+    brachiocephalic side to the subclavian side, reaching overhangMm beyond the outer branches."""
+    centreline = phantom.aortaCenterline_RAS
+    top = int(np.argmax(centreline[:, 2]))
+    curves = [centreline[top - 90:top + 91:15]]  # the arch, ascending side to descending side
+    for height in heightsMm:
+        centres = np.array([branch[np.argmin(np.abs(branch[:, 2] - height))]
+                            for branch in phantom.branchCenterlines_RAS])
+        outward = (centres[0] - centres[-1]) / np.linalg.norm(centres[0] - centres[-1])
+        curves.append(np.vstack([centres[0] + overhangMm * outward, centres, centres[-1] - overhangMm * outward]))
+    return curves
