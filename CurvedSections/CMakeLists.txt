@@ -12,6 +12,8 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/RuledSurface.py
   ${MODULE_NAME}Lib/CoonsSurface.py
   ${MODULE_NAME}Lib/Flattening.py
+  ${MODULE_NAME}Lib/Mapping.py
+  ${MODULE_NAME}Lib/Measurement.py
   ${MODULE_NAME}Lib/Sampling.py
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/MrmlAdapters.py

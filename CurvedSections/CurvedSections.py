@@ -35,7 +35,7 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # Library submodules, dependencies first, reloaded by the "Reload" button of developer mode.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "Curves", "RuledSurface", "CoonsSurface", "Flattening", "Sampling", "Phantom", "MrmlAdapters", "FileIO",
-                      "Logic", "Outputs", "Demo", "Cli"]
+                      "Logic", "Mapping", "Measurement", "Outputs", "Demo", "Cli"]
 
 
 #

@@ -42,7 +42,8 @@ def test_ruled_command_writes_every_output_in_lps_with_true_millimetre_spacing(p
 
     report = json.loads((out / "report.json").read_text())
     columns, rows = report["imageSize"]
-    assert report["parameters"] == {"rotationDeg": 10.0, "halfWidthMm": 25.0, "stepMm": 0.8, "interpolation": "linear"}
+    assert report["parameters"] == {"rotationDeg": 10.0, "halfWidthMm": 25.0, "stepMm": 0.8, "interpolation": "linear",
+                                    "slabMode": "none", "slabThicknessMm": 0.0, "slabSampleCount": 9}
     assert report["coordinateSystem"] == "LPS" and {"vtk", "numpy", "python"} <= set(report["softwareVersions"])
     assert report["curveLengthMm"] > 300 and report["seconds"] > 0
 

@@ -1,7 +1,8 @@
 """The command line `curved-sections`: the contract that scripts and pipelines use.
 
   curved-sections ruled --volume FILE --curve FILE [--rotation DEG] [--half-width MM] [--step MM]
-                        [--interpolation nearest|linear|cubic] [--labelmap] [--overwrite] --out DIR
+                        [--interpolation nearest|linear|cubic] [--slab-mode max|min|mean --slab-thickness MM]
+                        [--labelmap] [--overwrite] --out DIR
   curved-sections freeform --volume FILE --curve FILE --curve FILE [...] [--step MM]
                            [--interpolation nearest|linear|cubic] [--no-orient] [--reference U0]
                            [--plane-normal X,Y,Z] [--band MM] [--labelmap] [--overwrite] --out DIR
@@ -31,6 +32,12 @@ def _addCommonArguments(parser: argparse.ArgumentParser) -> None:
                         help="pixel (or mesh) spacing on the surface, mm (default 1)")
     parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
     parser.add_argument("--labelmap", action="store_true", help="treat the volume as a label map (nearest)")
+    parser.add_argument("--slab-mode", choices=("none", "max", "min", "mean"), default="none",
+                        help="thick slab along the surface normal: maximum (MIP), minimum (MinIP) or mean")
+    parser.add_argument("--slab-thickness", type=float, default=0.0, metavar="MM",
+                        help="slab thickness, centred on the surface, mm (default 0: no slab)")
+    parser.add_argument("--slab-samples", type=int, default=9, metavar="N",
+                        help="samples across the slab (default 9)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
 
@@ -86,7 +93,8 @@ def runRuled(arguments) -> dict:
     volumeNode = FileIO.readVolume(scene, arguments.volume, labelmap=arguments.labelmap)
     curveNode = FileIO.readCurve(scene, arguments.curve)
     parameters = RuledSectionParameters(rotationDeg=arguments.rotation, halfWidthMm=arguments.half_width,
-                                        stepMm=arguments.step, interpolation=arguments.interpolation)
+                                        stepMm=arguments.step, interpolation=arguments.interpolation,
+                                        **_slabParameters(arguments))
     result = CurvedSectionsLogic(scene).computeRuledSection(volumeNode, curveNode, parameters)
     report = writeSectionFolder(arguments.out, result, {"inputs": {"volume": arguments.volume,
                                                                    "curve": arguments.curve}},
@@ -94,6 +102,11 @@ def runRuled(arguments) -> dict:
     sys.stdout.write(f"ruled section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels, "
                      f"curve length {report['curveLengthMm']:.1f} mm -> {arguments.out}\n")
     return report
+
+
+def _slabParameters(arguments) -> dict:
+    return {"slabMode": arguments.slab_mode, "slabThicknessMm": arguments.slab_thickness,
+            "slabSampleCount": arguments.slab_samples}
 
 
 def _planeNormal_RAS(text):
@@ -122,7 +135,7 @@ def runFreeform(arguments) -> dict:
     parameters = FreeformSectionParameters(stepMm=arguments.step, interpolation=arguments.interpolation,
                                            orientCurves=not arguments.no_orient, referenceU=arguments.reference,
                                            planeNormal_RAS=_planeNormal_RAS(arguments.plane_normal),
-                                           bandMm=arguments.band)
+                                           bandMm=arguments.band, **_slabParameters(arguments))
     result = CurvedSectionsLogic(scene).computeFreeformSection(volumeNode, curveNodes, parameters)
     report = writeSectionFolder(arguments.out, result, {"inputs": {"volume": arguments.volume,
                                                                     "curves": list(arguments.curve)}},

@@ -13,23 +13,57 @@ import logging
 import time
 
 import numpy as np
+import slicer
 
 from . import MrmlAdapters as mrml
 from .CoonsSurface import CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
-from .Curves import cumulativeArcLengthMm, validatedPolyline
+from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
 from .Flattening import (DISTORTION_COMPONENTS, FlattenedSurface, distanceToReferenceMm, distortionMaps,
                          distortionSummary, flattenSurface, gridOverlay)
 from .Errors import CurvedSectionsError
-from .RuledSurface import RuledSurfaceGrid, checkPixelCount, ruledSurfaceGrid
-from .Sampling import sampleArray, validateInterpolation
+from .Mapping import surfaceNormals
+from .RuledSurface import (RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
+                           rulingVector)
+from .RuledSurface import RuledSurfaceCache
+from .Sampling import applyHomogeneous, sampleArray, sampleRuledGrid, validateInterpolation
 
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
 MAX_OUTPUT_PIXELS = 4096 * 4096
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"
+SECTION_TYPE_ATTRIBUTE = "CurvedSections.SectionType"  # ruled | freeform
+
+# The class each given output node must have (and one it must not: a vector volume is a scalar volume).
+_OUTPUT_CLASSES = {
+    "surfaceModelNode": ("vtkMRMLModelNode", None),
+    "curvesModelNode": ("vtkMRMLModelNode", None),
+    "flattenedVolumeNode": ("vtkMRMLScalarVolumeNode", "vtkMRMLTensorVolumeNode"),
+    "gridOverlayVolumeNode": ("vtkMRMLScalarVolumeNode", "vtkMRMLTensorVolumeNode"),
+    "mappingVolumeNode": ("vtkMRMLVectorVolumeNode", None),
+    "distortionVolumeNode": ("vtkMRMLVectorVolumeNode", None),
+}
 GRID_REFERENCE_ROLE = "CurvedSectionsGridOverlay"
 DISTORTION_REFERENCE_ROLE = "CurvedSectionsDistortion"
+
+
+SLAB_MODES = ("none", "max", "min", "mean")
+
+
+def _needsGeneralSampling(parameters, volumeArray) -> bool:
+    slab = parameters.slabMode != "none" and parameters.slabThicknessMm > 0
+    return slab or volumeArray.ndim == 4
+
+
+def validateSlab(parameters) -> None:
+    if parameters.slabMode not in SLAB_MODES:
+        raise CurvedSectionsError(f"slab mode must be one of {', '.join(SLAB_MODES)}; got {parameters.slabMode!r}")
+    thickness = parameters.slabThicknessMm
+    if not isinstance(thickness, (int, float)) or not np.isfinite(thickness) or thickness < 0:
+        raise CurvedSectionsError(f"slab thickness must be >= 0 mm, got {thickness!r}")
+    count = parameters.slabSampleCount
+    if not isinstance(count, (int, np.integer)) or count < 1:
+        raise CurvedSectionsError(f"slab sample count must be an integer >= 1, got {count!r}")
 
 
 @dataclasses.dataclass
@@ -38,8 +72,12 @@ class RuledSectionParameters:
     halfWidthMm: float = 40.0
     stepMm: float = 1.0
     interpolation: str = "linear"  # nearest | linear | cubic
+    slabMode: str = "none"  # none | max | min | mean: a thick slab along the surface normal
+    slabThicknessMm: float = 0.0
+    slabSampleCount: int = 9
 
     def validate(self) -> None:
+        validateSlab(self)
         for name in ("rotationDeg", "halfWidthMm", "stepMm"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not np.isfinite(value):
@@ -61,8 +99,12 @@ class FreeformSectionParameters:
     bandMm: float = 10.0  # half-width of the band around C'_u0 summarized in the distortion report
     gridSpacingMm: float = 10.0  # spacing along C_u0 of the lines drawn in the grid overlay
     includeCurvesModel: bool = False  # also output the boundary and side curves as a model
+    slabMode: str = "none"  # none | max | min | mean: a thick slab along the surface normal
+    slabThicknessMm: float = 0.0
+    slabSampleCount: int = 9
 
     def validate(self) -> None:
+        validateSlab(self)
         for name in ("stepMm", "bandMm", "gridSpacingMm"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
@@ -84,6 +126,7 @@ class SectionOutputs:
 
 @dataclasses.dataclass
 class RuledSectionResult:
+    sectionType = "ruled"  # a class attribute, not a field
     outputs: SectionOutputs
     grid: RuledSurfaceGrid
     image: np.ndarray  # (rows, columns): rows along the ruling, columns along the directrix
@@ -107,7 +150,7 @@ class RuledSectionResult:
     def summary(self) -> dict:
         rows, columns = self.image.shape
         return {
-            "sectionType": "ruled",
+            "sectionType": self.sectionType,
             "parameters": dataclasses.asdict(self.parameters),
             "interpolationUsed": self.interpolation,
             "curveLengthMm": self.curveLengthMm,
@@ -129,6 +172,7 @@ class RuledSectionResult:
 
 @dataclasses.dataclass
 class FreeformSectionResult:
+    sectionType = "freeform"  # a class attribute, not a field
     outputs: SectionOutputs
     surface: CoonsSurface
     grid: CoonsGrid  # the (v, u) grid of the 3D mesh
@@ -161,7 +205,7 @@ class FreeformSectionResult:
         rows, columns = self.image.shape
         flattening = self.flattening
         return {
-            "sectionType": "freeform",
+            "sectionType": self.sectionType,
             "parameters": dataclasses.asdict(self.parameters),
             "interpolationUsed": self.interpolation,
             "curveCount": self.surface.curveCount,
@@ -186,6 +230,31 @@ class FreeformSectionResult:
         }
 
 
+# Directrix samples above which a ruled request is first sized on a coarser sampling (see below).
+_COARSE_SIZING_SAMPLES = 1 << 16
+
+
+def _refuseRuledGridsFarOverTheLimit(curvePoints_RAS: np.ndarray, curveLengthMm: float,
+                                     parameters: RuledSectionParameters) -> None:
+    """Refuses a long directrix whose image would be far over MAX_OUTPUT_PIXELS, before it is sampled.
+
+    The exact size is only known once the directrix has been sampled every stepMm for its PCA frame,
+    and for a long curve that sampling alone takes up to a gigabyte. The frame of a coarser sampling
+    gives the size to a fraction of a percent, in milliseconds; the exact check follows as before.
+    """
+    if curveLengthMm / parameters.stepMm <= _COARSE_SIZING_SAMPLES:
+        return
+    samples, _ = resampleByArcLengthMm(curvePoints_RAS, curveLengthMm / _COARSE_SIZING_SAMPLES)
+    ruling = rulingVector(pcaFrame(samples), parameters.rotationDeg)
+    heightsMm = (curvePoints_RAS - curvePoints_RAS[0]) @ ruling
+    flattenedLengthMm = float(np.linalg.norm(np.diff(curvePoints_RAS - np.outer(heightsMm, ruling), axis=0),
+                                             axis=1).sum())
+    rows, columns, _ = ruledGridShape(flattenedLengthMm, heightsMm.min(), heightsMm.max(), parameters.halfWidthMm,
+                                      parameters.stepMm)
+    if rows * columns > 1.05 * MAX_OUTPUT_PIXELS:
+        checkPixelCount(rows, columns, MAX_OUTPUT_PIXELS)
+
+
 class CurvedSectionsLogic:
     """Computes curved sections of volume nodes in the given scene."""
 
@@ -197,6 +266,9 @@ class CurvedSectionsLogic:
     def computeRuledSection(self, volumeNode, curveNode, parameters: RuledSectionParameters | None = None,
                             outputs: SectionOutputs | None = None) -> RuledSectionResult:
         """Ruled section along curveNode through volumeNode; updates or creates the output nodes."""
+        if volumeNode is not None and volumeNode.IsA("vtkMRMLSegmentationNode"):
+            with self._segmentationAsLabelmap(volumeNode) as labelmapNode:
+                return self.computeRuledSection(labelmapNode, curveNode, parameters, outputs)
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else RuledSectionParameters()
         parameters.validate()
@@ -211,11 +283,17 @@ class CurvedSectionsLogic:
         if curveLengthMm / parameters.stepMm > MAX_OUTPUT_PIXELS:
             raise CurvedSectionsError(f"{curveName} is {curveLengthMm:.1f} mm long: sampling it every "
                                       f"{parameters.stepMm} mm would take over {MAX_OUTPUT_PIXELS:,} samples")
+        _refuseRuledGridsFarOverTheLimit(curvePoints, curveLengthMm, parameters)
 
-        grid = ruledSurfaceGrid(curvePoints, parameters.stepMm, parameters.halfWidthMm,
-                                parameters.rotationDeg, curveName, maxPixels=MAX_OUTPUT_PIXELS)
-        image, inside, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
-                                                          parameters.interpolation)
+        # Only the stages whose inputs changed are recomputed (e.g. not the PCA frame for a new width).
+        grid = self._ruledSurfaceCache().grid(curvePoints, parameters.stepMm, parameters.halfWidthMm,
+                                              parameters.rotationDeg, curveName, maxPixels=MAX_OUTPUT_PIXELS)
+        if _needsGeneralSampling(parameters, volumeArray):  # slabs and colour volumes
+            image, inside, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
+                                                              parameters.interpolation, parameters)
+        else:
+            image, inside, interpolation = self._sampleRuledGrid(volumeNode, volumeArray, grid,
+                                                                 parameters.interpolation)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = RuledSectionResult(outputs, grid, image, inside, curveLengthMm, interpolation, parameters,
                                     window, level, 0.0)
@@ -229,6 +307,9 @@ class CurvedSectionsLogic:
                                outputs: SectionOutputs | None = None) -> FreeformSectionResult:
         """Coons surface through the curves (in the order given), textured with the volume, and its
         flattening that keeps distances along the planes and along the reference curve."""
+        if volumeNode is not None and volumeNode.IsA("vtkMRMLSegmentationNode"):
+            with self._segmentationAsLabelmap(volumeNode) as labelmapNode:
+                return self.computeFreeformSection(labelmapNode, curveNodes, parameters, outputs)
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else FreeformSectionParameters()
         parameters.validate()
@@ -242,7 +323,8 @@ class CurvedSectionsLogic:
             volumeNode, volumeArray, curveNodes, parameters)
         flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
                                     maxPixels=MAX_OUTPUT_PIXELS)
-        image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation)
+        image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
+                                              parameters)
         distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
         summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
@@ -258,7 +340,8 @@ class CurvedSectionsLogic:
         (changing only u0, the plane orientation, the band or the grid recomputes the flattening alone)."""
         curvePoints = [mrml.curvePoints_World(node) for node in curveNodes]
         key = (tuple(points.tobytes() for points in curvePoints), parameters.stepMm, parameters.orientCurves,
-               parameters.interpolation, volumeNode.GetID(), volumeNode.GetImageData().GetMTime(),
+               parameters.interpolation, parameters.slabMode, parameters.slabThicknessMm, parameters.slabSampleCount,
+               volumeNode.GetID(), volumeNode.GetImageData().GetMTime(),
                tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel()))  # the volume's geometry and transforms
         cached = getattr(self, "_surfaceCache", None)
         if cached is not None and cached[0] == key:
@@ -267,7 +350,7 @@ class CurvedSectionsLogic:
         surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves)
         grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_OUTPUT_PIXELS)
         texture, _, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
-                                                       parameters.interpolation)
+                                                       parameters.interpolation, parameters)
         warnings = foldWarnings(surface, grid)
         for warning in warnings:
             logging.warning("Free-form section: %s", warning)
@@ -278,7 +361,7 @@ class CurvedSectionsLogic:
         with self._outputNodes(result.outputs, baseName) as ensure:
             labelmap = mrml.isLabelmap(volumeNode)
             flattened = ensure("flattenedVolumeNode",
-                               "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode", "flattened")
+                               mrml.outputVolumeClass(volumeNode), "flattened")
             mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
             overlay = ensure("gridOverlayVolumeNode", "vtkMRMLLabelMapVolumeNode", "flattening grid")
             distortion = ensure("distortionVolumeNode", "vtkMRMLVectorVolumeNode", "distortion")
@@ -294,6 +377,7 @@ class CurvedSectionsLogic:
             flattened.SetNodeReferenceID(GRID_REFERENCE_ROLE, overlay.GetID())
             flattened.SetNodeReferenceID(DISTORTION_REFERENCE_ROLE, distortion.GetID())
             flattened.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
+            flattened.SetAttribute(SECTION_TYPE_ATTRIBUTE, result.sectionType)
             colorNodeId = self._showLikeInput(flattened, volumeNode, result.window, result.level)
             if overlay.GetDisplayNode() is None:
                 overlay.CreateDefaultDisplayNodes()
@@ -315,8 +399,26 @@ class CurvedSectionsLogic:
         if mrml.isLabelmap(volumeNode):
             mrml.setLabelDisplay(outputVolumeNode, volumeNode)
             return volumeNode.GetDisplayNode().GetColorNodeID() if volumeNode.GetDisplayNode() else None
+        if mrml.isColorVolume(volumeNode):
+            if outputVolumeNode.GetDisplayNode() is None:
+                outputVolumeNode.CreateDefaultDisplayNodes()
+            return None
         mrml.setGreyDisplay(outputVolumeNode, window, level)
         return None
+
+    @contextlib.contextmanager
+    def _segmentationAsLabelmap(self, segmentationNode):
+        """A segmentation as a temporary label map (segment k has label k + 1), removed afterwards."""
+        labelmapNode = mrml.addNode(self.scene, "vtkMRMLLabelMapVolumeNode", f"{mrml.nodeName(segmentationNode)} labels")
+        try:
+            exported = slicer.vtkSlicerSegmentationsModuleLogic.ExportAllSegmentsToLabelmapNode(
+                segmentationNode, labelmapNode, 0)
+            if not exported or labelmapNode.GetImageData() is None:
+                raise CurvedSectionsError(f"segmentation {mrml.nodeName(segmentationNode)} could not be exported "
+                                          "to a label map (is it empty?)")
+            yield labelmapNode
+        finally:
+            self.scene.RemoveNode(labelmapNode)
 
     @contextlib.contextmanager
     def _outputNodes(self, outputs: SectionOutputs, baseName: str):
@@ -339,36 +441,101 @@ class CurvedSectionsLogic:
             raise
 
     @staticmethod
-    def _sampleVolume(volumeNode, volumeArray, points_RAS, interpolation: str):
-        """(values, inside mask, interpolation used) of the volume at world points; NaN points are outside."""
+    def _sampleVolume(volumeNode, volumeArray, points_RAS, interpolation: str, parameters=None):
+        """(values, inside mask, interpolation used) of the volume at world points; NaN points are outside.
+
+        Colour (vector) volumes give one value per component, in the volume's own type. With a slab in
+        the parameters, values are the max, min or mean of slabSampleCount samples along the surface
+        normal over slabThicknessMm, centred on the surface (points_RAS must then be a grid).
+        """
         labelmap = mrml.isLabelmap(volumeNode)
         interpolation = "nearest" if labelmap else interpolation
-        values, inside = sampleArray(
-            volumeArray, mrml.worldToIjkPoints(volumeNode, points_RAS),
-            interpolation, mrml.fillValue(volumeNode), outputDtype=None if labelmap else np.float32)
-        return values, inside, interpolation
+        vector = volumeArray.ndim == 4
+        dtype = volumeArray.dtype if (labelmap or vector) else np.float32
+        fill = mrml.fillValue(volumeNode)
+        offsetsMm = [0.0]
+        if parameters is not None and parameters.slabMode != "none" and parameters.slabThicknessMm > 0:
+            offsetsMm = np.linspace(-0.5, 0.5, parameters.slabSampleCount) * parameters.slabThicknessMm
+            normals = np.nan_to_num(surfaceNormals(points_RAS))
+        samples, insides = [], []
+        for offset in offsetsMm:
+            shifted = points_RAS if offset == 0.0 else points_RAS + offset * normals
+            points_IJK = mrml.worldToIjkPoints(volumeNode, shifted)
+            if vector:
+                perComponent = [sampleArray(volumeArray[..., c], points_IJK, interpolation, fill, outputDtype=dtype)
+                                for c in range(volumeArray.shape[-1])]
+                values, inside = np.stack([v for v, _ in perComponent], axis=-1), perComponent[0][1]
+            else:
+                values, inside = sampleArray(volumeArray, points_IJK, interpolation, fill, outputDtype=dtype)
+            samples.append(values)
+            insides.append(inside)
+        if len(samples) == 1:
+            return samples[0], insides[0], interpolation
+        stack = np.stack(samples)
+        inside = np.any(insides, axis=0)
+        reduce = {"max": np.max, "min": np.min, "mean": np.mean}[parameters.slabMode]
+        return reduce(stack, axis=0).astype(dtype), inside, interpolation
 
-    @staticmethod
-    def _checkOutputsAreNotInputs(outputs: SectionOutputs, *inputNodes) -> None:
+    def _checkOutputsAreNotInputs(self, outputs: SectionOutputs, *inputNodes) -> None:
+        """Given outputs must be nodes of this scene, of the class they are filled as, each used once and
+        none an input: checked before anything is touched, so that no output is half written."""
+        seen = {}
         for field in dataclasses.fields(outputs):
             node = getattr(outputs, field.name)
-            if node is not None and any(node is inputNode for inputNode in inputNodes):
+            if node is None:
+                continue
+            if any(node is inputNode for inputNode in inputNodes):
                 raise CurvedSectionsError(f"output {field.name} is the input node {mrml.nodeName(node)}; "
                                           "inputs are never overwritten")
+            className, excludedClass = _OUTPUT_CLASSES.get(field.name, ("vtkMRMLNode", None))
+            if not hasattr(node, "IsA") or not node.IsA(className) or (excludedClass and node.IsA(excludedClass)):
+                kind = node.GetClassName() if hasattr(node, "GetClassName") else type(node).__name__
+                raise CurvedSectionsError(f"output {field.name} is a {kind}; a {className} is needed")
+            if node.GetScene() is not self.scene:
+                raise CurvedSectionsError(f"output {field.name} ({mrml.nodeName(node)}) is not a node of this scene")
+            if id(node) in seen:
+                raise CurvedSectionsError(f"outputs {seen[id(node)]} and {field.name} are the same node "
+                                          f"{mrml.nodeName(node)}")
+            seen[id(node)] = field.name
+
+    def _ruledSurfaceCache(self) -> RuledSurfaceCache:
+        """The PCA frames and unrolled directrices of the last few ruled sections (see RuledSurfaceCache)."""
+        cache = getattr(self, "_ruledCache", None)
+        if cache is None:
+            cache = self._ruledCache = RuledSurfaceCache()
+        return cache
+
+    @classmethod
+    def _sampleRuledGrid(cls, volumeNode, volumeArray, grid: RuledSurfaceGrid, interpolation: str):
+        """_sampleVolume for a ruled grid: under no transform or a linear one, every row of the grid is the
+        first row translated, and the sampler generates the points in voxel coordinates itself."""
+        transformNode = volumeNode.GetParentTransformNode()
+        if transformNode is not None and not transformNode.IsTransformToWorldLinear():
+            return cls._sampleVolume(volumeNode, volumeArray, grid.points_RAS, interpolation)
+        labelmap = mrml.isLabelmap(volumeNode)
+        interpolation = "nearest" if labelmap else interpolation
+        worldToIjk = mrml.worldToIjkMatrix(volumeNode)
+        columnOrigins_RAS, rowStep_RAS = grid.rowTranslates_RAS()
+        values, inside = sampleRuledGrid(
+            volumeArray, applyHomogeneous(worldToIjk, columnOrigins_RAS), worldToIjk[:3, :3] @ rowStep_RAS,
+            grid.shape[0], interpolation, mrml.fillValue(volumeNode), outputDtype=None if labelmap else np.float32,
+            valid=grid.onSurface)
+        return values, inside, interpolation
 
     def _writeOutputs(self, result: RuledSectionResult, volumeNode, curveNode) -> None:
         """Creates missing output nodes and fills all of them; removes the new ones on failure."""
         with self._outputNodes(result.outputs, mrml.nodeName(curveNode)) as ensure:
-            flattenedClass = "vtkMRMLLabelMapVolumeNode" if mrml.isLabelmap(volumeNode) else "vtkMRMLScalarVolumeNode"
-            flattened = ensure("flattenedVolumeNode", flattenedClass, "flattened")
+            flattened = ensure("flattenedVolumeNode", mrml.outputVolumeClass(volumeNode), "flattened")
             mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
             surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "surface")
             ijkToRas = result.imageIjkToRas
-            mrml.updateVolumeNode(flattened, result.image[np.newaxis], ijkToRas)
-            mrml.updateVolumeNode(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
+            # The nodes share the result's arrays (no copies; each run makes new arrays).
+            mrml.updateVolumeNodeSharingArray(flattened, result.image[np.newaxis], ijkToRas)
+            mrml.updateVolumeNodeSharingArray(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
             mapping.SetHideFromEditors(True)  # an internal companion of the flattened volume
             flattened.SetNodeReferenceID(mrml.MAPPING_REFERENCE_ROLE, mapping.GetID())
             flattened.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
+            flattened.SetAttribute(SECTION_TYPE_ATTRIBUTE, result.sectionType)
             colorNodeId = self._showLikeInput(flattened, volumeNode, result.window, result.level)
             mrml.updateSurfaceModelNode(surface, result.grid.surfacePointsClamped_RAS(), result.grid.onSurface,
-                                        result.image, result.window, result.level, colorNodeId)
+                                        result.image, result.window, result.level, colorNodeId, copy=False)

@@ -150,6 +150,18 @@ def isLabelmap(volumeNode) -> bool:
     return volumeNode.IsA("vtkMRMLLabelMapVolumeNode")
 
 
+def isColorVolume(volumeNode) -> bool:
+    return volumeNode.IsA("vtkMRMLVectorVolumeNode") and volumeNode.GetImageData() is not None and \
+        volumeNode.GetImageData().GetNumberOfScalarComponents() in (3, 4)
+
+
+def outputVolumeClass(volumeNode) -> str:
+    """The class of a flattened image of this volume: label map, colour (vector) or scalar volume."""
+    if isLabelmap(volumeNode):
+        return "vtkMRMLLabelMapVolumeNode"
+    return "vtkMRMLVectorVolumeNode" if isColorVolume(volumeNode) else "vtkMRMLScalarVolumeNode"
+
+
 def scalarVolumeArray(volumeNode) -> np.ndarray:
     """The volume's voxels as a [k, j, i] view of its image data (no copy)."""
     if volumeNode is None:
@@ -159,11 +171,12 @@ def scalarVolumeArray(volumeNode) -> np.ndarray:
     imageData = volumeNode.GetImageData()
     if imageData is None or imageData.GetNumberOfPoints() == 0:
         raise CurvedSectionsError(f"volume {nodeName(volumeNode)} has no image data")
-    if imageData.GetNumberOfScalarComponents() != 1:
+    components = imageData.GetNumberOfScalarComponents()
+    if components != 1 and not (volumeNode.IsA("vtkMRMLVectorVolumeNode") and components in (3, 4)):
         raise CurvedSectionsError(
-            f"volume {nodeName(volumeNode)} has {imageData.GetNumberOfScalarComponents()} components; "
-            "only scalar volumes are supported yet")
-    return slicer.util.arrayFromVolume(volumeNode)
+            f"volume {nodeName(volumeNode)} has {components} components; scalar volumes, label maps and colour "
+            "(RGB or RGBA vector) volumes are supported")
+    return slicer.util.arrayFromVolume(volumeNode)  # [k, j, i] or [k, j, i, component] for colour
 
 
 def fillValue(volumeNode) -> float:
@@ -180,10 +193,14 @@ def windowLevel(volumeNode, array_KJI: np.ndarray | None = None) -> tuple[float,
 
 
 def automaticWindowLevel(array: np.ndarray) -> tuple[float, float]:
-    """Window/level spanning the 0.5th to 99.5th percentiles of a subsample of the values."""
+    """Window/level spanning the 0.5th to 99.5th percentiles of a subsample of the finite values."""
     flat = array.reshape(-1)
-    stride = max(1, flat.size // 200_000)
-    low, high = np.percentile(flat[::stride], [0.5, 99.5])
+    sample = flat[::max(1, flat.size // 200_000)]
+    if np.issubdtype(sample.dtype, np.floating):
+        sample = sample[np.isfinite(sample)]  # NaN voxels (some pipelines write them) would make both NaN
+    if sample.size == 0:
+        return 1.0, 0.0
+    low, high = np.percentile(sample, [0.5, 99.5])
     window = float(high - low) if high > low else 1.0
     return window, float(low + high) / 2.0
 
@@ -217,6 +234,34 @@ def updateVolumeNode(volumeNode, array_KJI: np.ndarray, ijkToRas: np.ndarray) ->
     volumeNode.SetIJKToRASMatrix(_numpyToMatrix(ijkToRas))
 
 
+def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np.ndarray) -> None:
+    """updateVolumeNode without the copy: the node's image data uses the memory of array_KJI
+    ((k, j, i) or (k, j, i, components), C-contiguous), which the caller leaves unchanged afterwards.
+
+    The VTK array keeps a reference to the numpy array, so either may outlive the other. Arrays VTK
+    cannot share (not contiguous, 64-bit integers, booleans) are copied as updateVolumeNode does.
+    """
+    array = np.asarray(array_KJI)
+    if (not array.flags.c_contiguous or array.ndim not in (3, 4) or array.dtype.kind not in "iuf"
+            or array.dtype.itemsize > 4 and array.dtype.kind != "f" or not array.dtype.isnative):
+        updateVolumeNode(volumeNode, array, ijkToRas)
+        return
+    components = array.shape[3] if array.ndim == 4 else 1
+    scalars = numpy_support.numpy_to_vtk(array.reshape(-1, components) if components > 1 else array.reshape(-1),
+                                         deep=False)
+    imageData = volumeNode.GetImageData()
+    if imageData is None:
+        imageData = vtk.vtkImageData()
+        volumeNode.SetAndObserveImageData(imageData)
+    imageData.SetDimensions(array.shape[2], array.shape[1], array.shape[0])
+    imageData.GetPointData().SetScalars(scalars)
+    volumeNode.SetIJKToRASMatrix(_numpyToMatrix(ijkToRas))
+    # The notifications of slicer.util.updateVolumeFromArray.
+    volumeNode.StorableModified()
+    volumeNode.Modified()
+    volumeNode.InvokeEvent(slicer.vtkMRMLVolumeNode.ImageDataModifiedEvent, volumeNode)
+
+
 def setGreyDisplay(volumeNode, window: float, level: float) -> None:
     displayNode = volumeNode.GetDisplayNode()
     if displayNode is None:
@@ -237,25 +282,69 @@ def setLabelDisplay(volumeNode, sourceVolumeNode) -> None:
         volumeNode.GetDisplayNode().SetAndObserveColorNodeID(sourceDisplay.GetColorNodeID())
 
 
-def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray) -> vtk.vtkPolyData:
-    """A triangle mesh of a (rows, columns, 3) grid of points: two triangles per quad of valid points."""
-    rows, columns = points_RAS.shape[:2]
-    index = np.arange(rows * columns, dtype=np.int64).reshape(rows, columns)
-    quadValid = (valid[:-1, :-1] & valid[:-1, 1:] & valid[1:, 1:] & valid[1:, :-1]).ravel()
-    a, b = index[:-1, :-1].ravel()[quadValid], index[:-1, 1:].ravel()[quadValid]
-    c, d = index[1:, 1:].ravel()[quadValid], index[1:, :-1].ravel()[quadValid]
-    connectivity = np.column_stack([a, b, c, a, c, d]).reshape(-1)
-    offsets = np.arange(0, connectivity.size + 1, 3, dtype=np.int64)
+# Triangles of whole grids by shape, built once and shared by every mesh of that shape (a few shapes:
+# an interactive update keeps its shape).
+_GRID_TRIANGLES_CACHE_SIZE = 2
+_gridTrianglesCache = {}
 
+
+def _triangleCells(connectivity: np.ndarray) -> vtk.vtkCellArray:
+    """A vtkCellArray of triangles sharing the memory of connectivity ((triangles x 3) int32 values)."""
+    connectivity = connectivity.reshape(-1)
+    offsets = np.arange(0, connectivity.size + 1, 3, dtype=np.int32)
     cells = vtk.vtkCellArray()
-    cells.SetData(numpy_support.numpy_to_vtkIdTypeArray(offsets, deep=True),
-                  numpy_support.numpy_to_vtkIdTypeArray(connectivity, deep=True))
+    if not cells.SetData(numpy_support.numpy_to_vtk(offsets, deep=False),
+                         numpy_support.numpy_to_vtk(connectivity, deep=False)):
+        raise CurvedSectionsError("could not build the surface mesh cells")
+    return cells
+
+
+def _gridTriangles(rows: int, columns: int) -> tuple[np.ndarray, vtk.vtkCellArray]:
+    """(connectivity (quads, 6), cells of all quads) of a full grid: two triangles per quad (a, b, c),
+    (a, c, d) with a = (j, i), b = (j, i + 1), c = (j + 1, i + 1), d = (j + 1, i), quads row by row."""
+    key = (rows, columns)
+    entry = _gridTrianglesCache.pop(key, None)
+    if entry is None:
+        if rows * columns >= 2 ** 31:
+            raise CurvedSectionsError(f"a {columns} x {rows} grid is too large for a mesh")
+        index = np.arange(rows * columns, dtype=np.int32).reshape(rows, columns)[:-1, :-1]
+        connectivity = np.empty((max(rows - 1, 0), max(columns - 1, 0), 6), np.int32)
+        for corner, offset in enumerate((0, 1, columns + 1, 0, columns + 1, columns)):
+            np.add(index, offset, out=connectivity[..., corner])
+        connectivity = connectivity.reshape(-1, 6)
+        connectivity.setflags(write=False)
+        entry = (connectivity, _triangleCells(connectivity))
+        while len(_gridTrianglesCache) >= _GRID_TRIANGLES_CACHE_SIZE:
+            _gridTrianglesCache.pop(next(iter(_gridTrianglesCache)))
+    _gridTrianglesCache[key] = entry
+    return entry
+
+
+def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray, copy: bool = True) -> vtk.vtkPolyData:
+    """A triangle mesh of a (rows, columns, 3) grid of points: two triangles per quad of valid points.
+
+    With copy False the mesh's points and scalars use the memory of points_RAS and scalars where
+    their types allow (the caller then leaves them unchanged).
+    """
+    rows, columns = points_RAS.shape[:2]
+    connectivity, allCells = _gridTriangles(rows, columns)
+    if valid.all():
+        cells = allCells
+    else:
+        quadValid = (valid[:-1, :-1] & valid[:-1, 1:] & valid[1:, 1:] & valid[1:, :-1]).ravel()
+        cells = _triangleCells(connectivity[quadValid])
     vtkPoints = vtk.vtkPoints()
-    vtkPoints.SetData(numpy_support.numpy_to_vtk(points_RAS.reshape(-1, 3).astype(np.float64), deep=True))
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64),
+                                                 deep=copy))
     polyData = vtk.vtkPolyData()
     polyData.SetPoints(vtkPoints)
     polyData.SetPolys(cells)
-    scalarArray = numpy_support.numpy_to_vtk(np.ascontiguousarray(scalars.reshape(-1), dtype=np.float32), deep=True)
+    rows, columns = points_RAS.shape[:2]
+    if scalars.ndim == 3:  # colour: one unsigned char per component, shown as is
+        flatScalars = np.ascontiguousarray(np.clip(scalars, 0, 255).reshape(rows * columns, -1), dtype=np.uint8)
+    else:
+        flatScalars = np.ascontiguousarray(scalars.reshape(-1), dtype=np.float32)
+    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=copy or scalars.ndim == 3)
     scalarArray.SetName(SURFACE_SCALARS_NAME)
     polyData.GetPointData().SetScalars(scalarArray)
     return polyData
@@ -284,9 +373,12 @@ def updatePolylinesModelNode(modelNode, polylines_RAS: list) -> None:
 
 
 def updateSurfaceModelNode(modelNode, points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
-                           window: float, level: float, colorNodeId: str | None = None) -> None:
-    """Mesh with the sampled intensities as point scalars, shown in grey with the volume's W/L."""
-    modelNode.SetAndObservePolyData(gridPolyData(points_RAS, valid, scalars))
+                           window: float, level: float, colorNodeId: str | None = None, copy: bool = True) -> None:
+    """Mesh with the sampled intensities as point scalars, shown in grey with the volume's W/L.
+
+    copy False: the mesh uses the memory of points_RAS and scalars (see gridPolyData).
+    """
+    modelNode.SetAndObservePolyData(gridPolyData(points_RAS, valid, scalars, copy=copy))
     displayNode = modelNode.GetDisplayNode()
     if displayNode is None:
         modelNode.CreateDefaultDisplayNodes()
@@ -299,6 +391,9 @@ def updateSurfaceModelNode(modelNode, points_RAS: np.ndarray, valid: np.ndarray,
         displayNode.SetAndObserveColorNodeID(colorNodeId)
     else:
         logging.debug("colour node %s not in the scene; the surface keeps its default colours", colorNodeId)
+    if scalars.ndim == 3:
+        displayNode.SetScalarRangeFlag(slicer.vtkMRMLDisplayNode.UseDirectMapping)
+        return
     displayNode.SetScalarRangeFlag(slicer.vtkMRMLDisplayNode.UseManualScalarRange)
     displayNode.SetScalarRange(level - window / 2.0, level + window / 2.0)
 

@@ -78,11 +78,42 @@ class RuledSurfaceGrid:
         return self.points_RAS.shape[:2]
 
     def surfacePointsClamped_RAS(self) -> np.ndarray:
-        """Like points_RAS, but off-surface pixels moved to the nearest surface edge (no NaN)."""
+        """Like points_RAS, but off-surface pixels moved to the nearest surface edge (no NaN).
+
+        Where every pixel is on the surface this is points_RAS itself (not a copy).
+        """
+        if self.onSurface.all():
+            return self.points_RAS
         rows = np.arange(self.shape[0])[:, np.newaxis]
         offsetsMm = (rows - self.directrixRows[np.newaxis, :]) * self.stepMm
         offsetsMm = np.clip(offsetsMm, -self.halfWidthMm, self.halfWidthMm)
         return self.directrix_RAS[np.newaxis] + offsetsMm[..., np.newaxis] * self.ruling_RAS
+
+    def rowTranslates_RAS(self) -> tuple[np.ndarray, np.ndarray]:
+        """(columnOrigins (columns, 3), rowStep (3,)): the on-surface point of pixel (i, j) is
+        columnOrigins[i] + j * rowStep. Every row is the first one moved along the ruling, which lets
+        the sampler (Sampling.sampleRuledGrid) generate the points instead of reading them."""
+        columnOrigins = self.directrix_RAS - np.outer(self.directrixRows * self.stepMm, self.ruling_RAS)
+        return columnOrigins, self.stepMm * self.ruling_RAS
+
+
+@dataclasses.dataclass(frozen=True)
+class UnrolledDirectrix:
+    """The parts of a ruled grid that do not depend on its width (see unrollDirectrix).
+
+    Its arrays are read-only: a RuledSurfaceCache shares them between grids.
+    """
+
+    frame: PcaFrame
+    ruling_RAS: np.ndarray
+    rotationDeg: float
+    stepMm: float
+    flattenedLengthMm: float
+    minHeightMm: float  # the directrix's lowest and highest coordinate along the ruling
+    maxHeightMm: float
+    columnDirectrix_RAS: np.ndarray  # (columns, 3)
+    columnHeightsMm: np.ndarray  # (columns,): coordinate along the ruling of the directrix in each column
+    columnArcLengthsMm: np.ndarray  # (columns,)
 
 
 def _orientTowardPreferred(vector: np.ndarray, preferences=(SUPERIOR_RAS, ANTERIOR_RAS, RIGHT_RAS)) -> np.ndarray:
@@ -178,7 +209,7 @@ def checkPixelCount(rows: int, columns: int, maxPixels: int) -> None:
 
 def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: float,
                      rotationDeg: float = 0.0, curveName: str = "curve",
-                     maxPixels: int | None = None) -> RuledSurfaceGrid:
+                     maxPixels: int | None = None, unrolled: UnrolledDirectrix | None = None) -> RuledSurfaceGrid:
     """The ruled surface along a curve, unrolled exactly (an isometry) onto a grid of stepMm pixels.
 
     Columns i run along the unrolled directrix: u = i * stepMm is the arc length of the directrix
@@ -192,33 +223,109 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
     rows from -halfWidth to +halfWidth. Where it is not, the directrix runs up and down the image
     and the image is exactly as long as the surface is wide across its rulings; an image laid out
     by the curve's own arc length would shear, and distances on it would be wrong.
+
+    unrolled, when given, is this curve's unrollDirectrix(...) for the same step and rotation (what
+    RuledSurfaceCache reuses); it is computed otherwise.
     """
     if not halfWidthMm > 0:
         raise CurvedSectionsError(f"half-width must be > 0 mm, got {halfWidthMm}")
+    if unrolled is None:
+        unrolled = unrollDirectrix(curvePoints_RAS, directrixFrame(curvePoints_RAS, stepMm, curveName), stepMm,
+                                   rotationDeg, curveName)
+    rows, columns, firstRow = ruledGridShape(unrolled.flattenedLengthMm, unrolled.minHeightMm, unrolled.maxHeightMm,
+                                             halfWidthMm, stepMm)
+    if maxPixels is not None:
+        checkPixelCount(rows, columns, maxPixels)
+
+    columnHeightsMm = unrolled.columnHeightsMm
+    rowOffsetsMm = (firstRow + np.arange(rows)) * float(stepMm)
+    offsetsMm = rowOffsetsMm[:, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
+    onSurface = np.abs(offsetsMm) <= halfWidthMm + 1e-9 * max(1.0, halfWidthMm)
+    gridPoints = np.empty((rows, columns, 3))
+    np.multiply(offsetsMm[..., np.newaxis], unrolled.ruling_RAS, out=gridPoints)
+    gridPoints += unrolled.columnDirectrix_RAS[np.newaxis]
+    if not onSurface.all():
+        gridPoints[~onSurface] = np.nan
+    return RuledSurfaceGrid(
+        points_RAS=gridPoints, onSurface=onSurface, directrix_RAS=unrolled.columnDirectrix_RAS,
+        directrixRows=columnHeightsMm / stepMm - firstRow, columnArcLengthsMm=unrolled.columnArcLengthsMm,
+        flattenedLengthMm=unrolled.flattenedLengthMm, ruling_RAS=unrolled.ruling_RAS, frame=unrolled.frame,
+        stepMm=float(stepMm), halfWidthMm=float(halfWidthMm), firstRowOffsetMm=firstRow * float(stepMm))
+
+
+def directrixFrame(curvePoints_RAS: np.ndarray, stepMm: float, curveName: str = "curve") -> PcaFrame:
+    """First stage of ruledSurfaceGrid: the PCA frame of the directrix sampled every stepMm (paper eq. 2)."""
     directrixSamples, _ = resampleByArcLengthMm(curvePoints_RAS, stepMm, curveName)
-    frame = pcaFrame(directrixSamples)  # paper eq. 2, on samples every stepMm
+    return pcaFrame(directrixSamples)
+
+
+def _readOnly(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+def unrollDirectrix(curvePoints_RAS: np.ndarray, frame: PcaFrame, stepMm: float, rotationDeg: float = 0.0,
+                    curveName: str = "curve") -> UnrolledDirectrix:
+    """Second stage of ruledSurfaceGrid: the ruling and the directrix point of every column."""
     ruling = rulingVector(frame, rotationDeg)
     points, heightsMm, unrolledMm, arcLengthsMm = _unrolledDirectrix(np.asarray(curvePoints_RAS, float), ruling)
     flattenedLengthMm = float(unrolledMm[-1])
     if flattenedLengthMm <= 0:
         raise CurvedSectionsError(f"{curveName} runs along the ruling vector: the surface has no width across "
                                   "its rulings; rotate the ruling")
-    rows, columns, firstRow = ruledGridShape(flattenedLengthMm, heightsMm.min(), heightsMm.max(), halfWidthMm,
-                                             stepMm)
-    if maxPixels is not None:
-        checkPixelCount(rows, columns, maxPixels)
-
+    columns = int(np.floor(flattenedLengthMm / stepMm + 1e-9)) + 1  # as ruledGridShape counts them
     columnUnrolledMm = np.arange(columns) * float(stepMm)
     directrix = np.column_stack([np.interp(columnUnrolledMm, unrolledMm, points[:, axis]) for axis in range(3)])
-    columnHeightsMm = np.interp(columnUnrolledMm, unrolledMm, heightsMm)
-    rowOffsetsMm = (firstRow + np.arange(rows)) * float(stepMm)
-    offsetsMm = rowOffsetsMm[:, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
-    onSurface = np.abs(offsetsMm) <= halfWidthMm + 1e-9 * max(1.0, halfWidthMm)
-    gridPoints = directrix[np.newaxis] + offsetsMm[..., np.newaxis] * ruling
-    gridPoints[~onSurface] = np.nan
-    return RuledSurfaceGrid(
-        points_RAS=gridPoints, onSurface=onSurface, directrix_RAS=directrix,
-        directrixRows=columnHeightsMm / stepMm - firstRow,
-        columnArcLengthsMm=np.interp(columnUnrolledMm, unrolledMm, arcLengthsMm),
-        flattenedLengthMm=flattenedLengthMm, ruling_RAS=ruling, frame=frame, stepMm=float(stepMm),
-        halfWidthMm=float(halfWidthMm), firstRowOffsetMm=firstRow * float(stepMm))
+    return UnrolledDirectrix(
+        frame=frame, ruling_RAS=_readOnly(ruling), rotationDeg=float(rotationDeg), stepMm=float(stepMm),
+        flattenedLengthMm=flattenedLengthMm, minHeightMm=float(heightsMm.min()), maxHeightMm=float(heightsMm.max()),
+        columnDirectrix_RAS=_readOnly(directrix),
+        columnHeightsMm=_readOnly(np.interp(columnUnrolledMm, unrolledMm, heightsMm)),
+        columnArcLengthsMm=_readOnly(np.interp(columnUnrolledMm, unrolledMm, arcLengthsMm)))
+
+
+class RuledSurfaceCache:
+    """Reuses the stages of ruledSurfaceGrid that a parameter change leaves as they were.
+
+    The PCA frame depends on the curve and the step; the unrolled directrix also on the rotation;
+    only the grid itself on the half-width. Changing the rotation therefore reuses the frame, and
+    changing the width reuses both. Keys hold the curve's points exactly (their bytes), so any moved
+    point is a new curve. At most `size` entries are kept per stage, the least recently used
+    dropped first.
+    """
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self._frames = {}
+        self._unrolled = {}
+        self.hits = {"frame": 0, "unrolled": 0}
+        self.misses = {"frame": 0, "unrolled": 0}
+
+    def clear(self) -> None:
+        self._frames.clear()
+        self._unrolled.clear()
+
+    def _lookup(self, store: dict, stage: str, key, compute):
+        if key in store:
+            self.hits[stage] += 1
+            value = store.pop(key)
+        else:
+            self.misses[stage] += 1
+            value = compute()
+            while len(store) >= self.size:
+                store.pop(next(iter(store)))
+        store[key] = value  # most recently used last
+        return value
+
+    def grid(self, curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: float, rotationDeg: float = 0.0,
+             curveName: str = "curve", maxPixels: int | None = None) -> RuledSurfaceGrid:
+        """ruledSurfaceGrid(...), computing only the stages whose inputs changed."""
+        if not halfWidthMm > 0:
+            raise CurvedSectionsError(f"half-width must be > 0 mm, got {halfWidthMm}")
+        points = np.ascontiguousarray(curvePoints_RAS, dtype=float)
+        curveKey = (points.shape, points.tobytes(), float(stepMm))
+        frame = self._lookup(self._frames, "frame", curveKey,
+                             lambda: directrixFrame(points, stepMm, curveName))
+        unrolled = self._lookup(self._unrolled, "unrolled", curveKey + (float(rotationDeg),),
+                                lambda: unrollDirectrix(points, frame, stepMm, rotationDeg, curveName))
+        return ruledSurfaceGrid(points, stepMm, halfWidthMm, rotationDeg, curveName, maxPixels, unrolled=unrolled)
