@@ -215,3 +215,22 @@ def test_a_segmentation_is_sampled_as_its_label_map_with_values_and_colours_kept
     # Only the two output volumes were added (flattened and mapping): the temporary label map is gone.
     assert a_scene.GetNodesByClass("vtkMRMLVolumeNode").GetNumberOfItems() == volumesBefore + 2
     assert not a_scene.GetFirstNodeByName("segmentation labels")
+
+
+def test_measuring_still_works_after_the_scene_is_saved_and_loaded_again(a_scene, a_ruled_section, tmp_path):
+    from CurvedSectionsLib.Demo import saveScene
+    from CurvedSectionsLib.MrmlAdapters import createScene
+
+    flattened = a_ruled_section.outputs.flattenedVolumeNode
+    pixels = np.array([[20.0, 10.0], [120.0, 40.0]])
+    before = Measurement.measureOnFlattened(flattened, markupsOnFlattened(a_scene, flattened, pixels))
+    scenePath = saveScene(a_scene, str(tmp_path), "measure.mrml")
+    loaded = createScene()
+    loaded.SetURL(scenePath)
+    assert loaded.Import()
+    reloaded = loaded.GetFirstNodeByName(flattened.GetName())
+    assert reloaded.GetAttribute("CurvedSections.SectionType") == "ruled"
+    np.testing.assert_allclose(Measurement.flattenedMapping(reloaded), a_ruled_section.mapping_RAS, atol=1e-9,
+                               equal_nan=True)
+    after = Measurement.measureOnFlattened(reloaded, markupsOnFlattened(loaded, reloaded, pixels))
+    assert after["surfaceLengthMm"] == pytest.approx(before["surfaceLengthMm"], rel=1e-9)
