@@ -234,3 +234,18 @@ def test_measuring_still_works_after_the_scene_is_saved_and_loaded_again(a_scene
                                equal_nan=True)
     after = Measurement.measureOnFlattened(reloaded, markupsOnFlattened(loaded, reloaded, pixels))
     assert after["surfaceLengthMm"] == pytest.approx(before["surfaceLengthMm"], rel=1e-9)
+
+
+def test_a_point_on_a_folded_surface_is_reported_as_ambiguous_not_mapped_to_one_pixel():
+    # Columns 0..49 run along +x, columns 50..99 fold back over them: x = 99 - i.
+    columns, rows = 100, 20
+    i = np.arange(columns)
+    x = np.where(i < 50, i, 99 - i).astype(float)
+    mapping = np.stack(np.broadcast_arrays(x[None, :], np.arange(rows, dtype=float)[:, None], 0.0), axis=-1)
+    with pytest.raises(CurvedSectionsError, match="ambiguous"):
+        pointToPixel(mapping, [10.0, 5.0, 0.0], toleranceMm=0.5)
+    # Where the sheet is single (near the fold line it is not), the pixel is found.
+    single = np.stack(np.broadcast_arrays(i[None, :].astype(float), np.arange(rows, dtype=float)[:, None], 0.0),
+                      axis=-1)
+    foundI, foundJ, distance = pointToPixel(single, [10.25, 5.5, 0.1], toleranceMm=0.5)
+    assert (foundI, foundJ) == pytest.approx((10.25, 5.5), abs=1e-6) and distance == pytest.approx(0.1)

@@ -89,7 +89,27 @@ def pointToPixel(mapping: np.ndarray, point_RAS, toleranceMm: float = 1.0):
     if distanceMm > toleranceMm:
         raise CurvedSectionsError(f"the point is not on this surface: {distanceMm:.2f} mm from it "
                                   f"(tolerance {toleranceMm} mm)")
+    _checkUnambiguous(mapping, flat, valid, point, (i, j), toleranceMm)
     return i, j, distanceMm
+
+
+def _checkUnambiguous(mapping, flat, valid, point, found_IJ, toleranceMm: float) -> None:
+    """Where the surface folds, pixels far apart in the image are close to the same 3D point: refuse to
+    pick one of them."""
+    columns = mapping.shape[1]
+    neighbourGaps = np.linalg.norm(np.diff(mapping, axis=1), axis=-1)
+    pixelMm = float(np.nanmedian(neighbourGaps)) if np.isfinite(neighbourGaps).any() else 1.0
+    reachMm = toleranceMm + 2.0 * pixelMm  # a single sheet holds such pixels within about this of the point
+    distances = np.linalg.norm(flat[valid] - point, axis=1)
+    near = valid[distances <= reachMm]
+    rowsNear, columnsNear = np.divmod(near, columns)
+    imageDistanceMm = np.hypot(columnsNear - found_IJ[0], rowsNear - found_IJ[1]) * pixelMm
+    far = imageDistanceMm > 2.0 * reachMm + 2.0 * pixelMm
+    if far.any():
+        other = int(np.argmax(np.where(far, imageDistanceMm, -1)))
+        raise CurvedSectionsError(
+            f"the point is ambiguous: the surface folds, and it lies near pixel ({found_IJ[0]:.1f}, "
+            f"{found_IJ[1]:.1f}) and near pixel ({columnsNear[other]}, {rowsNear[other]}) of the flattened image")
 
 
 def _nearestInCell(mapping, point, cellI: int, cellJ: int, iterations: int = 8):
