@@ -19,5 +19,10 @@ demo: venv
 test: venv
 	$(BIN)/python -m pytest Testing $(PYTEST_ARGS)
 
+# Benchmarks print figures (no pass/fail). libigl is installed for the flattening comparison only.
+bench: venv
+	$(BIN)/python -m pip install --quiet libigl==2.6.3
+	$(BIN)/python tools/benchmarkFlattening.py
+
 clean:
 	rm -rf $(VENV) $(DEMO_OUT)
