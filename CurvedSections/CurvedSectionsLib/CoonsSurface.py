@@ -210,15 +210,19 @@ class CoonsSurface:
 
     def evaluate(self, u, t, patch=None) -> np.ndarray:
         """Surface points at (u, t), u in [0, 1] and t in [0, knotsMm[-1]] (broadcast); (..., 3)."""
+        return self._perPatch(self._patchPoints, u, t, patch)
+
+    def _perPatch(self, function, u, t, patch):
+        """function(k, u, s, t, patchLength) on the points of each patch k, gathered into (..., 3)."""
         u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
-        patchIndex, s, _ = self._patchAndLocal(t, patch)
+        patchIndex, s, length = self._patchAndLocal(t, patch)
         result = np.empty(u.shape + (3,))
         for k in np.unique(patchIndex):
             select = patchIndex == k
-            result[select] = self._patchPoints(int(k), u[select], s[select], t[select])
+            result[select] = function(int(k), u[select], s[select], t[select], length[select])
         return result
 
-    def _patchPoints(self, k: int, u, s, t) -> np.ndarray:
+    def _patchPoints(self, k: int, u, s, t, length=None) -> np.ndarray:
         lower, upper = self.curves[k], self.curves[k + 1]
         f0u, f1u = self._f0(u)[:, None], self._f1(u)[:, None]
         f0s, f1s = self._f0(s)[:, None], self._f1(s)[:, None]
@@ -228,13 +232,7 @@ class CoonsSurface:
 
     def derivativeT(self, u, t, patch=None) -> np.ndarray:
         """dP/dt (analytic); at a shared curve, the given patch gives the one-sided derivative."""
-        u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
-        patchIndex, s, length = self._patchAndLocal(t, patch)
-        result = np.empty(u.shape + (3,))
-        for k in np.unique(patchIndex):
-            select = patchIndex == k
-            result[select] = self._patchDerivativeT(int(k), u[select], s[select], t[select], length[select])
-        return result
+        return self._perPatch(self._patchDerivativeT, u, t, patch)
 
     def _patchDerivativeT(self, k: int, u, s, t, length) -> np.ndarray:
         lower, upper = self.curves[k], self.curves[k + 1]

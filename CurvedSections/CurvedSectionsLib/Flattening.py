@@ -30,6 +30,7 @@ import numpy as np
 
 from .Curves import cumulativeArcLengthMm
 from .Errors import CurvedSectionsError
+from .Mapping import mappingDerivatives
 from .RuledSurface import checkPixelCount, pcaFrame
 
 MINIMUM_LINE_SINE = 0.1  # refuse where the lines come closer than this to tangent to C'_u0
@@ -118,13 +119,18 @@ def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
 def _checkPlanesCutAcross(surface, reference: ReferenceCurve, normal, spacingMm: float) -> None:
     """Each plane must cut the surface across the reference curve: n . dS/dt > 0 at every M_j."""
     along = np.sum(normal * _unit(surface.derivativeT(reference.u0, reference.t)), axis=-1)
-    bad = np.flatnonzero(along <= 1e-6)
-    if len(bad):
-        j = int(bad[0])
-        raise CurvedSectionsError(
-            f"the planes do not cut the surface across the reference curve at M_{j} ({j * spacingMm:.1f} mm "
-            f"along it; {len(bad)} of {len(along)} points): the plane normal is nearly orthogonal to the "
-            "reference curve there. Choose another plane orientation or reference curve position")
+    _refuseWhere(along <= 1e-6, lambda j: (
+        f"the planes do not cut the surface across the reference curve at M_{j} ({j * spacingMm:.1f} mm "
+        f"along it; {int((along <= 1e-6).sum())} of {len(along)} points): the plane normal is nearly "
+        "orthogonal to the reference curve there"))
+
+
+def _refuseWhere(bad: np.ndarray, describe) -> None:
+    """Raises at the first bad reference point, with describe(j) and the advice both checks share."""
+    indices = np.flatnonzero(bad)
+    if len(indices):
+        raise CurvedSectionsError(f"{describe(int(indices[0]))}. Choose another plane orientation or reference "
+                                  "curve position")
 
 
 def _uSamples(u0: float, count: int):
@@ -282,13 +288,9 @@ def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
     """The lines (along y) must stay well away from tangent to C'_u0, or they would overlap."""
     directions = _unit(np.diff(reference2D, axis=0))
     sine = directions[:, 0]  # sin of the angle between a segment of C'_u0 and the lines (+y)
-    bad = np.flatnonzero(sine < MINIMUM_LINE_SINE)
-    if len(bad):
-        j = int(bad[0])
-        raise CurvedSectionsError(
-            f"the flattened transversal lines come close to tangent to the reference curve at M_{j} "
-            f"({j * spacingMm:.1f} mm along it, |sin| = {abs(sine[j]):.3f} < {MINIMUM_LINE_SINE}): they would "
-            "overlap. Choose another plane orientation or reference curve position")
+    _refuseWhere(sine < MINIMUM_LINE_SINE, lambda j: (
+        f"the flattened transversal lines come close to tangent to the reference curve at M_{j} "
+        f"({j * spacingMm:.1f} mm along it, |sin| = {abs(sine[j]):.3f} < {MINIMUM_LINE_SINE}): they would overlap"))
 
 
 def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
@@ -327,18 +329,7 @@ DISTORTION_COMPONENTS = ("areaRatio", "angularDistortion", "lengthRatioAcrossLin
 def distortionMaps(mapping_RAS: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
     """(rows, columns, 3): area ratio, angular distortion (sigma1 / sigma2) and length ratio across the
     lines (|dP/dx|) of the map from the image to the surface, by finite differences; NaN uncovered."""
-    def derivative(axis):
-        forward = (np.roll(mapping_RAS, -1, axis=axis) - mapping_RAS) / stepMm
-        backward = (mapping_RAS - np.roll(mapping_RAS, 1, axis=axis)) / stepMm
-        index = np.arange(mapping_RAS.shape[axis])
-        first, last = [slice(None)] * 3, [slice(None)] * 3
-        first[axis], last[axis] = index[:1], index[-1:]
-        backward[tuple(first)] = np.nan
-        forward[tuple(last)] = np.nan
-        central = 0.5 * (forward + backward)
-        return np.where(np.isfinite(central), central, np.where(np.isfinite(forward), forward, backward))
-
-    along, across = derivative(0), derivative(1)  # rows (y, along the lines), columns (x, across them)
+    along, across = mappingDerivatives(mapping_RAS, stepMm)  # along the lines (rows, y), across them (x)
     e = np.sum(across * across, axis=-1)
     f = np.sum(across * along, axis=-1)
     g = np.sum(along * along, axis=-1)

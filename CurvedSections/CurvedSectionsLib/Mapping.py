@@ -129,12 +129,13 @@ def _nearestInCell(mapping, point, cellI: int, cellJ: int, iterations: int = 8):
     return float(np.linalg.norm(value - point)), cellI + s, cellJ + t
 
 
-def surfaceNormals(mapping: np.ndarray) -> np.ndarray:
-    """Unit normals (rows, columns, 3) of the mapped surface, by finite differences (NaN where unknown)."""
+def mappingDerivatives(mapping: np.ndarray, stepMm: float = 1.0):
+    """(dP/dj, dP/di) per pixel, in mm of surface per mm of image: central differences, one-sided at the
+    image's and the surface's borders, NaN where no neighbour is on the surface."""
     def derivative(axis):
-        forward = np.roll(mapping, -1, axis=axis) - mapping
-        backward = mapping - np.roll(mapping, 1, axis=axis)
-        index = [slice(None)] * 3
+        forward = (np.roll(mapping, -1, axis=axis) - mapping) / stepMm
+        backward = (mapping - np.roll(mapping, 1, axis=axis)) / stepMm
+        index = [slice(None)] * mapping.ndim
         index[axis] = slice(-1, None)
         forward[tuple(index)] = np.nan
         index[axis] = slice(0, 1)
@@ -142,7 +143,13 @@ def surfaceNormals(mapping: np.ndarray) -> np.ndarray:
         central = 0.5 * (forward + backward)
         return np.where(np.isfinite(central), central, np.where(np.isfinite(forward), forward, backward))
 
-    normal = np.cross(derivative(1), derivative(0))
+    return derivative(0), derivative(1)
+
+
+def surfaceNormals(mapping: np.ndarray) -> np.ndarray:
+    """Unit normals (rows, columns, 3) of the mapped surface, by finite differences (NaN where unknown)."""
+    alongJ, alongI = mappingDerivatives(mapping)
+    normal = np.cross(alongI, alongJ)
     with np.errstate(invalid="ignore", divide="ignore"):
         return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
 
