@@ -3,25 +3,30 @@ set(MODULE_NAME CurvedSections)
 
 #-----------------------------------------------------------------------------
 # Every Python file of the module and of its library package, listed explicitly
-# (Testing/test_SlicerModuleFiles.py checks that each library file is listed).
+# (Testing/test_SlicerModuleFiles.py checks that each library file is listed). Not packaged:
+# CurvedSectionsLib/web/, the browser front end, which runs on trame and slicer-core outside Slicer.
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/Errors.py
   ${MODULE_NAME}Lib/Curves.py
+  ${MODULE_NAME}Lib/Mapping.py
+  ${MODULE_NAME}Lib/Sampling.py
   ${MODULE_NAME}Lib/RuledSurface.py
   ${MODULE_NAME}Lib/CoonsSurface.py
   ${MODULE_NAME}Lib/Flattening.py
-  ${MODULE_NAME}Lib/Mapping.py
-  ${MODULE_NAME}Lib/Measurement.py
-  ${MODULE_NAME}Lib/Sampling.py
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/MrmlAdapters.py
-  ${MODULE_NAME}Lib/Logic.py
   ${MODULE_NAME}Lib/FileIO.py
+  ${MODULE_NAME}Lib/Inputs.py
+  ${MODULE_NAME}Lib/Logic.py
+  ${MODULE_NAME}Lib/Measurement.py
   ${MODULE_NAME}Lib/Outputs.py
+  ${MODULE_NAME}Lib/SceneBundle.py
   ${MODULE_NAME}Lib/Cli.py
+  ${MODULE_NAME}Lib/Batch.py
   ${MODULE_NAME}Lib/Demo.py
+  ${MODULE_NAME}Lib/WidgetSupport.py
   )
 
 set(MODULE_PYTHON_RESOURCES
@@ -39,7 +44,8 @@ slicerMacroBuildScriptedModule(
 
 #-----------------------------------------------------------------------------
 if(BUILD_TESTING)
-  # Register the unittest subclass in the main script as a ctest.
-  # Note that the test will also be available at runtime.
+  # Register the ScriptedLoadableModuleTest subclass of the module file (CurvedSectionsTest) as a ctest:
+  # it drives the widget on the library's phantom, without network access.
+  # The test is also available at runtime (Reload and Test in developer mode).
   slicer_add_python_unittest(SCRIPT ${MODULE_NAME}.py)
 endif()

@@ -1,12 +1,15 @@
 """Consistency checks of the Slicer module's files that run without the Slicer application.
 
 The module file CurvedSections.py needs Slicer (qt, ctk, slicer.ScriptedLoadableModule) and cannot
-be imported here, so it is read as source and parsed with `ast`; the .ui file is parsed as XML.
+be imported here, so it is read as source and parsed with `ast`; the .ui file is parsed as XML. What the
+widget does with MRML nodes is tested in test_WidgetSupport.py; the widget itself and its self-test
+(CurvedSectionsTest) only run inside Slicer.
 """
 
 import ast
-import re
+import json
 import os
+import re
 import shutil
 import struct
 import subprocess
@@ -15,6 +18,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import slicer
+
+from CurvedSectionsLib import WidgetSupport
 
 REPO = Path(__file__).resolve().parents[1]
 MODULE_DIR = REPO / "CurvedSections"
@@ -23,10 +29,19 @@ UI_FILE = MODULE_DIR / "Resources" / "UI" / "CurvedSections.ui"
 LIBRARY_DIR = MODULE_DIR / "CurvedSectionsLib"
 MODULE_CMAKE = MODULE_DIR / "CMakeLists.txt"
 EXTENSION_CMAKE = REPO / "CMakeLists.txt"
+CATALOG_ENTRY = REPO / "CurvedSections.json"
 ICONS = [MODULE_DIR / "Resources" / "Icons" / "CurvedSections.png", REPO / "Resources" / "Icons" / "CurvedSections.png"]
 PARAMETER_NODE_CLASS = "CurvedSectionsParameterNode"
 EXTENSION_FIELDS = ["HOMEPAGE", "CATEGORY", "CONTRIBUTORS", "DESCRIPTION", "ICONURL", "SCREENSHOTURLS", "DEPENDS"]
 SUPPORTED_INTERPRETERS = ["python3.10", "python3.11", "python3.12"]
+# Library subpackages that are not part of the Slicer module (they run outside Slicer, on other packages).
+NOT_PACKAGED_IN_SLICER = {"web"}
+MAX_SCREENSHOT_BYTES = 300 * 1024
+
+# Parameters that do not change the section (display settings and the outputs themselves); every other
+# parameter must be in WidgetSupport.COMPUTE_PARAMETER_NAMES, so that changing it auto-updates.
+DISPLAY_PARAMETERS = {"autoUpdate", "tubeDiameterMm", "showGridOverlay"}
+OUTPUT_PARAMETERS = {"outputSurfaceModel", "outputFlattenedVolume", "outputGridOverlay", "outputDistortionMap"}
 
 # Widget classes that slicer.parameterNodeWrapper can bind to each kind of parameter
 # (its connectors compare the exact widget type).
@@ -35,9 +50,17 @@ WIDGETS_FOR_KIND = {
     "int": {"QSpinBox", "QSlider"},
     "bool": {"QCheckBox"},
     "choice": {"QComboBox"},
+    "enum": {"QComboBox"},
     "str": {"QLineEdit", "QTextEdit"},
     "node": {"qMRMLNodeComboBox"},
 }
+
+# The Slicer extensions catalog entry schema (Slicer/Schemas/slicer-extension-catalog-entry-schema-v1.0.1.json).
+CATALOG_SCHEMA_URL = ("https://raw.githubusercontent.com/Slicer/Slicer/main/Schemas/"
+                      "slicer-extension-catalog-entry-schema-v1.0.1.json#")
+CATALOG_PROPERTIES = {"$schema": str, "category": str, "scm_url": str, "scm_revision": str, "scm_type": str,
+                      "build_dependencies": list, "build_subdirectory": str, "enabled": bool, "tier": int}
+CATALOG_REQUIRED = {"$schema", "category", "scm_url"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -61,6 +84,15 @@ def stringProperty(widget, name):
     return None
 
 
+def numberProperty(widget, name):
+    for prop in widget.findall("property"):
+        if prop.get("name") == name:
+            element = prop.find("double")
+            element = element if element is not None else prop.find("number")
+            return float(element.text) if element is not None else None
+    return None
+
+
 def boundWidgets():
     """{parameter name: widget element} for every widget with a SlicerParameterName property."""
     bound = {}
@@ -76,36 +108,85 @@ def moduleTree():
     return ast.parse(MODULE_SOURCE.read_text(encoding="utf-8"), filename=str(MODULE_SOURCE))
 
 
+def moduleConstant(name):
+    """The literal value of a module-level assignment NAME = literal in the module file."""
+    for node in moduleTree().body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise AssertionError(f"{name} is not assigned at the top of {MODULE_SOURCE.name}")
+
+
+def moduleClasses():
+    return {node.name: node for node in moduleTree().body if isinstance(node, ast.ClassDef)}
+
+
+def enumClasses():
+    """{name: ClassDef} of the module's enum.Enum subclasses."""
+    return {name: node for name, node in moduleClasses().items()
+            if any(ast.unparse(base) in ("enum.Enum", "Enum") for base in node.bases)}
+
+
+def enumMembers(classDef):
+    return [s.targets[0].id for s in classDef.body if isinstance(s, ast.Assign) and isinstance(s.targets[0], ast.Name)]
+
+
+def parameterNodeClass():
+    node = moduleClasses().get(PARAMETER_NODE_CLASS)
+    assert node is not None, f"class {PARAMETER_NODE_CLASS} not found in {MODULE_SOURCE.name}"
+    decorators = [ast.unparse(d) for d in node.decorator_list]
+    assert "parameterNodeWrapper" in decorators, f"{PARAMETER_NODE_CLASS} is not a @parameterNodeWrapper"
+    return node
+
+
 def parameterNodeFields():
     """{field name: annotation node} of the @parameterNodeWrapper class of the module."""
-    for node in ast.walk(moduleTree()):
-        if isinstance(node, ast.ClassDef) and node.name == PARAMETER_NODE_CLASS:
-            decorators = [ast.unparse(d) for d in node.decorator_list]
-            assert "parameterNodeWrapper" in decorators, f"{PARAMETER_NODE_CLASS} is not a @parameterNodeWrapper"
-            return {s.target.id: s.annotation for s in node.body
-                    if isinstance(s, ast.AnnAssign) and isinstance(s.target, ast.Name)}
-    raise AssertionError(f"class {PARAMETER_NODE_CLASS} not found in {MODULE_SOURCE.name}")
+    return {s.target.id: s.annotation for s in parameterNodeClass().body
+            if isinstance(s, ast.AnnAssign) and isinstance(s.target, ast.Name)}
+
+
+def parameterNodeDefaults():
+    return {s.target.id: s.value for s in parameterNodeClass().body
+            if isinstance(s, ast.AnnAssign) and isinstance(s.target, ast.Name) and s.value is not None}
 
 
 def parameterKind(annotation):
-    """'float', 'int', 'bool', 'str', 'choice' or 'node' for a field annotation."""
+    """'float', 'int', 'bool', 'str', 'choice', 'enum', 'node' or 'list' for a field annotation."""
     text = ast.unparse(annotation)
     if isinstance(annotation, ast.Subscript) and ast.unparse(annotation.value) in ("Annotated", "typing.Annotated"):
         base = ast.unparse(annotation.slice.elts[0])
         if base in ("str", "int", "float", "bool") and "Choice(" in text:
             return "choice"
         return base
+    if isinstance(annotation, ast.Subscript) and ast.unparse(annotation.value) in ("list", "typing.List"):
+        return "list"
     if re.fullmatch(r"(slicer\.)?vtkMRML\w+Node", text):
         return "node"
+    if text in enumClasses():
+        return "enum"
     return text
 
 
+def withinRange(annotation):
+    """(minimum, maximum) of a WithinRange annotation, or None."""
+    for node in ast.walk(annotation):
+        if isinstance(node, ast.Call) and ast.unparse(node.func) == "WithinRange":
+            return tuple(ast.literal_eval(argument) for argument in node.args)
+    return None
+
+
+def choices(annotation):
+    for node in ast.walk(annotation):
+        if isinstance(node, ast.Call) and ast.unparse(node.func) == "Choice":
+            return ast.literal_eval(node.args[0])
+    return None
+
+
 def uiAttributesUsedByModule():
-    """Names N of every `self.ui.N` in the module source."""
+    """Names N of every `self.ui.N` and `widget.ui.N` in the module source."""
     names = set()
     for node in ast.walk(moduleTree()):
         if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) and node.value.attr == "ui"
-                and isinstance(node.value.value, ast.Name) and node.value.value.id == "self"):
+                and isinstance(node.value.value, ast.Name) and node.value.value.id in ("self", "widget")):
             names.add(node.attr)
     return names
 
@@ -125,8 +206,31 @@ def extensionFields():
     return {m.group(1): m.group(2) for m in re.finditer(r'set\(\s*EXTENSION_(\w+)\s+"([^"]*)"\s*\)', text)}
 
 
+def libraryFiles():
+    """Library .py files relative to the module folder, without the subpackages Slicer does not get."""
+    files = set()
+    for path in LIBRARY_DIR.rglob("*.py"):
+        relative = path.relative_to(LIBRARY_DIR)
+        if "__pycache__" in path.parts or relative.parts[0] in NOT_PACKAGED_IN_SLICER:
+            continue
+        files.add(path.relative_to(MODULE_DIR).as_posix())
+    return files
+
+
+def topLevelLibraryImports(path):
+    """Library modules that a library file imports at its top level (what a reload must see first)."""
+    imported = set()
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            if node.module:
+                imported.add(node.module.split(".")[0])
+            else:
+                imported.update(alias.name for alias in node.names if (LIBRARY_DIR / f"{alias.name}.py").exists())
+    return imported
+
+
 def pythonFiles():
-    files = [p for base in (MODULE_DIR, REPO / "Testing") for p in sorted(base.rglob("*.py"))]
+    files = [p for base in (MODULE_DIR, REPO / "Testing", REPO / "tools") for p in sorted(base.rglob("*.py"))]
     return [p for p in files if "__pycache__" not in p.parts and ".egg-info" not in str(p)]
 
 
@@ -158,6 +262,13 @@ def pngSize(path):
     return struct.unpack(">II", data[16:24])
 
 
+def repositoryPathOfUrl(url):
+    """The file of this repository that an EXTENSION_*URL names (.../raw/<branch>/<path>)."""
+    match = re.match(re.escape(extensionFields()["HOMEPAGE"]) + r"/raw/[^/]+/(.+)$", url)
+    assert match, f"{url} is not a raw file URL of the extension's repository"
+    return REPO / match.group(1)
+
+
 # ---------------------------------------------------------------------------------------------
 # The .ui file and its binding to the parameter node
 
@@ -169,9 +280,18 @@ def test_the_ui_file_parses_as_qt_designer_xml_with_a_qmrmlwidget_root():
     assert top is not None and top.get("class") == "qMRMLWidget" and top.get("name") == "CurvedSections"
 
 
+def test_widget_names_are_unique_and_every_custom_widget_class_is_declared():
+    names = [w.get("name") for w in uiRoot().iter("widget")]
+    assert len(names) == len(set(names)), "duplicate widget names in the .ui"
+    declared = {c.findtext("class") for c in uiRoot().iter("customwidget")}
+    used = {w.get("class") for w in uiRoot().iter("widget")}
+    custom = {cls for cls in used if cls.startswith(("ctk", "qMRML", "qSlicer"))}
+    assert custom <= declared, f"custom widgets used but not declared: {sorted(custom - declared)}"
+
+
 def test_every_ui_widget_the_module_uses_exists_in_the_ui_file():
     used = uiAttributesUsedByModule()
-    assert "applyButton" in used
+    assert {"applyButton", "statusLabel", "freeformCurvesListWidget", "curvePlaceWidget"} <= used
     missing = used - set(uiWidgets())
     assert not missing, f"self.ui names without a widget in {UI_FILE.name}: {sorted(missing)}"
 
@@ -182,8 +302,24 @@ def test_every_slicer_parameter_name_in_the_ui_is_a_field_of_the_parameter_node(
 
 
 def test_every_parameter_node_field_has_a_widget_bound_to_it():
-    unbound = set(parameterNodeFields()) - set(boundWidgets())
+    boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE")
+    unbound = set(parameterNodeFields()) - set(boundWidgets()) - set(boundInCode)
     assert not unbound, f"{PARAMETER_NODE_CLASS} fields without a widget in {UI_FILE.name}: {sorted(unbound)}"
+
+
+def test_parameters_bound_in_code_are_lists_with_a_list_widget_the_code_fills():
+    fields, widgets, used = parameterNodeFields(), uiWidgets(), uiAttributesUsedByModule()
+    boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE")
+    assert boundInCode == {"inputCurves": "freeformCurvesListWidget"}
+    for parameter, widgetName in boundInCode.items():
+        assert parameterKind(fields[parameter]) == "list"
+        assert ast.unparse(fields[parameter]) == "list[vtkMRMLMarkupsCurveNode]"
+        assert widgets[widgetName].get("class") == "QListWidget"
+        assert stringProperty(widgets[widgetName], "SlicerParameterName") is None
+        assert widgetName in used
+    for button in ("addFreeformCurveButton", "removeFreeformCurveButton", "moveFreeformCurveUpButton",
+                   "moveFreeformCurveDownButton", "newFreeformCurveButton", "newRuledCurveButton"):
+        assert widgets[button].get("class") == "QPushButton" and button in used
 
 
 def test_each_bound_widget_is_of_a_class_the_parameter_node_wrapper_can_connect():
@@ -198,22 +334,133 @@ def test_each_bound_widget_is_of_a_class_the_parameter_node_wrapper_can_connect(
                 f"{widget.get('name')} does not list {ast.unparse(fields[parameter])} in nodeTypes")
 
 
-def test_every_node_selector_receives_the_scene_from_the_top_level_widget():
-    selectors = {name for name, w in uiWidgets().items() if w.get("class") == "qMRMLNodeComboBox"}
+def test_the_node_classes_of_the_parameter_node_exist_in_mrml():
+    for parameter, annotation in parameterNodeFields().items():
+        text = ast.unparse(annotation)
+        for className in re.findall(r"vtkMRML\w+Node", text):
+            assert hasattr(slicer, className), f"{parameter}: {className} is not an MRML class"
+
+
+def test_bound_sliders_and_spin_boxes_span_the_range_of_their_parameter():
+    fields = parameterNodeFields()
+    for parameter, widget in boundWidgets().items():
+        if widget.get("class") not in ("ctkSliderWidget", "QSpinBox", "QDoubleSpinBox"):
+            continue
+        bounds = withinRange(fields[parameter])
+        assert bounds is not None, f"{parameter} is bound to a slider but has no WithinRange"
+        assert (numberProperty(widget, "minimum"), numberProperty(widget, "maximum")) == tuple(map(float, bounds)), (
+            f"{widget.get('name')} range differs from {parameter}'s WithinRange{bounds}")
+
+
+def test_choice_combo_boxes_offer_the_choices_of_the_parameter_node():
+    fields = parameterNodeFields()
+    for parameter, widget in boundWidgets().items():
+        if parameterKind(fields[parameter]) != "choice":
+            continue
+        items = [item.find("property/string").text for item in widget.findall("item")]
+        assert items == choices(fields[parameter]), f"{widget.get('name')} items differ from {parameter}'s choices"
+    assert choices(fields["interpolation"]) == ["nearest", "linear", "cubic"]
+    assert choices(fields["planeSliceViewName"]) == list(WidgetSupport.PATIENT_SLICE_VIEW_NAMES)
+
+
+def test_enum_parameters_label_every_member_and_default_to_a_member():
+    fields, defaults, enums = parameterNodeFields(), parameterNodeDefaults(), enumClasses()
+    enumFields = {name: ast.unparse(annotation) for name, annotation in fields.items()
+                  if parameterKind(annotation) == "enum"}
+    assert set(enumFields) == {"sectionType", "slabMode", "planeOrientation"}
+    for parameter, enumName in enumFields.items():
+        classDef = enums[enumName]
+        members = enumMembers(classDef)
+        assert any(isinstance(s, ast.FunctionDef) and s.name == "label" for s in classDef.body), (
+            f"{enumName} has no label() for the combo box")
+        labelSource = ast.unparse(next(s for s in classDef.body if isinstance(s, ast.FunctionDef) and s.name == "label"))
+        assert all(f"{enumName}.{member}" in labelSource for member in members), f"{enumName}.label misses a member"
+        assert ast.unparse(defaults[parameter]) in {f"{enumName}.{member}" for member in members}
+    # The values are the library's words.
+    assert enumMembers(enums["SlabMode"]) == ["none", "max", "min", "mean"]
+    assert enumMembers(enums["SectionType"]) == ["ruled", "freeform"]
+
+
+def test_every_parameter_either_recomputes_the_section_or_is_a_display_setting_or_an_output():
+    fields = set(parameterNodeFields())
+    compute = set(WidgetSupport.COMPUTE_PARAMETER_NAMES)
+    assert compute <= fields, f"COMPUTE_PARAMETER_NAMES that are not parameters: {sorted(compute - fields)}"
+    assert compute | DISPLAY_PARAMETERS | OUTPUT_PARAMETERS == fields, (
+        f"parameters neither recomputing nor display nor output: {sorted(fields - compute - DISPLAY_PARAMETERS - OUTPUT_PARAMETERS)}")
+    assert not compute & (DISPLAY_PARAMETERS | OUTPUT_PARAMETERS)
+
+
+def test_every_mrml_widget_receives_the_scene_from_the_top_level_widget():
+    mrmlWidgets = {name for name, w in uiWidgets().items()
+                   if w.get("class") in ("qMRMLNodeComboBox", "qSlicerMarkupsPlaceWidget")}
     connected = {c.findtext("receiver") for c in uiRoot().iter("connection")
                  if c.findtext("sender") == "CurvedSections"
                  and c.findtext("signal") == "mrmlSceneChanged(vtkMRMLScene*)"
                  and c.findtext("slot") == "setMRMLScene(vtkMRMLScene*)"}
-    assert selectors and selectors <= connected, f"selectors without the scene: {sorted(selectors - connected)}"
+    assert {"curvePlaceWidget", "measurementPlaceWidget", "planeNodeSelector"} <= mrmlWidgets
+    assert mrmlWidgets <= connected, f"widgets without the scene: {sorted(mrmlWidgets - connected)}"
 
 
-def test_the_interpolation_combo_box_offers_the_choices_of_the_parameter_node():
-    field = ast.unparse(parameterNodeFields()["interpolation"])
-    choices = re.search(r"Choice\(\[(.*?)\]\)", field).group(1)
-    expected = [c.strip().strip("'\"") for c in choices.split(",")]
-    widget = boundWidgets()["interpolation"]
-    items = [item.find("property/string").text for item in widget.findall("item")]
-    assert items == expected == ["nearest", "linear", "cubic"]
+def test_the_measurement_selector_offers_the_markups_measureOnFlattened_takes():
+    widget = uiWidgets()["measurementMarkupsSelector"]
+    assert [s.text for s in widget.iter("string") if s.text and s.text.startswith("vtkMRML")] == [
+        "vtkMRMLMarkupsFiducialNode", "vtkMRMLMarkupsLineNode", "vtkMRMLMarkupsCurveNode"]
+
+
+# ---------------------------------------------------------------------------------------------
+# The module file
+
+
+def test_the_module_file_uses_logging_not_print_and_importlib_not_imp():
+    tree = moduleTree()
+    prints = [node.lineno for node in ast.walk(tree)
+              if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print"]
+    assert not prints, f"print() in {MODULE_SOURCE.name} at lines {prints}"
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))
+                for alias in node.names}
+    assert "imp" not in imported and "importlib" in imported
+
+
+def test_the_library_submodules_cover_every_library_module_in_dependency_order():
+    submodules = moduleConstant("LIBRARY_SUBMODULES")
+    modules = {path.stem for path in LIBRARY_DIR.glob("*.py") if path.stem != "__init__"}
+    assert set(submodules) == modules, (
+        f"LIBRARY_SUBMODULES misses {sorted(modules - set(submodules))}, has unknown {sorted(set(submodules) - modules)}")
+    position = {name: index for index, name in enumerate(submodules)}
+    for name in submodules:
+        for dependency in topLevelLibraryImports(LIBRARY_DIR / f"{name}.py"):
+            if dependency in position:
+                assert position[dependency] < position[name], (
+                    f"{name} imports {dependency} at its top: {dependency} must be reloaded first")
+
+
+def test_the_help_text_has_a_how_to_and_the_acknowledgement_cites_the_paper():
+    source = MODULE_SOURCE.read_text(encoding="utf-8")
+    help = re.search(r"self\.parent\.helpText = _\(\"\"\"(.*?)\"\"\"\)", source, re.S).group(1)
+    acknowledgement = re.search(r"self\.parent\.acknowledgementText = _\(\"\"\"(.*?)\"\"\"\)", source, re.S).group(1)
+    assert "<ol>" in help and "Apply" in help and "Auto-update" in help and "New curve" in help
+    for words in ("Saroul", "Gerlach", "Hersch", "Exploring curved anatomic structures with surface",
+                  "IEEE Visualization 2003"):
+        assert words in " ".join(acknowledgement.split()), f"acknowledgement does not cite {words!r}"
+
+
+def test_the_self_test_runs_every_test_method_it_defines():
+    testClass = moduleClasses()["CurvedSectionsTest"]
+    assert any(ast.unparse(base) == "ScriptedLoadableModuleTest" for base in testClass.bases)
+    defined = {s.name for s in testClass.body if isinstance(s, ast.FunctionDef) and s.name.startswith("test_")}
+    runTest = next(s for s in testClass.body if isinstance(s, ast.FunctionDef) and s.name == "runTest")
+    called = {node.attr for node in ast.walk(runTest) if isinstance(node, ast.Attribute) and node.attr.startswith("test_")}
+    assert defined == called, f"test methods runTest does not run: {sorted(defined - called)}"
+    for name in ("test_WidgetAppliesAndReusesItsOutputs", "test_WidgetAutoUpdatesOnceAfterABurstOfPointMoves",
+                 "test_WidgetComputesAFreeformSectionThroughThreeOrderedCurves",
+                 "test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint"):
+        assert name in defined
+
+
+def test_the_self_test_needs_no_network():
+    source = MODULE_SOURCE.read_text(encoding="utf-8")
+    for forbidden in ("SampleData", "urllib", "requests", "http://", "download"):
+        assert forbidden not in source.split("class CurvedSectionsTest")[1], f"the self-test uses {forbidden}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -222,10 +469,13 @@ def test_the_interpolation_combo_box_offers_the_choices_of_the_parameter_node():
 
 def test_every_library_python_file_is_listed_in_the_module_cmakelists():
     listed = set(cmakeList(MODULE_CMAKE, "MODULE_PYTHON_SCRIPTS"))
-    files = {p.relative_to(MODULE_DIR).as_posix() for p in LIBRARY_DIR.rglob("*.py") if "__pycache__" not in p.parts}
+    files = libraryFiles()
     assert files, "no library files found"
     missing = files - listed
     assert not missing, f"library files missing from MODULE_PYTHON_SCRIPTS in {MODULE_CMAKE}: {sorted(missing)}"
+    absent = {entry for entry in listed if not (MODULE_DIR / entry).is_file()}
+    assert not absent, f"MODULE_PYTHON_SCRIPTS lists files that do not exist: {sorted(absent)}"
+    assert "CurvedSectionsLib/WidgetSupport.py" in listed
 
 
 def test_the_module_cmakelists_lists_the_module_script_and_registers_its_unittest():
@@ -249,19 +499,60 @@ def test_the_extension_cmakelists_sets_every_extension_field_to_a_non_empty_valu
     assert not empty, f"EXTENSION_* fields missing or empty in {EXTENSION_CMAKE}: {empty}"
     text = EXTENSION_CMAKE.read_text(encoding="utf-8")
     for required in ("project(CurvedSections)", "find_package(Slicer REQUIRED)", "add_subdirectory(CurvedSections)",
-                     "${Slicer_EXTENSION_CPACK}"):
+                     "${Slicer_EXTENSION_GENERATE_CONFIG}", "${Slicer_EXTENSION_CPACK}"):
         assert required in text
+    assert "Saroul" in fields["DESCRIPTION"] and "free-form" in fields["DESCRIPTION"]
 
 
-def test_the_extension_urls_all_point_to_the_extension_homepage():
+def test_the_extension_urls_all_point_to_files_of_the_repository():
     fields = extensionFields()
+    assert fields["HOMEPAGE"].startswith("https://github.com/")
+    assert "slicer" in fields["HOMEPAGE"].rsplit("/", 1)[-1].lower()  # the Extensions Index asks for Slicer<Name>
     for field in ("ICONURL", "SCREENSHOTURLS"):
         for url in fields[field].split():
             assert url.startswith(fields["HOMEPAGE"] + "/"), f"EXTENSION_{field} {url} is outside the homepage"
+            assert repositoryPathOfUrl(url).is_file(), f"EXTENSION_{field} {url} names no file of the repository"
 
 
 # ---------------------------------------------------------------------------------------------
-# Python sources and icons
+# The extension catalog entry
+
+
+def catalogEntry():
+    return json.loads(CATALOG_ENTRY.read_text(encoding="utf-8"))
+
+
+def test_the_catalog_entry_follows_the_extensions_index_schema():
+    entry = catalogEntry()
+    assert CATALOG_REQUIRED <= set(entry)
+    unknown = set(entry) - set(CATALOG_PROPERTIES)
+    assert not unknown, f"properties the catalog schema does not allow: {sorted(unknown)}"
+    for key, value in entry.items():
+        assert isinstance(value, CATALOG_PROPERTIES[key]), f"{key} must be a {CATALOG_PROPERTIES[key].__name__}"
+    assert entry["$schema"] == CATALOG_SCHEMA_URL
+    assert entry.get("scm_type", "git") in ("git", "local")
+    assert entry.get("tier", 5) in (1, 3, 5)
+    assert all(isinstance(item, str) for item in entry.get("build_dependencies", []))
+    assert urlScheme(entry["scm_url"]) in ("git", "https")
+
+
+def urlScheme(url):
+    return url.split("://", 1)[0] if "://" in url else ""
+
+
+def test_the_catalog_entry_agrees_with_the_extension_cmakelists():
+    entry, fields = catalogEntry(), extensionFields()
+    project = re.search(r"project\((\w+)", EXTENSION_CMAKE.read_text(encoding="utf-8")).group(1)
+    assert CATALOG_ENTRY.stem == project  # the Extensions Index names the file after the extension
+    assert entry["category"] == fields["CATEGORY"]
+    assert entry["scm_url"].removesuffix(".git") == fields["HOMEPAGE"]
+    depends = [] if fields["DEPENDS"] == "NA" else fields["DEPENDS"].split()
+    assert entry.get("build_dependencies", []) == depends
+    assert entry.get("build_subdirectory", ".") == "."  # not a superbuild
+
+
+# ---------------------------------------------------------------------------------------------
+# Python sources, icons and the screenshot
 
 
 @pytest.mark.parametrize("command", ["running interpreter"] + SUPPORTED_INTERPRETERS)
@@ -286,3 +577,13 @@ def test_the_icon_is_a_128_by_128_png(icon):
 
 def test_the_module_icon_and_the_extension_icon_are_the_same_image():
     assert ICONS[0].read_bytes() == ICONS[1].read_bytes()
+
+
+def test_every_screenshot_is_a_png_of_a_reasonable_size():
+    urls = extensionFields()["SCREENSHOTURLS"].split()
+    assert urls
+    for url in urls:
+        path = repositoryPathOfUrl(url)
+        width, height = pngSize(path)
+        assert width >= 800 and height >= 400, f"{path.name} is {width} x {height}"
+        assert path.stat().st_size <= MAX_SCREENSHOT_BYTES, f"{path.name} is {path.stat().st_size} bytes"

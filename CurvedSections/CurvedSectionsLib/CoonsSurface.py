@@ -243,12 +243,14 @@ class CoonsSurface:
                 + self.side1(t, 1, interval=k) * f1u - corners)
 
     def normals(self, u, t, deltaU: float = 1e-4) -> np.ndarray:
-        """Unit surface normals dP/du x dP/dt (dP/du by central differences, one-sided at u = 0, 1)."""
+        """Unit surface normals dP/du x dP/dt (dP/du by central differences, one-sided at u = 0, 1);
+        NaN where the surface is degenerate (no tangent plane: where curves meet, for instance)."""
         u, t = np.broadcast_arrays(np.asarray(u, float), np.asarray(t, float))
         low, high = np.clip(u - deltaU, 0.0, 1.0), np.clip(u + deltaU, 0.0, 1.0)
         derivativeU = (self.evaluate(high, t) - self.evaluate(low, t)) / (high - low)[..., None]
         normal = np.cross(derivativeU, self.derivativeT(u, t))
-        return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
 
     def sampleGrid(self, stepMm: float, maxPixels: int | None = None) -> CoonsGrid:
         """The surface on a grid: u every ~stepMm along the longest curve, v every ~stepMm across."""

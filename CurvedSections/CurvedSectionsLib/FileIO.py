@@ -144,7 +144,8 @@ def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False
         try:
             reader.ReadImageInformation()
             if reader.GetDimension() != 3:
-                raise CurvedSectionsError(f"volume {path} has {reader.GetDimension()} dimensions; a 3D volume is needed")
+                raise CurvedSectionsError(f"volume {path} has {reader.GetDimension()} dimensions; "
+                                          "a 3D volume is needed")
             if reader.GetNumberOfComponents() != 1:
                 raise CurvedSectionsError(f"volume {path} has {reader.GetNumberOfComponents()} components per "
                                           "pixel; only scalar volumes are supported yet")

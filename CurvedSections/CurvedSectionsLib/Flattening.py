@@ -96,7 +96,11 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
         raise CurvedSectionsError(f"the reference curve u0 = {u0} is only {arc[-1]:.2f} mm long: "
                                   "too short to flatten")
     t = np.interp(np.arange(count) * spacingMm, arc, tDense)
-    return ReferenceCurve(float(u0), t, surface.evaluate(u0, t), surface.normals(u0, t))
+    normals = surface.normals(u0, t)
+    _refuseWhere(~np.all(np.isfinite(normals), axis=1), lambda j: (
+        f"the surface has no tangent plane at M_{j} ({j * spacingMm:.1f} mm along the reference curve u0 = {u0}): "
+        "it is degenerate there (its curves meet or run along each other)"))
+    return ReferenceCurve(float(u0), t, surface.evaluate(u0, t), normals)
 
 
 def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:

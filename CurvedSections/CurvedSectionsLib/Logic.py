@@ -342,7 +342,10 @@ class CurvedSectionsLogic:
         key = (tuple(points.tobytes() for points in curvePoints), parameters.stepMm, parameters.orientCurves,
                parameters.interpolation, parameters.slabMode, parameters.slabThicknessMm, parameters.slabSampleCount,
                volumeNode.GetID(), volumeNode.GetImageData().GetMTime(),
-               tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel()))  # the volume's geometry and transforms
+               tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel()),  # the volume's geometry and transforms
+               # a non-linear transform can change away from the three points above
+               volumeNode.GetParentTransformNode().GetTransformToWorldMTime() if volumeNode.GetParentTransformNode()
+               else 0)
         cached = getattr(self, "_surfaceCache", None)
         if cached is not None and cached[0] == key:
             return cached[1], True

@@ -100,12 +100,18 @@ def _writeJson(content: dict):
     return write
 
 
-def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False) -> dict:
+def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False,
+                       imageFormat: str = "nrrd", extraWriters: dict | None = None) -> dict:
     """Writes the files of a ruled or free-form section into outDir; returns the report.
 
     Both: SECTION_FILES. Free-form sections add grid.nrrd (label map: 1 the lines C'_h, 2 the reference
     curve) and distortion.nrrd (3 components: area ratio, angular distortion, length ratio across lines).
+    imageFormat "nii.gz" writes the images as NIfTI instead (flattened.nii.gz, ...). extraWriters
+    ({file name: writer(path)}, e.g. scene.mrb) are written with them; report.json is moved in place last,
+    so a folder that holds it holds every file.
     """
+    if imageFormat not in IMAGE_FORMATS:
+        raise CurvedSectionsError(f"image format must be one of {', '.join(IMAGE_FORMATS)}; got {imageFormat!r}")
     ijkToRas = result.imageIjkToRas
     report = sectionReport(result, extra)
     writers = {
@@ -121,8 +127,24 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
         writers["grid.nrrd"] = lambda path: FileIO.writeImage(path, result.gridLabels[np.newaxis], ijkToRas)
         writers["distortion.nrrd"] = lambda path: FileIO.writeImage(
             path, result.distortion[np.newaxis].astype(np.float32), ijkToRas, isVector=True)
+    writers = {_imageFileName(name, imageFormat): writer for name, writer in writers.items()}
+    writers.update(extraWriters or {})
+    writers["report.json"] = writers.pop("report.json")
     _writeFolder(outDir, writers, overwrite)
     return report
 
 
 FREEFORM_FILES = SECTION_FILES + ("grid.nrrd", "distortion.nrrd")
+IMAGE_FORMATS = ("nrrd", "nii.gz")
+SCENE_FILE = "scene.mrb"
+
+
+def _imageFileName(name: str, imageFormat: str) -> str:
+    return name[:-len(".nrrd")] + "." + imageFormat if name.endswith(".nrrd") else name
+
+
+def sectionFileNames(sectionType: str = "ruled", imageFormat: str = "nrrd", scene: bool = False) -> tuple:
+    """The files writeSectionFolder writes for a section type, image format and with or without scene.mrb."""
+    names = FREEFORM_FILES if sectionType == "freeform" else SECTION_FILES
+    names = tuple(_imageFileName(name, imageFormat) for name in names)
+    return names + ((SCENE_FILE,) if scene else ())

@@ -33,6 +33,7 @@ import numpy as np
 
 from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm
 from .Errors import CurvedSectionsError
+from .Sampling import forRowBlocks
 
 SUPERIOR_RAS = np.array([0.0, 0.0, 1.0])
 ANTERIOR_RAS = np.array([0.0, 1.0, 0.0])
@@ -72,6 +73,7 @@ class RuledSurfaceGrid:
     stepMm: float
     halfWidthMm: float
     firstRowOffsetMm: float  # coordinate along the ruling of row 0, relative to the first curve point
+    columnOrigins_RAS: np.ndarray | None = None  # (columns, 3): the (possibly off-surface) point of row 0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -93,7 +95,9 @@ class RuledSurfaceGrid:
         """(columnOrigins (columns, 3), rowStep (3,)): the on-surface point of pixel (i, j) is
         columnOrigins[i] + j * rowStep. Every row is the first one moved along the ruling, which lets
         the sampler (Sampling.sampleRuledGrid) generate the points instead of reading them."""
-        columnOrigins = self.directrix_RAS - np.outer(self.directrixRows * self.stepMm, self.ruling_RAS)
+        columnOrigins = self.columnOrigins_RAS
+        if columnOrigins is None:
+            columnOrigins = self.directrix_RAS - np.outer(self.directrixRows * self.stepMm, self.ruling_RAS)
         return columnOrigins, self.stepMm * self.ruling_RAS
 
 
@@ -239,18 +243,32 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
 
     columnHeightsMm = unrolled.columnHeightsMm
     rowOffsetsMm = (firstRow + np.arange(rows)) * float(stepMm)
-    offsetsMm = rowOffsetsMm[:, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
-    onSurface = np.abs(offsetsMm) <= halfWidthMm + 1e-9 * max(1.0, halfWidthMm)
+    widthLimitMm = halfWidthMm + 1e-9 * max(1.0, halfWidthMm)
+    # Every row is row 0 moved along the ruling: point = origin of the column + row * step * ruling.
+    ruling = unrolled.ruling_RAS
+    columnOrigins = _readOnly(unrolled.columnDirectrix_RAS
+                              + np.outer(firstRow * float(stepMm) - columnHeightsMm, ruling))
+    rowTerms = np.arange(rows)[:, np.newaxis] * (float(stepMm) * ruling)  # (rows, 3)
+    onSurface = np.empty((rows, columns), bool)
     gridPoints = np.empty((rows, columns, 3))
-    np.multiply(offsetsMm[..., np.newaxis], unrolled.ruling_RAS, out=gridPoints)
-    gridPoints += unrolled.columnDirectrix_RAS[np.newaxis]
-    if not onSurface.all():
-        gridPoints[~onSurface] = np.nan
+
+    def fillRows(firstRow, endRow):
+        offsetsMm = rowOffsetsMm[firstRow:endRow, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
+        blockOnSurface = np.less_equal(np.abs(offsetsMm, out=offsetsMm), widthLimitMm, out=onSurface[firstRow:endRow])
+        offSurface = None if blockOnSurface.all() else ~blockOnSurface
+        for axis in range(3):  # one component at a time: inner loops along the columns, not over 3 values
+            component = gridPoints[firstRow:endRow, :, axis]
+            np.add(columnOrigins[:, axis], rowTerms[firstRow:endRow, axis:axis + 1], out=component)
+            if offSurface is not None:
+                np.copyto(component, np.nan, where=offSurface)
+
+    forRowBlocks(fillRows, rows, columns)  # large grids on the sampling threads
     return RuledSurfaceGrid(
         points_RAS=gridPoints, onSurface=onSurface, directrix_RAS=unrolled.columnDirectrix_RAS,
         directrixRows=columnHeightsMm / stepMm - firstRow, columnArcLengthsMm=unrolled.columnArcLengthsMm,
         flattenedLengthMm=unrolled.flattenedLengthMm, ruling_RAS=unrolled.ruling_RAS, frame=unrolled.frame,
-        stepMm=float(stepMm), halfWidthMm=float(halfWidthMm), firstRowOffsetMm=firstRow * float(stepMm))
+        stepMm=float(stepMm), halfWidthMm=float(halfWidthMm), firstRowOffsetMm=firstRow * float(stepMm),
+        columnOrigins_RAS=columnOrigins)
 
 
 def directrixFrame(curvePoints_RAS: np.ndarray, stepMm: float, curveName: str = "curve") -> PcaFrame:

@@ -11,6 +11,11 @@ Conventions:
 - All three modes interpolate: at a voxel centre they return that voxel's value exactly.
   "cubic" is Keys' cubic convolution (a = -0.5, the Catmull-Rom kernel), which is local (4 x 4 x 4
   voxels) and needs no B-spline prefilter of the whole volume.
+
+sampleArray computes this in chunks on a few threads, with float32 arithmetic where the voxel type
+fits in float32 (see "Fast path" below); sampleArrayReference is the same definition written plainly in
+float64, which the fast path is tested against. sampleRuledGrid samples a ruled surface's grid
+without materializing its points.
 """
 
 from __future__ import annotations
@@ -122,15 +127,15 @@ def _weightedGather(array_KJI: np.ndarray, perAxis, dtype) -> np.ndarray:
 #   the processor's cache and the chunks run on several threads (numpy releases the GIL);
 # - the volume is read through one flat view of its own memory with np.take (mode="clip", so an
 #   index can never leave the array), a view shifted by each kernel tap's constant offset;
-# - weights and sums are float32 where that is exact for the voxel type (8 and 16 bit integers,
-#   float32 volumes), float64 otherwise;
+# - weights and sums are float32 where the voxel type fits in float32 (8 and 16 bit integers,
+#   float32 volumes) and the output is float32 or a small integer, float64 otherwise;
 # - a chunk whose points all lie well inside the volume skips clamping and the inside test; other
 #   chunks clamp coordinates so that every kernel tap is a valid index. For linear interpolation
 #   clamping the coordinate to [0, n - 1] is the same as repeating the border voxel; for cubic the
 #   taps themselves are clamped, as in the reference.
 # Results agree with the reference to float32 rounding (about 1e-7 of the value range).
 
-CHUNK_POINTS = 16384
+CHUNK_POINTS = 32768
 
 # Voxel types whose values float32 holds exactly.
 _FLOAT32_EXACT_DTYPES = frozenset(np.dtype(name) for name in ("bool", "int8", "uint8", "int16", "uint16", "float32"))
@@ -228,10 +233,14 @@ class _SamplingPlan:
         self.interiorMargins = {"nearest": (-0.5, 0.5), "linear": (0.0, 1.0), "cubic": (1.0, 2.0)}[interpolation]
         self.kernel = {"nearest": _nearestChunk, "linear": _linearChunk, "cubic": _cubicChunk}[interpolation]
 
-    def isInterior(self, coordinates) -> bool:
+    def isInterior(self, coordinates, bounds=None) -> bool:
+        """Whether every point of a chunk is far enough inside to skip clamping. bounds, when given, are
+        (lowest, highest) coordinate per axis already known to enclose the chunk's (conservatively)."""
         low, high = self.interiorMargins
-        return all(bool(c.min() >= low) and bool(c.max() < size - high)
-                   for c, size in zip(coordinates, self.sizes))
+        if bounds is None:
+            bounds = [(c.min(), c.max()) for c in coordinates]
+        return all(bool(lowest >= low) and bool(highest < size - high)
+                   for (lowest, highest), size in zip(bounds, self.sizes))
 
     def writeResult(self, workspace: _Workspace, result: np.ndarray, values: np.ndarray) -> None:
         """Stores a chunk's interpolated values (computeDtype) in values (outputDtype), as the reference
@@ -267,9 +276,9 @@ def _accumulateIndex(index, floor, stride, first: bool) -> None:
         index += floor
 
 
-def _nearestChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside) -> None:
+def _nearestChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside, bounds=None) -> None:
     count = len(values)
-    border = not plan.isInterior(coordinates)
+    border = not plan.isInterior(coordinates, bounds)
     inside.fill(True)
     scratch = workspace.get("scratch", bool, count)
     index = workspace.get("index", np.float64, count)
@@ -303,10 +312,10 @@ def _lerp(low, high, fraction, out, dtype) -> np.ndarray:
     return out
 
 
-def _linearChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside) -> None:
+def _linearChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside, bounds=None) -> None:
     count = len(values)
     computeDtype = plan.computeDtype
-    border = not plan.isInterior(coordinates)
+    border = not plan.isInterior(coordinates, bounds)
     inside.fill(True)
     scratch = workspace.get("scratch", bool, count)
     index = workspace.get("index", np.float64, count)
@@ -373,10 +382,10 @@ def _keysWeightsInto(fraction, weights, scratch) -> None:
     np.subtract(1.0, scratch, out=w1)
 
 
-def _cubicChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside) -> None:
+def _cubicChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values, inside, bounds=None) -> None:
     count = len(values)
     computeDtype = plan.computeDtype
-    border = not plan.isInterior(coordinates)
+    border = not plan.isInterior(coordinates, bounds)
     inside.fill(True)
     scratchBool = workspace.get("scratch", bool, count)
     scratch = workspace.get("scratchValue", computeDtype, count)
@@ -457,6 +466,14 @@ def _runChunks(work, chunks) -> None:
             work(chunk)
 
 
+def forRowBlocks(work, rowCount: int, columnCount: int, minimumPixels: int = 65536) -> None:
+    """Calls work(firstRow, endRow) for blocks of rows covering range(rowCount), on the sampling threads
+    when the grid is large enough to gain from it (numpy releases the GIL inside large operations)."""
+    blocks = max(1, min(2 * _threadCount, rowCount * columnCount // max(minimumPixels, 1)))
+    edges = np.linspace(0, rowCount, blocks + 1).round().astype(int)
+    _runChunks(lambda block: work(*block), [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a])
+
+
 def _prepare(array_KJI: np.ndarray, interpolation: str, fillValue: float, outputDtype):
     """A sampling plan, or None where the array's layout needs the reference implementation."""
     validateInterpolation(interpolation)
@@ -524,6 +541,9 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
         inside = np.empty((rowCount, columns), bool)
         originsByAxis = np.ascontiguousarray(columnOrigins_IJK.T)  # (3, columns)
         rowTerms = np.arange(rowCount)[:, np.newaxis] * rowStep_IJK  # (rows, 3)
+        # Bounds of a tile without looking at its points: rounding is monotonic, so the sum of the lowest
+        # origin and the lowest row term is at most every computed coordinate (NaN: never interior).
+        originBounds = [(np.min(originsByAxis[axis]), np.max(originsByAxis[axis])) for axis in range(3)]
         # Tiles of whole rows (or pieces of one row when a row is longer than a chunk): contiguous in
         # the output, so each tile writes straight into values and inside.
         if columns <= CHUNK_POINTS:
@@ -543,8 +563,14 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
                 np.add(originsByAxis[axis, firstColumn:endColumn], rowTerms[firstRow:endRow, axis:axis + 1],
                        out=coordinate.reshape(shape))
                 coordinates.append(coordinate)
+            bounds = None
+            if firstColumn == 0 and endColumn == columns:
+                bounds = []
+                for axis, (lowest, highest) in enumerate(originBounds):
+                    first, last = rowTerms[firstRow, axis], rowTerms[endRow - 1, axis]
+                    bounds.append((lowest + min(first, last), highest + max(first, last)))
             plan.kernel(plan, workspace, coordinates, values[firstRow:endRow, firstColumn:endColumn].reshape(-1),
-                        inside[firstRow:endRow, firstColumn:endColumn].reshape(-1))
+                        inside[firstRow:endRow, firstColumn:endColumn].reshape(-1), bounds)
 
         if rowCount and columns:
             _runChunks(work, tiles)

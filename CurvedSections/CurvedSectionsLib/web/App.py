@@ -1,0 +1,309 @@
+"""The trame application: Slicer's views served by trame-slicer, the page's state, and its actions.
+
+Three patient slice views (red, green, yellow; view group 0) and the 3D view show the volume, the
+curves and the surface; the slice planes are shown in 3D and move with the slice views (Slicer's own
+view logic). A fourth slice view (view group 1) shows the flattened image in its own frame; it has
+its own interaction node, so markups placement never lands there, and a click on it (press and
+release without moving) moves the patient slice views to the pixel's 3D point.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from slicer import vtkMRMLInteractionNode
+from trame.app import TrameApp
+from trame_slicer import module as trameSlicerModule
+from trame_slicer.core import LayoutManager, SlicerApp
+from trame_slicer.rca_view import register_rca_factories
+from vtkmodules.vtkCommonCore import vtkCommand
+
+from ..Errors import CurvedSectionsError
+from . import Page
+from .Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
+from .Controller import WARNING, Message, SectionController
+
+LAYOUT_ID = "CurvedSections"
+# A press and release closer than this (pixels) on the flattened view is a click, not a drag.
+CLICK_TOLERANCE_PIXELS = 3
+SLICE_PLANE_OPACITY_3D = 0.5
+RENDER_MULTISAMPLES = 0
+# The flattened view is fitted to its image again when the image's extent changes by more than this.
+FLATTENED_REFIT_FRACTION = 0.25
+
+# Page state (trame) that maps one to one onto WebParameters fields.
+PARAMETER_STATE = {"cs_sectionType": "sectionType", "cs_rotationDeg": "rotationDeg", "cs_halfWidthMm": "halfWidthMm",
+                   "cs_stepMm": "stepMm", "cs_interpolation": "interpolation", "cs_slabMode": "slabMode",
+                   "cs_slabThicknessMm": "slabThicknessMm", "cs_referenceU": "referenceU",
+                   "cs_planeOrientation": "planeOrientation", "cs_planeNormal": "planeNormal_RAS"}
+
+
+def _matrixList(vtkMatrix) -> list:
+    return [[vtkMatrix.GetElement(row, column) for column in range(4)] for row in range(4)]
+
+
+class CurvedSectionsWebApp(TrameApp):
+    """One volume, its curves and section, served to the browser."""
+
+    def __init__(self, loadVolume, server=None):
+        """loadVolume(scene) adds the volume node to the scene and returns it."""
+        super().__init__(server)
+        self.server.enable_module(trameSlicerModule)
+        self.slicerApp = SlicerApp()
+        scene = self.slicerApp.scene
+        viewManager = self.slicerApp.view_manager
+        register_rca_factories(viewManager, self.server, slice_view_ui_f=Page.sliceViewGutter,
+                               three_d_view_ui_f=Page.threeDViewGutter)
+        self.layoutManager = LayoutManager(scene, viewManager, self.server)
+        self.layoutManager.register_layout(LAYOUT_ID, Page.pageLayout())
+        self.layoutManager.set_layout(LAYOUT_ID)
+
+        self.volumeNode = loadVolume(scene)
+        self.controller = SectionController(scene, self.volumeNode)
+        self.sliceViews = {tag: viewManager.get_view(tag) for tag in PATIENT_SLICE_VIEWS}
+        self.threeDView = viewManager.get_view(THREED_VIEW)
+        self.flattenedView = viewManager.get_view(FLATTENED_VIEW)
+        self._flattenedShown = (None, None)  # (node id, dimensions) shown in the flattened view
+        self._pressPosition = None
+        self._threeDFitPending = False
+        self._setUpViews()
+
+        self._initializeState()
+        self.ui = Page.buildPage(self)
+        self._bindActions()
+        self.controller.listeners.append(self._onControllerUpdated)
+        self.server.controller.on_server_bind.add(self._addHttpRoutes)
+        self.controller.requestUpdate()
+
+    # --- Views ---------------------------------------------------------------------------
+
+    def _setUpViews(self) -> None:
+        scene = self.slicerApp.scene
+        volumeId = self.volumeNode.GetID()
+        # trame-slicer asks for 8 samples per pixel; rendered in software (no GPU on a server, Mesa), that
+        # makes every frame several times slower, and the frames are what the page waits for.
+        for view in list(self.sliceViews.values()) + [self.threeDView, self.flattenedView]:
+            view.render_window().SetMultiSamples(RENDER_MULTISAMPLES)
+        for view in self.sliceViews.values():
+            view.set_background_volume_id(volumeId)
+            view.set_visible_in_3d(True)
+            # Translucent slice planes in 3D: the surface between them stays visible.
+            sliceModel = view._logic.GetSliceModelNode()
+            if sliceModel is not None and sliceModel.GetDisplayNode() is not None:
+                sliceModel.GetDisplayNode().SetOpacity(SLICE_PLANE_OPACITY_3D)
+        self.flattenedView.set_background_volume_id(None)
+        # Placement never lands on the flattened image: its view has an interaction node of its own.
+        flattenedInteraction = scene.AddNewNodeByClass("vtkMRMLInteractionNode", "Flattened view interaction")
+        flattenedInteraction.SetCurrentInteractionMode(vtkMRMLInteractionNode.ViewTransform)
+        self.flattenedView.get_view_node().SetInteractionNodeID(flattenedInteraction.GetID())
+        interactor = self.flattenedView.interactor()
+        interactor.AddObserver(vtkCommand.LeftButtonPressEvent, self._onFlattenedPress, 10.0)
+        interactor.AddObserver(vtkCommand.LeftButtonReleaseEvent, self._onFlattenedRelease, 10.0)
+        viewNodeIds = [view.get_view_node_id() for view in self.sliceViews.values()]
+        self.controller.setPatientViewNodeIds(viewNodeIds + [self.threeDView.get_view_node_id()])
+        for view in list(self.sliceViews.values()) + [self.threeDView]:
+            view.reset_view()
+        # Translucent planes drawn by plain alpha blending: depth peeling drops them on offscreen Mesa.
+        self.threeDView.renderer().SetUseDepthPeeling(False)
+        # An oblique camera, from anterior-left and a little above: all three slice planes are seen.
+        camera = self.threeDView.renderer().GetActiveCamera()
+        camera.Azimuth(40.0)
+        camera.Elevation(20.0)
+        camera.OrthogonalizeViewUp()
+        self.threeDView.reset_camera()
+        self.threeDView.schedule_render()
+
+    def _onFlattenedPress(self, interactor, _event) -> None:
+        self._pressPosition = interactor.GetEventPosition()
+
+    def _onFlattenedRelease(self, interactor, _event) -> None:
+        pressed, self._pressPosition = self._pressPosition, None
+        x, y = interactor.GetEventPosition()
+        if pressed is None or max(abs(x - pressed[0]), abs(y - pressed[1])) > CLICK_TOLERANCE_PIXELS:
+            return
+        try:
+            self.jumpFromFlattenedView(x, y)
+        except CurvedSectionsError as error:
+            self.controller.message = Message(WARNING, str(error))
+            self._onControllerUpdated(self.controller)
+
+    def jumpFromFlattenedView(self, x: float, y: float):
+        """The flattened view's pixel (x, y) (VTK display coordinates) to the patient: moves the slice views."""
+        position = self.flattenedView.get_view_node().GetXYToRAS().MultiplyPoint((float(x), float(y), 0.0, 1.0))
+        i, j = self.controller.flattenedPixelOf(position[:3])
+        return self.controller.jumpToFlattenedPixel(float(i), float(j))
+
+    def _showFlattened(self) -> None:
+        outputs = self.controller.currentOutputs()
+        flattened = outputs.flattenedVolumeNode
+        shown = (None, None)
+        if flattened is not None and flattened.GetImageData() is not None:
+            dimensions = flattened.GetImageData().GetDimensions()
+            shown = (flattened.GetID(), tuple(n * spacing for n, spacing in zip(dimensions[:2], flattened.GetSpacing())))
+        if shown[0] != self._flattenedShown[0]:
+            self.flattenedView.set_background_volume_id(shown[0])
+        compositeNode = self.flattenedView._logic.GetSliceCompositeNode()
+        overlay = outputs.gridOverlayVolumeNode
+        showGrid = bool(self.state.cs_showGrid) and overlay is not None and shown[0] is not None
+        compositeNode.SetLabelVolumeID(overlay.GetID() if showGrid else None)
+        compositeNode.SetLabelOpacity(0.6)
+        if shown[0] is not None and (shown[0] != self._flattenedShown[0] or not self._similarExtents(shown[1])):
+            self.flattenedView.fit_view_to_content()  # not for small changes: the image stays put while dragging
+        if shown[0] is not None and self._threeDFitPending and not self.controller.updatePending:
+            self._fitThreeDViewTo(outputs.surfaceModelNode)
+        self._flattenedShown = shown
+        self.flattenedView.schedule_render()
+
+    def _similarExtents(self, extentMm) -> bool:
+        previous = self._flattenedShown[1]
+        return previous is not None and all(abs(a - b) <= FLATTENED_REFIT_FRACTION * max(a, b, 1e-6)
+                                            for a, b in zip(extentMm, previous))
+
+    def _fitThreeDViewTo(self, modelNode) -> None:
+        """When placing ends (the curve is done): the 3D camera frames the surface."""
+        if modelNode is None or modelNode.GetPolyData() is None or not modelNode.GetPolyData().GetNumberOfPoints():
+            return
+        bounds = [0.0] * 6
+        modelNode.GetRASBounds(bounds)
+        renderer = self.threeDView.renderer()
+        renderer.ResetCamera(bounds)
+        renderer.ResetCameraClippingRange()
+        self._threeDFitPending = False
+        self.threeDView.schedule_render()
+
+    # --- Page state ----------------------------------------------------------------------
+
+    def _initializeState(self) -> None:
+        parameters = self.controller.parameters
+        state = self.state
+        state.trame__title = "CurvedSections"
+        for stateName, field in PARAMETER_STATE.items():
+            value = getattr(parameters, field)
+            state[stateName] = ", ".join(f"{v:g}" for v in value) if field == "planeNormal_RAS" else value
+        state.cs_showGrid = False
+        state.cs_volumeName = self.volumeNode.GetName()
+        self._writeControllerState()
+
+    def _writeControllerState(self) -> None:
+        controller = self.controller
+        state = self.state
+        status = controller.status()
+        state.cs_curves = status["curves"]
+        state.cs_activeCurveId = status["activeCurveId"]
+        state.cs_placing = status["placing"]
+        state.cs_messageLevel = status["message"]["level"]
+        state.cs_messageText = status["message"]["text"]
+        section = status["section"]
+        state.cs_hasFlattened = section is not None
+        state.cs_sectionCurrent = bool(section and section["upToDate"])
+        state.cs_canSave = state.cs_sectionCurrent
+        state.cs_computeCount = status["computeCount"]
+        if section is None:
+            state.cs_info = ""
+        else:
+            summary = section["summary"]
+            parts = [f"{section['imageSize'][0]} x {section['imageSize'][1]} pixels"]
+            if "curveLengthMm" in summary:
+                parts.append(f"curve {summary['curveLengthMm']:.1f} mm")
+            if "surfaceAreaMm2" in summary:
+                parts.append(f"surface {summary['surfaceAreaMm2']:.0f} mm²")
+            if status["lastComputeSeconds"] is not None:
+                parts.append(f"computed in {1000 * status['lastComputeSeconds']:.0f} ms")
+            state.cs_info = ", ".join(parts)
+
+    def _onControllerUpdated(self, _controller) -> None:
+        with self.state:
+            self._writeControllerState()
+        self._showFlattened()
+
+    def _bindActions(self) -> None:
+        state, controller = self.state, self.controller
+
+        @state.change(*PARAMETER_STATE)
+        def onParametersChanged(**values):
+            controller.setParameters(**{field: values[name] for name, field in PARAMETER_STATE.items()})
+
+        @state.change("cs_showGrid")
+        def onShowGridChanged(**_):
+            self._showFlattened()
+
+        triggers = {
+            "cs_newCurve": lambda: controller.startPlacing(controller.addCurve().GetID()),
+            "cs_placePoints": lambda: controller.startPlacing(),
+            "cs_stopPlacing": self._stopPlacing,
+            "cs_selectCurve": controller.selectCurve,
+            "cs_moveCurve": controller.moveCurve,
+            "cs_deleteCurve": controller.deleteCurve,
+        }
+        for name, action in triggers.items():
+            self.server.trigger(name)(self._reportingErrors(action))
+        self.server.trigger("cs_download")(self._download)
+
+    def _stopPlacing(self) -> None:
+        self._threeDFitPending = True
+        self.controller.stopPlacing()
+
+    def _reportingErrors(self, action):
+        def run(*args):
+            try:
+                action(*args)
+            except CurvedSectionsError as error:
+                self.controller.message = Message(WARNING, str(error))
+            self._onControllerUpdated(self.controller)
+        return run
+
+    def _download(self):
+        """The outputs as a zip, through trame's attachments (the page's utils.download saves it)."""
+        try:
+            _, data = self.controller.outputsZip()
+        except CurvedSectionsError as error:
+            self.controller.message = Message(WARNING, str(error))
+            self._onControllerUpdated(self.controller)
+            return None
+        return self.server.protocol.addAttachment(data)
+
+    # --- Status over HTTP ----------------------------------------------------------------
+
+    def viewsStatus(self) -> dict:
+        views = {}
+        for tag, view in list(self.sliceViews.items()) + [(FLATTENED_VIEW, self.flattenedView)]:
+            sliceNode = view.get_view_node()
+            compositeNode = view._logic.GetSliceCompositeNode()
+            sliceToRas = sliceNode.GetSliceToRAS()
+            views[tag] = {"viewNodeId": sliceNode.GetID(), "viewGroup": sliceNode.GetViewGroup(),
+                          "planeOrigin_RAS": [sliceToRas.GetElement(row, 3) for row in range(3)],
+                          "planeNormal_RAS": [sliceToRas.GetElement(row, 2) for row in range(3)],
+                          "orientation": sliceNode.GetOrientation(), "xyToRas": _matrixList(sliceNode.GetXYToRAS()),
+                          "dimensions": list(sliceNode.GetDimensions())[:2],
+                          "renderWindowSize": list(view.render_window().GetSize()),
+                          "sliceOffsetMm": view.get_slice_value(),
+                          "backgroundVolumeId": compositeNode.GetBackgroundVolumeID(),
+                          "visibleIn3d": bool(sliceNode.GetSliceVisible())}
+        views[THREED_VIEW] = {"viewNodeId": self.threeDView.get_view_node_id(),
+                              "renderWindowSize": list(self.threeDView.render_window().GetSize())}
+        return views
+
+    def status(self) -> dict:
+        status = self.controller.status()
+        status["views"] = self.viewsStatus()
+        status["interactionModes"] = {
+            "patient": self.slicerApp.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton").GetCurrentInteractionMode(),
+            "flattened": self.flattenedView.get_view_node().GetInteractionNode().GetCurrentInteractionMode()}
+        return status
+
+    def _addHttpRoutes(self, wslinkServer) -> None:
+        import json
+
+        from aiohttp import web
+
+        from .Controller import jsonSafe
+
+        async def statusHandler(_request):
+            try:
+                body = json.dumps(jsonSafe(self.status()))
+            except Exception as error:  # the endpoint says what broke instead of a bare 500
+                logging.exception("CurvedSections web: status failed")
+                return web.json_response({"error": f"{type(error).__name__}: {error}"}, status=500)
+            return web.Response(text=body, content_type="application/json", headers={"Cache-Control": "no-store"})
+
+        wslinkServer.app.router.add_get("/curved-sections/status", statusHandler)

@@ -1,0 +1,15 @@
+"""CurvedSections in the browser, on trame-slicer: Slicer's own slice, 3D and markups views served to a page.
+
+Only user-interface code lives here; every section is computed by the same CurvedSectionsLogic and
+Measurement calls the Slicer module uses. The trame dependencies are the optional extra `web`
+(`pip install .[web]`, or `make web`), so nothing outside this package imports trame, and the Slicer
+extension never imports this package.
+
+  Controller   curves, parameters and live recomputation on MRML nodes (no trame: unit-testable)
+  Page         the page: views layout and side panel (trame, vuetify)
+  App          the trame application: Slicer views, state bindings, flattened-view clicks, downloads
+  Server       `curved-sections web`: loads the volume, starts the server, serves the status JSON
+"""
+
+# The extra the package needs; Cli.py names it in its message when it is missing.
+WEB_EXTRA_REQUIREMENT = "trame-slicer[standalone]==2.0.0"

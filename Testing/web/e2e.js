@@ -1,0 +1,361 @@
+#!/usr/bin/env node
+// End-to-end browser test of the CurvedSections web app, run by Testing/test_Web.py.
+//
+//   node e2e.js --url http://127.0.0.1:PORT/ --artifacts DIR [--chromium /usr/bin/chromium] [--timeout-ms 100000]
+//
+// Drives Debian's chromium through playwright-core: places curves by clicking on the axial slice view,
+// switches to free-form, adds curves, clicks on the flattened image, reorders, drags a point, enters a bad
+// value and downloads the outputs. Screenshots go to DIR; DIR/e2e-result.json holds, for each step, the
+// server's status (GET /curved-sections/status) and what the page showed, for the Python test to check
+// against the library. Exit code 0 when every step ran, 1 when one failed (the result file says which).
+'use strict';
+
+const fs = require('fs');
+const os = require('os');
+const path = require('path');
+const { chromium } = require('playwright-core');
+
+function option(name, fallback) {
+  const index = process.argv.indexOf(`--${name}`);
+  return index > 0 && index + 1 < process.argv.length ? process.argv[index + 1] : fallback;
+}
+
+const baseUrl = option('url');
+const artifacts = option('artifacts', path.join(__dirname, '..', 'artifacts', 'web'));
+const chromiumPath = option('chromium', '/usr/bin/chromium');
+const timeoutMs = Number(option('timeout-ms', '100000'));
+if (!baseUrl) {
+  console.error('usage: node e2e.js --url URL --artifacts DIR');
+  process.exit(2);
+}
+fs.mkdirSync(artifacts, { recursive: true });
+
+// Control points (R, A) of the curves, mm, placed on the axial view at its slice height. They run from
+// anterior right across the ascending aorta (15, 25) and the descending aorta (-20, -30) of the phantom.
+const CURVE_RA = [[32, 44], [15, 25], [-20, -30], [-40, -45]];
+const CURVE_RA_2 = [[30, 46], [14, 26], [-21, -29], [-42, -44]];
+const CURVE_RA_3 = [[31, 45], [15, 24], [-19, -31], [-41, -46]];
+const PICK_HEIGHT_MM = 16;
+const DRAG_MOVES = 4; // the ruled image's row this far along the ruling (up: +S) from the curve
+
+const result = { steps: [], screenshots: {}, ok: false };
+const started = Date.now();
+let browserContext = null;
+let page = null;
+
+const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
+
+async function getStatus() {
+  const response = await fetch(new URL('curved-sections/status', baseUrl));
+  if (!response.ok) throw new Error(`status endpoint answered ${response.status}`);
+  return response.json();
+}
+
+async function waitForStatus(predicate, description, waitMs = 20000) {
+  const deadline = Date.now() + waitMs;
+  let last = null;
+  while (Date.now() < deadline) {
+    last = await getStatus();
+    if (predicate(last)) return last;
+    await sleep(80);
+  }
+  throw new Error(`timed out after ${waitMs} ms waiting for: ${description}; last message: ` +
+                  `${last && JSON.stringify(last.message)}`);
+}
+
+const settled = (s) => !s.updatePending && s.section && s.section.upToDate;
+
+async function viewBox(tag) {
+  return page.evaluate((viewTag) => {
+    const anchor = document.querySelector(`.cs-view-anchor[data-view="${viewTag}"]`);
+    if (!anchor) return null;
+    const box = anchor.parentElement.getBoundingClientRect();
+    const image = anchor.parentElement.querySelector('img.image-display-area');
+    return { x: box.x, y: box.y, width: box.width, height: box.height, src: image ? image.src : null };
+  }, tag);
+}
+
+// A slice view's display coordinates (VTK: x right, y up, pixels) of an RAS point, by XYToRAS.
+function rasToXY(view, ras) {
+  const m = view.xyToRas;
+  const c0 = [m[0][0], m[1][0], m[2][0]];
+  const c1 = [m[0][1], m[1][1], m[2][1]];
+  const r = [ras[0] - m[0][3], ras[1] - m[1][3], ras[2] - m[2][3]];
+  const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  const a = dot(c0, c0), b = dot(c0, c1), d = dot(c1, c1), e = dot(c0, r), f = dot(c1, r);
+  const det = a * d - b * b;
+  return [(d * e - b * f) / det, (a * f - b * e) / det];
+}
+
+async function rasToClient(status, tag, ras) {
+  const view = status.views[tag];
+  const box = await viewBox(tag);
+  const [x, y] = rasToXY(view, ras);
+  return [box.x + x * box.width / view.dimensions[0], box.y + box.height - y * box.height / view.dimensions[1]];
+}
+
+function flattenedPixelToRas(status, i, j) {
+  const m = status.section.flattenedVolume.ijkToRas;
+  return [0, 1, 2].map((row) => m[row][0] * i + m[row][1] * j + m[row][3]);
+}
+
+async function clickAt([x, y]) {
+  // Separate moves, press and release: the remote view throttles events, a burst could lose one.
+  await page.mouse.move(x, y);
+  await sleep(80);
+  await page.mouse.down();
+  await sleep(80);
+  await page.mouse.up();
+  await sleep(80);
+}
+
+async function waitForNewImage(tag, previousSrc, waitMs = 10000) {
+  const deadline = Date.now() + waitMs;
+  while (Date.now() < deadline) {
+    const box = await viewBox(tag);
+    if (box && box.src && box.src !== previousSrc) return box.src;
+    await sleep(30);
+  }
+  throw new Error(`the ${tag} view's image did not change within ${waitMs} ms`);
+}
+
+async function screenshot(name, tag = null) {
+  const file = path.join(artifacts, name);
+  if (tag) {
+    const box = await viewBox(tag);
+    await page.screenshot({ path: file, clip: { x: box.x, y: box.y, width: box.width, height: box.height } });
+    result.screenshots[name] = { view: tag, box };
+  } else {
+    await page.screenshot({ path: file });
+    result.screenshots[name] = { view: null };
+  }
+  return file;
+}
+
+async function messageShown() {
+  return page.evaluate(() => {
+    const alert = document.querySelector('#cs-message');
+    return alert ? { text: alert.innerText.trim(), level: alert.dataset.level } : null;
+  });
+}
+
+async function placeCurve(points, statusBefore, curveIndex) {
+  await page.click('#cs-new-curve');
+  let status = await waitForStatus((s) => s.curves.length === curveIndex + 1 && s.placing,
+                                   `curve ${curveIndex + 1} created, placing`);
+  const heightMm = status.views.Red.sliceOffsetMm;
+  const messages = [];
+  for (let k = 0; k < points.length; k++) {
+    await clickAt(await rasToClient(status, 'Red', [points[k][0], points[k][1], heightMm]));
+    status = await waitForStatus((s) => s.curves[curveIndex].numberOfControlPoints === k + 1 && !s.updatePending,
+                                 `control point ${k + 1} of curve ${curveIndex + 1} placed`);
+    messages.push({ points: k + 1, status: status.message, page: await messageShown() });
+  }
+  await page.click('#cs-stop');
+  return { heightMm, messages };
+}
+
+async function step(name, body) {
+  const stepStarted = Date.now();
+  const record = { name, startedMs: stepStarted - started };
+  result.steps.push(record);
+  Object.assign(record, await body());
+  record.seconds = (Date.now() - stepStarted) / 1000;
+  console.log(`step ${name}: ${record.seconds.toFixed(2)} s`);
+}
+
+function writeResult() {
+  result.seconds = (Date.now() - started) / 1000;
+  fs.writeFileSync(path.join(artifacts, 'e2e-result.json'), JSON.stringify(result, null, 1));
+}
+
+async function run() {
+  const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'curved-sections-chromium-'));
+  browserContext = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: chromiumPath,
+    headless: true,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+           '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+    viewport: { width: 1600, height: 1000 },
+    deviceScaleFactor: 1,
+    acceptDownloads: true,
+    timeout: 30000,
+  });
+  page = browserContext.pages()[0] || await browserContext.newPage();
+  page.setDefaultTimeout(15000);
+  const consoleErrors = [];
+  page.on('pageerror', (error) => consoleErrors.push(String(error)));
+  result.consoleErrors = consoleErrors;
+
+  await step('open', async () => {
+    await page.goto(baseUrl);
+    await page.waitForSelector('.cs-view-anchor[data-view="Flattened"]', { state: 'attached' });
+    // Every view streams an image of its element's size.
+    const status = await waitForStatus((s) => ['Red', 'Green', 'Yellow', 'Flattened'].every(
+      (tag) => s.views[tag].renderWindowSize[0] > 100), 'views sized');
+    for (const tag of ['Red', 'Green', 'Yellow', 'ThreeD', 'Flattened']) await waitForNewImage(tag, null);
+    await sleep(300);
+    await screenshot('01-page-loaded.png');
+    const boxes = {};
+    for (const tag of ['Red', 'Green', 'Yellow', 'ThreeD', 'Flattened']) boxes[tag] = await viewBox(tag);
+    return { status: await getStatus(), boxes, message: await messageShown(),
+             emptyFlattenedText: await page.locator('#cs-flattened-empty').innerText() };
+  });
+
+  await step('ruled', async () => {
+    const before = await getStatus();
+    const placed = await placeCurve(CURVE_RA, before, 0);
+    const status = await waitForStatus((s) => !s.placing && settled(s) && s.section.type === 'ruled',
+                                       'ruled section computed');
+    const box = await viewBox('Flattened');
+    await waitForNewImage('Flattened', box.src);
+    await sleep(600);
+    await screenshot('02-ruled-flattened.png', 'Flattened');
+    await screenshot('02-ruled-page.png');
+    return { ...placed, status: await getStatus(), message: await messageShown(),
+             info: await page.locator('#cs-info').innerText(), statusBeforeScreenshot: status };
+  });
+
+  await step('pick-ruled', async () => {
+    const status = await getStatus();
+    const matrix = status.section.flattenedVolume.ijkToRas;
+    const dimensions = status.section.flattenedVolume.dimensions;
+    const i = (dimensions[0] - 1) / 2;
+    const j = (PICK_HEIGHT_MM - matrix[1][3]) / matrix[1][1];
+    await clickAt(await rasToClient(status, 'Flattened', flattenedPixelToRas(status, i, j)));
+    const picked = await waitForStatus((s) => s.pickedPoint_RAS !== null, 'a point picked on the flattened image');
+    await sleep(400);
+    await screenshot('03-ruled-pick-page.png');
+    return { pixel: [i, j], status: picked, message: await messageShown() };
+  });
+
+  await step('freeform-one-curve', async () => {
+    await page.click('#cs-type-freeform');
+    const status = await waitForStatus((s) => s.sectionType === 'freeform' && !s.updatePending &&
+                                       s.message.text.includes('at least 2 curves'), 'free-form refuses one curve');
+    await page.waitForSelector('#cs-flattened-empty', { state: 'visible' });
+    await sleep(300);
+    await screenshot('04-freeform-one-curve-page.png');
+    return { status, message: await messageShown(),
+             emptyFlattenedText: await page.locator('#cs-flattened-empty').innerText() };
+  });
+
+  await step('freeform-two-curves', async () => {
+    const placed = await placeCurve(CURVE_RA_2, await getStatus(), 1);
+    const status = await waitForStatus((s) => !s.placing && settled(s) && s.section.type === 'freeform' &&
+                                       s.curves.length === 2, 'free-form section through 2 curves');
+    return { ...placed, status };
+  });
+
+  await step('pick-freeform', async () => {
+    const status = await getStatus();
+    const dimensions = status.section.flattenedVolume.dimensions;
+    const pixel = [(dimensions[0] - 1) / 2, (dimensions[1] - 1) / 2];
+    const previous = JSON.stringify(status.pickedPoint_RAS);
+    await clickAt(await rasToClient(status, 'Flattened', flattenedPixelToRas(status, pixel[0], pixel[1])));
+    const picked = await waitForStatus((s) => JSON.stringify(s.pickedPoint_RAS) !== previous,
+                                       'a new point picked on the free-form image');
+    return { pixel, status: picked };
+  });
+
+  await step('freeform-three-curves', async () => {
+    const before = await getStatus();
+    const placed = await placeCurve(CURVE_RA_3, before, 2);
+    const status = await waitForStatus((s) => !s.placing && !s.updatePending && s.curves.length === 3 &&
+                                       s.computeCount + (s.message.level === 'warning' ? 1 : 0) > before.computeCount,
+                                       'three curves taken (computed or refused)');
+    return { ...placed, status, message: await messageShown() };
+  });
+
+  await step('reorder', async () => {
+    const before = await getStatus();
+    const ids = before.curves.map((curve) => curve.id);
+    await page.locator('.cs-curve').nth(2).locator('.cs-curve-up').click();
+    const expected = JSON.stringify([ids[0], ids[2], ids[1]]);
+    const status = await waitForStatus((s) => JSON.stringify(s.curves.map((c) => c.id)) === expected && settled(s) &&
+                                       s.section.type === 'freeform', 'curves reordered and section recomputed');
+    const box = await viewBox('Flattened');
+    await waitForNewImage('Flattened', box.src).catch(() => null);
+    await sleep(800);
+    await screenshot('05-freeform-flattened.png', 'Flattened');
+    await screenshot('05-freeform-page.png');
+    return { status: await getStatus(), statusBeforeScreenshot: status, message: await messageShown(),
+             curveNames: await page.locator('.cs-curve').evaluateAll((items) => items.map((e) => e.dataset.curveName)) };
+  });
+
+  await step('drag', async () => {
+    // The third curve lies in the axial view's plane now: drag its second control point in steps and time,
+    // for each step, the way from the moved mouse to a new flattened image in the page.
+    const before = await getStatus();
+    const curve = before.curves.find((c) => c.name === 'Curve 3');
+    const point = curve.controlPoints_RAS[1];
+    const [x, y] = await rasToClient(before, 'Red', point);
+    await page.mouse.move(x - 3, y);
+    await sleep(150);
+    await page.mouse.move(x, y);
+    await sleep(300);
+    await page.mouse.down();
+    await sleep(150);
+    const moves = [];
+    for (let k = 1; k <= DRAG_MOVES; k++) {
+      const previousSrc = (await viewBox('Flattened')).src;
+      const previousCount = (await getStatus()).computeCount;
+      const moveStarted = Date.now();
+      await page.mouse.move(x + 3 * k, y);
+      await waitForNewImage('Flattened', previousSrc);
+      const imageMs = Date.now() - moveStarted;
+      const status = await waitForStatus((s) => s.computeCount > previousCount, `update ${k} of the drag`, 5000);
+      moves.push({ imageMs, statusMs: Date.now() - moveStarted, preview: status.section.preview,
+                   lastComputeSeconds: status.lastComputeSeconds, lastLatencySeconds: status.lastLatencySeconds });
+      await sleep(150);
+    }
+    await page.mouse.up();
+    const status = await waitForStatus((s) => settled(s) && !s.dragging && s.curves.length === 3,
+                                       'full-quality section after the drag');
+    return { pointBefore: point, client: [x, y], moves, status };
+  });
+
+  await step('bad-step', async () => {
+    await page.fill('#cs-step', '0');
+    const status = await waitForStatus((s) => !s.updatePending && s.message.text.includes('step'),
+                                       'a message for step 0');
+    await sleep(300);
+    const shown = await messageShown();
+    await screenshot('06-bad-step-page.png');
+    await page.fill('#cs-step', '1');
+    const restored = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 1 &&
+                                         !s.message.text.includes('step must'), 'step 1 again');
+    return { status, message: shown, restoredMessage: restored.message };
+  });
+
+  await step('save', async () => {
+    const [download] = await Promise.all([page.waitForEvent('download', { timeout: 20000 }), page.click('#cs-save')]);
+    const file = path.join(artifacts, download.suggestedFilename());
+    await download.saveAs(file);
+    return { file, suggestedFilename: download.suggestedFilename(), bytes: fs.statSync(file).size };
+  });
+
+  result.finalStatus = await getStatus();
+  result.ok = true;
+}
+
+const watchdog = setTimeout(async () => {
+  result.error = `the browser test took over ${timeoutMs} ms`;
+  writeResult();
+  console.error(result.error);
+  process.exit(1);
+}, timeoutMs);
+
+run().catch(async (error) => {
+  result.error = String(error && error.stack || error);
+  console.error(`e2e failed: ${result.error}`);
+  try {
+    if (page) await page.screenshot({ path: path.join(artifacts, 'failure-page.png') });
+    result.failureStatus = await getStatus();
+  } catch (ignored) { /* the server may be gone */ }
+}).finally(async () => {
+  clearTimeout(watchdog);
+  writeResult();
+  if (browserContext) await browserContext.close().catch(() => null);
+  process.exit(result.ok ? 0 : 1);
+});
