@@ -106,6 +106,14 @@ The method follows L. Saroul, S. Gerlach, R. D. Hersch, "Exploring curved anatom
 sections", Proceedings of IEEE Visualization 2003: ruled surfaces along one curve, free-form (Coons) surfaces
 through several curves, and their user-driven flattening.
 """)
+        # Registered at startup, so that a scene saved with the module's layout opens in it.
+        slicer.app.connect("startupCompleted()", registerLayout)
+
+
+def registerLayout() -> None:
+    """Registers the module's layout with the application's layout manager (none without a main window)."""
+    if slicer.app.layoutManager() is not None:
+        CurvedSectionsLogic.registerLayout()
 
 
 #

@@ -286,11 +286,26 @@ def test_the_web_command_takes_volume_port_and_host():
     assert (defaults.volume, defaults.port, defaults.host) == (None, 8080, "127.0.0.1")
 
 
-def test_the_library_outside_the_web_package_never_imports_trame():
-    library = REPO / "CurvedSections" / "CurvedSectionsLib"
-    offenders = [path.name for path in library.glob("*.py")
-                 if re.search(r"^\s*(import|from)\s+trame", path.read_text(encoding="utf-8"), re.M)]
-    assert not offenders
+def test_the_library_and_the_command_line_work_without_trame():
+    """Every library module but web/ imports with trame blocked, and a section runs through the CLI."""
+    blocker = (
+        "import importlib.abc, pkgutil, sys\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('trame', 'trame_slicer', 'trame_server', 'trame_client', 'wslink'):\n"
+        "            raise ImportError(f'blocked: {name}')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import CurvedSectionsLib\n"
+        "for module in pkgutil.iter_modules(CurvedSectionsLib.__path__):\n"
+        "    if module.name != 'web':\n"
+        "        __import__(f'CurvedSectionsLib.{module.name}')\n"
+        "import CurvedSectionsLib.web.Controller\n"  # the controller is MRML only, too
+        "from CurvedSectionsLib.Cli import main\n"
+        "sys.exit(main(['web']))\n")
+    run = subprocess.run([sys.executable, "-c", blocker], capture_output=True, text=True, timeout=120,
+                         stdin=subprocess.DEVNULL)
+    assert run.returncode == Cli.EXIT_BAD_INPUT, run.stderr
+    assert "optional extra 'web'" in run.stderr and "Traceback" not in run.stderr
     moduleText = (REPO / "CurvedSections" / "CurvedSections.py").read_text(encoding="utf-8")
     assert "CurvedSectionsLib.web" not in moduleText and "trame" not in moduleText
 
@@ -509,7 +524,8 @@ def test_a_click_on_the_flattened_image_moves_the_slice_views_to_its_3d_point(br
         distance = abs(np.dot(view["planeNormal_RAS"], point - np.array(view["planeOrigin_RAS"])))
         assert distance < 1e-3, f"the {tag} view does not pass through the picked point"
     assert "slice views show it" in step["message"]["text"]
-    assert status["views"]["Flattened"]["planeOrigin_RAS"] == [0.0, 0.0, 0.0]
+    flattenedView = status["views"]["Flattened"]  # in its own view group: still on the image's plane
+    assert abs(np.dot(flattenedView["planeNormal_RAS"], flattenedView["planeOrigin_RAS"])) < 1e-6
 
 
 def test_free_form_with_a_single_curve_says_so_in_the_page(browser_run):

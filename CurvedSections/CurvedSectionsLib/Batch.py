@@ -232,7 +232,8 @@ def runCase(task: dict) -> dict:
         report = Cli.runSection(task["command"], arguments, writeFolder=stagingFolder)
         _moveInPlace(stagingFolder, caseFolder, task["overwrite"])
         outcome.update(status="ok", **_reportFields(report))
-        collected.messages += [warning for warning in report.get("warnings", []) if warning not in collected.messages]
+        collected.messages += [warning for warning in report.get("warnings", [])  # unless already logged
+                               if not any(warning in message for message in collected.messages)]
     except CurvedSectionsError as error:
         outcome["error"] = str(error).replace(stagingFolder, caseFolder)
     except Exception as error:  # recorded like any failure: one case never stops the batch

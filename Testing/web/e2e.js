@@ -296,18 +296,30 @@ async function run() {
     await sleep(300);
     await page.mouse.down();
     await sleep(150);
+    // Every image the flattened view receives, with the browser's wall-clock time (the server's is the same
+    // machine's): the latency is from the mouse move to the first image after the server's update.
+    await page.evaluate(() => {
+      const image = document.querySelector('.cs-view-anchor[data-view="Flattened"]').parentElement
+        .querySelector('img.image-display-area');
+      window.csFlattenedImages = [];
+      new MutationObserver(() => window.csFlattenedImages.push(Date.now()))
+        .observe(image, { attributes: true, attributeFilter: ['src'] });
+    });
     const moves = [];
     for (let k = 1; k <= DRAG_MOVES; k++) {
-      const previousSrc = (await viewBox('Flattened')).src;
-      const previousCount = (await getStatus()).computeCount;
+      const settledStatus = await waitForStatus((s) => !s.updatePending, 'no update pending before the move');
+      await sleep(300);
       const moveStarted = Date.now();
       await page.mouse.move(x + 3 * k, y);
-      await waitForNewImage('Flattened', previousSrc);
-      const imageMs = Date.now() - moveStarted;
-      const status = await waitForStatus((s) => s.computeCount > previousCount, `update ${k} of the drag`, 5000);
-      moves.push({ imageMs, statusMs: Date.now() - moveStarted, preview: status.section.preview,
-                   lastComputeSeconds: status.lastComputeSeconds, lastLatencySeconds: status.lastLatencySeconds });
-      await sleep(150);
+      const status = await waitForStatus((s) => s.computeCount > settledStatus.computeCount,
+                                         `update ${k} of the drag`, 5000);
+      const updatedMs = 1000 * status.lastUpdateEpochSeconds;
+      const imageHandle = await page.waitForFunction(
+        (after) => (window.csFlattenedImages || []).find((time) => time >= after), updatedMs, { timeout: 5000 });
+      const imageAt = await imageHandle.jsonValue();
+      moves.push({ imageMs: imageAt - moveStarted, serverUpdatedMs: updatedMs - moveStarted,
+                   preview: status.section.preview, lastComputeSeconds: status.lastComputeSeconds,
+                   lastLatencySeconds: status.lastLatencySeconds });
     }
     await page.mouse.up();
     const status = await waitForStatus((s) => settled(s) && !s.dragging && s.curves.length === 3,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
 from slicer import vtkMRMLInteractionNode
 from trame.app import TrameApp
 from trame_slicer import module as trameSlicerModule
@@ -18,6 +19,7 @@ from trame_slicer.core import LayoutManager, SlicerApp
 from trame_slicer.rca_view import register_rca_factories
 from vtkmodules.vtkCommonCore import vtkCommand
 
+from .. import MrmlAdapters as mrml
 from ..Errors import CurvedSectionsError
 from . import Page
 from .Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
@@ -28,8 +30,8 @@ LAYOUT_ID = "CurvedSections"
 CLICK_TOLERANCE_PIXELS = 3
 SLICE_PLANE_OPACITY_3D = 0.5
 RENDER_MULTISAMPLES = 0
-# The flattened view is fitted to its image again when the image's extent changes by more than this.
-FLATTENED_REFIT_FRACTION = 0.25
+# The flattened view is fitted to its image again when the image leaves it or fills less than this of it.
+FLATTENED_MIN_FILL = 0.5
 
 # Page state (trame) that maps one to one onto WebParameters fields.
 PARAMETER_STATE = {"cs_sectionType": "sectionType", "cs_rotationDeg": "rotationDeg", "cs_halfWidthMm": "halfWidthMm",
@@ -138,8 +140,7 @@ class CurvedSectionsWebApp(TrameApp):
         flattened = outputs.flattenedVolumeNode
         shown = (None, None)
         if flattened is not None and flattened.GetImageData() is not None:
-            dimensions = flattened.GetImageData().GetDimensions()
-            shown = (flattened.GetID(), tuple(n * spacing for n, spacing in zip(dimensions[:2], flattened.GetSpacing())))
+            shown = (flattened.GetID(), tuple(flattened.GetImageData().GetDimensions()))
         if shown[0] != self._flattenedShown[0]:
             self.flattenedView.set_background_volume_id(shown[0])
         compositeNode = self.flattenedView._logic.GetSliceCompositeNode()
@@ -147,17 +148,27 @@ class CurvedSectionsWebApp(TrameApp):
         showGrid = bool(self.state.cs_showGrid) and overlay is not None and shown[0] is not None
         compositeNode.SetLabelVolumeID(overlay.GetID() if showGrid else None)
         compositeNode.SetLabelOpacity(0.6)
-        if shown[0] is not None and (shown[0] != self._flattenedShown[0] or not self._similarExtents(shown[1])):
-            self.flattenedView.fit_view_to_content()  # not for small changes: the image stays put while dragging
+        if shown[0] is not None and (shown[0] != self._flattenedShown[0] or not self._imageFitsView(flattened)):
+            self.flattenedView.fit_view_to_content()  # only then: the image stays put while a point is dragged
         if shown[0] is not None and self._threeDFitPending and not self.controller.updatePending:
             self._fitThreeDViewTo(outputs.surfaceModelNode)
         self._flattenedShown = shown
         self.flattenedView.schedule_render()
 
-    def _similarExtents(self, extentMm) -> bool:
-        previous = self._flattenedShown[1]
-        return previous is not None and all(abs(a - b) <= FLATTENED_REFIT_FRACTION * max(a, b, 1e-6)
-                                            for a, b in zip(extentMm, previous))
+    def _imageFitsView(self, flattenedNode) -> bool:
+        """The whole image is in the flattened view and fills at least FLATTENED_MIN_FILL of it along one axis."""
+        sliceNode = self.flattenedView.get_view_node()
+        width, height = sliceNode.GetDimensions()[:2]
+        xyToRas = np.array([[sliceNode.GetXYToRAS().GetElement(row, column) for column in range(4)]
+                            for row in range(4)])
+        columns, rows = flattenedNode.GetImageData().GetDimensions()[:2]
+        corners_IJK = np.array([[i, j, 0.0, 1.0] for i in (-0.5, columns - 0.5) for j in (-0.5, rows - 0.5)])
+        corners_RAS = corners_IJK @ mrml.ijkToRasMatrix(flattenedNode).T
+        corners_XY = (np.linalg.inv(xyToRas) @ corners_RAS.T).T[:, :2]
+        low, high = corners_XY.min(axis=0), corners_XY.max(axis=0)
+        inside = low[0] >= -1 and low[1] >= -1 and high[0] <= width + 1 and high[1] <= height + 1
+        fill = max((high[0] - low[0]) / max(width, 1), (high[1] - low[1]) / max(height, 1))
+        return bool(inside and fill >= FLATTENED_MIN_FILL)
 
     def _fitThreeDViewTo(self, modelNode) -> None:
         """When placing ends (the curve is done): the 3D camera frames the surface."""

@@ -154,6 +154,7 @@ class SectionController:
         self.computeCount = 0
         self.lastComputeSeconds: float | None = None
         self.lastLatencySeconds: float | None = None  # from the first change to the outputs updated
+        self.lastUpdateEpochSeconds: float | None = None  # wall clock when the outputs were last updated
         self.pickedPoint_RAS: np.ndarray | None = None
         self._schedule = schedule or _defaultSchedule
         self._pendingHandle = None
@@ -375,6 +376,7 @@ class SectionController:
             self.computeCount += 1
             self.lastComputeSeconds = time.perf_counter() - startTime
             self.lastLatencySeconds = time.perf_counter() - changedAt
+            self.lastUpdateEpochSeconds = time.time()
         self._showOutputsOf(sectionType)
         self._notify()
 
@@ -577,6 +579,7 @@ class SectionController:
             "computeCount": self.computeCount,
             "lastComputeSeconds": self.lastComputeSeconds,
             "lastLatencySeconds": self.lastLatencySeconds,
+            "lastUpdateEpochSeconds": self.lastUpdateEpochSeconds,
             "pickedPoint_RAS": None if self.pickedPoint_RAS is None else [float(v) for v in self.pickedPoint_RAS],
             "pickedPoint_LPS": None if self.pickedPoint_RAS is None else
             [float(v) + 0.0 for v in np.asarray(self.pickedPoint_RAS) * RAS_TO_LPS],

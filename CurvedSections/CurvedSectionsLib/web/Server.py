@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import sys
+
+from ..Errors import CurvedSectionsError
 
 STATUS_PATH = "/curved-sections/status"
 PHANTOM_SPACING_MM = 2.0
@@ -53,8 +56,8 @@ def runServer(volumePath: str | None = None, port: int = 8080, host: str = "127.
               quiet: bool = True) -> None:
     """Builds the app and serves it until interrupted; prints 'CurvedSections web: http://HOST:PORT/' once
     it listens (port 0 picks a free port)."""
-    from trame_server import Server as TrameServer  # noqa: F401 (fails here, clearly, without the extra)
-
+    if volumePath and not os.path.isfile(volumePath):  # said before seconds of setting up the views
+        raise CurvedSectionsError(f"volume file not found: {volumePath}")
     from .App import CurvedSectionsWebApp
 
     if quiet:
