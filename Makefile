@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-output
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench venv clean web web-install
 
 venv: $(VENV)/.installed
 
@@ -25,6 +25,17 @@ bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
+
+# The browser front end: installs the optional extra `web` (trame-slicer) into the venv, then serves the
+# phantom (or WEB_ARGS, e.g. WEB_ARGS="--volume ct.nrrd --port 8080") on http://127.0.0.1:8080/.
+web: web-install
+	$(BIN)/curved-sections web $(WEB_ARGS)
+
+web-install: $(VENV)/.web-installed
+
+$(VENV)/.web-installed: $(VENV)/.installed pyproject.toml
+	$(BIN)/python -m pip install --quiet -r requirements.txt -e '.[web]'  # the pins hold beside the extra
+	touch $@
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT)

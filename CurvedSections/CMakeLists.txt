@@ -3,8 +3,8 @@ set(MODULE_NAME CurvedSections)
 
 #-----------------------------------------------------------------------------
 # Every Python file of the module and of its library package, listed explicitly
-# (Testing/test_SlicerModuleFiles.py checks that each library file is listed). Not packaged:
-# CurvedSectionsLib/web/, the browser front end, which runs on trame and slicer-core outside Slicer.
+# (Testing/test_SlicerModuleFiles.py checks that each library file is listed). CurvedSectionsLib/web/,
+# the browser front end, ships as files only: it runs on trame outside Slicer and the module never imports it.
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
@@ -27,6 +27,11 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Batch.py
   ${MODULE_NAME}Lib/Demo.py
   ${MODULE_NAME}Lib/WidgetSupport.py
+  ${MODULE_NAME}Lib/web/__init__.py
+  ${MODULE_NAME}Lib/web/Controller.py
+  ${MODULE_NAME}Lib/web/Page.py
+  ${MODULE_NAME}Lib/web/App.py
+  ${MODULE_NAME}Lib/web/Server.py
   )
 
 set(MODULE_PYTHON_RESOURCES

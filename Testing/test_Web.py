@@ -286,6 +286,22 @@ def test_the_web_command_takes_volume_port_and_host():
     assert (defaults.volume, defaults.port, defaults.host) == (None, 8080, "127.0.0.1")
 
 
+@pytest.mark.parametrize("content, message", [(None, "volume file not found"),
+                                              (b"not a volume", "not in a volume format")])
+def test_the_web_command_refuses_a_bad_volume_in_one_line(tmp_path, content, message):
+    if importlib.util.find_spec("trame_slicer") is None:
+        pytest.skip("needs the web extra (make web-install)")
+    path = tmp_path / "volume.nrrd"
+    if content is not None:
+        path.write_bytes(content)
+    run = subprocess.run([sys.executable, "-m", "CurvedSectionsLib.Cli", "web", "--volume", str(path), "--port", "0"],
+                         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, cwd=REPO)
+    assert run.returncode == Cli.EXIT_BAD_INPUT
+    lines = [line for line in run.stderr.splitlines() if line.startswith("curved-sections:")]
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in run.stderr
+    assert "CurvedSections web:" not in run.stdout  # no server was started
+
+
 def test_the_library_and_the_command_line_work_without_trame():
     """Every library module but web/ imports with trame blocked, and a section runs through the CLI."""
     blocker = (

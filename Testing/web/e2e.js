@@ -42,6 +42,7 @@ const result = { steps: [], screenshots: {}, ok: false };
 const started = Date.now();
 let browserContext = null;
 let page = null;
+let userDataDir = null;
 
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
@@ -170,7 +171,7 @@ function writeResult() {
 }
 
 async function run() {
-  const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'curved-sections-chromium-'));
+  userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'curved-sections-chromium-'));
   browserContext = await chromium.launchPersistentContext(userDataDir, {
     executablePath: chromiumPath,
     headless: true,
@@ -369,5 +370,6 @@ run().catch(async (error) => {
   clearTimeout(watchdog);
   writeResult();
   if (browserContext) await browserContext.close().catch(() => null);
+  if (userDataDir) fs.rmSync(userDataDir, { recursive: true, force: true });
   process.exit(result.ok ? 0 : 1);
 });

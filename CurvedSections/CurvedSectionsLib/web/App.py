@@ -20,6 +20,7 @@ from trame_slicer.rca_view import register_rca_factories
 from vtkmodules.vtkCommonCore import vtkCommand
 
 from .. import MrmlAdapters as mrml
+from .. import WidgetSupport
 from ..Errors import CurvedSectionsError
 from . import Page
 from .Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
@@ -131,9 +132,8 @@ class CurvedSectionsWebApp(TrameApp):
 
     def jumpFromFlattenedView(self, x: float, y: float):
         """The flattened view's pixel (x, y) (VTK display coordinates) to the patient: moves the slice views."""
-        position = self.flattenedView.get_view_node().GetXYToRAS().MultiplyPoint((float(x), float(y), 0.0, 1.0))
-        i, j = self.controller.flattenedPixelOf(position[:3])
-        return self.controller.jumpToFlattenedPixel(float(i), float(j))
+        position = WidgetSupport.displayToWorld(self.flattenedView.get_view_node(), x, y)
+        return self.controller.jumpToFlattenedPosition(position)
 
     def _showFlattened(self) -> None:
         outputs = self.controller.currentOutputs()
@@ -141,13 +141,11 @@ class CurvedSectionsWebApp(TrameApp):
         shown = (None, None)
         if flattened is not None and flattened.GetImageData() is not None:
             shown = (flattened.GetID(), tuple(flattened.GetImageData().GetDimensions()))
-        if shown[0] != self._flattenedShown[0]:
-            self.flattenedView.set_background_volume_id(shown[0])
-        compositeNode = self.flattenedView._logic.GetSliceCompositeNode()
         overlay = outputs.gridOverlayVolumeNode
         showGrid = bool(self.state.cs_showGrid) and overlay is not None and shown[0] is not None
-        compositeNode.SetLabelVolumeID(overlay.GetID() if showGrid else None)
-        compositeNode.SetLabelOpacity(0.6)
+        # As the Slicer widget shows it: background the image, label layer the grid, the view in its plane.
+        WidgetSupport.showInFlattenedView(self.flattenedView.get_view_node(), flattened if shown[0] else None,
+                                          overlay if showGrid else None)
         if shown[0] is not None and (shown[0] != self._flattenedShown[0] or not self._imageFitsView(flattened)):
             self.flattenedView.fit_view_to_content()  # only then: the image stays put while a point is dragged
         if shown[0] is not None and self._threeDFitPending and not self.controller.updatePending:

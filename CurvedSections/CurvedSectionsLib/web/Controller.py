@@ -24,7 +24,7 @@ import zipfile
 import numpy as np
 import slicer
 
-from .. import FileIO, Mapping, Measurement
+from .. import FileIO, Mapping, Measurement, WidgetSupport
 from .. import MrmlAdapters as mrml
 from ..Errors import CurvedSectionsError
 from ..Logic import (SLAB_MODES, CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters,
@@ -40,6 +40,7 @@ PLANE_ORIENTATIONS = {"auto": None, "R": (1.0, 0.0, 0.0), "A": (0.0, 1.0, 0.0), 
 CURVE_COLORS = ((1.0, 0.55, 0.0), (0.15, 0.8, 1.0), (1.0, 0.3, 0.65), (0.55, 1.0, 0.2), (1.0, 0.9, 0.2),
                 (0.7, 0.5, 1.0))
 UPDATE_DELAY_SECONDS = 0.03
+CURVE_TUBE_DIAMETER_MM = 1.5
 # While a control point is dragged, free-form sections (tenths of a second at 1 mm) are previewed at this
 # step at least; the full step follows when the drag ends.
 INTERACTIVE_FREEFORM_STEP_MM = 2.0
@@ -137,7 +138,7 @@ class SectionController:
     """Curves, parameters and outputs of one web session's section, recomputed live."""
 
     def __init__(self, scene, volumeNode, schedule=None, delaySeconds: float = UPDATE_DELAY_SECONDS,
-                 patientViewGroup: int = 0):
+                 patientViewGroup: int = WidgetSupport.PATIENT_VIEW_GROUP):
         if volumeNode is None:
             raise CurvedSectionsError("no volume given")
         self.scene = scene
@@ -202,6 +203,7 @@ class SectionController:
         displayNode = curveNode.GetDisplayNode()
         displayNode.SetSelectedColor(*color)
         displayNode.SetColor(*color)
+        WidgetSupport.showCurveAsTube(curveNode, CURVE_TUBE_DIAMETER_MM)
         self._restrictToPatientViews(curveNode)
         events = (slicer.vtkMRMLMarkupsNode.PointAddedEvent, slicer.vtkMRMLMarkupsNode.PointRemovedEvent,
                   slicer.vtkMRMLMarkupsNode.PointModifiedEvent, slicer.vtkMRMLMarkupsNode.PointPositionDefinedEvent,
@@ -452,22 +454,29 @@ class SectionController:
 
     # --- The flattened image back to the patient -----------------------------------------
 
-    def flattenedPixelOf(self, position_Flattened) -> np.ndarray:
-        """(i, j) of a position in the flattened volume's own frame (where its slice view shows it)."""
+    def _flattenedNode(self):
         flattenedNode = self.currentOutputs().flattenedVolumeNode
         if flattenedNode is None or flattenedNode.GetImageData() is None:
             raise CurvedSectionsError("there is no flattened image yet")
-        return Measurement.worldToPixels(flattenedNode, np.asarray(position_Flattened, dtype=float).reshape(1, 3))[0]
+        return flattenedNode
+
+    def jumpToFlattenedPosition(self, position_Flattened) -> np.ndarray:
+        """A click on the flattened view (a position in the flattened volume's frame, as the Slicer widget
+        reads it): moves the patient slice views to its 3D point, and returns the point."""
+        pick = WidgetSupport.flattenedPointToPatient(self._flattenedNode(), position_Flattened)
+        return self._jumpTo(pick.pixel_IJ, pick.point_RAS)
 
     def jumpToFlattenedPixel(self, i: float, j: float) -> np.ndarray:
         """Moves the patient slice views to the 3D point of pixel (i, j) of the flattened image; returns it."""
-        flattenedNode = self.currentOutputs().flattenedVolumeNode
-        if flattenedNode is None or flattenedNode.GetImageData() is None:
-            raise CurvedSectionsError("there is no flattened image yet")
-        point = Mapping.pixelToPoint(Measurement.flattenedMapping(flattenedNode), np.array([i, j], dtype=float))
-        if not np.all(np.isfinite(point)):
+        point = Mapping.pixelToPoint(Measurement.flattenedMapping(self._flattenedNode()), np.array([i, j], dtype=float))
+        return self._jumpTo((i, j), point if np.all(np.isfinite(point)) else None)
+
+    def _jumpTo(self, pixel_IJ, point_RAS) -> np.ndarray:
+        i, j = (float(value) for value in pixel_IJ)
+        if point_RAS is None:
             raise CurvedSectionsError(f"pixel ({i:.1f}, {j:.1f}) of the flattened image has no 3D point: "
                                       "it is off the surface")
+        point = np.asarray(point_RAS, dtype=float)
         slicer.vtkMRMLSliceNode.JumpAllSlices(self.scene, float(point[0]), float(point[1]), float(point[2]),
                                               slicer.vtkMRMLSliceNode.DefaultJumpSlice, self.patientViewGroup)
         self._showPick(point)

@@ -12,10 +12,11 @@ from trame.widgets import vuetify3 as v3
 from trame_slicer.app.ui import create_vertical_slice_view_gutter_ui, create_vertical_view_gutter_ui
 from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, ViewProps, ViewType
 
+from .. import WidgetSupport
+
 PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
 THREED_VIEW = "ThreeD"
 FLATTENED_VIEW = "Flattened"
-FLATTENED_VIEW_GROUP = 1
 PANEL_WIDTH_PIXELS = 360
 
 _CSS = """
@@ -35,7 +36,7 @@ _SLAB_ITEMS = [{"title": "no slab", "value": "none"}, {"title": "maximum (MIP)",
 
 def flattenedViewDefinition() -> ViewLayoutDefinition:
     return ViewLayoutDefinition(FLATTENED_VIEW, ViewType.SLICE_VIEW,
-                                ViewProps(orientation="Axial", label="F", color="#b36ad9", group=FLATTENED_VIEW_GROUP))
+                                ViewProps(orientation="Axial", label="F", color="#b36ad9", group=WidgetSupport.FLATTENED_VIEW_GROUP))
 
 
 def pageLayout() -> Layout:
