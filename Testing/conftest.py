@@ -35,7 +35,7 @@ def an_aorta_curve_node(a_scene, a_small_phantom):
 
 @pytest.fixture(params=SECTION_KINDS)
 def section_kind(request):
-    """Each kind of section (only "ruled" now; see sectionKinds.py)."""
+    """Each kind of section: "ruled" and "freeform" (see sectionKinds.py)."""
     return request.param
 
 

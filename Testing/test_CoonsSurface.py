@@ -146,6 +146,25 @@ def test_crossing_curves_are_reported_as_a_folded_surface_not_an_error():
     assert not foldWarnings(CoonsSurface(wavyCurves()), CoonsSurface(wavyCurves()).sampleGrid(1.0))
 
 
+def test_a_band_bending_round_three_quarters_of_a_circle_is_not_reported_as_folded():
+    # Like an aorta's arch and descending part: its normals face every way round, turning gradually.
+    angles = np.linspace(0.0, 1.5 * np.pi, 60)
+    curves = [arc((0.0, 0.0), 30.0, angles, height) for height in (-10.0, 0.0, 10.0)]
+    surface = CoonsSurface(curves)
+    assert foldWarnings(surface, surface.sampleGrid(1.0)) == []
+
+
+def test_a_patch_twisted_through_itself_is_reported_as_folded_though_its_curves_stay_apart():
+    # The second curve drawn backwards and kept so: every iso-curve across passes through (20, 0, 5).
+    x = np.linspace(0.0, 40.0, 30)
+    first = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    second = np.column_stack([x[::-1], np.zeros_like(x), np.full_like(x, 10.0)])
+    surface = CoonsSurface([first, second], ["first", "second"], orient=False)
+    assert surface.minimumGapsMm[0] == pytest.approx(10.0)  # 10 mm apart at x = 20, no closer
+    warnings = foldWarnings(surface, surface.sampleGrid(1.0))
+    assert len(warnings) == 1 and "the patch between first and second folds over itself" in warnings[0]
+
+
 def test_bad_boundary_curves_are_refused_with_the_curve_named():
     good = wavyCurves(2)
     with pytest.raises(CurvedSectionsError, match="at least 2 boundary curves"):

@@ -17,7 +17,7 @@ from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createS
 from CurvedSectionsLib import Phantom
 from CurvedSectionsLib.Phantom import makePhantom, sampleAnatomy, tissueHu, toothHu
 from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, applyHomogeneous
-from sectionKinds import cliArguments, computeSection
+from sectionKinds import alongCurveAxis, assertSectionInvariants, cliArguments, computeSection
 
 LPS_FROM_RAS = np.diag([-1.0, -1.0, 1.0])
 TEETH_BOX_RAS = np.array([[-50.0, 2.0, 121.0], [50.0, 72.0, 149.0]])  # the dental arch and its 14 teeth
@@ -83,20 +83,32 @@ def pixelOf(mapping_RAS, point_RAS):
     return np.array([column, row]) + offset
 
 
-def toothCentroid(image, expectedPixel, stepMm):
-    """(column, row) centroid of the tooth pixels (above half contrast) in a window around a pixel."""
-    halfColumns, halfRows = int(4.0 / stepMm), int(11.0 / stepMm)  # neighbouring teeth are 5.4 mm away
+def toothCentroid(image, expectedPixel, stepMm, alongArchAxis):
+    """(column, row) centroid of the tooth pixels (above half contrast) in a window around a pixel:
+    4 mm either way along the arch (neighbouring teeth are 5.4 mm away), 11 mm across it."""
+    halfRows, halfColumns = (int(4.0 / stepMm), int(11.0 / stepMm))[::1 if alongArchAxis == 0 else -1]
     column, row = np.rint(expectedPixel).astype(int)
     window = image[row - halfRows:row + halfRows + 1, column - halfColumns:column + halfColumns + 1]
     rows, columns = np.nonzero(window > (toothHu + tissueHu) / 2)
     return np.array([columns.mean() + column - halfColumns, rows.mean() + row - halfRows])
 
 
-def assertTeethWhereTheMappingSaysTheyAre(image, mapping_RAS, toothCentres_RAS):
+def assertTeethWhereTheMappingSaysTheyAre(kind, image, mapping_RAS, toothCentres_RAS):
+    """Each tooth's centroid in the image is on the pixel the mapping gives its centre (ruled: the flattening is
+    an isometry) or, free-form, on the centroid of the tooth in the anatomy sampled exactly at the mapped points:
+    that flattening keeps distances along its lines only and bends the 18 mm tall teeth, whose centroids then
+    move up to 1.4 pixels off their centres' pixels, the same way whatever the volume."""
+    axis = alongCurveAxis(kind)
+    if kind == "freeform":
+        truth = np.full(image.shape, np.nan)
+        covered = np.all(np.isfinite(mapping_RAS), axis=-1)
+        truth[covered] = sampleAnatomy(mapping_RAS[covered])
     errors = []
     for centre in toothCentres_RAS:
         expected = pixelOf(mapping_RAS, centre)
-        errors.append(np.linalg.norm(toothCentroid(image, expected, STEP_MM) - expected))
+        if kind == "freeform":
+            expected = toothCentroid(truth, expected, STEP_MM, axis)
+        errors.append(np.linalg.norm(toothCentroid(image, expected, STEP_MM, axis) - expected))
     assert max(errors) < 0.5, f"tooth offsets in pixels: {np.round(errors, 2)}"
 
 
@@ -118,7 +130,8 @@ def test_each_tooth_lands_on_the_pixel_its_mapping_names_whatever_the_volume_axe
     volume = addVolumeFromArray(a_scene, array, ijkToRas, geometry)
     curve = addCurve(a_scene, archPoints, "arch")
     result = computeSection(section_kind, a_scene, volume, [curve], STEP_MM, HALF_WIDTH_MM, "linear")
-    assertTeethWhereTheMappingSaysTheyAre(result.image, result.mapping_RAS, toothCentres)
+    assertSectionInvariants(result, volume)
+    assertTeethWhereTheMappingSaysTheyAre(section_kind, result.image, result.mapping_RAS, toothCentres)
 
 
 def test_each_tooth_lands_on_its_pixel_from_lps_files_read_into_a_ras_scene_and_through_the_cli(
@@ -136,14 +149,15 @@ def test_each_tooth_lands_on_its_pixel_from_lps_files_read_into_a_ras_scene_and_
     curve = FileIO.readCurve(scene, str(tmp_path / "arch.mrk.json"))
     np.testing.assert_allclose(curve.GetNthControlPointPositionWorld(0), archPoints[0], atol=1e-12)
     result = computeSection(section_kind, scene, volume, [curve], STEP_MM, HALF_WIDTH_MM, "linear")
-    assertTeethWhereTheMappingSaysTheyAre(result.image, result.mapping_RAS, toothCentres)
+    assertTeethWhereTheMappingSaysTheyAre(section_kind, result.image, result.mapping_RAS, toothCentres)
 
     out = tmp_path / "out"
     assert main(cliArguments(section_kind, [tmp_path / "arch.mrk.json"], STEP_MM, HALF_WIDTH_MM)
                 + ["--volume", str(tmp_path / "teeth.nrrd"), "--out", str(out)]) == 0
     image = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "flattened.nrrd")))[0]
     mapping_RAS = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "mapping.nrrd")))[0] @ LPS_FROM_RAS
-    assertTeethWhereTheMappingSaysTheyAre(image, mapping_RAS, toothCentres)
+    assertTeethWhereTheMappingSaysTheyAre(section_kind, image, mapping_RAS, toothCentres)
+    np.testing.assert_allclose(mapping_RAS, result.mapping_RAS, rtol=0, atol=1e-9)  # the same section
 
 
 @pytest.mark.parametrize("interpolation", INTERPOLATION_MODES)

@@ -1,13 +1,15 @@
 """Property-based tests (hypothesis): random volumes, curves and parameters through real MRML nodes.
 
 Whatever the input, a section either raises the project's documented error (CurvedSectionsError)
-and leaves the scene as it was, or returns a result that satisfies the invariants below: ruled
-sections those of their exact flattening (an isometry), free-form sections those of any flattened
-image (mapping, masks, fill value, value range, inputs untouched). The run is bounded:
+and leaves the scene as it was, or returns a result that satisfies the invariants below: those of any
+flattened image (mapping finite exactly on the surface, masks, fill value, value range, voxel footprint,
+output nodes, inputs untouched), and those of its flattening: ruled sections an isometry, free-form
+sections distances kept along the flattened lines and the reference curve. The run is bounded:
 200 reproducible examples by default (a quarter as many for the slower free-form sections);
 CURVED_SECTIONS_FUZZ_EXAMPLES=5000 runs more, with fresh random draws each time.
 """
 
+import dataclasses
 import os
 
 import numpy as np
@@ -22,7 +24,7 @@ from CurvedSectionsLib import MrmlAdapters as mrml
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, applyHomogeneous
-from sectionKinds import computeSection
+from sectionKinds import assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve, computeSection, onSurface
 
 FUZZ_EXAMPLES_VARIABLE = "CURVED_SECTIONS_FUZZ_EXAMPLES"
 settings.register_profile(
@@ -230,7 +232,7 @@ def assertImageHoldsFillValueOutsideAndVolumeValuesInside(result, volumeNode, ar
 
 
 def assertInsideMaskMatchesTheVoxelFootprint(result, array, ijkToRas, worldToLocal, gridBox):
-    on = result.grid.onSurface
+    on = onSurface(result)
     points = result.mapping_RAS[on]
     local = worldToLocal(points)
     ijk = applyHomogeneous(np.linalg.inv(ijkToRas), local)
@@ -368,7 +370,7 @@ def test_any_free_form_input_gives_a_section_that_keeps_its_invariants_or_a_docu
     volumeSizeMm = max(1.0, float(np.linalg.norm(ijkToRas[:3, :3] @ np.array(array.shape[::-1], float))))
     curveSet = data.draw(curveSets(centre, volumeSizeMm), label="curves")
     scene = createScene()
-    volumeNode, firstCurve, _, _ = addInputs(scene, volume, curveSet[0])
+    volumeNode, firstCurve, worldToLocal, gridBox = addInputs(scene, volume, curveSet[0])
     curveNodes = [firstCurve] + [addInputs(scene, volume, curve)[1] for curve in curveSet[1:]]
     # The step from the surface's extent along the curves and across them, for at most 200 pixels either way.
     alongMm = max(float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) for points, _, _ in curveSet)
@@ -385,21 +387,50 @@ def test_any_free_form_input_gives_a_section_that_keeps_its_invariants_or_a_docu
     note(f"parameters: {parameters}")
     checksums = [inputChecksums(volumeNode, curveNode) for curveNode in curveNodes]
     nodesBefore = scene.GetNumberOfNodes()
+    logic = CurvedSectionsLogic(scene)
     try:
-        result = CurvedSectionsLogic(scene).computeFreeformSection(volumeNode, curveNodes, parameters)
+        result = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
     except CurvedSectionsError as error:
         event(f"refused: {' '.join(str(error).split()[:4])}")
         assert str(error) and "\n" not in str(error)
         assert scene.GetNumberOfNodes() == nodesBefore
     else:
         event("computed, some pixels inside the volume" if result.insideMask.any() else "computed, all outside")
-        rows, columns = result.image.shape
-        assert result.insideMask.shape == (rows, columns) and result.mapping_RAS.shape == (rows, columns, 3)
-        covered = result.flattening.covered
-        finite = np.isfinite(result.mapping_RAS)
-        assert np.array_equal(finite.all(axis=-1), finite.any(axis=-1))
-        assert np.array_equal(finite.all(axis=-1), covered)
-        assert not (result.insideMask & ~covered).any()
-        assertImageHoldsFillValueOutsideAndVolumeValuesInside(result, volumeNode, array, labelmap)
-        np.testing.assert_array_equal(slicer.util.arrayFromVolume(result.outputs.flattenedVolumeNode)[0], result.image)
+        assertFreeformInvariants(result, volumeNode, array, ijkToRas, labelmap, worldToLocal, gridBox)
+        # Again into the same outputs with another reference curve: the surface is reused, no new node.
+        nodesAfter = scene.GetNumberOfNodes()
+        try:
+            again = logic.computeFreeformSection(volumeNode, curveNodes, dataclasses.replace(
+                parameters, referenceU=1.0 - parameters.referenceU), result.outputs)
+        except CurvedSectionsError as error:  # that reference curve may be one the flattening refuses
+            assert str(error) and "\n" not in str(error)
+            assert scene.GetNumberOfNodes() == nodesAfter
+        else:
+            assert again.surfaceReused and scene.GetNumberOfNodes() == nodesAfter
+            assert again.outputs.flattenedVolumeNode is result.outputs.flattenedVolumeNode
+            assertFreeformInvariants(again, volumeNode, array, ijkToRas, labelmap, worldToLocal, gridBox)
     assert [inputChecksums(volumeNode, curveNode) for curveNode in curveNodes] == checksums
+
+
+def assertFreeformInvariants(result, volumeNode, array, ijkToRas, labelmap, worldToLocal, gridBox):
+    rows, columns = result.image.shape
+    assert result.insideMask.shape == (rows, columns) and result.mapping_RAS.shape == (rows, columns, 3)
+    covered = result.flattening.covered
+    finite = np.isfinite(result.mapping_RAS)
+    assert np.array_equal(finite.all(axis=-1), finite.any(axis=-1))
+    assert np.array_equal(finite.all(axis=-1), covered)
+    assert not (result.insideMask & ~covered).any()
+    assertImageHoldsFillValueOutsideAndVolumeValuesInside(result, volumeNode, array, labelmap)
+    assertInsideMaskMatchesTheVoxelFootprint(result, array, ijkToRas, worldToLocal, gridBox)
+    flattening = result.flattening
+    scale = max(1.0, float(np.nanmax(np.abs(flattening.cut_RAS))))
+    # Cut points lie on their planes to 1e-10 mm, or 1e-9 mm where a plane passes a curve's end (Flattening).
+    assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve(
+        flattening, 1e-6 * flattening.stepMm + 2e-9 * scale)
+    outputs = result.outputs
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(outputs.flattenedVolumeNode)[0], result.image)
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(outputs.mappingVolumeNode)[0], result.mapping_RAS)
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(outputs.gridOverlayVolumeNode)[0], result.gridLabels)
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(outputs.distortionVolumeNode)[0],
+                                  result.distortion.astype(np.float32))
+    assert np.isnan(result.distortion[~covered]).all()  # no distortion where there is no surface

@@ -1,5 +1,6 @@
 """Malformed input files and values on the command line: one line on stderr, exit code 2, no traceback,
-no output left behind, the input files unchanged.
+no output left behind, the input files unchanged; for ruled and free-form sections (these through a good
+curve and the one tested, read last).
 
 The command runs in this process, with stderr captured at the file-descriptor level, so what native
 libraries print counts too (test_Cli runs it as a separate process).
@@ -39,6 +40,10 @@ def good_inputs(tmp_path_factory):
     sitk.WriteImage(sitk.GetImageFromArray(np.zeros((5, 6), np.int16)), str(folder / "flat.nrrd"))
     sitk.WriteImage(sitk.GetImageFromArray(np.zeros((4, 5, 6, 3), np.float32), isVector=True), str(folder / "rgb.nrrd"))
     (folder / "curve.mrk.json").write_text(json.dumps(GOOD_CURVE))
+    secondCurve = json.loads(json.dumps(GOOD_CURVE))  # 5 mm posterior: a free-form surface of 5 x 22 mm
+    for point in secondCurve["markups"][0]["controlPoints"]:
+        point["position"][1] += 5.0
+    (folder / "curve2.mrk.json").write_text(json.dumps(secondCurve))
     return folder
 
 
@@ -127,12 +132,36 @@ BAD_CURVES = {
 }
 
 BAD_VALUES = {
-    "step NaN": (["--step", "nan"], "stepMm must be a finite number"),
-    "step infinite": (["--step", "inf"], "stepMm must be a finite number"),
-    "step zero": (["--step", "0"], "step must be > 0 mm"),
-    "half-width infinite": (["--half-width", "inf"], "halfWidthMm must be a finite number"),
-    "rotation NaN": (["--rotation", "nan"], "rotationDeg must be a finite number"),
+    "ruled": {
+        "step NaN": (["--step", "nan"], "stepMm must be a finite number"),
+        "step infinite": (["--step", "inf"], "stepMm must be a finite number"),
+        "step zero": (["--step", "0"], "step must be > 0 mm"),
+        "half-width infinite": (["--half-width", "inf"], "halfWidthMm must be a finite number"),
+        "rotation NaN": (["--rotation", "nan"], "rotationDeg must be a finite number"),
+    },
+    "freeform": {
+        "step NaN": (["--step", "nan"], "stepMm must be a number > 0, got nan"),
+        "step infinite": (["--step", "inf"], "stepMm must be a number > 0, got inf"),
+        "step zero": (["--step", "0"], "stepMm must be a number > 0, got 0.0"),
+        "reference past 1": (["--reference", "1.5"], "the reference curve position u0 must lie in [0, 1], got 1.5"),
+        "reference below 0": (["--reference", "-0.1"], "u0 must lie in [0, 1], got -0.1"),
+        "reference NaN": (["--reference", "nan"], "u0 must lie in [0, 1], got nan"),
+        "reference infinite": (["--reference", "inf"], "u0 must lie in [0, 1], got inf"),
+        "plane normal of 2 numbers": (["--plane-normal", "1,2"], "--plane-normal takes three numbers X,Y,Z; got '1,2'"),
+        "plane normal of 4 numbers": (["--plane-normal", "1,2,3,4"], "three numbers X,Y,Z; got '1,2,3,4'"),
+        "plane normal as words": (["--plane-normal", "up"], "three numbers X,Y,Z; got 'up'"),
+        "plane normal empty": (["--plane-normal", ""], "three numbers X,Y,Z; got ''"),
+        "plane normal NaN": (["--plane-normal", "nan,0,1"], "three finite numbers X,Y,Z; got 'nan,0,1'"),
+        "plane normal infinite": (["--plane-normal", "0,-inf,1"], "three finite numbers X,Y,Z; got '0,-inf,1'"),
+        "plane normal zero": (["--plane-normal", "0,0,0"], "the plane normal has zero length"),
+        # The surface runs from one curve to the other along P: planes of normal S contain that direction.
+        "planes along the reference curve": (["--plane-normal", "0,0,1"], "the planes do not cut the surface across"),
+        "band zero": (["--band", "0"], "bandMm must be a number > 0, got 0.0"),
+        "band NaN": (["--band", "nan"], "bandMm must be a number > 0, got nan"),
+    },
 }
+BAD_VALUE_CASES = [(command, case) for command, cases in BAD_VALUES.items() for case in cases]
+COMMANDS = ("ruled", "freeform")
 
 
 def assertOneLineErrorAndNothingLeft(exitCode, captured, message, out):
@@ -148,34 +177,57 @@ def runRuled(volume, curve, out, *extra):
     return main(["ruled", "--volume", str(volume), "--curve", str(curve), "--out", str(out), *map(str, extra)])
 
 
+def runSection(command, volume, curve, out, *extra):
+    """A ruled section along curve, or a free-form one through the good second curve and curve."""
+    if command == "ruled":
+        return runRuled(volume, curve, out, *extra)
+    return main(["freeform", "--volume", str(volume), "--curve", str(curve.parent / "curve2.mrk.json"),
+                 "--curve", str(curve), "--out", str(out), *map(str, extra)])
+
+
+@pytest.mark.parametrize("command", COMMANDS)
 @pytest.mark.parametrize("case", BAD_VOLUMES)
-def test_a_malformed_volume_file_gives_one_line_exit_code_2_and_no_outputs(case, good_inputs, tmp_path, capfd):
+def test_a_malformed_volume_file_gives_one_line_exit_code_2_and_no_outputs(
+        case, command, good_inputs, tmp_path, capfd):
     makeFile, message = BAD_VOLUMES[case]
     volume = makeFile(tmp_path, good_inputs)
-    digests = {path: fileDigest(path) for path in (volume, good_inputs / "curve.mrk.json") if path.is_file()}
+    digests = {path: fileDigest(path) for path in (volume, *good_inputs.glob("curve*.mrk.json")) if path.is_file()}
     capfd.readouterr()
-    exitCode = runRuled(volume, good_inputs / "curve.mrk.json", tmp_path / "out")
+    exitCode = runSection(command, volume, good_inputs / "curve.mrk.json", tmp_path / "out")
     assertOneLineErrorAndNothingLeft(exitCode, capfd.readouterr(), message, tmp_path / "out")
     assert digests == {path: fileDigest(path) for path in digests}
 
 
+@pytest.mark.parametrize("command", COMMANDS)
 @pytest.mark.parametrize("case", BAD_CURVES)
-def test_a_malformed_curve_file_gives_one_line_exit_code_2_and_no_outputs(case, good_inputs, tmp_path, capfd):
+def test_a_malformed_curve_file_gives_one_line_exit_code_2_and_no_outputs(
+        case, command, good_inputs, tmp_path, capfd):
     makeFile, message = BAD_CURVES[case]
     curve = makeFile(tmp_path, good_inputs)
-    digests = {path: fileDigest(path) for path in (curve, good_inputs / "volume.nrrd")}
+    (tmp_path / "curve2.mrk.json").write_bytes((good_inputs / "curve2.mrk.json").read_bytes())
+    digests = {path: fileDigest(path) for path in (curve, tmp_path / "curve2.mrk.json", good_inputs / "volume.nrrd")}
     capfd.readouterr()
-    exitCode = runRuled(good_inputs / "volume.nrrd", curve, tmp_path / "out")
+    exitCode = runSection(command, good_inputs / "volume.nrrd", curve, tmp_path / "out")
     assertOneLineErrorAndNothingLeft(exitCode, capfd.readouterr(), message, tmp_path / "out")
     assert digests == {path: fileDigest(path) for path in digests}
 
 
-@pytest.mark.parametrize("case", BAD_VALUES)
-def test_a_non_finite_or_zero_parameter_gives_one_line_and_no_outputs(case, good_inputs, tmp_path, capfd):
-    extra, message = BAD_VALUES[case]
+@pytest.mark.parametrize("command, case", BAD_VALUE_CASES)
+def test_a_non_finite_zero_or_out_of_range_parameter_gives_one_line_and_no_outputs(
+        command, case, good_inputs, tmp_path, capfd):
+    extra, message = BAD_VALUES[command][case]
     capfd.readouterr()
-    exitCode = runRuled(good_inputs / "volume.nrrd", good_inputs / "curve.mrk.json", tmp_path / "out", *extra)
+    exitCode = runSection(command, good_inputs / "volume.nrrd", good_inputs / "curve.mrk.json", tmp_path / "out",
+                          *extra)
     assertOneLineErrorAndNothingLeft(exitCode, capfd.readouterr(), message, tmp_path / "out")
+
+
+def test_a_free_form_section_through_one_curve_gives_one_line_and_no_outputs(good_inputs, tmp_path, capfd):
+    capfd.readouterr()
+    exitCode = main(["freeform", "--volume", str(good_inputs / "volume.nrrd"), "--curve",
+                     str(good_inputs / "curve.mrk.json"), "--out", str(tmp_path / "out")])
+    assertOneLineErrorAndNothingLeft(exitCode, capfd.readouterr(), "a free-form surface needs at least 2 boundary "
+                                     "curves, got 1", tmp_path / "out")
 
 
 @pytest.mark.parametrize("spacing, message", [
@@ -208,4 +260,7 @@ def test_a_failed_run_into_an_existing_folder_leaves_it_as_it_was(good_inputs, t
 def test_the_good_inputs_do_give_a_section(good_inputs, tmp_path):
     for name in ("volume.nrrd", "raw.nrrd", "gz.nrrd", "volume.nii", "volume.nii.gz", "volume.mha"):
         assert runRuled(good_inputs / name, good_inputs / "curve.mrk.json", tmp_path / name, "--half-width", 5) == 0
+    assert runSection("freeform", good_inputs / "volume.nrrd", good_inputs / "curve.mrk.json", tmp_path / "free") == 0
+    assert runSection("freeform", good_inputs / "volume.nrrd", good_inputs / "curve.mrk.json", tmp_path / "normal",
+                      "--plane-normal", "1,0.5,0", "--reference", "0") == 0
 

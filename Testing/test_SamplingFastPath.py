@@ -51,8 +51,11 @@ def assertMatchesReference(values, inside, reference, referenceInside, mode):
         tolerance = 0 if mode == "nearest" else 1  # rounding of a float32 sum may differ by one unit
         np.testing.assert_allclose(values.astype(float), reference.astype(float), rtol=0, atol=tolerance)
     else:
+        # numpy in float32: rounding, about 1e-7 of the range; cubic through VTK (16-bit integer volumes):
+        # positions resolved to 1/65536 voxel, a few 1e-5 of the range where the values vary fastest.
         valueRange = float(np.ptp(reference[referenceInside])) if referenceInside.any() else 1.0
-        np.testing.assert_allclose(values, reference, rtol=0, atol=1e-5 * max(valueRange, 1.0))
+        relative = 1e-4 if mode == "cubic" else 1e-5
+        np.testing.assert_allclose(values, reference, rtol=0, atol=relative * max(valueRange, 1.0))
 
 
 @pytest.mark.parametrize("mode", INTERPOLATION_MODES)
@@ -66,6 +69,21 @@ def test_fast_path_equals_the_reference_on_random_volumes_and_awkward_points(thr
     for outputDtype in (np.float32, None, np.float64):
         values, inside = sampleArray(array, points, mode, fill, outputDtype)
         assertMatchesReference(values, inside, *sampleArrayReference(array, points, mode, fill, outputDtype), mode)
+
+
+@pytest.mark.parametrize("useVtk", [True, False], ids=["VTK", "numpy"])
+@pytest.mark.parametrize("dtype", [np.int16, np.uint8])
+def test_cubic_through_vtk_and_through_numpy_both_match_the_reference(monkeypatch, small_chunks, useVtk, dtype):
+    monkeypatch.setattr(Sampling, "USE_VTK_CUBIC", useVtk)
+    monkeypatch.setattr(Sampling, "_VTK_CUBIC_MINIMUM_POINTS", 0)
+    array = randomVolume((9, 10, 12), dtype)
+    points = awkwardPoints(array.shape, 20000)
+    values, inside = sampleArray(array, points, "cubic", 7)
+    assertMatchesReference(values, inside, *sampleArrayReference(array, points, "cubic", 7), "cubic")
+    origins = np.column_stack([np.linspace(-1, 12, 300), np.linspace(2, 8, 300), np.full(300, -0.6)])
+    values, inside = sampleRuledGrid(array, origins, [0.02, 0.01, 0.5], 21, "cubic", 7)
+    assertMatchesReference(values, inside, *sampleArrayReference(array, ruledPoints(origins, [0.02, 0.01, 0.5], 21),
+                                                                 "cubic", 7), "cubic")
 
 
 @pytest.mark.parametrize("mode", INTERPOLATION_MODES)
@@ -128,11 +146,13 @@ def test_ruled_grid_sampling_equals_sampling_its_points(threads, small_chunks, m
 
 def test_ruled_grid_sampling_reproduces_a_linear_field_and_cubic_a_quadratic_one():
     k, j, i = np.meshgrid(np.arange(12.0), np.arange(13.0), np.arange(14.0), indexing="ij")
-    origins = np.column_stack([np.linspace(1, 10.9, 50), np.full(50, 3.3), np.linspace(1.2, 2, 50)])  # cubic: 4x4x4 inside
+    # Every point far enough inside for the cubic kernel's 4 x 4 x 4 taps.
+    origins = np.column_stack([np.linspace(1, 10.9, 50), np.full(50, 3.3), np.linspace(1.2, 2, 50)])
     rowStep = np.array([0.01, 0.7, 0.8])
     points = ruledPoints(origins, rowStep, 10)
     x, y, z = np.moveaxis(points, -1, 0)
-    values, inside = sampleRuledGrid(2 * i - 3 * j + 0.5 * k + 7, origins, rowStep, 10, "linear", outputDtype=np.float64)
+    values, inside = sampleRuledGrid(2 * i - 3 * j + 0.5 * k + 7, origins, rowStep, 10, "linear",
+                                     outputDtype=np.float64)
     assert inside.all()
     np.testing.assert_allclose(values, 2 * x - 3 * y + 0.5 * z + 7, atol=1e-9)
     values, _ = sampleRuledGrid(0.3 * i * i - 0.2 * j * k + k, origins, rowStep, 10, "cubic", outputDtype=np.float64)

@@ -18,7 +18,7 @@ from CurvedSectionsLib import MrmlAdapters as mrml
 from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray
 from CurvedSectionsLib.Phantom import sampleAnatomy
 from CurvedSectionsLib.Sampling import applyHomogeneous, sampleArray
-from sectionKinds import computeSection
+from sectionKinds import assertSectionInvariants, boundaryCurves, computeSection, onSurface
 
 MULTILINEAR_SHIFT_MM = np.array([4.0, -3.0, 5.0])
 MULTILINEAR_K = 1e-3  # with the shift, displacements of 3 to 20 mm over the phantom
@@ -137,18 +137,53 @@ def test_volume_under_a_non_linear_transform_is_resampled_through_it(
     worldToLocal = placeVolume(a_scene, volume)
     assert not volume.GetParentTransformNode().IsTransformToWorldLinear()
     result = computeSection(section_kind, a_scene, volume, [an_aorta_curve_node], stepMm=1.5, halfWidthMm=20)
+    assertSectionInvariants(result, volume)
 
     inside = result.insideMask
     local_RAS = worldToLocal(result.mapping_RAS[inside])
     expected, expectedInside = sampleArray(phantom.array_KJI, applyHomogeneous(phantom.rasToIjk, local_RAS), "linear",
                                            fillValue=phantom.airHu)
-    assert inside.sum() > 0.9 * result.grid.onSurface.sum() and expectedInside.all()
+    assert inside.sum() > 0.9 * onSurface(result).sum() and expectedInside.all()
     np.testing.assert_allclose(result.image[inside], expected, atol=toleranceHu)
     # The image shows the displaced anatomy; ignoring the transform would show the undisplaced one.
     displacedError = np.abs(result.image[inside] - sampleAnatomy(local_RAS))
     undisplacedError = np.abs(result.image[inside] - sampleAnatomy(result.mapping_RAS[inside]))
     assert np.median(displacedError) < 2.0 and np.percentile(displacedError, 99) < 120.0
     assert np.percentile(undisplacedError, 95) > 150.0
+
+
+def distancesToPolyline(points, polyline):
+    a, b = polyline[:-1], polyline[1:]
+    fractions = np.clip(np.einsum("psx,sx->ps", points[:, None] - a, b - a) / np.sum((b - a) ** 2, axis=1), 0, 1)
+    return np.linalg.norm(points[:, None] - (a + fractions[..., None] * (b - a)), axis=-1).min(axis=1)
+
+
+def test_volume_and_curve_under_linear_transforms_are_sampled_where_slicer_shows_them(
+        section_kind, a_scene, a_small_phantom, an_aorta_curve_node):
+    phantom = a_small_phantom
+    volume = addVolumeFromArray(a_scene, phantom.array_KJI, phantom.ijkToRas, "moved phantom")
+    volumeMatrix = rigidMatrix()
+    volumeMatrix[:3, :3] = volumeMatrix[:3, :3] @ np.diag([1.1, 0.9, 1.05])  # scaled as well
+    volume.SetAndObserveTransformNodeID(linearTransformNode(a_scene, volumeMatrix).GetID())
+    curveMatrix = np.linalg.inv(rigidMatrix())
+    curveMatrix[:3, 3] += [3.0, 2.0, -4.0]
+    an_aorta_curve_node.SetAndObserveTransformNodeID(linearTransformNode(a_scene, curveMatrix).GetID())
+    curves = boundaryCurves(section_kind, a_scene, [an_aorta_curve_node], halfWidthMm=20)
+    result = computeSection(section_kind, a_scene, volume, curves, stepMm=1.5, halfWidthMm=20)
+    assertSectionInvariants(result, volume)
+
+    inside = result.insideMask
+    local_RAS = applyHomogeneous(np.linalg.inv(volumeMatrix), result.mapping_RAS[inside])
+    expected, expectedInside = sampleArray(phantom.array_KJI, applyHomogeneous(phantom.rasToIjk, local_RAS), "linear",
+                                           fillValue=phantom.airHu)
+    assert inside.sum() > 0.5 * onSurface(result).sum() and expectedInside.all()
+    np.testing.assert_allclose(result.image[inside], expected, atol=1e-3)
+    # The surface runs along the curve where Slicer shows it: its control points moved by their transform.
+    curve_World = applyHomogeneous(curveMatrix, numpy_support.vtk_to_numpy(
+        an_aorta_curve_node.GetCurvePoints().GetData()).astype(float))
+    alongCurve = result.grid.directrix_RAS if section_kind == "ruled" else result.grid.points_RAS[result.grid.curveRows[1]]
+    assert distancesToPolyline(alongCurve, curve_World).max() < 1e-4
+    assert distancesToPolyline(applyHomogeneous(curveMatrix, phantom.aortaControlPoints_RAS), curve_World).max() < 1e-4
 
 
 def test_world_to_ijk_points_keep_nan_points_nan_and_their_shape(a_scene, a_small_phantom):
@@ -194,14 +229,27 @@ def test_curve_under_a_non_linear_transform_is_used_as_slicer_shows_it_in_world_
     expected_World = curve_local + multilinearDisplacement(curve_local)
     np.testing.assert_allclose(mrml.curvePoints_World(curve), expected_World, atol=1e-4)
 
-    result = computeSection(section_kind, a_scene, a_phantom_volume_node, [curve], stepMm=1.0, halfWidthMm=10)
+    curves = boundaryCurves(section_kind, a_scene, [curve], halfWidthMm=10)  # free-form: under the same transform
+    result = computeSection(section_kind, a_scene, a_phantom_volume_node, curves, stepMm=1.0, halfWidthMm=10)
+    assertSectionInvariants(result, a_phantom_volume_node)
     firstControlPoint_World = controlPoints_local[0] + multilinearDisplacement(controlPoints_local[0])
-    # Column 0 is the curve's first point; its row is where the directrix is in that column.
-    row = result.grid.directrixRows[0]
-    assert row == pytest.approx(round(row), abs=1e-9)
-    np.testing.assert_allclose(result.mapping_RAS[int(round(row)), 0], firstControlPoint_World, atol=1e-4)
     worldLengthMm = np.linalg.norm(np.diff(expected_World, axis=0), axis=1).sum()
-    assert result.curveLengthMm == pytest.approx(worldLengthMm, rel=1e-6)
+    if section_kind == "ruled":
+        # Column 0 is the curve's first point; its row is where the directrix is in that column.
+        row = result.grid.directrixRows[0]
+        assert row == pytest.approx(round(row), abs=1e-9)
+        np.testing.assert_allclose(result.mapping_RAS[int(round(row)), 0], firstControlPoint_World, atol=1e-4)
+        assert result.curveLengthMm == pytest.approx(worldLengthMm, rel=1e-6)
+    else:
+        # The surface passes through the curve in world coordinates (its mesh row v = 1), from its first point;
+        # the derived curves beside it are warped alike, and the flattening keeps its distances.
+        middle = result.grid.points_RAS[result.grid.curveRows[1]]
+        np.testing.assert_allclose(middle[0], firstControlPoint_World, atol=1e-4)
+        assert distancesToPolyline(middle, expected_World).max() < 1e-4
+        assert result.surface.curves[1].lengthMm == pytest.approx(worldLengthMm, rel=1e-6)
+        assert result.surface.reversedFlags == [False, False, False]
+        # Across the lines they are not: the derived curves make a saddle, stretched there by up to 16 %.
+        assert np.nanmax(result.distortion[..., 2]) > 1.1
     assert np.linalg.norm(expected_World - curve_local, axis=1).max() > 2.0  # the transform does move the curve
 
 

@@ -72,9 +72,33 @@ def timeRuns(function, repeats: int) -> np.ndarray:
     return np.array(times) * 1e3
 
 
+def cpuSnapshot():
+    """(busy seconds of all CPUs, CPU seconds of this process, wall time), to tell how busy the rest of the
+    machine was while a table was measured (Linux /proc/stat; None elsewhere)."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = [int(value) for value in stat.readline().split()[1:]]
+    except OSError:
+        return None
+    ticks = os.sysconf("SC_CLK_TCK")
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return (sum(fields) - idle) / ticks, usage.ru_utime + usage.ru_stime, time.perf_counter()
+
+
+def otherLoad(start) -> str:
+    """How many CPUs other processes kept busy on average since the snapshot start."""
+    end = cpuSnapshot()
+    if start is None or end is None or end[2] <= start[2]:
+        return ""
+    others = max(0.0, (end[0] - start[0]) - (end[1] - start[1])) / (end[2] - start[2])
+    return f" [other processes kept {others:.2f} of {os.cpu_count()} CPUs busy meanwhile]"
+
+
 class Table:
     def __init__(self, title: str, columns):
         self.title, self.columns, self.rows = title, columns, []
+        self.started = cpuSnapshot()
 
     def add(self, *values):
         self.rows.append([f"{value:.2f}" if isinstance(value, float) else str(value) for value in values])
@@ -82,7 +106,7 @@ class Table:
     def print(self):
         widths = [max(len(str(column)), *(len(row[index]) for row in self.rows)) for index, column in
                   enumerate(self.columns)]
-        print(f"\n{self.title}")
+        print(f"\n{self.title}{otherLoad(self.started)}")
         print("  ".join(str(column).ljust(width) for column, width in zip(self.columns, widths)))
         print("  ".join("-" * width for width in widths))
         for row in self.rows:
@@ -208,6 +232,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
         runners.append(lambda caseLogic=caseLogic, node=node, parameters=parameters, outputNodes=first.outputs:
                        caseLogic.computeRuledSection(node, curveNode, parameters, outputNodes))
     times = [[] for _ in cases]
+    started = cpuSnapshot()
     for _ in range(repeats):
         for index, runner in enumerate(runners):
             start = time.perf_counter()
@@ -217,6 +242,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
                     "with the output size on a fixed volume",
                     ("volume", "output", "pixels", "median ms", "min ms", "max ms", "ns/pixel (median)",
                      f"median / {targetVoxels}^3 at {shapes[sizes.index(targetVoxels)][1]} px"))
+    scaling.started = started
     reference = float(np.median(times[sizes.index(targetVoxels)]))
     for (label, _, _), shape, caseTimes in zip(cases, shapes, times):
         caseTimes = np.array(caseTimes) * 1e3
@@ -263,7 +289,12 @@ def benchmarkComparisons(inputs, repeats):
             table.add(method, interpolation, float(np.median(times)), float(times.min()), float(times.max()),
                       float(np.median(times) * 1e6 / pixels), float(oursMedian / np.median(times)))
 
-        add("CurvedSections sampleRuledGrid", ours)
+        add("CurvedSections sampleRuledGrid" + (" (VTK reslice)" if interpolation == "cubic" else ""), ours)
+        if interpolation == "cubic":
+            Sampling.USE_VTK_CUBIC = False
+            add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
+                lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
+            Sampling.USE_VTK_CUBIC = True
         order = SCIPY_ORDER[interpolation]
         add(f"scipy map_coordinates order {order}" + (" (B-spline, no prefilter)" if order == 3 else ""), timeRuns(
             lambda: ndimage.map_coordinates(array, coordinates_KJI, order=order, mode="nearest", prefilter=False,

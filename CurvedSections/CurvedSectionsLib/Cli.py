@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import shutil
 import sys
@@ -366,6 +367,8 @@ def _planeNormal_RAS(text):
         values = []
     if len(values) != 3:
         raise CurvedSectionsError(f"--plane-normal takes three numbers X,Y,Z; got {text!r}")
+    if not all(math.isfinite(value) for value in values):  # said here: the library would show them in RAS
+        raise CurvedSectionsError(f"--plane-normal takes three finite numbers X,Y,Z; got {text!r}")
     return (-values[0], -values[1], values[2])
 
 

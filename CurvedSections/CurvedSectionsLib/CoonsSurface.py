@@ -268,7 +268,7 @@ class CoonsSurface:
             rowsPerPatch.append(max(1, int(np.ceil(widest / stepMm))))
         rows = sum(rowsPerPatch) + 1
         if maxPixels is not None:
-            checkPixelCount(rows, columns, maxPixels)
+            checkPixelCount(rows, columns, maxPixels, "surface mesh", "points", "use a larger step")
         u = np.linspace(0.0, 1.0, columns)
         v = np.concatenate([k + np.arange(count) / count for k, count in enumerate(rowsPerPatch)]
                            + [[self.curveCount - 1.0]])
@@ -288,7 +288,11 @@ def gridAreaMm2(points: np.ndarray) -> float:
 
 
 def foldWarnings(surface: CoonsSurface, grid: CoonsGrid) -> list[str]:
-    """Signs that the surface folds over itself: touching curves, or quads whose normal flips."""
+    """Signs that the surface folds over itself: touching curves, or neighbouring quads facing opposite ways.
+
+    Neighbours, not the patch's mean normal: a surface that bends round (along an aortic arch and on down)
+    faces every way without folding, its normals turning a little from one quad to the next.
+    """
     warnings = []
     for k, gap in enumerate(surface.minimumGapsMm):
         if gap < 0.5 * grid.stepMm:
@@ -296,11 +300,18 @@ def foldWarnings(surface: CoonsSurface, grid: CoonsGrid) -> list[str]:
                             f"(closest {gap:.2f} mm): the surface folds there")
     points = grid.points_RAS
     normals = np.cross(points[:-1, 1:] - points[:-1, :-1], points[1:, :-1] - points[:-1, :-1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals /= np.linalg.norm(normals, axis=-1, keepdims=True)  # NaN for degenerate quads: never opposite
     for k in range(surface.curveCount - 1):
         patchNormals = normals[grid.curveRows[k]:grid.curveRows[k + 1]]
-        meanNormal = patchNormals.reshape(-1, 3).sum(axis=0)
-        flipped = int((patchNormals @ meanNormal < 0).sum())
-        if flipped:
+        turned = np.zeros(patchNormals.shape[:2], dtype=bool)  # quads over 90 degrees from a neighbour
+        acrossU = np.sum(patchNormals[:, 1:] * patchNormals[:, :-1], axis=-1) < 0
+        acrossV = np.sum(patchNormals[1:] * patchNormals[:-1], axis=-1) < 0
+        turned[:, 1:] |= acrossU
+        turned[:, :-1] |= acrossU
+        turned[1:] |= acrossV
+        turned[:-1] |= acrossV
+        if turned.any():
             warnings.append(f"the patch between {surface.curves[k].name} and {surface.curves[k + 1].name} folds "
-                            f"over itself ({flipped} of {patchNormals.shape[0] * patchNormals.shape[1]} quads flipped)")
+                            f"over itself ({int(turned.sum())} of {turned.size} quads face away from a neighbour)")
     return warnings

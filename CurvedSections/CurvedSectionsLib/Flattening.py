@@ -203,23 +203,45 @@ def transversalCuts(surface, reference: ReferenceCurve, normal, u, referenceColu
             column[~np.isfinite(cuts[:, neighbour])] = np.nan  # a curve that ended stays ended
             cuts[:, a] = column
             a += direction
-    return _refineCuts(surface, u, cuts, levels, normal)
+    return _refineCuts(surface, u, cuts, levels, normal, tGrid, heights)
 
 
-def _refineCuts(surface, u, cuts, levels, normal, iterations: int = 4):
-    """Newton steps on n . S(u, t) = level, so that every cut point lies on its plane."""
+def _refineCuts(surface, u, cuts, levels, normal, tGrid, heights, iterations: int = 40):
+    """Safeguarded Newton steps on n . S(u, t) = level, so that every cut point lies on its plane.
+
+    Each cut stays in the interval of tGrid where its crossing was found; where the plane's heights at its
+    ends (heights, (B, A)) lie on either side of the level, a step that would leave the part of it still
+    known to hold the crossing is a bisection instead. Unguarded, a step can reach another sheet's
+    crossing where the surface folds (not the one chosen), or stall where the plane is almost tangent to
+    the iso-curve, as at the end of a transversal curve. Converged cuts drop out of the iterations.
+    """
     valid = np.isfinite(cuts)
-    uAll = np.broadcast_to(u[None, :], cuts.shape)[valid]
-    t = cuts[valid]
-    level = np.broadcast_to(levels[:, None], cuts.shape)[valid]
-    tMax = surface.knotsMm[-1]
+    rows, columns = np.nonzero(valid)
+    t, uAll, level = cuts[valid], u[columns], levels[rows]
+    tolerance = 1e-10 + 64 * np.finfo(float).eps * float(np.abs(levels).max(initial=0.0))
+    interval = np.clip(np.searchsorted(tGrid, t, side="right") - 1, 0, len(tGrid) - 2)
+    low, high = tGrid[interval], tGrid[interval + 1]
+    lowSign = np.sign(heights[interval, columns] - level)
+    bracketed = lowSign * np.sign(heights[interval + 1, columns] - level) < 0
+    active = np.arange(len(t))
     for _ in range(iterations):
-        residual = surface.evaluate(uAll, t) @ normal - level
-        if not residual.size or np.abs(residual).max() < 1e-10:
+        residual = surface.evaluate(uAll[active], t[active]) @ normal - level[active]
+        unconverged = np.abs(residual) >= tolerance
+        active, residual = active[unconverged], residual[unconverged]
+        if not len(active):
             break
-        slope = surface.derivativeT(uAll, t) @ normal
-        step = np.where(np.abs(slope) > 1e-12, residual / np.where(slope == 0, 1.0, slope), 0.0)
-        t = np.clip(t - np.clip(step, -1.0, 1.0), 0.0, tMax)
+        at = t[active]
+        onLowSide = np.sign(residual) == lowSign[active]  # the crossing lies between t and the high end
+        guarded = bracketed[active]
+        low[active] = np.where(guarded & onLowSide, at, low[active])
+        high[active] = np.where(guarded & ~onLowSide, at, high[active])
+        slope = surface.derivativeT(uAll[active], at) @ normal
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = at - residual / slope
+        lo, hi = low[active], high[active]
+        outside = ~np.isfinite(newton) | (newton <= lo) | (newton >= hi)
+        t[active] = np.where(guarded & outside, 0.5 * (lo + hi),
+                             np.where(np.isfinite(newton), np.clip(newton, lo, hi), at))
     refined = cuts.copy()
     refined[valid] = t
     return refined
@@ -260,6 +282,10 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
 
     longest = max(curve.lengthMm for curve in surface.curves)
     u, referenceColumn = _uSamples(reference.u0, int(np.ceil(longest / spacingMm)) + 1)
+    if maxPixels is not None:  # the samples below take some 300 bytes each: refused before they are allocated
+        checkPixelCount(len(u), len(reference.t), maxPixels * samplesPerPixel ** 2,
+                        f"flattening's sampling ({samplesPerPixel} x {samplesPerPixel} a pixel)", "samples",
+                        "use a larger step")
     cuts = transversalCuts(surface, reference, normal, u, referenceColumn, spacingMm)
     cut_RAS = np.full(cuts.shape + (3,), np.nan)
     valid = np.isfinite(cuts)
@@ -300,10 +326,10 @@ def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
 def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
     """3D point of every pixel centre, interpolated in the quads between consecutive lines."""
     columns = int(np.floor((lineX[-1] - lineX[0]) / stepMm + 1e-9)) + 1
-    originY = np.floor(np.nanmin(lineY) / stepMm) * stepMm
+    originY = np.floor(np.nanmin(lineY) / stepMm + 1e-9) * stepMm  # a line ending a hair below a row starts there
     rows = int(np.floor((np.nanmax(lineY) - originY) / stepMm + 1e-9)) + 1
     if maxPixels is not None:
-        checkPixelCount(rows, columns, maxPixels)
+        checkPixelCount(rows, columns, maxPixels, advice="use a larger step")
     mapping = np.full((rows, columns, 3), np.nan)
     covered = np.zeros((rows, columns), dtype=bool)
     ys = originY + np.arange(rows) * stepMm

@@ -30,6 +30,10 @@ from .Sampling import applyHomogeneous, sampleArray, sampleRuledGrid, validateIn
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
 MAX_OUTPUT_PIXELS = 4096 * 4096
+# Largest free-form section, in points of its mesh and pixels of its flattened image (e.g. 724 x 724). Its
+# flattening samples the surface 4 x 4 times a pixel and takes about 5 kB a pixel in all: 2.7 GB and half
+# a minute at this limit (MAX_OUTPUT_PIXELS would allow 80 GB).
+MAX_FREEFORM_PIXELS = 1 << 19
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"
 SECTION_TYPE_ATTRIBUTE = "CurvedSections.SectionType"  # ruled | freeform
@@ -322,7 +326,7 @@ class CurvedSectionsLogic:
         (surface, grid, texture, interpolation, warnings), reused = self._freeformSurface(
             volumeNode, volumeArray, curveNodes, parameters)
         flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-                                    maxPixels=MAX_OUTPUT_PIXELS)
+                                    maxPixels=MAX_FREEFORM_PIXELS)
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters)
         distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
@@ -351,7 +355,7 @@ class CurvedSectionsLogic:
             return cached[1], True
         names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
         surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves)
-        grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_OUTPUT_PIXELS)
+        grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_FREEFORM_PIXELS)
         texture, _, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
                                                        parameters.interpolation, parameters)
         warnings = foldWarnings(surface, grid)

@@ -203,12 +203,13 @@ def ruledGridShape(flattenedLengthMm: float, minHeightMm: float, maxHeightMm: fl
     return lastRow - firstRow + 1, columns, firstRow
 
 
-def checkPixelCount(rows: int, columns: int, maxPixels: int) -> None:
-    """Refuses an image over maxPixels, saying how large it would be (before it is allocated)."""
+def checkPixelCount(rows: int, columns: int, maxPixels: int, what: str = "flattened image", unit: str = "pixels",
+                    advice: str = "use a larger step or a smaller width") -> None:
+    """Refuses an image (or a grid of what) over maxPixels, saying how large it would be (before it is allocated)."""
     if rows * columns > maxPixels:
         raise CurvedSectionsError(
-            f"the flattened image would be {columns} x {rows} = {rows * columns:,} pixels, over the limit of "
-            f"{maxPixels:,} pixels; use a larger step or a smaller width")
+            f"the {what} would be {columns} x {rows} = {rows * columns:,} {unit}, over the limit of "
+            f"{maxPixels:,} {unit}; {advice}")
 
 
 def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: float,

@@ -1,4 +1,4 @@
-"""Sampling a volume array at arbitrary voxel coordinates. Pure numpy, no MRML.
+"""Sampling a volume array at arbitrary voxel coordinates. numpy (and VTK for cubic), no MRML.
 
 Conventions:
 - The array is indexed [k, j, i] (slice, row, column), as Slicer's arrayFromVolume returns it;
@@ -15,7 +15,8 @@ Conventions:
 sampleArray computes this in chunks on a few threads, with float32 arithmetic where the voxel type
 fits in float32 (see "Fast path" below); sampleArrayReference is the same definition written plainly in
 float64, which the fast path is tested against. sampleRuledGrid samples a ruled surface's grid
-without materializing its points.
+without materializing its points. Cubic sampling of 8 and 16 bit integer volumes goes through
+vtkImageReslice (see "Cubic interpolation through VTK").
 """
 
 from __future__ import annotations
@@ -133,7 +134,9 @@ def _weightedGather(array_KJI: np.ndarray, perAxis, dtype) -> np.ndarray:
 #   chunks clamp coordinates so that every kernel tap is a valid index. For linear interpolation
 #   clamping the coordinate to [0, n - 1] is the same as repeating the border voxel; for cubic the
 #   taps themselves are clamped, as in the reference.
-# Results agree with the reference to float32 rounding (about 1e-7 of the value range).
+# Results agree with the reference to float32 rounding (about 1e-7 of the value range); cubic
+# sampling of large grids of 8 and 16 bit volumes goes through VTK instead (see further below).
+# Buffers: about 8 MB per sampling thread, kept for the next call.
 
 CHUNK_POINTS = 32768
 
@@ -474,6 +477,79 @@ def forRowBlocks(work, rowCount: int, columnCount: int, minimumPixels: int = 655
     _runChunks(lambda block: work(*block), [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a])
 
 
+# --- Cubic interpolation through VTK -----------------------------------------------------------
+#
+# Keys' kernel has 64 taps: in numpy, 64 gathers a point. vtkImageReslice computes the same kernel
+# (a = -0.5, taps clamped at the border) in C++ on VTK's threads, 2 to 3 times faster, reading the
+# volume in place (memory-mapped arrays too). It is used for integer volumes of up to 16 bits
+# sampled into float32 (CTs, MRs): the inside mask and the fill value are applied here from the
+# points themselves, so that they are exactly those of the reference; VTK resolves positions to
+# 1/65536 of a voxel (its fixed-point floor): a difference from the reference of a few 1e-5 of the
+# value range at most (where values vary fastest), none at voxel centres. Set USE_VTK_CUBIC to False
+# to use numpy only.
+
+USE_VTK_CUBIC = True
+_VTK_CUBIC_MINIMUM_POINTS = 16384  # below, setting VTK up costs more than it saves
+_VTK_CUBIC_DTYPES = frozenset(np.dtype(name) for name in ("int8", "uint8", "int16", "uint16"))
+_FAR_OUTSIDE = -1.0e6  # stands for NaN points in VTK's displacement grid (they are outside anyway)
+
+
+def _useVtkCubic(plan: _SamplingPlan, array_KJI: np.ndarray, pointCount: int) -> bool:
+    return (USE_VTK_CUBIC and plan.interpolation == "cubic" and pointCount >= _VTK_CUBIC_MINIMUM_POINTS
+            and plan.outputDtype == np.float32
+            and array_KJI.dtype in _VTK_CUBIC_DTYPES and array_KJI.dtype.isnative and array_KJI.flags.c_contiguous)
+
+
+def _vtkCubic(plan: _SamplingPlan, array_KJI: np.ndarray, shape, coordinatePlane) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic sampling of a (rows, columns) grid of points through vtkImageReslice and a displacement
+    grid (vtkGridTransform) that sends output pixel (c, r) to its point; coordinatePlane(axis) gives
+    the grid's coordinates along one axis, (rows, columns). Returns (values, inside)."""
+    import vtk
+    from vtk.util import numpy_support
+
+    rows, columns = shape
+    inside = np.ones((rows, columns), bool)
+    scratch = np.empty((rows, columns), bool)
+    displacement = np.empty((rows, columns, 3))
+    gridPositions = (np.arange(columns, dtype=float), np.arange(rows, dtype=float)[:, np.newaxis], 0.0)
+    for axis, size in enumerate(plan.sizes):
+        coordinate = coordinatePlane(axis)
+        _insideAlongAxis(coordinate, size, inside, scratch)
+        if not np.isfinite(coordinate).all():  # NaN and far points: finite points outside, within VTK's range
+            coordinate = np.nan_to_num(coordinate, nan=_FAR_OUTSIDE)
+        if not inside.all():  # only points outside change
+            coordinate = np.clip(coordinate, _FAR_OUTSIDE, -_FAR_OUTSIDE)
+        np.subtract(coordinate, gridPositions[axis], out=displacement[..., axis])
+    grid = vtk.vtkImageData()
+    grid.SetDimensions(columns, rows, 1)
+    grid.GetPointData().SetScalars(numpy_support.numpy_to_vtk(displacement.reshape(-1, 3), deep=False))
+    transform = vtk.vtkGridTransform()
+    transform.SetDisplacementGridData(grid)
+    transform.SetInterpolationModeToLinear()  # exact at the grid's own nodes, which are the output pixels
+    image = vtk.vtkImageData()  # the volume's memory, origin 0 and spacing 1: (i, j, k) coordinates
+    image.SetDimensions(array_KJI.shape[::-1])
+    image.GetPointData().SetScalars(numpy_support.numpy_to_vtk(array_KJI.reshape(-1), deep=False))
+    reslice = vtk.vtkImageReslice()
+    reslice.SetInputData(image)
+    reslice.SetResliceTransform(transform)
+    reslice.SetOutputExtent(0, columns - 1, 0, rows - 1, 0, 0)
+    reslice.SetOutputOrigin(0.0, 0.0, 0.0)
+    reslice.SetOutputSpacing(1.0, 1.0, 1.0)
+    reslice.SetOutputScalarType(vtk.VTK_FLOAT)
+    reslice.SetInterpolationModeToCubic()
+    # VTK interpolates a little past the footprint, so that every point inside ours gets a value.
+    reslice.SetBorder(True)
+    reslice.SetBorderThickness(0.5 + 1e-6)
+    reslice.SetBackgroundLevel(float(plan.fill))
+    reslice.SetNumberOfThreads(_threadCount)
+    reslice.Update()
+    values = numpy_support.vtk_to_numpy(reslice.GetOutput().GetPointData().GetScalars()).reshape(rows, columns)
+    values = np.array(values, dtype=np.float32)  # our own memory, not the filter's
+    np.logical_not(inside, out=scratch)
+    np.copyto(values, plan.fill, where=scratch)
+    return values, inside
+
+
 def _prepare(array_KJI: np.ndarray, interpolation: str, fillValue: float, outputDtype):
     """A sampling plan, or None where the array's layout needs the reference implementation."""
     validateInterpolation(interpolation)
@@ -503,6 +579,15 @@ def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: st
         raise CurvedSectionsError(f"expected points of shape (..., 3), got {points_IJK.shape}")
     outShape = points_IJK.shape[:-1]
     flatPoints = points_IJK.reshape(-1, 3)
+    if _useVtkCubic(plan, array_KJI, len(flatPoints)):
+        width = min(len(flatPoints), 1024)  # a 2D output, which VTK splits between its threads
+        height = -(-len(flatPoints) // width)
+        grid = np.full((height * width, 3), _FAR_OUTSIDE)
+        grid[:len(flatPoints)] = flatPoints
+        grid = grid.reshape(height, width, 3)
+        values, inside = _vtkCubic(plan, array_KJI, (height, width), lambda axis: grid[..., axis])
+        return (values.reshape(-1)[:len(flatPoints)].reshape(outShape),
+                inside.reshape(-1)[:len(flatPoints)].reshape(outShape))
     values = np.empty(len(flatPoints), plan.outputDtype)
     inside = np.empty(len(flatPoints), bool)
 
@@ -535,6 +620,10 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
     if plan is None:
         points = columnOrigins_IJK[np.newaxis] + np.arange(rowCount)[:, np.newaxis, np.newaxis] * rowStep_IJK
         values, inside = sampleArrayReference(array_KJI, points, interpolation, fillValue, outputDtype)
+    elif _useVtkCubic(plan, array_KJI, rowCount * len(columnOrigins_IJK)):
+        rows = np.arange(rowCount, dtype=float)[:, np.newaxis]
+        values, inside = _vtkCubic(plan, array_KJI, (rowCount, len(columnOrigins_IJK)),
+                                   lambda axis: columnOrigins_IJK[:, axis] + rows * rowStep_IJK[axis])
     else:
         columns = len(columnOrigins_IJK)
         values = np.empty((rowCount, columns), plan.outputDtype)
