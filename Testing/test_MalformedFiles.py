@@ -129,6 +129,12 @@ BAD_CURVES = {
                           "needs at least 2 control points, has 1"),
     "all points the same": (curveChanged(lambda c: c["markups"][0].update(controlPoints=[firstPoint(c)] * 3)),
                             "all points coincide"),
+    "empty CSV": (written("empty.csv", b""), "is empty"),
+    "CSV with a header only": (written("header.csv", "x,y,z\n"), "holds 0 points; a curve needs at least 2"),
+    "CSV rows of 2 numbers": (written("two.csv", "1,2\n3,4\n"), "line 1: 2 fields"),
+    "CSV with NaN": (written("nan.csv", "1,2,nan\n3,4,5\n"), "line 1: non-finite coordinates"),
+    "FCSV with no points": (written("none.fcsv", "# Markups fiducial file version = 4.11\n"
+                                                 "# CoordinateSystem = LPS\n"), "holds no points"),
 }
 
 BAD_VALUES = {
