@@ -137,9 +137,11 @@ def test_bad_input_gives_one_line_and_a_non_zero_exit_without_traceback(phantom_
 
 def test_console_script_is_installed_and_runs_the_demo(tmp_path):
     script = os.path.join(os.path.dirname(sys.executable), "curved-sections")
-    completed = subprocess.run([script, "demo", "--out", str(tmp_path), "--spacing", "2"], capture_output=True,
-                               text=True, timeout=300)
+    # A relative output folder, as `make demo` gives it.
+    completed = subprocess.run([script, "demo", "--out", "demo-output", "--spacing", "2"], capture_output=True,
+                               text=True, timeout=300, cwd=tmp_path)
     assert completed.returncode == 0, completed.stderr
+    tmp_path = tmp_path / "demo-output"
     for name in ("phantom.nrrd", "aorta-curve.mrk.json", "dental-curve.mrk.json", "CurvedSectionsDemo.mrml"):
         assert (tmp_path / name).exists()
     for section in ("aorta", "dental"):

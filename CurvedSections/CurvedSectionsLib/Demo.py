@@ -77,6 +77,8 @@ def runDemo(outDir: str, spacingMm: float = 1.0, overwrite: bool = False) -> dic
 
 def saveScene(scene, outDir: str, fileName: str) -> str:
     """Writes every storable node into outDir/scene-data and the scene file beside it."""
+    # MRML resolves relative file names against the scene's root directory: work with absolute ones.
+    outDir = os.path.abspath(outDir)
     dataDir = os.path.join(outDir, "scene-data")
     os.makedirs(dataDir, exist_ok=True)
     scene.SetRootDirectory(outDir)

@@ -22,9 +22,8 @@ from .Flattening import (DISTORTION_COMPONENTS, FlattenedSurface, distanceToRefe
                          distortionSummary, flattenSurface, gridOverlay)
 from .Errors import CurvedSectionsError
 from .Mapping import surfaceNormals
-from .RuledSurface import (RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
+from .RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
                            rulingVector)
-from .RuledSurface import RuledSurfaceCache
 from .Sampling import applyHomogeneous, sampleArray, sampleRuledGrid, validateInterpolation
 
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
