@@ -25,6 +25,10 @@ bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
+	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
+	@echo "chromium and playwright-core; skipped otherwise):"
+	-$(BIN)/python -m pytest Testing/test_Web.py -q -s -p no:cacheprovider \
+	  -k test_dragging_a_point_updates_the_section_within_a_fraction_of_a_second 2>&1 | grep -E "drag:|skipped|passed|failed"
 
 # The browser front end: installs the optional extra `web` (trame-slicer) into the venv, then serves the
 # phantom (or WEB_ARGS, e.g. WEB_ARGS="--volume ct.nrrd --port 8080") on http://127.0.0.1:8080/.
