@@ -134,6 +134,15 @@ def _checkNiftiIsComplete(path: str, reader: sitk.ImageFileReader) -> None:
                                   f"{expectedBytes:,} its header announces")
 
 
+def checkScalar3dImage(what: str, dimension: int, components: int) -> None:
+    """Refuses images that are not 3D with one value per voxel, naming what was read."""
+    if dimension != 3:
+        raise CurvedSectionsError(f"{what} has {dimension} dimensions; a 3D volume is needed")
+    if components != 1:
+        raise CurvedSectionsError(f"{what} has {components} components per pixel; only scalar volumes are "
+                                  "supported yet")
+
+
 def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False):
     """Reads any file SimpleITK reads into a new scalar (or label map) volume node."""
     _requireFile(path, "volume")
@@ -143,12 +152,7 @@ def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False
     with _capturedNativeStderr() as nativeOutput:
         try:
             reader.ReadImageInformation()
-            if reader.GetDimension() != 3:
-                raise CurvedSectionsError(f"volume {path} has {reader.GetDimension()} dimensions; "
-                                          "a 3D volume is needed")
-            if reader.GetNumberOfComponents() != 1:
-                raise CurvedSectionsError(f"volume {path} has {reader.GetNumberOfComponents()} components per "
-                                          "pixel; only scalar volumes are supported yet")
+            checkScalar3dImage(f"volume {path}", reader.GetDimension(), reader.GetNumberOfComponents())
             if path.lower().endswith((".nii", ".nii.gz")):
                 _checkNiftiIsComplete(path, reader)
             image = reader.Execute()

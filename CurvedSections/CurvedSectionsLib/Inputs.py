@@ -115,12 +115,8 @@ def readDicomSeries(scene, folder: str, labelmap: bool = False, seriesUid: str |
                                   f"{FileIO._itkErrorDetail(failure)}") from None
     if nativeOutput.text:
         logging.warning("reading DICOM series %s in %s: %s", uid, folder, nativeOutput.text)
-    if image.GetDimension() != 3:
-        raise CurvedSectionsError(f"DICOM series {uid} in {folder} gives a {image.GetDimension()}D image; "
-                                  "a 3D volume is needed")
-    if image.GetNumberOfComponentsPerPixel() != 1:
-        raise CurvedSectionsError(f"DICOM series {uid} in {folder} has {image.GetNumberOfComponentsPerPixel()} "
-                                  "components per pixel; only scalar volumes are supported yet")
+    FileIO.checkScalar3dImage(f"DICOM series {uid} in {folder}", image.GetDimension(),
+                              image.GetNumberOfComponentsPerPixel())
     name = os.path.basename(os.path.normpath(folder)) or "dicom"
     volumeNode = mrml.addVolumeFromArray(scene, sitk.GetArrayViewFromImage(image), FileIO.ijkToRasFromItk(image),
                                          name, labelmap)
