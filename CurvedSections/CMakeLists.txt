@@ -2,15 +2,19 @@
 set(MODULE_NAME CurvedSections)
 
 #-----------------------------------------------------------------------------
-# Every Python file of the module and of its library package, listed explicitly
-# (Testing/test_SlicerModuleFiles.py checks that each library file is listed). CurvedSectionsLib/web/,
-# the browser front end, ships as files only: it runs on trame outside Slicer and the module never imports it.
+# Every Python file of the module, of its library package and of its user interface package, listed
+# explicitly (Testing/test_SlicerModuleFiles.py checks that each file of both packages is listed).
+# CurvedSectionsLib/web/, the browser front end, ships as files only: it runs on trame outside Slicer and
+# the module never imports it. CurvedSectionsGui/ needs the Slicer application (qt, slicer.app).
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/Errors.py
   ${MODULE_NAME}Lib/Curves.py
   ${MODULE_NAME}Lib/Mapping.py
+  ${MODULE_NAME}Lib/CompiledSamplingKernels.py
+  ${MODULE_NAME}Lib/CompiledSampling.py
+  ${MODULE_NAME}Lib/CompiledSamplingKernels.py
   ${MODULE_NAME}Lib/Sampling.py
   ${MODULE_NAME}Lib/RuledSurface.py
   ${MODULE_NAME}Lib/CoonsSurface.py
@@ -32,6 +36,11 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/web/Page.py
   ${MODULE_NAME}Lib/web/App.py
   ${MODULE_NAME}Lib/web/Server.py
+  ${MODULE_NAME}Gui/__init__.py
+  ${MODULE_NAME}Gui/Parameters.py
+  ${MODULE_NAME}Gui/ModuleLogic.py
+  ${MODULE_NAME}Gui/Widget.py
+  ${MODULE_NAME}Gui/SelfTest.py
   )
 
 set(MODULE_PYTHON_RESOURCES
@@ -49,8 +58,8 @@ slicerMacroBuildScriptedModule(
 
 #-----------------------------------------------------------------------------
 if(BUILD_TESTING)
-  # Register the ScriptedLoadableModuleTest subclass of the module file (CurvedSectionsTest) as a ctest:
-  # it drives the widget on the library's phantom, without network access.
+  # Register the ScriptedLoadableModuleTest subclass the module file imports (CurvedSectionsTest, from
+  # CurvedSectionsGui/SelfTest.py) as a ctest: it drives the widget on the library's phantom, without network access.
   # The test is also available at runtime (Reload and Test in developer mode).
   slicer_add_python_unittest(SCRIPT ${MODULE_NAME}.py)
 endif()

@@ -19,7 +19,7 @@ from CurvedSectionsLib.Outputs import sectionFileNames
 from CurvedSectionsLib.SceneBundle import EXTRA_PARAMETERS, readSceneBundle
 
 RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
-MODULE_SOURCE = Path(__file__).resolve().parents[1] / "CurvedSections" / "CurvedSections.py"
+PARAMETERS_SOURCE = Path(__file__).resolve().parents[1] / "CurvedSections" / "CurvedSectionsGui" / "Parameters.py"
 STEP = 2.0
 HALF_WIDTH = 20.0
 SERIES_UID = "1.2.826.0.1.3680043.2.1125.7.1"
@@ -208,7 +208,7 @@ def test_nifti_outputs_hold_the_same_images_as_nrrd_outputs(input_files, tmp_pat
 
 def parameterNodeFieldNames():
     """Field names of the module's CurvedSectionsParameterNode (read from source: it needs Slicer)."""
-    tree = ast.parse(MODULE_SOURCE.read_text(encoding="utf-8"))
+    tree = ast.parse(PARAMETERS_SOURCE.read_text(encoding="utf-8"))
     node = next(item for item in ast.walk(tree)
                 if isinstance(item, ast.ClassDef) and item.name == "CurvedSectionsParameterNode")
     return [item.target.id for item in node.body if isinstance(item, ast.AnnAssign)]

@@ -1,9 +1,12 @@
 """Consistency checks of the Slicer module's files that run without the Slicer application.
 
-The module file CurvedSections.py needs Slicer (qt, ctk, slicer.ScriptedLoadableModule) and cannot
-be imported here, so it is read as source and parsed with `ast`; the .ui file is parsed as XML. What the
+The module file CurvedSections.py and its user interface package CurvedSectionsGui (the parameter node in
+Parameters.py, the module logic in ModuleLogic.py, the panel in Widget.py, the self-test in SelfTest.py) need
+Slicer (qt, ctk, slicer.app, slicer.ScriptedLoadableModule, slicer.parameterNodeWrapper) and cannot be
+imported here, so they are read as source and parsed with `ast`; the .ui file is parsed as XML. What the
 widget does with MRML nodes is tested in test_WidgetSupport.py; the widget itself and its self-test
-(CurvedSectionsTest) only run inside Slicer.
+(CurvedSectionsTest) only run inside Slicer. The library CurvedSectionsLib must not need Slicer: checked here
+on its imports and on what it reads of the slicer module.
 """
 
 import ast
@@ -27,6 +30,13 @@ MODULE_DIR = REPO / "CurvedSections"
 MODULE_SOURCE = MODULE_DIR / "CurvedSections.py"
 UI_FILE = MODULE_DIR / "Resources" / "UI" / "CurvedSections.ui"
 LIBRARY_DIR = MODULE_DIR / "CurvedSectionsLib"
+GUI_DIR = MODULE_DIR / "CurvedSectionsGui"
+PARAMETERS_SOURCE = GUI_DIR / "Parameters.py"
+MODULE_LOGIC_SOURCE = GUI_DIR / "ModuleLogic.py"
+WIDGET_SOURCE = GUI_DIR / "Widget.py"
+SELF_TEST_SOURCE = GUI_DIR / "SelfTest.py"
+# The module file holds the module's description and wiring only; the rest is in the two packages.
+MAX_MODULE_FILE_LINES = 250
 MODULE_CMAKE = MODULE_DIR / "CMakeLists.txt"
 EXTENSION_CMAKE = REPO / "CMakeLists.txt"
 CATALOG_ENTRY = REPO / "CurvedSections.json"
@@ -36,6 +46,11 @@ EXTENSION_FIELDS = ["HOMEPAGE", "CATEGORY", "CONTRIBUTORS", "DESCRIPTION", "ICON
 SUPPORTED_INTERPRETERS = ["python3.10", "python3.11", "python3.12"]
 # Library subpackages that are not part of the Slicer module (they run outside Slicer, on other packages).
 NOT_PACKAGED_IN_SLICER = {"web"}
+# What no file of the library may import (modules and their submodules), and the attributes of the slicer
+# module it may not read: they need the Slicer application (slicer-core has none of them).
+SLICER_APPLICATION_MODULES = ("qt", "ctk", "slicer.ScriptedLoadableModule", "slicer.parameterNodeWrapper",
+                              "CurvedSectionsGui", "__main__")
+SLICER_APPLICATION_ATTRIBUTES = {"mrmlScene", "app", "ScriptedLoadableModule", "parameterNodeWrapper", "modules"}
 MAX_SCREENSHOT_BYTES = 300 * 1024
 
 # Parameters that do not change the section (display settings and the outputs themselves); every other
@@ -104,25 +119,34 @@ def boundWidgets():
     return bound
 
 
+def sourceTree(path=MODULE_SOURCE):
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
 def moduleTree():
-    return ast.parse(MODULE_SOURCE.read_text(encoding="utf-8"), filename=str(MODULE_SOURCE))
+    return sourceTree(MODULE_SOURCE)
 
 
-def moduleConstant(name):
-    """The literal value of a module-level assignment NAME = literal in the module file."""
-    for node in moduleTree().body:
+def guiFiles():
+    """The user interface package's .py files."""
+    return sorted(path for path in GUI_DIR.glob("*.py"))
+
+
+def moduleConstant(name, path=MODULE_SOURCE):
+    """The literal value of a module-level assignment NAME = literal in a source file (the module file)."""
+    for node in sourceTree(path).body:
         if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
             return ast.literal_eval(node.value)
-    raise AssertionError(f"{name} is not assigned at the top of {MODULE_SOURCE.name}")
+    raise AssertionError(f"{name} is not assigned at the top of {path.name}")
 
 
-def moduleClasses():
-    return {node.name: node for node in moduleTree().body if isinstance(node, ast.ClassDef)}
+def moduleClasses(path=MODULE_SOURCE):
+    return {node.name: node for node in sourceTree(path).body if isinstance(node, ast.ClassDef)}
 
 
 def enumClasses():
-    """{name: ClassDef} of the module's enum.Enum subclasses."""
-    return {name: node for name, node in moduleClasses().items()
+    """{name: ClassDef} of the enum.Enum subclasses beside the parameter node."""
+    return {name: node for name, node in moduleClasses(PARAMETERS_SOURCE).items()
             if any(ast.unparse(base) in ("enum.Enum", "Enum") for base in node.bases)}
 
 
@@ -131,8 +155,8 @@ def enumMembers(classDef):
 
 
 def parameterNodeClass():
-    node = moduleClasses().get(PARAMETER_NODE_CLASS)
-    assert node is not None, f"class {PARAMETER_NODE_CLASS} not found in {MODULE_SOURCE.name}"
+    node = moduleClasses(PARAMETERS_SOURCE).get(PARAMETER_NODE_CLASS)
+    assert node is not None, f"class {PARAMETER_NODE_CLASS} not found in {PARAMETERS_SOURCE.name}"
     decorators = [ast.unparse(d) for d in node.decorator_list]
     assert "parameterNodeWrapper" in decorators, f"{PARAMETER_NODE_CLASS} is not a @parameterNodeWrapper"
     return node
@@ -182,12 +206,14 @@ def choices(annotation):
 
 
 def uiAttributesUsedByModule():
-    """Names N of every `self.ui.N` and `widget.ui.N` in the module source."""
+    """Names N of every `self.ui.N` and `widget.ui.N` in the module file and the user interface package
+    (the widget's code and the self-test driving it)."""
     names = set()
-    for node in ast.walk(moduleTree()):
-        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) and node.value.attr == "ui"
-                and isinstance(node.value.value, ast.Name) and node.value.value.id in ("self", "widget")):
-            names.add(node.attr)
+    for path in [MODULE_SOURCE] + guiFiles():
+        for node in ast.walk(sourceTree(path)):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) and node.value.attr == "ui"
+                    and isinstance(node.value.value, ast.Name) and node.value.value.id in ("self", "widget")):
+                names.add(node.attr)
     return names
 
 
@@ -206,27 +232,75 @@ def extensionFields():
     return {m.group(1): m.group(2) for m in re.finditer(r'set\(\s*EXTENSION_(\w+)\s+"([^"]*)"\s*\)', text)}
 
 
-def libraryFiles():
-    """Library .py files relative to the module folder, without the subpackages Slicer does not get."""
+def packageFiles(packageDir=LIBRARY_DIR):
+    """A package's .py files relative to the module folder, without the subpackages Slicer does not get."""
     files = set()
-    for path in LIBRARY_DIR.rglob("*.py"):
-        relative = path.relative_to(LIBRARY_DIR)
+    for path in packageDir.rglob("*.py"):
+        relative = path.relative_to(packageDir)
         if "__pycache__" in path.parts or relative.parts[0] in NOT_PACKAGED_IN_SLICER:
             continue
         files.add(path.relative_to(MODULE_DIR).as_posix())
     return files
 
 
-def topLevelLibraryImports(path):
-    """Library modules that a library file imports at its top level (what a reload must see first)."""
+def libraryFiles():
+    return packageFiles(LIBRARY_DIR)
+
+
+def topLevelLibraryImports(path, packageDir=LIBRARY_DIR):
+    """Modules of its own package that a file imports at its top level (what a reload must see first):
+    relative imports, and absolute ones naming the package."""
     imported = set()
     for node in ast.parse(path.read_text(encoding="utf-8")).body:
         if isinstance(node, ast.ImportFrom) and node.level == 1:
             if node.module:
                 imported.add(node.module.split(".")[0])
             else:
-                imported.update(alias.name for alias in node.names if (LIBRARY_DIR / f"{alias.name}.py").exists())
+                imported.update(alias.name for alias in node.names if (packageDir / f"{alias.name}.py").exists())
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            parts = node.module.split(".")
+            if parts[0] == packageDir.name:
+                if len(parts) > 1:
+                    imported.add(parts[1])
+                else:
+                    imported.update(alias.name for alias in node.names if (packageDir / f"{alias.name}.py").exists())
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                if parts[0] == packageDir.name and len(parts) > 1:
+                    imported.add(parts[1])
     return imported
+
+
+def importedModules(tree):
+    """Every module an import statement anywhere in the tree names (with `from M import N`: M and M.N)."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return names
+
+
+def isWithin(module, parents):
+    """Whether the module is one of the parents or a submodule of one."""
+    return any(module == parent or module.startswith(parent + ".") for parent in parents)
+
+
+def assertReloadOrder(packageDir, submodules, listName):
+    """submodules (a reload list) names every module of the package, each after those it imports at its top."""
+    modules = {path.stem for path in packageDir.glob("*.py") if path.stem != "__init__"}
+    assert set(submodules) == modules, (
+        f"{listName} misses {sorted(modules - set(submodules))}, has unknown {sorted(set(submodules) - modules)}")
+    assert len(submodules) == len(set(submodules)), f"{listName} names a module twice"
+    position = {name: index for index, name in enumerate(submodules)}
+    for name in submodules:
+        for dependency in topLevelLibraryImports(packageDir / f"{name}.py", packageDir):
+            if dependency in position:
+                assert position[dependency] < position[name], (
+                    f"{name} imports {dependency} at its top: {dependency} must be reloaded first")
 
 
 def pythonFiles():
@@ -302,14 +376,14 @@ def test_every_slicer_parameter_name_in_the_ui_is_a_field_of_the_parameter_node(
 
 
 def test_every_parameter_node_field_has_a_widget_bound_to_it():
-    boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE")
+    boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE", PARAMETERS_SOURCE)
     unbound = set(parameterNodeFields()) - set(boundWidgets()) - set(boundInCode)
     assert not unbound, f"{PARAMETER_NODE_CLASS} fields without a widget in {UI_FILE.name}: {sorted(unbound)}"
 
 
 def test_parameters_bound_in_code_are_lists_with_a_list_widget_the_code_fills():
     fields, widgets, used = parameterNodeFields(), uiWidgets(), uiAttributesUsedByModule()
-    boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE")
+    boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE", PARAMETERS_SOURCE)
     assert boundInCode == {"inputCurves": "freeformCurvesListWidget"}
     for parameter, widgetName in boundInCode.items():
         assert parameterKind(fields[parameter]) == "list"
@@ -408,30 +482,117 @@ def test_the_measurement_selector_offers_the_markups_measureOnFlattened_takes():
 
 
 # ---------------------------------------------------------------------------------------------
-# The module file
+# The module file and the user interface package
 
 
-def test_the_module_file_uses_logging_not_print_and_importlib_not_imp():
-    tree = moduleTree()
-    prints = [node.lineno for node in ast.walk(tree)
-              if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print"]
-    assert not prints, f"print() in {MODULE_SOURCE.name} at lines {prints}"
-    imported = {alias.name for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))
+def test_the_module_file_and_the_user_interface_use_logging_not_print_and_importlib_not_imp():
+    for path in [MODULE_SOURCE] + guiFiles():
+        tree = sourceTree(path)
+        prints = [node.lineno for node in ast.walk(tree)
+                  if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print"]
+        assert not prints, f"print() in {path.name} at lines {prints}"
+        imported = {alias.name for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))
+                    for alias in node.names}
+        assert "imp" not in imported, f"{path.name} imports imp (Python 3.12 has none)"
+    imported = {alias.name for node in ast.walk(moduleTree()) if isinstance(node, (ast.Import, ast.ImportFrom))
                 for alias in node.names}
-    assert "imp" not in imported and "importlib" in imported
+    assert "importlib" in imported
+
+
+def test_the_module_file_stays_thin():
+    lines = MODULE_SOURCE.read_text(encoding="utf-8").count("\n")
+    assert lines <= MAX_MODULE_FILE_LINES, (
+        f"{MODULE_SOURCE.name} has {lines} lines (at most {MAX_MODULE_FILE_LINES}): widget code goes to "
+        f"{GUI_DIR.name}, computing to {LIBRARY_DIR.name}")
+    classes = moduleClasses()
+    assert set(classes) == {"CurvedSections", "CurvedSectionsWidget"}, sorted(classes)
+    # The widget of the module file only adds the Reload to the one of the user interface package.
+    widget = classes["CurvedSectionsWidget"]
+    assert [ast.unparse(base) for base in widget.bases] == ["Widget.CurvedSectionsWidget"]
+    assert [s.name for s in widget.body if isinstance(s, ast.FunctionDef)] == ["onReload"]
+    imported = importedModules(moduleTree())
+    assert not {"qt", "ctk", "vtk"} & imported, "the module file needs no qt, ctk or vtk: they are for the package"
+
+
+def test_the_names_slicer_looks_up_are_in_the_module_file():
+    """Slicer takes <ModuleName>Widget from the module file's namespace, ScriptedLoadableModuleWidget and
+    ScriptedLoadableModuleLogic take the module name from their class names, ScriptedLoadableModule.runTest
+    looks up <ModuleName>Test in the module file, and slicer_add_python_unittest runs every TestCase class
+    unittest finds there: CurvedSectionsTest alone."""
+    imports = {alias.asname or alias.name: node.module for node in moduleTree().body
+               if isinstance(node, ast.ImportFrom) for alias in node.names}
+    assert imports.get("CurvedSectionsLogic") == "CurvedSectionsGui.ModuleLogic"
+    assert imports.get("CurvedSectionsTest") == "CurvedSectionsGui.SelfTest"
+    assert imports.get("Widget") == "CurvedSectionsGui"
+    assert "CurvedSectionsWidget" in moduleClasses()
+    assert "ScriptedLoadableModuleTest" not in imports and "unittest" not in importedModules(moduleTree())
+    assert "TestCase" not in imports
+    bases = {
+        (WIDGET_SOURCE, "CurvedSectionsWidget"): "ScriptedLoadableModuleWidget",
+        (MODULE_LOGIC_SOURCE, "CurvedSectionsLogic"): "ScriptedLoadableModuleLogic",
+        (SELF_TEST_SOURCE, "CurvedSectionsTest"): "ScriptedLoadableModuleTest",
+    }
+    for (path, className), base in bases.items():
+        classDef = moduleClasses(path).get(className)
+        assert classDef is not None, f"class {className} not found in {path.name}"
+        assert base in [ast.unparse(b) for b in classDef.bases], f"{className} is not a {base}"
+    # One TestCase class in the user interface package: the module file imports it.
+    testClasses = [name for path in guiFiles() for name, node in moduleClasses(path).items()
+                   if any(ast.unparse(b) in ("ScriptedLoadableModuleTest", "unittest.TestCase") for b in node.bases)]
+    assert testClasses == ["CurvedSectionsTest"]
+    exported = moduleConstant("__all__")
+    assert {"CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest"} <= set(exported)
+    assert all(name in moduleClasses() or name in imports for name in exported), exported
 
 
 def test_the_library_submodules_cover_every_library_module_in_dependency_order():
-    submodules = moduleConstant("LIBRARY_SUBMODULES")
-    modules = {path.stem for path in LIBRARY_DIR.glob("*.py") if path.stem != "__init__"}
-    assert set(submodules) == modules, (
-        f"LIBRARY_SUBMODULES misses {sorted(modules - set(submodules))}, has unknown {sorted(set(submodules) - modules)}")
-    position = {name: index for index, name in enumerate(submodules)}
-    for name in submodules:
-        for dependency in topLevelLibraryImports(LIBRARY_DIR / f"{name}.py"):
-            if dependency in position:
-                assert position[dependency] < position[name], (
-                    f"{name} imports {dependency} at its top: {dependency} must be reloaded first")
+    assertReloadOrder(LIBRARY_DIR, moduleConstant("LIBRARY_SUBMODULES"), "LIBRARY_SUBMODULES")
+    assert moduleConstant("LIBRARY_PACKAGE") == LIBRARY_DIR.name
+
+
+def test_the_gui_submodules_cover_every_user_interface_module_in_dependency_order():
+    assert moduleConstant("GUI_PACKAGE") == GUI_DIR.name
+    assertReloadOrder(GUI_DIR, moduleConstant("GUI_SUBMODULES"), "GUI_SUBMODULES")
+
+
+def test_reload_goes_through_the_library_before_the_user_interface_that_imports_it():
+    reload = next(node for node in moduleTree().body if isinstance(node, ast.FunctionDef)
+                  and node.name == "reloadSubmodules")
+    names = [node.id for node in ast.walk(reload) if isinstance(node, ast.Name)]
+    assert names.index("LIBRARY_SUBMODULES") < names.index("GUI_SUBMODULES")
+    assert any(ast.unparse(node) == "importlib.reload" for node in ast.walk(reload))
+    onReload = next(s for s in moduleClasses()["CurvedSectionsWidget"].body if isinstance(s, ast.FunctionDef))
+    calls = [ast.unparse(node.func) for node in ast.walk(onReload) if isinstance(node, ast.Call)]
+    assert calls == ["reloadSubmodules", "ScriptedLoadableModuleWidget.onReload"]
+    # The library never imports the user interface: it is reloaded first, and must run without Slicer.
+    for path in LIBRARY_DIR.rglob("*.py"):
+        assert not any(isWithin(module, [GUI_DIR.name]) for module in importedModules(sourceTree(path))), path
+
+
+def test_the_library_needs_no_slicer_application():
+    """No file of CurvedSectionsLib imports qt, ctk, slicer.ScriptedLoadableModule, the parameter node wrapper
+    or the user interface, nor reads slicer.mrmlScene, slicer.app, slicer.modules (the web front end
+    included: it gets its scene from trame-slicer)."""
+    offenders = []
+    for path in sorted(LIBRARY_DIR.rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        tree = sourceTree(path)
+        name = path.relative_to(MODULE_DIR).as_posix()
+        for module in sorted(importedModules(tree)):
+            if isWithin(module, SLICER_APPLICATION_MODULES) or (
+                    module.startswith("slicer.") and module.split(".")[1] in SLICER_APPLICATION_ATTRIBUTES):
+                offenders.append(f"{name} imports {module}")
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "slicer"
+                    and node.attr in SLICER_APPLICATION_ATTRIBUTES):
+                offenders.append(f"{name}:{node.lineno} reads slicer.{node.attr}")
+    assert not offenders, "\n".join(offenders)
+    # The checks see what they look for.
+    sample = ast.parse("import qt\nfrom slicer.ScriptedLoadableModule import ScriptedLoadableModuleLogic\n"
+                       "from slicer import app\nx = slicer.mrmlScene\n")
+    assert {"qt", "slicer.ScriptedLoadableModule", "slicer.app"} <= importedModules(sample)
+    assert any(isinstance(n, ast.Attribute) and n.attr == "mrmlScene" for n in ast.walk(sample))
 
 
 def test_the_help_text_has_a_how_to_and_the_acknowledgement_cites_the_paper():
@@ -445,7 +606,7 @@ def test_the_help_text_has_a_how_to_and_the_acknowledgement_cites_the_paper():
 
 
 def test_the_self_test_runs_every_test_method_it_defines():
-    testClass = moduleClasses()["CurvedSectionsTest"]
+    testClass = moduleClasses(SELF_TEST_SOURCE)["CurvedSectionsTest"]
     assert any(ast.unparse(base) == "ScriptedLoadableModuleTest" for base in testClass.bases)
     defined = {s.name for s in testClass.body if isinstance(s, ast.FunctionDef) and s.name.startswith("test_")}
     runTest = next(s for s in testClass.body if isinstance(s, ast.FunctionDef) and s.name == "runTest")
@@ -453,12 +614,13 @@ def test_the_self_test_runs_every_test_method_it_defines():
     assert defined == called, f"test methods runTest does not run: {sorted(defined - called)}"
     for name in ("test_WidgetAppliesAndReusesItsOutputs", "test_WidgetAutoUpdatesOnceAfterABurstOfPointMoves",
                  "test_WidgetComputesAFreeformSectionThroughThreeOrderedCurves",
-                 "test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint"):
+                 "test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint",
+                 "test_CancelInTheProgressDialogLeavesTheSceneAsItWas"):
         assert name in defined
 
 
 def test_the_self_test_needs_no_network():
-    source = MODULE_SOURCE.read_text(encoding="utf-8")
+    source = SELF_TEST_SOURCE.read_text(encoding="utf-8")
     for forbidden in ("SampleData", "urllib", "requests", "http://", "download"):
         assert forbidden not in source.split("class CurvedSectionsTest")[1], f"the self-test uses {forbidden}"
 
@@ -467,15 +629,17 @@ def test_the_self_test_needs_no_network():
 # CMake files
 
 
-def test_every_library_python_file_is_listed_in_the_module_cmakelists():
+def test_every_library_and_user_interface_python_file_is_listed_in_the_module_cmakelists():
     listed = set(cmakeList(MODULE_CMAKE, "MODULE_PYTHON_SCRIPTS"))
-    files = libraryFiles()
-    assert files, "no library files found"
-    missing = files - listed
-    assert not missing, f"library files missing from MODULE_PYTHON_SCRIPTS in {MODULE_CMAKE}: {sorted(missing)}"
+    for packageDir in (LIBRARY_DIR, GUI_DIR):
+        files = packageFiles(packageDir)
+        assert files, f"no files found in {packageDir.name}"
+        missing = files - listed
+        assert not missing, f"files missing from MODULE_PYTHON_SCRIPTS in {MODULE_CMAKE}: {sorted(missing)}"
     absent = {entry for entry in listed if not (MODULE_DIR / entry).is_file()}
     assert not absent, f"MODULE_PYTHON_SCRIPTS lists files that do not exist: {sorted(absent)}"
     assert "CurvedSectionsLib/WidgetSupport.py" in listed
+    assert {"CurvedSectionsGui/__init__.py", "CurvedSectionsGui/Widget.py", "CurvedSectionsGui/SelfTest.py"} <= listed
 
 
 def test_the_module_cmakelists_lists_the_module_script_and_registers_its_unittest():
@@ -562,6 +726,7 @@ def test_every_python_file_compiles_under_each_supported_interpreter(command):
         pytest.skip(f"{command} is not available on PATH")
     files = [str(p) for p in pythonFiles()]
     assert str(MODULE_SOURCE) in files and __file__ in files
+    assert {str(path) for path in guiFiles()} <= set(files)
     # compile() rather than py_compile: nothing is written next to the sources.
     script = ("import sys\n"
               "for f in sys.argv[1:]:\n"

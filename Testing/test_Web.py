@@ -322,8 +322,11 @@ def test_the_library_and_the_command_line_work_without_trame():
                          stdin=subprocess.DEVNULL)
     assert run.returncode == Cli.EXIT_BAD_INPUT, run.stderr
     assert "optional extra 'web'" in run.stderr and "Traceback" not in run.stderr
-    moduleText = (REPO / "CurvedSections" / "CurvedSections.py").read_text(encoding="utf-8")
-    assert "CurvedSectionsLib.web" not in moduleText and "trame" not in moduleText
+    moduleDir = REPO / "CurvedSections"
+    moduleFiles = [moduleDir / "CurvedSections.py", *sorted((moduleDir / "CurvedSectionsGui").glob("*.py"))]
+    for path in moduleFiles:  # the Slicer module: its file and its user interface package
+        moduleText = path.read_text(encoding="utf-8")
+        assert "CurvedSectionsLib.web" not in moduleText and "trame" not in moduleText, path.name
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,7 +1,12 @@
 """Headless logic: from MRML input nodes to MRML output nodes. Works on a plain vtkMRMLScene.
 
 All computing happens before any output node is touched, and input nodes are only read, so a
-failure leaves the scene as it was.
+failure leaves the scene as it was. So does a cancel: computeRuledSection and computeFreeformSection take
+an optional progress callback, called as progress(fraction, message) with increasing fractions from 0 to 1
+between the stages (surface, flattening, sampling, each sample across a slab, output nodes); raising
+SectionCancelled from it stops the computation before the scene is touched. The last call,
+progress(1.0, "Done"), comes after the output nodes were written: a SectionCancelled raised from it is
+ignored, the section being complete.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from .CoonsSurface import CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
 from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
 from .Flattening import (DISTORTION_COMPONENTS, FlattenedSurface, distanceToReferenceMm, distortionMaps,
                          distortionSummary, flattenSurface, gridOverlay)
-from .Errors import CurvedSectionsError
+from .Errors import CurvedSectionsError, SectionCancelled
 from .Mapping import surfaceNormals
 from .RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
                            rulingVector)
@@ -51,6 +56,30 @@ DISTORTION_REFERENCE_ROLE = "CurvedSectionsDistortion"
 
 
 SLAB_MODES = ("none", "max", "min", "mean")
+
+
+def _report(progress, fraction: float, message: str) -> None:
+    """One call of a progress callback (see the module notes); it may raise SectionCancelled."""
+    if progress is not None:
+        progress(fraction, message)
+
+
+def _reportDone(progress) -> None:
+    """The last call, after the output nodes were written: too late to cancel, the section is complete."""
+    if progress is None:
+        return
+    try:
+        progress(1.0, "Done")
+    except SectionCancelled:
+        logging.debug("Cancel after the section was complete: ignored")
+
+
+def _slabProgress(progress, first: float, last: float, message: str):
+    """betweenSamples for _sampleVolume: reports each sample across a slab between first and last."""
+    if progress is None:
+        return None
+    return lambda done, total: progress(first + (last - first) * done / total,
+                                        f"{message}: {done} of {total} samples across the slab")
 
 
 def _needsGeneralSampling(parameters, volumeArray) -> bool:
@@ -267,11 +296,15 @@ class CurvedSectionsLogic:
         self.scene = scene
 
     def computeRuledSection(self, volumeNode, curveNode, parameters: RuledSectionParameters | None = None,
-                            outputs: SectionOutputs | None = None) -> RuledSectionResult:
-        """Ruled section along curveNode through volumeNode; updates or creates the output nodes."""
+                            outputs: SectionOutputs | None = None, progress=None) -> RuledSectionResult:
+        """Ruled section along curveNode through volumeNode; updates or creates the output nodes.
+
+        progress: None, or a callback progress(fraction, message) that may raise SectionCancelled (see the
+        module notes).
+        """
         if volumeNode is not None and volumeNode.IsA("vtkMRMLSegmentationNode"):
             with self._segmentationAsLabelmap(volumeNode) as labelmapNode:
-                return self.computeRuledSection(labelmapNode, curveNode, parameters, outputs)
+                return self.computeRuledSection(labelmapNode, curveNode, parameters, outputs, progress)
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else RuledSectionParameters()
         parameters.validate()
@@ -288,31 +321,40 @@ class CurvedSectionsLogic:
                                       f"{parameters.stepMm} mm would take over {MAX_OUTPUT_PIXELS:,} samples")
         _refuseRuledGridsFarOverTheLimit(curvePoints, curveLengthMm, parameters)
 
+        _report(progress, 0.0, "Computing the ruled surface")
         # Only the stages whose inputs changed are recomputed (e.g. not the PCA frame for a new width).
         grid = self._ruledSurfaceCache().grid(curvePoints, parameters.stepMm, parameters.halfWidthMm,
                                               parameters.rotationDeg, curveName, maxPixels=MAX_OUTPUT_PIXELS)
+        _report(progress, 0.2, "Sampling the volume")
         if _needsGeneralSampling(parameters, volumeArray):  # slabs and colour volumes
-            image, inside, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
-                                                              parameters.interpolation, parameters)
+            image, inside, interpolation = self._sampleVolume(
+                volumeNode, volumeArray, grid.points_RAS, parameters.interpolation, parameters,
+                betweenSamples=_slabProgress(progress, 0.2, 0.9, "Sampling the volume"))
         else:
             image, inside, interpolation = self._sampleRuledGrid(volumeNode, volumeArray, grid,
                                                                  parameters.interpolation)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = RuledSectionResult(outputs, grid, image, inside, curveLengthMm, interpolation, parameters,
                                     window, level, 0.0)
+        _report(progress, 0.9, "Writing the output nodes")  # the last point at which a cancel changes nothing
         self._writeOutputs(result, volumeNode, curveNode)
         result.seconds = time.perf_counter() - startTime
+        _reportDone(progress)
         logging.info("Ruled section of %s along %s: %d x %d pixels in %.3f s", mrml.nodeName(volumeNode),
                      mrml.nodeName(curveNode), image.shape[1], image.shape[0], result.seconds)
         return result
 
     def computeFreeformSection(self, volumeNode, curveNodes, parameters: FreeformSectionParameters | None = None,
-                               outputs: SectionOutputs | None = None) -> FreeformSectionResult:
+                               outputs: SectionOutputs | None = None, progress=None) -> FreeformSectionResult:
         """Coons surface through the curves (in the order given), textured with the volume, and its
-        flattening that keeps distances along the planes and along the reference curve."""
+        flattening that keeps distances along the planes and along the reference curve.
+
+        progress: None, or a callback progress(fraction, message) that may raise SectionCancelled (see the
+        module notes).
+        """
         if volumeNode is not None and volumeNode.IsA("vtkMRMLSegmentationNode"):
             with self._segmentationAsLabelmap(volumeNode) as labelmapNode:
-                return self.computeFreeformSection(labelmapNode, curveNodes, parameters, outputs)
+                return self.computeFreeformSection(labelmapNode, curveNodes, parameters, outputs, progress)
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else FreeformSectionParameters()
         parameters.validate()
@@ -322,25 +364,32 @@ class CurvedSectionsLogic:
         if len(curveNodes) < 2:
             raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curveNodes)}")
         self._checkOutputsAreNotInputs(outputs, volumeNode, *curveNodes)
+        _report(progress, 0.0, "Computing the free-form surface")
         (surface, grid, texture, interpolation, warnings), reused = self._freeformSurface(
-            volumeNode, volumeArray, curveNodes, parameters)
+            volumeNode, volumeArray, curveNodes, parameters, progress)
+        _report(progress, 0.1, "Flattening: plane cuts and raster")
         flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
                                     maxPixels=MAX_FREEFORM_PIXELS)
+        _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
-                                              parameters)
+                                              parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
+        _report(progress, 0.85, "Distortion map")
         distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
         summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
                                        summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,
                                        parameters, window, level, warnings, reused, 0.0)
+        _report(progress, 0.95, "Writing the output nodes")  # the last point at which a cancel changes nothing
         self._writeFreeformOutputs(result, volumeNode, mrml.nodeName(curveNodes[0]))
         result.seconds = time.perf_counter() - startTime
+        _reportDone(progress)
         return result
 
-    def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters):
+    def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters, progress=None):
         """The Coons surface, its mesh and texture; reused while curves, volume and sampling are unchanged
-        (changing only u0, the plane orientation, the band or the grid recomputes the flattening alone)."""
+        (changing only u0, the plane orientation, the band or the grid recomputes the flattening alone).
+        Cached only once complete, so a cancel leaves the cache as it was."""
         curvePoints = [mrml.curvePoints_World(node) for node in curveNodes]
         key = (tuple(points.tobytes() for points in curvePoints), parameters.stepMm, parameters.orientCurves,
                parameters.interpolation, parameters.slabMode, parameters.slabThicknessMm, parameters.slabSampleCount,
@@ -355,8 +404,10 @@ class CurvedSectionsLogic:
         names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
         surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves)
         grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_FREEFORM_PIXELS)
+        _report(progress, 0.05, "Sampling the volume on the surface")
         texture, _, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
-                                                       parameters.interpolation, parameters)
+                                                       parameters.interpolation, parameters,
+                                                       _slabProgress(progress, 0.05, 0.1, "Sampling the surface"))
         warnings = foldWarnings(surface, grid)
         for warning in warnings:
             logging.warning("Free-form section: %s", warning)
@@ -414,7 +465,11 @@ class CurvedSectionsLogic:
 
     @contextlib.contextmanager
     def _segmentationAsLabelmap(self, segmentationNode):
-        """A segmentation as a temporary label map (segment k has label k + 1), removed afterwards."""
+        """A segmentation as a temporary label map (segment k has label k + 1), removed afterwards. When the
+        section fails or is cancelled, the display and colour nodes the export made for it go too (a section
+        that succeeds keeps the colour node: its flattened label map shows with it)."""
+        nodes = self.scene.GetNodes()
+        knownIds = {nodes.GetItemAsObject(index).GetID() for index in range(nodes.GetNumberOfItems())}
         labelmapNode = mrml.addNode(self.scene, "vtkMRMLLabelMapVolumeNode", f"{mrml.nodeName(segmentationNode)} labels")
         try:
             exported = slicer.vtkSlicerSegmentationsModuleLogic.ExportAllSegmentsToLabelmapNode(
@@ -423,6 +478,14 @@ class CurvedSectionsLogic:
                 raise CurvedSectionsError(f"segmentation {mrml.nodeName(segmentationNode)} could not be exported "
                                           "to a label map (is it empty?)")
             yield labelmapNode
+        except Exception:
+            displayNodes = [labelmapNode.GetNthDisplayNode(index)
+                            for index in range(labelmapNode.GetNumberOfDisplayNodes())]
+            colorNodes = [node.GetColorNode() for node in displayNodes if node is not None]
+            for node in displayNodes + colorNodes:
+                if node is not None and node.GetScene() is self.scene and node.GetID() not in knownIds:
+                    self.scene.RemoveNode(node)
+            raise
         finally:
             self.scene.RemoveNode(labelmapNode)
 
@@ -447,12 +510,14 @@ class CurvedSectionsLogic:
             raise
 
     @staticmethod
-    def _sampleVolume(volumeNode, volumeArray, points_RAS, interpolation: str, parameters=None):
+    def _sampleVolume(volumeNode, volumeArray, points_RAS, interpolation: str, parameters=None,
+                      betweenSamples=None):
         """(values, inside mask, interpolation used) of the volume at world points; NaN points are outside.
 
         Colour (vector) volumes give one value per component, in the volume's own type. With a slab in
         the parameters, values are the max, min or mean of slabSampleCount samples along the surface
-        normal over slabThicknessMm, centred on the surface (points_RAS must then be a grid).
+        normal over slabThicknessMm, centred on the surface (points_RAS must then be a grid), and
+        betweenSamples(done, total), when given, is called after each sample but the last.
         """
         labelmap = mrml.isLabelmap(volumeNode)
         interpolation = "nearest" if labelmap else interpolation
@@ -464,7 +529,9 @@ class CurvedSectionsLogic:
             offsetsMm = np.linspace(-0.5, 0.5, parameters.slabSampleCount) * parameters.slabThicknessMm
             normals = np.nan_to_num(surfaceNormals(points_RAS))
         samples, insides = [], []
-        for offset in offsetsMm:
+        for index, offset in enumerate(offsetsMm):
+            if index and betweenSamples is not None:
+                betweenSamples(index, len(offsetsMm))
             shifted = points_RAS if offset == 0.0 else points_RAS + offset * normals
             points_IJK = mrml.worldToIjkPoints(volumeNode, shifted)
             if vector:

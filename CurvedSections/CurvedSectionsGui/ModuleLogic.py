@@ -1,0 +1,100 @@
+"""The module logic: hands the parameter node to the headless library; the module's layout."""
+
+import slicer
+from slicer.ScriptedLoadableModule import ScriptedLoadableModuleLogic
+
+from CurvedSectionsLib import WidgetSupport
+from CurvedSectionsLib.Logic import CurvedSectionsLogic as CurvedSectionsLibLogic
+from CurvedSectionsLib.Logic import RuledSectionParameters, SectionOutputs
+# The library makes the flattened volume reference its mapping volume under this role.
+from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE
+
+from .Parameters import CurvedSectionsParameterNode, SectionType
+
+
+def registerLayout() -> None:
+    """Registers the module's layout with the application's layout manager (none without a main window)."""
+    if slicer.app.layoutManager() is not None:
+        CurvedSectionsLogic.registerLayout()
+
+
+#
+# CurvedSectionsLogic
+#
+
+
+class CurvedSectionsLogic(ScriptedLoadableModuleLogic):
+    """Hands the work to CurvedSectionsLib; usable from the Python console without the widget.
+
+    One library logic is kept per scene: it caches what an interactive update can reuse (the PCA frame of
+    an unchanged curve, the free-form surface when only the flattening changes).
+    """
+
+    def __init__(self) -> None:
+        ScriptedLoadableModuleLogic.__init__(self)
+        self._sectionLogic = None
+
+    def getParameterNode(self):
+        return CurvedSectionsParameterNode(super().getParameterNode())
+
+    def sectionLogic(self, scene=None) -> CurvedSectionsLibLogic:
+        scene = scene or slicer.mrmlScene
+        if self._sectionLogic is None or self._sectionLogic.scene is not scene:
+            self._sectionLogic = CurvedSectionsLibLogic(scene)
+        return self._sectionLogic
+
+    def computeSection(self, parameterNode, progress=None):
+        """The section the parameter node describes; its output nodes are reused (created when empty)
+        and stored back. Raises CurvedSectionsError (a ValueError) with a readable message on bad input.
+
+        progress: None, or a callback progress(fraction, message) called between the stages, which may
+        raise SectionCancelled to stop before anything in the scene changed (see CurvedSectionsLib.Logic).
+        """
+        p = parameterNode
+        outputs = WidgetSupport.sectionOutputs(p)
+        if p.sectionType == SectionType.freeform:
+            result = self.sectionLogic().computeFreeformSection(
+                p.inputVolume, WidgetSupport.presentCurves(p.inputCurves),
+                WidgetSupport.freeformSectionParameters(p, slicer.mrmlScene), outputs, progress)
+        else:
+            result = self.sectionLogic().computeRuledSection(p.inputVolume, p.inputCurve,
+                                                             WidgetSupport.ruledSectionParameters(p), outputs,
+                                                             progress)
+        WidgetSupport.storeOutputs(p, result.outputs)
+        return result
+
+    def process(self, inputVolume, inputCurve, rotationDeg=0.0, halfWidthMm=40.0, stepMm=1.0,
+                interpolation="linear", outputSurfaceModel=None, outputFlattenedVolume=None,
+                showResult=True):
+        """Compute the ruled section of inputVolume along inputCurve (for the Python console).
+
+        Output nodes that are None are created. Returns the library's result: result.outputs holds the
+        output nodes, result.image the flattened image, result.grid the surface geometry.
+        Raises CurvedSectionsError (a ValueError) with a readable message on bad input.
+        """
+        parameters = RuledSectionParameters(rotationDeg=float(rotationDeg), halfWidthMm=float(halfWidthMm),
+                                            stepMm=float(stepMm), interpolation=str(interpolation))
+        # Reuse the mapping volume of the last computation, so Apply updates nodes instead of adding them.
+        mappingVolume = outputFlattenedVolume.GetNodeReference(MAPPING_REFERENCE_ROLE) if outputFlattenedVolume else None
+        outputs = SectionOutputs(surfaceModelNode=outputSurfaceModel, flattenedVolumeNode=outputFlattenedVolume,
+                                 mappingVolumeNode=mappingVolume)
+        result = self.sectionLogic().computeRuledSection(inputVolume, inputCurve, parameters, outputs)
+        if showResult:
+            self.showFlattenedVolume(result.outputs.flattenedVolumeNode)
+        return result
+
+    @staticmethod
+    def registerLayout() -> int:
+        """Registers the module's layout (3D view, slice views, flattened view F); returns its id."""
+        layoutNode = slicer.app.layoutManager().layoutLogic().GetLayoutNode()
+        return WidgetSupport.registerLayout(layoutNode)
+
+    @staticmethod
+    def showFlattenedVolume(volumeNode, viewName="Red") -> None:
+        """Show the flattened section in one slice view, in its own plane, fitted to the view."""
+        layoutManager = slicer.app.layoutManager()
+        if not volumeNode or layoutManager is None or layoutManager.sliceWidget(viewName) is None:
+            return
+        sliceWidget = layoutManager.sliceWidget(viewName)
+        WidgetSupport.showInFlattenedView(sliceWidget.mrmlSliceNode(), volumeNode)
+        sliceWidget.sliceLogic().FitSliceToAll()

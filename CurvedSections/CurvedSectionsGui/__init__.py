@@ -1,0 +1,13 @@
+"""The Slicer module's user interface: what needs the Slicer application (qt, ctk, slicer.app,
+slicer.mrmlScene, the parameter node wrapper, ScriptedLoadableModule).
+
+Parameters   the module's parameter node (parameterNodeWrapper) and its choices
+ModuleLogic  the module logic (ScriptedLoadableModuleLogic) handing the parameter node to the library,
+             and the layout registration
+Widget       the module panel: qt wiring, timers, dialogs, views
+SelfTest     the Slicer self-test (ScriptedLoadableModuleTest) on the library's phantom
+
+The module file CurvedSections.py puts CurvedSectionsWidget, CurvedSectionsLogic and CurvedSectionsTest in
+its namespace, where Slicer looks them up, and reloads these modules (in the order above, after the
+library) on Reload. What can run without Slicer is in CurvedSectionsLib, never here.
+"""
