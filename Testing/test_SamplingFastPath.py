@@ -1,10 +1,11 @@
-"""The fast sampling path against the plain float64 reference, and the caches of the ruled update."""
+"""The fast sampling paths (numpy, and the compiled kernels where numba is installed) against the plain
+float64 reference, and the caches of the ruled update."""
 
 import numpy as np
 import pytest
 import slicer
 
-from CurvedSectionsLib import MrmlAdapters, Sampling
+from CurvedSectionsLib import CompiledSampling, MrmlAdapters, Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
 from CurvedSectionsLib.MrmlAdapters import addVolumeFromArray, gridPolyData
 from CurvedSectionsLib.RuledSurface import RuledSurfaceCache, ruledSurfaceGrid
@@ -12,11 +13,17 @@ from CurvedSectionsLib.Sampling import (INTERPOLATION_MODES, sampleArray, sample
                                         setThreadCount, threadCount)
 
 
-@pytest.fixture(params=[1, 2], ids=["1 thread", "2 threads"])
-def threads(request):
+@pytest.fixture(params=[(1, False), (2, False), (1, True), (2, True)],
+                ids=["1 thread numpy", "2 threads numpy", "1 thread compiled", "2 threads compiled"])
+def threads(request, monkeypatch):
+    """Thread count, with the numpy path or the compiled kernels (nearest and linear, where numba is installed)."""
+    count, compiled = request.param
+    if compiled and not CompiledSampling.available():
+        pytest.skip(f"compiled sampling unavailable: {CompiledSampling.unavailableReason()}")
+    monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
     previous = threadCount()
-    setThreadCount(request.param)
-    yield request.param
+    setThreadCount(count)
+    yield count
     setThreadCount(previous)
 
 

@@ -7,7 +7,8 @@ Builds its own volumes (random int16 CTs of 256^3, 512^3 and 768^3 voxels coveri
   also when only the rotation or only the width changes;
 - the same sampling on the same points by scipy.ndimage.map_coordinates, vtkProbeFilter,
   vtkImageProbeFilter, vtkImageReslice with a vtkGridTransform, and the plain numpy reference,
-  with our time as a ratio to each (below 1: ours is faster);
+  with our time as a ratio to each (below 1: ours is faster), and our numpy path beside the compiled
+  kernels where numba is installed;
 - peak memory (ru_maxrss, and tracemalloc during one update), and how much of the memory-mapped
   file the sampling brings into memory.
 
@@ -32,7 +33,7 @@ import vtk
 from vtk.util import numpy_support
 
 from CurvedSectionsLib import MrmlAdapters as mrml
-from CurvedSectionsLib import Sampling
+from CurvedSectionsLib import CompiledSampling, Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
 from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
 
@@ -50,7 +51,19 @@ def machineDescription() -> str:
         pass
     return (f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, numpy {np.__version__}, "
             f"VTK {vtk.vtkVersion.GetVTKVersion()}, sampling threads {Sampling.threadCount()}, "
+            f"compiled sampling {compiledSamplingDescription()}, "
             f"load average {' '.join(f'{value:.2f}' for value in os.getloadavg())}")
+
+
+def compiledSamplingAvailable() -> bool:
+    return CompiledSampling.available()
+
+
+def compiledSamplingDescription() -> str:
+    if not CompiledSampling.available():
+        return f"off ({CompiledSampling.unavailableReason()})"
+    import numba
+    return f"numba {numba.__version__}"
 
 
 def peakRssMb() -> float:
@@ -206,6 +219,11 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
         addTiming(table, "FULL UPDATE, 1 thread", volumeLabel, shape, interpolation, timeRuns(
             lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
         Sampling.setThreadCount(previous)
+        if compiledSamplingAvailable():
+            Sampling.USE_COMPILED = False
+            addTiming(table, "FULL UPDATE, numpy only", volumeLabel, shape, interpolation, timeRuns(
+                lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
+            Sampling.USE_COMPILED = True
         tracemalloc.start()
         logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes)
         _, peak = tracemalloc.get_traced_memory()
@@ -289,7 +307,14 @@ def benchmarkComparisons(inputs, repeats):
             table.add(method, interpolation, float(np.median(times)), float(times.min()), float(times.max()),
                       float(np.median(times) * 1e6 / pixels), float(oursMedian / np.median(times)))
 
-        add("CurvedSections sampleRuledGrid" + (" (VTK reslice)" if interpolation == "cubic" else ""), ours)
+        add("CurvedSections sampleRuledGrid" + (" (VTK reslice)" if interpolation == "cubic" else
+                                                (" (compiled)" if Sampling.USE_COMPILED and compiledSamplingAvailable()
+                                                 else "")), ours)
+        if interpolation != "cubic" and compiledSamplingAvailable():
+            Sampling.USE_COMPILED = False
+            add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
+                lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
+            Sampling.USE_COMPILED = True
         if interpolation == "cubic":
             Sampling.USE_VTK_CUBIC = False
             add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(

@@ -249,19 +249,22 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
     ruling = unrolled.ruling_RAS
     columnOrigins = _readOnly(unrolled.columnDirectrix_RAS
                               + np.outer(firstRow * float(stepMm) - columnHeightsMm, ruling))
-    rowTerms = np.arange(rows)[:, np.newaxis] * (float(stepMm) * ruling)  # (rows, 3)
+    # Rows as flat (columns * 3) vectors: row j = origins + j * (step * ruling repeated per column), two
+    # contiguous passes (the same products and sums as origin + j * step * ruling per component).
+    rowStepTiled = np.tile(float(stepMm) * ruling, columns)
+    originsFlat = columnOrigins.reshape(-1)
+    rowIndices = np.arange(rows, dtype=float)[:, np.newaxis]
     onSurface = np.empty((rows, columns), bool)
     gridPoints = np.empty((rows, columns, 3))
 
     def fillRows(firstRow, endRow):
         offsetsMm = rowOffsetsMm[firstRow:endRow, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
         blockOnSurface = np.less_equal(np.abs(offsetsMm, out=offsetsMm), widthLimitMm, out=onSurface[firstRow:endRow])
-        offSurface = None if blockOnSurface.all() else ~blockOnSurface
-        for axis in range(3):  # one component at a time: inner loops along the columns, not over 3 values
-            component = gridPoints[firstRow:endRow, :, axis]
-            np.add(columnOrigins[:, axis], rowTerms[firstRow:endRow, axis:axis + 1], out=component)
-            if offSurface is not None:
-                np.copyto(component, np.nan, where=offSurface)
+        block = gridPoints[firstRow:endRow].reshape(endRow - firstRow, columns * 3)
+        np.multiply(rowIndices[firstRow:endRow], rowStepTiled, out=block)
+        np.add(block, originsFlat, out=block)
+        if not blockOnSurface.all():
+            np.copyto(gridPoints[firstRow:endRow], np.nan, where=~blockOnSurface[..., np.newaxis])
 
     forRowBlocks(fillRows, rows, columns)  # large grids on the sampling threads
     return RuledSurfaceGrid(

@@ -16,7 +16,8 @@ sampleArray computes this in chunks on a few threads, with float32 arithmetic wh
 fits in float32 (see "Fast path" below); sampleArrayReference is the same definition written plainly in
 float64, which the fast path is tested against. sampleRuledGrid samples a ruled surface's grid
 without materializing its points. Cubic sampling of 8 and 16 bit integer volumes goes through
-vtkImageReslice (see "Cubic interpolation through VTK").
+vtkImageReslice (see "Cubic interpolation through VTK"). Where numba is installed, nearest and linear
+sampling run compiled kernels (CompiledSampling) that compute the numpy path's arithmetic exactly.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from . import CompiledSampling
 from .Errors import CurvedSectionsError
 
 INTERPOLATION_MODES = ("nearest", "linear", "cubic")
@@ -139,6 +141,9 @@ def _weightedGather(array_KJI: np.ndarray, perAxis, dtype) -> np.ndarray:
 # Buffers: about 8 MB per sampling thread, kept for the next call.
 
 CHUNK_POINTS = 32768
+
+# Nearest and linear sampling through CompiledSampling's kernels where numba is installed (same results).
+USE_COMPILED = True
 
 # Voxel types whose values float32 holds exactly.
 _FLOAT32_EXACT_DTYPES = frozenset(np.dtype(name) for name in ("bool", "int8", "uint8", "int16", "uint16", "float32"))
@@ -560,7 +565,9 @@ def _prepare(array_KJI: np.ndarray, interpolation: str, fillValue: float, output
     flatView = _flatView(array_KJI)
     if flatView is None:
         return None
-    return _SamplingPlan(array_KJI, flatView, interpolation, fillValue, outputDtype)
+    plan = _SamplingPlan(array_KJI, flatView, interpolation, fillValue, outputDtype)
+    plan.compiled = CompiledSampling.CompiledPlan.make(plan) if USE_COMPILED else None
+    return plan
 
 
 def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: str = "linear",
@@ -593,6 +600,9 @@ def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: st
 
     def work(start):
         stop = min(start + CHUNK_POINTS, len(flatPoints))
+        if plan.compiled is not None:
+            plan.compiled.samplePoints(flatPoints, start, stop, values, inside)
+            return
         workspace = _workspace()
         coordinates = [workspace.get(f"coordinate{axis}", np.float64, stop - start) for axis in range(3)]
         for axis in range(3):
@@ -644,6 +654,10 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
 
         def work(tile):
             firstRow, endRow, firstColumn, endColumn = tile
+            if plan.compiled is not None:
+                plan.compiled.sampleGrid(columnOrigins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn,
+                                         values, inside)
+                return
             shape = (endRow - firstRow, endColumn - firstColumn)
             workspace = _workspace()
             coordinates = []

@@ -1,0 +1,106 @@
+"""Compiled kernels for Sampling's nearest and linear modes, where numba is installed (optional).
+
+The numpy fast path of Sampling spends about 40 ns a pixel on two cores for trilinear sampling: eight
+gathers and some twenty array passes a point, each a numpy call. These kernels compute the very same
+arithmetic, point by point, in one compiled loop: the same float64 coordinates, the same clamping and
+floors, the same float32 (or float64) casts and lerps in the same order, with no fused multiply-add
+(numba's default, fastmath off). Their results equal the numpy path's bit for bit, which the tests
+check on every path. They run on Sampling's own thread pool (nogil: one kernel call per tile), not
+on numba's threading layer, so that several Python threads may sample at once.
+
+numba is not part of Slicer: without it (or with the environment variable CURVED_SECTIONS_COMPILED=0,
+or Sampling.USE_COMPILED = False) Sampling keeps its numpy path. numba is imported on the first
+sampling call, not at import time, and each kernel is compiled on its first use for each array type
+(about a second) and cached on disk next to this file or in numba's user cache.
+
+Only what is exact is compiled: linear sampling whose output type is the computation type (float32
+for voxel types that float32 holds, float64 otherwise), and nearest sampling whose cast to the output
+type is exact. Other requests (integer outputs of linear sampling, cubic sampling) stay on the other
+paths.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import numpy as np
+
+_kernels = None
+_unavailableReason = None
+
+
+def _load():
+    """Imports numba and compiles nothing yet; returns the kernel table or None."""
+    global _kernels, _unavailableReason
+    if _kernels is not None or _unavailableReason is not None:
+        return _kernels
+    if os.environ.get("CURVED_SECTIONS_COMPILED", "1").strip().lower() in ("0", "false", "no", "off"):
+        _unavailableReason = "disabled by CURVED_SECTIONS_COMPILED"
+        return None
+    try:
+        from . import CompiledSamplingKernels as kernels
+    except ImportError as error:
+        _unavailableReason = f"numba cannot be imported ({error})"
+        logging.debug("CurvedSections: %s; sampling uses numpy", _unavailableReason)
+        return None
+    _kernels = {name: getattr(kernels, name) for name in ("linearGrid", "nearestGrid", "linearPoints", "nearestPoints")}
+    return _kernels
+
+
+def available() -> bool:
+    """Whether the compiled kernels can be used (imports numba on the first call)."""
+    return _load() is not None
+
+
+def unavailableReason() -> str | None:
+    _load()
+    return _unavailableReason
+
+
+def _exactCast(fromDtype: np.dtype, toDtype: np.dtype) -> bool:
+    return fromDtype == toDtype or (toDtype.kind == "f" and np.can_cast(fromDtype, toDtype, casting="safe"))
+
+
+class CompiledPlan:
+    """The compiled kernels bound to one sampling plan's volume, or None from make() where they do not apply."""
+
+    def __init__(self, kernels, plan):
+        self.flat = np.asarray(plan.flat)  # a plain ndarray view (numba does not take np.memmap)
+        sizes, strides, taps = plan.sizes, plan.strides, plan.tapSteps
+        self.geometry = np.array([*sizes, *strides, *taps], dtype=np.int64)
+        self.fill = plan.fill
+        self.linear = plan.interpolation == "linear"
+        self.cast = np.zeros(1, plan.computeDtype)
+        self.gridKernel = kernels["linearGrid" if self.linear else "nearestGrid"]
+        self.pointsKernel = kernels["linearPoints" if self.linear else "nearestPoints"]
+
+    @classmethod
+    def make(cls, plan):
+        if plan.interpolation == "linear":
+            applies = plan.outputDtype == plan.computeDtype
+        elif plan.interpolation == "nearest":
+            applies = plan.outputDtype != np.bool_ and _exactCast(plan.arrayDtype, plan.outputDtype)
+        else:
+            applies = False
+        if not applies or not plan.arrayDtype.isnative or plan.arrayDtype.kind not in "biuf":
+            return None
+        kernels = _load()
+        return None if kernels is None else cls(kernels, plan)
+
+    def sampleGrid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, values, inside):
+        """values[r, c], inside[r, c] at origins_IJK[c] + r * rowStep_IJK for r, c in the given ranges."""
+        if self.linear:
+            self.gridKernel(self.flat, self.geometry, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
+                            endColumn, values, inside, self.fill, np.zeros_like(self.cast))
+        else:
+            self.gridKernel(self.flat, self.geometry, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
+                            endColumn, values, inside, self.fill)
+
+    def samplePoints(self, points_IJK, start, stop, values, inside):
+        """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop)."""
+        if self.linear:
+            self.pointsKernel(self.flat, self.geometry, points_IJK, start, stop, values, inside, self.fill,
+                              np.zeros_like(self.cast))
+        else:
+            self.pointsKernel(self.flat, self.geometry, points_IJK, start, stop, values, inside, self.fill)
