@@ -328,7 +328,7 @@ def test_any_input_gives_a_ruled_section_that_keeps_every_invariant_or_a_documen
         assert scene.GetNumberOfNodes() == nodesBefore
     else:
         assert valid, "invalid parameters were accepted"
-        event("computed, some pixels inside the volume" if result.insideMask.any() else "computed, all outside")
+        assert result.insideMask.any(), "a section entirely outside the volume was not refused"
         assertShapesAreConsistent(result)
         assertMappingIsFiniteExactlyOnTheSurface(result)
         assertImageHoldsFillValueOutsideAndVolumeValuesInside(result, volumeNode, array, labelmap)
@@ -338,11 +338,17 @@ def test_any_input_gives_a_ruled_section_that_keeps_every_invariant_or_a_documen
         # Again into the same outputs, with another rotation: updated in place, no new node.
         nodesAfter = scene.GetNumberOfNodes()
         values["rotationDeg"] = rotationDeg + 37.0
-        again = computeSection(kind, scene, volumeNode, [curveNode], **values, outputs=result.outputs)
-        assert scene.GetNumberOfNodes() == nodesAfter
-        assert again.outputs.flattenedVolumeNode is result.outputs.flattenedVolumeNode
-        assertMappingIsFiniteExactlyOnTheSurface(again)
-        assertOutputNodesHoldTheResult(again)
+        try:
+            again = computeSection(kind, scene, volumeNode, [curveNode], **values, outputs=result.outputs)
+        except CurvedSectionsError as error:  # turned away from the volume: refused, the outputs kept
+            assert "entirely outside the volume" in str(error)
+            assert scene.GetNumberOfNodes() == nodesAfter
+            assertOutputNodesHoldTheResult(result)
+        else:
+            assert scene.GetNumberOfNodes() == nodesAfter
+            assert again.outputs.flattenedVolumeNode is result.outputs.flattenedVolumeNode
+            assertMappingIsFiniteExactlyOnTheSurface(again)
+            assertOutputNodesHoldTheResult(again)
     assert inputChecksums(volumeNode, curveNode) == checksums
 
 
@@ -395,7 +401,7 @@ def test_any_free_form_input_gives_a_section_that_keeps_its_invariants_or_a_docu
         assert str(error) and "\n" not in str(error)
         assert scene.GetNumberOfNodes() == nodesBefore
     else:
-        event("computed, some pixels inside the volume" if result.insideMask.any() else "computed, all outside")
+        assert result.insideMask.any(), "a section entirely outside the volume was not refused"
         assertFreeformInvariants(result, volumeNode, array, ijkToRas, labelmap, worldToLocal, gridBox)
         # Again into the same outputs with another reference curve: the surface is reused, no new node.
         nodesAfter = scene.GetNumberOfNodes()

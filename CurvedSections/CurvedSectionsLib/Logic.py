@@ -82,6 +82,15 @@ def _slabProgress(progress, first: float, last: float, message: str):
                                         f"{message}: {done} of {total} samples across the slab")
 
 
+def _refuseSectionsEntirelyOutside(inside: np.ndarray, volumeNode, curveNames) -> None:
+    """Refuses a section none of whose pixels samples the volume: its curves were almost always drawn on
+    another image or read in the wrong coordinate system, and an empty image would hide that."""
+    if not inside.any():
+        raise CurvedSectionsError(
+            f"the section lies entirely outside the volume {mrml.nodeName(volumeNode)}: no pixel of it samples the "
+            f"volume; place {', '.join(curveNames)} on the volume (are they in its coordinate system?)")
+
+
 def _needsGeneralSampling(parameters, volumeArray) -> bool:
     slab = parameters.slabMode != "none" and parameters.slabThicknessMm > 0
     return slab or volumeArray.ndim == 4
@@ -333,6 +342,7 @@ class CurvedSectionsLogic:
         else:
             image, inside, interpolation = self._sampleRuledGrid(volumeNode, volumeArray, grid,
                                                                  parameters.interpolation)
+        _refuseSectionsEntirelyOutside(inside, volumeNode, [curveName])
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = RuledSectionResult(outputs, grid, image, inside, curveLengthMm, interpolation, parameters,
                                     window, level, 0.0)
@@ -373,6 +383,7 @@ class CurvedSectionsLogic:
         _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
+        _refuseSectionsEntirelyOutside(inside, volumeNode, [f"curve {mrml.nodeName(node)}" for node in curveNodes])
         _report(progress, 0.85, "Distortion map")
         distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
         summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
