@@ -2,11 +2,11 @@
 
 The numpy fast path of Sampling spends about 40 ns a pixel on two cores for trilinear sampling: eight
 gathers and some twenty array passes a point, each a numpy call. These kernels compute the very same
-arithmetic, point by point, in one compiled loop: the same float64 coordinates, the same clamping and
-floors, the same float32 (or float64) casts and lerps in the same order, with no fused multiply-add
-(numba's default, fastmath off). Their results equal the numpy path's bit for bit, which the tests
-check on every path. They run on Sampling's own thread pool (nogil: one kernel call per tile), not
-on numba's threading layer, so that several Python threads may sample at once.
+arithmetic in compiled loops over blocks of points (CompiledSamplingKernels): the same float64
+coordinates, the same clamping and floors, the same float32 (or float64) casts and lerps in the same
+order, with no fused multiply-add (numba's default, fastmath off). Their results equal the numpy path's
+bit for bit, which the tests check on every path. They run on Sampling's own thread pool (nogil: one
+kernel call per tile), not on numba's threading layer, so that several Python threads may sample at once.
 
 numba is not part of Slicer: without it (or with the environment variable CURVED_SECTIONS_COMPILED=0,
 or Sampling.USE_COMPILED = False) Sampling keeps its numpy path. numba is imported on the first
@@ -62,6 +62,9 @@ def _exactCast(fromDtype: np.dtype, toDtype: np.dtype) -> bool:
     return fromDtype == toDtype or (toDtype.kind == "f" and np.can_cast(fromDtype, toDtype, casting="safe"))
 
 
+BLOCK_POINTS = 256  # points per block of the kernels (their buffers: about 15 kB, in the first-level cache)
+
+
 class CompiledPlan:
     """The compiled kernels bound to one sampling plan's volume, or None from make() where they do not apply."""
 
@@ -71,7 +74,7 @@ class CompiledPlan:
         self.geometry = np.array([*sizes, *strides, *taps], dtype=np.int64)
         self.fill = plan.fill
         self.linear = plan.interpolation == "linear"
-        self.cast = np.zeros(1, plan.computeDtype)
+        self.computeDtype = plan.computeDtype
         self.gridKernel = kernels["linearGrid" if self.linear else "nearestGrid"]
         self.pointsKernel = kernels["linearPoints" if self.linear else "nearestPoints"]
 
@@ -88,19 +91,19 @@ class CompiledPlan:
         kernels = _load()
         return None if kernels is None else cls(kernels, plan)
 
+    def _workspace(self) -> tuple:
+        """Buffers of one block, new for each call (calls may run on several threads at once)."""
+        buffers = (np.empty(BLOCK_POINTS, np.int64), np.empty(BLOCK_POINTS, np.int64))
+        if self.linear:
+            buffers += (np.empty((3, BLOCK_POINTS), self.computeDtype), np.empty((8, BLOCK_POINTS), self.computeDtype))
+        return buffers
+
     def sampleGrid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, values, inside):
         """values[r, c], inside[r, c] at origins_IJK[c] + r * rowStep_IJK for r, c in the given ranges."""
-        if self.linear:
-            self.gridKernel(self.flat, self.geometry, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
-                            endColumn, values, inside, self.fill, np.zeros_like(self.cast))
-        else:
-            self.gridKernel(self.flat, self.geometry, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
-                            endColumn, values, inside, self.fill)
+        self.gridKernel(self.flat, self.geometry, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn,
+                        values, inside, self.fill, *self._workspace())
 
     def samplePoints(self, points_IJK, start, stop, values, inside):
         """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop)."""
-        if self.linear:
-            self.pointsKernel(self.flat, self.geometry, points_IJK, start, stop, values, inside, self.fill,
-                              np.zeros_like(self.cast))
-        else:
-            self.pointsKernel(self.flat, self.geometry, points_IJK, start, stop, values, inside, self.fill)
+        self.pointsKernel(self.flat, self.geometry, points_IJK, start, stop, values, inside, self.fill,
+                          *self._workspace())

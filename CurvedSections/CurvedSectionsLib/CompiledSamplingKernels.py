@@ -2,103 +2,176 @@
 
 Module-level functions, so that numba caches their machine code on disk (cache=True) and a new process
 loads it instead of compiling again.
+
+Sampling a CT is bound by memory latency, not by arithmetic: most taps miss the caches. So each kernel
+works in blocks of points, in three passes like the numpy path, but without its per-call overhead: the
+cells and fractions of a block, then the taps of the whole block in one loop that does nothing but load
+(the processor keeps many misses in flight), then the lerps. Twice as fast as one loop doing all three
+per point.
+
+Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
+tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (int64), positions
+(int64: where each point of the block goes), fractions (3, block) and taps (8, block) of the computation type,
+so that storing into them casts exactly as the numpy path does.
 """
 
 import math
 
 import numba
 
-# geometry: int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ, tapK] (taps: 0 on an axis of
-# one voxel). cast: a 1-element array of the computation type; storing into it casts as numpy does.
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def outsideFootprint(limits, x, y, z):
+    """Not inside [-0.5, n - 0.5] on every axis (NaN is outside); limits: the n - 0.5 of each axis."""
+    return not (-0.5 <= x <= limits[0] and -0.5 <= y <= limits[1] and -0.5 <= z <= limits[2])
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def lerpAlongI(flat, offset, tapI, fraction, cast):
-    cast[0] = flat[offset]
-    low = cast[0]
-    cast[0] = flat[offset + tapI]
-    return (cast[0] - low) * fraction + low
+def unpacked(geometry):
+    """The geometry as local scalars (loaded once a call: the compiler cannot tell that the output arrays do
+    not overlap the geometry array, and would load it again for every point): (footprint limits, sizes,
+    strides, taps), each a tuple (i, j, k)."""
+    return ((geometry[0] - 0.5, geometry[1] - 0.5, geometry[2] - 0.5), (geometry[0], geometry[1], geometry[2]),
+            (geometry[3], geometry[4], geometry[5]), (geometry[6], geometry[7], geometry[8]))
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def linearAt(flat, geometry, x, y, z, cast):
-    ni, nj, nk = geometry[0], geometry[1], geometry[2]
-    if not (x >= -0.5 and x <= ni - 0.5 and y >= -0.5 and y <= nj - 0.5 and z >= -0.5 and z <= nk - 0.5):
-        return False, cast[0]
-    x = min(max(x, 0.0), ni - 1.0)
+def linearCell(sizes, strides, x, y, z, cells, fractions, slot):
+    """Stores the cell (its lowest voxel's index) and the fractions of an inside point."""
+    ni, nj, nk = sizes
+    x = min(max(x, 0.0), ni - 1.0)  # clamping repeats the border voxel out to the footprint's edge
     y = min(max(y, 0.0), nj - 1.0)
     z = min(max(z, 0.0), nk - 1.0)
-    floorI = min(math.floor(x), max(ni - 2, 0))
+    floorI = min(math.floor(x), max(ni - 2, 0))  # at n - 1: the last cell, fraction 1
     floorJ = min(math.floor(y), max(nj - 2, 0))
     floorK = min(math.floor(z), max(nk - 2, 0))
-    cast[0] = x - floorI
-    fractionI = cast[0]
-    cast[0] = y - floorJ
-    fractionJ = cast[0]
-    cast[0] = z - floorK
-    fractionK = cast[0]
-    base = floorK * geometry[5] + floorJ * geometry[4] + floorI * geometry[3]
-    tapI, tapJ, tapK = geometry[6], geometry[7], geometry[8]
-    # Lerps along i, j, then k, in the numpy path's order.
-    row00 = lerpAlongI(flat, base, tapI, fractionI, cast)
-    row01 = lerpAlongI(flat, base + tapJ, tapI, fractionI, cast)
-    row10 = lerpAlongI(flat, base + tapK, tapI, fractionI, cast)
-    row11 = lerpAlongI(flat, base + tapK + tapJ, tapI, fractionI, cast)
-    plane0 = (row01 - row00) * fractionJ + row00
-    plane1 = (row11 - row10) * fractionJ + row10
-    return True, (plane1 - plane0) * fractionK + plane0
+    fractions[0, slot] = x - floorI
+    fractions[1, slot] = y - floorJ
+    fractions[2, slot] = z - floorK
+    cells[slot] = floorK * strides[2] + floorJ * strides[1] + floorI * strides[0]
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def nearestAt(flat, geometry, x, y, z):
-    ni, nj, nk = geometry[0], geometry[1], geometry[2]
-    if not (x >= -0.5 and x <= ni - 0.5 and y >= -0.5 and y <= nj - 0.5 and z >= -0.5 and z <= nk - 0.5):
-        return False, flat[0]
-    indexI = min(max(math.floor(x + 0.5), 0.0), ni - 1.0)
-    indexJ = min(max(math.floor(y + 0.5), 0.0), nj - 1.0)
-    indexK = min(max(math.floor(z + 0.5), 0.0), nk - 1.0)
-    return True, flat[int(indexK) * geometry[5] + int(indexJ) * geometry[4] + int(indexI) * geometry[3]]
+def nearestCell(sizes, strides, x, y, z, cells, slot):
+    indexI = min(max(math.floor(x + 0.5), 0), sizes[0] - 1)
+    indexJ = min(max(math.floor(y + 0.5), 0), sizes[1] - 1)
+    indexK = min(max(math.floor(z + 0.5), 0), sizes[2] - 1)
+    cells[slot] = indexK * strides[2] + indexJ * strides[1] + indexI * strides[0]
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def linearBlock(flat, tapSteps, count, cells, fractions, taps):
+    """Gathers the 8 taps of each of count cells, then stores the trilinear value in taps[0] (the lerps
+    along i, j then k, in the numpy path's order)."""
+    tapI, tapJ, tapK = tapSteps
+    for slot in range(count):
+        base = cells[slot]
+        taps[0, slot] = flat[base]
+        taps[1, slot] = flat[base + tapI]
+        taps[2, slot] = flat[base + tapJ]
+        taps[3, slot] = flat[base + tapJ + tapI]
+        taps[4, slot] = flat[base + tapK]
+        taps[5, slot] = flat[base + tapK + tapI]
+        taps[6, slot] = flat[base + tapK + tapJ]
+        taps[7, slot] = flat[base + tapK + tapJ + tapI]
+    for slot in range(count):
+        fractionI = fractions[0, slot]
+        row00 = (taps[1, slot] - taps[0, slot]) * fractionI + taps[0, slot]
+        row01 = (taps[3, slot] - taps[2, slot]) * fractionI + taps[2, slot]
+        row10 = (taps[5, slot] - taps[4, slot]) * fractionI + taps[4, slot]
+        row11 = (taps[7, slot] - taps[6, slot]) * fractionI + taps[6, slot]
+        plane0 = (row01 - row00) * fractions[1, slot] + row00
+        plane1 = (row11 - row10) * fractions[1, slot] + row10
+        taps[0, slot] = (plane1 - plane0) * fractions[2, slot] + plane0
 
 
 @numba.njit(nogil=True, cache=True)
-def linearGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside,
-               fill, cast):
+def linearGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill,
+               cells, positions, fractions, taps):
+    """values[r, c], inside[r, c] at origins[c] + r * step, for r, c in the given ranges."""
+    block = len(cells)
+    limits, sizes, strides, tapSteps = unpacked(geometry)
     for row in range(firstRow, endRow):
-        for column in range(firstColumn, endColumn):
-            isInside, value = linearAt(flat, geometry, origins[column, 0] + row * step[0],
-                                       origins[column, 1] + row * step[1], origins[column, 2] + row * step[2],
-                                       cast)
-            inside[row, column] = isInside
-            values[row, column] = value if isInside else fill
+        for start in range(firstColumn, endColumn, block):
+            count = 0
+            for column in range(start, min(start + block, endColumn)):
+                x = origins[column, 0] + row * step[0]
+                y = origins[column, 1] + row * step[1]
+                z = origins[column, 2] + row * step[2]
+                if outsideFootprint(limits, x, y, z):
+                    inside[row, column] = False
+                    values[row, column] = fill
+                else:
+                    inside[row, column] = True
+                    linearCell(sizes, strides, x, y, z, cells, fractions, count)
+                    positions[count] = column
+                    count += 1
+            linearBlock(flat, tapSteps, count, cells, fractions, taps)
+            for slot in range(count):
+                values[row, positions[slot]] = taps[0, slot]
 
 
 @numba.njit(nogil=True, cache=True)
-def nearestGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill):
-    for row in range(firstRow, endRow):
-        for column in range(firstColumn, endColumn):
-            isInside, value = nearestAt(flat, geometry, origins[column, 0] + row * step[0],
-                                        origins[column, 1] + row * step[1], origins[column, 2] + row * step[2])
-            inside[row, column] = isInside
-            if isInside:
-                values[row, column] = value
+def linearPoints(flat, geometry, points, start, stop, values, inside, fill, cells, positions, fractions, taps):
+    """values[n], inside[n] at points[n] (N, 3), for n in range(start, stop)."""
+    block = len(cells)
+    limits, sizes, strides, tapSteps = unpacked(geometry)
+    for blockStart in range(start, stop, block):
+        count = 0
+        for index in range(blockStart, min(blockStart + block, stop)):
+            x, y, z = points[index, 0], points[index, 1], points[index, 2]
+            if outsideFootprint(limits, x, y, z):
+                inside[index] = False
+                values[index] = fill
             else:
-                values[row, column] = fill
+                inside[index] = True
+                linearCell(sizes, strides, x, y, z, cells, fractions, count)
+                positions[count] = index
+                count += 1
+        linearBlock(flat, tapSteps, count, cells, fractions, taps)
+        for slot in range(count):
+            values[positions[slot]] = taps[0, slot]
 
 
 @numba.njit(nogil=True, cache=True)
-def linearPoints(flat, geometry, points, start, stop, values, inside, fill, cast):
-    for index in range(start, stop):
-        isInside, value = linearAt(flat, geometry, points[index, 0], points[index, 1], points[index, 2], cast)
-        inside[index] = isInside
-        values[index] = value if isInside else fill
+def nearestGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill,
+                cells, positions):
+    block = len(cells)
+    limits, sizes, strides, tapSteps = unpacked(geometry)
+    for row in range(firstRow, endRow):
+        for start in range(firstColumn, endColumn, block):
+            count = 0
+            for column in range(start, min(start + block, endColumn)):
+                x = origins[column, 0] + row * step[0]
+                y = origins[column, 1] + row * step[1]
+                z = origins[column, 2] + row * step[2]
+                if outsideFootprint(limits, x, y, z):
+                    inside[row, column] = False
+                    values[row, column] = fill
+                else:
+                    inside[row, column] = True
+                    nearestCell(sizes, strides, x, y, z, cells, count)
+                    positions[count] = column
+                    count += 1
+            for slot in range(count):
+                values[row, positions[slot]] = flat[cells[slot]]
 
 
 @numba.njit(nogil=True, cache=True)
-def nearestPoints(flat, geometry, points, start, stop, values, inside, fill):
-    for index in range(start, stop):
-        isInside, value = nearestAt(flat, geometry, points[index, 0], points[index, 1], points[index, 2])
-        inside[index] = isInside
-        if isInside:
-            values[index] = value
-        else:
-            values[index] = fill
+def nearestPoints(flat, geometry, points, start, stop, values, inside, fill, cells, positions):
+    block = len(cells)
+    limits, sizes, strides, tapSteps = unpacked(geometry)
+    for blockStart in range(start, stop, block):
+        count = 0
+        for index in range(blockStart, min(blockStart + block, stop)):
+            x, y, z = points[index, 0], points[index, 1], points[index, 2]
+            if outsideFootprint(limits, x, y, z):
+                inside[index] = False
+                values[index] = fill
+            else:
+                inside[index] = True
+                nearestCell(sizes, strides, x, y, z, cells, count)
+                positions[count] = index
+                count += 1
+        for slot in range(count):
+            values[positions[slot]] = flat[cells[slot]]
