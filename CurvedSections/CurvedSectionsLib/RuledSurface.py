@@ -88,8 +88,13 @@ class RuledSurfaceGrid:
             return self.points_RAS
         rows = np.arange(self.shape[0])[:, np.newaxis]
         offsetsMm = (rows - self.directrixRows[np.newaxis, :]) * self.stepMm
-        offsetsMm = np.clip(offsetsMm, -self.halfWidthMm, self.halfWidthMm)
-        return self.directrix_RAS[np.newaxis] + offsetsMm[..., np.newaxis] * self.ruling_RAS
+        np.clip(offsetsMm, -self.halfWidthMm, self.halfWidthMm, out=offsetsMm)
+        # Rows as flat (columns * 3) vectors, as in ruledSurfaceGrid: directrix + offset * ruling.
+        rowCount, columnCount = self.shape
+        clamped = np.repeat(offsetsMm, 3, axis=1)
+        np.multiply(clamped, np.tile(self.ruling_RAS, columnCount), out=clamped)
+        np.add(clamped, self.directrix_RAS.reshape(-1), out=clamped)
+        return clamped.reshape(rowCount, columnCount, 3)
 
     def rowTranslates_RAS(self) -> tuple[np.ndarray, np.ndarray]:
         """(columnOrigins (columns, 3), rowStep (3,)): the on-surface point of pixel (i, j) is
