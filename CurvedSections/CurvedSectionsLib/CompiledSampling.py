@@ -44,7 +44,7 @@ def _load():
         _unavailableReason = f"numba cannot be imported ({error})"
         logging.debug("CurvedSections: %s; sampling uses numpy", _unavailableReason)
         return None
-    _kernels = {name: getattr(kernels, name) for name in ("linearGrid", "nearestGrid", "linearPoints", "nearestPoints")}
+    _kernels = kernels
     return _kernels
 
 
@@ -74,9 +74,11 @@ class CompiledPlan:
         self.geometry = np.array([*sizes, *strides, *taps], dtype=np.int64)
         self.fill = plan.fill
         self.linear = plan.interpolation == "linear"
-        self.computeDtype = plan.computeDtype
-        self.gridKernel = kernels["linearGrid" if self.linear else "nearestGrid"]
-        self.pointsKernel = kernels["linearPoints" if self.linear else "nearestPoints"]
+        self.kernel = kernels.sampleGrid
+        # Buffers of one block: cells, positions, fractions, taps (the last two only used by linear sampling).
+        self.bufferSpecs = ((BLOCK_POINTS, np.int64), (BLOCK_POINTS, np.int64),
+                            ((3, BLOCK_POINTS) if self.linear else (3, 1), plan.computeDtype),
+                            ((8, BLOCK_POINTS) if self.linear else (8, 1), plan.computeDtype))
 
     @classmethod
     def make(cls, plan):
@@ -93,17 +95,17 @@ class CompiledPlan:
 
     def _workspace(self) -> tuple:
         """Buffers of one block, new for each call (calls may run on several threads at once)."""
-        buffers = (np.empty(BLOCK_POINTS, np.int64), np.empty(BLOCK_POINTS, np.int64))
-        if self.linear:
-            buffers += (np.empty((3, BLOCK_POINTS), self.computeDtype), np.empty((8, BLOCK_POINTS), self.computeDtype))
-        return buffers
+        return tuple(np.empty(shape, dtype) for shape, dtype in self.bufferSpecs)
 
     def sampleGrid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, values, inside):
         """values[r, c], inside[r, c] at origins_IJK[c] + r * rowStep_IJK for r, c in the given ranges."""
-        self.gridKernel(self.flat, self.geometry, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn,
-                        values, inside, self.fill, *self._workspace())
+        self.kernel(self.flat, self.geometry, self.linear, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
+                    endColumn, values, inside, self.fill, *self._workspace())
 
     def samplePoints(self, points_IJK, start, stop, values, inside):
-        """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop)."""
-        self.pointsKernel(self.flat, self.geometry, points_IJK, start, stop, values, inside, self.fill,
-                          *self._workspace())
+        """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop): one grid row."""
+        self.kernel(self.flat, self.geometry, self.linear, points_IJK, _NO_STEP, 0, 1, start, stop,
+                    values.reshape(1, -1), inside.reshape(1, -1), self.fill, *self._workspace())
+
+
+_NO_STEP = np.zeros(3)

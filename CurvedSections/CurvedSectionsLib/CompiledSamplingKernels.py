@@ -12,7 +12,7 @@ per point.
 Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
 tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (int64), positions
 (int64: where each point of the block goes), fractions (3, block) and taps (8, block) of the computation type,
-so that storing into them casts exactly as the numpy path does.
+so that storing into them casts exactly as the numpy path does (nearest sampling uses cells and positions).
 """
 
 import math
@@ -86,9 +86,11 @@ def linearBlock(flat, tapSteps, count, cells, fractions, taps):
 
 
 @numba.njit(nogil=True, cache=True)
-def linearGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill,
+def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill,
                cells, positions, fractions, taps):
-    """values[r, c], inside[r, c] at origins[c] + r * step, for r, c in the given ranges."""
+    """values[r, c], inside[r, c] at origins[c] + r * step for r, c in the given ranges: trilinear where
+    linear, else nearest. Arbitrary points are the grid of one row with origins = points and step 0 (adding
+    0.0 changes no coordinate)."""
     block = len(cells)
     limits, sizes, strides, tapSteps = unpacked(geometry)
     for row in range(firstRow, endRow):
@@ -101,77 +103,18 @@ def linearGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, end
                 if outsideFootprint(limits, x, y, z):
                     inside[row, column] = False
                     values[row, column] = fill
-                else:
-                    inside[row, column] = True
+                    continue
+                inside[row, column] = True
+                if linear:
                     linearCell(sizes, strides, x, y, z, cells, fractions, count)
-                    positions[count] = column
-                    count += 1
-            linearBlock(flat, tapSteps, count, cells, fractions, taps)
-            for slot in range(count):
-                values[row, positions[slot]] = taps[0, slot]
-
-
-@numba.njit(nogil=True, cache=True)
-def linearPoints(flat, geometry, points, start, stop, values, inside, fill, cells, positions, fractions, taps):
-    """values[n], inside[n] at points[n] (N, 3), for n in range(start, stop)."""
-    block = len(cells)
-    limits, sizes, strides, tapSteps = unpacked(geometry)
-    for blockStart in range(start, stop, block):
-        count = 0
-        for index in range(blockStart, min(blockStart + block, stop)):
-            x, y, z = points[index, 0], points[index, 1], points[index, 2]
-            if outsideFootprint(limits, x, y, z):
-                inside[index] = False
-                values[index] = fill
-            else:
-                inside[index] = True
-                linearCell(sizes, strides, x, y, z, cells, fractions, count)
-                positions[count] = index
-                count += 1
-        linearBlock(flat, tapSteps, count, cells, fractions, taps)
-        for slot in range(count):
-            values[positions[slot]] = taps[0, slot]
-
-
-@numba.njit(nogil=True, cache=True)
-def nearestGrid(flat, geometry, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill,
-                cells, positions):
-    block = len(cells)
-    limits, sizes, strides, tapSteps = unpacked(geometry)
-    for row in range(firstRow, endRow):
-        for start in range(firstColumn, endColumn, block):
-            count = 0
-            for column in range(start, min(start + block, endColumn)):
-                x = origins[column, 0] + row * step[0]
-                y = origins[column, 1] + row * step[1]
-                z = origins[column, 2] + row * step[2]
-                if outsideFootprint(limits, x, y, z):
-                    inside[row, column] = False
-                    values[row, column] = fill
                 else:
-                    inside[row, column] = True
                     nearestCell(sizes, strides, x, y, z, cells, count)
-                    positions[count] = column
-                    count += 1
-            for slot in range(count):
-                values[row, positions[slot]] = flat[cells[slot]]
-
-
-@numba.njit(nogil=True, cache=True)
-def nearestPoints(flat, geometry, points, start, stop, values, inside, fill, cells, positions):
-    block = len(cells)
-    limits, sizes, strides, tapSteps = unpacked(geometry)
-    for blockStart in range(start, stop, block):
-        count = 0
-        for index in range(blockStart, min(blockStart + block, stop)):
-            x, y, z = points[index, 0], points[index, 1], points[index, 2]
-            if outsideFootprint(limits, x, y, z):
-                inside[index] = False
-                values[index] = fill
-            else:
-                inside[index] = True
-                nearestCell(sizes, strides, x, y, z, cells, count)
-                positions[count] = index
+                positions[count] = column
                 count += 1
-        for slot in range(count):
-            values[positions[slot]] = flat[cells[slot]]
+            if linear:
+                linearBlock(flat, tapSteps, count, cells, fractions, taps)
+                for slot in range(count):
+                    values[row, positions[slot]] = taps[0, slot]
+            else:
+                for slot in range(count):
+                    values[row, positions[slot]] = flat[cells[slot]]
