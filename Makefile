@@ -20,7 +20,8 @@ test: venv
 	$(BIN)/python -m pytest Testing $(PYTEST_ARGS)
 
 # Benchmarks print figures (no pass/fail). libigl is installed for the flattening comparison only.
-# tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK.
+# tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK, and the
+# free-form update (tools/benchmarkFreeform.py).
 bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3

@@ -10,7 +10,8 @@ Builds its own volumes (random int16 CTs of 256^3, 512^3 and 768^3 voxels coveri
   with our time as a ratio to each (below 1: ours is faster), and our numpy path beside the compiled
   kernels where numba is installed;
 - peak memory (ru_maxrss, and tracemalloc during one update), and how much of the memory-mapped
-  file the sampling brings into memory.
+  file the sampling brings into memory;
+- the free-form section update, stage by stage (tools/benchmarkFreeform.py; --freeform runs it alone).
 
 Times are wall-clock on whatever else the machine runs: the minimum is the least disturbed figure.
 Run: .venv/bin/python tools/benchmark.py [--quick] [--repeats N]   (or `make bench`)
@@ -433,10 +434,16 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="tiny volumes and few runs (a smoke test)")
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 20; 3 if --quick)")
+    parser.add_argument("--freeform", action="store_true",
+                        help="only the free-form section update (tools/benchmarkFreeform.py; in the default run too)")
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 20)
     started = time.perf_counter()
     print(f"Machine: {machineDescription()}")
+    from benchmarkFreeform import benchmarkFreeform  # here: it imports this module's helpers
+    if args.freeform:
+        benchmarkFreeform(repeats, args.quick)
+        return 0
     scene = mrml.createScene()
     sizes = (24, 32, 48) if args.quick else (256, 512, 768)  # the same 256 mm cube
     outputs = (32, 64, 128) if args.quick else (256, 512, 1024)
@@ -444,6 +451,7 @@ def main(argv=None) -> int:
     comparisonInputs, memoryNotes = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
     benchmarkComparisons(comparisonInputs, repeats)
     del comparisonInputs
+    benchmarkFreeform(repeats, args.quick)
     print()
     for note in memoryNotes:
         print(note)

@@ -53,6 +53,11 @@ BLENDINGS = {
     "hermite": (hermiteBlend0, hermiteBlend1, hermiteBlend0Derivative, hermiteBlend1Derivative),
     "linear": (lambda x: 1.0 - x, lambda x: x + 0.0 * x, lambda x: -1.0 + 0.0 * x, lambda x: 1.0 + 0.0 * x),
 }
+# The same f0 and f1 as coefficients of 1, x, x^2, x^3 (IsoCurves evaluates the patches as polynomials).
+BLENDING_POLYNOMIALS = {
+    "hermite": (np.array([1.0, 0.0, -3.0, 2.0]), np.array([0.0, 0.0, 3.0, -2.0])),
+    "linear": (np.array([1.0, -1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0, 0.0])),
+}
 
 
 class NaturalCubicSpline:
@@ -101,6 +106,14 @@ class NaturalCubicSpline:
         if derivative == 1:
             return (y1 - y0) / h + (-(3 * a * a - 1) * m0 + (3 * b * b - 1) * m1) * (h / 6.0)
         raise ValueError("derivative must be 0 or 1")
+
+    def pieceCoefficients(self) -> np.ndarray:
+        """(intervals, 4, 3): piece k is sum_p c[k, p] s^p in its local s = (t - knots[k]) / (knots[k+1] - knots[k])."""
+        h2 = (np.diff(self.knots) ** 2 / 6.0)[:, None]
+        y0, y1 = self.values[:-1], self.values[1:]
+        m0, m1 = self.secondDerivatives[:-1], self.secondDerivatives[1:]
+        # a = 1 - s, b = s: a y0 + b y1 + ((a^3 - a) m0 + (b^3 - b) m1) h^2 / 6
+        return np.stack((y0, y1 - y0 - h2 * (2.0 * m0 + m1), 3.0 * h2 * m0, h2 * (m1 - m0)), axis=1)
 
     def arcLengthMm(self, t0: float, t1: float, samples: int = 64) -> float:
         return float(cumulativeArcLengthMm(self(np.linspace(t0, t1, samples)))[-1])
@@ -160,6 +173,78 @@ class CoonsGrid:
     @property
     def shape(self):
         return self.points_RAS.shape[:2]
+
+
+def hornerCubicPoints(coefficients, s):
+    """sum_p coefficients[..., p, :] s^p, p = 0..3: coefficients (..., 4, 3) and s (...); points (..., 3)."""
+    s = np.asarray(s)[..., None]
+    return (((coefficients[..., 3, :] * s + coefficients[..., 2, :]) * s + coefficients[..., 1, :]) * s
+            + coefficients[..., 0, :])
+
+
+class IsoCurves:
+    """The iso-curves C_u (u fixed) of a Coons surface, each a piecewise cubic polynomial in t.
+
+    In patch k, S(u[a], t) = sum_p coefficients[a, k, p] s^p with the patch's local s = (t - knotsMm[k]) /
+    lengthsMm[k] in [0, 1]: the boundary curves enter at fixed u as constants, the blending functions and the
+    side splines are cubic in s. The same points as CoonsSurface.evaluate to round-off (about 1e-13 mm), at a
+    fraction of its cost where many points share their u (the flattening's transversal cuts, the mesh grid).
+    """
+
+    def __init__(self, u: np.ndarray, knotsMm: np.ndarray, coefficients: np.ndarray):
+        self.u = u  # (A,)
+        self.knotsMm = knotsMm  # (K + 1,)
+        self.lengthsMm = np.diff(knotsMm)  # (K,)
+        self.coefficients = coefficients  # (A, K, 4, 3)
+
+    @property
+    def patchCount(self) -> int:
+        return len(self.lengthsMm)
+
+    def patchAndLocal(self, t):
+        """(patch, s) of parameters t, as CoonsSurface.evaluate picks the patch (the one above at a shared
+        curve, the last one at the end)."""
+        t = np.asarray(t, dtype=float)
+        patch = np.clip(np.searchsorted(self.knotsMm, t, side="right") - 1, 0, self.patchCount - 1)
+        return patch, (t - self.knotsMm[patch]) / self.lengthsMm[patch]
+
+    def heightCoefficients(self, normal) -> np.ndarray:
+        """(A, K, 4): the polynomials of the height n . S along each iso-curve."""
+        normal = np.asarray(normal, dtype=float)
+        c = self.coefficients
+        return c[..., 0] * normal[0] + c[..., 1] * normal[1] + c[..., 2] * normal[2]
+
+    def evaluate(self, columns, t) -> np.ndarray:
+        """Points S(u[columns], t) (..., 3), columns and t broadcast."""
+        columns, t = np.broadcast_arrays(np.asarray(columns), np.asarray(t, dtype=float))
+        patch, s = self.patchAndLocal(t)
+        return self.evaluateLocal(columns, patch, s)
+
+    def evaluateLocal(self, columns, patch, s) -> np.ndarray:
+        return hornerCubicPoints(self.coefficients[columns, patch], s)
+
+    def derivativeT(self, columns, t) -> np.ndarray:
+        """dS/dt (..., 3) at (u[columns], t), of the patch evaluate picks."""
+        columns, t = np.broadcast_arrays(np.asarray(columns), np.asarray(t, dtype=float))
+        patch, s = self.patchAndLocal(t)
+        c = self.coefficients[columns, patch]
+        s = s[..., None]
+        return ((3.0 * c[..., 3, :] * s + 2.0 * c[..., 2, :]) * s + c[..., 1, :]) / self.lengthsMm[patch][..., None]
+
+    def grid(self, t) -> np.ndarray:
+        """(len(t), A, 3): every iso-curve at every t, one matrix product per patch."""
+        t = np.asarray(t, dtype=float)
+        patch, s = self.patchAndLocal(t)
+        columns = len(self.u)
+        result = np.empty((len(t), columns, 3))
+        for k in np.unique(patch):
+            rows = np.flatnonzero(patch == k)
+            coefficients = np.ascontiguousarray(self.coefficients[:, k].transpose(1, 0, 2)).reshape(4, columns * 3)
+            # einsum on contiguous operands, not matmul: BLAS threads on such thin products are slow on a busy
+            # machine, and einsum over the strided (A, 4, 3) view is slower still
+            result[rows] = np.einsum("rp,pc->rc", s[rows, None] ** np.arange(4), coefficients).reshape(
+                len(rows), columns, 3)
+        return result
 
 
 class CoonsSurface:
@@ -242,6 +327,20 @@ class CoonsSurface:
         return (lower(u) * d0s + upper(u) * d1s + self.side0(t, 1, interval=k) * f0u
                 + self.side1(t, 1, interval=k) * f1u - corners)
 
+    def isoCurves(self, u) -> IsoCurves:
+        """The iso-curves at the given u (A,) as polynomials (IsoCurves), for evaluating many t on them."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        blend0, blend1 = BLENDING_POLYNOMIALS[self.blending]
+        f0u, f1u = self._f0(u)[:, None, None], self._f1(u)[:, None, None]
+        starts = np.array([curve.start for curve in self.curves])
+        ends = np.array([curve.end for curve in self.curves])
+        # S = f0(s) D_k + f1(s) D_k+1 + f0(u) side0(s) + f1(u) side1(s), D_k = C_k(u) - f0(u) C_k(0) - f1(u) C_k(1)
+        boundary = np.stack([curve(u) for curve in self.curves], axis=1) - f0u * starts - f1u * ends  # (A, n, 3)
+        coefficients = (blend0[:, None] * boundary[:, :-1, None, :] + blend1[:, None] * boundary[:, 1:, None, :]
+                        + f0u[..., None] * self.side0.pieceCoefficients()
+                        + f1u[..., None] * self.side1.pieceCoefficients())
+        return IsoCurves(u, self.knotsMm, coefficients)
+
     def normals(self, u, t, deltaU: float = 1e-4) -> np.ndarray:
         """Unit surface normals dP/du x dP/dt (dP/du by central differences, one-sided at u = 0, 1);
         NaN where the surface is degenerate (no tangent plane: where curves meet, for instance)."""
@@ -273,9 +372,7 @@ class CoonsSurface:
         v = np.concatenate([k + np.arange(count) / count for k, count in enumerate(rowsPerPatch)]
                            + [[self.curveCount - 1.0]])
         curveRows = np.concatenate(([0], np.cumsum(rowsPerPatch)))
-        t = self.tFromV(v)
-        points = self.evaluate(u[None, :], t[:, None])
-        # Exactly on the boundary curves (v = k) use the patch below, whose s = 1 is the curve itself.
+        points = self.isoCurves(u).grid(self.tFromV(v))  # evaluate(u[None, :], t[:, None]), to round-off
         return CoonsGrid(points, u, v, curveRows, float(stepMm))
 
 
@@ -298,15 +395,25 @@ def foldWarnings(surface: CoonsSurface, grid: CoonsGrid) -> list[str]:
         if gap < 0.5 * grid.stepMm:
             warnings.append(f"{surface.curves[k].name} and {surface.curves[k + 1].name} cross or touch "
                             f"(closest {gap:.2f} mm): the surface folds there")
+    # np.cross, np.linalg.norm and the dot products of np.sum(..., axis=-1), in their order, on the
+    # coordinates one by one (numpy's length-3 inner loops are slow)
     points = grid.points_RAS
-    normals = np.cross(points[:-1, 1:] - points[:-1, :-1], points[1:, :-1] - points[:-1, :-1])
+    origin = points[:-1, :-1]
+    a, b = [points[:-1, 1:, axis] - origin[..., axis] for axis in range(3)], \
+        [points[1:, :-1, axis] - origin[..., axis] for axis in range(3)]
+    normals = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    length = np.sqrt(normals[0] * normals[0] + normals[1] * normals[1] + normals[2] * normals[2])
     with np.errstate(invalid="ignore", divide="ignore"):
-        normals /= np.linalg.norm(normals, axis=-1, keepdims=True)  # NaN for degenerate quads: never opposite
+        for component in normals:
+            component /= length  # NaN for degenerate quads: never opposite
+
+    def dot(first, second):
+        return first[0] * second[0] + first[1] * second[1] + first[2] * second[2]
     for k in range(surface.curveCount - 1):
-        patchNormals = normals[grid.curveRows[k]:grid.curveRows[k + 1]]
-        turned = np.zeros(patchNormals.shape[:2], dtype=bool)  # quads over 90 degrees from a neighbour
-        acrossU = np.sum(patchNormals[:, 1:] * patchNormals[:, :-1], axis=-1) < 0
-        acrossV = np.sum(patchNormals[1:] * patchNormals[:-1], axis=-1) < 0
+        patchNormals = [component[grid.curveRows[k]:grid.curveRows[k + 1]] for component in normals]
+        turned = np.zeros(patchNormals[0].shape, dtype=bool)  # quads over 90 degrees from a neighbour
+        acrossU = dot([n[:, 1:] for n in patchNormals], [n[:, :-1] for n in patchNormals]) < 0
+        acrossV = dot([n[1:] for n in patchNormals], [n[:-1] for n in patchNormals]) < 0
         turned[:, 1:] |= acrossU
         turned[:, :-1] |= acrossU
         turned[1:] |= acrossV

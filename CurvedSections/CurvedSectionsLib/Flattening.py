@@ -20,11 +20,23 @@ that the lines are its columns (axis j) and C'_u0 runs across it (axis i).
 
 Sampling: M_j and the u-samples are `samplesPerPixel` times denser than the pixels, so that the
 polylines' lengths stay within about 1e-5 of the surface's continuous arc lengths.
+
+Computation: some 16 cut points a pixel, all in whole-array numpy. The surface is evaluated as
+polynomials along its iso-curves (CoonsSurface.IsoCurves: in each patch a cubic in t with fixed
+coefficients per u). Where a plane family cuts an iso-curve once (its heights n . S increase along t,
+the usual case) the cuts of all planes and curves are found together (_cutsOfIncreasingColumns); the
+curves some plane cuts several times are searched one by one, as before. Cut points, distances along
+the lines and the raster work on blocks of rows or columns that stay in the processor's caches, on the
+sampling threads where that pays. The first, column-by-column implementations are kept as the references
+the fast paths are tested against (transversalCutsReference, _rasterReference): results agree to about
+1e-11 mm.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -32,6 +44,7 @@ from .Curves import cumulativeArcLengthMm
 from .Errors import CurvedSectionsError
 from .Mapping import mappingDerivatives
 from .RuledSurface import checkPixelCount, pcaFrame
+from .Sampling import threadCount
 
 MINIMUM_LINE_SINE = 0.1  # refuse where the lines come closer than this to tangent to C'_u0
 
@@ -86,21 +99,32 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
     if not (isinstance(u0, (int, float)) and 0.0 <= u0 <= 1.0):
         raise CurvedSectionsError(f"the reference curve position u0 must lie in [0, 1], got {u0!r}")
     tMax = surface.knotsMm[-1]
-    coarse = surface.evaluate(u0, np.linspace(0.0, tMax, 257))
+    curve = surface.isoCurves([u0])  # the same points as surface.evaluate(u0, t), to round-off, faster
+    coarse = curve.evaluate(0, np.linspace(0.0, tMax, 257))
     lengthEstimate = cumulativeArcLengthMm(coarse)[-1]
     denseCount = int(np.clip(np.ceil(lengthEstimate / (spacingMm / 16.0)), 256, 200_000)) + 1
     tDense = np.linspace(0.0, tMax, denseCount)
-    arc = cumulativeArcLengthMm(surface.evaluate(u0, tDense))
+    arc = cumulativeArcLengthMm(curve.evaluate(0, tDense))
     count = int(np.floor(arc[-1] / spacingMm + 1e-9)) + 1
     if count < 3:
         raise CurvedSectionsError(f"the reference curve u0 = {u0} is only {arc[-1]:.2f} mm long: "
                                   "too short to flatten")
     t = np.interp(np.arange(count) * spacingMm, arc, tDense)
-    normals = surface.normals(u0, t)
+    normals = _isoCurveNormals(surface, u0, t)
     _refuseWhere(~np.all(np.isfinite(normals), axis=1), lambda j: (
         f"the surface has no tangent plane at M_{j} ({j * spacingMm:.1f} mm along the reference curve u0 = {u0}): "
         "it is degenerate there (its curves meet or run along each other)"))
-    return ReferenceCurve(float(u0), t, surface.evaluate(u0, t), normals)
+    return ReferenceCurve(float(u0), t, curve.evaluate(0, t), normals)
+
+
+def _isoCurveNormals(surface, u0: float, t, deltaU: float = 1e-4) -> np.ndarray:
+    """surface.normals(u0, t) (the same finite differences) on the iso-curves u0 and u0 -/+ deltaU."""
+    low, high = min(max(u0 - deltaU, 0.0), 1.0), min(max(u0 + deltaU, 0.0), 1.0)
+    curves = surface.isoCurves([u0, low, high])
+    derivativeU = (curves.evaluate(2, t) - curves.evaluate(1, t)) / (high - low)
+    normal = np.cross(derivativeU, curves.derivativeT(0, t))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
 
 
 def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
@@ -122,7 +146,7 @@ def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
 
 def _checkPlanesCutAcross(surface, reference: ReferenceCurve, normal, spacingMm: float) -> None:
     """Each plane must cut the surface across the reference curve: n . dS/dt > 0 at every M_j."""
-    along = np.sum(normal * _unit(surface.derivativeT(reference.u0, reference.t)), axis=-1)
+    along = np.sum(normal * _unit(surface.isoCurves([reference.u0]).derivativeT(0, reference.t)), axis=-1)
     _refuseWhere(along <= 1e-6, lambda j: (
         f"the planes do not cut the surface across the reference curve at M_{j} ({j * spacingMm:.1f} mm "
         f"along it; {int((along <= 1e-6).sum())} of {len(along)} points): the plane normal is nearly "
@@ -160,19 +184,371 @@ def _cutsOnColumn(heights, tGrid, levels, select):
     offsets = heights[:, None] - levels[None, :]  # (B, J)
     crossing = (offsets[:-1] <= 0) & (offsets[1:] > 0) | (offsets[:-1] >= 0) & (offsets[1:] < 0)
     counts = crossing.sum(axis=0)
-    for j in np.flatnonzero(counts):  # planes in order: select may look at the cut of plane j - 1
+    once = np.flatnonzero(counts == 1)  # the planes that cut the curve once, all at once
+    brackets = np.argmax(crossing[:, once], axis=0)
+    fraction = offsets[brackets, once] / (offsets[brackets, once] - offsets[brackets + 1, once])
+    result[once] = tGrid[brackets] + fraction * (tGrid[brackets + 1] - tGrid[brackets])
+    for j in np.flatnonzero(counts > 1):  # planes in order: select may look at the cut of plane j - 1
         brackets = np.flatnonzero(crossing[:, j])
         fraction = offsets[brackets, j] / (offsets[brackets, j] - offsets[brackets + 1, j])
         candidates = tGrid[brackets] + fraction * (tGrid[brackets + 1] - tGrid[brackets])
-        result[j] = candidates[select(j, candidates, result) if len(candidates) > 1 else 0]
+        result[j] = candidates[select(j, candidates, result)]
     return result
 
 
-def transversalCuts(surface, reference: ReferenceCurve, normal, u, referenceColumn, tSpacingMm: float):
-    """t of the cut of plane j with iso-curve u[a], (J, A), NaN where the transversal curve has ended."""
-    tMax = surface.knotsMm[-1]
-    tGrid = np.unique(np.concatenate((np.linspace(0.0, tMax, int(np.ceil(tMax / tSpacingMm)) + 1),
-                                      surface.knotsMm)))
+def _cutsOnFoldedColumn(heights, tGrid, levels, gridPoints, anchors):
+    """_cutsOnColumn with transversalCutsReference's choice among several crossings (the cut closest to the
+    previous plane's, or to the neighbouring iso-curve's cut anchors[j] where there is none), the points of
+    every candidate interpolated at once. gridPoints: the iso-curve's points on tGrid (B, 3)."""
+    tolerance = 1e-9 * max(1.0, float(np.abs(heights).max()))
+    nearEnds = np.where(np.abs(levels - heights[0]) <= tolerance, heights[0], levels)
+    levels = np.where(np.abs(nearEnds - heights[-1]) <= tolerance, heights[-1], nearEnds)
+    if np.all(np.diff(heights) > 0):
+        return np.interp(levels, heights, tGrid, left=np.nan, right=np.nan)
+    offsets = heights[:, None] - levels[None, :]  # (B, J)
+    crossing = (offsets[:-1] <= 0) & (offsets[1:] > 0) | (offsets[:-1] >= 0) & (offsets[1:] < 0)
+    planes, brackets = np.nonzero(crossing.T)  # by plane, then along t
+    fraction = offsets[brackets, planes] / (offsets[brackets, planes] - offsets[brackets + 1, planes])
+    candidates = tGrid[brackets] + fraction * (tGrid[brackets + 1] - tGrid[brackets])
+
+    def pointsAt(t):
+        return np.stack([np.interp(t, tGrid, gridPoints[:, axis]) for axis in range(3)], axis=-1)
+    starts = np.searchsorted(planes, np.arange(len(levels) + 1))
+    counts = np.diff(starts)
+    result = np.full(len(levels), np.nan)
+    result[counts == 1] = candidates[starts[:-1][counts == 1]]
+    candidatePoints = pointsAt(candidates)
+    chosenPoints = np.full((len(levels), 3), np.nan)
+    chosenPoints[counts == 1] = candidatePoints[starts[:-1][counts == 1]]
+    anchorPoints = pointsAt(anchors)
+    for j in np.flatnonzero(counts > 1):  # planes in order: the choice looks at the cut of plane j - 1
+        first, end = starts[j], starts[j + 1]
+        anchor = chosenPoints[j - 1] if j > 0 and np.isfinite(result[j - 1]) else anchorPoints[j]
+        choice = first if not np.all(np.isfinite(anchor)) else \
+            first + int(np.argmin(np.linalg.norm(candidatePoints[first:end] - anchor, axis=-1)))
+        result[j], chosenPoints[j] = candidates[choice], candidatePoints[choice]
+    return result
+
+
+def _searchGrid(knotsMm: np.ndarray, tSpacingMm: float) -> np.ndarray:
+    """The t at which the cuts are searched: every tSpacingMm, and every patch boundary (knotsMm)."""
+    tMax = knotsMm[-1]
+    return np.unique(np.concatenate((np.linspace(0.0, tMax, int(np.ceil(tMax / tSpacingMm)) + 1), knotsMm)))
+
+
+# Cut points handled at a time by the vectorized search, cut points and raster: arrays of a few hundred
+# kilobytes stay in the processor's caches, where numpy runs several times faster than from memory.
+_BLOCK_POINTS = 1 << 17
+
+
+def _blocks(count: int, perItem: int):
+    """Slices of range(count) holding about _BLOCK_POINTS points each (perItem points per item)."""
+    size = max(1, _BLOCK_POINTS // max(1, perItem))
+    return [slice(start, min(start + size, count)) for start in range(0, count, size)]
+
+
+_executor = None
+_executorLock = threading.Lock()
+
+
+# Points below which the blocks are computed in the calling thread: threads cost more than they save.
+_THREADED_POINTS = 1 << 20
+
+
+def _runBlocks(work, blocks, points: int) -> None:
+    """work(block) for every block: on Sampling's threads (Sampling.threadCount(), numpy releases the GIL)
+    where there are several blocks and points, in the calling thread otherwise."""
+    global _executor
+    threads = min(threadCount(), len(blocks)) if points >= _THREADED_POINTS else 1
+    if threads <= 1:
+        for block in blocks:
+            work(block)
+        return
+    with _executorLock:
+        if _executor is None or _executor._max_workers != threadCount():
+            if _executor is not None:  # the thread count changed: the idle threads of the old pool end
+                _executor.shutdown(wait=False)
+            _executor = ThreadPoolExecutor(max_workers=threadCount(), thread_name_prefix="CurvedSectionsFlattening")
+        executor = _executor
+    for _ in executor.map(work, blocks):
+        pass
+
+
+def _cutTolerance(levels) -> float:
+    """|n . S - level| below which a cut lies on its plane."""
+    return 1e-10 + 64 * np.finfo(float).eps * float(np.abs(levels).max(initial=0.0))
+
+
+class _CutSearch:
+    """Heights n . S of the iso-curves as polynomials (IsoCurves), evaluated on the search grid tGrid and at
+    any (column, patch, t); tables flattened for np.take, index column * K + patch."""
+
+    def __init__(self, curves, normal, tGrid):
+        self.tGrid = tGrid
+        self.patchCount = curves.patchCount
+        heights = curves.heightCoefficients(normal)  # (A, K, 4)
+        self.heightCoefficients = heights
+        self.flatHeights = [np.ascontiguousarray(heights[..., p]).ravel() for p in range(4)]
+        self.knotsMm, self.inverseLengths = curves.knotsMm[:-1], 1.0 / curves.lengthsMm
+        gridPatch, gridS = curves.patchAndLocal(tGrid)
+        self.intervalPatch = gridPatch[:-1]  # each interval [tGrid[b], tGrid[b + 1]] lies in one patch
+        self.gridPieces = [(int(k), slice(int(np.searchsorted(gridPatch, k, side="left")),
+                                          int(np.searchsorted(gridPatch, k, side="right"))))
+                           for k in np.unique(gridPatch)]  # tGrid is sorted: each patch's t are a slice
+        self.gridS = gridS
+        self.sigmaGrid = gridPatch + gridS  # sigma = patch + s, continuous and piecewise linear in t
+
+    def patchAndLocal(self, sigma):
+        """(patch, s) of cuts given as sigma = patch + s (finite)."""
+        patch = np.minimum(sigma.astype(np.int16), self.patchCount - 1)
+        return patch, sigma - patch
+
+    def sigmaOf(self, t, patch):
+        return patch + (t - self.knotsMm[patch]) * self.inverseLengths[patch]
+
+    def tOf(self, sigma):
+        patch, s = self.patchAndLocal(sigma)
+        return self.knotsMm[patch] + s / self.inverseLengths[patch]
+
+    def heightsOnGrid(self, columns) -> np.ndarray:
+        """(len(columns), B): n . S(u[a], tGrid[b])."""
+        heights = np.empty((len(columns), len(self.tGrid)))
+        for k, gridIndices in self.gridPieces:
+            c0, c1, c2, c3 = (self.heightCoefficients[columns, k, power][:, None] for power in range(4))
+            s = self.gridS[gridIndices]
+            heights[:, gridIndices] = ((c3 * s + c2) * s + c1) * s + c0
+        return heights
+
+    def heightAndSlope(self, columns, patch, t, slope: bool = True):
+        """n . S and n . dS/dt at (u[columns], t) on the given patches (flat arrays)."""
+        flat = columns * self.patchCount + patch
+        s = (t - self.knotsMm[patch]) * self.inverseLengths[patch]
+        c0, c1, c2, c3 = (np.take(table, flat) for table in self.flatHeights)
+        height = ((c3 * s + c2) * s + c1) * s + c0
+        if not slope:
+            return height
+        return height, ((3.0 * c3 * s + 2.0 * c2) * s + c1) * self.inverseLengths[patch]
+
+
+def _guardedNewton(heightAndSlope, t, level, low, high, lowSign, bracketed, tolerance: float, iterations: int):
+    """Safeguarded Newton steps on height(t) = level, in place on flat arrays (see _refineCutsReference):
+    a step that would leave the part of [low, high] still known to hold the crossing is a bisection where
+    the heights at its ends bracket the level; converged points drop out of the iterations."""
+    active = np.arange(len(t))
+    for _ in range(iterations):
+        height, slope = heightAndSlope(active, t[active])
+        residual = height - level[active]
+        unconverged = np.abs(residual) >= tolerance
+        active, residual, slope = active[unconverged], residual[unconverged], slope[unconverged]
+        if not len(active):
+            break
+        at = t[active]
+        onLowSide = np.sign(residual) == lowSign[active]
+        guarded = bracketed[active]
+        low[active] = np.where(guarded & onLowSide, at, low[active])
+        high[active] = np.where(guarded & ~onLowSide, at, high[active])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = at - residual / slope
+        lo, hi = low[active], high[active]
+        outside = ~np.isfinite(newton) | (newton <= lo) | (newton >= hi)
+        t[active] = np.where(guarded & outside, 0.5 * (lo + hi),
+                             np.where(np.isfinite(newton), np.clip(newton, lo, hi), at))
+    return t
+
+
+def _cutsOfIncreasingColumns(search: _CutSearch, columns, heights, levels, tolerance: float):
+    """Cuts (n, J) of iso-curves whose heights on tGrid increase (heights (n, B)), as sigma = patch + s,
+    and where the planes cut them (n, J): what _cutsOnColumn's interpolation and _refineCutsReference give,
+    for these columns at once. Outside a curve's heights sigma is that of its nearer end.
+
+    Each plane cuts such a curve once: np.interp gives the cut to start from, as before (in sigma, which is
+    linear in t between the points of tGrid), and Newton steps on the cut's patch (one, up to three where
+    the iso-curve bends sharply) take it onto its plane; cuts they do not settle within their patch get
+    _guardedNewton's, from where the column-by-column search started them."""
+    planes, columnCount = len(levels), len(columns)
+    first, last = heights[:, 0], heights[:, -1]
+    # The planes that cut each curve, [lowPlane, highPlane): as _cutsOnColumn, planes within nearEnds of its
+    # ends cut it there (at t = 0 and tMax exactly).
+    nearEnds = 1e-9 * np.maximum(1.0, np.maximum(np.abs(first), np.abs(last)))
+    lowPlane = np.searchsorted(levels, first - nearEnds, side="left")
+    highPlane = np.searchsorted(levels, last + nearEnds, side="right")
+    sigma = np.empty((columnCount, planes))
+    for column in range(columnCount):
+        sigma[column] = np.interp(levels, heights[column], search.sigmaGrid)
+    patch, s = search.patchAndLocal(sigma)
+    flat = columns[:, None] * search.patchCount + patch
+    c0, c1, c2, c3 = (np.take(table, flat) for table in search.flatHeights)
+    residual = ((c3 * s + c2) * s + c1) * s + c0 - levels
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stepped = s - residual / ((3.0 * c3 * s + 2.0 * c2) * s + c1)  # Newton's step, on this patch
+    converged = np.abs(residual) < tolerance  # no step then, as in _guardedNewton
+    rejected = ~(converged | (np.abs(((c3 * stepped + c2) * stepped + c1) * stepped + c0 - levels) < tolerance)
+                 & (np.abs(stepped - 0.5) <= 0.5))
+    stepped[converged] = s[converged]
+    np.add(patch, stepped, out=stepped)
+    plane = np.arange(planes)
+    inside = (plane >= lowPlane[:, None]) & (plane < highPlane[:, None])
+    np.copyto(stepped, sigma, where=~inside)
+    rejected &= inside
+    # the planes snapped onto the curves' ends (in _cutsOnColumn's order), at t = 0 and tMax exactly
+    for column in np.flatnonzero((lowPlane < highPlane) & ((np.abs(levels[np.minimum(lowPlane, planes - 1)] - first)
+                                                            <= nearEnds)
+                                                           | (np.abs(levels[np.maximum(highPlane - 1, 0)] - last)
+                                                              <= nearEnds))):
+        snapped = slice(lowPlane[column], highPlane[column])
+        onFirst = np.abs(levels[snapped] - first[column]) <= nearEnds[column]
+        onLast = np.abs(np.where(onFirst, first[column], levels[snapped]) - last[column]) <= nearEnds[column]
+        stepped[column, snapped][onFirst] = 0.0
+        stepped[column, snapped][onLast] = float(search.patchCount)
+        rejected[column, snapped][onFirst | onLast] = False
+    again = np.flatnonzero(rejected)
+    if len(again):  # two more Newton steps where one was not enough (strongly curved iso-curves)
+        part, coefficients = stepped.ravel()[again] - patch.ravel()[again], [c.ravel()[again] for c in (c0, c1, c2, c3)]
+        level = levels[again % planes]
+        for _ in range(2):
+            k0, k1, k2, k3 = coefficients
+            with np.errstate(divide="ignore", invalid="ignore"):
+                part = part - (((k3 * part + k2) * part + k1) * part + k0 - level) \
+                    / ((3.0 * k3 * part + 2.0 * k2) * part + k1)
+            done = (np.abs(((k3 * part + k2) * part + k1) * part + k0 - level) < tolerance) \
+                & (np.abs(part - 0.5) <= 0.5)
+            stepped.ravel()[again[done]] = patch.ravel()[again[done]] + part[done]
+            again, part, level = again[~done], part[~done], level[~done]
+            coefficients = [c[~done] for c in coefficients]
+            if not len(again):
+                break
+    if len(again):  # the rest with _guardedNewton's guards, from where the column-by-column search started
+        start = search.tOf(sigma.ravel()[again])
+        rows = again // planes
+        t = _refineFrom(search, columns[rows], heights, rows, levels[again % planes], start, tolerance)
+        stepped.ravel()[again] = search.sigmaOf(t, _patchOf(search, t))
+    return stepped, inside
+
+
+def _patchOf(search: _CutSearch, t) -> np.ndarray:
+    return np.clip(np.searchsorted(search.knotsMm, t, side="right") - 1, 0, search.patchCount - 1).astype(np.int16)
+
+
+def _refineFrom(search: _CutSearch, columns, heights, heightRows, level, t, tolerance: float):
+    """_guardedNewton from the interpolated cuts t of increasing columns (heights[heightRows] on tGrid),
+    as _refineCutsReference does; each cut evaluated on the patch of its interval of tGrid."""
+    tGrid = search.tGrid
+    interval = np.clip(np.searchsorted(tGrid, t, side="right") - 1, 0, len(tGrid) - 2)
+    low, high = tGrid[interval], tGrid[interval + 1]
+    lowSign = np.sign(heights[heightRows, interval] - level)
+    bracketed = lowSign * np.sign(heights[heightRows, interval + 1] - level) < 0
+    patch = search.intervalPatch[interval]
+    return _guardedNewton(lambda indices, at: search.heightAndSlope(columns[indices], patch[indices], at),
+                          t.copy(), level, low, high, lowSign, bracketed, tolerance, 40)
+
+
+def transversalCuts(surface, reference: ReferenceCurve, normal, u, referenceColumn, tSpacingMm: float,
+                    isoCurves=None):
+    """t of the cut of plane j with iso-curve u[a], (J, A), NaN where the transversal curve has ended.
+
+    The cuts of transversalCutsReference (to its convergence tolerance), found for all iso-curves at once
+    where each plane cuts the curve once (its heights increase along t), and curve by curve as there
+    otherwise. isoCurves: surface.isoCurves(u), if already made."""
+    curves = isoCurves if isoCurves is not None else surface.isoCurves(u)
+    search, sigma, valid = _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curves)
+    # a curve that ended stays ended, away from the reference curve
+    valid[:, referenceColumn:] = np.logical_and.accumulate(valid[:, referenceColumn:], axis=1)
+    valid[:, :referenceColumn + 1] = np.logical_and.accumulate(valid[:, referenceColumn::-1], axis=1)[:, ::-1]
+    return np.where(valid, search.tOf(sigma), np.nan)
+
+
+def _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curves):
+    """(the search, cuts as sigma = patch + s (J, A), valid (J, A)): where every iso-curve is cut once the
+    cuts beyond an ended transversal curve may be left valid (cutPoints ends the curve there)."""
+    tGrid = _searchGrid(surface.knotsMm, tSpacingMm)
+    search = _CutSearch(curves, normal, tGrid)
+    levels = reference.points_RAS @ normal
+    tolerance = _cutTolerance(levels)
+    planes, columnCount = len(levels), len(u)
+    sigma = np.zeros((planes, columnCount))
+    valid = np.ones((planes, columnCount), dtype=bool)
+    referencePatch, referenceS = curves.patchAndLocal(reference.t)
+    sigma[:, referenceColumn] = referencePatch + referenceS
+    increasing = np.ones(columnCount, dtype=bool)
+
+    def searchBlock(block):
+        columns = np.arange(columnCount)[block]
+        columns = columns[columns != referenceColumn]
+        heights = search.heightsOnGrid(columns)
+        rising = np.all(heights[:, 1:] > heights[:, :-1], axis=1)
+        increasing[columns[~rising]] = False
+        valid[:, columns[~rising]] = False  # searched afterwards, column by column
+        if not rising.all():
+            columns, heights = columns[rising], heights[rising]
+        elif len(columns) == block.stop - block.start:  # the usual case: a slice of consecutive columns
+            columns = slice(columns[0], columns[-1] + 1)
+        if heights.size:
+            found, inside = _cutsOfIncreasingColumns(search, np.arange(columnCount)[columns], heights, levels,
+                                                     tolerance)
+            sigma[:, columns], valid[:, columns] = found.T, inside.T
+    _runBlocks(searchBlock, _blocks(columnCount, planes + len(tGrid)), columnCount * planes)
+    if not increasing.all():
+        cuts = np.where(valid, search.tOf(np.where(valid, sigma, 0.0)), np.nan)
+        cuts[:, referenceColumn] = reference.t
+        cuts, patches = _cutsWithFoldedColumns(search, curves, cuts, increasing, levels, referenceColumn, tolerance)
+        valid = np.isfinite(cuts)
+        sigma = np.where(valid, search.sigmaOf(np.where(valid, cuts, 0.0), patches), 0.0)
+        sigma[:, referenceColumn] = referencePatch + referenceS
+    return search, sigma, valid
+
+
+def _cutsWithFoldedColumns(search, curves, cuts, increasing, levels, referenceColumn, tolerance):
+    """The iso-curves some plane cuts twice (or whose heights do not increase along t), column by column
+    away from the reference curve, as transversalCutsReference: the cut closest to the previous transversal
+    curve (paper footnote 1). The other columns' cuts (t, NaN where none) are already refined; where a
+    folded column needs its neighbour's cuts, it gets them unrefined, as the column-by-column search had
+    them. Returns (cuts, patches)."""
+    tGrid = search.tGrid
+    columnCount = cuts.shape[1]
+
+    def rawColumn(a):  # the column's cuts before refinement, as the column-by-column search kept them
+        if a == referenceColumn or not increasing[a]:
+            return cuts[:, a]
+        raw = _cutsOnColumn(search.heightsOnGrid([a])[0], tGrid, levels, None)
+        return np.where(np.isfinite(cuts[:, a]), raw, np.nan)
+
+    for direction in (1, -1):
+        a = referenceColumn + direction
+        while 0 <= a < columnCount:
+            neighbour = a - direction
+            ended = ~np.isfinite(cuts[:, neighbour])
+            if increasing[a]:
+                cuts[ended, a] = np.nan
+            else:
+                column = _cutsOnFoldedColumn(search.heightsOnGrid([a])[0], tGrid, levels, curves.evaluate(a, tGrid),
+                                             rawColumn(neighbour))
+                column[ended] = np.nan
+                cuts[:, a] = column
+            a += direction
+    patches = _patchOf(search, np.where(np.isfinite(cuts), cuts, 0.0))
+    # Refinement of the folded columns' cuts (_refineCutsReference)
+    rows, columns = np.nonzero(np.isfinite(cuts) & ~increasing[None, :])
+    if len(rows):
+        t, level = cuts[rows, columns], levels[rows]
+        interval = np.clip(np.searchsorted(tGrid, t, side="right") - 1, 0, len(tGrid) - 2)
+        low, high = tGrid[interval], tGrid[interval + 1]
+        patch = search.intervalPatch[interval]
+        unique, which = np.unique(columns, return_inverse=True)
+        gridHeights = search.heightsOnGrid(unique)
+        lowHeight, highHeight = gridHeights[which, interval], gridHeights[which, interval + 1]
+        lowSign = np.sign(lowHeight - level)
+        bracketed = lowSign * np.sign(highHeight - level) < 0
+        cuts[rows, columns] = _guardedNewton(lambda indices, at: search.heightAndSlope(columns[indices],
+                                                                                        patch[indices], at),
+                                             t, level, low, high, lowSign, bracketed, tolerance, 40)
+        patches[rows, columns] = patch
+    return cuts, patches
+
+
+def transversalCutsReference(surface, reference: ReferenceCurve, normal, u, referenceColumn, tSpacingMm: float):
+    """transversalCuts as it was first written, iso-curve by iso-curve on CoonsSurface.evaluate: kept as the
+    reference the faster search is tested against."""
+    tGrid = _searchGrid(surface.knotsMm, tSpacingMm)
     heights = surface.evaluate(u[None, :], tGrid[:, None]) @ normal  # (B, A)
     levels = reference.points_RAS @ normal
     cuts = np.full((len(levels), len(u)), np.nan)
@@ -203,10 +579,10 @@ def transversalCuts(surface, reference: ReferenceCurve, normal, u, referenceColu
             column[~np.isfinite(cuts[:, neighbour])] = np.nan  # a curve that ended stays ended
             cuts[:, a] = column
             a += direction
-    return _refineCuts(surface, u, cuts, levels, normal, tGrid, heights)
+    return _refineCutsReference(surface, u, cuts, levels, normal, tGrid, heights)
 
 
-def _refineCuts(surface, u, cuts, levels, normal, tGrid, heights, iterations: int = 40):
+def _refineCutsReference(surface, u, cuts, levels, normal, tGrid, heights, iterations: int = 40):
     """Safeguarded Newton steps on n . S(u, t) = level, so that every cut point lies on its plane.
 
     Each cut stays in the interval of tGrid where its crossing was found; where the plane's heights at its
@@ -218,32 +594,16 @@ def _refineCuts(surface, u, cuts, levels, normal, tGrid, heights, iterations: in
     valid = np.isfinite(cuts)
     rows, columns = np.nonzero(valid)
     t, uAll, level = cuts[valid], u[columns], levels[rows]
-    tolerance = 1e-10 + 64 * np.finfo(float).eps * float(np.abs(levels).max(initial=0.0))
+    tolerance = _cutTolerance(levels)
     interval = np.clip(np.searchsorted(tGrid, t, side="right") - 1, 0, len(tGrid) - 2)
     low, high = tGrid[interval], tGrid[interval + 1]
     lowSign = np.sign(heights[interval, columns] - level)
     bracketed = lowSign * np.sign(heights[interval + 1, columns] - level) < 0
-    active = np.arange(len(t))
-    for _ in range(iterations):
-        residual = surface.evaluate(uAll[active], t[active]) @ normal - level[active]
-        unconverged = np.abs(residual) >= tolerance
-        active, residual = active[unconverged], residual[unconverged]
-        if not len(active):
-            break
-        at = t[active]
-        onLowSide = np.sign(residual) == lowSign[active]  # the crossing lies between t and the high end
-        guarded = bracketed[active]
-        low[active] = np.where(guarded & onLowSide, at, low[active])
-        high[active] = np.where(guarded & ~onLowSide, at, high[active])
-        slope = surface.derivativeT(uAll[active], at) @ normal
-        with np.errstate(divide="ignore", invalid="ignore"):
-            newton = at - residual / slope
-        lo, hi = low[active], high[active]
-        outside = ~np.isfinite(newton) | (newton <= lo) | (newton >= hi)
-        t[active] = np.where(guarded & outside, 0.5 * (lo + hi),
-                             np.where(np.isfinite(newton), np.clip(newton, lo, hi), at))
+
+    def heightAndSlope(indices, at):
+        return (surface.evaluate(uAll[indices], at) @ normal, surface.derivativeT(uAll[indices], at) @ normal)
     refined = cuts.copy()
-    refined[valid] = t
+    refined[valid] = _guardedNewton(heightAndSlope, t, level, low, high, lowSign, bracketed, tolerance, iterations)
     return refined
 
 
@@ -252,7 +612,8 @@ def transversalTangent(surface, reference: ReferenceCurve, normal, deltaU: float
     tangent = _unit(np.cross(normal, reference.normals_RAS[0]))
     u0, t0 = reference.u0, reference.t[0]
     low, high = max(u0 - deltaU, 0.0), min(u0 + deltaU, 1.0)
-    towardU = surface.evaluate(high, t0) - surface.evaluate(low, t0)
+    ends = surface.isoCurves([low, high]).evaluate([0, 1], t0)
+    towardU = ends[1] - ends[0]
     return tangent if tangent @ towardU >= 0 else -tangent
 
 
@@ -268,6 +629,69 @@ def flattenReferenceCurve(reference: ReferenceCurve) -> tuple[np.ndarray, np.nda
     lengths = np.linalg.norm(chords, axis=1)
     steps = lengths[:, None] * np.column_stack((np.cos(headings), np.sin(headings)))
     return np.vstack(([0.0, 0.0], np.cumsum(steps, axis=0))), turning
+
+
+def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, referenceColumn: int):
+    """The transversal curves' points and the distances along them, from the cuts as _searchCuts gives them.
+
+    Returns (cut_RAS (J, A, 3): S(u[a], t of the cut) on the patch the search found, NaN where a curve has
+    ended (at its first missing cut away from C_u0), the M_j themselves on C_u0; distances (J, A): signed
+    arc length along each transversal curve's polyline from M_j, toward increasing u, NaN where it has ended).
+    """
+    planes, columnCount = sigma.shape
+    tables = [[np.ascontiguousarray(curves.coefficients[:, :, power, axis]).ravel() for power in range(4)]
+              for axis in range(3)]
+    columnIndex = np.arange(columnCount) * curves.patchCount
+    cut_RAS = np.empty((planes, columnCount, 3))
+    distances = np.empty((planes, columnCount))
+
+    def pointsBlock(rows):
+        patch, s = search.patchAndLocal(sigma[rows])
+        missing = ~valid[rows]
+        s[missing] = np.nan  # no point where there is no cut
+        # Most iso-curves keep one patch across a few planes: their coefficients are gathered once.
+        lowest = patch.min(axis=0)
+        mixed = np.flatnonzero(patch.max(axis=0) != lowest)
+        flat, mixedFlat = columnIndex + lowest, columnIndex[mixed] + patch[:, mixed]
+        coordinates = []
+        for axis in range(3):
+            c0, c1, c2, c3 = (np.take(table, flat) for table in tables[axis])
+            coordinate = np.multiply(s, c3)  # ((c3 s + c2) s + c1) s + c0, in place
+            coordinate += c2
+            coordinate *= s
+            coordinate += c1
+            coordinate *= s
+            coordinate += c0
+            if len(mixed):
+                c0, c1, c2, c3 = (np.take(table, mixedFlat) for table in tables[axis])
+                part = s[:, mixed]
+                coordinate[:, mixed] = ((c3 * part + c2) * part + c1) * part + c0
+            coordinate[:, referenceColumn] = reference.points_RAS[rows, axis]
+            coordinates.append(coordinate)
+        # np.linalg.norm's sum of squares, in its order
+        chords = np.subtract(coordinates[0][:, 1:], coordinates[0][:, :-1])
+        chords *= chords
+        difference = np.empty_like(chords)
+        for coordinate in coordinates[1:]:
+            np.subtract(coordinate[:, 1:], coordinate[:, :-1], out=difference)
+            difference *= difference
+            chords += difference
+        np.sqrt(chords, out=chords)
+        block = distances[rows]
+        block[:, referenceColumn] = 0.0
+        np.cumsum(chords[:, referenceColumn:], axis=1, out=block[:, referenceColumn + 1:])
+        if referenceColumn:
+            np.negative(np.cumsum(chords[:, :referenceColumn][:, ::-1], axis=1)[:, ::-1],
+                        out=block[:, :referenceColumn])
+        ended = np.isnan(block)  # beyond a missing cut, away from C_u0
+        endedPoints = np.count_nonzero(ended) != np.count_nonzero(missing)
+        for axis, coordinate in enumerate(coordinates):
+            if endedPoints:
+                coordinate[ended] = np.nan
+            cut_RAS[rows, :, axis] = coordinate
+    for rows in _blocks(planes, 8 * columnCount):  # bound by memory traffic: a second thread does not help
+        pointsBlock(rows)
+    return cut_RAS, distances
 
 
 def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.0, samplesPerPixel: int = 4,
@@ -286,11 +710,6 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
         checkPixelCount(len(u), len(reference.t), maxPixels * samplesPerPixel ** 2,
                         f"flattening's sampling ({samplesPerPixel} x {samplesPerPixel} a pixel)", "samples",
                         "use a larger step")
-    cuts = transversalCuts(surface, reference, normal, u, referenceColumn, spacingMm)
-    cut_RAS = np.full(cuts.shape + (3,), np.nan)
-    valid = np.isfinite(cuts)
-    cut_RAS[valid] = surface.evaluate(np.broadcast_to(u[None, :], cuts.shape)[valid], cuts[valid])
-
     reference2D, turning = flattenReferenceCurve(reference)
     # The angle at M_0 from C_u0 (its first chord, as C'_u0 is made of chords) to C_h,0, whose tangent
     # lies in both the plane and the tangent plane (n x N), oriented toward increasing u.
@@ -303,11 +722,13 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     reference2D = reference2D @ rotation.T
     _checkLinesCrossReference(reference2D, spacingMm)
 
-    segment = np.linalg.norm(np.diff(cut_RAS, axis=1), axis=-1)  # (J, A - 1)
-    above = np.concatenate((np.zeros((len(cuts), 1)), np.cumsum(segment[:, referenceColumn:], axis=1)), axis=1)
-    below = -np.cumsum(segment[:, :referenceColumn][:, ::-1], axis=1)[:, ::-1]
-    positions = np.concatenate((below, above), axis=1) * (1.0 if rowsAlongIncreasingU else -1.0)
-    lineY = reference2D[:, 1:2] + positions
+    curves = surface.isoCurves(u)
+    search, sigma, valid = _searchCuts(surface, reference, normal, u, referenceColumn, spacingMm, curves)
+    cut_RAS, distances = cutPoints(curves, search, sigma, valid, reference, referenceColumn)
+    if rowsAlongIncreasingU:
+        lineY = np.add(reference2D[:, 1:2], distances, out=distances)
+    else:
+        lineY = np.subtract(reference2D[:, 1:2], distances, out=distances)
     mapping, covered, originX, originY = _raster(reference2D[:, 0], lineY, cut_RAS, stepMm, maxPixels)
     return FlattenedSurface(normal, reference, u, referenceColumn, cut_RAS, reference2D[:, 0], lineY, reference2D,
                             turning, crossAngle, bool(rowsAlongIncreasingU), mapping, covered, float(stepMm),
@@ -323,13 +744,97 @@ def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
         f"({j * spacingMm:.1f} mm along it, |sin| = {abs(sine[j]):.3f} < {MINIMUM_LINE_SINE}): they would overlap"))
 
 
-def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
-    """3D point of every pixel centre, interpolated in the quads between consecutive lines."""
+def _rasterShape(lineX, lineY, stepMm: float, maxPixels: int | None):
     columns = int(np.floor((lineX[-1] - lineX[0]) / stepMm + 1e-9)) + 1
     originY = np.floor(np.nanmin(lineY) / stepMm + 1e-9) * stepMm  # a line ending a hair below a row starts there
     rows = int(np.floor((np.nanmax(lineY) - originY) / stepMm + 1e-9)) + 1
     if maxPixels is not None:
         checkPixelCount(rows, columns, maxPixels, advice="use a larger step")
+    return rows, columns, float(originY)
+
+
+def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
+    """3D point of every pixel centre, interpolated in the quads between consecutive lines.
+
+    Column c lies between the lines j and j + 1 around its x; along it, the pixels inside the blended line
+    take the piecewise linear interpolation (np.interp's) of the blended cut points. The columns are done
+    together, their blended lines laid end to end (_rasterReference does them one by one)."""
+    rows, columns, originY = _rasterShape(lineX, lineY, stepMm, maxPixels)
+    mapping = np.full((rows, columns, 3), np.nan)
+    covered = np.zeros((rows, columns), dtype=bool)
+    ys = originY + np.arange(rows) * stepMm
+    lineCount, samples = lineY.shape
+    sampleIndex = np.arange(samples)
+    points_RAS = np.ascontiguousarray(cut_RAS).reshape(-1, 3)
+
+    def rasterBlock(block):
+        column = np.arange(columns)[block]
+        x = lineX[0] + column * stepMm
+        j = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, lineCount - 2)
+        weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
+        y = (1 - weight)[:, None] * lineY[j] + weight[:, None] * lineY[j + 1]  # NaN where either line has ended
+        both = np.isfinite(y)
+        local = np.arange(len(column))
+        first = np.argmax(both, axis=1)  # each line's samples are consecutive, around C_u0
+        last = samples - 1 - np.argmax(both[:, ::-1], axis=1)
+        usable = both.sum(axis=1) >= 2
+        # y along each column's samples, made increasing (np.interp on the line reversed where y decreases),
+        # held at its ends beyond them
+        sign = np.where(y[local, first] > y[local, last], -1.0, 1.0)
+        rising = y * sign[:, None]
+        lowEnd, highEnd = rising[local, first], rising[local, last]
+        rising = np.where(sampleIndex < first[:, None], lowEnd[:, None],
+                          np.where(sampleIndex > last[:, None], highEnd[:, None], rising))
+        yMin, yMax = sign * np.where(sign > 0, lowEnd, highEnd), sign * np.where(sign > 0, highEnd, lowEnd)
+        low = np.searchsorted(ys, yMin - 1e-9, side="left")  # the rows inside the blended line
+        high = np.searchsorted(ys, yMax + 1e-9, side="right")
+        rowCounts = np.where(usable, np.maximum(high - low, 0), 0)
+        owner = np.repeat(local, rowCounts)
+        if not len(owner):
+            return
+        row = np.arange(len(owner)) - np.repeat(np.cumsum(rowCounts) - rowCounts, rowCounts) + np.repeat(low, rowCounts)
+        query = ys[row]
+        key = query * sign[owner]
+        # The sample interval of each query: one np.interp over the columns laid end to end, checked exactly.
+        shift = 2.0 * float(np.abs(rising).max() + np.abs(ys).max()) + 1.0
+        position = np.interp(key + shift * owner, (rising + shift * local[:, None]).ravel(),
+                             np.arange(rising.size, dtype=float))
+        lowest, highest = first[owner], last[owner] - 1
+        node = np.clip(position.astype(np.int64) - owner * samples, lowest, highest)
+        flatRising = rising.ravel()
+        base = owner * samples
+        for _ in range(samples):
+            back = (key < flatRising[base + node]) & (node > lowest)
+            ahead = (key >= flatRising[base + node + 1]) & (node < highest)
+            if not (back.any() or ahead.any()):
+                break
+            node += ahead.astype(np.int64) - back.astype(np.int64)
+        flipped = sign[owner] < 0
+        lowNode, highNode = np.where(flipped, node + 1, node), np.where(flipped, node, node + 1)
+        w = weight[owner][:, None]
+        flatY = y.ravel()
+        lowY, highY = flatY[base + lowNode], flatY[base + highNode]
+        lineStart = j[owner] * samples  # np.take on the flat cut points: faster than 2D fancy indexing
+
+        def blended(sample):
+            return (1 - w) * np.take(points_RAS, lineStart + sample, axis=0) \
+                + w * np.take(points_RAS, lineStart + samples + sample, axis=0)
+        lowPoint, highPoint = blended(lowNode), blended(highNode)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            points = (highPoint - lowPoint) / (highY - lowY)[:, None] * (query - lowY)[:, None] + lowPoint
+        atLow = (query < yMin[owner]) | (query == lowY)  # np.interp's ends: the first and last points
+        points[atLow] = lowPoint[atLow]
+        atHigh = query >= yMax[owner]
+        points[atHigh] = highPoint[atHigh]
+        mapping[row, column[owner]] = points
+        covered[row, column[owner]] = True
+    _runBlocks(rasterBlock, _blocks(columns, 4 * samples), columns * samples)
+    return mapping, covered, float(lineX[0]), originY
+
+
+def _rasterReference(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
+    """_raster as it was first written, column by column: kept as the reference it is tested against."""
+    rows, columns, originY = _rasterShape(lineX, lineY, stepMm, maxPixels)
     mapping = np.full((rows, columns, 3), np.nan)
     covered = np.zeros((rows, columns), dtype=bool)
     ys = originY + np.arange(rows) * stepMm
@@ -360,9 +865,10 @@ def distortionMaps(mapping_RAS: np.ndarray, covered: np.ndarray, stepMm: float) 
     """(rows, columns, 3): area ratio, angular distortion (sigma1 / sigma2) and length ratio across the
     lines (|dP/dx|) of the map from the image to the surface, by finite differences; NaN uncovered."""
     along, across = mappingDerivatives(mapping_RAS, stepMm)  # along the lines (rows, y), across them (x)
-    e = np.sum(across * across, axis=-1)
-    f = np.sum(across * along, axis=-1)
-    g = np.sum(along * along, axis=-1)
+
+    def dot(a, b):  # np.sum(a * b, axis=-1), in its order, without its length-3 inner loops
+        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    e, f, g = dot(across, across), dot(across, along), dot(along, along)
     root = np.sqrt(np.maximum(((e - g) / 2) ** 2 + f * f, 0.0))
     sigma1 = np.sqrt(np.maximum((e + g) / 2 + root, 0.0))
     sigma2 = np.sqrt(np.maximum((e + g) / 2 - root, 0.0))

@@ -35,8 +35,8 @@ from .Sampling import applyHomogeneous, sampleArray, sampleRuledGrid, validateIn
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
 MAX_OUTPUT_PIXELS = 4096 * 4096
 # Largest free-form section, in points of its mesh and pixels of its flattened image (e.g. 724 x 724). Its
-# flattening samples the surface 4 x 4 times a pixel and takes about 5 kB a pixel in all: 2.7 GB and half
-# a minute at this limit (MAX_OUTPUT_PIXELS would allow 80 GB).
+# flattening samples the surface 4 x 4 times a pixel and takes about 0.7 kB a pixel in all: about 0.35 GB
+# and a little over a second at this limit (README, Performance).
 MAX_FREEFORM_PIXELS = 1 << 19
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"

@@ -133,15 +133,25 @@ def mappingDerivatives(mapping: np.ndarray, stepMm: float = 1.0):
     """(dP/dj, dP/di) per pixel, in mm of surface per mm of image: central differences, one-sided at the
     image's and the surface's borders, NaN where no neighbour is on the surface."""
     def derivative(axis):
-        forward = (np.roll(mapping, -1, axis=axis) - mapping) / stepMm
-        backward = (mapping - np.roll(mapping, 1, axis=axis)) / stepMm
-        index = [slice(None)] * mapping.ndim
-        index[axis] = slice(-1, None)
-        forward[tuple(index)] = np.nan
-        index[axis] = slice(0, 1)
-        backward[tuple(index)] = np.nan
-        central = 0.5 * (forward + backward)
-        return np.where(np.isfinite(central), central, np.where(np.isfinite(forward), forward, backward))
+        # forward (P[k + 1] - P[k]) / step and backward (P[k] - P[k - 1]) / step are the same differences,
+        # shifted: central where both exist, else the one that does
+        def along(part):
+            index = [slice(None)] * mapping.ndim
+            index[axis] = part
+            return tuple(index)
+        if mapping.shape[axis] < 2:
+            return np.full(mapping.shape, np.nan, dtype=(np.zeros(0, mapping.dtype) / stepMm).dtype)
+        step = np.diff(mapping, axis=axis) / stepMm
+        result = np.empty(mapping.shape, dtype=step.dtype)
+        result[along(slice(0, 1))] = step[along(slice(0, 1))]  # no backward, no forward difference there
+        result[along(slice(-1, None))] = step[along(slice(-1, None))]
+        forward, backward = step[along(slice(1, None))], step[along(slice(None, -1))]
+        central = np.add(forward, backward, out=result[along(slice(1, -1))])
+        central *= 0.5
+        bad = ~np.isfinite(central)
+        if bad.any():
+            central[bad] = np.where(np.isfinite(forward[bad]), forward[bad], backward[bad])
+        return result
 
     return derivative(0), derivative(1)
 

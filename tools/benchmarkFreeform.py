@@ -1,0 +1,314 @@
+"""Benchmark: the interactive update of a free-form (Coons) section, stage by stage.
+
+Issue 8's case: 5 boundary curves across a tube-like structure (half circles of about 59 mm radius, 204 mm
+apart from the first to the last, widening, narrowing and twisting a little), a 0.4 mm step that gives a
+513 x 513 pixel flattened image, a random 512^3 int16 CT covering a 256 mm cube, trilinear sampling. Also
+the phantom's descending aorta crossed by 4 axial curves (a 112 x 59 pixel image at 1 mm), and the aorta
+tree (the demo's figure 8 section, whose plane cuts meet iso-curves more than once).
+
+Printed per case: the median, min and max over repeated runs of each stage of
+CurvedSectionsLogic.computeFreeformSection (timed inside one full update, so that the stages add up to it),
+the full update with the surface cache cleared, and the updates that reuse the surface (only the reference
+curve u0 or only the plane normal changed). `--profile` adds the cProfile listing of a few full updates.
+
+Run: .venv/bin/python tools/benchmarkFreeform.py [--quick] [--repeats N] [--profile]
+(also part of tools/benchmark.py's default run, and alone with tools/benchmark.py --freeform).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import contextlib
+import io
+import os
+import pstats
+import sys
+import time
+
+import numpy as np
+
+from CurvedSectionsLib import CoonsSurface as coonsModule
+from CurvedSectionsLib import Flattening as flatteningModule
+from CurvedSectionsLib import Logic as logicModule
+from CurvedSectionsLib import MrmlAdapters as mrml
+from CurvedSectionsLib.Flattening import flattenSurface
+from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchmark import CUBE_MM, Table, cpuSnapshot, machineDescription, otherLoad, randomCt, volumeIjkToRas  # noqa: E402
+
+# (stage, module, function name): each is timed where the update calls it; the functions of the logic module
+# are replaced by timed wrappers during the measured runs only. Stages whose function a version of the library
+# lacks are left out.
+_TIMED_FUNCTIONS = (
+    ("surface: Coons patches", logicModule, "CoonsSurface"),
+    ("surface: mesh grid", coonsModule.CoonsSurface, "sampleGrid"),
+    ("surface: fold check", logicModule, "foldWarnings"),
+    ("flattening: reference curve", flatteningModule, "referenceCurve"),
+    ("flattening: plane cuts", flatteningModule, "transversalCuts"),  # before the vectorized search
+    ("flattening: plane cuts", flatteningModule, "_searchCuts"),
+    ("flattening: cut points", flatteningModule, "cutPoints"),
+    ("flattening: raster", flatteningModule, "_raster"),
+    ("distortion map", logicModule, "distortionMaps"),
+    ("distortion summary", logicModule, "distortionSummary"),
+    ("grid overlay", logicModule, "gridOverlay"),
+    ("output nodes (MRML)", CurvedSectionsLogic, "_writeFreeformOutputs"),
+)
+_FLATTENING = ("flattening (flattenSurface)", logicModule, "flattenSurface")
+_SAMPLING = (CurvedSectionsLogic, "_sampleVolume")
+_SURFACE = (CurvedSectionsLogic, "_freeformSurface")
+
+
+class StageTimer:
+    """Wraps the functions above with timers while active; stage times per run, in ms."""
+
+    def __init__(self):
+        self.current = {}
+        self.inSurface = False
+
+    def _wrap(self, owner, name, stage):
+        original = owner.__dict__[name]
+        function = original.__func__ if isinstance(original, staticmethod) else original
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                label = stage(self) if callable(stage) else stage
+                self.current[label] = self.current.get(label, 0.0) + (time.perf_counter() - start) * 1e3
+        setattr(owner, name, staticmethod(timed) if isinstance(original, staticmethod) else timed)
+        return owner, name, original
+
+    @contextlib.contextmanager
+    def active(self):
+        wrapped = []
+
+        def surface(owner, name):
+            original = owner.__dict__[name]
+
+            def inside(*args, **kwargs):
+                self.inSurface = True
+                try:
+                    return original(*args, **kwargs)
+                finally:
+                    self.inSurface = False
+            setattr(owner, name, inside)
+            return owner, name, original
+        try:
+            for stage, owner, name in _TIMED_FUNCTIONS + (_FLATTENING,):
+                if name in owner.__dict__:
+                    wrapped.append(self._wrap(owner, name, stage))
+            wrapped.append(self._wrap(*_SAMPLING, lambda timer: "sampling: mesh texture" if timer.inSurface
+                                      else "sampling: flattened image"))
+            wrapped.append(surface(*_SURFACE))
+            yield self
+        finally:
+            for owner, name, original in reversed(wrapped):
+                setattr(owner, name, original)
+
+    def run(self, function):
+        self.current = {}
+        start = time.perf_counter()
+        function()
+        self.current["FULL"] = (time.perf_counter() - start) * 1e3
+        return self.current
+
+
+def tubeCurves_RAS(count: int = 5, radiusMm: float = 59.0, lengthMm: float = 204.0, bendMm: float = 20.0,
+                   points: int = 60, centre=CUBE_MM / 2) -> list:
+    """count half circles across a tube along S that bends toward R, widens and narrows by 8 % and turns
+    by 0.1 rad; every other curve drawn the other way round (the surface orients them)."""
+    curves = []
+    for index, fraction in enumerate(np.linspace(0.0, 1.0, count)):
+        radius = radiusMm * (1.0 + 0.08 * np.sin(2 * np.pi * fraction))
+        angles = np.linspace(0.0, np.pi, points) + 0.1 * np.sin(np.pi * fraction)
+        curve = np.column_stack([centre + bendMm * (np.sin(np.pi * fraction) - 0.5) + radius * np.cos(angles),
+                                 centre - 0.3 * radiusMm + radius * np.sin(angles),
+                                 np.full(points, centre + (fraction - 0.5) * lengthMm)])
+        curves.append(curve if index % 2 == 0 else curve[::-1])
+    return curves
+
+
+def aortaCurves_RAS(phantom, heightsMm=(-100.0, -70.0, -40.0, 10.0), halfLengthMm: float = 25.0) -> list:
+    """One curve per axial slice across the phantom's descending aorta (as in test_FreeformSectionLogic)."""
+    centreline = phantom.aortaCenterline_RAS
+    descending = centreline[np.argmax(centreline[:, 2]):]
+    curves = []
+    for index, height in enumerate(heightsMm):
+        centre = descending[np.argmin(np.abs(descending[:, 2] - height))]
+        ends = [centre + [halfLengthMm, 3.0, 0.0], centre + [0.0, -2.0, 0.0], centre - [halfLengthMm, -3.0, 0.0]]
+        curves.append(np.array(ends if index % 2 == 0 else ends[::-1]))
+    return curves
+
+
+STAGE_ORDER = ("surface: Coons patches", "surface: mesh grid", "sampling: mesh texture", "surface: fold check",
+               "flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
+               "flattening: raster", "flattening: rest", "sampling: flattened image", "distortion map",
+               "distortion summary", "grid overlay", "output nodes (MRML)", "rest of the update")
+FLATTENING_PARTS = ("flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
+                    "flattening: raster")
+
+
+def stageTable(title, runs, shape):
+    """runs: list of {stage: ms} from StageTimer; the flattening's unnamed part and the rest derived."""
+    for times in runs:
+        flattening = times.get(_FLATTENING[0], 0.0)
+        times["flattening: rest"] = flattening - sum(times.get(part, 0.0) for part in FLATTENING_PARTS)
+        named = [value for key, value in times.items() if key in STAGE_ORDER and key != "rest of the update"]
+        times["rest of the update"] = times["FULL"] - sum(named)
+    table = Table(title, ("stage", "output", "median ms", "min ms", "max ms", "ns/pixel (median)"))
+    pixels = shape[0] * shape[1]
+    for stage in STAGE_ORDER + (_FLATTENING[0], "FULL"):
+        values = np.array([times.get(stage, np.nan) for times in runs])
+        if np.all(np.isnan(values)):
+            continue
+        label = {"FULL": "FULL UPDATE (stages above)", _FLATTENING[0]: "  = flattening, all parts"}.get(stage, stage)
+        median = float(np.nanmedian(values))
+        table.add(label, f"{shape[1]} x {shape[0]}", median, float(np.nanmin(values)), float(np.nanmax(values)),
+                  median * 1e6 / pixels)
+    return table
+
+
+def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
+    """Stage table of full updates (surface cache cleared), then full and reusing updates without timers."""
+    first = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
+    outputs, shape = first.outputs, first.image.shape
+
+    def full():
+        logic._surfaceCache = None
+        return logic.computeFreeformSection(volumeNode, curveNodes, parameters, outputs)
+    timer = StageTimer()
+    started = cpuSnapshot()
+    with timer.active():
+        full()  # warm up
+        runs = [timer.run(full) for _ in range(repeats)]
+    table = stageTable(f"Free-form section update, stages: {label}, {parameters.interpolation}, step "
+                       f"{parameters.stepMm} mm", runs, shape)
+    table.started = started
+    table.print()
+
+    summary = Table(f"Free-form section updates without timers: {label}",
+                    ("update", "output", "median ms", "min ms", "max ms", "ns/pixel (median)"))
+    references = iter(np.tile([parameters.referenceU, parameters.referenceU - 0.05], 1000))
+    normal = first.flattening.planeNormal_RAS
+    tilted = normal + 0.05 * np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    normals = iter([tuple(normal), tuple(tilted)] * 1000)
+    cases = (("FULL UPDATE (surface recomputed)", full),
+             ("u0 changed (surface reused)", lambda: logic.computeFreeformSection(
+                 volumeNode, curveNodes, _replace(parameters, referenceU=float(next(references))), outputs)),
+             ("plane normal changed (surface reused)", lambda: logic.computeFreeformSection(
+                 volumeNode, curveNodes, _replace(parameters, planeNormal_RAS=next(normals)), outputs)))
+    for name, function in cases:
+        function()
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            result = function()
+            times.append((time.perf_counter() - start) * 1e3)
+        times = np.array(times)
+        rows, columns = result.image.shape
+        summary.add(name, f"{columns} x {rows}", float(np.median(times)), float(times.min()), float(times.max()),
+                    float(np.median(times) * 1e6 / (rows * columns)))
+    summary.print()
+    return full
+
+
+def samplingDensityTable(surface, parameters, repeats):
+    """flattenSurface alone at the logic's 4 x 4 samples a pixel and at fewer: what the density costs, and
+    how far the mapping moves (the logic always uses 4; fewer samples shorten the lines' polylines)."""
+    table = Table("Flattening alone (flattenSurface) by samples per pixel: the logic uses 4; fewer are faster, and "
+                  "move the pixels' 3D points", ("samples a pixel", "output", "median ms", "min ms", "max ms",
+                                                 "max |mapping - mapping at 4| mm", "pixels covered differently"))
+    flattenings = {}
+    for samples in (4, 2, 1):
+        def run():
+            return flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
+                                  samplesPerPixel=samples)
+        flattenings[samples] = run()
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            run()
+            times.append((time.perf_counter() - start) * 1e3)
+        times = np.array(times)
+        reference, flattening = flattenings[4], flattenings[samples]
+        rows, columns = flattening.shape
+        if flattening.shape == reference.shape and flattening.originYMm == reference.originYMm:
+            both = reference.covered & flattening.covered
+            difference = float(np.abs(flattening.mapping_RAS[both] - reference.mapping_RAS[both]).max())
+            changed = int((reference.covered != flattening.covered).sum())
+        else:
+            difference, changed = float("nan"), -1
+        table.add(samples, f"{columns} x {rows}", float(np.median(times)), float(times.min()), float(times.max()),
+                  f"{difference:.2e}", changed)
+    table.print()
+
+
+def _replace(parameters, **changes):
+    import dataclasses
+
+    return dataclasses.replace(parameters, **changes)
+
+
+def profileUpdates(function, count: int = 3, lines: int = 25):
+    profile = cProfile.Profile()
+    profile.enable()
+    for _ in range(count):
+        function()
+    profile.disable()
+    stream = io.StringIO()
+    stats = pstats.Stats(profile, stream=stream)
+    stats.sort_stats("tottime").print_stats(lines)
+    print(f"\ncProfile of {count} full updates, by own time (first {lines} functions):")
+    print("\n".join(line for line in stream.getvalue().splitlines() if line.strip())[:6000])
+
+
+def benchmarkFreeform(repeats: int, quick: bool = False, profile: bool = False) -> None:
+    scene = mrml.createScene()
+    logic = CurvedSectionsLogic(scene)
+    voxels = 48 if quick else 512
+    array = randomCt(voxels)
+    volumeNode = mrml.addVolumeFromArray(scene, array, volumeIjkToRas(voxels), f"ct{voxels}")
+    del array
+    mrml.fillValue(volumeNode)
+    curveNodes = [mrml.addCurve(scene, points, f"tube{index}") for index, points in enumerate(tubeCurves_RAS())]
+    stepMm = 4.0 if quick else 0.4
+    parameters = FreeformSectionParameters(stepMm=stepMm)
+    full = timeUpdates(logic, volumeNode, curveNodes, parameters, repeats,
+                       f"5 curves across a tube, {voxels}^3 int16 volume")
+    if profile:
+        profileUpdates(full)
+    samplingDensityTable(full().surface, parameters, max(3, repeats // 4))
+    scene.RemoveNode(volumeNode)
+
+    from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS, makePhantom
+
+    phantom = makePhantom(spacingMm=2.0 if quick else 1.0)
+    phantomNode = mrml.addVolumeFromArray(scene, phantom.array_KJI, phantom.ijkToRas, "phantom")
+    spacing = "2 mm" if quick else "1 mm"
+    for name, curves in (("the phantom's descending aorta, 4 axial curves", aortaCurves_RAS(phantom)),
+                         ("the phantom's aorta tree (figure 8), 3 curves", aortaTreeBoundaryCurves_RAS(phantom))):
+        nodes = [mrml.addCurve(scene, points, f"curve{index}") for index, points in enumerate(curves)]
+        full = timeUpdates(CurvedSectionsLogic(scene), phantomNode, nodes, FreeformSectionParameters(stepMm=1.0),
+                           repeats, f"{name}, phantom on {spacing} voxels")
+        if profile:
+            profileUpdates(full)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="tiny volume and coarse step (a smoke test)")
+    parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 20; 3 if --quick)")
+    parser.add_argument("--profile", action="store_true", help="also print cProfile listings of full updates")
+    args = parser.parse_args(argv)
+    print(f"Machine: {machineDescription()}")
+    started = cpuSnapshot()
+    benchmarkFreeform(args.repeats or (3 if args.quick else 20), args.quick, args.profile)
+    print(f"\nFree-form benchmark done{otherLoad(started)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
