@@ -11,6 +11,7 @@ from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParamete
 from CurvedSectionsLib.Mapping import pixelToPoint, pointToPixel
 from CurvedSectionsLib.MrmlAdapters import addCurve, addNode, addVolumeFromArray
 from CurvedSectionsLib.Phantom import sampleAnatomy
+from sectionKinds import SECTION_KINDS, boundaryCurves, computeSection
 from test_FreeformSectionLogic import acrossLumenCurves
 
 
@@ -249,3 +250,32 @@ def test_a_point_on_a_folded_surface_is_reported_as_ambiguous_not_mapped_to_one_
                       axis=-1)
     foundI, foundJ, distance = pointToPixel(single, [10.25, 5.5, 0.1], toleranceMm=0.5)
     assert (foundI, foundJ) == pytest.approx((10.25, 5.5), abs=1e-6) and distance == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("kind", SECTION_KINDS)
+def test_repeated_sections_of_a_segmentation_keep_one_colour_table_with_the_segments_colours(kind, a_scene,
+                                                                                             a_small_phantom,
+                                                                                             an_aorta_curve_node):
+    labels = np.where(a_small_phantom.array_KJI > 170, 1, 0).astype(np.uint8)
+    labelNode = addVolumeFromArray(a_scene, labels, a_small_phantom.ijkToRas, "lumen", labelmap=True)
+    segmentation = a_scene.AddNewNodeByClass("vtkMRMLSegmentationNode", "segmentation")
+    assert slicer.vtkSlicerSegmentationsModuleLogic.ImportLabelmapToSegmentationNode(labelNode, segmentation)
+    segment = segmentation.GetSegmentation().GetNthSegment(0)
+    curves = boundaryCurves(kind, a_scene, [an_aorta_curve_node], 20.0)
+
+    def labelColour(result):
+        colour = [0.0] * 4
+        assert result.outputs.flattenedVolumeNode.GetDisplayNode().GetColorNode().GetColor(1, colour)
+        return colour[:3]
+
+    result = computeSection(kind, a_scene, segmentation, curves, halfWidthMm=20.0)
+    count, colourTables = a_scene.GetNumberOfNodes(), a_scene.GetNodesByClass("vtkMRMLColorTableNode").GetNumberOfItems()
+    np.testing.assert_allclose(labelColour(result), segment.GetColor(), atol=1 / 255)
+    segment.SetColor(0.1, 0.8, 0.3)
+    for _ in range(3):
+        result = computeSection(kind, a_scene, segmentation, curves, halfWidthMm=20.0, outputs=result.outputs)
+    assert a_scene.GetNumberOfNodes() == count
+    assert a_scene.GetNodesByClass("vtkMRMLColorTableNode").GetNumberOfItems() == colourTables
+    np.testing.assert_allclose(labelColour(result), [0.1, 0.8, 0.3], atol=1 / 255)  # 8-bit colours
+    surfaceDisplay = result.outputs.surfaceModelNode.GetDisplayNode()
+    assert surfaceDisplay.GetColorNodeID() == result.outputs.flattenedVolumeNode.GetDisplayNode().GetColorNodeID()

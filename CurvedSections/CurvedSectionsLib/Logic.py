@@ -56,6 +56,9 @@ DISTORTION_REFERENCE_ROLE = "CurvedSectionsDistortion"
 
 
 SLAB_MODES = ("none", "max", "min", "mean")
+# Marks a colour table that the export of a segmentation made and section outputs show with (its value:
+# the segmentation's ID); later sections of a segmentation into the same outputs reuse it.
+SEGMENTATION_COLOURS_ATTRIBUTE = "CurvedSections.SegmentationColours"
 
 
 def _report(progress, fraction: float, message: str) -> None:
@@ -312,8 +315,9 @@ class CurvedSectionsLogic:
         module notes).
         """
         if volumeNode is not None and volumeNode.IsA("vtkMRMLSegmentationNode"):
-            with self._segmentationAsLabelmap(volumeNode) as labelmapNode:
-                return self.computeRuledSection(labelmapNode, curveNode, parameters, outputs, progress)
+            with self._segmentationAsLabelmap(volumeNode, outputs) as (labelmapNode, keepOneColourTable):
+                return keepOneColourTable(self.computeRuledSection(labelmapNode, curveNode, parameters, outputs,
+                                                                   progress))
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else RuledSectionParameters()
         parameters.validate()
@@ -363,8 +367,9 @@ class CurvedSectionsLogic:
         module notes).
         """
         if volumeNode is not None and volumeNode.IsA("vtkMRMLSegmentationNode"):
-            with self._segmentationAsLabelmap(volumeNode) as labelmapNode:
-                return self.computeFreeformSection(labelmapNode, curveNodes, parameters, outputs, progress)
+            with self._segmentationAsLabelmap(volumeNode, outputs) as (labelmapNode, keepOneColourTable):
+                return keepOneColourTable(self.computeFreeformSection(labelmapNode, curveNodes, parameters, outputs,
+                                                                      progress))
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else FreeformSectionParameters()
         parameters.validate()
@@ -475,28 +480,65 @@ class CurvedSectionsLogic:
         return None
 
     @contextlib.contextmanager
-    def _segmentationAsLabelmap(self, segmentationNode):
-        """A segmentation as a temporary label map (segment k has label k + 1), removed afterwards. When the
-        section fails or is cancelled, the display and colour nodes the export made for it go too (a section
-        that succeeds keeps the colour node: its flattened label map shows with it)."""
+    def _segmentationAsLabelmap(self, segmentationNode, outputs: SectionOutputs | None = None):
+        """A segmentation as a temporary label map (segment k has label k + 1), removed afterwards with the
+        display node the export made for it; yields (label map, keepOneColourTable).
+
+        The export also makes a colour table, which the outputs of a section that succeeds show with.
+        keepOneColourTable(result) (call it on the result before returning it) keeps one such table per
+        outputs: when the outputs already show with one from an earlier section of a segmentation, the new
+        table's colours are copied into it and the new one goes, so that repeated updates add no node.
+        When the section fails or is cancelled, every node the export made goes.
+        """
         nodes = self.scene.GetNodes()
         knownIds = {nodes.GetItemAsObject(index).GetID() for index in range(nodes.GetNumberOfItems())}
+        previousColourNode = None
+        flattened = outputs.flattenedVolumeNode if outputs is not None else None
+        if flattened is not None and flattened.GetDisplayNode() is not None:
+            candidate = flattened.GetDisplayNode().GetColorNode()
+            if candidate is not None and candidate.GetAttribute(SEGMENTATION_COLOURS_ATTRIBUTE):
+                previousColourNode = candidate
         labelmapNode = mrml.addNode(self.scene, "vtkMRMLLabelMapVolumeNode", f"{mrml.nodeName(segmentationNode)} labels")
+
+        def madeByTheExport():
+            displayNodes = [labelmapNode.GetNthDisplayNode(index)
+                            for index in range(labelmapNode.GetNumberOfDisplayNodes())]
+            colourNodes = [node.GetColorNode() for node in displayNodes if node is not None]
+            isNew = [node is not None and node.GetScene() is self.scene and node.GetID() not in knownIds
+                     for node in displayNodes + colourNodes]
+            return ([node for node, new in zip(displayNodes, isNew) if new],
+                    [node for node, new in zip(colourNodes, isNew[len(displayNodes):]) if new])
+
+        def keepOneColourTable(result):
+            _, colourNodes = madeByTheExport()
+            for colourNode in colourNodes:
+                colourNode.SetAttribute(SEGMENTATION_COLOURS_ATTRIBUTE, segmentationNode.GetID())
+                if previousColourNode is None or previousColourNode.GetScene() is not self.scene:
+                    continue
+                previousColourNode.Copy(colourNode)  # its colours (CopyContent leaves the table out), not its ID
+                for node in (getattr(result.outputs, field.name) for field in dataclasses.fields(result.outputs)):
+                    for index in range(node.GetNumberOfDisplayNodes() if node is not None else 0):
+                        display = node.GetNthDisplayNode(index)
+                        if display is not None and display.GetColorNodeID() == colourNode.GetID():
+                            display.SetAndObserveColorNodeID(previousColourNode.GetID())
+                self.scene.RemoveNode(colourNode)
+            return result
+
         try:
             exported = slicer.vtkSlicerSegmentationsModuleLogic.ExportAllSegmentsToLabelmapNode(
                 segmentationNode, labelmapNode, 0)
             if not exported or labelmapNode.GetImageData() is None:
                 raise CurvedSectionsError(f"segmentation {mrml.nodeName(segmentationNode)} could not be exported "
                                           "to a label map (is it empty?)")
-            yield labelmapNode
-        except Exception:
-            displayNodes = [labelmapNode.GetNthDisplayNode(index)
-                            for index in range(labelmapNode.GetNumberOfDisplayNodes())]
-            colorNodes = [node.GetColorNode() for node in displayNodes if node is not None]
-            for node in displayNodes + colorNodes:
-                if node is not None and node.GetScene() is self.scene and node.GetID() not in knownIds:
-                    self.scene.RemoveNode(node)
+            yield labelmapNode, keepOneColourTable
+        except BaseException:
+            displayNodes, colourNodes = madeByTheExport()
+            for node in displayNodes + colourNodes:
+                self.scene.RemoveNode(node)
             raise
+        else:
+            for node in madeByTheExport()[0]:
+                self.scene.RemoveNode(node)
         finally:
             self.scene.RemoveNode(labelmapNode)
 
