@@ -13,8 +13,8 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Curves.py
   ${MODULE_NAME}Lib/Mapping.py
   ${MODULE_NAME}Lib/CompiledSamplingKernels.py
+  ${MODULE_NAME}Lib/CompiledFlatteningKernels.py
   ${MODULE_NAME}Lib/CompiledSampling.py
-  ${MODULE_NAME}Lib/CompiledSamplingKernels.py
   ${MODULE_NAME}Lib/Sampling.py
   ${MODULE_NAME}Lib/RuledSurface.py
   ${MODULE_NAME}Lib/CoonsSurface.py

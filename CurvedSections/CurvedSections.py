@@ -34,9 +34,10 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # button of developer mode: the library first, then the user interface, which imports it; Slicer then reads
 # this file again. Testing/test_SlicerModuleFiles.py checks both orders and that every file is listed.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
-LIBRARY_SUBMODULES = ["Errors", "Curves", "Mapping", "CompiledSamplingKernels", "CompiledSampling", "Sampling",
-                      "RuledSurface", "CoonsSurface", "Flattening", "Phantom", "MrmlAdapters", "FileIO", "Inputs",
-                      "Logic", "Measurement", "Outputs", "SceneBundle", "Cli", "Batch", "Demo", "WidgetSupport"]
+LIBRARY_SUBMODULES = ["Errors", "Curves", "Mapping", "CompiledSamplingKernels", "CompiledFlatteningKernels",
+                      "CompiledSampling", "Sampling", "RuledSurface", "CoonsSurface", "Flattening", "Phantom",
+                      "MrmlAdapters", "FileIO", "Inputs", "Logic", "Measurement", "Outputs", "SceneBundle", "Cli", "Batch",
+                      "Demo", "WidgetSupport"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
 

@@ -159,3 +159,7 @@ def test_requests_the_kernels_cannot_compute_exactly_stay_on_the_other_paths():
     assert Sampling._prepare(int16, "cubic", 0.0, np.float32).compiled is None
     assert Sampling._prepare(np.zeros((3, 3, 3)), "nearest", 0.0, np.float32).compiled is None  # inexact cast
     assert Sampling._prepare(int16.astype(">i2"), "nearest", 0.0, None).compiled is None  # byte-swapped
+    half = np.arange(27, dtype=np.float16).reshape(3, 3, 3)  # numba has no float16 arrays: numpy samples it
+    assert Sampling._prepare(half, "linear", 0.0, np.float64).compiled is None
+    values, inside = Sampling.sampleArray(half, np.array([[1.0, 1.0, 1.5]]), "linear", 0.0, np.float64)
+    assert inside.all() and values[0] == pytest.approx(17.5)

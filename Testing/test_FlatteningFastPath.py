@@ -6,9 +6,12 @@ CoonsSurface.evaluate; the cut points, the distances along the lines and the ras
 against the same steps done the first way (_rasterReference); the finite differences of the distortion
 map and the fold check against their first (np.roll, np.cross) versions, bit for bit. On random surfaces:
 smooth ones, folded ones whose planes cut iso-curves several times, lines in either direction, both
-blendings, several reference curves and plane normals.
+blendings, several reference curves and plane normals. Each comparison of the flattening runs twice: on the
+compiled kernels (CompiledFlatteningKernels, skipped where numba is unavailable) and on the numpy path; and
+the two paths' flattenings are compared with each other, bit for bit.
 """
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from CurvedSectionsLib import Flattening, Sampling
+from CurvedSectionsLib import CompiledSampling, Flattening, Sampling
 from CurvedSectionsLib.CoonsSurface import (
     BLENDING_POLYNOMIALS, BLENDINGS, CoonsSurface, NaturalCubicSpline, foldWarnings,
 )
@@ -27,6 +30,15 @@ from CurvedSectionsLib.Flattening import (
 from CurvedSectionsLib.Mapping import mappingDerivatives
 
 SEEDS = range(12)
+
+
+@pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
+def compiled(request, monkeypatch):
+    """Flattening on its numpy path, then on its compiled kernels (skipped where numba is unavailable)."""
+    if request.param and CompiledSampling.flatteningKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    monkeypatch.setattr(Flattening, "USE_COMPILED", request.param)
+    return request.param
 
 
 def randomSurface(seed: int, folded: bool = False, blending: str = "hermite", mirrored: bool = False) -> CoonsSurface:
@@ -121,7 +133,7 @@ def test_the_reference_curve_is_on_the_surface_with_its_normals(seed):
 # --- Cuts, cut points, lines and raster against the first implementation ------------------
 
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
-def test_cuts_are_those_of_the_column_by_column_search(seed, folded, blending, mirrored, u0, normal):
+def test_cuts_are_those_of_the_column_by_column_search(compiled, seed, folded, blending, mirrored, u0, normal):
     surface = randomSurface(seed, folded, blending, mirrored)
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=1.0)
     spacing = flattened.stepMm / 4
@@ -138,8 +150,8 @@ def test_cuts_are_those_of_the_column_by_column_search(seed, folded, blending, m
 
 
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
-def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(seed, folded, blending, mirrored, u0,
-                                                                          normal):
+def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(compiled, seed, folded, blending,
+                                                                          mirrored, u0, normal):
     surface = randomSurface(seed, folded, blending, mirrored)
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
     cuts = transversalCutsReference(surface, flattened.reference, flattened.planeNormal_RAS, flattened.u,
@@ -165,7 +177,7 @@ def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(seed,
     assert np.isnan(flattened.mapping_RAS[~covered]).all()
 
 
-def test_the_folded_cases_go_through_the_column_by_column_choice(monkeypatch):
+def test_the_folded_cases_go_through_the_column_by_column_choice(compiled, monkeypatch):
     calls = []
     original = Flattening._cutsOnFoldedColumn
 
@@ -178,7 +190,7 @@ def test_the_folded_cases_go_through_the_column_by_column_choice(monkeypatch):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(monkeypatch, seed):
+def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(compiled, monkeypatch, seed):
     """With a tolerance round-off seldom lets the heights reach, most cuts continue through _guardedNewton."""
     monkeypatch.setattr(Flattening, "_cutTolerance", lambda levels: 1e-15)
     guarded = []
@@ -196,7 +208,7 @@ def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(mo
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_the_raster_is_that_of_the_first_implementation_on_lines_either_way_round(seed):
+def test_the_raster_is_that_of_the_first_implementation_on_lines_either_way_round(compiled, seed):
     """Same lines into both rasters, with y decreasing along u (as flattenSurface mostly makes them) and
     increasing, on lines that end before others (NaN ends)."""
     flattened = flatteningOrSkip(randomSurface(seed, folded=True), u0=0.5, normal_RAS=[0, 0, 1], stepMm=0.5)
@@ -215,7 +227,7 @@ def test_the_raster_is_that_of_the_first_implementation_on_lines_either_way_roun
     assert np.isnan(flattened.lineY[:, column + 1:]).any() or np.isnan(flattened.lineY[:, :column]).any()
 
 
-def test_one_thread_and_several_give_the_same_flattening(monkeypatch):
+def test_one_thread_and_several_give_the_same_flattening(compiled, monkeypatch):
     surface = randomSurface(3)
     monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
     monkeypatch.setattr(Flattening, "_BLOCK_POINTS", 1 << 12)  # many blocks
@@ -229,6 +241,41 @@ def test_one_thread_and_several_give_the_same_flattening(monkeypatch):
         Sampling.setThreadCount(previous)
     for name in ("cut_RAS", "lineY", "mapping_RAS", "covered"):
         np.testing.assert_array_equal(getattr(single, name), getattr(threaded, name))
+
+
+@pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
+def test_the_compiled_kernels_give_the_numpy_paths_flattening_bit_for_bit(monkeypatch, seed, folded, blending,
+                                                                          mirrored, u0, normal):
+    if CompiledSampling.flatteningKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    surface = randomSurface(seed, folded, blending, mirrored)
+    flattenings, calls = [], []
+    for compiled in (False, True):
+        monkeypatch.setattr(Flattening, "USE_COMPILED", compiled)
+        flattenings.append(flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8))
+    kernels = CompiledSampling.flatteningKernels()
+    for name in ("increasingColumnCuts", "cutPointsRows", "rasterColumns"):  # the compiled path did run them
+        original = getattr(kernels, name)
+        monkeypatch.setattr(kernels, name, lambda *arguments, original=original, name=name:
+                            calls.append(name) or original(*arguments))
+    flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
+    assert {"cutPointsRows", "rasterColumns"} <= set(calls)
+    assert "increasingColumnCuts" in calls or folded
+    numpyPath, compiledPath = flattenings
+    for name in ("cut_RAS", "lineY", "mapping_RAS", "covered", "lineX", "reference2D"):
+        np.testing.assert_array_equal(getattr(compiledPath, name), getattr(numpyPath, name), err_msg=name)
+    assert (compiledPath.originXMm, compiledPath.originYMm) == (numpyPath.originXMm, numpyPath.originYMm)
+
+
+def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
+    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
+    assert Flattening._compiledKernels() is None
+    code = ("from CurvedSectionsLib import CompiledSampling, Flattening; "
+            "print(Flattening._compiledKernels(), CompiledSampling.flatteningKernels())")
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                               env={**os.environ, "CURVED_SECTIONS_COMPILED": "0"})
+    assert completed.returncode == 0, completed.stderr
+    assert completed.stdout.split() == ["None", "None"]
 
 
 # --- Distortion map and fold check against their first versions ----------------------------

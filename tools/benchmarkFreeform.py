@@ -11,7 +11,7 @@ CurvedSectionsLogic.computeFreeformSection (timed inside one full update, so tha
 the full update with the surface cache cleared, and the updates that reuse the surface (only the reference
 curve u0 or only the plane normal changed). `--profile` adds the cProfile listing of a few full updates.
 
-Run: .venv/bin/python tools/benchmarkFreeform.py [--quick] [--repeats N] [--profile]
+Run: .venv/bin/python tools/benchmarkFreeform.py [--quick] [--repeats N] [--profile] [--numpy-flattening]
 (also part of tools/benchmark.py's default run, and alone with tools/benchmark.py --freeform).
 """
 
@@ -302,8 +302,13 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="tiny volume and coarse step (a smoke test)")
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 20; 3 if --quick)")
     parser.add_argument("--profile", action="store_true", help="also print cProfile listings of full updates")
+    parser.add_argument("--numpy-flattening", action="store_true",
+                        help="the flattening on its numpy path, without its compiled kernels (Flattening.USE_COMPILED)")
     args = parser.parse_args(argv)
-    print(f"Machine: {machineDescription()}")
+    if args.numpy_flattening:
+        flatteningModule.USE_COMPILED = False
+    compiledFlattening = "on" if flatteningModule._compiledKernels() is not None else "off"
+    print(f"Machine: {machineDescription()}, compiled flattening {compiledFlattening}")
     started = cpuSnapshot()
     benchmarkFreeform(args.repeats or (3 if args.quick else 20), args.quick, args.profile)
     print(f"\nFree-form benchmark done{otherLoad(started)}")

@@ -13,6 +13,9 @@ or Sampling.USE_COMPILED = False) Sampling keeps its numpy path. numba is import
 sampling call, not at import time, and each kernel is compiled on its first use for each array type
 (about a second) and cached on disk next to this file or in numba's user cache.
 
+The same loader gives Flattening its compiled kernels (flatteningKernels(): CompiledFlatteningKernels, under
+the same switch, and Flattening.USE_COMPILED).
+
 Only what is exact is compiled: linear sampling whose output type is the computation type (float32
 for voxel types that float32 holds, float64 otherwise), and nearest sampling whose cast to the output
 type is exact. Other requests (integer outputs of linear sampling, cubic sampling) stay on the other
@@ -28,6 +31,7 @@ import numpy as np
 
 _kernels = None
 _unavailableReason = None
+_flatteningKernels = None
 
 
 def _load():
@@ -44,8 +48,27 @@ def _load():
         _unavailableReason = f"numba cannot be imported ({error})"
         logging.debug("CurvedSections: %s; sampling uses numpy", _unavailableReason)
         return None
+    except Exception as error:  # an installed numba that does not work here (e.g. a numpy it does not support)
+        _unavailableReason = f"numba does not load ({type(error).__name__}: {error})"
+        logging.warning("CurvedSections: %s; sampling uses numpy", _unavailableReason)
+        return None
     _kernels = kernels
     return _kernels
+
+
+def flatteningKernels():
+    """CompiledFlatteningKernels (Flattening's compiled cut search, cut points and raster), or None where the
+    compiled kernels are unavailable: the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's."""
+    global _flatteningKernels
+    if _flatteningKernels is None and _load() is not None:
+        try:
+            from . import CompiledFlatteningKernels as kernels
+        except ImportError as error:
+            logging.debug("CurvedSections: the compiled flattening kernels cannot be imported (%s); the flattening "
+                          "uses numpy", error)
+            return None
+        _flatteningKernels = kernels
+    return _flatteningKernels
 
 
 def available() -> bool:
@@ -88,7 +111,8 @@ class CompiledPlan:
             applies = plan.outputDtype != np.bool_ and _exactCast(plan.arrayDtype, plan.outputDtype)
         else:
             applies = False
-        if not applies or not plan.arrayDtype.isnative or plan.arrayDtype.kind not in "biuf":
+        if (not applies or not plan.arrayDtype.isnative or plan.arrayDtype.kind not in "biuf"
+                or plan.arrayDtype == np.float16):  # numba has no float16 arrays
             return None
         kernels = _load()
         return None if kernels is None else cls(kernels, plan)

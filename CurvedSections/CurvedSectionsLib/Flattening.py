@@ -29,7 +29,10 @@ curves some plane cuts several times are searched one by one, as before. Cut poi
 the lines and the raster work on blocks of rows or columns that stay in the processor's caches, on the
 sampling threads where that pays. The first, column-by-column implementations are kept as the references
 the fast paths are tested against (transversalCutsReference, _rasterReference): results agree to about
-1e-11 mm.
+1e-11 mm. Where numba is installed the cut search of increasing iso-curves, the cut points and the raster run
+compiled kernels instead (CompiledFlatteningKernels, loaded by CompiledSampling.flatteningKernels): the same
+arithmetic in the same order, results equal to the numpy path's bit for bit; USE_COMPILED = False or
+CURVED_SECTIONS_COMPILED=0 keeps the numpy path.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from . import CompiledSampling
 from .Curves import cumulativeArcLengthMm
 from .Errors import CurvedSectionsError
 from .Mapping import mappingDerivatives
@@ -47,6 +51,14 @@ from .RuledSurface import checkPixelCount, pcaFrame
 from .Sampling import threadCount
 
 MINIMUM_LINE_SINE = 0.1  # refuse where the lines come closer than this to tangent to C'_u0
+
+# The cut search, cut points and raster through CompiledFlatteningKernels where numba is installed (same results).
+USE_COMPILED = True
+
+
+def _compiledKernels():
+    """CompiledFlatteningKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
+    return CompiledSampling.flatteningKernels() if USE_COMPILED else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,6 +303,7 @@ class _CutSearch:
         self.flatHeights = [np.ascontiguousarray(heights[..., p]).ravel() for p in range(4)]
         self.knotsMm, self.inverseLengths = curves.knotsMm[:-1], 1.0 / curves.lengthsMm
         gridPatch, gridS = curves.patchAndLocal(tGrid)
+        self.gridPatch = gridPatch
         self.intervalPatch = gridPatch[:-1]  # each interval [tGrid[b], tGrid[b + 1]] lies in one patch
         self.gridPieces = [(int(k), slice(int(np.searchsorted(gridPatch, k, side="left")),
                                           int(np.searchsorted(gridPatch, k, side="right"))))
@@ -470,8 +483,16 @@ def _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curv
     referencePatch, referenceS = curves.patchAndLocal(reference.t)
     sigma[:, referenceColumn] = referencePatch + referenceS
     increasing = np.ones(columnCount, dtype=bool)
+    kernels = _compiledKernels()
+    # The compiled kernel finds which planes cut a curve by bisection: on levels in order (they are where the
+    # planes cut across C_u0), as np.searchsorted does.
+    if kernels is not None and bool(np.all(levels[1:] >= levels[:-1])):
+        searchBlock = _compiledSearchBlock(kernels, search, levels, tolerance, referenceColumn, sigma, valid,
+                                           increasing)
+    else:
+        searchBlock = None
 
-    def searchBlock(block):
+    def numpySearchBlock(block):
         columns = np.arange(columnCount)[block]
         columns = columns[columns != referenceColumn]
         heights = search.heightsOnGrid(columns)
@@ -486,7 +507,7 @@ def _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curv
             found, inside = _cutsOfIncreasingColumns(search, np.arange(columnCount)[columns], heights, levels,
                                                      tolerance)
             sigma[:, columns], valid[:, columns] = found.T, inside.T
-    _runBlocks(searchBlock, _blocks(columnCount, planes + len(tGrid)), columnCount * planes)
+    _runBlocks(searchBlock or numpySearchBlock, _blocks(columnCount, planes + len(tGrid)), columnCount * planes)
     if not increasing.all():
         cuts = np.where(valid, search.tOf(np.where(valid, sigma, 0.0)), np.nan)
         cuts[:, referenceColumn] = reference.t
@@ -495,6 +516,30 @@ def _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curv
         sigma = np.where(valid, search.sigmaOf(np.where(valid, cuts, 0.0), patches), 0.0)
         sigma[:, referenceColumn] = referencePatch + referenceS
     return search, sigma, valid
+
+
+def _compiledSearchBlock(kernels, search: _CutSearch, levels, tolerance: float, referenceColumn: int, sigma, valid,
+                         increasing):
+    """searchBlock of _searchCuts through the compiled kernel (_cutsOfIncreasingColumns' arithmetic, the cuts
+    its Newton steps do not settle refined by _refineFrom, as there)."""
+    guarded = np.zeros(sigma.shape, dtype=bool)
+    gridPatch = np.ascontiguousarray(search.gridPatch, dtype=np.int64)
+    gridS, sigmaGrid = np.ascontiguousarray(search.gridS), np.ascontiguousarray(search.sigmaGrid)
+    coefficients = np.ascontiguousarray(search.heightCoefficients)
+    levels = np.ascontiguousarray(levels, dtype=float)
+
+    def searchBlock(block):
+        if kernels.increasingColumnCuts(coefficients, gridPatch, gridS, sigmaGrid, levels, tolerance, block.start,
+                                        block.stop, referenceColumn, np.empty(len(gridS)),
+                                        np.empty((block.stop - block.start, len(levels))),
+                                        sigma, valid, guarded, increasing):
+            planes, columns = np.nonzero(guarded[:, block])
+            columns += block.start
+            unique, rows = np.unique(columns, return_inverse=True)
+            t = _refineFrom(search, columns, search.heightsOnGrid(unique), rows, levels[planes],
+                            search.tOf(sigma[planes, columns]), tolerance)
+            sigma[planes, columns] = search.sigmaOf(t, _patchOf(search, t))
+    return searchBlock
 
 
 def _cutsWithFoldedColumns(search, curves, cuts, increasing, levels, referenceColumn, tolerance):
@@ -639,11 +684,22 @@ def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, reference
     arc length along each transversal curve's polyline from M_j, toward increasing u, NaN where it has ended).
     """
     planes, columnCount = sigma.shape
+    cut_RAS = np.empty((planes, columnCount, 3))
+    distances = np.empty((planes, columnCount))
+    kernels = _compiledKernels()
+    if kernels is not None:  # the same arithmetic compiled, plane by plane
+        arguments = (np.ascontiguousarray(curves.coefficients), np.ascontiguousarray(sigma),
+                     np.ascontiguousarray(valid), np.ascontiguousarray(reference.points_RAS, dtype=float),
+                     referenceColumn)
+
+        def compiledBlock(rows):
+            kernels.cutPointsRows(*arguments, rows.start, rows.stop, cut_RAS, distances,
+                                  np.empty(max(columnCount - 1, 1)))
+        _runBlocks(compiledBlock, _blocks(planes, 8 * columnCount), planes * columnCount)
+        return cut_RAS, distances
     tables = [[np.ascontiguousarray(curves.coefficients[:, :, power, axis]).ravel() for power in range(4)]
               for axis in range(3)]
     columnIndex = np.arange(columnCount) * curves.patchCount
-    cut_RAS = np.empty((planes, columnCount, 3))
-    distances = np.empty((planes, columnCount))
 
     def pointsBlock(rows):
         patch, s = search.patchAndLocal(sigma[rows])
@@ -764,6 +820,18 @@ def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
     covered = np.zeros((rows, columns), dtype=bool)
     ys = originY + np.arange(rows) * stepMm
     lineCount, samples = lineY.shape
+    kernels = _compiledKernels()
+    if kernels is not None:  # the same arithmetic compiled, column by column
+        x = lineX[0] + np.arange(columns) * stepMm
+        lineIndex = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, lineCount - 2).astype(np.int64)
+        weights = (x - lineX[lineIndex]) / (lineX[lineIndex + 1] - lineX[lineIndex])
+        arguments = (np.ascontiguousarray(lineY, dtype=float), np.ascontiguousarray(cut_RAS, dtype=float), ys,
+                     lineIndex, weights)
+
+        def compiledBlock(block):
+            kernels.rasterColumns(*arguments, block.start, block.stop, mapping, covered, np.empty(samples))
+        _runBlocks(compiledBlock, _blocks(columns, 4 * samples), columns * samples)
+        return mapping, covered, float(lineX[0]), originY
     sampleIndex = np.arange(samples)
     points_RAS = np.ascontiguousarray(cut_RAS).reshape(-1, 3)
 
