@@ -409,9 +409,6 @@ class SectionController:
         total = int(result.insideMask.size)
         columns, rows = result.image.shape[1], result.image.shape[0]
         text = f"{result.sectionType} section: {columns} x {rows} pixels in {result.seconds * 1000:.0f} ms"
-        if inside == 0:
-            return Message(WARNING, f"the section lies entirely outside the volume {mrml.nodeName(self.volumeNode)}: "
-                                    "place the curves on the volume")
         warnings = list(getattr(result, "warnings", []))
         if inside < 0.5 * total and result.sectionType == "ruled":
             warnings.append(f"{100.0 * (total - inside) / total:.0f}% of the image lies outside the volume")
