@@ -19,6 +19,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/RuledSurface.py
   ${MODULE_NAME}Lib/CoonsSurface.py
   ${MODULE_NAME}Lib/Flattening.py
+  ${MODULE_NAME}Lib/Distortion.py
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/MrmlAdapters.py
   ${MODULE_NAME}Lib/FileIO.py

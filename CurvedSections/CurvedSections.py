@@ -35,7 +35,7 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # this file again. Testing/test_SlicerModuleFiles.py checks both orders and that every file is listed.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "Curves", "Mapping", "CompiledSamplingKernels", "CompiledFlatteningKernels",
-                      "CompiledSampling", "Sampling", "RuledSurface", "CoonsSurface", "Flattening", "Phantom",
+                      "CompiledSampling", "Sampling", "RuledSurface", "CoonsSurface", "Flattening", "Distortion", "Phantom",
                       "MrmlAdapters", "FileIO", "Inputs", "Logic", "Measurement", "Outputs", "SceneBundle", "Cli", "Batch",
                       "Demo", "WidgetSupport"]
 GUI_PACKAGE = "CurvedSectionsGui"

@@ -5,8 +5,9 @@ import pytest
 
 from CurvedSectionsLib.CoonsSurface import CoonsSurface
 from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib.Distortion import distortionMaps, distortionSummary
 from CurvedSectionsLib.Flattening import (
-    distanceToReferenceMm, distortionMaps, distortionSummary, flattenSurface, gridOverlay, transversalCuts,
+    distanceToReferenceMm, flattenSurface, gridOverlay, transversalCuts,
     GRID_LINE_LABEL, REFERENCE_CURVE_LABEL,
 )
 

@@ -46,7 +46,6 @@ import numpy as np
 from . import CompiledSampling
 from .Curves import cumulativeArcLengthMm
 from .Errors import CurvedSectionsError
-from .Mapping import mappingDerivatives
 from .RuledSurface import checkPixelCount, pcaFrame
 from .Sampling import threadCount
 
@@ -924,27 +923,7 @@ def _rasterReference(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None
     return mapping, covered, float(lineX[0]), float(originY)
 
 
-# --- Distortion, grid overlay -----------------------------------------------------------------
-
-DISTORTION_COMPONENTS = ("areaRatio", "angularDistortion", "lengthRatioAcrossLines")
-
-
-def distortionMaps(mapping_RAS: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
-    """(rows, columns, 3): area ratio, angular distortion (sigma1 / sigma2) and length ratio across the
-    lines (|dP/dx|) of the map from the image to the surface, by finite differences; NaN uncovered."""
-    along, across = mappingDerivatives(mapping_RAS, stepMm)  # along the lines (rows, y), across them (x)
-
-    def dot(a, b):  # np.sum(a * b, axis=-1), in its order, without its length-3 inner loops
-        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-    e, f, g = dot(across, across), dot(across, along), dot(along, along)
-    root = np.sqrt(np.maximum(((e - g) / 2) ** 2 + f * f, 0.0))
-    sigma1 = np.sqrt(np.maximum((e + g) / 2 + root, 0.0))
-    sigma2 = np.sqrt(np.maximum((e + g) / 2 - root, 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        maps = np.stack((sigma1 * sigma2, sigma1 / sigma2, np.sqrt(e)), axis=-1)
-    maps[~covered] = np.nan
-    return maps
-
+# --- Distance to the reference curve, grid overlay ------------------------------------------------
 
 def distanceToReferenceMm(flattened: FlattenedSurface) -> np.ndarray:
     """(rows, columns): distance along the lines from each pixel to C'_u0."""
@@ -953,21 +932,6 @@ def distanceToReferenceMm(flattened: FlattenedSurface) -> np.ndarray:
     referenceY = np.interp(x, flattened.reference2D[:, 0], flattened.reference2D[:, 1])
     y = flattened.originYMm + np.arange(rows) * flattened.stepMm
     return np.abs(y[:, None] - referenceY[None, :])
-
-
-def distortionSummary(maps: np.ndarray, distanceMm: np.ndarray, bandMm: float) -> dict:
-    """Mean, 95th percentile and max of each distortion measure inside the band and overall."""
-    summary = {}
-    for index, name in enumerate(DISTORTION_COMPONENTS):
-        values = maps[..., index]
-        finite = np.isfinite(values)
-        for region, select in (("band", finite & (distanceMm <= bandMm)), ("overall", finite)):
-            selected = values[select]
-            summary.setdefault(name, {})[region] = (
-                {"mean": float(selected.mean()), "p95": float(np.percentile(selected, 95)),
-                 "max": float(selected.max())} if selected.size else None)
-    summary["bandMm"] = float(bandMm)
-    return summary
 
 
 GRID_LINE_LABEL = 1

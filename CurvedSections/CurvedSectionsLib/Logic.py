@@ -23,8 +23,8 @@ import slicer
 from . import MrmlAdapters as mrml
 from .CoonsSurface import CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
 from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
-from .Flattening import (DISTORTION_COMPONENTS, FlattenedSurface, distanceToReferenceMm, distortionMaps,
-                         distortionSummary, flattenSurface, gridOverlay)
+from .Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
+from .Flattening import FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay
 from .Errors import CurvedSectionsError, SectionCancelled
 from .Mapping import surfaceNormals
 from .RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
