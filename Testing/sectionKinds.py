@@ -114,20 +114,27 @@ def alongCurveAxis(kind):
 
 
 def assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve(flattening, toleranceMm):
-    """The free-form flattening's invariants (Flattening module notes): each transversal curve C_h,j lies in
-    its plane, through M_j, and becomes a straight line x = lineX[j] keeping the distances between its cut
-    points; C'_u0 keeps the chords between the M_j; in the image, column 0 is the line C'_h,0 (each pixel the
-    point at its distance along C_h,0), and no two pixels next to each other along a column are further
-    apart on the surface than the step (they are the step apart along the interpolated lines). Distances
-    across the lines are not kept on a surface that is not developable: nothing is asserted about them."""
-    cuts, lineY, reference = flattening.cut_RAS, flattening.lineY, flattening.reference
+    """The free-form flattening's invariants (Flattening module notes): image column c is the line of its own
+    plane, through the point of C_u0 at x = lineX[c] along C'_u0 (lineX every step from column 0, whose plane
+    passes through M_0); its transversal curve lies in that plane and becomes the straight line x = lineX[c]
+    keeping the distances between its cut points; C'_u0 keeps the chords between the M_j; in the image,
+    column 0 is the line C'_h,0 (each pixel the point at its distance along C_h,0), and no two pixels next to
+    each other along a column are further apart on the surface than the step (they are the step apart along
+    the lines). Distances across the lines are not kept on a surface that is not developable: nothing is
+    asserted about them."""
+    cuts, lineY, reference, lines = flattening.cut_RAS, flattening.lineY, flattening.reference, flattening.lines
     valid = np.all(np.isfinite(cuts), axis=-1)
     assert np.array_equal(valid, np.isfinite(lineY))
-    heights = np.einsum("jax,x->ja", cuts - reference.points_RAS[:, None], flattening.planeNormal_RAS)
+    heights = np.einsum("jax,x->ja", cuts - lines.points_RAS[:, None], flattening.planeNormal_RAS)
     assert np.abs(heights[valid]).max() <= toleranceMm
-    np.testing.assert_array_equal(cuts[:, flattening.referenceColumn], reference.points_RAS)
-    np.testing.assert_allclose(lineY[:, flattening.referenceColumn], flattening.reference2D[:, 1], atol=toleranceMm)
-    np.testing.assert_array_equal(flattening.lineX, flattening.reference2D[:, 0])
+    np.testing.assert_array_equal(cuts[:, flattening.referenceColumn], lines.points_RAS)
+    np.testing.assert_array_equal(lines.points_RAS[0], reference.points_RAS[0])
+    np.testing.assert_allclose(lineY[:, flattening.referenceColumn], lines.points2D[:, 1], atol=toleranceMm)
+    np.testing.assert_allclose(lines.points2D[:, 1], np.interp(lines.points2D[:, 0], flattening.reference2D[:, 0],
+                                                               flattening.reference2D[:, 1]), atol=toleranceMm)
+    np.testing.assert_array_equal(flattening.lineX, lines.points2D[:, 0])
+    np.testing.assert_allclose(flattening.lineX, flattening.originXMm + np.arange(flattening.shape[1])
+                               * flattening.stepMm, atol=1e-9)
     assert np.all(np.diff(flattening.lineX) > 0)
     both = valid[:, 1:] & valid[:, :-1]
     segments3D = np.linalg.norm(np.diff(cuts, axis=1), axis=-1)

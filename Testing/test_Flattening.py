@@ -70,9 +70,38 @@ def test_distances_along_every_flattened_line_and_along_the_reference_curve_equa
 def test_cut_points_lie_on_their_planes(a_flattened_half_cylinder):
     flattened = a_flattened_half_cylinder
     heights = flattened.cut_RAS @ flattened.planeNormal_RAS
-    levels = flattened.reference.points_RAS @ flattened.planeNormal_RAS
+    levels = flattened.lines.points_RAS @ flattened.planeNormal_RAS
     offsets = heights - levels[:, None]
     np.testing.assert_allclose(offsets[np.isfinite(offsets)], 0.0, atol=1e-8)
+
+
+def test_each_image_column_is_the_line_of_its_own_plane_through_c_u0(a_sphere_cap):
+    """Column c's plane passes through the point of C_u0 at the place of x = originX + c * step along C'_u0:
+    the same fraction of the way from M_j to M_j+1 in 3D as in the plane, so that the arc length along C_u0
+    to it equals the length along C'_u0 to x."""
+    flattened = flattenSurface(a_sphere_cap, u0=0.3, stepMm=1.0)
+    lines, reference, normal = flattened.lines, flattened.reference, flattened.planeNormal_RAS
+    columns = flattened.shape[1]
+    assert len(lines.t) == columns == len(flattened.lineX) == len(flattened.cut_RAS)
+    np.testing.assert_array_equal(flattened.lineX, flattened.originXMm + np.arange(columns) * flattened.stepMm)
+    np.testing.assert_array_equal(lines.points2D[:, 0], flattened.lineX)
+    np.testing.assert_allclose(lines.points2D[:, 1], np.interp(flattened.lineX, flattened.reference2D[:, 0],
+                                                               flattened.reference2D[:, 1]), atol=1e-9)
+    np.testing.assert_allclose(lines.points_RAS, a_sphere_cap.evaluate(0.3, lines.t), atol=1e-9)
+    np.testing.assert_array_equal(lines.points_RAS[0], reference.points_RAS[0])
+    j = np.clip(np.searchsorted(reference.t, lines.t, side="right") - 1, 0, len(reference.t) - 2)
+    levels = reference.points_RAS @ normal
+    fraction = (lines.points_RAS @ normal - levels[j]) / (levels[j + 1] - levels[j])
+    assert np.all((fraction >= -1e-9) & (fraction <= 1 + 1e-9))
+    chords = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(reference.points_RAS, axis=0), axis=1))))
+    along3D = chords[j] + np.linalg.norm(lines.points_RAS - reference.points_RAS[j], axis=1)
+    chords2D = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(flattened.reference2D, axis=0), axis=1))))
+    along2D = chords2D[j] + np.linalg.norm(lines.points2D - flattened.reference2D[j], axis=1)
+    assert along3D[-1] > 40.0
+    np.testing.assert_allclose(along2D, along3D, atol=1e-4)
+    # the cut points of the reference column are the line origins, and its pixels lie on C'_u0's y
+    np.testing.assert_array_equal(flattened.cut_RAS[:, flattened.referenceColumn], lines.points_RAS)
+    np.testing.assert_allclose(flattened.lineY[:, flattened.referenceColumn], lines.points2D[:, 1], atol=1e-9)
 
 
 def test_turning_angles_and_the_cross_angle_at_m0_are_kept(a_sphere_cap):
@@ -111,8 +140,8 @@ def test_all_flattened_lines_are_parallel_and_pass_through_their_reference_point
     angles = np.arctan2(directions[:, 0], np.abs(directions[:, 1]))
     assert np.abs(angles).max() < 1e-9
     column = flattened.referenceColumn
-    np.testing.assert_allclose(flattened.lineX, flattened.reference2D[:, 0], atol=1e-12)
-    np.testing.assert_allclose(flattened.lineY[:, column], flattened.reference2D[:, 1], atol=1e-9)
+    np.testing.assert_allclose(flattened.lineX, flattened.lines.points2D[:, 0], atol=1e-12)
+    np.testing.assert_allclose(flattened.lineY[:, column], flattened.lines.points2D[:, 1], atol=1e-9)
 
 
 def test_a_developable_cylinder_flattens_isometrically_with_distortion_one(a_flattened_half_cylinder):
@@ -144,7 +173,7 @@ def test_lengths_match_the_continuous_arc_length_of_the_surface_to_1e_5(a_flatte
     # A full transversal line is half a circle of radius 40; the reference curve is 70 mm high.
     lengths = np.nanmax(flattened.lineY, axis=1) - np.nanmin(flattened.lineY, axis=1)
     full = lengths[np.all(np.isfinite(flattened.lineY), axis=1)]
-    assert len(full) > 100
+    assert len(full) == flattened.shape[1] == 71
     np.testing.assert_allclose(full, np.pi * RADIUS_MM, rtol=1e-5)
     referenceLength = np.linalg.norm(np.diff(flattened.reference2D, axis=0), axis=1).sum()
     assert referenceLength == pytest.approx(70.0 - 70.0 % flattened.stepMm * 0.25, rel=1e-5)

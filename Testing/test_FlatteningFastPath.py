@@ -154,7 +154,7 @@ def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(compi
                                                                           mirrored, u0, normal):
     surface = randomSurface(seed, folded, blending, mirrored)
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
-    cuts = transversalCutsReference(surface, flattened.reference, flattened.planeNormal_RAS, flattened.u,
+    cuts = transversalCutsReference(surface, flattened.lines, flattened.planeNormal_RAS, flattened.u,
                                     flattened.referenceColumn, flattened.stepMm / 4)
     valid = np.isfinite(cuts)
     cut_RAS = np.full(cuts.shape + (3,), np.nan)
@@ -166,12 +166,12 @@ def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(compi
     segment = np.linalg.norm(np.diff(cut_RAS, axis=1), axis=-1)
     above = np.concatenate((np.zeros((len(cuts), 1)), np.cumsum(segment[:, column:], axis=1)), axis=1)
     below = -np.cumsum(segment[:, :column][:, ::-1], axis=1)[:, ::-1]
-    lineY = flattened.reference2D[:, 1:2] + np.concatenate((below, above), axis=1) * (
+    lineY = flattened.lines.points2D[:, 1:2] + np.concatenate((below, above), axis=1) * (
         1.0 if flattened.rowsAlongIncreasingU else -1.0)
     np.testing.assert_array_equal(np.isfinite(flattened.lineY), np.isfinite(lineY))
     np.testing.assert_allclose(flattened.lineY[valid], lineY[valid], atol=1e-8)
-    mapping, covered, originX, originY = _rasterReference(flattened.lineX, lineY, cut_RAS, flattened.stepMm, None)
-    assert (originX, originY) == (flattened.originXMm, flattened.originYMm)
+    mapping, covered, originY = _rasterReference(lineY, cut_RAS, flattened.stepMm, None)
+    assert (flattened.lineX[0], originY) == (flattened.originXMm, flattened.originYMm)
     np.testing.assert_array_equal(flattened.covered, covered)
     np.testing.assert_allclose(flattened.mapping_RAS[covered], mapping[covered], atol=1e-8)
     assert np.isnan(flattened.mapping_RAS[~covered]).all()
@@ -199,7 +199,7 @@ def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(co
                         or original(*arguments))
     surface = randomSurface(seed)
     flattened = flatteningOrSkip(surface, u0=0.5, stepMm=2.0)
-    arguments = (surface, flattened.reference, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
+    arguments = (surface, flattened.lines, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
                  flattened.stepMm / 4)
     fast, reference = transversalCuts(*arguments), transversalCutsReference(*arguments)
     assert sum(guarded) > 100
@@ -217,12 +217,12 @@ def test_the_raster_is_that_of_the_first_implementation_on_lines_either_way_roun
     for lineY, cut_RAS in ((flattened.lineY, flattened.cut_RAS), (-flattened.lineY, flattened.cut_RAS),
                            (flattened.lineY[:, ::-1], flattened.cut_RAS[:, ::-1])):
         directions.add(bool(np.nanmean(np.diff(lineY, axis=1)) > 0))
-        fast = Flattening._raster(flattened.lineX, lineY, cut_RAS, 0.5, None)
-        reference = _rasterReference(flattened.lineX, lineY, cut_RAS, 0.5, None)
+        fast = Flattening._raster(lineY, cut_RAS, 0.5, None)
+        reference = _rasterReference(lineY, cut_RAS, 0.5, None)
         np.testing.assert_array_equal(fast[1], reference[1])
         assert fast[1].sum() > 100
         np.testing.assert_allclose(fast[0], reference[0], atol=1e-9, equal_nan=True)
-        assert fast[2:] == reference[2:]
+        assert fast[2] == reference[2]
     assert directions == {True, False}
     assert np.isnan(flattened.lineY[:, column + 1:]).any() or np.isnan(flattened.lineY[:, :column]).any()
 

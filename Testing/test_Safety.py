@@ -276,15 +276,15 @@ def test_the_free_form_size_limit_is_checked_on_the_flattening_before_it_samples
     from CurvedSectionsLib.CoonsSurface import CoonsSurface
     from CurvedSectionsLib.Flattening import flattenSurface
 
-    # 100 mm curves 100 mm apart at a 1 mm step: 101 x 101 pixels, 401 x 401 samples of the flattening.
+    # 100 mm curves 100 mm apart at a 1 mm step: 101 x 101 pixels, 101 lines of 401 samples each.
     surface = CoonsSurface([[[0.0, 0.0, z], [100.0, 0.0, z]] for z in (0.0, 100.0)])
     tracemalloc.start()
     with pytest.raises(CurvedSectionsError) as error:
-        flattenSurface(surface, stepMm=1.0, maxPixels=401 * 401 // 16)
+        flattenSurface(surface, stepMm=1.0, maxPixels=401 * 101 // 4)
     peakBytes = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    assert peakBytes < 2e6  # the samples would take 50 MB
-    assert str(error.value) == ("the flattening's sampling (4 x 4 a pixel) would be 401 x 401 = 160,801 samples, "
-                                "over the limit of 160,800 samples; use a larger step")
+    assert peakBytes < 2e6  # the samples would take some 4 MB
+    assert str(error.value) == ("the flattening's sampling (4 samples a pixel along the lines) would be 101 x 401 = "
+                                "40,501 samples, over the limit of 40,500 samples; use a larger step")
     flattening = flattenSurface(surface, stepMm=1.0, maxPixels=101 * 101)
     assert flattening.shape == (101, 101) and flattening.covered.all()  # lines 50 mm either side of C'_u0, to 1e-14

@@ -12,7 +12,7 @@ division by zero gives inf or NaN as numpy's does (under np.errstate(divide="ign
   snapping; the few cuts these steps do not settle are flagged for _guardedNewton (numpy, as before).
 - cutPointsRows: cutPoints for a range of planes: the cut points, the chords, the distances along the lines
   from C_u0, the points beyond an ended line set to NaN.
-- rasterColumns: _raster for a range of image columns, given each column's line j and weight.
+- rasterColumns: _raster for a range of image columns, each along its own line.
 """
 
 import math
@@ -222,18 +222,14 @@ def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, 
 
 
 @numba.njit(**_OPTIONS)
-def rasterColumns(lineY, points, ys, lineIndex, weights, firstColumn, endColumn, mapping, covered, y):
-    """_raster for the image columns c in [firstColumn, endColumn), between the lines lineIndex[c] and
-    lineIndex[c] + 1 with weight weights[c]: mapping (rows, columns, 3), covered (rows, columns); lineY (L, S),
-    points (L, S, 3) the cut points, y a buffer (S,)."""
+def rasterColumns(lineY, points, ys, firstColumn, endColumn, mapping, covered):
+    """_raster for the image columns c in [firstColumn, endColumn), each along its line c: mapping (rows,
+    columns, 3), covered (rows, columns); lineY (C, S), points (C, S, 3) the cut points."""
     samples = lineY.shape[1]
     for c in range(firstColumn, endColumn):
-        j = lineIndex[c]
-        weight = weights[c]
-        complement = 1 - weight
+        y = lineY[c]
         count, first, last = 0, -1, -1
         for n in range(samples):
-            y[n] = complement * lineY[j, n] + weight * lineY[j + 1, n]  # NaN where either line has ended
             if math.isfinite(y[n]):
                 count += 1
                 if first < 0:
@@ -245,7 +241,7 @@ def rasterColumns(lineY, points, ys, lineIndex, weights, firstColumn, endColumn,
         lowEnd, highEnd = y[first] * sign, y[last] * sign
         yMin = sign * (lowEnd if sign > 0 else highEnd)
         yMax = sign * (highEnd if sign > 0 else lowEnd)
-        low = searchLeft(ys, yMin - 1e-9)  # the rows inside the blended line
+        low = searchLeft(ys, yMin - 1e-9)  # the rows inside the line
         high = searchRight(ys, yMax + 1e-9)
         flipped = sign < 0
         node = first
@@ -262,8 +258,8 @@ def rasterColumns(lineY, points, ys, lineIndex, weights, firstColumn, endColumn,
             atLow = query < yMin or query == lowY
             atHigh = query >= yMax
             for axis in range(3):
-                lowPoint = complement * points[j, lowNode, axis] + weight * points[j + 1, lowNode, axis]
-                highPoint = complement * points[j, highNode, axis] + weight * points[j + 1, highNode, axis]
+                lowPoint = points[c, lowNode, axis]
+                highPoint = points[c, highNode, axis]
                 if atHigh:
                     mapping[row, c, axis] = highPoint
                 elif atLow:

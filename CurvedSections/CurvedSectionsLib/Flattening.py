@@ -6,22 +6,29 @@ where it must be small and along which orientation distances are kept exactly:
 1. the reference curve C_u0 = {u = u0}, sampled at points M_j along its arc length;
 2. a plane orientation: the normal n of a family of parallel planes (given, or orthogonal to the main
    axis of C_u0);
-3. the plane through each M_j cuts every iso-curve C_u of the surface; the cut points, ordered by u,
-   form the transversal curve C_h,j (where a plane cuts a C_u twice, the cut closest to the previous
-   transversal curve is kept; where it misses one, C_h,j ends there);
-4. C_u0 is flattened keeping the distances between consecutive M_j and the turning angle in the
-   tangent plane at each M_j (its discrete geodesic curvature);
-5. C_h,0 becomes a straight line through M'_0 at the angle C_h,0 makes with C_u0 at M_0;
-6. every C_h,j becomes a straight line parallel to it through M'_j, keeping the distances between
-   consecutive cut points;
-7. the image samples the volume at the 3D points of the quads between consecutive lines.
+3. C_u0 is flattened keeping the distances between consecutive M_j and the turning angle in the
+   tangent plane at each M_j (its discrete geodesic curvature): C'_u0, turned so that it runs along x;
+4. each image column c has its own plane of the family: the one through the point of C_u0 that is where
+   C'_u0 reaches the column's x (the same fraction of the way from M_j to M_j+1), column 0's through M_0;
+5. each column's plane cuts every iso-curve C_u of the surface; the cut points, ordered by u, form its
+   transversal curve C_h (where a plane cuts a C_u twice, the cut closest to the previous transversal
+   curve is kept; where it misses one, C_h ends there);
+6. C_h of column 0 becomes a straight line through M'_0 at the angle it makes with C_u0 at M_0, and every
+   C_h a straight line parallel to it (the column) through its point on C'_u0, keeping the distances
+   between consecutive cut points;
+7. along each column, a pixel's 3D point is interpolated between the cut points around its y, and the
+   image samples the volume there.
 Lengths are exact along the lines and along C'_u0 (to the sampled polylines). The image is turned so
 that the lines are its columns (axis j) and C'_u0 runs across it (axis i).
 
 Sampling: M_j and the u-samples are `samplesPerPixel` times denser than the pixels, so that the
-polylines' lengths stay within about 1e-5 of the surface's continuous arc lengths.
+polylines' lengths stay within about 1e-5 of the surface's continuous arc lengths. Across the lines there
+is one a column: every column is the image of an exact plane cut. (The first implementation cut the planes
+through every M_j, 4 a pixel, and blended the two lines around each column: four times the cuts, for pixels
+3e-5 mm from these on issue 8's benchmark surface, a few thousandths of a pixel on random surfaces, up to
+8 % of one where they fold, where a blend of two lines was furthest from the plane cut between them.)
 
-Computation: some 16 cut points a pixel, all in whole-array numpy. The surface is evaluated as
+Computation: some 4 cut points a pixel, all in whole-array numpy. The surface is evaluated as
 polynomials along its iso-curves (CoonsSurface.IsoCurves: in each patch a cubic in t with fixed
 coefficients per u). Where a plane family cuts an iso-curve once (its heights n . S increase along t,
 the usual case) the cuts of all planes and curves are found together (_cutsOfIncreasingColumns); the
@@ -69,17 +76,27 @@ class ReferenceCurve:
 
 
 @dataclasses.dataclass(frozen=True)
+class LineOrigins:
+    """Where the line of each image column crosses C_u0: in 3D on C_u0 (parameter t), and in the plane on C'_u0."""
+
+    t: np.ndarray  # (C,)
+    points_RAS: np.ndarray  # (C, 3): on C_u0
+    points2D: np.ndarray  # (C, 2): on C'_u0, x = the column's x exactly
+
+
+@dataclasses.dataclass(frozen=True)
 class FlattenedSurface:
     """The flattening and its raster. Image coordinates (x across the lines, y along them) in mm."""
 
     planeNormal_RAS: np.ndarray
-    reference: ReferenceCurve
+    reference: ReferenceCurve  # the M_j, samplesPerPixel a pixel along C_u0
+    lines: LineOrigins  # (C,): where the line of each image column crosses C_u0 and C'_u0
     u: np.ndarray  # (A,) u-samples of the transversal curves; u[referenceColumn] == u0
     referenceColumn: int
-    cut_RAS: np.ndarray  # (J, A, 3): the transversal curves' points, NaN where a curve has ended
-    lineX: np.ndarray  # (J,): x of each flattened line C'_h,j
-    lineY: np.ndarray  # (J, A): y of each cut point on its line, NaN where missing
-    reference2D: np.ndarray  # (J, 2): the flattened reference curve C'_u0
+    cut_RAS: np.ndarray  # (C, A, 3): the transversal curve of each column's plane, NaN where it has ended
+    lineX: np.ndarray  # (C,): x of each flattened line C'_h (of image column c: originXMm + c * stepMm)
+    lineY: np.ndarray  # (C, A): y of each cut point on its line, NaN where missing
+    reference2D: np.ndarray  # (J, 2): the flattened reference curve C'_u0, the M'_j
     turningAnglesRad: np.ndarray  # (J - 2,): at the interior M_j, kept from 3D
     crossAngleRad: float  # angle between C_h,0 and C_u0 at M_0, kept from 3D
     rowsAlongIncreasingU: bool
@@ -761,10 +778,6 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
 
     longest = max(curve.lengthMm for curve in surface.curves)
     u, referenceColumn = _uSamples(reference.u0, int(np.ceil(longest / spacingMm)) + 1)
-    if maxPixels is not None:  # the samples below take some 300 bytes each: refused before they are allocated
-        checkPixelCount(len(u), len(reference.t), maxPixels * samplesPerPixel ** 2,
-                        f"flattening's sampling ({samplesPerPixel} x {samplesPerPixel} a pixel)", "samples",
-                        "use a larger step")
     reference2D, turning = flattenReferenceCurve(reference)
     # The angle at M_0 from C_u0 (its first chord, as C'_u0 is made of chords) to C_h,0, whose tangent
     # lies in both the plane and the tangent plane (n x N), oriented toward increasing u.
@@ -777,17 +790,53 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     reference2D = reference2D @ rotation.T
     _checkLinesCrossReference(reference2D, spacingMm)
 
+    lines = lineOrigins(surface, reference, reference2D, normal, stepMm)
+    if maxPixels is not None:  # the samples below take some 100 bytes each: refused before they are allocated
+        checkPixelCount(len(u), len(lines.t), maxPixels * samplesPerPixel,
+                        f"flattening's sampling ({samplesPerPixel} samples a pixel along the lines)", "samples",
+                        "use a larger step")
     curves = surface.isoCurves(u)
-    search, sigma, valid = _searchCuts(surface, reference, normal, u, referenceColumn, spacingMm, curves)
-    cut_RAS, distances = cutPoints(curves, search, sigma, valid, reference, referenceColumn)
+    search, sigma, valid = _searchCuts(surface, lines, normal, u, referenceColumn, spacingMm, curves)
+    cut_RAS, distances = cutPoints(curves, search, sigma, valid, lines, referenceColumn)
+    lineOrigin2D = lines.points2D
     if rowsAlongIncreasingU:
-        lineY = np.add(reference2D[:, 1:2], distances, out=distances)
+        lineY = np.add(lineOrigin2D[:, 1:2], distances, out=distances)
     else:
-        lineY = np.subtract(reference2D[:, 1:2], distances, out=distances)
-    mapping, covered, originX, originY = _raster(reference2D[:, 0], lineY, cut_RAS, stepMm, maxPixels)
-    return FlattenedSurface(normal, reference, u, referenceColumn, cut_RAS, reference2D[:, 0], lineY, reference2D,
-                            turning, crossAngle, bool(rowsAlongIncreasingU), mapping, covered, float(stepMm),
-                            originX, originY)
+        lineY = np.subtract(lineOrigin2D[:, 1:2], distances, out=distances)
+    mapping, covered, originY = _raster(lineY, cut_RAS, stepMm, maxPixels)
+    return FlattenedSurface(normal, reference, lines, u, referenceColumn, cut_RAS, lineOrigin2D[:, 0], lineY,
+                            reference2D, turning, crossAngle, bool(rowsAlongIncreasingU), mapping, covered,
+                            float(stepMm), float(lineOrigin2D[0, 0]), originY)
+
+
+def lineOrigins(surface, reference: ReferenceCurve, reference2D, normal, stepMm: float) -> LineOrigins:
+    """One line per image column, every stepMm in x along C'_u0 (the flattened reference curve, reference2D,
+    turned so that x increases along it): its point on C'_u0 where the polyline of the M'_j reaches that x,
+    and its plane, the plane of the family through the point of C_u0 in the same place between M_j and
+    M_j+1 (its level n . M interpolated as the point is, the point found on C_u0 by guarded Newton steps
+    between t_j and t_j+1). Column 0 is the plane through M_0 itself."""
+    lineX = reference2D[:, 0]
+    columns = int(np.floor((lineX[-1] - lineX[0]) / stepMm + 1e-9)) + 1
+    x = lineX[0] + np.arange(columns) * stepMm
+    j = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, len(lineX) - 2)
+    weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
+    levels = reference.points_RAS @ normal
+    level = (1 - weight) * levels[j] + weight * levels[j + 1]
+    curve = surface.isoCurves([reference.u0])
+    search = _CutSearch(curve, normal, reference.t[:2])
+    low, high = reference.t[j].copy(), reference.t[j + 1].copy()
+    lowSign = np.sign(levels[j] - level)
+    bracketed = lowSign * np.sign(levels[j + 1] - level) < 0
+    start = (1 - weight) * low + weight * high
+    column = np.zeros(columns, dtype=np.int64)
+
+    def heightAndSlope(indices, at):
+        return search.heightAndSlope(column[indices], _patchOf(search, at), at)
+    t = _guardedNewton(heightAndSlope, start, level, low, high, lowSign, bracketed, _cutTolerance(levels), 40)
+    t[weight == 0] = reference.t[j[weight == 0]]  # on an M_j exactly (column 0 at least)
+    points_RAS = curve.evaluate(0, t)
+    y = (1 - weight) * reference2D[j, 1] + weight * reference2D[j + 1, 1]
+    return LineOrigins(t, points_RAS, np.column_stack((x, y)))
 
 
 def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
@@ -799,8 +848,8 @@ def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
         f"({j * spacingMm:.1f} mm along it, |sin| = {abs(sine[j]):.3f} < {MINIMUM_LINE_SINE}): they would overlap"))
 
 
-def _rasterShape(lineX, lineY, stepMm: float, maxPixels: int | None):
-    columns = int(np.floor((lineX[-1] - lineX[0]) / stepMm + 1e-9)) + 1
+def _rasterShape(lineY, stepMm: float, maxPixels: int | None):
+    columns = len(lineY)
     originY = np.floor(np.nanmin(lineY) / stepMm + 1e-9) * stepMm  # a line ending a hair below a row starts there
     rows = int(np.floor((np.nanmax(lineY) - originY) / stepMm + 1e-9)) + 1
     if maxPixels is not None:
@@ -808,44 +857,35 @@ def _rasterShape(lineX, lineY, stepMm: float, maxPixels: int | None):
     return rows, columns, float(originY)
 
 
-def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
-    """3D point of every pixel centre, interpolated in the quads between consecutive lines.
-
-    Column c lies between the lines j and j + 1 around its x; along it, the pixels inside the blended line
-    take the piecewise linear interpolation (np.interp's) of the blended cut points. The columns are done
-    together, their blended lines laid end to end (_rasterReference does them one by one)."""
-    rows, columns, originY = _rasterShape(lineX, lineY, stepMm, maxPixels)
+def _raster(lineY, cut_RAS, stepMm: float, maxPixels: int | None):
+    """3D point of every pixel centre: column c is the line c, and along it the pixels inside the line take
+    the piecewise linear interpolation (np.interp's) of its cut points at their y. Returns (mapping, covered,
+    y of row 0). The columns are done together, laid end to end (_rasterReference does them one by one)."""
+    rows, columns, originY = _rasterShape(lineY, stepMm, maxPixels)
     mapping = np.full((rows, columns, 3), np.nan)
     covered = np.zeros((rows, columns), dtype=bool)
     ys = originY + np.arange(rows) * stepMm
-    lineCount, samples = lineY.shape
+    samples = lineY.shape[1]
     kernels = _compiledKernels()
     if kernels is not None:  # the same arithmetic compiled, column by column
-        x = lineX[0] + np.arange(columns) * stepMm
-        lineIndex = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, lineCount - 2).astype(np.int64)
-        weights = (x - lineX[lineIndex]) / (lineX[lineIndex + 1] - lineX[lineIndex])
-        arguments = (np.ascontiguousarray(lineY, dtype=float), np.ascontiguousarray(cut_RAS, dtype=float), ys,
-                     lineIndex, weights)
+        arguments = (np.ascontiguousarray(lineY, dtype=float), np.ascontiguousarray(cut_RAS, dtype=float), ys)
 
         def compiledBlock(block):
-            kernels.rasterColumns(*arguments, block.start, block.stop, mapping, covered, np.empty(samples))
+            kernels.rasterColumns(*arguments, block.start, block.stop, mapping, covered)
         _runBlocks(compiledBlock, _blocks(columns, 4 * samples), columns * samples)
-        return mapping, covered, float(lineX[0]), originY
+        return mapping, covered, originY
     sampleIndex = np.arange(samples)
     points_RAS = np.ascontiguousarray(cut_RAS).reshape(-1, 3)
 
     def rasterBlock(block):
         column = np.arange(columns)[block]
-        x = lineX[0] + column * stepMm
-        j = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, lineCount - 2)
-        weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
-        y = (1 - weight)[:, None] * lineY[j] + weight[:, None] * lineY[j + 1]  # NaN where either line has ended
-        both = np.isfinite(y)
+        y = lineY[block]
+        finite = np.isfinite(y)
         local = np.arange(len(column))
-        first = np.argmax(both, axis=1)  # each line's samples are consecutive, around C_u0
-        last = samples - 1 - np.argmax(both[:, ::-1], axis=1)
-        usable = both.sum(axis=1) >= 2
-        # y along each column's samples, made increasing (np.interp on the line reversed where y decreases),
+        first = np.argmax(finite, axis=1)  # each line's samples are consecutive, around C_u0
+        last = samples - 1 - np.argmax(finite[:, ::-1], axis=1)
+        usable = finite.sum(axis=1) >= 2
+        # y along each line's samples, made increasing (np.interp on the line reversed where y decreases),
         # held at its ends beyond them
         sign = np.where(y[local, first] > y[local, last], -1.0, 1.0)
         rising = y * sign[:, None]
@@ -853,7 +893,7 @@ def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
         rising = np.where(sampleIndex < first[:, None], lowEnd[:, None],
                           np.where(sampleIndex > last[:, None], highEnd[:, None], rising))
         yMin, yMax = sign * np.where(sign > 0, lowEnd, highEnd), sign * np.where(sign > 0, highEnd, lowEnd)
-        low = np.searchsorted(ys, yMin - 1e-9, side="left")  # the rows inside the blended line
+        low = np.searchsorted(ys, yMin - 1e-9, side="left")  # the rows inside the line
         high = np.searchsorted(ys, yMax + 1e-9, side="right")
         rowCounts = np.where(usable, np.maximum(high - low, 0), 0)
         owner = np.repeat(local, rowCounts)
@@ -862,7 +902,7 @@ def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
         row = np.arange(len(owner)) - np.repeat(np.cumsum(rowCounts) - rowCounts, rowCounts) + np.repeat(low, rowCounts)
         query = ys[row]
         key = query * sign[owner]
-        # The sample interval of each query: one np.interp over the columns laid end to end, checked exactly.
+        # The sample interval of each query: one np.interp over the lines laid end to end, checked exactly.
         shift = 2.0 * float(np.abs(rising).max() + np.abs(ys).max()) + 1.0
         position = np.interp(key + shift * owner, (rising + shift * local[:, None]).ravel(),
                              np.arange(rising.size, dtype=float))
@@ -878,15 +918,11 @@ def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
             node += ahead.astype(np.int64) - back.astype(np.int64)
         flipped = sign[owner] < 0
         lowNode, highNode = np.where(flipped, node + 1, node), np.where(flipped, node, node + 1)
-        w = weight[owner][:, None]
         flatY = y.ravel()
         lowY, highY = flatY[base + lowNode], flatY[base + highNode]
-        lineStart = j[owner] * samples  # np.take on the flat cut points: faster than 2D fancy indexing
-
-        def blended(sample):
-            return (1 - w) * np.take(points_RAS, lineStart + sample, axis=0) \
-                + w * np.take(points_RAS, lineStart + samples + sample, axis=0)
-        lowPoint, highPoint = blended(lowNode), blended(highNode)
+        lineStart = column[owner] * samples  # np.take on the flat cut points: faster than 2D fancy indexing
+        lowPoint = np.take(points_RAS, lineStart + lowNode, axis=0)
+        highPoint = np.take(points_RAS, lineStart + highNode, axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
             points = (highPoint - lowPoint) / (highY - lowY)[:, None] * (query - lowY)[:, None] + lowPoint
         atLow = (query < yMin[owner]) | (query == lowY)  # np.interp's ends: the first and last points
@@ -896,31 +932,27 @@ def _raster(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
         mapping[row, column[owner]] = points
         covered[row, column[owner]] = True
     _runBlocks(rasterBlock, _blocks(columns, 4 * samples), columns * samples)
-    return mapping, covered, float(lineX[0]), originY
+    return mapping, covered, originY
 
 
-def _rasterReference(lineX, lineY, cut_RAS, stepMm: float, maxPixels: int | None):
+def _rasterReference(lineY, cut_RAS, stepMm: float, maxPixels: int | None):
     """_raster as it was first written, column by column: kept as the reference it is tested against."""
-    rows, columns, originY = _rasterShape(lineX, lineY, stepMm, maxPixels)
+    rows, columns, originY = _rasterShape(lineY, stepMm, maxPixels)
     mapping = np.full((rows, columns, 3), np.nan)
     covered = np.zeros((rows, columns), dtype=bool)
     ys = originY + np.arange(rows) * stepMm
     for column in range(columns):
-        x = lineX[0] + column * stepMm
-        j = int(np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, len(lineX) - 2))
-        weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
-        both = np.isfinite(lineY[j]) & np.isfinite(lineY[j + 1])
-        if both.sum() < 2:
+        valid = np.isfinite(lineY[column])
+        if valid.sum() < 2:
             continue
-        y = (1 - weight) * lineY[j, both] + weight * lineY[j + 1, both]
-        points = (1 - weight) * cut_RAS[j, both] + weight * cut_RAS[j + 1, both]
+        y, points = lineY[column, valid], cut_RAS[column, valid]
         if y[0] > y[-1]:
             y, points = y[::-1], points[::-1]
         inside = (ys >= y[0] - 1e-9) & (ys <= y[-1] + 1e-9)
         covered[inside, column] = True
         for axis in range(3):
             mapping[inside, column, axis] = np.interp(ys[inside], y, points[:, axis])
-    return mapping, covered, float(lineX[0]), float(originY)
+    return mapping, covered, float(originY)
 
 
 # --- Distance to the reference curve, grid overlay ------------------------------------------------
@@ -947,10 +979,10 @@ def gridOverlay(flattened: FlattenedSurface, spacingMm: float = 10.0) -> np.ndar
                                                              axis=1))))
     for mark in np.arange(0.0, arc[-1] + 1e-9, spacingMm):
         j = int(np.argmin(np.abs(arc - mark)))
-        column = int(round((flattened.lineX[j] - flattened.originXMm) / step))
+        column = int(round((flattened.reference2D[j, 0] - flattened.originXMm) / step))
         if not 0 <= column < columns:
             continue
-        extent = flattened.lineY[j][np.isfinite(flattened.lineY[j])]
+        extent = flattened.lineY[column][np.isfinite(flattened.lineY[column])]
         low = int(np.ceil((extent.min() - flattened.originYMm) / step - 1e-9))
         high = int(np.floor((extent.max() - flattened.originYMm) / step + 1e-9))
         labels[max(low, 0):min(high, rows - 1) + 1, column] = GRID_LINE_LABEL
