@@ -232,12 +232,32 @@ def test_grid_overlay_marks_lines_every_10_mm_and_the_reference_curve(a_flattene
     assert (labels == REFERENCE_CURVE_LABEL).sum(axis=0).min() >= 1  # the reference crosses every column
 
 
+@pytest.mark.parametrize("surfaceName", ["a_half_cylinder", "a_sphere_cap"])
+def test_one_sample_a_pixel_along_the_lines_keeps_the_invariants_within_a_hundredth_of_a_pixel(request, surfaceName):
+    """The preview's sampling: the same image geometry, the invariants of the lines, and pixels within 1e-2 of a
+    pixel of those at 4 samples a pixel on these smooth surfaces."""
+    from sectionKinds import assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve
+
+    surface = request.getfixturevalue(surfaceName)
+    full = flattenSurface(surface, u0=0.4, stepMm=1.0)
+    preview = flattenSurface(surface, u0=0.4, stepMm=1.0, lineSamplesPerPixel=1)
+    assert preview.cut_RAS.shape[1] < full.cut_RAS.shape[1] / 3.5  # a quarter of the iso-curves
+    assert preview.shape == full.shape and (preview.originXMm, preview.originYMm) == (full.originXMm, full.originYMm)
+    assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve(preview, 1e-6)
+    both = preview.covered & full.covered
+    assert both.sum() >= 0.99 * full.covered.sum()
+    offsets = np.linalg.norm(preview.mapping_RAS[both] - full.mapping_RAS[both], axis=-1)
+    assert 0 < offsets.max() < 1e-2 * full.stepMm
+
+
 @pytest.mark.parametrize("arguments, message", [
     ({"normal_RAS": [0, 0, 0]}, "zero length"),
     ({"u0": 1.5}, "must lie in \\[0, 1\\]"),
     ({"u0": -0.1}, "must lie in \\[0, 1\\]"),
     ({"normal_RAS": [0, 1, 0]}, "do not cut the surface across"),
     ({"normal_RAS": [np.sin(np.deg2rad(85)), 0, np.cos(np.deg2rad(85))]}, "close to tangent to the reference curve"),
+    ({"samplesPerPixel": 0}, "samplesPerPixel must be a whole number >= 1"),
+    ({"lineSamplesPerPixel": 2.5}, "lineSamplesPerPixel must be a whole number >= 1"),
 ])
 def test_bad_flattening_requests_are_refused_with_a_message_that_says_where(a_half_cylinder, arguments, message):
     with pytest.raises(CurvedSectionsError, match=message):

@@ -155,7 +155,7 @@ def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(compi
     surface = randomSurface(seed, folded, blending, mirrored)
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
     cuts = transversalCutsReference(surface, flattened.lines, flattened.planeNormal_RAS, flattened.u,
-                                    flattened.referenceColumn, flattened.stepMm / 4)
+                                    flattened.referenceColumn, flattened.stepMm)
     valid = np.isfinite(cuts)
     cut_RAS = np.full(cuts.shape + (3,), np.nan)
     cut_RAS[valid] = surface.evaluate(np.broadcast_to(flattened.u[None, :], cuts.shape)[valid], cuts[valid])
@@ -200,7 +200,7 @@ def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(co
     surface = randomSurface(seed)
     flattened = flatteningOrSkip(surface, u0=0.5, stepMm=2.0)
     arguments = (surface, flattened.lines, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
-                 flattened.stepMm / 4)
+                 flattened.stepMm)
     fast, reference = transversalCuts(*arguments), transversalCutsReference(*arguments)
     assert sum(guarded) > 100
     np.testing.assert_array_equal(np.isfinite(fast), np.isfinite(reference))

@@ -130,7 +130,9 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
     curve = surface.isoCurves([u0])  # the same points as surface.evaluate(u0, t), to round-off, faster
     coarse = curve.evaluate(0, np.linspace(0.0, tMax, 257))
     lengthEstimate = cumulativeArcLengthMm(coarse)[-1]
-    denseCount = int(np.clip(np.ceil(lengthEstimate / (spacingMm / 16.0)), 256, 200_000)) + 1
+    # M_j every spacingMm of the length of a polyline 4 times denser: the curve's arc length to (k h)^2 / 24
+    # relative (k its curvature, h a quarter of the spacing), 1.6e-6 at 10 mm radius and a 1 mm step
+    denseCount = int(np.clip(np.ceil(lengthEstimate / (spacingMm / 4.0)), 256, 200_000)) + 1
     tDense = np.linspace(0.0, tMax, denseCount)
     arc = cumulativeArcLengthMm(curve.evaluate(0, tDense))
     count = int(np.floor(arc[-1] / spacingMm + 1e-9)) + 1
@@ -767,17 +769,26 @@ def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, reference
 
 
 def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.0, samplesPerPixel: int = 4,
-                   maxPixels: int | None = None) -> FlattenedSurface:
-    """Steps 1 to 7 of the algorithm (module notes); raises CurvedSectionsError where it cannot."""
+                   maxPixels: int | None = None, lineSamplesPerPixel: int | None = None) -> FlattenedSurface:
+    """Steps 1 to 7 of the algorithm (module notes); raises CurvedSectionsError where it cannot.
+
+    samplesPerPixel: M_j a pixel along C_u0; lineSamplesPerPixel (samplesPerPixel when None): iso-curves cut a
+    pixel along the lines, the cost of the flattening about proportional to it (1 for a preview while a point
+    is dragged: on smooth surfaces pixels within about 1e-2 of a pixel of those at 4)."""
     if not stepMm > 0:
         raise CurvedSectionsError(f"step must be > 0 mm, got {stepMm}")
+    lineSamplesPerPixel = samplesPerPixel if lineSamplesPerPixel is None else lineSamplesPerPixel
+    for name, value in (("samplesPerPixel", samplesPerPixel), ("lineSamplesPerPixel", lineSamplesPerPixel)):
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+            raise CurvedSectionsError(f"{name} must be a whole number >= 1, got {value!r}")
     spacingMm = stepMm / samplesPerPixel
     reference = referenceCurve(surface, u0, spacingMm)
     normal = planeNormal(reference, normal_RAS)
     _checkPlanesCutAcross(surface, reference, normal, spacingMm)
 
     longest = max(curve.lengthMm for curve in surface.curves)
-    u, referenceColumn = _uSamples(reference.u0, int(np.ceil(longest / spacingMm)) + 1)
+    lineSpacingMm = stepMm / lineSamplesPerPixel
+    u, referenceColumn = _uSamples(reference.u0, int(np.ceil(longest / lineSpacingMm)) + 1)
     reference2D, turning = flattenReferenceCurve(reference)
     # The angle at M_0 from C_u0 (its first chord, as C'_u0 is made of chords) to C_h,0, whose tangent
     # lies in both the plane and the tangent plane (n x N), oriented toward increasing u.
@@ -792,11 +803,12 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
 
     lines = lineOrigins(surface, reference, reference2D, normal, stepMm)
     if maxPixels is not None:  # the samples below take some 100 bytes each: refused before they are allocated
-        checkPixelCount(len(u), len(lines.t), maxPixels * samplesPerPixel,
-                        f"flattening's sampling ({samplesPerPixel} samples a pixel along the lines)", "samples",
+        checkPixelCount(len(u), len(lines.t), maxPixels * lineSamplesPerPixel,
+                        f"flattening's sampling ({lineSamplesPerPixel} samples a pixel along the lines)", "samples",
                         "use a larger step")
     curves = surface.isoCurves(u)
-    search, sigma, valid = _searchCuts(surface, lines, normal, u, referenceColumn, spacingMm, curves)
+    # searched from a grid along t at the planes' spacing, a pixel: Newton's steps take each cut onto its plane
+    search, sigma, valid = _searchCuts(surface, lines, normal, u, referenceColumn, stepMm, curves)
     cut_RAS, distances = cutPoints(curves, search, sigma, valid, lines, referenceColumn)
     lineOrigin2D = lines.points2D
     if rowsAlongIncreasingU:
