@@ -178,3 +178,33 @@ def test_bad_boundary_curves_are_refused_naming_the_curve_and_leave_the_scene_as
     with pytest.raises(CurvedSectionsError, match=message):
         CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves)
     assert nodeCount(a_scene) == count
+
+
+def test_a_preview_keeps_the_image_geometry_and_its_pixels_within_a_twentieth_of_a_pixel_on_the_aorta(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    """FreeformSectionParameters.preview (while a point is dragged): 1 iso-curve a pixel along the lines instead
+    of 4; the same outputs, marked as a preview in the parameters they keep, the next full run as before."""
+    import json
+
+    from CurvedSectionsLib.Logic import PARAMETERS_ATTRIBUTE
+
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    logic = CurvedSectionsLogic(a_scene)
+    full = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+    fullMapping = full.flattening.mapping_RAS.copy()
+    preview = logic.computeFreeformSection(a_phantom_volume_node, curves,
+                                           FreeformSectionParameters(stepMm=1.0, preview=True), full.outputs)
+    assert preview.outputs.flattenedVolumeNode is full.outputs.flattenedVolumeNode
+    assert preview.flattening.cut_RAS.shape[1] * 3 < full.flattening.cut_RAS.shape[1]
+    assert preview.image.shape == full.image.shape
+    both = preview.flattening.covered & full.flattening.covered
+    assert both.sum() >= 0.98 * full.flattening.covered.sum()
+    offsets = np.linalg.norm(preview.mapping_RAS[both] - fullMapping[both], axis=-1)
+    assert offsets.max() < 0.05
+    assert json.loads(preview.outputs.flattenedVolumeNode.GetAttribute(PARAMETERS_ATTRIBUTE))["preview"] is True
+    again = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0),
+                                         full.outputs)
+    np.testing.assert_array_equal(again.mapping_RAS, fullMapping)
+    assert json.loads(again.outputs.flattenedVolumeNode.GetAttribute(PARAMETERS_ATTRIBUTE))["preview"] is False
+    with pytest.raises(CurvedSectionsError, match="preview must be True or False"):
+        logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(preview="yes"))

@@ -210,11 +210,13 @@ def test_dragging_previews_free_form_sections_at_a_coarser_step_then_computes_th
     assert status["dragging"] and status["section"]["preview"] and not status["section"]["upToDate"]
     assert status["section"]["summary"]["spacingMm"] == [INTERACTIVE_FREEFORM_STEP_MM] * 2
     assert status["section"]["imageSize"][1] < fullSize[1]
+    assert a_controller._results["freeform"].parameters.preview  # the library's preview flattening too
     second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent)
     a_controller.schedule.run()
     status = a_controller.status()
     assert not status["dragging"] and status["section"]["upToDate"]
     assert status["section"]["summary"]["spacingMm"] == [1.0, 1.0]
+    assert not a_controller._results["freeform"].parameters.preview
 
 
 def addPatientSliceNodes(scene):

@@ -361,6 +361,26 @@ def test_slow_sections_wait_for_the_end_of_the_drag():
     assert policy.inputChanged()  # no drag: at once
 
 
+def test_while_a_point_is_dragged_a_running_timer_keeps_running_and_sections_are_previews():
+    """A throttle, not a debounce, while dragging: the section follows the mouse at most delayMs behind it."""
+    policy = WidgetSupport.AutoUpdatePolicy()
+    policy.finished(0.05)
+    assert not policy.preview and policy.inputChanged(timerActive=True)  # no drag: every change restarts it
+    policy.dragStarted("curve")
+    assert policy.preview
+    assert policy.inputChanged(timerActive=False)  # the first change of the drag starts the timer
+    assert not policy.inputChanged(timerActive=True) and policy.pending  # the next ones leave it running
+    policy.started(preview=policy.preview)
+    policy.finished(0.05)
+    assert policy.previewShown and not policy.pending
+    assert policy.dragEnded("curve")  # no change since, but the outputs hold a preview: the full section follows
+    assert not policy.preview
+    policy.started(preview=policy.preview)
+    assert not policy.previewShown
+    policy.dragStarted("curve")
+    assert not policy.dragEnded("curve")  # nothing changed, no preview shown: nothing to compute
+
+
 def test_a_drag_without_changes_computes_nothing_and_cancel_drops_a_pending_update():
     policy = WidgetSupport.AutoUpdatePolicy()
     policy.dragStarted(1)

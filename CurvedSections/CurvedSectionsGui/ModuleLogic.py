@@ -43,19 +43,20 @@ class CurvedSectionsLogic(ScriptedLoadableModuleLogic):
             self._sectionLogic = CurvedSectionsLibLogic(scene)
         return self._sectionLogic
 
-    def computeSection(self, parameterNode, progress=None):
+    def computeSection(self, parameterNode, progress=None, preview: bool = False):
         """The section the parameter node describes; its output nodes are reused (created when empty)
         and stored back. Raises CurvedSectionsError (a ValueError) with a readable message on bad input.
 
         progress: None, or a callback progress(fraction, message) called between the stages, which may
         raise SectionCancelled to stop before anything in the scene changed (see CurvedSectionsLib.Logic).
+        preview: a free-form section computed while a control point is dragged (FreeformSectionParameters.preview).
         """
         p = parameterNode
         outputs = WidgetSupport.sectionOutputs(p)
         if p.sectionType == SectionType.freeform:
             result = self.sectionLogic().computeFreeformSection(
                 p.inputVolume, WidgetSupport.presentCurves(p.inputCurves),
-                WidgetSupport.freeformSectionParameters(p, slicer.mrmlScene), outputs, progress)
+                WidgetSupport.freeformSectionParameters(p, slicer.mrmlScene, preview), outputs, progress)
         else:
             result = self.sectionLogic().computeRuledSection(p.inputVolume, p.inputCurve,
                                                              WidgetSupport.ruledSectionParameters(p), outputs,

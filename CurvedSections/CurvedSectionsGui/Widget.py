@@ -396,7 +396,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         """An input changed: (re)start the coalescing timer, or wait for the end of a drag."""
         if not self._canAutoUpdate():
             return
-        if self.autoUpdatePolicy.inputChanged():
+        if self.autoUpdatePolicy.inputChanged(timerActive=self._autoUpdateTimer.isActive()):
             self._autoUpdateTimer.start()
 
     def onAutoUpdateTimeout(self) -> None:
@@ -434,10 +434,11 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             self._showStatus(reason, error=True)
             return False
         self._autoUpdateTimer.stop()
-        self.autoUpdatePolicy.started()
+        freeform = p.sectionType == SectionType.freeform
+        preview = interactive and freeform and self.autoUpdatePolicy.preview  # the full section at the drag's end
+        self.autoUpdatePolicy.started(preview=preview)
         self._lastComputeKey = WidgetSupport.computeKey(p)
         self._lastPlaneNormal = self._currentPlaneNormal()
-        freeform = p.sectionType == SectionType.freeform
         expectLong = self.autoUpdatePolicy.lastSeconds > LONG_COMPUTATION_SECONDS or (freeform and not interactive)
         message = (_("Computing the free-form section through {count} curves...").format(count=len(self._sectionCurves()))
                    if freeform else _("Computing the ruled section..."))
@@ -458,7 +459,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                 slicer.util.showStatusMessage(message, 2000)
             # No wait cursor over the Cancel button of the dialog.
             with contextlib.nullcontext() if progressDialog is not None else slicer.util.WaitCursor():
-                result = self.logic.computeSection(p, progressCallback)
+                result = self.logic.computeSection(p, progressCallback, preview=preview)
         except SectionCancelled:
             cancelled = True
             self._autoUpdateTimer.stop()
@@ -517,6 +518,8 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             if angular:
                 text += " " + _("Angular distortion near the reference curve: mean {mean:.3f}, max {max:.3f}.").format(
                     mean=angular["mean"], max=angular["max"])
+            if result.parameters.preview:
+                text += " " + _("(A preview while a point is dragged: the full section follows when it is released.)")
             for warning in summary["warnings"]:
                 text += "\n" + _("Warning: {warning}").format(warning=warning)
             return text

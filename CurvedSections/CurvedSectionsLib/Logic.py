@@ -35,9 +35,10 @@ from .Sampling import applyHomogeneous, sampleArray, sampleRuledGrid, validateIn
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
 MAX_OUTPUT_PIXELS = 4096 * 4096
 # Largest free-form section, in points of its mesh and pixels of its flattened image (e.g. 724 x 724). Its
-# flattening samples the surface 4 x 4 times a pixel and takes about 0.7 kB a pixel in all: about 0.35 GB
-# and a little over a second at this limit (README, Performance).
+# flattening cuts 4 iso-curves a pixel along one line a column (README, Performance).
 MAX_FREEFORM_PIXELS = 1 << 19
+# FreeformSectionParameters.preview: iso-curves cut a pixel along the flattening's lines (4 otherwise)
+PREVIEW_LINE_SAMPLES_PER_PIXEL = 1
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"
 SECTION_TYPE_ATTRIBUTE = "CurvedSections.SectionType"  # ruled | freeform
@@ -146,9 +147,16 @@ class FreeformSectionParameters:
     slabMode: str = "none"  # none | max | min | mean: a thick slab along the surface normal
     slabThicknessMm: float = 0.0
     slabSampleCount: int = 9
+    # While a control point is dragged: the flattening cuts 1 iso-curve a pixel along its lines instead of 4
+    # (PREVIEW_LINE_SAMPLES_PER_PIXEL): the flattening about 3 times faster, the same pixel size and extent (to
+    # a row where a line ends), pixels within about 1e-2 of a pixel on smooth surfaces. The module and the web
+    # app compute the full section when the drag ends.
+    preview: bool = False
 
     def validate(self) -> None:
         validateSlab(self)
+        if not isinstance(self.preview, (bool, np.bool_)):
+            raise CurvedSectionsError(f"preview must be True or False, got {self.preview!r}")
         for name in ("stepMm", "bandMm", "gridSpacingMm"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
@@ -384,7 +392,8 @@ class CurvedSectionsLogic:
             volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
         flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-                                    maxPixels=MAX_FREEFORM_PIXELS)
+                                    maxPixels=MAX_FREEFORM_PIXELS, lineSamplesPerPixel=(
+                                        PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None))
         _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))

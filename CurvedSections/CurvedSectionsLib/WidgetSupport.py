@@ -247,12 +247,13 @@ def planeNormal_RAS(parameterNode, scene):
     raise CurvedSectionsError(f"unknown plane orientation {orientation!r}")
 
 
-def freeformSectionParameters(parameterNode, scene) -> FreeformSectionParameters:
+def freeformSectionParameters(parameterNode, scene, preview: bool = False) -> FreeformSectionParameters:
+    """The library's parameters from the parameter node; preview: while a control point is dragged."""
     p = parameterNode
     return FreeformSectionParameters(stepMm=float(p.stepMm), interpolation=str(p.interpolation),
                                      orientCurves=bool(p.orientCurves), referenceU=float(p.referenceU),
                                      planeNormal_RAS=planeNormal_RAS(p, scene), gridSpacingMm=float(p.gridSpacingMm),
-                                     **_slab(p))
+                                     preview=bool(preview), **_slab(p))
 
 
 def sectionOutputs(parameterNode) -> SectionOutputs:
@@ -361,8 +362,11 @@ class AutoUpdatePolicy:
     """Decides when a changed input recomputes the section; the widget owns the timer.
 
     Every change (re)starts the single-shot timer, so a burst of changes is computed once, delayMs
-    after the last. While a control point is dragged, a section that took longer than slowSeconds
-    last time is only computed when the drag ends, so that the views follow the mouse.
+    after the last. While a control point is dragged, a change leaves a running timer running instead, so
+    that the section follows the mouse, at most delayMs behind it (a restart at every mouse move would wait
+    for the mouse to stop), and the free-form sections computed then are previews
+    (FreeformSectionParameters.preview); the full section follows when the drag ends. A section that took
+    longer than slowSeconds last time is only computed when the drag ends.
     """
 
     def __init__(self, delayMs: int = AUTO_UPDATE_DELAY_MS, slowSeconds: float = SLOW_UPDATE_SECONDS):
@@ -370,27 +374,38 @@ class AutoUpdatePolicy:
         self.slowSeconds = slowSeconds
         self.lastSeconds = 0.0
         self.pending = False
+        self.previewShown = False  # the outputs hold a preview: the drag's end recomputes them
         self._dragged = set()
 
     @property
     def dragging(self) -> bool:
         return bool(self._dragged)
 
-    def inputChanged(self) -> bool:
-        """An input changed: True to (re)start the timer now, False to wait for the drag to end."""
+    @property
+    def preview(self) -> bool:
+        """Whether a section computed now is a preview: while a control point is dragged."""
+        return self.dragging
+
+    def inputChanged(self, timerActive: bool = False) -> bool:
+        """An input changed: True to (re)start the timer now; False to leave it as it is (while a point is
+        dragged, a running timer keeps running) or to wait for the drag to end (slow sections)."""
         self.pending = True
-        return not (self.dragging and self.lastSeconds > self.slowSeconds)
+        if self.dragging and (timerActive or self.lastSeconds > self.slowSeconds):
+            return False
+        return True
 
     def dragStarted(self, key) -> None:
         self._dragged.add(key)
 
     def dragEnded(self, key) -> bool:
-        """A drag ended: True to start the timer (a change is waiting and no other drag goes on)."""
+        """A drag ended: True to start the timer (a change is waiting, or the outputs hold a preview, and no
+        other drag goes on)."""
         self._dragged.discard(key)
-        return self.pending and not self.dragging
+        return (self.pending or self.previewShown) and not self.dragging
 
-    def started(self) -> None:
+    def started(self, preview: bool = False) -> None:
         self.pending = False
+        self.previewShown = preview
 
     def finished(self, seconds: float) -> None:
         self.lastSeconds = float(seconds)

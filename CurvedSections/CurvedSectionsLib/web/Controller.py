@@ -41,8 +41,8 @@ CURVE_COLORS = ((1.0, 0.55, 0.0), (0.15, 0.8, 1.0), (1.0, 0.3, 0.65), (0.55, 1.0
                 (0.7, 0.5, 1.0))
 UPDATE_DELAY_SECONDS = 0.03
 CURVE_TUBE_DIAMETER_MM = 1.5
-# While a control point is dragged, free-form sections (tenths of a second at 1 mm) are previewed at this
-# step at least; the full step follows when the drag ends.
+# While a control point is dragged, free-form sections are previews (FreeformSectionParameters.preview) at this
+# step at least; the full section follows when the drag ends.
 INTERACTIVE_FREEFORM_STEP_MM = 2.0
 PICK_NODE_NAME = "Flattened image pick"
 
@@ -373,7 +373,7 @@ class SectionController:
             self._configureOutputDisplays(result.outputs)
             self.message = self._resultMessage(result)
             if self._preview[sectionType]:
-                self.message = Message(INFO, f"{self.message.text} (a {INTERACTIVE_FREEFORM_STEP_MM:g} mm preview while "
+                self.message = Message(INFO, f"{self.message.text} (a {result.parameters.stepMm:g} mm preview while "
                                              "a point is dragged)")
             self.computeCount += 1
             self.lastComputeSeconds = time.perf_counter() - startTime
@@ -393,9 +393,10 @@ class SectionController:
             raise CurvedSectionsError(f"a free-form section needs at least 2 curves, there {'is' if len(self.curveNodes) == 1 else 'are'} "
                                       f"{len(self.curveNodes)}: press New curve to add one")
         parameters = self.parameters.freeformParameters()
-        self._preview["freeform"] = self.dragging and parameters.stepMm < INTERACTIVE_FREEFORM_STEP_MM
-        if self._preview["freeform"]:
-            parameters.stepMm = INTERACTIVE_FREEFORM_STEP_MM
+        self._preview["freeform"] = self.dragging
+        if self.dragging:  # the library's preview, at a coarser step too where the step is finer
+            parameters.preview = True
+            parameters.stepMm = max(parameters.stepMm, INTERACTIVE_FREEFORM_STEP_MM)
         return self.logic.computeFreeformSection(self.volumeNode, self.curveNodes, parameters,
                                                  self._outputs["freeform"])
 
