@@ -176,18 +176,20 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
     first = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
     outputs, shape = first.outputs, first.image.shape
 
-    def full():
+    def full(parameters=parameters):
         logic._surfaceCache = None
         return logic.computeFreeformSection(volumeNode, curveNodes, parameters, outputs)
-    timer = StageTimer()
-    started = cpuSnapshot()
-    with timer.active():
-        full()  # warm up
-        runs = [timer.run(full) for _ in range(repeats)]
-    table = stageTable(f"Free-form section update, stages: {label}, {parameters.interpolation}, step "
-                       f"{parameters.stepMm} mm", runs, shape)
-    table.started = started
-    table.print()
+    previewParameters = _replace(parameters, preview=True)
+    for kind, stageParameters in (("", parameters), (" (preview, as while a point is dragged)", previewParameters)):
+        timer = StageTimer()
+        started = cpuSnapshot()
+        with timer.active():
+            full(stageParameters)  # warm up
+            runs = [timer.run(lambda: full(stageParameters)) for _ in range(repeats)]
+        table = stageTable(f"Free-form section update{kind}, stages: {label}, {parameters.interpolation}, step "
+                           f"{parameters.stepMm} mm", runs, shape)
+        table.started = started
+        table.print()
 
     summary = Table(f"Free-form section updates without timers: {label}",
                     ("update", "output", "median ms", "min ms", "max ms", "ns/pixel (median)"))
@@ -196,6 +198,7 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
     tilted = normal + 0.05 * np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     normals = iter([tuple(normal), tuple(tilted)] * 1000)
     cases = (("FULL UPDATE (surface recomputed)", full),
+             ("PREVIEW while a point is dragged (surface recomputed)", lambda: full(previewParameters)),
              ("u0 changed (surface reused)", lambda: logic.computeFreeformSection(
                  volumeNode, curveNodes, _replace(parameters, referenceU=float(next(references))), outputs)),
              ("plane normal changed (surface reused)", lambda: logic.computeFreeformSection(
@@ -216,28 +219,30 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
 
 
 def samplingDensityTable(surface, parameters, repeats):
-    """flattenSurface alone at the logic's 4 x 4 samples a pixel and at fewer: what the density costs, and
-    how far the mapping moves (the logic always uses 4; fewer samples shorten the lines' polylines)."""
-    table = Table("Flattening alone (flattenSurface) by samples per pixel: the logic uses 4; fewer are faster, and "
-                  "move the pixels' 3D points", ("samples a pixel", "output", "median ms", "min ms", "max ms",
-                                                 "max |mapping - mapping at 4| mm", "pixels covered differently"))
-    flattenings = {}
+    """flattenSurface alone by iso-curves cut a pixel along the lines (lineSamplesPerPixel): the logic's 4, its
+    preview's 1, and 2; what each costs, and how far its pixels are from those at 16 (the lines' polylines are
+    finer and their lengths closer to the surface's arc lengths)."""
+    table = Table("Flattening alone (flattenSurface) by iso-curves a pixel along the lines: the logic cuts 4, 1 in "
+                  "a preview; pixels against 16", ("samples a pixel", "output", "median ms", "min ms", "max ms",
+                                                   "max offset from 16, pixels", "pixels covered differently"))
+
+    def flatten(samples):
+        return flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
+                              lineSamplesPerPixel=samples)
+    reference = flatten(16)
     for samples in (4, 2, 1):
-        def run():
-            return flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-                                  samplesPerPixel=samples)
-        flattenings[samples] = run()
+        flattening = flatten(samples)
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            run()
+            flatten(samples)
             times.append((time.perf_counter() - start) * 1e3)
         times = np.array(times)
-        reference, flattening = flattenings[4], flattenings[samples]
         rows, columns = flattening.shape
         if flattening.shape == reference.shape and flattening.originYMm == reference.originYMm:
             both = reference.covered & flattening.covered
-            difference = float(np.abs(flattening.mapping_RAS[both] - reference.mapping_RAS[both]).max())
+            offsets = np.linalg.norm(flattening.mapping_RAS[both] - reference.mapping_RAS[both], axis=-1)
+            difference = float(offsets.max() / parameters.stepMm)
             changed = int((reference.covered != flattening.covered).sum())
         else:
             difference, changed = float("nan"), -1
