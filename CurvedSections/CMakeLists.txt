@@ -14,6 +14,8 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Mapping.py
   ${MODULE_NAME}Lib/CompiledSamplingKernels.py
   ${MODULE_NAME}Lib/CompiledFlatteningKernels.py
+  ${MODULE_NAME}Lib/CompiledDistortionKernels.py
+  ${MODULE_NAME}Lib/CompiledSurfaceKernels.py
   ${MODULE_NAME}Lib/CompiledSampling.py
   ${MODULE_NAME}Lib/Sampling.py
   ${MODULE_NAME}Lib/RuledSurface.py

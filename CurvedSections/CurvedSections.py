@@ -37,7 +37,7 @@ LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "Curves", "Mapping", "CompiledSamplingKernels", "CompiledFlatteningKernels",
                       "CompiledSampling", "Sampling", "RuledSurface", "CoonsSurface", "Flattening", "Distortion", "Phantom",
                       "MrmlAdapters", "FileIO", "Inputs", "Logic", "Measurement", "Outputs", "SceneBundle", "Cli", "Batch",
-                      "Demo", "WidgetSupport"]
+                      "Demo", "WidgetSupport", "CompiledSurfaceKernels", "CompiledDistortionKernels"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
 

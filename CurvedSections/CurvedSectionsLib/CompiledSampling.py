@@ -14,7 +14,15 @@ sampling call, not at import time, and each kernel is compiled on its first use 
 (about a second) and cached on disk next to this file or in numba's user cache.
 
 The same loader gives Flattening its compiled kernels (flatteningKernels(): CompiledFlatteningKernels, under
-the same switch, and Flattening.USE_COMPILED).
+the same switch, and Flattening.USE_COMPILED), and Distortion its own (distortionKernels():
+CompiledDistortionKernels, and Distortion.USE_COMPILED), and CoonsSurface its mesh grid and fold check
+(surfaceKernels(): CompiledSurfaceKernels, and CoonsSurface.USE_COMPILED).
+
+Given world points and the world-to-voxel matrix (Sampling.sampleArrayWorld), the kernels map the points
+themselves, rounding as Sampling.applyHomogeneous does here: numpy's matrix product runs BLAS, whose
+kernels sum x m0 + y m1 + z m2 with fused multiply-adds on processors that have them and round every
+product on others. Which of the two (or neither, then the points are mapped by applyHomogeneous as before)
+is found once a process by comparing both with applyHomogeneous (affineRounding).
 
 Only what is exact is compiled: linear sampling whose output type is the computation type (float32
 for voxel types that float32 holds, float64 otherwise), and nearest sampling whose cast to the output
@@ -32,6 +40,10 @@ import numpy as np
 _kernels = None
 _unavailableReason = None
 _flatteningKernels = None
+_distortionKernels = None
+_surfaceKernels = None
+_UNKNOWN = object()
+_affineRounding = _UNKNOWN
 
 
 def _load():
@@ -71,6 +83,36 @@ def flatteningKernels():
     return _flatteningKernels
 
 
+def distortionKernels():
+    """CompiledDistortionKernels (Distortion's compiled map and summary values), or None where the compiled
+    kernels are unavailable: the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's."""
+    global _distortionKernels
+    if _distortionKernels is None and _load() is not None:
+        try:
+            from . import CompiledDistortionKernels as kernels
+        except ImportError as error:
+            logging.debug("CurvedSections: the compiled distortion kernels cannot be imported (%s); the distortion "
+                          "uses numpy", error)
+            return None
+        _distortionKernels = kernels
+    return _distortionKernels
+
+
+def surfaceKernels():
+    """CompiledSurfaceKernels (CoonsSurface's mesh grid and fold check), or None where the compiled kernels are
+    unavailable: the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's."""
+    global _surfaceKernels
+    if _surfaceKernels is None and _load() is not None:
+        try:
+            from . import CompiledSurfaceKernels as kernels
+        except ImportError as error:
+            logging.debug("CurvedSections: the compiled surface kernels cannot be imported (%s); the surface mesh "
+                          "uses numpy", error)
+            return None
+        _surfaceKernels = kernels
+    return _surfaceKernels
+
+
 def available() -> bool:
     """Whether the compiled kernels can be used (imports numba on the first call)."""
     return _load() is not None
@@ -79,6 +121,42 @@ def available() -> bool:
 def unavailableReason() -> str | None:
     _load()
     return _unavailableReason
+
+
+def affineRounding():
+    """The kernels' fused flag that reproduces Sampling.applyHomogeneous bit for bit on C-contiguous (..., M, 3)
+    float64 points (M >= 2) and a C-contiguous float64 matrix: True where numpy's matrix product fuses its
+    multiply-adds, False where it rounds each product, None where neither matches or the kernels are unavailable.
+
+    Found once, on random oblique matrices and points of many counts (BLAS kernels differ at the edges of their
+    blocks and between one-thread and threaded sizes); a single point (M = 1) takes numpy's matrix-vector path,
+    which is left out.
+    """
+    global _affineRounding
+    if _affineRounding is not _UNKNOWN:
+        return _affineRounding
+    kernels = _load()
+    if kernels is None:
+        return None
+    from .Sampling import applyHomogeneous
+
+    rng = np.random.default_rng(20240608)
+    candidates = [True, False]
+    for count in (*range(2, 20), 31, 64, 100, 257, 1000, 4099, 70001):
+        matrix = np.eye(4)
+        matrix[:3] = rng.normal(size=(3, 4)) * [1.0, 1.0, 1.0, 100.0]
+        points = rng.uniform(-500.0, 500.0, size=(count, 3))
+        expected = applyHomogeneous(matrix, points)
+        mapped = np.empty_like(points)
+        for fused in list(candidates):
+            kernels.affinePoints(points, np.ascontiguousarray(matrix[:3]), fused, mapped)
+            if not np.array_equal(mapped, expected):
+                candidates.remove(fused)
+    _affineRounding = candidates[0] if len(candidates) == 1 else None
+    if _affineRounding is None:
+        logging.debug("CurvedSections: the compiled kernels cannot round world points as numpy's matrix product "
+                      "does here; they are given voxel coordinates")
+    return _affineRounding
 
 
 def _exactCast(fromDtype: np.dtype, toDtype: np.dtype) -> bool:
@@ -98,8 +176,10 @@ class CompiledPlan:
         self.fill = plan.fill
         self.linear = plan.interpolation == "linear"
         self.kernel = kernels.sampleGrid
+        self.worldKernel = kernels.sampleWorldPoints
         # Buffers of one block: cells, positions, fractions, taps (the last two only used by linear sampling).
-        self.bufferSpecs = ((BLOCK_POINTS, np.int64), (BLOCK_POINTS, np.int64),
+        # Unsigned indices: numba adds no wrap-around of negative indices to their loads and stores (10 % faster).
+        self.bufferSpecs = ((BLOCK_POINTS, np.uint64), (BLOCK_POINTS, np.uint64),
                             ((3, BLOCK_POINTS) if self.linear else (3, 1), plan.computeDtype),
                             ((8, BLOCK_POINTS) if self.linear else (8, 1), plan.computeDtype))
 
@@ -130,6 +210,13 @@ class CompiledPlan:
         """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop): one grid row."""
         self.kernel(self.flat, self.geometry, self.linear, points_IJK, _NO_STEP, 0, 1, start, stop,
                     values.reshape(1, -1), inside.reshape(1, -1), self.fill, *self._workspace())
+
+    def sampleWorldTile(self, points_World, matrix, fused, columns, tile, stripColumns, values, inside):
+        """values[n], inside[n] at the world points points_World[n] (N, 3) of a tile (first and end row, first and
+        end column) of a (rows, columns) grid, mapped by matrix (3, 4) to voxel coordinates, walked in strips of
+        stripColumns columns (CompiledSamplingKernels.sampleWorldPoints)."""
+        self.worldKernel(self.flat, self.geometry, self.linear, points_World, matrix, fused, columns, *tile,
+                         stripColumns, values, inside, self.fill, *self._workspace())
 
 
 _NO_STEP = np.zeros(3)

@@ -10,14 +10,55 @@ cells and fractions of a block, then the taps of the whole block in one loop tha
 per point.
 
 Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
-tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (int64), positions
-(int64: where each point of the block goes), fractions (3, block) and taps (8, block) of the computation type,
+tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (uint64), positions
+(uint64: where each point of the block goes), fractions (3, block) and taps (8, block) of the computation type,
 so that storing into them casts exactly as the numpy path does (nearest sampling uses cells and positions).
+
+sampleWorldPoints takes world points and the world-to-voxel matrix instead of voxel coordinates, and maps
+each point as Sampling.applyHomogeneous rounds it (affineCoordinate): a (rows, columns, 3) array of voxel
+coordinates costs more to make than the sampling itself.
 """
 
 import math
 
 import numba
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+
+@intrinsic
+def fusedMultiplyAdd(typingContext, a, b, c):
+    """a * b + c rounded once (LLVM's llvm.fma: the processor's instruction, or a correctly rounded library call
+    where it has none). numba offers no fma of its own, and never fuses a * b + c by itself (fastmath off)."""
+    signature = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, arguments):
+        double = ir.DoubleType()
+        function = builder.module.declare_intrinsic("llvm.fma", [double], ir.FunctionType(double, [double] * 3))
+        return builder.call(function, arguments)
+    return signature, codegen
+
+
+@intrinsic
+def prefetch(typingContext, array, index):
+    """Asks the processor to bring the cache line of array[index] in (llvm.prefetch: a read, to be kept in every
+    cache level); no effect on results."""
+    if not isinstance(array, types.Array) or not isinstance(index, types.Integer):
+        return None
+    signature = types.void(array, index)
+
+    def codegen(context, builder, signature, arguments):
+        arrayType, indexType = signature.args
+        data = context.make_array(arrayType)(context, builder, arguments[0])
+        offset = context.cast(builder, arguments[1], indexType, types.intp)
+        pointer = builder.bitcast(builder.gep(data.data, [offset]), ir.IntType(8).as_pointer())
+        int32 = ir.IntType(32)
+        function = builder.module.declare_intrinsic(
+            "llvm.prefetch", [pointer.type], ir.FunctionType(ir.VoidType(), [pointer.type, int32, int32, int32]))
+        builder.call(function, [pointer, int32(0), int32(3), int32(1)])
+        return context.get_dummy_value()
+    return signature, codegen
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
@@ -38,6 +79,7 @@ def unpacked(geometry):
 @numba.njit(nogil=True, cache=True, inline="always")
 def linearCell(sizes, strides, x, y, z, cells, fractions, slot):
     """Stores the cell (its lowest voxel's index) and the fractions of an inside point."""
+    slot = numba.uint64(slot)
     ni, nj, nk = sizes
     x = min(max(x, 0.0), ni - 1.0)  # clamping repeats the border voxel out to the footprint's edge
     y = min(max(y, 0.0), nj - 1.0)
@@ -56,15 +98,16 @@ def nearestCell(sizes, strides, x, y, z, cells, slot):
     indexI = min(max(math.floor(x + 0.5), 0), sizes[0] - 1)
     indexJ = min(max(math.floor(y + 0.5), 0), sizes[1] - 1)
     indexK = min(max(math.floor(z + 0.5), 0), sizes[2] - 1)
-    cells[slot] = indexK * strides[2] + indexJ * strides[1] + indexI * strides[0]
+    cells[numba.uint64(slot)] = indexK * strides[2] + indexJ * strides[1] + indexI * strides[0]
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
 def linearBlock(flat, tapSteps, count, cells, fractions, taps):
     """Gathers the 8 taps of each of count cells, then stores the trilinear value in taps[0] (the lerps
     along i, j then k, in the numpy path's order)."""
-    tapI, tapJ, tapK = tapSteps
-    for slot in range(count):
+    tapI, tapJ, tapK = numba.uint64(tapSteps[0]), numba.uint64(tapSteps[1]), numba.uint64(tapSteps[2])
+    for index in range(count):
+        slot = numba.uint64(index)
         base = cells[slot]
         taps[0, slot] = flat[base]
         taps[1, slot] = flat[base + tapI]
@@ -74,7 +117,8 @@ def linearBlock(flat, tapSteps, count, cells, fractions, taps):
         taps[5, slot] = flat[base + tapK + tapI]
         taps[6, slot] = flat[base + tapK + tapJ]
         taps[7, slot] = flat[base + tapK + tapJ + tapI]
-    for slot in range(count):
+    for index in range(count):
+        slot = numba.uint64(index)
         fractionI = fractions[0, slot]
         row00 = (taps[1, slot] - taps[0, slot]) * fractionI + taps[0, slot]
         row01 = (taps[3, slot] - taps[2, slot]) * fractionI + taps[2, slot]
@@ -118,3 +162,103 @@ def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstCol
             else:
                 for slot in range(count):
                     values[row, positions[slot]] = flat[cells[slot]]
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def unpackedMatrix(matrix):
+    """The rows of a (3, 4) affine matrix as local scalars (see unpacked), each (m0, m1, m2, translation)."""
+    return ((matrix[0, 0], matrix[0, 1], matrix[0, 2], matrix[0, 3]),
+            (matrix[1, 0], matrix[1, 1], matrix[1, 2], matrix[1, 3]),
+            (matrix[2, 0], matrix[2, 1], matrix[2, 2], matrix[2, 3]))
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def affineCoordinate(row, x, y, z, fused):
+    """One coordinate of an affine map as applyHomogeneous rounds it: numpy's matrix product x m0 + y m1 + z m2
+    (summed in that order; each step a fused multiply-add where fused, as BLAS does on processors that have
+    them), then the translation added."""
+    m0, m1, m2, translation = row
+    if fused:
+        return fusedMultiplyAdd(z, m2, fusedMultiplyAdd(y, m1, x * m0)) + translation
+    return ((x * m0 + y * m1) + z * m2) + translation
+
+
+@numba.njit(nogil=True, cache=True)
+def affinePoints(points, matrix, fused, out):
+    """out[n] = matrix (3, 4) applied to points[n] (N, 3), as sampleWorldPoints maps its points: CompiledSampling
+    compares it with applyHomogeneous to find how that rounds."""
+    rowX, rowY, rowZ = unpackedMatrix(matrix)
+    for n in range(points.shape[0]):
+        x, y, z = points[n, 0], points[n, 1], points[n, 2]
+        out[n, 0] = affineCoordinate(rowX, x, y, z, fused)
+        out[n, 1] = affineCoordinate(rowY, x, y, z, fused)
+        out[n, 2] = affineCoordinate(rowZ, x, y, z, fused)
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def prefetchCell(flat, tapSteps, linear, base):
+    """Starts loading the cache lines of a cell's taps (the i neighbours mostly share their line) while the
+    cells of the rest of the block are computed: more misses in flight than the gather loop alone keeps."""
+    prefetch(flat, base)
+    if linear:
+        tapJ, tapK = numba.uint64(tapSteps[1]), numba.uint64(tapSteps[2])
+        prefetch(flat, base + tapJ)
+        prefetch(flat, base + tapK)
+        prefetch(flat, base + tapK + tapJ)
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values):
+    """The values of a block's count points, stored at their positions in values (1D)."""
+    if linear:
+        linearBlock(flat, tapSteps, count, cells, fractions, taps)
+        for index in range(count):
+            slot = numba.uint64(index)
+            values[positions[slot]] = taps[0, slot]
+    else:
+        for index in range(count):
+            slot = numba.uint64(index)
+            values[positions[slot]] = flat[cells[slot]]
+
+
+@numba.njit(nogil=True, cache=True)
+def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, firstRow, endRow, firstColumn,
+                      endColumn, stripColumns, values, inside, fill, cells, positions, fractions, taps):
+    """values[n], inside[n] (1D) at the world points points[n] (N, 3) mapped to voxel coordinates by matrix
+    (3, 4) as affineCoordinate does, for the points n = row * columns + column of a tile of a (rows, columns)
+    grid (firstRow..endRow, firstColumn..endColumn), trilinear where linear, else nearest.
+
+    The tile is walked in strips of stripColumns columns, each strip row by row (one strip: row by row): where
+    the grid's rows cross the volume's slices, its columns run within them, and a strip a few columns wide keeps
+    each of its columns' cache lines for the next row (walking whole columns instead would touch a line of the
+    points, values and mask per point).
+    """
+    block = len(cells)
+    limits, sizes, strides, tapSteps = unpacked(geometry)
+    rowX, rowY, rowZ = unpackedMatrix(matrix)
+    count = 0
+    for stripStart in range(firstColumn, endColumn, stripColumns):
+        stripEnd = min(stripStart + stripColumns, endColumn)
+        for row in range(firstRow, endRow):
+            for column in range(stripStart, stripEnd):
+                n = numba.uint64(row * columns + column)
+                worldX, worldY, worldZ = points[n, 0], points[n, 1], points[n, 2]
+                x = affineCoordinate(rowX, worldX, worldY, worldZ, fused)
+                y = affineCoordinate(rowY, worldX, worldY, worldZ, fused)
+                z = affineCoordinate(rowZ, worldX, worldY, worldZ, fused)
+                if outsideFootprint(limits, x, y, z):
+                    inside[n] = False
+                    values[n] = fill
+                    continue
+                inside[n] = True
+                if linear:
+                    linearCell(sizes, strides, x, y, z, cells, fractions, count)
+                else:
+                    nearestCell(sizes, strides, x, y, z, cells, count)
+                prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
+                positions[numba.uint64(count)] = n
+                count += 1
+                if count == block:
+                    storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
+                    count = 0
+    storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)

@@ -22,11 +22,23 @@ shape. Derivatives below are taken with respect to t.
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 
+from . import CompiledSampling
 from .Curves import cumulativeArcLengthMm, validatedPolyline
 from .Errors import CurvedSectionsError
+from .Sampling import forRowBlocks
+
+# The mesh grid and the fold check through CompiledSurfaceKernels where numba is installed (CompiledSampling's
+# switch too): the same fold counts, the same grid points to round-off.
+USE_COMPILED = True
+
+
+def _compiledKernels():
+    """CompiledSurfaceKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
+    return CompiledSampling.surfaceKernels() if USE_COMPILED else None
 
 
 def hermiteBlend0(x):
@@ -358,13 +370,7 @@ class CoonsSurface:
         if not stepMm > 0:
             raise CurvedSectionsError(f"step must be > 0 mm, got {stepMm}")
         columns = int(np.ceil(max(curve.lengthMm for curve in self.curves) / stepMm)) + 1
-        uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
-        rowsPerPatch = []
-        for k in range(self.curveCount - 1):
-            t0, t1 = self.knotsMm[k], self.knotsMm[k + 1]
-            widest = max(np.linalg.norm(self.curves[k + 1](uMeasure) - self.curves[k](uMeasure), axis=-1).max(),
-                         self.side0.arcLengthMm(t0, t1), self.side1.arcLengthMm(t0, t1))
-            rowsPerPatch.append(max(1, int(np.ceil(widest / stepMm))))
+        rowsPerPatch = self._rowsPerPatch(stepMm)
         rows = sum(rowsPerPatch) + 1
         if maxPixels is not None:
             checkPixelCount(rows, columns, maxPixels, "surface mesh", "points", "use a larger step")
@@ -372,8 +378,38 @@ class CoonsSurface:
         v = np.concatenate([k + np.arange(count) / count for k, count in enumerate(rowsPerPatch)]
                            + [[self.curveCount - 1.0]])
         curveRows = np.concatenate(([0], np.cumsum(rowsPerPatch)))
-        points = self.isoCurves(u).grid(self.tFromV(v))  # evaluate(u[None, :], t[:, None]), to round-off
+        points = _gridPoints(self.isoCurves(u), self.tFromV(v))  # evaluate(u[None, :], t[:, None]), to round-off
         return CoonsGrid(points, u, v, curveRows, float(stepMm))
+
+    def _rowsPerPatch(self, stepMm: float) -> list[int]:
+        """Mesh rows of each patch: its widest extent across (the largest distance between its curves, or the
+        length of a side) over stepMm. The same sums as measuring each patch on its own (the distances between
+        the curves at _MEASURE_SAMPLES values of u, each side as 64 chords), the curves and the side splines
+        evaluated once for all patches."""
+        uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
+        samples = np.stack([curve(uMeasure) for curve in self.curves])
+        gapsMm = np.linalg.norm(np.diff(samples, axis=0), axis=-1).max(axis=1)
+        t = np.stack([np.linspace(self.knotsMm[k], self.knotsMm[k + 1], 64) for k in range(self.curveCount - 1)])
+        sidesMm = [np.cumsum(np.linalg.norm(np.diff(side(t), axis=1), axis=-1), axis=1)[:, -1]
+                   for side in (self.side0, self.side1)]
+        return [max(1, int(np.ceil(max(gap, side0, side1) / stepMm)))
+                for gap, side0, side1 in zip(gapsMm, *sidesMm)]
+
+
+def _gridPoints(curves: IsoCurves, t: np.ndarray) -> np.ndarray:
+    """curves.grid(t) (len(t), A, 3); compiled, Horner's rule on the sampling threads (the same points to
+    round-off, about 1e-13 mm)."""
+    kernels = _compiledKernels()
+    if kernels is None:
+        return curves.grid(t)
+    patches, local = curves.patchAndLocal(t)
+    patches = np.ascontiguousarray(patches, dtype=np.int64)
+    local = np.ascontiguousarray(local, dtype=float)
+    coefficients = np.ascontiguousarray(curves.coefficients, dtype=float)
+    points = np.empty((len(local), coefficients.shape[0], 3))
+    forRowBlocks(lambda first, end: kernels.gridRows(coefficients, patches, local, first, end, points),
+                 len(local), coefficients.shape[0])
+    return points
 
 
 def gridAreaMm2(points: np.ndarray) -> float:
@@ -395,30 +431,67 @@ def foldWarnings(surface: CoonsSurface, grid: CoonsGrid) -> list[str]:
         if gap < 0.5 * grid.stepMm:
             warnings.append(f"{surface.curves[k].name} and {surface.curves[k + 1].name} cross or touch "
                             f"(closest {gap:.2f} mm): the surface folds there")
-    # np.cross, np.linalg.norm and the dot products of np.sum(..., axis=-1), in their order, on the
-    # coordinates one by one (numpy's length-3 inner loops are slow)
-    points = grid.points_RAS
-    origin = points[:-1, :-1]
-    a, b = [points[:-1, 1:, axis] - origin[..., axis] for axis in range(3)], \
-        [points[1:, :-1, axis] - origin[..., axis] for axis in range(3)]
-    normals = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    length = np.sqrt(normals[0] * normals[0] + normals[1] * normals[1] + normals[2] * normals[2])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for component in normals:
-            component /= length  # NaN for degenerate quads: never opposite
+    for k, count in enumerate(turnedQuadCounts(grid.points_RAS, grid.curveRows)):
+        if count:
+            quads = (grid.curveRows[k + 1] - grid.curveRows[k]) * (grid.shape[1] - 1)
+            warnings.append(f"the patch between {surface.curves[k].name} and {surface.curves[k + 1].name} folds "
+                            f"over itself ({count} of {quads} quads face away from a neighbour)")
+    return warnings
 
+
+def turnedQuadCounts(points_RAS: np.ndarray, curveRows: np.ndarray) -> list[int]:
+    """Per patch (its quads between rows curveRows[k] and curveRows[k + 1] of the grid points_RAS), the number of
+    quads over 90 degrees from a neighbour in the patch (before or after in their row, above or below): the dot
+    product of their unit normals (P[r, c+1] - P[r, c]) x (P[r+1, c] - P[r, c]) is negative (never for the NaN
+    normal of a degenerate quad). Compiled where numba is installed: the same operations, the same counts."""
+    points_RAS = np.ascontiguousarray(points_RAS, dtype=float)
+    kernels = _compiledKernels()
+    if kernels is None or points_RAS.shape[1] < 2:
+        return _turnedQuadCountsNumpy(points_RAS, curveRows)
+    rows, columns = points_RAS.shape[:2]
+    curveRows = [int(row) for row in curveRows]
+    counts = [0] * (len(curveRows) - 1)
+
+    def work(first, end):  # quad rows first..end, in one or more patches
+        buffers = (np.empty((6, columns)), np.empty((4, columns - 1)), np.empty((4, columns - 1)),
+                   *(np.empty(columns - 1, bool) for _ in range(4)))
+        for k in range(len(counts)):
+            patchFirst, patchEnd = curveRows[k], curveRows[k + 1]
+            if max(first, patchFirst) < min(end, patchEnd):
+                count = kernels.turnedQuadCounts(points_RAS, patchFirst, patchEnd, max(first, patchFirst),
+                                                 min(end, patchEnd), *buffers)
+                with lock:
+                    counts[k] += count
+
+    lock = threading.Lock()
+    forRowBlocks(work, rows - 1, columns - 1)
+    return counts
+
+
+def _turnedQuadCountsNumpy(points_RAS: np.ndarray, curveRows: np.ndarray) -> list[int]:
+    """turnedQuadCounts in numpy, patch by patch: np.cross, np.linalg.norm and the dot products of
+    np.sum(..., axis=-1) in their order (Testing/test_FlatteningFastPath's foldWarningsReference), on contiguous
+    planes of coordinates (numpy's length-3 inner loops and strided passes are slow)."""
     def dot(first, second):
         return first[0] * second[0] + first[1] * second[1] + first[2] * second[2]
-    for k in range(surface.curveCount - 1):
-        patchNormals = [component[grid.curveRows[k]:grid.curveRows[k + 1]] for component in normals]
-        turned = np.zeros(patchNormals[0].shape, dtype=bool)  # quads over 90 degrees from a neighbour
-        acrossU = dot([n[:, 1:] for n in patchNormals], [n[:, :-1] for n in patchNormals]) < 0
-        acrossV = dot([n[1:] for n in patchNormals], [n[:-1] for n in patchNormals]) < 0
+
+    counts = []
+    for k in range(len(curveRows) - 1):
+        first, end = int(curveRows[k]), int(curveRows[k + 1])
+        coordinates = [np.ascontiguousarray(points_RAS[first:end + 1, :, axis]) for axis in range(3)]
+        a = [coordinate[:-1, 1:] - coordinate[:-1, :-1] for coordinate in coordinates]
+        b = [coordinate[1:, :-1] - coordinate[:-1, :-1] for coordinate in coordinates]
+        normals = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        length = np.sqrt(normals[0] * normals[0] + normals[1] * normals[1] + normals[2] * normals[2])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for component in normals:
+                component /= length  # NaN for degenerate quads: never opposite
+        turned = np.zeros(length.shape, dtype=bool)  # quads over 90 degrees from a neighbour
+        acrossU = dot([n[:, 1:] for n in normals], [n[:, :-1] for n in normals]) < 0
+        acrossV = dot([n[1:] for n in normals], [n[:-1] for n in normals]) < 0
         turned[:, 1:] |= acrossU
         turned[:, :-1] |= acrossU
         turned[1:] |= acrossV
         turned[:-1] |= acrossV
-        if turned.any():
-            warnings.append(f"the patch between {surface.curves[k].name} and {surface.curves[k + 1].name} folds "
-                            f"over itself ({int(turned.sum())} of {turned.size} quads face away from a neighbour)")
-    return warnings
+        counts.append(int(turned.sum()))
+    return counts

@@ -29,7 +29,7 @@ from .Errors import CurvedSectionsError, SectionCancelled
 from .Mapping import surfaceNormals
 from .RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
                            rulingVector)
-from .Sampling import applyHomogeneous, sampleArray, sampleRuledGrid, validateInterpolation
+from .Sampling import applyHomogeneous, sampleArray, sampleArrayWorld, sampleRuledGrid, validateInterpolation
 
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
@@ -449,10 +449,12 @@ class CurvedSectionsLogic:
             distortion = ensure("distortionVolumeNode", "vtkMRMLVectorVolumeNode", "distortion")
             surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "free-form surface")
             ijkToRas = result.imageIjkToRas
-            mrml.updateVolumeNode(flattened, result.image[np.newaxis], ijkToRas)
-            mrml.updateVolumeNode(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
-            mrml.updateVolumeNode(overlay, result.gridLabels[np.newaxis], ijkToRas)
-            mrml.updateVolumeNode(distortion, result.distortion[np.newaxis].astype(np.float32), ijkToRas)
+            # The nodes share the result's arrays, as the ruled section's do (no copies: each update makes new
+            # ones; the distortion map is converted to float32 once, into the node's own array).
+            mrml.updateVolumeNodeSharingArray(flattened, result.image[np.newaxis], ijkToRas)
+            mrml.updateVolumeNodeSharingArray(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
+            mrml.updateVolumeNodeSharingArray(overlay, result.gridLabels[np.newaxis], ijkToRas)
+            mrml.updateVolumeNodeSharingArray(distortion, result.distortion[np.newaxis].astype(np.float32), ijkToRas)
             mapping.SetHideFromEditors(True)
             distortion.SetAttribute("CurvedSections.Components", ",".join(DISTORTION_COMPONENTS))
             flattened.SetNodeReferenceID(mrml.MAPPING_REFERENCE_ROLE, mapping.GetID())
@@ -464,8 +466,9 @@ class CurvedSectionsLogic:
             if overlay.GetDisplayNode() is None:
                 overlay.CreateDefaultDisplayNodes()
             grid = result.grid
+            # The mesh shares the grid's points and the texture, which the surface cache keeps unchanged.
             mrml.updateSurfaceModelNode(surface, grid.points_RAS, np.ones(grid.shape, bool), result.texture,
-                                        result.window, result.level, colorNodeId)
+                                        result.window, result.level, colorNodeId, copy=False)
             if result.parameters.includeCurvesModel:
                 curvesModel = ensure("curvesModelNode", "vtkMRMLModelNode", "free-form curves")
                 mrml.updatePolylinesModelNode(curvesModel, self._boundaryAndSideCurves(result))
@@ -590,18 +593,28 @@ class CurvedSectionsLogic:
         if parameters is not None and parameters.slabMode != "none" and parameters.slabThicknessMm > 0:
             offsetsMm = np.linspace(-0.5, 0.5, parameters.slabSampleCount) * parameters.slabThicknessMm
             normals = np.nan_to_num(surfaceNormals(points_RAS))
+        # Under no transform or linear ones, the sampler maps the world points to voxels itself (sampleArrayWorld:
+        # the same coordinates as worldToIjkPoints, without making them); a non-linear transform maps them first.
+        transformNode = volumeNode.GetParentTransformNode()
+        worldToIjk = (mrml.worldToIjkMatrix(volumeNode)
+                      if transformNode is None or transformNode.IsTransformToWorldLinear() else None)
+
+        def sample(array, points):
+            if worldToIjk is not None:
+                return sampleArrayWorld(array, points, worldToIjk, interpolation, fill, outputDtype=dtype)
+            return sampleArray(array, points, interpolation, fill, outputDtype=dtype)
+
         samples, insides = [], []
         for index, offset in enumerate(offsetsMm):
             if index and betweenSamples is not None:
                 betweenSamples(index, len(offsetsMm))
             shifted = points_RAS if offset == 0.0 else points_RAS + offset * normals
-            points_IJK = mrml.worldToIjkPoints(volumeNode, shifted)
+            points = shifted if worldToIjk is not None else mrml.worldToIjkPoints(volumeNode, shifted)
             if vector:
-                perComponent = [sampleArray(volumeArray[..., c], points_IJK, interpolation, fill, outputDtype=dtype)
-                                for c in range(volumeArray.shape[-1])]
+                perComponent = [sample(volumeArray[..., c], points) for c in range(volumeArray.shape[-1])]
                 values, inside = np.stack([v for v, _ in perComponent], axis=-1), perComponent[0][1]
             else:
-                values, inside = sampleArray(volumeArray, points_IJK, interpolation, fill, outputDtype=dtype)
+                values, inside = sample(volumeArray, points)
             samples.append(values)
             insides.append(inside)
         if len(samples) == 1:

@@ -129,31 +129,36 @@ def _nearestInCell(mapping, point, cellI: int, cellJ: int, iterations: int = 8):
     return float(np.linalg.norm(value - point)), cellI + s, cellJ + t
 
 
+def centralDifferences(array: np.ndarray, axis: int, stepMm: float = 1.0) -> np.ndarray:
+    """d(array)/d(index along axis) / stepMm, same shape: central differences, one-sided at the array's ends and
+    where a neighbour is not finite (NaN or inf), NaN where neither neighbour is usable or the axis has fewer
+    than 2 values. Central means (forward + backward) * 0.5 of the divided differences, in that order
+    (Distortion's compiled kernels repeat this arithmetic bit for bit)."""
+    # forward (P[k + 1] - P[k]) / step and backward (P[k] - P[k - 1]) / step are the same differences,
+    # shifted: central where both exist, else the one that does
+    def along(part):
+        index = [slice(None)] * array.ndim
+        index[axis] = part
+        return tuple(index)
+    if array.shape[axis] < 2:
+        return np.full(array.shape, np.nan, dtype=(np.zeros(0, array.dtype) / stepMm).dtype)
+    step = np.diff(array, axis=axis) / stepMm
+    result = np.empty(array.shape, dtype=step.dtype)
+    result[along(slice(0, 1))] = step[along(slice(0, 1))]  # no backward, no forward difference there
+    result[along(slice(-1, None))] = step[along(slice(-1, None))]
+    forward, backward = step[along(slice(1, None))], step[along(slice(None, -1))]
+    central = np.add(forward, backward, out=result[along(slice(1, -1))])
+    central *= 0.5
+    bad = ~np.isfinite(central)
+    if bad.any():
+        central[bad] = np.where(np.isfinite(forward[bad]), forward[bad], backward[bad])
+    return result
+
+
 def mappingDerivatives(mapping: np.ndarray, stepMm: float = 1.0):
     """(dP/dj, dP/di) per pixel, in mm of surface per mm of image: central differences, one-sided at the
-    image's and the surface's borders, NaN where no neighbour is on the surface."""
-    def derivative(axis):
-        # forward (P[k + 1] - P[k]) / step and backward (P[k] - P[k - 1]) / step are the same differences,
-        # shifted: central where both exist, else the one that does
-        def along(part):
-            index = [slice(None)] * mapping.ndim
-            index[axis] = part
-            return tuple(index)
-        if mapping.shape[axis] < 2:
-            return np.full(mapping.shape, np.nan, dtype=(np.zeros(0, mapping.dtype) / stepMm).dtype)
-        step = np.diff(mapping, axis=axis) / stepMm
-        result = np.empty(mapping.shape, dtype=step.dtype)
-        result[along(slice(0, 1))] = step[along(slice(0, 1))]  # no backward, no forward difference there
-        result[along(slice(-1, None))] = step[along(slice(-1, None))]
-        forward, backward = step[along(slice(1, None))], step[along(slice(None, -1))]
-        central = np.add(forward, backward, out=result[along(slice(1, -1))])
-        central *= 0.5
-        bad = ~np.isfinite(central)
-        if bad.any():
-            central[bad] = np.where(np.isfinite(forward[bad]), forward[bad], backward[bad])
-        return result
-
-    return derivative(0), derivative(1)
+    image's and the surface's borders, NaN where no neighbour is on the surface (centralDifferences)."""
+    return centralDifferences(mapping, 0, stepMm), centralDifferences(mapping, 1, stepMm)
 
 
 def surfaceNormals(mapping: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ from .Sampling import applyHomogeneous
 MAPPING_REFERENCE_ROLE = "CurvedSectionsMapping"
 GREY_COLOR_NODE_ID = "vtkMRMLColorTableNodeGrey"
 SURFACE_SCALARS_NAME = "Intensity"
+IMAGE_SCALARS_NAME = "ImageScalars"  # the name vtkImageData.AllocateScalars (updateVolumeNode) gives the voxels
 
 
 def createScene() -> slicer.vtkMRMLScene:
@@ -249,6 +250,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
     components = array.shape[3] if array.ndim == 4 else 1
     scalars = numpy_support.numpy_to_vtk(array.reshape(-1, components) if components > 1 else array.reshape(-1),
                                          deep=False)
+    scalars.SetName(IMAGE_SCALARS_NAME)
     imageData = volumeNode.GetImageData()
     if imageData is None:
         imageData = vtk.vtkImageData()

@@ -15,9 +15,11 @@ Conventions:
 sampleArray computes this in chunks on a few threads, with float32 arithmetic where the voxel type
 fits in float32 (see "Fast path" below); sampleArrayReference is the same definition written plainly in
 float64, which the fast path is tested against. sampleRuledGrid samples a ruled surface's grid
-without materializing its points. Cubic sampling of 8 and 16 bit integer volumes goes through
-vtkImageReslice (see "Cubic interpolation through VTK"). Where numba is installed, nearest and linear
-sampling run compiled kernels (CompiledSampling) that compute the numpy path's arithmetic exactly.
+without materializing its points, sampleArrayWorld world points given the world-to-voxel matrix (the
+compiled kernels map them themselves, as applyHomogeneous rounds). Cubic sampling of 8 and 16 bit
+integer volumes goes through vtkImageReslice (see "Cubic interpolation through VTK"). Where numba is
+installed, nearest and linear sampling run compiled kernels (CompiledSampling) that compute the numpy
+path's arithmetic exactly.
 """
 
 from __future__ import annotations
@@ -42,8 +44,18 @@ def validateInterpolation(interpolation: str) -> str:
 
 
 def applyHomogeneous(matrix4x4: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Applies a 4x4 affine matrix to points (..., 3)."""
-    return points @ matrix4x4[:3, :3].T + matrix4x4[:3, 3]
+    """Applies a 4x4 affine matrix to points (..., 3).
+
+    The translation is added one coordinate at a time: the same sums as adding the (3,) vector, without
+    numpy's slow inner loops of length 3 (half the time of the whole call on large arrays).
+    """
+    result = np.matmul(points, matrix4x4[:3, :3].T)
+    translation = matrix4x4[:3, 3]
+    if result.ndim < 2 or np.result_type(result, translation) != result.dtype:
+        return result + translation
+    for axis in range(3):
+        result[..., axis] += translation[axis]
+    return result
 
 
 def insideMask(points_IJK: np.ndarray, shape_KJI) -> np.ndarray:
@@ -141,6 +153,8 @@ def _weightedGather(array_KJI: np.ndarray, perAxis, dtype) -> np.ndarray:
 # Buffers: about 8 MB per sampling thread, kept for the next call.
 
 CHUNK_POINTS = 32768
+# sampleArrayWorld walks a grid whose columns run closer in memory than its rows in strips this many columns wide.
+STRIP_COLUMNS = 16
 
 # Nearest and linear sampling through CompiledSampling's kernels where numba is installed (same results).
 USE_COMPILED = True
@@ -581,6 +595,10 @@ def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: st
     plan = _prepare(array_KJI, interpolation, fillValue, outputDtype)
     if plan is None:
         return sampleArrayReference(array_KJI, points_IJK, interpolation, fillValue, outputDtype)
+    return _sampleArrayWithPlan(plan, array_KJI, points_IJK)
+
+
+def _sampleArrayWithPlan(plan: _SamplingPlan, array_KJI: np.ndarray, points_IJK: np.ndarray):
     points_IJK = np.asarray(points_IJK, dtype=float)
     if points_IJK.shape[-1:] != (3,):
         raise CurvedSectionsError(f"expected points of shape (..., 3), got {points_IJK.shape}")
@@ -611,6 +629,76 @@ def sampleArray(array_KJI: np.ndarray, points_IJK: np.ndarray, interpolation: st
 
     _runChunks(work, range(0, len(flatPoints), CHUNK_POINTS))
     return values.reshape(outShape), inside.reshape(outShape)
+
+
+def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk: np.ndarray,
+                     interpolation: str = "linear", fillValue: float = 0.0,
+                     outputDtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
+    """sampleArray(array_KJI, applyHomogeneous(worldToIjk, points_World), ...): the same values and inside mask,
+    bit for bit, for world points (..., 3) and the 4x4 affine matrix from world to voxel (i, j, k) coordinates.
+
+    Where the compiled kernels apply, they map each point themselves, rounding as applyHomogeneous does
+    (CompiledSampling.affineRounding), so that no array of voxel coordinates is made (for the 263,000 points of
+    a free-form section that took as long as the sampling), and they walk a (rows, columns) grid of points along
+    its rows or in narrow strips of columns, whichever keeps neighbouring points closer in the volume's memory.
+    """
+    matrix = np.ascontiguousarray(worldToIjk, dtype=float)
+    points_World = np.asarray(points_World, dtype=float)
+    plan = _prepare(array_KJI, interpolation, fillValue, outputDtype)
+    if plan is None:
+        return sampleArrayReference(array_KJI, applyHomogeneous(matrix, points_World), interpolation, fillValue,
+                                    outputDtype)
+    fused = CompiledSampling.affineRounding() if plan.compiled is not None else None
+    # applyHomogeneous's matrix product takes BLAS's matrix-matrix path (the rounding affineRounding found) for
+    # C-contiguous points, at least 2 a row; other layouts are rounded otherwise by numpy: mapped by it here.
+    if (fused is None or points_World.ndim < 2 or points_World.shape[-1] != 3 or points_World.shape[-2] < 2
+            or not points_World.flags.c_contiguous or matrix.shape != (4, 4)):
+        return _sampleArrayWithPlan(plan, array_KJI, applyHomogeneous(matrix, points_World))
+    outShape = points_World.shape[:-1]
+    columns = outShape[-1]
+    rows = int(np.prod(outShape[:-1]))
+    flatPoints = points_World.reshape(-1, 3)
+    if _walkInStrips(flatPoints.reshape(rows, columns, 3), matrix, plan.strides):
+        # tiles of whole strips of columns, each walked in strips of STRIP_COLUMNS columns, row by row
+        perTile = STRIP_COLUMNS * max(1, CHUNK_POINTS // (STRIP_COLUMNS * max(rows, 1)))
+        tiles = [(0, rows, column, min(column + perTile, columns)) for column in range(0, columns, perTile)]
+        stripColumns = STRIP_COLUMNS
+    elif columns <= CHUNK_POINTS:  # tiles of whole rows, walked row by row
+        perTile = max(1, CHUNK_POINTS // columns)
+        tiles = [(row, min(row + perTile, rows), 0, columns) for row in range(0, rows, perTile)]
+        stripColumns = columns
+    else:  # tiles of pieces of one row
+        tiles = [(row, row + 1, column, min(column + CHUNK_POINTS, columns))
+                 for row in range(rows) for column in range(0, columns, CHUNK_POINTS)]
+        stripColumns = CHUNK_POINTS
+    values = np.empty(rows * columns, plan.outputDtype)
+    inside = np.empty(rows * columns, bool)
+    matrix3x4 = np.ascontiguousarray(matrix[:3])
+    _runChunks(lambda tile: plan.compiled.sampleWorldTile(flatPoints, matrix3x4, fused, columns, tile, stripColumns,
+                                                          values, inside), tiles)
+    return values.reshape(outShape), inside.reshape(outShape)
+
+
+def _walkInStrips(points_World: np.ndarray, worldToIjk: np.ndarray, strides_IJK) -> bool:
+    """Whether to walk a (rows, columns, 3) grid of points in narrow strips of columns rather than row by row:
+    where its neighbouring points lie closer in the volume's memory down its columns than along its rows (the
+    median over a sparse sample of points and their neighbours, in elements; NaN points left out). The rows of a
+    flattened free-form image cross the slices: row by row, its sampling took 1.8 times as long."""
+    rows, columns = points_World.shape[:2]
+    if rows < 2 or columns < 2 * STRIP_COLUMNS:
+        return False
+    sampleRows = (np.arange(8) * (rows - 2) // 7)[:, np.newaxis]  # 8 x 8 points (some repeated on small grids)
+    sampleColumns = np.arange(8) * (columns - 2) // 7
+    start = points_World[sampleRows, sampleColumns]
+    weights = np.abs(np.asarray(strides_IJK, dtype=float))
+    with np.errstate(invalid="ignore"):  # NaN and infinite points
+        along, down = [(np.abs((points_World[sampleRows + rowStep, sampleColumns + columnStep] - start)
+                               @ worldToIjk[:3, :3].T) @ weights).ravel() for rowStep, columnStep in ((0, 1), (1, 0))]
+    finite = np.isfinite(along) & np.isfinite(down)
+    if not finite.any():
+        return False
+    along, down = np.sort(along[finite]), np.sort(down[finite])  # their medians, near enough
+    return bool(down[len(down) // 2] < along[len(along) // 2])
 
 
 def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowStep_IJK: np.ndarray, rowCount: int,

@@ -1,0 +1,139 @@
+"""The numba kernels of CoonsSurface's mesh grid and fold check (imported only where numba is installed, through
+CompiledSampling.surfaceKernels; CoonsSurface keeps its numpy path otherwise).
+
+Module-level functions, so that numba caches their machine code on disk (cache=True). error_model="numpy": a
+division by zero gives inf or NaN as numpy's does, not an exception.
+
+- gridRows: the points of a range of mesh rows from the iso-curves' polynomials (IsoCurves.coefficients), by
+  Horner's rule; IsoCurves.grid sums the same powers of s with einsum: the same points to round-off (about
+  1e-13 mm), in one pass instead of a product and a copy per patch.
+- turnedQuadCounts: the fold check's count of the quads of a range of rows of one patch that face over 90
+  degrees away from a neighbour in the patch, the same counts as the numpy path's (below); each quad's normal
+  computed once, on rolling rows, instead of some twenty array passes.
+
+Whether two quads face away from each other is the sign of the dot product of their unit normals, which the
+numpy path computes as n / |n| (three divisions and a square root a quad). The sign of the plain dot product
+d = n . m is the same wherever |d| > 1e-12 |n| |m|: rounding moves the unit normals' dot product by less than
+about 12 units of the last place (2.7e-15) of |n| |m| (each term by a few, and the terms' magnitudes sum to at
+most |n| |m|), and d by less than 3. Only the rare pairs closer to perpendicular than that (and the NaN or zero
+normals of degenerate quads) are decided by the numpy path's own operations (exactFaceAway), so the counts
+equal the numpy path's exactly. The normals of a row and the signs of its pairs are computed in loops without
+branches, on vectors; the square roots and divisions the unit normals take were half of the kernel's time.
+"""
+
+import math
+
+import numba
+
+_OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
+
+
+@numba.njit(**_OPTIONS)
+def gridRows(coefficients, patches, local, firstRow, endRow, points):
+    """points[r, a] = sum_p coefficients[a, patches[r], p] local[r]^p (Horner) for r in firstRow..endRow;
+    coefficients (A, K, 4, 3), points (R, A, 3)."""
+    for row in range(firstRow, endRow):
+        patch = patches[row]
+        s = local[row]
+        for column in range(coefficients.shape[0]):
+            for axis in range(3):
+                c0 = coefficients[column, patch, 0, axis]
+                c1 = coefficients[column, patch, 1, axis]
+                c2 = coefficients[column, patch, 2, axis]
+                c3 = coefficients[column, patch, 3, axis]
+                points[row, column, axis] = ((c3 * s + c2) * s + c1) * s + c0
+
+
+@numba.njit(**_OPTIONS)
+def quadNormals(points, row, planes, normals):
+    """normals[0:3, c]: the normal (P[r, c+1] - P[r, c]) x (P[r+1, c] - P[r, c]) of each quad of row r as
+    foldWarnings computes it, normals[3, c] its squared length; planes (6, columns): a buffer for the two rows'
+    coordinates, made contiguous so that the second loop runs on vectors."""
+    columns = points.shape[1]
+    for column in range(columns):
+        for axis in range(3):
+            planes[axis, column] = points[row, column, axis]
+            planes[3 + axis, column] = points[row + 1, column, axis]
+    x0, y0, z0, x1, y1, z1 = planes[0], planes[1], planes[2], planes[3], planes[4], planes[5]
+    normals0, normals1, normals2, squaredLengths = normals[0], normals[1], normals[2], normals[3]
+    for column in range(columns - 1):
+        a0 = x0[column + 1] - x0[column]
+        a1 = y0[column + 1] - y0[column]
+        a2 = z0[column + 1] - z0[column]
+        b0 = x1[column] - x0[column]
+        b1 = y1[column] - y0[column]
+        b2 = z1[column] - z0[column]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        normals0[column] = n0
+        normals1[column] = n1
+        normals2[column] = n2
+        squaredLengths[column] = n0 * n0 + n1 * n1 + n2 * n2
+
+
+@numba.njit(**_OPTIONS)
+def exactFaceAway(first, firstColumn, second, secondColumn):
+    """The numpy path's test: the dot product of the unit normals n / |n| (|n| = sqrt(n0 n0 + n1 n1 + n2 n2)) is
+    negative; never for a NaN normal (degenerate quads: 0 / 0)."""
+    firstLength = math.sqrt(first[3, firstColumn])
+    secondLength = math.sqrt(second[3, secondColumn])
+    return ((first[0, firstColumn] / firstLength) * (second[0, secondColumn] / secondLength)
+            + (first[1, firstColumn] / firstLength) * (second[1, secondColumn] / secondLength)
+            + (first[2, firstColumn] / firstLength) * (second[2, secondColumn] / secondLength)) < 0
+
+
+@numba.njit(**_OPTIONS)
+def faceAwaySigns(first, firstOffset, second, count, away, unsure):
+    """For c < count, whether the quads first[:, c + firstOffset] and second[:, c] face away from each other
+    (their normals' plain dot product is negative), and whether that sign may differ from the numpy path's
+    (module notes): NaN, infinite, zero and extremely small normals, and pairs closer to perpendicular than
+    1e-12. Without branches, so that the loop runs on vectors."""
+    for column in range(count):
+        other = column + firstOffset
+        dot = (first[0, other] * second[0, column] + first[1, other] * second[1, column]
+               + first[2, other] * second[2, column])
+        scale = first[3, other] * second[3, column]  # |n|^2 |m|^2
+        away[column] = dot < 0
+        unsure[column] = not ((scale > 1e-250) & (dot * dot > 1e-24 * scale))
+
+
+@numba.njit(**_OPTIONS)
+def faceAway(first, firstOffset, second, count, away, unsure):
+    """away[c] for c < count: the quads first[:, c + firstOffset] and second[:, c] face away from each other,
+    as the numpy path finds."""
+    faceAwaySigns(first, firstOffset, second, count, away, unsure)
+    for column in range(count):
+        if unsure[column]:
+            away[column] = exactFaceAway(first, column + firstOffset, second, column)
+
+
+@numba.njit(**_OPTIONS)
+def turnedQuadCounts(points, patchFirst, patchEnd, firstRow, endRow, planes, current, following, above, right, below,
+                     unsure):
+    """The number of quads in rows firstRow..endRow (within the patch's quad rows patchFirst..patchEnd) facing
+    away from a neighbour in the patch: the one before and after in their row, above and below in the patch.
+    points (rows, columns, 3); buffers: planes (6, columns), current and following (4, columns - 1), above,
+    right, below and unsure (columns - 1,) bool."""
+    quads = points.shape[1] - 1
+    quadNormals(points, firstRow, planes, current)
+    if firstRow > patchFirst:  # the row above, in the patch: the first row's quads may face away from it
+        quadNormals(points, firstRow - 1, planes, following)
+        faceAway(current, 0, following, quads, above, unsure)
+    else:
+        above[:] = False
+    count = 0
+    for row in range(firstRow, endRow):
+        faceAway(current, 1, current, quads - 1, right, unsure)  # right[c]: quads c and c + 1
+        right[quads - 1] = False
+        if row + 1 < patchEnd:
+            quadNormals(points, row + 1, planes, following)
+            faceAway(following, 0, current, quads, below, unsure)
+        else:
+            below[:] = False
+        count += above[0] | right[0] | below[0]
+        for column in range(1, quads):
+            count += above[column] | right[column - 1] | right[column] | below[column]
+        above[:] = below  # the next row's quads above
+        current, following = following, current
+    return count

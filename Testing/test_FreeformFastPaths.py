@@ -1,0 +1,503 @@
+"""The free-form update's fast paths against what they replace: sampling world points with the affine map
+fused into the kernels (Sampling.sampleArrayWorld, the logic's _sampleVolume), the mesh grid and the fold check
+of CoonsSurface (compiled where numba is installed, and their numpy paths), and output nodes that share the
+result's arrays. Sampled values, masks and fold counts bit for bit; mesh points to round-off."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import slicer
+import vtk
+from vtk.util import numpy_support
+
+from CurvedSectionsLib import CompiledSampling, CoonsSurface as coonsModule, MrmlAdapters as mrml, Sampling
+from CurvedSectionsLib.CoonsSurface import CoonsSurface, foldWarnings, turnedQuadCounts
+from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, SectionOutputs
+from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray
+from CurvedSectionsLib.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld
+
+# Infinite points make numpy's matrix product warn, as they did before.
+pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered in matmul:RuntimeWarning")
+compiledOnly = pytest.mark.skipif(not CompiledSampling.available(),
+                                  reason=f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+
+
+@pytest.fixture(params=[(1, False), (2, False), (1, True), (2, True)],
+                ids=["1 thread numpy", "2 threads numpy", "1 thread compiled", "2 threads compiled"])
+def paths(request, monkeypatch):
+    """Thread count, with the numpy paths or the compiled kernels (sampling and surface)."""
+    count, compiled = request.param
+    if compiled and not CompiledSampling.available():
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
+    monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+    previous = Sampling.threadCount()
+    Sampling.setThreadCount(count)
+    yield compiled
+    Sampling.setThreadCount(previous)
+
+
+def assertIdentical(first, second):
+    for a, b in zip(first, second):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(a, b)  # NaN equal to NaN; otherwise bit for bit
+
+
+def obliqueMatrix(seed, shape_KJI):
+    """A world-to-voxel matrix: a random rotation and scaling, the volume about 60 mm from the world origin."""
+    rng = np.random.default_rng(seed)
+    rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    ijkToRas = np.eye(4)
+    ijkToRas[:3, :3] = rotation * rng.uniform(0.3, 1.7, size=3)
+    ijkToRas[:3, 3] = rng.uniform(-80.0, 80.0, size=3)
+    return np.linalg.inv(ijkToRas), ijkToRas
+
+
+def worldGrid(ijkToRas, shape_KJI, rows, columns, seed, acrossSlices=False):
+    """(rows, columns, 3) world points over and around the volume, with NaN rows, NaN and infinite points and
+    points on the border; acrossSlices: the grid's rows run along k (as a flattened image's may)."""
+    rng = np.random.default_rng(seed)
+    size = np.array(shape_KJI[::-1], float)
+    along = np.linspace(-1.5, 1.0, columns)[np.newaxis, :, np.newaxis]
+    down = np.linspace(-0.2, 1.2, rows)[:, np.newaxis, np.newaxis]
+    first, second = (np.array([0.0, 0.0, 1.0]), np.array([0.7, 0.7, 0.0])) if acrossSlices else \
+        (np.array([0.7, 0.7, 0.0]), np.array([0.0, 0.0, 1.0]))
+    points_IJK = size * (0.3 + 0.8 * along * first + 0.6 * down * second) + rng.normal(0, 0.3, (rows, columns, 3))
+    points_IJK[::7, ::5] = np.round(points_IJK[::7, ::5])  # voxel centres
+    points_IJK[1::11, :, 0] = -0.5  # on the footprint's border
+    points = applyHomogeneous(ijkToRas, points_IJK)
+    points[3] = np.nan  # a row off the surface
+    points[::13, ::3] = np.nan
+    points[5::17, 2::19] = np.inf
+    return points
+
+
+def randomVolume(shape, dtype, seed=0):
+    rng = np.random.default_rng(seed)
+    if dtype == np.bool_:
+        return rng.random(shape) > 0.5
+    low, high = (0, 255) if np.dtype(dtype).kind == "u" else (-1000, 2000)
+    return (rng.random(shape) * (high - low) + low).astype(dtype)
+
+
+# --- Sampling world points ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("shape", [(3, 4), (1,), (5, 6, 7), (2, 1, 3), (0, 4)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64])
+def test_apply_homogeneous_adds_the_translation_as_the_broadcast_sum_did(shape, dtype):
+    rng = np.random.default_rng(len(shape))
+    matrix = np.eye(4)
+    matrix[:3] = rng.normal(size=(3, 4)) * [1, 1, 1, 50]
+    points = (rng.normal(size=shape + (3,)) * 100).astype(dtype)
+    expected = points @ matrix[:3, :3].T + matrix[:3, 3]
+    result = applyHomogeneous(matrix, points)
+    assert result.dtype == expected.dtype and result.shape == expected.shape
+    np.testing.assert_array_equal(result, expected)
+    point = points.reshape(-1, 3)[0] if points.size else np.ones(3, dtype)  # a single point (3,)
+    np.testing.assert_array_equal(applyHomogeneous(matrix, point), point @ matrix[:3, :3].T + matrix[:3, 3])
+
+
+LINEAR_CASES = [(np.int16, np.float32), (np.uint8, np.float32), (np.float32, np.float32), (np.float64, np.float64),
+                (np.bool_, np.float32), (np.int32, np.float64)]
+NEAREST_CASES = [(np.int16, np.float32), (np.int16, None), (np.uint8, None), (np.int64, None), (np.float64, np.float64)]
+
+
+@pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", *case) for case in LINEAR_CASES]
+                         + [("nearest", *case) for case in NEAREST_CASES] + [("cubic", np.int16, np.float32)])
+@pytest.mark.parametrize("acrossSlices", [False, True], ids=["rows within slices", "rows across slices"])
+def test_sampling_world_points_equals_sampling_their_voxel_coordinates_bit_for_bit(
+        paths, monkeypatch, mode, dtype, outputDtype, acrossSlices):
+    monkeypatch.setattr(Sampling, "CHUNK_POINTS", 700)  # many tiles, on both threads
+    shape = (9, 11, 13)
+    array = randomVolume(shape, dtype)
+    worldToIjk, ijkToRas = obliqueMatrix(int(acrossSlices), shape)
+    points = worldGrid(ijkToRas, shape, 41, 47, seed=3, acrossSlices=acrossSlices)
+    fill = 0 if np.dtype(dtype).kind in "ub" else -7
+    expected = sampleArray(array, applyHomogeneous(worldToIjk, points), mode, fill, outputDtype)
+    assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, fill, outputDtype), expected)
+    for flat in (points.reshape(-1, 3), points[:, :1], points[:, ::2], points[0, :1]):  # other shapes and layouts
+        assertIdentical(sampleArrayWorld(array, flat, worldToIjk, mode, fill, outputDtype),
+                        sampleArray(array, applyHomogeneous(worldToIjk, flat), mode, fill, outputDtype))
+    values, inside = expected
+    assert inside.any() and not inside.all() and not inside[3].any()
+    if paths:  # the compiled kernels against the numpy path
+        monkeypatch.setattr(Sampling, "USE_COMPILED", False)
+        assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, fill, outputDtype), expected)
+
+
+@compiledOnly
+def test_the_compiled_kernels_map_world_points_as_numpy_rounds_them_here(monkeypatch):
+    """affineRounding finds how applyHomogeneous rounds on this machine (numpy's BLAS fuses its multiply-adds or
+    not); with it the kernels reproduce its coordinates, so the sampled values are those of the voxel points."""
+    fused = CompiledSampling.affineRounding()
+    assert fused in (True, False)  # a BLAS with another order of sums would give None: then nothing is fused
+    kernels = CompiledSampling._load()
+    rng = np.random.default_rng(7)
+    for count in (2, 3, 33, 1000, 50001):
+        worldToIjk, _ = obliqueMatrix(count, (5, 5, 5))
+        points = rng.uniform(-300.0, 300.0, (count, 3))
+        mapped = np.empty_like(points)
+        kernels.affinePoints(points, np.ascontiguousarray(worldToIjk[:3]), fused, mapped)
+        np.testing.assert_array_equal(mapped, applyHomogeneous(worldToIjk, points))
+    # The compiled world-point kernel is what sampleArrayWorld runs (not the voxel-point path).
+    used = []
+    original = CompiledSampling.CompiledPlan.sampleWorldTile
+    monkeypatch.setattr(CompiledSampling.CompiledPlan, "sampleWorldTile",
+                        lambda self, *args: used.append(1) or original(self, *args))
+    array = randomVolume((6, 7, 8), np.int16)
+    worldToIjk, ijkToRas = obliqueMatrix(1, array.shape)
+    points = worldGrid(ijkToRas, array.shape, 20, 40, seed=1)
+    assertIdentical(sampleArrayWorld(array, points, worldToIjk), sampleArray(array, applyHomogeneous(worldToIjk,
+                                                                                                     points)))
+    assert used
+
+
+def test_grids_whose_rows_cross_the_slices_are_walked_in_strips_of_columns():
+    shape = (50, 60, 70)
+    worldToIjk, ijkToRas = obliqueMatrix(0, shape)
+    strides = Sampling._prepare(np.zeros(shape, np.int16), "linear", 0.0, np.float32).strides
+    within = worldGrid(ijkToRas, shape, 40, 50, seed=0)
+    across = worldGrid(ijkToRas, shape, 40, 50, seed=0, acrossSlices=True)
+    assert not Sampling._walkInStrips(within, worldToIjk, strides)
+    assert Sampling._walkInStrips(across, worldToIjk, strides)
+    assert not Sampling._walkInStrips(np.full((40, 50, 3), np.nan), worldToIjk, strides)
+    assert not Sampling._walkInStrips(across[:, :20], worldToIjk, strides)  # too narrow for strips
+
+
+# --- The logic's sampling: transforms, colour volumes, label maps, slabs ------------------------
+
+def presentSampleVolume(volumeNode, volumeArray, points_RAS, interpolation, parameters=None):
+    """CurvedSectionsLogic._sampleVolume as it was: voxel coordinates through worldToIjkPoints, then sampleArray
+    per component (slabs left out)."""
+    labelmap = mrml.isLabelmap(volumeNode)
+    interpolation = "nearest" if labelmap else interpolation
+    vector = volumeArray.ndim == 4
+    dtype = volumeArray.dtype if (labelmap or vector) else np.float32
+    fill = mrml.fillValue(volumeNode)
+    points_IJK = mrml.worldToIjkPoints(volumeNode, points_RAS)
+    if vector:
+        perComponent = [sampleArray(volumeArray[..., c], points_IJK, interpolation, fill, outputDtype=dtype)
+                        for c in range(volumeArray.shape[-1])]
+        return np.stack([v for v, _ in perComponent], axis=-1), perComponent[0][1], interpolation
+    return (*sampleArray(volumeArray, points_IJK, interpolation, fill, outputDtype=dtype), interpolation)
+
+
+def rigidTransformNode(scene):
+    angle = np.deg2rad(25)
+    matrix = np.eye(4)
+    matrix[:3, :3] = [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0.3], [0, -0.3, 1]]
+    matrix[:3, 3] = [8.0, -5.0, 12.0]
+    node = scene.AddNewNodeByClass("vtkMRMLLinearTransformNode", "rigid")
+    node.SetMatrixTransformToParent(slicer.util.vtkMatrixFromArray(matrix))
+    return node
+
+
+def gridTransformNode(scene):
+    transform = slicer.vtkOrientedGridTransform()
+    dimensions = (11, 11, 11)
+    k, j, i = np.meshgrid(*[np.arange(n) for n in dimensions[::-1]], indexing="ij")
+    nodes = -50.0 + np.stack([i, j, k], axis=-1) * 10.0
+    image = vtk.vtkImageData()
+    image.SetDimensions(*dimensions)
+    image.SetSpacing(10.0, 10.0, 10.0)
+    image.SetOrigin(-50.0, -50.0, -50.0)
+    displacement = np.array([2.0, -1.0, 1.5]) + 1e-3 * np.stack([nodes[..., 1] * nodes[..., 2],
+                                                                  nodes[..., 0] * nodes[..., 2],
+                                                                  nodes[..., 0] * nodes[..., 1]], axis=-1)
+    image.GetPointData().SetScalars(numpy_support.numpy_to_vtk(displacement.reshape(-1, 3), deep=True))
+    transform.SetDisplacementGridData(image)
+    node = scene.AddNewNodeByClass("vtkMRMLGridTransformNode", "warp")
+    node.SetAndObserveTransformFromParent(transform)
+    return node
+
+
+VOLUME_CASES = ("scalar", "scalar under a linear transform", "scalar under a grid transform", "colour (RGB)",
+                "label map", "label map under a linear transform")
+
+
+def makeVolume(scene, case):
+    rng = np.random.default_rng(5)
+    ijkToRas = np.array([[0.9, 0.1, 0.0, -12.0], [-0.1, 1.1, 0.05, -10.0], [0.0, 0.0, 1.3, -8.0], [0, 0, 0, 1]])
+    if case.startswith("colour"):
+        node = scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
+        slicer.util.updateVolumeFromArray(node, rng.integers(0, 256, (18, 20, 22, 3)).astype(np.uint8))
+        node.SetIJKToRASMatrix(slicer.util.vtkMatrixFromArray(ijkToRas))
+    else:
+        labelmap = case.startswith("label")
+        array = rng.integers(0, 6, (18, 20, 22)).astype(np.int16) if labelmap else \
+            rng.integers(-1000, 2000, (18, 20, 22)).astype(np.int16)
+        node = addVolumeFromArray(scene, array, ijkToRas, case, labelmap=labelmap)
+    if "linear transform" in case:
+        node.SetAndObserveTransformNodeID(rigidTransformNode(scene).GetID())
+    if "grid transform" in case:
+        node.SetAndObserveTransformNodeID(gridTransformNode(scene).GetID())
+    return node
+
+
+@pytest.mark.parametrize("case", VOLUME_CASES)
+@pytest.mark.parametrize("interpolation", ["linear", "nearest", "cubic"])
+def test_the_logic_samples_world_points_as_it_did_through_voxel_coordinates(paths, monkeypatch, a_scene, case,
+                                                                            interpolation):
+    monkeypatch.setattr(Sampling, "CHUNK_POINTS", 500)
+    volume = makeVolume(a_scene, case)
+    volumeArray = mrml.scalarVolumeArray(volume)
+    rng = np.random.default_rng(2)
+    u, v = np.meshgrid(np.linspace(-25.0, 25.0, 61), np.linspace(-20.0, 30.0, 37))
+    points = np.stack([u, 0.4 * u + v, 0.5 * v + 3.0], axis=-1) + rng.normal(0, 0.2, u.shape + (3,))
+    points[2] = np.nan
+    points[::5, ::7] = np.nan
+    for grid in (points, np.ascontiguousarray(points.transpose(1, 0, 2))):  # rows within, then across slices
+        expected = presentSampleVolume(volume, volumeArray, grid, interpolation)
+        result = CurvedSectionsLogic._sampleVolume(volume, volumeArray, grid, interpolation)
+        assert result[2] == expected[2]
+        assertIdentical(result[:2], expected[:2])
+        assert expected[1].any() and not expected[1].all()  # inside and outside points
+        if paths:  # the compiled kernels against the numpy path
+            monkeypatch.setattr(Sampling, "USE_COMPILED", False)
+            assertIdentical(CurvedSectionsLogic._sampleVolume(volume, volumeArray, grid, interpolation)[:2],
+                            expected[:2])
+            monkeypatch.setattr(Sampling, "USE_COMPILED", True)
+
+
+@pytest.mark.parametrize("case", ("scalar", "scalar under a linear transform", "colour (RGB)"))
+def test_slabs_sample_world_points_as_they_did(paths, a_scene, case):
+    from CurvedSectionsLib.Mapping import surfaceNormals
+
+    volume = makeVolume(a_scene, case)
+    volumeArray = mrml.scalarVolumeArray(volume)
+    u, v = np.meshgrid(np.linspace(-15.0, 15.0, 31), np.linspace(-10.0, 12.0, 23))
+    points = np.stack([u, v, 0.02 * u * u + 2.0], axis=-1)
+    parameters = FreeformSectionParameters(slabMode="max", slabThicknessMm=4.0, slabSampleCount=5)
+    normals = np.nan_to_num(surfaceNormals(points))
+    samples = [presentSampleVolume(volume, volumeArray, points + offset * normals if offset else points, "linear")
+               for offset in np.linspace(-0.5, 0.5, 5) * 4.0]
+    dtype = samples[0][0].dtype
+    expected = (np.max(np.stack([s[0] for s in samples]), axis=0).astype(dtype),
+                np.any([s[1] for s in samples], axis=0))
+    assertIdentical(CurvedSectionsLogic._sampleVolume(volume, volumeArray, points, "linear", parameters)[:2], expected)
+
+
+# --- Mesh grid and fold check --------------------------------------------------------------------
+
+def randomCurves(seed, folded=False):
+    rng = np.random.default_rng(seed)
+    curves = []
+    for k in range(int(rng.integers(2, 6))):
+        count = int(rng.integers(8, 60))
+        s = np.linspace(0.0, 1.0, count)
+        wave = rng.uniform(-8.0, 8.0) * np.sin(np.pi * s * rng.uniform(0.5, 2.5) + rng.uniform(0, np.pi))
+        z = 15.0 * k + (rng.uniform(-14.0, 14.0) * np.sin(2 * np.pi * s) if folded else 0.0)
+        curve = np.column_stack([rng.uniform(20.0, 60.0) * s + rng.normal(0, 0.2, count), wave + 4.0 * k,
+                                 z + rng.normal(0, 0.2, count)]) + rng.uniform(-200, 200, 3)
+        curves.append(curve if rng.random() < 0.7 else curve[::-1])
+    return curves
+
+
+def rowsPerPatchReference(surface, stepMm):
+    """CoonsSurface.sampleGrid's row counts as first written: each patch measured on its own."""
+    uMeasure = np.linspace(0.0, 1.0, surface._MEASURE_SAMPLES)
+    rows = []
+    for k in range(surface.curveCount - 1):
+        t0, t1 = surface.knotsMm[k], surface.knotsMm[k + 1]
+        widest = max(np.linalg.norm(surface.curves[k + 1](uMeasure) - surface.curves[k](uMeasure), axis=-1).max(),
+                     surface.side0.arcLengthMm(t0, t1), surface.side1.arcLengthMm(t0, t1))
+        rows.append(max(1, int(np.ceil(widest / stepMm))))
+    return rows
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_mesh_grid_is_the_surface_to_round_off_with_the_rows_measured_as_before(monkeypatch, seed):
+    surface = CoonsSurface(randomCurves(seed, folded=seed % 2 == 1), blending="linear" if seed % 3 == 2 else "hermite")
+    for stepMm in (0.7, 1.0, 2.3):
+        assert surface._rowsPerPatch(stepMm) == rowsPerPatchReference(surface, stepMm)
+    grids = {}
+    for compiled in ([False, True] if CompiledSampling.available() else [False]):
+        monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+        grids[compiled] = surface.sampleGrid(0.7)
+    numpyGrid = grids[False]
+    np.testing.assert_array_equal(numpyGrid.points_RAS, surface.isoCurves(numpyGrid.u).grid(
+        surface.tFromV(numpyGrid.v)))  # the numpy path: the same einsums as before
+    for grid in grids.values():
+        for field in ("u", "v", "curveRows"):
+            np.testing.assert_array_equal(getattr(grid, field), getattr(numpyGrid, field))
+        np.testing.assert_allclose(grid.points_RAS, numpyGrid.points_RAS, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(grid.points_RAS, surface.evaluate(grid.u[None, :], surface.tFromV(grid.v)[:, None]),
+                                   rtol=0, atol=1e-10)
+
+
+def turnedQuadCountsReference(points, curveRows):
+    """foldWarnings' quad count as first written (np.cross, np.linalg.norm, np.sum of the products)."""
+    normals = np.cross(points[:-1, 1:] - points[:-1, :-1], points[1:, :-1] - points[:-1, :-1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    counts = []
+    for k in range(len(curveRows) - 1):
+        patchNormals = normals[curveRows[k]:curveRows[k + 1]]
+        turned = np.zeros(patchNormals.shape[:2], dtype=bool)
+        with np.errstate(invalid="ignore"):
+            acrossU = np.sum(patchNormals[:, 1:] * patchNormals[:, :-1], axis=-1) < 0
+            acrossV = np.sum(patchNormals[1:] * patchNormals[:-1], axis=-1) < 0
+        turned[:, 1:] |= acrossU
+        turned[:, :-1] |= acrossU
+        turned[1:] |= acrossV
+        turned[:-1] |= acrossV
+        counts.append(int(turned.sum()))
+    return counts
+
+
+def awkwardGrids():
+    """(name, points, curveRows): folded noise, degenerate and NaN quads, neighbours exactly and nearly at 90
+    degrees (the sign of their dot product decided by the unit normals' rounding), tiny and huge coordinates."""
+    rng = np.random.default_rng(11)
+    rows, columns = 61, 83
+    v, u = np.meshgrid(np.arange(rows, dtype=float), np.arange(columns, dtype=float), indexing="ij")
+    flat = np.stack([u, v, np.zeros_like(u)], axis=-1)
+    grids = [("noisy, folded", flat + rng.normal(0, 0.45, flat.shape), [0, 20, 45, 60])]
+    degenerate = flat.copy()
+    degenerate[10:14, 20] = degenerate[10:14, 21]  # zero-width quads: NaN normals
+    degenerate[30, 30:40] = np.nan
+    degenerate[40:45, 50:55] = degenerate[40, 50]  # a collapsed block
+    grids.append(("degenerate and NaN", degenerate, [0, 35, 60]))
+    # A sheet bent through right angles along a column and a row: neighbours at exactly and nearly 90 degrees.
+    bent = flat.copy()
+    bent[:, 40:, 2] = bent[:, 40:, 0] - 40.0
+    bent[:, 40:, 0] = 40.0
+    bent[:, 60:, 2] += rng.choice([-1e-13, 0.0, 1e-13], size=(rows, columns - 60)) * (bent[:, 60:, 0] + 1)
+    bent[30:, :, 2] += (bent[30:, :, 1] - 30.0)
+    bent[30:, :, 1] = 30.0
+    bent[20:25, 10:15] += rng.normal(0, 1e-12, (5, 5, 3))
+    grids.append(("bent at right angles", bent, [0, 30, 60]))
+    flipped = flat.copy()
+    flipped[:, ::9, 2] = rng.uniform(-3.0, 3.0, (rows, len(range(0, columns, 9))))
+    grids.append(("spiky", flipped, [0, 60]))
+    grids.append(("tiny", (flat + rng.normal(0, 0.45, flat.shape)) * 1e-100, [0, 30, 60]))
+    grids.append(("huge", (flat + rng.normal(0, 0.45, flat.shape)) * 1e120, [0, 30, 60]))
+    v, u = np.meshgrid(np.arange(420.0), np.arange(400.0), indexing="ij")
+    large = np.stack([u, v, np.zeros_like(u)], axis=-1) + rng.normal(0, 0.35, (420, 400, 3))  # blocks on threads
+    grids.append(("large", large, [0, 100, 101, 300, 419]))
+    return grids
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+@pytest.mark.parametrize("name,points,curveRows", awkwardGrids(), ids=[grid[0] for grid in awkwardGrids()])
+def test_fold_counts_equal_the_first_version_on_both_paths(paths, name, points, curveRows):
+    expected = turnedQuadCountsReference(points, curveRows)
+    assert turnedQuadCounts(points, np.array(curveRows)) == expected
+    if name in ("noisy, folded", "spiky", "large"):
+        assert any(expected)
+
+
+@compiledOnly
+def test_the_compiled_fold_check_decides_near_perpendicular_neighbours_as_the_numpy_path():
+    """Pairs whose plain dot product is within 1e-12 of 0 relative to the normals' lengths go to the unit normals'
+    own arithmetic; many random near-perpendicular pairs, on both sides of 0."""
+    rng = np.random.default_rng(3)
+    rows, columns = 9, 301
+    for _ in range(20):
+        # A zig-zag across u (every other column raised by about 1): neighbouring quads' normals (-h, 0, dx) and
+        # (h', 0, dx') are perpendicular where dx dx' = h h', here to a few units of the last place either way.
+        x = np.concatenate(([0.0], np.cumsum(1.0 + rng.integers(-4, 5, columns - 1) * 2.0 ** -52)))
+        z = (np.arange(columns) % 2) * (1.0 + rng.integers(-4, 5, columns) * 2.0 ** -52)
+        points = np.stack(np.broadcast_arrays(x, np.arange(rows, dtype=float)[:, None], z), axis=-1)
+        points[4:] += rng.normal(0, 1e-15, points[4:].shape)
+        curveRows = np.array([0, 4, rows - 1])
+        assert turnedQuadCounts(points, curveRows) == turnedQuadCountsReference(points, curveRows)
+    exact = np.stack(np.broadcast_arrays(np.arange(columns, dtype=float), np.arange(rows, dtype=float)[:, None],
+                                         (np.arange(columns) % 2).astype(float)), axis=-1)  # dot products exactly 0
+    assert turnedQuadCounts(exact, np.array([0, rows - 1])) == turnedQuadCountsReference(exact, [0, rows - 1]) == [0]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fold_warnings_are_the_same_on_both_paths(monkeypatch, seed):
+    try:
+        surface = CoonsSurface(randomCurves(seed, folded=True), orient=seed % 2 == 0)
+    except CurvedSectionsError:
+        pytest.skip("coinciding curves")
+    grid = surface.sampleGrid(0.8)
+    warnings = []
+    for compiled in ([False, True] if CompiledSampling.available() else [False]):
+        monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+        warnings.append(foldWarnings(surface, grid))
+    assert all(w == warnings[0] for w in warnings)
+    folds = [int(w.split("(")[1].split()[0]) for w in warnings[0] if "folds over itself" in w]
+    assert folds == [count for count in turnedQuadCountsReference(grid.points_RAS, grid.curveRows) if count]
+
+
+# --- Output nodes --------------------------------------------------------------------------------
+
+def nodeContents(node):
+    image = node.GetImageData()
+    scalars = image.GetPointData().GetScalars()
+    return dict(className=node.GetClassName(), dimensions=image.GetDimensions(), type=scalars.GetDataType(),
+                components=scalars.GetNumberOfComponents(), name=scalars.GetName(),
+                voxels=numpy_support.vtk_to_numpy(scalars).copy(), ijkToRas=mrml.ijkToRasMatrix(node),
+                origin=image.GetOrigin(), spacing=image.GetSpacing(),
+                attributes={name: node.GetAttribute(name) for name in node.GetAttributeNames()})
+
+
+def modelContents(node):
+    polyData = node.GetPolyData()
+    display = node.GetDisplayNode()
+    return dict(points=numpy_support.vtk_to_numpy(polyData.GetPoints().GetData()).copy(),
+                pointType=polyData.GetPoints().GetDataType(),
+                scalars=numpy_support.vtk_to_numpy(polyData.GetPointData().GetScalars()).copy(),
+                scalarsName=polyData.GetPointData().GetScalars().GetName(),
+                cells=numpy_support.vtk_to_numpy(polyData.GetPolys().GetConnectivityArray()).copy(),
+                offsets=numpy_support.vtk_to_numpy(polyData.GetPolys().GetOffsetsArray()).copy(),
+                display=(display.GetActiveScalarName(), display.GetScalarVisibility(), display.GetScalarRange(),
+                         display.GetColorNodeID(), display.GetScalarRangeFlag()))
+
+
+def assertSameContents(first, second):
+    assert first.keys() == second.keys()
+    for key in first:
+        if isinstance(first[key], np.ndarray):
+            assert first[key].dtype == second[key].dtype, key
+            np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+        else:
+            assert first[key] == second[key], key
+
+
+@pytest.mark.parametrize("volumeCase", ["scalar", "label map", "colour (RGB)"])
+def test_output_nodes_share_the_results_arrays_and_hold_what_copies_held(monkeypatch, a_scene, volumeCase):
+    volume = makeVolume(a_scene, volumeCase)
+    curves = [addCurve(a_scene, [[-10.0, y, z], [0.0, y + 2, z + 1], [10.0, y, z]], f"c{index}")
+              for index, (y, z) in enumerate([(-6.0, 1.0), (0.0, 4.0), (6.0, 2.0)])]
+    logic = CurvedSectionsLogic(a_scene)
+    result = logic.computeFreeformSection(volume, curves, FreeformSectionParameters(stepMm=0.5))
+    shared = {name: nodeContents(getattr(result.outputs, name)) for name in
+              ("flattenedVolumeNode", "mappingVolumeNode", "gridOverlayVolumeNode", "distortionVolumeNode")}
+    sharedModel = modelContents(result.outputs.surfaceModelNode)
+    arrays = {"flattenedVolumeNode": result.image, "mappingVolumeNode": result.mapping_RAS,
+              "gridOverlayVolumeNode": result.gridLabels}
+    for name, array in arrays.items():
+        assert np.shares_memory(slicer.util.arrayFromVolume(getattr(result.outputs, name)), array), name
+    polyData = result.outputs.surfaceModelNode.GetPolyData()
+    assert np.shares_memory(numpy_support.vtk_to_numpy(polyData.GetPoints().GetData()), result.grid.points_RAS)
+    # The same outputs written into new nodes as before: deep copies.
+    monkeypatch.setattr(mrml, "updateVolumeNodeSharingArray", mrml.updateVolumeNode)
+    original = mrml.updateSurfaceModelNode
+    monkeypatch.setattr(mrml, "updateSurfaceModelNode", lambda *args, copy=True: original(*args, copy=True))
+    copies = dataclasses.replace(result, outputs=SectionOutputs())
+    logic._writeFreeformOutputs(copies, volume, "copies")
+    for name, contents in shared.items():
+        expected = nodeContents(getattr(copies.outputs, name))
+        assertSameContents(contents, expected)
+    assertSameContents(sharedModel, modelContents(copies.outputs.surfaceModelNode))
+    # A later update leaves the earlier result's arrays as they were (colour outputs are not reused: refused).
+    image, mapping = result.image.copy(), result.mapping_RAS.copy()
+    logic.computeFreeformSection(volume, curves, FreeformSectionParameters(stepMm=0.5, referenceU=0.3),
+                                 None if volumeCase.startswith("colour") else result.outputs)
+    np.testing.assert_array_equal(result.image, image)
+    np.testing.assert_array_equal(result.mapping_RAS, mapping)
+
+
+def test_a_shared_volume_array_is_named_as_a_copied_one(a_scene):
+    array = np.arange(60, dtype=np.float32).reshape(1, 6, 10)
+    copied, shared = (mrml.addNode(a_scene, "vtkMRMLScalarVolumeNode", name) for name in ("copied", "shared"))
+    mrml.updateVolumeNode(copied, array, np.eye(4))
+    mrml.updateVolumeNodeSharingArray(shared, array, np.eye(4))
+    assertSameContents({key: value for key, value in nodeContents(copied).items() if key != "className"},
+                       {key: value for key, value in nodeContents(shared).items() if key != "className"})
