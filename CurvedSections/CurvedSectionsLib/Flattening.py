@@ -73,6 +73,8 @@ class ReferenceCurve:
     t: np.ndarray  # (J,) surface parameter t of each M_j
     points_RAS: np.ndarray  # (J, 3): the M_j
     normals_RAS: np.ndarray  # (J, 3): unit surface normals at the M_j
+    # the iso-curves u0, u0 - deltaU and u0 + deltaU (_isoCurvesAround), made once for every step that needs them
+    curves: object = dataclasses.field(default=None, repr=False, compare=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,7 +129,7 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
     if not (isinstance(u0, (int, float)) and 0.0 <= u0 <= 1.0):
         raise CurvedSectionsError(f"the reference curve position u0 must lie in [0, 1], got {u0!r}")
     tMax = surface.knotsMm[-1]
-    curve = surface.isoCurves([u0])  # the same points as surface.evaluate(u0, t), to round-off, faster
+    curve = _isoCurvesAround(surface, u0)  # 0: the same points as surface.evaluate(u0, t), to round-off, faster
     coarse = curve.evaluate(0, np.linspace(0.0, tMax, 257))
     lengthEstimate = cumulativeArcLengthMm(coarse)[-1]
     # M_j every spacingMm of the length of a polyline 4 times denser: the curve's arc length to (k h)^2 / 24
@@ -140,17 +142,29 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
         raise CurvedSectionsError(f"the reference curve u0 = {u0} is only {arc[-1]:.2f} mm long: "
                                   "too short to flatten")
     t = np.interp(np.arange(count) * spacingMm, arc, tDense)
-    normals = _isoCurveNormals(surface, u0, t)
+    normals = _isoCurveNormals(curve, u0, t)
     _refuseWhere(~np.all(np.isfinite(normals), axis=1), lambda j: (
         f"the surface has no tangent plane at M_{j} ({j * spacingMm:.1f} mm along the reference curve u0 = {u0}): "
         "it is degenerate there (its curves meet or run along each other)"))
-    return ReferenceCurve(float(u0), t, curve.evaluate(0, t), normals)
+    return ReferenceCurve(float(u0), t, curve.evaluate(0, t), normals, curve)
 
 
-def _isoCurveNormals(surface, u0: float, t, deltaU: float = 1e-4) -> np.ndarray:
-    """surface.normals(u0, t) (the same finite differences) on the iso-curves u0 and u0 -/+ deltaU."""
-    low, high = min(max(u0 - deltaU, 0.0), 1.0), min(max(u0 + deltaU, 0.0), 1.0)
-    curves = surface.isoCurves([u0, low, high])
+NORMAL_DELTA_U = 1e-4  # the finite differences in u of the normals on C_u0, as CoonsSurface.normals'
+
+
+def _neighboursInU(u0: float) -> tuple[float, float]:
+    return min(max(u0 - NORMAL_DELTA_U, 0.0), 1.0), min(max(u0 + NORMAL_DELTA_U, 0.0), 1.0)
+
+
+def _isoCurvesAround(surface, u0: float):
+    """surface.isoCurves([u0, u0 - NORMAL_DELTA_U, u0 + NORMAL_DELTA_U]), those within [0, 1]."""
+    return surface.isoCurves([u0, *_neighboursInU(u0)])
+
+
+def _isoCurveNormals(curves, u0: float, t) -> np.ndarray:
+    """surface.normals(u0, t) (the same finite differences) on the iso-curves u0 and u0 -/+ NORMAL_DELTA_U,
+    curves = _isoCurvesAround(surface, u0)."""
+    low, high = _neighboursInU(u0)
     derivativeU = (curves.evaluate(2, t) - curves.evaluate(1, t)) / (high - low)
     normal = np.cross(derivativeU, curves.derivativeT(0, t))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -176,7 +190,7 @@ def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
 
 def _checkPlanesCutAcross(surface, reference: ReferenceCurve, normal, spacingMm: float) -> None:
     """Each plane must cut the surface across the reference curve: n . dS/dt > 0 at every M_j."""
-    along = np.sum(normal * _unit(surface.isoCurves([reference.u0]).derivativeT(0, reference.t)), axis=-1)
+    along = np.sum(normal * _unit(reference.curves.derivativeT(0, reference.t)), axis=-1)
     _refuseWhere(along <= 1e-6, lambda j: (
         f"the planes do not cut the surface across the reference curve at M_{j} ({j * spacingMm:.1f} mm "
         f"along it; {int((along <= 1e-6).sum())} of {len(along)} points): the plane normal is nearly "
@@ -282,7 +296,7 @@ _executorLock = threading.Lock()
 
 
 # Points below which the blocks are computed in the calling thread: threads cost more than they save.
-_THREADED_POINTS = 1 << 20
+_THREADED_POINTS = 1 << 16
 
 
 def _runBlocks(work, blocks, points: int) -> None:
@@ -670,12 +684,10 @@ def _refineCutsReference(surface, u, cuts, levels, normal, tGrid, heights, itera
     return refined
 
 
-def transversalTangent(surface, reference: ReferenceCurve, normal, deltaU: float = 1e-4) -> np.ndarray:
+def transversalTangent(surface, reference: ReferenceCurve, normal) -> np.ndarray:
     """Unit tangent of C_h,0 at M_0, toward increasing u."""
     tangent = _unit(np.cross(normal, reference.normals_RAS[0]))
-    u0, t0 = reference.u0, reference.t[0]
-    low, high = max(u0 - deltaU, 0.0), min(u0 + deltaU, 1.0)
-    ends = surface.isoCurves([low, high]).evaluate([0, 1], t0)
+    ends = reference.curves.evaluate([1, 2], reference.t[0])
     towardU = ends[1] - ends[0]
     return tangent if tangent @ towardU >= 0 else -tangent
 
@@ -834,7 +846,7 @@ def lineOrigins(surface, reference: ReferenceCurve, reference2D, normal, stepMm:
     weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
     levels = reference.points_RAS @ normal
     level = (1 - weight) * levels[j] + weight * levels[j + 1]
-    curve = surface.isoCurves([reference.u0])
+    curve = reference.curves  # its iso-curve 0: C_u0
     search = _CutSearch(curve, normal, reference.t[:2])
     low, high = reference.t[j].copy(), reference.t[j + 1].copy()
     lowSign = np.sign(levels[j] - level)
