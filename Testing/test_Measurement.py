@@ -199,6 +199,32 @@ def test_colour_volume_channels_are_each_sampled_at_their_own_values(a_scene):
     np.testing.assert_array_equal(result.image[row, :, 2], 77)
 
 
+def test_sections_of_a_colour_volume_update_their_own_outputs_again(a_scene):
+    """Auto-update passes the outputs of the last section back: a colour section's flattened image is a vector
+    volume, which the output check must take for a colour input (and still refuse for a scalar one)."""
+    k, j, i = np.meshgrid(np.arange(20), np.arange(30), np.arange(40), indexing="ij")
+    rgb = np.stack([(i * 5) % 256, (j * 7) % 256, np.full_like(i, 77)], axis=-1).astype(np.uint8)
+    volume = a_scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
+    slicer.util.updateVolumeFromArray(volume, rgb)
+    logic = CurvedSectionsLogic(a_scene)
+    curve = addCurve(a_scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
+    ruled = logic.computeRuledSection(volume, curve, RuledSectionParameters(halfWidthMm=4, stepMm=1.0))
+    again = logic.computeRuledSection(volume, curve, RuledSectionParameters(halfWidthMm=5, stepMm=1.0),
+                                      ruled.outputs)
+    assert again.outputs.flattenedVolumeNode is ruled.outputs.flattenedVolumeNode
+    assert slicer.util.arrayFromVolume(again.outputs.flattenedVolumeNode).shape[-1] == 3
+    curves = [addCurve(a_scene, [[5.0, y, 6.0], [20.0, y, 8.0], [35.0, y, 6.0]]) for y in (5.0, 15.0, 25.0)]
+    freeform = logic.computeFreeformSection(volume, curves, FreeformSectionParameters(stepMm=1.0))
+    freeformAgain = logic.computeFreeformSection(volume, curves, FreeformSectionParameters(stepMm=1.0, referenceU=0.4),
+                                                 freeform.outputs)
+    assert freeformAgain.outputs.flattenedVolumeNode is freeform.outputs.flattenedVolumeNode
+    assert freeformAgain.image.shape[-1] == 3 and freeformAgain.image.dtype == np.uint8
+    scalar = a_scene.AddNewNodeByClass("vtkMRMLScalarVolumeNode", "scalar")
+    slicer.util.updateVolumeFromArray(scalar, rgb[..., 0].copy())
+    with pytest.raises(CurvedSectionsError, match="flattenedVolumeNode is a vtkMRMLVectorVolumeNode"):
+        logic.computeRuledSection(scalar, curve, RuledSectionParameters(halfWidthMm=4, stepMm=1.0), ruled.outputs)
+
+
 def test_a_segmentation_is_sampled_as_its_label_map_with_values_and_colours_kept(a_scene, a_small_phantom,
                                                                                 an_aorta_curve_node):
     labels = np.where(a_small_phantom.array_KJI > 170, 1, 0).astype(np.uint8)

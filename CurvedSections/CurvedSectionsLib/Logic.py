@@ -636,6 +636,9 @@ class CurvedSectionsLogic:
                 raise CurvedSectionsError(f"output {field.name} is the input node {mrml.nodeName(node)}; "
                                           "inputs are never overwritten")
             className, excludedClass = _OUTPUT_CLASSES.get(field.name, ("vtkMRMLNode", None))
+            if field.name == "flattenedVolumeNode" and inputNodes and inputNodes[0] is not None \
+                    and hasattr(inputNodes[0], "IsA") and mrml.isColorVolume(inputNodes[0]):
+                className, excludedClass = "vtkMRMLVectorVolumeNode", None  # a colour image, as made the first time
             if not hasattr(node, "IsA") or not node.IsA(className) or (excludedClass and node.IsA(excludedClass)):
                 kind = node.GetClassName() if hasattr(node, "GetClassName") else type(node).__name__
                 raise CurvedSectionsError(f"output {field.name} is a {kind}; a {className} is needed")
