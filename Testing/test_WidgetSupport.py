@@ -366,8 +366,9 @@ def test_while_a_point_is_dragged_a_running_timer_keeps_running_and_sections_are
     policy = WidgetSupport.AutoUpdatePolicy()
     policy.finished(0.05)
     assert not policy.preview and policy.inputChanged(timerActive=True)  # no drag: every change restarts it
+    assert policy.timerDelayMs == 150
     policy.dragStarted("curve")
-    assert policy.preview
+    assert policy.preview and policy.timerDelayMs == 50
     assert policy.inputChanged(timerActive=False)  # the first change of the drag starts the timer
     assert not policy.inputChanged(timerActive=True) and policy.pending  # the next ones leave it running
     policy.started(preview=policy.preview)

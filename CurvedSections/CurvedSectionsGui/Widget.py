@@ -375,7 +375,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
 
     def _onDragEnded(self, caller, event) -> None:
         if self.autoUpdatePolicy.dragEnded(caller.GetID()) and self._canAutoUpdate():
-            self._autoUpdateTimer.start()
+            self._startAutoUpdateTimer()
 
     def _currentPlaneNormal(self):
         p = self._parameterNode
@@ -387,6 +387,11 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             return None
         return tuple(round(value, 9) for value in normal) if normal is not None else None
 
+    def _startAutoUpdateTimer(self) -> None:
+        """(Re)starts the auto-update timer at the policy's interval (shorter while a point is dragged)."""
+        self._autoUpdateTimer.setInterval(self.autoUpdatePolicy.timerDelayMs)
+        self._autoUpdateTimer.start()
+
     def _canAutoUpdate(self) -> bool:
         """Auto-update recomputes existing outputs: after the first Apply, with the panel shown."""
         p = self._parameterNode
@@ -397,14 +402,14 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         if not self._canAutoUpdate():
             return
         if self.autoUpdatePolicy.inputChanged(timerActive=self._autoUpdateTimer.isActive()):
-            self._autoUpdateTimer.start()
+            self._startAutoUpdateTimer()
 
     def onAutoUpdateTimeout(self) -> None:
         if not self._canAutoUpdate():
             self.autoUpdatePolicy.cancel()
             return
         if self._computing:
-            self._autoUpdateTimer.start()
+            self._startAutoUpdateTimer()
             return
         reason = self._missingInputReason()
         if reason:  # e.g. a curve whose points are being placed: no error, just what is missing
@@ -487,7 +492,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         self._showResult(result)
         self._showStatus(self._resultSummary(result))
         if self.autoUpdatePolicy.pending:  # changed while computing
-            self._autoUpdateTimer.start()
+            self._startAutoUpdateTimer()
         return True
 
     @staticmethod

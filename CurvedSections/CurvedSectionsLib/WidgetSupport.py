@@ -38,6 +38,8 @@ LAYOUT_ID = 5601
 # the last change; while a point is dragged, sections that took longer than SLOW_UPDATE_SECONDS wait
 # for the drag to end.
 AUTO_UPDATE_DELAY_MS = 150
+# While a point is dragged, the section follows the mouse at most this long behind it (plus its computing).
+DRAG_UPDATE_DELAY_MS = 50
 SLOW_UPDATE_SECONDS = 0.5
 # Mouse press and release at most this far apart (display pixels) make a click, not a drag.
 CLICK_TOLERANCE_PIXELS = 3
@@ -363,14 +365,16 @@ class AutoUpdatePolicy:
 
     Every change (re)starts the single-shot timer, so a burst of changes is computed once, delayMs
     after the last. While a control point is dragged, a change leaves a running timer running instead, so
-    that the section follows the mouse, at most delayMs behind it (a restart at every mouse move would wait
-    for the mouse to stop), and the free-form sections computed then are previews
+    that the section follows the mouse, at most dragDelayMs behind it (a restart at every mouse move would
+    wait for the mouse to stop), and the free-form sections computed then are previews
     (FreeformSectionParameters.preview); the full section follows when the drag ends. A section that took
     longer than slowSeconds last time is only computed when the drag ends.
     """
 
-    def __init__(self, delayMs: int = AUTO_UPDATE_DELAY_MS, slowSeconds: float = SLOW_UPDATE_SECONDS):
+    def __init__(self, delayMs: int = AUTO_UPDATE_DELAY_MS, slowSeconds: float = SLOW_UPDATE_SECONDS,
+                 dragDelayMs: int = DRAG_UPDATE_DELAY_MS):
         self.delayMs = delayMs
+        self.dragDelayMs = dragDelayMs
         self.slowSeconds = slowSeconds
         self.lastSeconds = 0.0
         self.pending = False
@@ -380,6 +384,11 @@ class AutoUpdatePolicy:
     @property
     def dragging(self) -> bool:
         return bool(self._dragged)
+
+    @property
+    def timerDelayMs(self) -> int:
+        """The timer's interval for a start now: dragDelayMs while a point is dragged, delayMs otherwise."""
+        return self.dragDelayMs if self.dragging else self.delayMs
 
     @property
     def preview(self) -> bool:
