@@ -4,7 +4,7 @@ Builds its own volumes (random int16 CTs of 256^3, 512^3 and 768^3 voxels coveri
 256 mm cube, and a memory-mapped 2048 x 1216 x 1871 uint8 file in a temporary folder) and prints:
 - stage x size x interpolation: median, min and max over repeated runs of the ruled surface grid,
   the sampling, the output nodes and the full update through the MRML logic (computeRuledSection),
-  also when only the rotation or only the width changes;
+  also with a rotated ruling (10 degrees), and when only the rotation or only the width changes;
 - the same sampling on the same points by scipy.ndimage.map_coordinates, vtkProbeFilter,
   vtkImageProbeFilter, vtkImageReslice with a vtkGridTransform, and the plain numpy reference,
   with our time as a ratio to each (below 1: ours is faster), and our numpy path beside the compiled
@@ -14,7 +14,7 @@ Builds its own volumes (random int16 CTs of 256^3, 512^3 and 768^3 voxels coveri
 - the free-form section update, stage by stage (tools/benchmarkFreeform.py; --freeform runs it alone).
 
 Times are wall-clock on whatever else the machine runs: the minimum is the least disturbed figure.
-Run: .venv/bin/python tools/benchmark.py [--quick] [--repeats N]   (or `make bench`)
+Run: .venv/bin/python tools/benchmark.py [--quick] [--ruled] [--repeats N]   (or `make bench`)
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import vtk
 from vtk.util import numpy_support
 
 from CurvedSectionsLib import MrmlAdapters as mrml
-from CurvedSectionsLib import CompiledSampling, Sampling
+from CurvedSectionsLib import CompiledSampling, RuledSurface, Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
 from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
 
@@ -74,6 +74,13 @@ def peakRssMb() -> float:
 def currentRssMb() -> float:
     with open("/proc/self/statm") as statm:
         return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+
+def setCompiledRuledStages(enabled: bool) -> None:
+    """Switches every compiled stage of the ruled update: the sampling, the grid and the mesh's points and cells."""
+    Sampling.USE_COMPILED = enabled
+    RuledSurface.USE_COMPILED = enabled
+    mrml.USE_COMPILED = enabled
 
 
 def timeRuns(function, repeats: int) -> np.ndarray:
@@ -207,6 +214,17 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
             lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
         if interpolation != "linear":
             continue
+        # A rotated ruling: the directrix runs up and down the image, pixels beyond the half-width are masked
+        # and the mesh leaves their quads out. Same parameters each run (the mesh cells of the mask are reused),
+        # and a ruling dragged from 9 to 11 degrees (0.03 degrees a run: a new directrix, mask and cells each run).
+        rotated = sectionParameters(targetOutput, interpolation, 10.0)
+        rotatedResult = logic.computeRuledSection(volumeNode, curveNode, rotated, outputNodes)
+        addTiming(table, "FULL UPDATE, ruling rotated 10 deg", volumeLabel, rotatedResult.image.shape, interpolation,
+                  timeRuns(lambda: logic.computeRuledSection(volumeNode, curveNode, rotated, outputNodes), runs))
+        rotations = iter(np.tile(9.0 + 0.03 * np.arange(67), 100))
+        addTiming(table, "full, ruling dragged 9 to 11 deg", volumeLabel, rotatedResult.image.shape,
+                  interpolation, timeRuns(lambda: logic.computeRuledSection(volumeNode, curveNode, sectionParameters(
+                      targetOutput, interpolation, next(rotations)), outputNodes), runs))
         rotations = iter(np.tile([0.0, 10.0], 1000))
         addTiming(table, "full, rotation changed", volumeLabel, shape, interpolation, timeRuns(
             lambda: logic.computeRuledSection(volumeNode, curveNode, sectionParameters(
@@ -221,10 +239,13 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
             lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
         Sampling.setThreadCount(previous)
         if compiledSamplingAvailable():
-            Sampling.USE_COMPILED = False
+            setCompiledRuledStages(False)
             addTiming(table, "FULL UPDATE, numpy only", volumeLabel, shape, interpolation, timeRuns(
                 lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
-            Sampling.USE_COMPILED = True
+            addTiming(table, "FULL UPDATE, numpy only, rotated 10 deg", volumeLabel, rotatedResult.image.shape,
+                      interpolation, timeRuns(
+                          lambda: logic.computeRuledSection(volumeNode, curveNode, rotated, outputNodes), runs))
+            setCompiledRuledStages(True)
         tracemalloc.start()
         logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes)
         _, peak = tracemalloc.get_traced_memory()
@@ -436,6 +457,8 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 20; 3 if --quick)")
     parser.add_argument("--freeform", action="store_true",
                         help="only the free-form section update (tools/benchmarkFreeform.py; in the default run too)")
+    parser.add_argument("--ruled", action="store_true",
+                        help="only the ruled section update tables (stages and scaling; in the default run too)")
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 20)
     started = time.perf_counter()
@@ -447,6 +470,12 @@ def main(argv=None) -> int:
     scene = mrml.createScene()
     sizes = (24, 32, 48) if args.quick else (256, 512, 768)  # the same 256 mm cube
     outputs = (32, 64, 128) if args.quick else (256, 512, 1024)
+    if args.ruled:
+        _, memoryNotes = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
+        print()
+        for note in memoryNotes:
+            print(note)
+        return 0
     benchmarkMemmap(repeats, args.quick)  # first, while the process holds little memory
     comparisonInputs, memoryNotes = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
     benchmarkComparisons(comparisonInputs, repeats)

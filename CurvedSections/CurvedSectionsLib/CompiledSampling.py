@@ -176,6 +176,7 @@ class CompiledPlan:
         self.fill = plan.fill
         self.linear = plan.interpolation == "linear"
         self.kernel = kernels.sampleGrid
+        self.validKernel = kernels.sampleGridValid
         self.worldKernel = kernels.sampleWorldPoints
         # Buffers of one block: cells, positions, fractions, taps (the last two only used by linear sampling).
         # Unsigned indices: numba adds no wrap-around of negative indices to their loads and stores (10 % faster).
@@ -205,6 +206,12 @@ class CompiledPlan:
         """values[r, c], inside[r, c] at origins_IJK[c] + r * rowStep_IJK for r, c in the given ranges."""
         self.kernel(self.flat, self.geometry, self.linear, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
                     endColumn, values, inside, self.fill, *self._workspace())
+
+    def sampleGridValid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, valid, values,
+                        inside):
+        """sampleGrid, sampling only where valid[r, c] (rows, columns) bool: elsewhere the fill value, not inside."""
+        self.validKernel(self.flat, self.geometry, self.linear, origins_IJK, rowStep_IJK, firstRow, endRow,
+                         firstColumn, endColumn, valid, values, inside, self.fill, *self._workspace())
 
     def samplePoints(self, points_IJK, start, stop, values, inside):
         """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop): one grid row."""

@@ -19,6 +19,12 @@ most |n| |m|), and d by less than 3. Only the rare pairs closer to perpendicular
 normals of degenerate quads) are decided by the numpy path's own operations (exactFaceAway), so the counts
 equal the numpy path's exactly. The normals of a row and the signs of its pairs are computed in loops without
 branches, on vectors; the square roots and divisions the unit normals take were half of the kernel's time.
+
+The ruled section's grid and surface mesh (RuledSurface.ruledSurfaceGrid, RuledSurfaceGrid.surfacePointsClamped_RAS,
+MrmlAdapters.gridPolyData) have kernels here too: ruledGridRows, clampedRulingRows, validQuadCount and
+validQuadTriangles. Each computes its numpy path's values with the same operations in the same order (a product
+and a sum rounded apart, numba fusing none), so points, masks and cells are the same bit for bit; with a rotated
+ruling, the numpy path's masked copies, repeats and boolean indexing took 8 ms of an 18 ms update.
 """
 
 import math
@@ -137,3 +143,86 @@ def turnedQuadCounts(points, patchFirst, patchEnd, firstRow, endRow, planes, cur
         above[:] = below  # the next row's quads above
         current, following = following, current
     return count
+
+
+@numba.njit(**_OPTIONS)
+def ruledGridRows(rowOffsetsMm, columnHeightsMm, widthLimitMm, rowStep, origins, firstRow, endRow, onSurface, points):
+    """Rows firstRow..endRow of a ruled grid (RuledSurface.ruledSurfaceGrid): onSurface[r, c] = |rowOffsetsMm[r] -
+    columnHeightsMm[c]| <= widthLimitMm, points[r, c] = r * rowStep + origins[c] there (product, then sum), NaN
+    elsewhere; origins (columns, 3), points (rows, columns, 3)."""
+    columns = origins.shape[0]
+    stepX, stepY, stepZ = rowStep[0], rowStep[1], rowStep[2]
+    for row in range(firstRow, endRow):
+        rowIndex = float(row)
+        rowOffsetMm = rowOffsetsMm[row]
+        termX, termY, termZ = rowIndex * stepX, rowIndex * stepY, rowIndex * stepZ
+        for column in range(columns):
+            on = abs(rowOffsetMm - columnHeightsMm[column]) <= widthLimitMm
+            onSurface[row, column] = on
+            if on:
+                points[row, column, 0] = termX + origins[column, 0]
+                points[row, column, 1] = termY + origins[column, 1]
+                points[row, column, 2] = termZ + origins[column, 2]
+            else:
+                points[row, column, 0] = math.nan
+                points[row, column, 1] = math.nan
+                points[row, column, 2] = math.nan
+
+
+@numba.njit(**_OPTIONS)
+def clampedRulingRows(directrixRows, directrix, ruling, stepMm, halfWidthMm, firstRow, endRow, points):
+    """Rows firstRow..endRow of RuledSurfaceGrid.surfacePointsClamped_RAS: the offset along the ruling
+    (r - directrixRows[c]) * stepMm, clipped to +-halfWidthMm (np.clip: the larger of it and the low bound, then
+    the smaller of that and the high one), times the ruling plus the directrix point of the column."""
+    columns = directrix.shape[0]
+    rulingX, rulingY, rulingZ = ruling[0], ruling[1], ruling[2]
+    low, high = -halfWidthMm, halfWidthMm
+    for row in range(firstRow, endRow):
+        rowIndex = float(row)
+        for column in range(columns):
+            offsetMm = (rowIndex - directrixRows[column]) * stepMm
+            if offsetMm < low:
+                offsetMm = low
+            if offsetMm > high:
+                offsetMm = high
+            points[row, column, 0] = offsetMm * rulingX + directrix[column, 0]
+            points[row, column, 1] = offsetMm * rulingY + directrix[column, 1]
+            points[row, column, 2] = offsetMm * rulingZ + directrix[column, 2]
+
+
+@numba.njit(**_OPTIONS)
+def validQuadCount(valid):
+    """The quads of a (rows, columns) grid whose four corners are valid; valid as uint8 (0 or 1: the bool mask's
+    bytes), whose ands and sums run on vectors (bools do not)."""
+    count = 0
+    for row in range(valid.shape[0] - 1):
+        top = valid[row]
+        bottom = valid[row + 1]
+        rowCount = 0
+        for column in range(valid.shape[1] - 1):
+            rowCount += top[column] & top[column + 1] & bottom[column + 1] & bottom[column]
+        count += rowCount
+    return count
+
+
+@numba.njit(**_OPTIONS)
+def validQuadTriangles(valid, connectivity):
+    """The two triangles (a, b, c), (a, c, d) of each quad whose corners are all valid, row by row
+    (MrmlAdapters._gridTriangles's corners and order); valid as uint8, connectivity (at least validQuadCount(valid),
+    6); returns their number. One thread: the loop writes as fast as memory takes it (two gained nothing here)."""
+    columns = valid.shape[1]
+    slot = 0
+    for row in range(valid.shape[0] - 1):
+        top = valid[row]
+        bottom = valid[row + 1]
+        for column in range(columns - 1):
+            if top[column] & top[column + 1] & bottom[column + 1] & bottom[column]:
+                a = row * columns + column
+                connectivity[slot, 0] = a
+                connectivity[slot, 1] = a + 1
+                connectivity[slot, 2] = a + columns + 1
+                connectivity[slot, 3] = a
+                connectivity[slot, 4] = a + columns + 1
+                connectivity[slot, 5] = a + columns
+                slot += 1
+    return slot

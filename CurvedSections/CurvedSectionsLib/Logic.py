@@ -675,6 +675,11 @@ class CurvedSectionsLogic:
 
     def _writeOutputs(self, result: RuledSectionResult, volumeNode, curveNode) -> None:
         """Creates missing output nodes and fills all of them; removes the new ones on failure."""
+        grid = result.grid
+        # The mesh's points, before any node is touched: on the surface, points_RAS itself; with a rotated ruling,
+        # clamped to the surface's edge, in memory of former meshes where no mesh uses it anymore.
+        points_RAS = grid.surfacePointsClamped_RAS(
+            None if grid.onSurface.all() else mrml.meshBuffer(grid.points_RAS.shape, np.float64))
         with self._outputNodes(result.outputs, mrml.nodeName(curveNode)) as ensure:
             flattened = ensure("flattenedVolumeNode", mrml.outputVolumeClass(volumeNode), "flattened")
             mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
@@ -688,5 +693,5 @@ class CurvedSectionsLogic:
             flattened.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
             flattened.SetAttribute(SECTION_TYPE_ATTRIBUTE, result.sectionType)
             colorNodeId = self._showLikeInput(flattened, volumeNode, result.window, result.level)
-            mrml.updateSurfaceModelNode(surface, result.grid.surfacePointsClamped_RAS(), result.grid.onSurface,
-                                        result.image, result.window, result.level, colorNodeId, copy=False)
+            mrml.updateSurfaceModelNode(surface, points_RAS, result.grid.onSurface, result.image, result.window,
+                                        result.level, colorNodeId, copy=False)

@@ -7,12 +7,15 @@ slicer-core as well as inside the Slicer application.
 from __future__ import annotations
 
 import logging
+import sys
+import threading
 
 import numpy as np
 import slicer
 import vtk
 from vtk.util import numpy_support
 
+from . import CompiledSampling
 from .Errors import CurvedSectionsError
 from .Sampling import applyHomogeneous
 
@@ -288,12 +291,76 @@ def setLabelDisplay(volumeNode, sourceVolumeNode) -> None:
 # an interactive update keeps its shape).
 _GRID_TRIANGLES_CACHE_SIZE = 2
 _gridTrianglesCache = {}
+# Triangles of partly valid grids (a rotated ruling's), by shape and valid mask: (mask, cells) entries, the most
+# recently used last. An update that leaves the mask as it was (a new volume, interpolation, window) reuses them.
+_MASKED_TRIANGLES_CACHE_SIZE = 2
+_maskedTrianglesCache = []
+_trianglesCacheLock = threading.Lock()  # gridCells may be called from several threads
+# 0, 3, 6, ... (int32): the offsets of every triangle cell array made here are prefixes of it (grown as needed).
+_triangleOffsetsArray = np.zeros(1, np.int32)
+# Memory of the meshes' own arrays (a rotated ruling's clamped points and masked cells), reused once nothing refers
+# to it: a new array of a few megabytes costs more in first touches of its pages (about 2 us each here) than the
+# writing itself. Only buffers up to _MESH_BUFFER_MAX_BYTES are kept, at most _MESH_BUFFER_COUNT of them.
+_MESH_BUFFER_COUNT = 6
+_MESH_BUFFER_MAX_BYTES = 1 << 25
+_meshBuffers = []
+_meshBufferLock = threading.Lock()
+_probe = [np.empty(1, np.uint8)]
+_FREE_BUFFER_REFERENCES = sys.getrefcount(_probe[0])  # of a buffer only _meshBuffers holds (the list's, the call's)
+del _probe
+
+# The masked mesh's cells through CompiledSurfaceKernels where numba is installed (the same cells; off with
+# CURVED_SECTIONS_COMPILED=0 too).
+USE_COMPILED = True
+
+
+def _compiledKernels():
+    """CompiledSurfaceKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
+    return CompiledSampling.surfaceKernels() if USE_COMPILED else None
+
+
+def meshBuffer(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array for a mesh's own data (its points or cells, shared with VTK arrays).
+
+    Its memory is that of an earlier one where nothing refers to that anymore (the meshes that used it are gone:
+    only this pool holds it), else new. Never memory that a mesh, result or caller still uses.
+    """
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if nbytes > _MESH_BUFFER_MAX_BYTES or nbytes == 0:
+        return np.empty(shape, dtype)
+    with _meshBufferLock:
+        free = [index for index in range(len(_meshBuffers))
+                if sys.getrefcount(_meshBuffers[index]) <= _FREE_BUFFER_REFERENCES]
+        fitting = [index for index in free if _meshBuffers[index].nbytes >= nbytes]
+        if fitting:
+            buffer = _meshBuffers[min(fitting, key=lambda index: _meshBuffers[index].nbytes)]
+        else:
+            if len(_meshBuffers) >= _MESH_BUFFER_COUNT:
+                if not free:
+                    return np.empty(shape, dtype)
+                _meshBuffers.pop(free[0])
+            buffer = np.empty(nbytes, np.uint8)
+            _meshBuffers.append(buffer)
+        return buffer[:nbytes].view(dtype).reshape(shape)  # the view refers to the buffer while it is used
+
+
+def _triangleOffsets(triangles: int) -> np.ndarray:
+    """(triangles + 1,) int32 0, 3, 6, ...: a read-only prefix of one array shared by every mesh (no new array of
+    offsets per mesh; a quarter larger than needed when a mesh needs more, the former ones kept by the meshes
+    using them)."""
+    global _triangleOffsetsArray
+    if len(_triangleOffsetsArray) <= triangles:
+        offsets = np.arange(0, 3 * max(triangles, int(1.25 * len(_triangleOffsetsArray))) + 1, 3, dtype=np.int32)
+        offsets.setflags(write=False)
+        _triangleOffsetsArray = offsets
+    return _triangleOffsetsArray[:triangles + 1]
 
 
 def _triangleCells(connectivity: np.ndarray) -> vtk.vtkCellArray:
     """A vtkCellArray of triangles sharing the memory of connectivity ((triangles x 3) int32 values)."""
     connectivity = connectivity.reshape(-1)
-    offsets = np.arange(0, connectivity.size + 1, 3, dtype=np.int32)
+    offsets = _triangleOffsets(connectivity.size // 3)
     cells = vtk.vtkCellArray()
     if not cells.SetData(numpy_support.numpy_to_vtk(offsets, deep=False),
                          numpy_support.numpy_to_vtk(connectivity, deep=False)):
@@ -322,6 +389,50 @@ def _gridTriangles(rows: int, columns: int) -> tuple[np.ndarray, vtk.vtkCellArra
     return entry
 
 
+def _maskedTriangleConnectivity(valid: np.ndarray) -> np.ndarray:
+    """(quads, 6) int32: the triangles of the quads of a (rows, columns) grid whose four corners are valid, row by
+    row: the rows of _gridTriangles's connectivity that the quad mask selects (connectivity[quadValid], which took
+    4.6 ms for 508 x 539 pixels; the compiled kernels make them in 0.7 ms, the numpy path in 1.2)."""
+    rows, columns = valid.shape
+    kernels = _compiledKernels()
+    if kernels is not None and rows > 1 and columns > 1:
+        validBytes = np.ascontiguousarray(valid).view(np.uint8)  # 0 or 1, as the kernels want them
+        # Room for every quad (memory of former meshes: no page is touched but those written), then the prefix.
+        connectivity = meshBuffer(((rows - 1) * (columns - 1), 6), np.int32)
+        return connectivity[:kernels.validQuadTriangles(validBytes, connectivity)]
+    quadValid = (valid[:-1, :-1] & valid[:-1, 1:] & valid[1:, 1:] & valid[1:, :-1]).ravel()
+    # The full grid's quads as 24-byte records: numpy selects whole records four times as fast as (quads, 6) rows.
+    records = _gridTriangles(rows, columns)[0].view(np.dtype((np.void, 6 * 4))).reshape(-1)
+    return records[quadValid].view(np.int32).reshape(-1, 6)
+
+
+def _maskedGridCells(valid: np.ndarray) -> vtk.vtkCellArray:
+    """The cells of the valid quads of a grid (_maskedTriangleConnectivity), reused while the mask stays the same."""
+    for index, (mask, cells) in enumerate(_maskedTrianglesCache):
+        if mask.shape == valid.shape and np.array_equal(mask, valid):
+            _maskedTrianglesCache.append(_maskedTrianglesCache.pop(index))
+            return cells
+    connectivity = _maskedTriangleConnectivity(valid)
+    connectivity.setflags(write=False)
+    cells = _triangleCells(connectivity)
+    while len(_maskedTrianglesCache) >= _MASKED_TRIANGLES_CACHE_SIZE:
+        _maskedTrianglesCache.pop(0)
+    _maskedTrianglesCache.append((np.array(valid, dtype=bool), cells))
+    return cells
+
+
+def gridCells(valid: np.ndarray) -> vtk.vtkCellArray:
+    """The triangles of gridPolyData's mesh of a (rows, columns) grid: two per quad whose four corners are valid.
+
+    Shared between meshes, never changed: the full grid's by shape, a partly valid grid's while its mask stays the
+    same. May be called from another thread (the caches are locked).
+    """
+    valid = np.asarray(valid, dtype=bool)
+    rows, columns = valid.shape
+    with _trianglesCacheLock:  # the masked cells of a grid need no full grid's (a new shape: 2 ms more)
+        return _gridTriangles(rows, columns)[1] if valid.all() else _maskedGridCells(valid)
+
+
 def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray, copy: bool = True) -> vtk.vtkPolyData:
     """A triangle mesh of a (rows, columns, 3) grid of points: two triangles per quad of valid points.
 
@@ -329,12 +440,7 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     their types allow (the caller then leaves them unchanged).
     """
     rows, columns = points_RAS.shape[:2]
-    connectivity, allCells = _gridTriangles(rows, columns)
-    if valid.all():
-        cells = allCells
-    else:
-        quadValid = (valid[:-1, :-1] & valid[:-1, 1:] & valid[1:, 1:] & valid[1:, :-1]).ravel()
-        cells = _triangleCells(connectivity[quadValid])
+    cells = gridCells(valid)
     vtkPoints = vtk.vtkPoints()
     vtkPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64),
                                                  deep=copy))

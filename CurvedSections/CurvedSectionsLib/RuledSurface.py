@@ -1,4 +1,5 @@
-"""Ruled surfaces with a constant ruling vector (paper section 3). Pure numpy, no MRML.
+"""Ruled surfaces with a constant ruling vector (paper section 3). numpy (the grid's rows through compiled
+kernels where numba is installed: CompiledSurfaceKernels, the same values bit for bit), no MRML.
 
 sigma(t, v) = alpha(t) + v * p, where the directrix alpha is the user's curve and p is found by
 principal component analysis of the directrix samples (paper eq. 2) and may be rotated (eq. 3).
@@ -31,6 +32,7 @@ import dataclasses
 
 import numpy as np
 
+from . import CompiledSampling
 from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm
 from .Errors import CurvedSectionsError
 from .Sampling import forRowBlocks
@@ -41,6 +43,15 @@ RIGHT_RAS = np.array([1.0, 0.0, 0.0])
 
 # Eigenvalues closer than this (relative to the largest) count as equal.
 _EIGENVALUE_TOLERANCE = 1e-9
+
+# The grid's points and mask and the mesh's clamped points through CompiledSurfaceKernels where numba is installed
+# (the same values bit for bit; off with CURVED_SECTIONS_COMPILED=0 too).
+USE_COMPILED = True
+
+
+def _compiledKernels():
+    """CompiledSurfaceKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
+    return CompiledSampling.surfaceKernels() if USE_COMPILED else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,13 +90,25 @@ class RuledSurfaceGrid:
     def shape(self) -> tuple[int, int]:
         return self.points_RAS.shape[:2]
 
-    def surfacePointsClamped_RAS(self) -> np.ndarray:
+    def surfacePointsClamped_RAS(self, out: np.ndarray | None = None) -> np.ndarray:
         """Like points_RAS, but off-surface pixels moved to the nearest surface edge (no NaN).
 
-        Where every pixel is on the surface this is points_RAS itself (not a copy).
+        Where every pixel is on the surface this is points_RAS itself (not a copy). out, when given, is a
+        C-contiguous (rows, columns, 3) float64 array to write them into (then returned) where they are not.
         """
         if self.onSurface.all():
             return self.points_RAS
+        kernels = _compiledKernels()
+        if kernels is not None:  # the numpy path's arithmetic in one pass (its repeats and tiles took 3 ms)
+            rowCount, columnCount = self.shape
+            clamped = np.empty((rowCount, columnCount, 3)) if out is None else out
+            directrixRows = np.ascontiguousarray(self.directrixRows, dtype=float)
+            directrix = np.ascontiguousarray(self.directrix_RAS, dtype=float)
+            ruling = np.ascontiguousarray(self.ruling_RAS, dtype=float)
+            forRowBlocks(lambda first, end: kernels.clampedRulingRows(
+                directrixRows, directrix, ruling, float(self.stepMm), float(self.halfWidthMm), first, end, clamped),
+                rowCount, columnCount)
+            return clamped
         rows = np.arange(self.shape[0])[:, np.newaxis]
         offsetsMm = (rows - self.directrixRows[np.newaxis, :]) * self.stepMm
         np.clip(offsetsMm, -self.halfWidthMm, self.halfWidthMm, out=offsetsMm)
@@ -93,6 +116,9 @@ class RuledSurfaceGrid:
         rowCount, columnCount = self.shape
         clamped = np.repeat(offsetsMm, 3, axis=1)
         np.multiply(clamped, np.tile(self.ruling_RAS, columnCount), out=clamped)
+        if out is not None:
+            np.add(clamped, self.directrix_RAS.reshape(-1), out=out.reshape(rowCount, columnCount * 3))
+            return out
         np.add(clamped, self.directrix_RAS.reshape(-1), out=clamped)
         return clamped.reshape(rowCount, columnCount, 3)
 
@@ -256,13 +282,20 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
                               + np.outer(firstRow * float(stepMm) - columnHeightsMm, ruling))
     # Rows as flat (columns * 3) vectors: row j = origins + j * (step * ruling repeated per column), two
     # contiguous passes (the same products and sums as origin + j * step * ruling per component).
-    rowStepTiled = np.tile(float(stepMm) * ruling, columns)
+    rowStep = float(stepMm) * ruling
+    rowStepTiled = np.tile(rowStep, columns)
     originsFlat = columnOrigins.reshape(-1)
     rowIndices = np.arange(rows, dtype=float)[:, np.newaxis]
     onSurface = np.empty((rows, columns), bool)
     gridPoints = np.empty((rows, columns, 3))
 
+    kernels = _compiledKernels()
+
     def fillRows(firstRow, endRow):
+        if kernels is not None:  # the same mask and points in one pass, NaN written with them
+            kernels.ruledGridRows(rowOffsetsMm, columnHeightsMm, widthLimitMm, rowStep, columnOrigins, firstRow,
+                                  endRow, onSurface, gridPoints)
+            return
         offsetsMm = rowOffsetsMm[firstRow:endRow, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
         blockOnSurface = np.less_equal(np.abs(offsetsMm, out=offsetsMm), widthLimitMm, out=onSurface[firstRow:endRow])
         block = gridPoints[firstRow:endRow].reshape(endRow - firstRow, columns * 3)

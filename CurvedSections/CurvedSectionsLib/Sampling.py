@@ -709,12 +709,20 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
     its directrix.
 
     Returns (values, inside), both (rowCount, columns). Where valid (rows, columns) is False, the
-    pixel gets the fill value and is not inside (pixels off the surface).
+    pixel gets the fill value and is not inside (pixels off the surface); the compiled kernels do not
+    sample such pixels at all (the other paths sample them, then mask them: the same results).
     """
     columnOrigins_IJK = np.asarray(columnOrigins_IJK, dtype=float).reshape(-1, 3)
     rowStep_IJK = np.asarray(rowStep_IJK, dtype=float).reshape(3)
     rowCount = int(rowCount)
     plan = _prepare(array_KJI, interpolation, fillValue, outputDtype)
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        if valid.all():
+            valid = None
+    # Only the compiled kernels skip invalid pixels; C-contiguous so that they index it as a plain 2D array.
+    compiledValid = (np.ascontiguousarray(valid) if valid is not None and plan is not None
+                     and plan.compiled is not None and valid.shape == (rowCount, len(columnOrigins_IJK)) else None)
     if plan is None:
         points = columnOrigins_IJK[np.newaxis] + np.arange(rowCount)[:, np.newaxis, np.newaxis] * rowStep_IJK
         values, inside = sampleArrayReference(array_KJI, points, interpolation, fillValue, outputDtype)
@@ -742,6 +750,10 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
 
         def work(tile):
             firstRow, endRow, firstColumn, endColumn = tile
+            if compiledValid is not None:
+                plan.compiled.sampleGridValid(columnOrigins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
+                                              endColumn, compiledValid, values, inside)
+                return
             if plan.compiled is not None:
                 plan.compiled.sampleGrid(columnOrigins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn,
                                          values, inside)
@@ -765,9 +777,7 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
 
         if rowCount and columns:
             _runChunks(work, tiles)
-    if valid is not None:
-        valid = np.asarray(valid, dtype=bool)
-        if not valid.all():
-            inside &= valid
-            np.copyto(values, np.full(1, fillValue, values.dtype)[0], where=~valid, casting="unsafe")
+    if valid is not None and (compiledValid is None or not rowCount or not len(columnOrigins_IJK)):
+        inside &= valid
+        np.copyto(values, np.full(1, fillValue, values.dtype)[0], where=~valid, casting="unsafe")
     return values, inside
