@@ -276,9 +276,15 @@ def test_masked_ruled_sampling_matches_sampling_every_pixel_then_masking(path, i
 def test_the_compiled_mesh_and_sampling_kernels_are_used():
     if not CompiledSampling.available():
         pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
-    array = np.zeros((8, 8, 8), np.int16)
-    plan = Sampling._prepare(array, "linear", 0.0, np.float32)
-    assert plan.compiled is not None and hasattr(plan.compiled, "sampleGridValid")
+    array = np.full((8, 8, 8), 5, np.int16)
+    plan = Sampling._prepare(array, "linear", -1.0, np.float32)
+    assert plan.compiled is not None
+    valid = np.array([[True, False, True], [False, True, True]])
+    values, inside = np.zeros((2, 3), np.float32), np.zeros((2, 3), bool)
+    plan.compiled.sampleGrid(np.array([[1.0, 1.0, 1.0], [2.0, 2.0, 2.0], [3.0, 3.0, 3.0]]), np.array([0.5, 0.0, 0.0]),
+                             0, 2, 0, 3, values, inside, valid)
+    np.testing.assert_array_equal(inside, valid)  # the masked pixels are not sampled: the fill, not inside
+    np.testing.assert_array_equal(values, np.where(valid, 5.0, -1.0))
     kernels = CompiledSampling.surfaceKernels()
     for name in ("ruledGridRows", "clampedRulingRows", "validQuadCount", "validQuadTriangles"):
         assert hasattr(kernels, name)

@@ -32,6 +32,7 @@ paths.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 
@@ -39,9 +40,6 @@ import numpy as np
 
 _kernels = None
 _unavailableReason = None
-_flatteningKernels = None
-_distortionKernels = None
-_surfaceKernels = None
 _UNKNOWN = object()
 _affineRounding = _UNKNOWN
 
@@ -68,49 +66,37 @@ def _load():
     return _kernels
 
 
-def flatteningKernels():
-    """CompiledFlatteningKernels (Flattening's compiled cut search, cut points and raster), or None where the
-    compiled kernels are unavailable: the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's."""
-    global _flatteningKernels
-    if _flatteningKernels is None and _load() is not None:
-        try:
-            from . import CompiledFlatteningKernels as kernels
-        except ImportError as error:
-            logging.debug("CurvedSections: the compiled flattening kernels cannot be imported (%s); the flattening "
-                          "uses numpy", error)
+_companionKernels = {}  # module name: the module, once imported
+
+
+def _companion(moduleName: str, what: str):
+    """The kernel module moduleName of this package, imported once, or None where the compiled kernels are
+    unavailable (the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's) or it cannot be
+    imported (then what, e.g. "the flattening", uses numpy)."""
+    if moduleName not in _companionKernels:
+        if _load() is None:
             return None
-        _flatteningKernels = kernels
-    return _flatteningKernels
+        try:
+            _companionKernels[moduleName] = importlib.import_module(f".{moduleName}", __package__)
+        except ImportError as error:
+            logging.debug("CurvedSections: %s cannot be imported (%s); %s uses numpy", moduleName, error, what)
+            return None
+    return _companionKernels[moduleName]
+
+
+def flatteningKernels():
+    """CompiledFlatteningKernels (Flattening's compiled cut search, cut points and raster), or None."""
+    return _companion("CompiledFlatteningKernels", "the flattening")
 
 
 def distortionKernels():
-    """CompiledDistortionKernels (Distortion's compiled map and summary values), or None where the compiled
-    kernels are unavailable: the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's."""
-    global _distortionKernels
-    if _distortionKernels is None and _load() is not None:
-        try:
-            from . import CompiledDistortionKernels as kernels
-        except ImportError as error:
-            logging.debug("CurvedSections: the compiled distortion kernels cannot be imported (%s); the distortion "
-                          "uses numpy", error)
-            return None
-        _distortionKernels = kernels
-    return _distortionKernels
+    """CompiledDistortionKernels (Distortion's compiled map and summary values), or None."""
+    return _companion("CompiledDistortionKernels", "the distortion map")
 
 
 def surfaceKernels():
-    """CompiledSurfaceKernels (CoonsSurface's mesh grid and fold check), or None where the compiled kernels are
-    unavailable: the same numba import and CURVED_SECTIONS_COMPILED switch as sampling's."""
-    global _surfaceKernels
-    if _surfaceKernels is None and _load() is not None:
-        try:
-            from . import CompiledSurfaceKernels as kernels
-        except ImportError as error:
-            logging.debug("CurvedSections: the compiled surface kernels cannot be imported (%s); the surface mesh "
-                          "uses numpy", error)
-            return None
-        _surfaceKernels = kernels
-    return _surfaceKernels
+    """CompiledSurfaceKernels (CoonsSurface's mesh grid and fold check, the ruled grid and mesh), or None."""
+    return _companion("CompiledSurfaceKernels", "the surface mesh")
 
 
 def available() -> bool:
@@ -176,7 +162,6 @@ class CompiledPlan:
         self.fill = plan.fill
         self.linear = plan.interpolation == "linear"
         self.kernel = kernels.sampleGrid
-        self.validKernel = kernels.sampleGridValid
         self.worldKernel = kernels.sampleWorldPoints
         # Buffers of one block: cells, positions, fractions, taps (the last two only used by linear sampling).
         # Unsigned indices: numba adds no wrap-around of negative indices to their loads and stores (10 % faster).
@@ -202,20 +187,17 @@ class CompiledPlan:
         """Buffers of one block, new for each call (calls may run on several threads at once)."""
         return tuple(np.empty(shape, dtype) for shape, dtype in self.bufferSpecs)
 
-    def sampleGrid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, values, inside):
-        """values[r, c], inside[r, c] at origins_IJK[c] + r * rowStep_IJK for r, c in the given ranges."""
+    def sampleGrid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, values, inside,
+                   valid=None):
+        """values[r, c], inside[r, c] at origins_IJK[c] + r * rowStep_IJK for r, c in the given ranges; where valid
+        (rows, columns) bool is given, only where it is True: elsewhere the fill value, not inside."""
         self.kernel(self.flat, self.geometry, self.linear, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
-                    endColumn, values, inside, self.fill, *self._workspace())
-
-    def sampleGridValid(self, origins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn, valid, values,
-                        inside):
-        """sampleGrid, sampling only where valid[r, c] (rows, columns) bool: elsewhere the fill value, not inside."""
-        self.validKernel(self.flat, self.geometry, self.linear, origins_IJK, rowStep_IJK, firstRow, endRow,
-                         firstColumn, endColumn, valid, values, inside, self.fill, *self._workspace())
+                    endColumn, valid is not None, _NO_MASK if valid is None else valid, values, inside, self.fill,
+                    *self._workspace())
 
     def samplePoints(self, points_IJK, start, stop, values, inside):
         """values[n], inside[n] at points_IJK[n] (N, 3) for n in range(start, stop): one grid row."""
-        self.kernel(self.flat, self.geometry, self.linear, points_IJK, _NO_STEP, 0, 1, start, stop,
+        self.kernel(self.flat, self.geometry, self.linear, points_IJK, _NO_STEP, 0, 1, start, stop, False, _NO_MASK,
                     values.reshape(1, -1), inside.reshape(1, -1), self.fill, *self._workspace())
 
     def sampleWorldTile(self, points_World, matrix, fused, columns, tile, stripColumns, values, inside):
@@ -227,3 +209,4 @@ class CompiledPlan:
 
 
 _NO_STEP = np.zeros(3)
+_NO_MASK = np.ones((1, 1), dtype=bool)  # sampleGrid's valid where nothing is masked (never read)

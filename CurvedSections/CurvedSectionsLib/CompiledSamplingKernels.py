@@ -130,11 +130,13 @@ def linearBlock(flat, tapSteps, count, cells, fractions, taps):
 
 
 @numba.njit(nogil=True, cache=True)
-def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, values, inside, fill,
-               cells, positions, fractions, taps):
+def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, masked, valid, values,
+               inside, fill, cells, positions, fractions, taps):
     """values[r, c], inside[r, c] at origins[c] + r * step for r, c in the given ranges: trilinear where
     linear, else nearest. Arbitrary points are the grid of one row with origins = points and step 0 (adding
-    0.0 changes no coordinate)."""
+    0.0 changes no coordinate). masked: only where valid[r, c] (a ruled grid's onSurface), the others the fill
+    value and not inside, their taps never loaded (with a rotated ruling, the pixels beyond the surface's
+    half-width); valid is not read otherwise."""
     block = len(cells)
     limits, sizes, strides, tapSteps = unpacked(geometry)
     for row in range(firstRow, endRow):
@@ -144,7 +146,7 @@ def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstCol
                 x = origins[column, 0] + row * step[0]
                 y = origins[column, 1] + row * step[1]
                 z = origins[column, 2] + row * step[2]
-                if outsideFootprint(limits, x, y, z):
+                if (masked and not valid[row, column]) or outsideFootprint(limits, x, y, z):
                     inside[row, column] = False
                     values[row, column] = fill
                     continue
@@ -262,38 +264,3 @@ def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, fi
                     storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
                     count = 0
     storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
-
-
-@numba.njit(nogil=True, cache=True)
-def sampleGridValid(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, valid, values,
-                    inside, fill, cells, positions, fractions, taps):
-    """sampleGrid where valid[r, c] (a ruled grid's onSurface) says which points to sample: the others get the
-    fill value and are not inside, without their taps being loaded (with a rotated ruling, the pixels beyond the
-    surface's half-width; Sampling.sampleRuledGrid masked them after sampling them)."""
-    block = len(cells)
-    limits, sizes, strides, tapSteps = unpacked(geometry)
-    for row in range(firstRow, endRow):
-        for start in range(firstColumn, endColumn, block):
-            count = 0
-            for column in range(start, min(start + block, endColumn)):
-                x = origins[column, 0] + row * step[0]
-                y = origins[column, 1] + row * step[1]
-                z = origins[column, 2] + row * step[2]
-                if not valid[row, column] or outsideFootprint(limits, x, y, z):
-                    inside[row, column] = False
-                    values[row, column] = fill
-                    continue
-                inside[row, column] = True
-                if linear:
-                    linearCell(sizes, strides, x, y, z, cells, fractions, count)
-                else:
-                    nearestCell(sizes, strides, x, y, z, cells, count)
-                positions[count] = column
-                count += 1
-            if linear:
-                linearBlock(flat, tapSteps, count, cells, fractions, taps)
-                for slot in range(count):
-                    values[row, positions[slot]] = taps[0, slot]
-            else:
-                for slot in range(count):
-                    values[row, positions[slot]] = flat[cells[slot]]

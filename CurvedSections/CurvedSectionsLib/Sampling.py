@@ -750,13 +750,9 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
 
         def work(tile):
             firstRow, endRow, firstColumn, endColumn = tile
-            if compiledValid is not None:
-                plan.compiled.sampleGridValid(columnOrigins_IJK, rowStep_IJK, firstRow, endRow, firstColumn,
-                                              endColumn, compiledValid, values, inside)
-                return
             if plan.compiled is not None:
                 plan.compiled.sampleGrid(columnOrigins_IJK, rowStep_IJK, firstRow, endRow, firstColumn, endColumn,
-                                         values, inside)
+                                         values, inside, compiledValid)
                 return
             shape = (endRow - firstRow, endColumn - firstColumn)
             workspace = _workspace()
