@@ -41,6 +41,7 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
                      self.test_WidgetAppliesAndReusesItsOutputs,
                      self.test_WidgetAutoUpdatesOnceAfterABurstOfPointMoves,
                      self.test_WidgetComputesAFreeformSectionThroughThreeOrderedCurves,
+                     self.test_DraggingAPointShowsFreeformPreviewsThenTheFullSection,
                      self.test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint,
                      self.test_MarkupsPlacedOnTheFlattenedViewAreMeasured,
                      self.test_WidgetShowsErrorsInThePanel,
@@ -287,6 +288,48 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
         widget.ui.freeformCurvesListWidget.setCurrentRow(1)
         widget.ui.removeFreeformCurveButton.click()
         self.assertFalse(widget.ui.applyButton.enabled)  # one curve is not enough
+        self.delayDisplay("Test passed")
+
+    def test_DraggingAPointShowsFreeformPreviewsThenTheFullSection(self):
+        self.delayDisplay("Widget: free-form previews while a control point is dragged")
+        import json
+
+        import numpy as np
+        from CurvedSectionsLib.Logic import PARAMETERS_ATTRIBUTE
+        from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
+
+        volumeNode, _unused = self._phantomScene("Aorta")
+        curves = []
+        for name, points in zip(("arch", "branches lower", "branches upper"),
+                                aortaTreeBoundaryCurves_RAS(self._getPhantom())):
+            curve = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsCurveNode", name)
+            slicer.util.updateMarkupsControlPointsFromArray(curve, points)
+            curves.append(curve)
+        widget = self._widget()
+        p = widget._parameterNode
+        p.inputVolume, p.sectionType, p.stepMm, p.autoUpdate = volumeNode, SectionType.freeform, 1.0, True
+        for curve in curves:
+            widget.ui.freeformCurveToAddSelector.setCurrentNode(curve)
+            widget.ui.addFreeformCurveButton.click()
+        widget.ui.applyButton.click()
+
+        def preview():
+            return json.loads(p.outputFlattenedVolume.GetAttribute(PARAMETERS_ATTRIBUTE))["preview"]
+        self.assertFalse(preview())
+        dragged = curves[1]
+        position = np.array(dragged.GetNthControlPointPosition(1))
+        count = widget.computationCount
+        dragged.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent)
+        for step in range(1, 4):
+            dragged.SetNthControlPointPosition(1, *(position + [0.0, 0.0, 0.5 * step]))
+            slicer.app.processEvents()
+        self.assertTrue(self._waitFor(lambda: widget.computationCount > count), "no update while dragging")
+        self.assertTrue(preview(), "the update while dragging was not a preview")
+        self.assertIn("preview", widget.ui.statusLabel.text)
+        count = widget.computationCount
+        dragged.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent)
+        self.assertTrue(self._waitFor(lambda: widget.computationCount > count), "no full section after the drag")
+        self.assertFalse(preview())
         self.delayDisplay("Test passed")
 
     def test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint(self):
