@@ -68,6 +68,19 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
         slicer.util.updateMarkupsControlPointsFromArray(curveNode, points)
         return volumeNode, curveNode
 
+    def _aortaTreeScene(self):
+        """The phantom and the demo's three free-form curves across the aortic arch and its branches."""
+        from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
+
+        volumeNode, _unused = self._phantomScene("Aorta")
+        curves = []
+        for name, points in zip(("arch", "branches lower", "branches upper"),
+                                aortaTreeBoundaryCurves_RAS(self._getPhantom())):
+            curve = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsCurveNode", name)
+            slicer.util.updateMarkupsControlPointsFromArray(curve, points)
+            curves.append(curve)
+        return volumeNode, curves
+
     def _widget(self):
         slicer.util.selectModule("CurvedSections")
         widget = slicer.modules.curvedsections.widgetRepresentation().self()
@@ -244,15 +257,7 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
 
     def test_WidgetComputesAFreeformSectionThroughThreeOrderedCurves(self):
         self.delayDisplay("Widget: free-form section through three curves")
-        from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
-
-        volumeNode, _unused = self._phantomScene("Aorta")
-        curves = []
-        for name, points in zip(("arch", "branches lower", "branches upper"),
-                                aortaTreeBoundaryCurves_RAS(self._getPhantom())):
-            curve = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsCurveNode", name)
-            slicer.util.updateMarkupsControlPointsFromArray(curve, points)
-            curves.append(curve)
+        volumeNode, curves = self._aortaTreeScene()
         arch, lower, upper = curves
         widget = self._widget()
         p = widget._parameterNode
@@ -296,15 +301,8 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
 
         import numpy as np
         from CurvedSectionsLib.Logic import PARAMETERS_ATTRIBUTE
-        from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
 
-        volumeNode, _unused = self._phantomScene("Aorta")
-        curves = []
-        for name, points in zip(("arch", "branches lower", "branches upper"),
-                                aortaTreeBoundaryCurves_RAS(self._getPhantom())):
-            curve = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsCurveNode", name)
-            slicer.util.updateMarkupsControlPointsFromArray(curve, points)
-            curves.append(curve)
+        volumeNode, curves = self._aortaTreeScene()
         widget = self._widget()
         p = widget._parameterNode
         p.inputVolume, p.sectionType, p.stepMm, p.autoUpdate = volumeNode, SectionType.freeform, 1.0, True
