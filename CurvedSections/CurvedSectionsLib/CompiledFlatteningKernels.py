@@ -223,9 +223,12 @@ def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, 
 
 @numba.njit(**_OPTIONS)
 def rasterColumns(lineY, points, ys, firstColumn, endColumn, mapping, covered):
-    """_raster for the image columns c in [firstColumn, endColumn), each along its line c: mapping (rows,
-    columns, 3), covered (rows, columns); lineY (C, S), points (C, S, 3) the cut points."""
+    """_raster for the image columns c in [firstColumn, endColumn), each along its line c: every pixel of these
+    columns of mapping (rows, columns, 3) and covered (rows, columns), NaN and False off the line (the arrays
+    are made empty: filling them first would write them twice); lineY (C, S), points (C, S, 3) the cut points."""
     samples = lineY.shape[1]
+    rows = len(ys)
+    nan = math.nan
     for c in range(firstColumn, endColumn):
         y = lineY[c]
         count, first, last = 0, -1, -1
@@ -235,14 +238,22 @@ def rasterColumns(lineY, points, ys, firstColumn, endColumn, mapping, covered):
                 if first < 0:
                     first = n
                 last = n
-        if count < 2:
+        low, high = 0, 0
+        if count >= 2:
+            sign = -1.0 if y[first] > y[last] else 1.0
+            lowEnd, highEnd = y[first] * sign, y[last] * sign
+            yMin = sign * (lowEnd if sign > 0 else highEnd)
+            yMax = sign * (highEnd if sign > 0 else lowEnd)
+            low = searchLeft(ys, yMin - 1e-9)  # the rows inside the line
+            high = max(searchRight(ys, yMax + 1e-9), low)
+        for row in range(low):
+            mapping[row, c, 0] = mapping[row, c, 1] = mapping[row, c, 2] = nan
+            covered[row, c] = False
+        for row in range(high, rows):
+            mapping[row, c, 0] = mapping[row, c, 1] = mapping[row, c, 2] = nan
+            covered[row, c] = False
+        if high == low:
             continue
-        sign = -1.0 if y[first] > y[last] else 1.0
-        lowEnd, highEnd = y[first] * sign, y[last] * sign
-        yMin = sign * (lowEnd if sign > 0 else highEnd)
-        yMax = sign * (highEnd if sign > 0 else lowEnd)
-        low = searchLeft(ys, yMin - 1e-9)  # the rows inside the line
-        high = searchRight(ys, yMax + 1e-9)
         flipped = sign < 0
         node = first
         for row in range(low, high):

@@ -886,18 +886,20 @@ def _raster(lineY, cut_RAS, stepMm: float, maxPixels: int | None):
     the piecewise linear interpolation (np.interp's) of its cut points at their y. Returns (mapping, covered,
     y of row 0). The columns are done together, laid end to end (_rasterReference does them one by one)."""
     rows, columns, originY = _rasterShape(lineY, stepMm, maxPixels)
-    mapping = np.full((rows, columns, 3), np.nan)
-    covered = np.zeros((rows, columns), dtype=bool)
     ys = originY + np.arange(rows) * stepMm
     samples = lineY.shape[1]
     kernels = _compiledKernels()
-    if kernels is not None:  # the same arithmetic compiled, column by column
+    if kernels is not None:  # the same arithmetic compiled, column by column (the kernel writes every pixel)
+        mapping = np.empty((rows, columns, 3))
+        covered = np.empty((rows, columns), dtype=bool)
         arguments = (np.ascontiguousarray(lineY, dtype=float), np.ascontiguousarray(cut_RAS, dtype=float), ys)
 
         def compiledBlock(block):
             kernels.rasterColumns(*arguments, block.start, block.stop, mapping, covered)
         _runBlocks(compiledBlock, _blocks(columns, 4 * samples), columns * samples)
         return mapping, covered, originY
+    mapping = np.full((rows, columns, 3), np.nan)
+    covered = np.zeros((rows, columns), dtype=bool)
     sampleIndex = np.arange(samples)
     points_RAS = np.ascontiguousarray(cut_RAS).reshape(-1, 3)
 
