@@ -188,7 +188,7 @@ def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
     return normal
 
 
-def _checkPlanesCutAcross(surface, reference: ReferenceCurve, normal, spacingMm: float) -> None:
+def _checkPlanesCutAcross(reference: ReferenceCurve, normal, spacingMm: float) -> None:
     """Each plane must cut the surface across the reference curve: n . dS/dt > 0 at every M_j."""
     along = np.sum(normal * _unit(reference.curves.derivativeT(0, reference.t)), axis=-1)
     _refuseWhere(along <= 1e-6, lambda j: (
@@ -684,7 +684,7 @@ def _refineCutsReference(surface, u, cuts, levels, normal, tGrid, heights, itera
     return refined
 
 
-def transversalTangent(surface, reference: ReferenceCurve, normal) -> np.ndarray:
+def transversalTangent(reference: ReferenceCurve, normal) -> np.ndarray:
     """Unit tangent of C_h,0 at M_0, toward increasing u."""
     tangent = _unit(np.cross(normal, reference.normals_RAS[0]))
     ends = reference.curves.evaluate([1, 2], reference.t[0])
@@ -796,7 +796,7 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     spacingMm = stepMm / samplesPerPixel
     reference = referenceCurve(surface, u0, spacingMm)
     normal = planeNormal(reference, normal_RAS)
-    _checkPlanesCutAcross(surface, reference, normal, spacingMm)
+    _checkPlanesCutAcross(reference, normal, spacingMm)
 
     longest = max(curve.lengthMm for curve in surface.curves)
     lineSpacingMm = stepMm / lineSamplesPerPixel
@@ -805,7 +805,7 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     # The angle at M_0 from C_u0 (its first chord, as C'_u0 is made of chords) to C_h,0, whose tangent
     # lies in both the plane and the tangent plane (n x N), oriented toward increasing u.
     crossAngle = float(_tangentialAngle(reference.points_RAS[1] - reference.points_RAS[0],
-                                        transversalTangent(surface, reference, normal), reference.normals_RAS[0]))
+                                        transversalTangent(reference, normal), reference.normals_RAS[0]))
     # Turn the plane so that the lines run along +y and C'_u0 goes toward +x.
     rowsAlongIncreasingU = np.sin(crossAngle) > 0
     lineAngle = crossAngle if rowsAlongIncreasingU else crossAngle + np.pi
@@ -813,7 +813,7 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     reference2D = reference2D @ rotation.T
     _checkLinesCrossReference(reference2D, spacingMm)
 
-    lines = lineOrigins(surface, reference, reference2D, normal, stepMm)
+    lines = lineOrigins(reference, reference2D, normal, stepMm)
     if maxPixels is not None:  # the samples below take some 100 bytes each: refused before they are allocated
         checkPixelCount(len(u), len(lines.t), maxPixels * lineSamplesPerPixel,
                         f"flattening's sampling ({lineSamplesPerPixel} samples a pixel along the lines)", "samples",
@@ -833,7 +833,7 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
                             float(stepMm), float(lineOrigin2D[0, 0]), originY)
 
 
-def lineOrigins(surface, reference: ReferenceCurve, reference2D, normal, stepMm: float) -> LineOrigins:
+def lineOrigins(reference: ReferenceCurve, reference2D, normal, stepMm: float) -> LineOrigins:
     """One line per image column, every stepMm in x along C'_u0 (the flattened reference curve, reference2D,
     turned so that x increases along it): its point on C'_u0 where the polyline of the M'_j reaches that x,
     and its plane, the plane of the family through the point of C_u0 in the same place between M_j and
