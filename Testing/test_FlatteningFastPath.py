@@ -28,6 +28,7 @@ from CurvedSectionsLib.Flattening import (
     _rasterReference, flattenSurface, planeNormal, referenceCurve, transversalCuts, transversalCutsReference,
 )
 from CurvedSectionsLib.Mapping import mappingDerivatives
+from test_FreeformFastPaths import turnedQuadCountsReference  # the fold check as first written
 
 SEEDS = range(12)
 
@@ -305,26 +306,6 @@ def test_mapping_derivatives_are_those_of_the_first_version_bit_for_bit(shape):
             np.testing.assert_array_equal(fast, reference)
 
 
-def foldWarningsReference(surface, grid):
-    """The quad-normal part of CoonsSurface.foldWarnings as first written (np.cross, np.sum)."""
-    points = grid.points_RAS
-    normals = np.cross(points[:-1, 1:] - points[:-1, :-1], points[1:, :-1] - points[:-1, :-1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
-    counts = []
-    for k in range(surface.curveCount - 1):
-        patchNormals = normals[grid.curveRows[k]:grid.curveRows[k + 1]]
-        turned = np.zeros(patchNormals.shape[:2], dtype=bool)
-        acrossU = np.sum(patchNormals[:, 1:] * patchNormals[:, :-1], axis=-1) < 0
-        acrossV = np.sum(patchNormals[1:] * patchNormals[:-1], axis=-1) < 0
-        turned[:, 1:] |= acrossU
-        turned[:, :-1] |= acrossU
-        turned[1:] |= acrossV
-        turned[:-1] |= acrossV
-        counts.append(int(turned.sum()))
-    return counts
-
-
 @pytest.mark.parametrize("seed", range(10))
 def test_fold_warnings_count_the_quads_the_first_version_counted(seed):
     rng = np.random.default_rng(seed)
@@ -336,7 +317,7 @@ def test_fold_warnings_count_the_quads_the_first_version_counted(seed):
         pytest.skip("coinciding curves")
     grid = surface.sampleGrid(1.0)
     folds = [warning for warning in foldWarnings(surface, grid) if "folds over itself" in warning]
-    expected = [count for count in foldWarningsReference(surface, grid) if count]
+    expected = [count for count in turnedQuadCountsReference(grid.points_RAS, grid.curveRows) if count]
     assert [int(warning.split("(")[1].split()[0]) for warning in folds] == expected
 
 
