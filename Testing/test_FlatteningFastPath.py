@@ -19,15 +19,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from CurvedSectionsLib import CompiledSampling, Flattening, Sampling
+from CurvedSectionsLib import CompiledSampling, CoonsSurface as coonsModule, Flattening, Sampling
 from CurvedSectionsLib.CoonsSurface import (
-    BLENDING_POLYNOMIALS, BLENDINGS, CoonsSurface, NaturalCubicSpline, foldWarnings,
+    BLENDING_POLYNOMIALS, BLENDINGS, CoonsSurface, NaturalCubicSpline, foldWarnings, hornerCubicPoints,
 )
+from CurvedSectionsLib.Curves import cumulativeArcLengthMm
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Flattening import (
-    _rasterReference, flattenSurface, planeNormal, referenceCurve, transversalCuts, transversalCutsReference,
+    _rasterReference, flattenReferenceCurve, flattenSurface, lineOrigins, planeNormal, referenceCurve,
+    transversalCuts, transversalCutsReference, transversalTangent,
 )
 from CurvedSectionsLib.Mapping import mappingDerivatives
+from CurvedSectionsLib.RuledSurface import pcaFrame
 from test_FreeformFastPaths import turnedQuadCountsReference  # the fold check as first written
 
 SEEDS = range(12)
@@ -131,6 +134,203 @@ def test_the_reference_curve_is_on_the_surface_with_its_normals(seed):
         np.testing.assert_allclose(reference.normals_RAS, surface.normals(u0, reference.t), atol=1e-8)
 
 
+# --- The iso-curves and the reference curve's steps against their first versions, bit for bit ------
+
+def isoCurveCoefficientsFirstVersion(surface, u):
+    """CoonsSurface.isoCurves' polynomials as first written (broadcasts over (A, K, 4, 3))."""
+    u = np.asarray(u, dtype=float).reshape(-1)
+    blend0, blend1 = BLENDING_POLYNOMIALS[surface.blending]
+    f0u, f1u = surface._f0(u)[:, None, None], surface._f1(u)[:, None, None]
+    starts = np.array([curve.start for curve in surface.curves])
+    ends = np.array([curve.end for curve in surface.curves])
+    boundary = np.stack([curve(u) for curve in surface.curves], axis=1) - f0u * starts - f1u * ends
+    return (blend0[:, None] * boundary[:, :-1, None, :] + blend1[:, None] * boundary[:, 1:, None, :]
+            + f0u[..., None] * surface.side0.pieceCoefficients() + f1u[..., None] * surface.side1.pieceCoefficients())
+
+
+def isoCurvePointsFirstVersion(curves, columns, t, derivative=False):
+    """IsoCurves.evaluate (derivativeT) as first written: the patches' coefficients gathered, Horner on (..., 3)."""
+    columns, t = np.broadcast_arrays(np.asarray(columns), np.asarray(t, dtype=float))
+    patch = np.clip(np.searchsorted(curves.knotsMm, t, side="right") - 1, 0, curves.patchCount - 1)
+    s = np.asarray((t - curves.knotsMm[patch]) / curves.lengthsMm[patch])[..., None]
+    c = curves.coefficients[columns, patch]
+    if derivative:
+        return ((3.0 * c[..., 3, :] * s + 2.0 * c[..., 2, :]) * s + c[..., 1, :]) / curves.lengthsMm[patch][..., None]
+    return ((c[..., 3, :] * s + c[..., 2, :]) * s + c[..., 1, :]) * s + c[..., 0, :]
+
+
+def referenceCurveFirstVersion(surface, u0, spacingMm):
+    """(t, points, normals) of referenceCurve as first written (np.cross, np.linalg.norm on (J, 3) points)."""
+    low, high = Flattening._neighboursInU(u0)
+    curves = surface.isoCurves([u0, low, high])
+    tMax = surface.knotsMm[-1]
+    lengthEstimate = cumulativeArcLengthMm(isoCurvePointsFirstVersion(curves, 0, np.linspace(0.0, tMax, 257)))[-1]
+    denseCount = int(np.clip(np.ceil(lengthEstimate / (spacingMm / 4.0)), 256, 200_000)) + 1
+    tDense = np.linspace(0.0, tMax, denseCount)
+    arc = cumulativeArcLengthMm(isoCurvePointsFirstVersion(curves, 0, tDense))
+    t = np.interp(np.arange(int(np.floor(arc[-1] / spacingMm + 1e-9)) + 1) * spacingMm, arc, tDense)
+    derivativeU = (isoCurvePointsFirstVersion(curves, 2, t) - isoCurvePointsFirstVersion(curves, 1, t)) / (high - low)
+    normal = np.cross(derivativeU, isoCurvePointsFirstVersion(curves, 0, t, derivative=True))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return t, isoCurvePointsFirstVersion(curves, 0, t), normal / np.linalg.norm(normal, axis=-1, keepdims=True)
+
+
+def flattenReferenceCurveFirstVersion(reference):
+    chords = np.diff(reference.points_RAS, axis=0)
+    turning = Flattening._tangentialAngle(chords[:-1], chords[1:], reference.normals_RAS[1:-1])
+    headings = np.concatenate(([0.0], np.cumsum(turning)))
+    steps = np.linalg.norm(chords, axis=1)[:, None] * np.column_stack((np.cos(headings), np.sin(headings)))
+    return np.vstack(([0.0, 0.0], np.cumsum(steps, axis=0))), turning
+
+
+def firstVersionHeights(curves, normal):
+    """The heights n . S and slopes along iso-curve 0 as lineOrigins first took them (_CutSearch, _patchOf)."""
+    search = Flattening._CutSearch(curves, normal, np.array([0.0, 1.0]))
+    return lambda indices, at: search.heightAndSlope(np.zeros(len(at), dtype=np.int64), Flattening._patchOf(search, at),
+                                                     at)
+
+
+def lineOriginsFirstVersion(reference, reference2D, normal, stepMm):
+    lineX = reference2D[:, 0]
+    x = lineX[0] + np.arange(int(np.floor((lineX[-1] - lineX[0]) / stepMm + 1e-9)) + 1) * stepMm
+    j = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, len(lineX) - 2)
+    weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
+    levels = reference.points_RAS @ normal
+    level = (1 - weight) * levels[j] + weight * levels[j + 1]
+    low, high = reference.t[j].copy(), reference.t[j + 1].copy()
+    lowSign = np.sign(levels[j] - level)
+    bracketed = lowSign * np.sign(levels[j + 1] - level) < 0
+    t = Flattening._guardedNewton(firstVersionHeights(reference.curves, normal), (1 - weight) * low + weight * high,
+                                  level, low, high, lowSign, bracketed, Flattening._cutTolerance(levels), 40)
+    t[weight == 0] = reference.t[j[weight == 0]]
+    y = (1 - weight) * reference2D[j, 1] + weight * reference2D[j + 1, 1]
+    return t, isoCurvePointsFirstVersion(reference.curves, 0, t), np.column_stack((x, y))
+
+
+def assertSameBits(actual, expected, name=""):
+    """Equal bit for bit, the signs of zeros and NaN included."""
+    actual, expected = np.asarray(actual), np.asarray(expected)
+    assert actual.shape == expected.shape and actual.dtype == expected.dtype, name
+    assert np.array_equal(actual, expected, equal_nan=True), name
+    assert np.array_equal(np.signbit(actual), np.signbit(expected)), name
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "compiled"])
+@pytest.mark.parametrize("blending", ["hermite", "linear"])
+@pytest.mark.parametrize("seed", range(6))
+def test_iso_curves_and_their_points_are_the_first_versions_bit_for_bit(monkeypatch, compiled, seed, blending):
+    """isoCurves (the compiled sums and the numpy path's rows of whole patches) and evaluate, derivativeT,
+    patchAndLocal (on planes of coordinates, one iso-curve's table or whole patches gathered) as first written,
+    on columns and t of every shape they take, t at the shared curves and outside [0, tMax] included."""
+    if compiled and CompiledSampling.surfaceKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+    surface = randomSurface(seed, folded=seed % 2 == 1, blending=blending)
+    rng = np.random.default_rng(seed + 200)
+    u = np.concatenate(([0.0, 1.0, -0.25, 1.5, 0.5, 0.5], rng.uniform(0.0, 1.0, 40)))
+    curves = surface.isoCurves(u)
+    assertSameBits(curves.coefficients, isoCurveCoefficientsFirstVersion(surface, u))
+    assert curves.coefficients.flags.c_contiguous
+    assertSameBits(surface.isoCurves(u[:1]).coefficients, isoCurveCoefficientsFirstVersion(surface, u[:1]))
+    tMax = surface.knotsMm[-1]
+    t = np.concatenate((surface.knotsMm, [-1.0, tMax + 2.0, np.nan], rng.uniform(0.0, tMax, 50)))
+    patch, s = curves.patchAndLocal(t)
+    first = np.clip(np.searchsorted(curves.knotsMm, t, side="right") - 1, 0, curves.patchCount - 1)
+    assertSameBits(patch, first)
+    assertSameBits(s, (t - curves.knotsMm[first]) / curves.lengthsMm[first])
+    columns = np.arange(len(u))
+    for arguments in ((3, t), (-1, t), (3, t[7]), (columns[:, None], t[None, :]), (columns, t[:len(u)]),
+                      ([1, 2], t[7]), (columns[:5, None, None], t[:54].reshape(3, 18)[None])):
+        for derivative in (False, True):
+            method = curves.derivativeT if derivative else curves.evaluate
+            assertSameBits(method(*arguments), isoCurvePointsFirstVersion(curves, *arguments, derivative),
+                           f"{arguments[0]!r} derivative={derivative}")
+    gathered = curves.coefficients[columns[:, None], patch[None, :]]  # (A, T, 4, 3)
+    for coefficients, local in ((gathered, s[None, :]), (gathered[:, 0], s[3]), (gathered[0, 0], s), (gathered, s)):
+        expected = np.asarray(local)[..., None]
+        expected = (((coefficients[..., 3, :] * expected + coefficients[..., 2, :]) * expected
+                     + coefficients[..., 1, :]) * expected + coefficients[..., 0, :])
+        assertSameBits(hornerCubicPoints(coefficients, local), expected)
+
+
+@pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
+def test_the_reference_curve_and_the_lines_are_the_first_versions_bit_for_bit(compiled, monkeypatch, seed, folded,
+                                                                             blending, mirrored, u0, normal):
+    """referenceCurve, planeNormal, flattenReferenceCurve, transversalTangent and lineOrigins (on planes of
+    coordinates, or compiled point by point) against their first versions: the same bits."""
+    monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+    surface = randomSurface(seed, folded, blending, mirrored)
+    flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
+    reference = flattened.reference
+    for actual, expected in zip((reference.t, reference.points_RAS, reference.normals_RAS),
+                                referenceCurveFirstVersion(surface, u0, 0.2)):
+        assertSameBits(actual, expected)
+    assertSameBits(planeNormal(reference), pcaFrame(reference.points_RAS).axisA_RAS * (
+        1 if pcaFrame(reference.points_RAS).axisA_RAS @ (reference.points_RAS[-1] - reference.points_RAS[0]) >= 0
+        else -1))
+    for actual, expected in zip(flattenReferenceCurve(reference), flattenReferenceCurveFirstVersion(reference)):
+        assertSameBits(actual, expected)
+    normal = flattened.planeNormal_RAS
+    tangent = Flattening._unit(np.cross(normal, reference.normals_RAS[0]))
+    towardU = np.subtract(*isoCurvePointsFirstVersion(reference.curves, [2, 1], reference.t[0]))
+    assertSameBits(transversalTangent(reference, normal), tangent if tangent @ towardU >= 0 else -tangent)
+    lines = lineOrigins(reference, flattened.reference2D, normal, 0.8)
+    for actual, expected in zip((lines.t, lines.points_RAS, lines.points2D),
+                                lineOriginsFirstVersion(reference, flattened.reference2D, normal, 0.8)):
+        assertSameBits(actual, expected)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_plane_check_and_level_crossings_are_the_first_versions(seed):
+    """The kernels of _checkPlanesCutAcross (n . dS/dt / |dS/dt| on C_u0) and of lineOrigins' guarded Newton
+    steps against np.sum(n * _unit(derivativeT)) and _guardedNewton on the first heights, bit for bit: steps from
+    anywhere in brackets of any width, levels the curve does not reach, NaN levels, few and many iterations."""
+    kernels = CompiledSampling.surfaceKernels()
+    if kernels is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    rng = np.random.default_rng(seed)
+    surface = randomSurface(seed, folded=True)
+    curves = surface.isoCurves([0.4, 0.3, 0.5])
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    tMax = surface.knotsMm[-1]
+    t = np.concatenate((surface.knotsMm, rng.uniform(0.0, tMax, 300)))
+    along = np.empty(len(t))
+    kernels.isoCurveAlongNormal(curves.coefficients, curves.innerKnotsMm, curves.knotsMm, curves.lengthsMm, t,
+                                normal, along)
+    assertSameBits(along, np.sum(normal * Flattening._unit(isoCurvePointsFirstVersion(curves, 0, t, True)), axis=-1))
+    heightAndSlope = firstVersionHeights(curves, normal)
+    count = 400
+    low = rng.uniform(0.0, tMax, count)
+    high = np.minimum(low + rng.uniform(0.0, tMax / 2, count), tMax)
+    start = low + rng.uniform(0.0, 1.0, count) * (high - low)
+    inside = low + rng.uniform(0.0, 1.0, count) * (high - low)  # most levels reached inside the bracket
+    level = heightAndSlope(None, np.where(rng.random(count) < 0.7, inside, rng.uniform(0.0, tMax, count)))[0]
+    level += rng.normal(0.0, 1.0, count) * (rng.random(count) < 0.2)
+    level[:5] = np.nan
+    lowSign = np.sign(heightAndSlope(None, low)[0] - level)
+    bracketed = lowSign * np.sign(heightAndSlope(None, high)[0] - level) < 0
+    assert bracketed.sum() > count // 4 and (~bracketed).sum() > count // 10
+    heights = np.ascontiguousarray(curves.heightCoefficients(normal)[0])
+    for iterations in (1, 3, 40):
+        expected = [start.copy(), low.copy(), high.copy()]
+        Flattening._guardedNewton(heightAndSlope, expected[0], level, expected[1], expected[2], lowSign, bracketed,
+                                  1e-10, iterations)
+        actual = [start.copy(), low.copy(), high.copy()]
+        kernels.isoCurveLevelCrossings(heights, curves.innerKnotsMm, curves.knotsMm[:-1], 1.0 / curves.lengthsMm,
+                                       level, actual[1], actual[2], lowSign, bracketed, 1e-10, iterations, actual[0])
+        for name, a, b in zip(("t", "low", "high"), actual, expected):
+            assertSameBits(a, b, f"{name} after {iterations}")
+
+
+def test_a_reference_curve_without_tangent_planes_is_refused_on_both_paths(compiled):
+    """Two straight curves along one line: a surface with no tangent plane, its normals 0 / 0 on both paths."""
+    line = np.column_stack([np.linspace(0.0, 10.0, 11), np.zeros(11), np.zeros(11)])
+    surface = CoonsSurface([line, line + [5.0, 0.0, 0.0]])
+    with pytest.raises(CurvedSectionsError, match=r"no tangent plane at M_0 \(0.0 mm along the reference curve"):
+        referenceCurve(surface, 0.5, 0.25)
+
+
 # --- Cuts, cut points, lines and raster against the first implementation ------------------
 
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
@@ -226,6 +426,64 @@ def test_the_raster_is_that_of_the_first_implementation_on_lines_either_way_roun
         assert fast[2] == reference[2]
     assert directions == {True, False}
     assert np.isnan(flattened.lineY[:, column + 1:]).any() or np.isnan(flattened.lineY[:, :column]).any()
+
+
+def linesOnAGrid(rng, columns: int, samples: int) -> np.ndarray:
+    """lineY of lines whose samples are on a grid of 1/4 mm, several at the same y at places, every other line
+    falling, with NaN ends of any length; line 0 has no finite sample, line 1 a single one."""
+    lineY = 0.25 * np.cumsum(rng.integers(0, 4, (columns, samples)), axis=1) - 0.25 * rng.integers(0, 40, (columns, 1))
+    lineY[1::2] *= -1.0
+    for column in range(columns):
+        lineY[column, :rng.integers(0, samples // 3)] = np.nan
+        lineY[column, samples - rng.integers(0, samples // 3):] = np.nan
+    lineY[0] = np.nan
+    lineY[1, 1:] = np.nan
+    return lineY
+
+
+def linesGoingBack(rng, columns: int, samples: int) -> np.ndarray:
+    """lineY of lines with 1 to 4 samples inside each mm (k, k + 1), those inside one of them in reverse order
+    (the line goes back there); every other line falling, NaN at the end. On pixels 1 mm apart at whole mm, no
+    pixel falls where a line goes back: np.interp and the first version's walk take the same samples."""
+    lineY = np.full((columns, samples), np.nan)
+    for column in range(columns):
+        inside = [np.sort(rng.uniform(0.05, 0.95, rng.integers(1, 5))) for _ in range(samples // 4)]
+        back = rng.choice([k for k, fractions in enumerate(inside) if len(fractions) > 1])
+        inside[back] = inside[back][::-1]
+        y = np.concatenate([k + fractions for k, fractions in enumerate(inside)])[:samples]
+        lineY[column, :len(y)] = -y if column % 2 else y
+    return lineY
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("lines, stepMm", [("grid", 0.5), ("grid", 0.05), ("grid", 4.0), ("back", 1.0)])
+@pytest.mark.filterwarnings("ignore:invalid value encountered in cast")  # the numpy path on a line of NaN only
+def test_the_compiled_raster_in_blocks_of_any_width_is_the_numpy_paths(monkeypatch, seed, lines, stepMm):
+    """rasterColumns on lines made for its edges, in blocks of columns of several widths, against the numpy
+    path bit for bit, and its pixels against _rasterReference's: lines rising and falling, samples at the same
+    y, samples at pixel centres, many samples a pixel or pixels a sample, NaN ends, fewer than 2 finite
+    samples. Lines going back, which the kernel takes the first version's way: bit for bit against
+    _rasterReference too. (On the grid, np.interp on a falling line reversed takes a pixel at a sample from the
+    sample, where the fast paths interpolate to it, and the last of samples at the same y, not the first.)"""
+    kernels = CompiledSampling.flatteningKernels()
+    if kernels is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    rng = np.random.default_rng(seed)
+    lineY = linesOnAGrid(rng, 37, 80) if lines == "grid" else linesGoingBack(rng, 37, 80)
+    cut_RAS = rng.normal(0.0, 10.0, lineY.shape + (3,))
+    reference, covered, originY = _rasterReference(lineY, cut_RAS, stepMm, None)
+    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
+    numpyPath = Flattening._raster(lineY, cut_RAS, stepMm, None)
+    np.testing.assert_array_equal(numpyPath[1], covered)
+    assert numpyPath[2] == originY and covered.sum() > 100
+    ys = originY + np.arange(len(covered)) * stepMm
+    for widths in ([37], [1, 2, 5, 29], [16, 16, 5]):
+        mapping, compiledCovered = np.empty_like(reference), np.empty_like(covered)
+        for start, stop in zip(np.cumsum([0, *widths[:-1]]), np.cumsum(widths)):
+            kernels.rasterColumns(lineY, cut_RAS, ys, int(start), int(stop), mapping, compiledCovered)
+        np.testing.assert_array_equal(compiledCovered, covered)
+        assert np.array_equal(mapping, numpyPath[0], equal_nan=True)
+        assert lines == "grid" or np.array_equal(mapping, reference, equal_nan=True)
 
 
 def test_one_thread_and_several_give_the_same_flattening(compiled, monkeypatch):

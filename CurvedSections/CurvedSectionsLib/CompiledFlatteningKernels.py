@@ -222,24 +222,43 @@ def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, 
 
 
 @numba.njit(**_OPTIONS)
+def finiteEnds(y):
+    """(first, last): the first and the last finite sample of y, last <= first where fewer than 2 are."""
+    first, last = 0, len(y) - 1
+    while first <= last and not math.isfinite(y[first]):
+        first += 1
+    while last > first and not math.isfinite(y[last]):
+        last -= 1
+    return first, last
+
+
+@numba.njit(**_OPTIONS)
+def risesBetween(y, first, last, sign):
+    """Whether y * sign is non-decreasing (and not NaN) from first to last: every comparison made, no early
+    exit, so that it vectorizes."""
+    rising = 0
+    for n in range(first, last):
+        rising += y[n + 1] * sign >= y[n] * sign
+    return rising == last - first
+
+
+@numba.njit(**_OPTIONS)
 def rasterColumns(lineY, points, ys, firstColumn, endColumn, mapping, covered):
     """_raster for the image columns c in [firstColumn, endColumn), each along its line c: every pixel of these
     columns of mapping (rows, columns, 3) and covered (rows, columns), NaN and False off the line (the arrays
-    are made empty: filling them first would write them twice); lineY (C, S), points (C, S, 3) the cut points."""
-    samples = lineY.shape[1]
+    are made empty: filling them first would write them twice); lineY (C, S), points (C, S, 3) the cut points.
+    Where y * sign never decreases along the line (as on a flattening's lines), the rows are taken in its
+    order and each row's interval is found from a guess carried from row to row, the branches of its check
+    then predictable; elsewhere the rows go down the image and the walk is the first version's."""
     rows = len(ys)
     nan = math.nan
+    rowStep = abs(ys[1] - ys[0]) if rows > 1 else 1.0
     for c in range(firstColumn, endColumn):
         y = lineY[c]
-        count, first, last = 0, -1, -1
-        for n in range(samples):
-            if math.isfinite(y[n]):
-                count += 1
-                if first < 0:
-                    first = n
-                last = n
+        first, last = finiteEnds(y)
         low, high = 0, 0
-        if count >= 2:
+        sign, yMin, yMax = 1.0, 0.0, 0.0
+        if last > first:  # at least 2 finite samples, the samples between them finite or not
             sign = -1.0 if y[first] > y[last] else 1.0
             lowEnd, highEnd = y[first] * sign, y[last] * sign
             yMin = sign * (lowEnd if sign > 0 else highEnd)
@@ -255,15 +274,39 @@ def rasterColumns(lineY, points, ys, firstColumn, endColumn, mapping, covered):
         if high == low:
             continue
         flipped = sign < 0
+        rising = risesBetween(y, first, last, sign)
         node = first
-        for row in range(low, high):
+        lastBelow = first - 1  # the last sample whose y * sign <= the row's: first - 1 for none
+        guess, rate = first - 1.0, 0.0  # lastBelow's guess, as a fractional sample, and its change a row
+        for step in range(high - low):
+            row = high - 1 - step if flipped and rising else low + step
             query = ys[row]
             key = query * sign
-            # the interval [node, node + 1] of y (made increasing) that holds the query, held at the ends
-            while node < last - 1 and key >= y[node + 1] * sign:
-                node += 1
-            while node > first and key < y[node] * sign:
-                node -= 1
+            if rising:
+                # The same interval as the walk: on increasing y * sign, it is the only one that stops the walk.
+                guess += rate
+                if not guess >= first - 1.0:
+                    guess = first - 1.0
+                elif guess > last:
+                    guess = float(last)
+                guessed = lastBelow = int(guess)
+                while lastBelow < last and y[lastBelow + 1] * sign <= key:
+                    lastBelow += 1
+                while lastBelow >= first and y[lastBelow] * sign > key:
+                    lastBelow -= 1
+                node = min(max(lastBelow, first), last - 1)
+                if lastBelow != guessed or step == 0:  # the guess again, from the spacing of the samples here
+                    lowKey = y[node] * sign
+                    spacing = y[node + 1] * sign - lowKey
+                    if spacing > 0:
+                        rate = rowStep / spacing
+                        guess = node + (key - lowKey) / spacing
+            else:
+                # the interval [node, node + 1] of y (made increasing) that holds the query, held at the ends
+                while node < last - 1 and key >= y[node + 1] * sign:
+                    node += 1
+                while node > first and key < y[node] * sign:
+                    node -= 1
             lowNode, highNode = (node + 1, node) if flipped else (node, node + 1)
             lowY, highY = y[lowNode], y[highNode]
             atLow = query < yMin or query == lowY

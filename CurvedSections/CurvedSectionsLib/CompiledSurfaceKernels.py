@@ -10,6 +10,14 @@ division by zero gives inf or NaN as numpy's does, not an exception.
 - turnedQuadCounts: the fold check's count of the quads of a range of rows of one patch that face over 90
   degrees away from a neighbour in the patch, the same counts as the numpy path's (below); each quad's normal
   computed once, on rolling rows, instead of some twenty array passes.
+- isoCurveCoefficients: CoonsSurface.isoCurves' polynomials from the curves' points at u, in one pass.
+- isoCurvePoints, isoCurveArcLengths, isoCurveNormals, isoCurveAlongNormal, isoCurveLevelCrossings,
+  tangentialTurns: the flattening's steps along the reference curve C_u0 on its iso-curves
+  (Flattening.referenceCurve, _checkPlanesCutAcross, lineOrigins and its guarded Newton steps,
+  transversalTangent, flattenReferenceCurve), point by point instead of some hundred array passes on a few
+  thousand points; under Flattening.USE_COMPILED. These and isoCurveCoefficients compute their numpy paths'
+  operations in the same order: the same bits (Testing/test_FlatteningFastPath.py compares both paths with the
+  first versions).
 
 Whether two quads face away from each other is the sign of the dot product of their unit normals, which the
 numpy path computes as n / |n| (three divisions and a square root a quad). The sign of the plain dot product
@@ -49,6 +57,192 @@ def gridRows(coefficients, patches, local, firstRow, endRow, points):
                 c3 = coefficients[column, patch, 3, axis]
                 points[row, column, axis] = ((c3 * s + c2) * s + c1) * s + c0
 
+
+@numba.njit(**_OPTIONS)
+def isoCurveCoefficients(curvePoints, f0u, f1u, starts, ends, blend0, blend1, side0, side1, boundary, coefficients):
+    """CoonsSurface.isoCurves' polynomials, its numpy path's operations in their order: D_k = (C_k(u) - f0u C_k(0))
+    - f1u C_k(1) and coefficients[a, k, p] = ((blend0[p] D_k + blend1[p] D_k+1) + f0u side0[k, p]) + f1u
+    side1[k, p]; curvePoints (A, n * 3) the C_k(u[a]), starts and ends (n * 3,), boundary (n * 3,) a buffer,
+    coefficients (A, K, 4, 3)."""
+    columns, patches = coefficients.shape[0], coefficients.shape[1]
+    rows = coefficients.reshape(columns, patches * 12)
+    pieces0, pieces1 = side0.ravel(), side1.ravel()
+    for column in range(columns):
+        weight0, weight1 = f0u[column], f1u[column]
+        for index in range(boundary.shape[0]):
+            boundary[index] = (curvePoints[column, index] - weight0 * starts[index]) - weight1 * ends[index]
+        row = rows[column]
+        for patch in range(patches):
+            for power in range(4):
+                low, high = blend0[power], blend1[power]
+                for axis in range(3):
+                    index = 12 * patch + 3 * power + axis
+                    row[index] = (((boundary[3 * patch + axis] * low + boundary[3 * patch + 3 + axis] * high)
+                                   + weight0 * pieces0[index]) + weight1 * pieces1[index])
+
+
+@numba.njit(**_OPTIONS)
+def isoCurvePatch(innerKnotsMm, t):
+    """IsoCurves.patchAndLocal's patch: np.searchsorted(innerKnotsMm, t, side="right") (NaN after every knot)."""
+    if math.isnan(t):
+        return innerKnotsMm.shape[0]
+    patch = 0
+    while patch < innerKnotsMm.shape[0] and innerKnotsMm[patch] <= t:
+        patch += 1
+    return patch
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveCoordinate(coefficients, column, patch, s, axis):
+    """One coordinate of IsoCurves.evaluateLocal: ((c3 s + c2) s + c1) s + c0."""
+    return (((coefficients[column, patch, 3, axis] * s + coefficients[column, patch, 2, axis]) * s
+             + coefficients[column, patch, 1, axis]) * s + coefficients[column, patch, 0, axis])
+
+
+@numba.njit(**_OPTIONS)
+def isoCurvePoints(coefficients, column, innerKnotsMm, knotsMm, lengthsMm, t, points):
+    """points[i] = IsoCurves.evaluate(column, t[i])."""
+    for index in range(t.shape[0]):
+        patch = isoCurvePatch(innerKnotsMm, t[index])
+        s = (t[index] - knotsMm[patch]) / lengthsMm[patch]
+        for axis in range(3):
+            points[index, axis] = isoCurveCoordinate(coefficients, column, patch, s, axis)
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveArcLengths(coefficients, column, innerKnotsMm, knotsMm, lengthsMm, t, arcLengths):
+    """arcLengths[i]: the length of the polyline of iso-curve column's points at t[0..i] (Flattening._arcLengthsMm:
+    chords sqrt((dx dx + dy dy) + dz dz), summed in order from 0)."""
+    x0 = y0 = z0 = 0.0
+    for index in range(t.shape[0]):
+        patch = isoCurvePatch(innerKnotsMm, t[index])
+        s = (t[index] - knotsMm[patch]) / lengthsMm[patch]
+        x = isoCurveCoordinate(coefficients, column, patch, s, 0)
+        y = isoCurveCoordinate(coefficients, column, patch, s, 1)
+        z = isoCurveCoordinate(coefficients, column, patch, s, 2)
+        if index == 0:
+            arcLengths[0] = 0.0
+        else:
+            dx, dy, dz = x - x0, y - y0, z - z0
+            arcLengths[index] = arcLengths[index - 1] + math.sqrt((dx * dx + dy * dy) + dz * dz)
+        x0, y0, z0 = x, y, z
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveAcross(coefficients, patch, s, deltaU, axis):
+    """(S_2 - S_1) / deltaU, one coordinate: the finite difference across the iso-curves 1 and 2."""
+    return (isoCurveCoordinate(coefficients, 2, patch, s, axis)
+            - isoCurveCoordinate(coefficients, 1, patch, s, axis)) / deltaU
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveAlong(coefficients, patch, s, length, axis):
+    """dS_0/dt, one coordinate, as IsoCurves.derivativeLocal: (((c3 3) s + c2 2) s + c1) / length."""
+    return (((coefficients[0, patch, 3, axis] * 3.0) * s + coefficients[0, patch, 2, axis] * 2.0) * s
+            + coefficients[0, patch, 1, axis]) / length
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveNormals(coefficients, innerKnotsMm, knotsMm, lengthsMm, t, deltaU, points, normals):
+    """points[i] = iso-curve 0 at t[i] and normals[i] = Flattening._isoCurveNormals there: (S_2 - S_1) / deltaU
+    x dS_0/dt (np.cross's products and differences), divided by its length (NaN where it is 0)."""
+    for index in range(t.shape[0]):
+        patch = isoCurvePatch(innerKnotsMm, t[index])
+        length = lengthsMm[patch]
+        s = (t[index] - knotsMm[patch]) / length
+        for axis in range(3):
+            points[index, axis] = isoCurveCoordinate(coefficients, 0, patch, s, axis)
+        a0 = isoCurveAcross(coefficients, patch, s, deltaU, 0)
+        a1 = isoCurveAcross(coefficients, patch, s, deltaU, 1)
+        a2 = isoCurveAcross(coefficients, patch, s, deltaU, 2)
+        b0 = isoCurveAlong(coefficients, patch, s, length, 0)
+        b1 = isoCurveAlong(coefficients, patch, s, length, 1)
+        b2 = isoCurveAlong(coefficients, patch, s, length, 2)
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        norm = math.sqrt((n0 * n0 + n1 * n1) + n2 * n2)
+        normals[index, 0] = n0 / norm
+        normals[index, 1] = n1 / norm
+        normals[index, 2] = n2 / norm
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveAlongNormal(coefficients, innerKnotsMm, knotsMm, lengthsMm, t, normal, along):
+    """along[i] = normal . dS_0/dt / |dS_0/dt| at t[i], as Flattening._checkPlanesCutAcross computes it (the sum
+    from +0.0, as np.sum's)."""
+    for index in range(t.shape[0]):
+        patch = isoCurvePatch(innerKnotsMm, t[index])
+        length = lengthsMm[patch]
+        s = (t[index] - knotsMm[patch]) / length
+        d0 = isoCurveAlong(coefficients, patch, s, length, 0)
+        d1 = isoCurveAlong(coefficients, patch, s, length, 1)
+        d2 = isoCurveAlong(coefficients, patch, s, length, 2)
+        norm = math.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+        along[index] = (((d0 / norm) * normal[0] + 0.0) + (d1 / norm) * normal[1]) + (d2 / norm) * normal[2]
+
+
+@numba.njit(**_OPTIONS)
+def isoCurveLevelCrossings(heights, innerKnotsMm, knotsMm, inverseLengthsMm, level, low, high, lowSign, bracketed,
+                           tolerance, iterations, t):
+    """Flattening._guardedNewton on the height n . S(u0, t) = level[i] of one iso-curve (heights (K, 4): its
+    polynomials, IsoCurves.heightCoefficients; _CutSearch.heightAndSlope's arithmetic), point by point, in place
+    on t, low and high: the same steps, each point until it converges."""
+    for index in range(t.shape[0]):
+        for _ in range(iterations):
+            at = t[index]
+            patch = isoCurvePatch(innerKnotsMm, at)
+            inverse = inverseLengthsMm[patch]
+            s = (at - knotsMm[patch]) * inverse
+            c0, c1, c2, c3 = heights[patch, 0], heights[patch, 1], heights[patch, 2], heights[patch, 3]
+            residual = (((c3 * s + c2) * s + c1) * s + c0) - level[index]
+            if not abs(residual) >= tolerance:  # converged (or NaN): no step
+                break
+            slope = ((3.0 * c3 * s + 2.0 * c2) * s + c1) * inverse
+            sign = 1.0 if residual > 0.0 else (-1.0 if residual < 0.0 else 0.0)
+            onLowSide = sign == lowSign[index]
+            guarded = bracketed[index]
+            if guarded and onLowSide:
+                low[index] = at
+            if guarded and not onLowSide:
+                high[index] = at
+            newton = at - residual / slope
+            lo, hi = low[index], high[index]
+            finite = math.isfinite(newton)
+            if guarded and (not finite or newton <= lo or newton >= hi):
+                t[index] = 0.5 * (lo + hi)
+            elif finite:  # np.clip(newton, lo, hi): np.minimum(np.maximum(newton, lo), hi), NaN kept
+                clipped = newton if newton >= lo else lo
+                t[index] = clipped if clipped <= hi or math.isnan(clipped) else hi
+
+
+@numba.njit(**_OPTIONS)
+def tangentialTurns(points, normals, numerators, denominators, chordLengths):
+    """Flattening.flattenReferenceCurve's terms: of the chords c_j = M_j+1 - M_j, their lengths and, for each
+    interior M_j, the arctangent's arguments N . (a x b) and a . b of the chords before and after it projected on
+    its tangent plane (a = c - (c . N) N); the dot products summed from +0.0 as np.sum's."""
+    for index in range(points.shape[0] - 1):
+        c0 = points[index + 1, 0] - points[index, 0]
+        c1 = points[index + 1, 1] - points[index, 1]
+        c2 = points[index + 1, 2] - points[index, 2]
+        chordLengths[index] = math.sqrt(((c0 * c0 + 0.0) + c1 * c1) + c2 * c2)
+    for index in range(points.shape[0] - 2):
+        n0, n1, n2 = normals[index + 1, 0], normals[index + 1, 1], normals[index + 1, 2]
+        f0 = points[index + 1, 0] - points[index, 0]
+        f1 = points[index + 1, 1] - points[index, 1]
+        f2 = points[index + 1, 2] - points[index, 2]
+        g0 = points[index + 2, 0] - points[index + 1, 0]
+        g1 = points[index + 2, 1] - points[index + 1, 1]
+        g2 = points[index + 2, 2] - points[index + 1, 2]
+        along = ((f0 * n0 + 0.0) + f1 * n1) + f2 * n2
+        f0, f1, f2 = f0 - along * n0, f1 - along * n1, f2 - along * n2
+        along = ((g0 * n0 + 0.0) + g1 * n1) + g2 * n2
+        g0, g1, g2 = g0 - along * n0, g1 - along * n1, g2 - along * n2
+        cross0 = f1 * g2 - f2 * g1
+        cross1 = f2 * g0 - f0 * g2
+        cross2 = f0 * g1 - f1 * g0
+        numerators[index] = ((n0 * cross0 + 0.0) + n1 * cross1) + n2 * cross2
+        denominators[index] = ((f0 * g0 + 0.0) + f1 * g1) + f2 * g2
 
 @numba.njit(**_OPTIONS)
 def quadNormals(points, row, planes, normals):

@@ -31,8 +31,8 @@ from .Curves import cumulativeArcLengthMm, validatedPolyline
 from .Errors import CurvedSectionsError
 from .Sampling import forRowBlocks
 
-# The mesh grid and the fold check through CompiledSurfaceKernels where numba is installed (CompiledSampling's
-# switch too): the same fold counts, the same grid points to round-off.
+# The mesh grid, the fold check and the iso-curves' polynomials through CompiledSurfaceKernels where numba is
+# installed (CompiledSampling's switch too): the same fold counts and polynomials, the same grid points to round-off.
 USE_COMPILED = True
 
 
@@ -189,9 +189,45 @@ class CoonsGrid:
 
 def hornerCubicPoints(coefficients, s):
     """sum_p coefficients[..., p, :] s^p, p = 0..3: coefficients (..., 4, 3) and s (...); points (..., 3)."""
-    s = np.asarray(s)[..., None]
-    return (((coefficients[..., 3, :] * s + coefficients[..., 2, :]) * s + coefficients[..., 1, :]) * s
-            + coefficients[..., 0, :])
+    s = np.asarray(s)
+    shape = np.broadcast_shapes(coefficients.shape[:-2], s.shape)
+    points = np.empty(shape + (3,), dtype=np.result_type(coefficients, s))
+    coefficients = coefficients.reshape((1,) * (len(shape) + 2 - coefficients.ndim) + coefficients.shape)
+    _horner(*(_coordinatePlanes(coefficients[..., power, :]) for power in range(4)), s, _coordinatePlanes(points))
+    return points
+
+
+def _coordinatePlanes(points):
+    """The (3, ...) view of points (..., 3): numpy's inner loops then run along the points, not along x, y, z."""
+    return points.transpose((points.ndim - 1, *range(points.ndim - 1)))
+
+
+def _localShape(columns, patch, s) -> tuple:
+    """The shape of the points at (columns, patch, s), broadcast together (usually that of patch and s)."""
+    shape = np.shape(patch)
+    if np.ndim(columns) or np.shape(s) != shape:
+        shape = np.broadcast_shapes(np.shape(columns), shape, np.shape(s))
+    return shape
+
+
+def _horner(c0, c1, c2, c3, s, out):
+    """out = ((c3 s + c2) s + c1) s + c0 on planes of coordinates (3, ...), in place on a contiguous temporary."""
+    work = np.multiply(c3, s, out=np.empty(out.shape, out.dtype))
+    work += c2
+    work *= s
+    work += c1
+    work *= s
+    return np.add(work, c0, out=out)
+
+
+def _hornerDerivative(c1, c2, c3, s, lengthsMm, out):
+    """out = ((3 c3 s + 2 c2) s + c1) / lengthsMm, on planes as _horner."""
+    work = np.multiply(c3, 3.0, out=np.empty(out.shape, out.dtype))
+    work *= s
+    work += np.multiply(c2, 2.0, out=np.empty(out.shape, out.dtype))
+    work *= s
+    work += c1
+    return np.divide(work, lengthsMm, out=out)
 
 
 class IsoCurves:
@@ -208,6 +244,7 @@ class IsoCurves:
         self.knotsMm = knotsMm  # (K + 1,)
         self.lengthsMm = np.diff(knotsMm)  # (K,)
         self.coefficients = coefficients  # (A, K, 4, 3)
+        self.innerKnotsMm = np.ascontiguousarray(knotsMm[1:-1])  # (K - 1,): the shared curves
 
     @property
     def patchCount(self) -> int:
@@ -217,7 +254,8 @@ class IsoCurves:
         """(patch, s) of parameters t, as CoonsSurface.evaluate picks the patch (the one above at a shared
         curve, the last one at the end)."""
         t = np.asarray(t, dtype=float)
-        patch = np.clip(np.searchsorted(self.knotsMm, t, side="right") - 1, 0, self.patchCount - 1)
+        # the shared curves at or below t: np.clip(np.searchsorted(knotsMm, t, "right") - 1, 0, K - 1), NaN last
+        patch = np.searchsorted(self.innerKnotsMm, t, side="right")
         return patch, (t - self.knotsMm[patch]) / self.lengthsMm[patch]
 
     def heightCoefficients(self, normal) -> np.ndarray:
@@ -228,20 +266,51 @@ class IsoCurves:
 
     def evaluate(self, columns, t) -> np.ndarray:
         """Points S(u[columns], t) (..., 3), columns and t broadcast."""
-        columns, t = np.broadcast_arrays(np.asarray(columns), np.asarray(t, dtype=float))
+        columns, t = self._broadcast(columns, t)
         patch, s = self.patchAndLocal(t)
         return self.evaluateLocal(columns, patch, s)
 
     def evaluateLocal(self, columns, patch, s) -> np.ndarray:
-        return hornerCubicPoints(self.coefficients[columns, patch], s)
+        return self._localPoints(columns, patch, s, False)
 
     def derivativeT(self, columns, t) -> np.ndarray:
         """dS/dt (..., 3) at (u[columns], t), of the patch evaluate picks."""
-        columns, t = np.broadcast_arrays(np.asarray(columns), np.asarray(t, dtype=float))
+        columns, t = self._broadcast(columns, t)
         patch, s = self.patchAndLocal(t)
-        c = self.coefficients[columns, patch]
-        s = s[..., None]
-        return ((3.0 * c[..., 3, :] * s + 2.0 * c[..., 2, :]) * s + c[..., 1, :]) / self.lengthsMm[patch][..., None]
+        return self.derivativeLocal(columns, patch, s)
+
+    def derivativeLocal(self, columns, patch, s) -> np.ndarray:
+        """derivativeT at the patches and local s of patchAndLocal."""
+        return self._localPoints(columns, patch, s, True)
+
+    def _localPoints(self, columns, patch, s, derivative: bool) -> np.ndarray:
+        points = np.empty(_localShape(columns, patch, s) + (3,))
+        self.localPlanes(columns, patch, s, derivative, out=_coordinatePlanes(points))
+        return points
+
+    def localPlanes(self, columns, patch, s, derivative: bool = False, out=None) -> np.ndarray:
+        """evaluateLocal (derivativeLocal) as planes of coordinates (3, ...): x, y and z each contiguous (in out,
+        where given), the arithmetic of hornerCubicPoints (of derivativeT) on them."""
+        s = np.asarray(s)
+        shape = _localShape(columns, patch, s)
+        if np.ndim(columns) == 0:  # one iso-curve: its (4, 3, K) table made contiguous, gathered by patch
+            planes = np.take(np.ascontiguousarray(self.coefficients[columns].transpose(1, 2, 0)), patch, axis=2)
+            planes = planes.reshape((4, 3) + (1,) * (len(shape) - np.ndim(patch)) + np.shape(patch))
+        else:  # whole patches gathered (..., 4, 3), their planes strided
+            gathered = np.take(self.coefficients.reshape(-1, 4, 3), np.asarray(columns) * self.patchCount + patch,
+                               axis=0)
+            gathered = gathered.reshape((1,) * (len(shape) + 2 - gathered.ndim) + gathered.shape)
+            planes = [_coordinatePlanes(gathered[..., power, :]) for power in range(4)]
+        if out is None:
+            out = np.empty((3,) + shape)
+        if derivative:
+            return _hornerDerivative(planes[1], planes[2], planes[3], s, self.lengthsMm[patch], out)
+        return _horner(planes[0], planes[1], planes[2], planes[3], s, out)
+
+    @staticmethod
+    def _broadcast(columns, t):
+        columns, t = np.asarray(columns), np.asarray(t, dtype=float)
+        return (columns, t) if columns.ndim == 0 else np.broadcast_arrays(columns, t)  # a scalar column broadcasts
 
     def grid(self, t) -> np.ndarray:
         """(len(t), A, 3): every iso-curve at every t, one matrix product per patch."""
@@ -257,6 +326,20 @@ class IsoCurves:
             result[rows] = np.einsum("rp,pc->rc", s[rows, None] ** np.arange(4), coefficients).reshape(
                 len(rows), columns, 3)
         return result
+
+
+@dataclasses.dataclass(frozen=True)
+class _IsoCurveTables:
+    """CoonsSurface.isoCurves' inputs that do not depend on u."""
+
+    coordinates: list  # (normalized arc length, contiguous x, y or z) of each curve's polyline, curve by curve
+    starts: np.ndarray  # (n * 3,): C_k(0), curve by curve
+    ends: np.ndarray  # (n * 3,): C_k(1)
+    blendings: tuple  # the coefficients of f0 and f1 (BLENDING_POLYNOMIALS)
+    sides: tuple  # (K, 4, 3): the pieces of side0 and side1 (NaturalCubicSpline.pieceCoefficients)
+    repeatedColumns: np.ndarray  # (n * 12,): the column of (A, n * 3) for D_k's axis, for each power
+    repeatedBlendings: tuple  # (K * 12,): the blendings' coefficient of each power, for each patch and axis
+    flatSides: tuple  # (K * 12,): sides, raveled
 
 
 class CoonsSurface:
@@ -342,16 +425,55 @@ class CoonsSurface:
     def isoCurves(self, u) -> IsoCurves:
         """The iso-curves at the given u (A,) as polynomials (IsoCurves), for evaluating many t on them."""
         u = np.asarray(u, dtype=float).reshape(-1)
-        blend0, blend1 = BLENDING_POLYNOMIALS[self.blending]
-        f0u, f1u = self._f0(u)[:, None, None], self._f1(u)[:, None, None]
-        starts = np.array([curve.start for curve in self.curves])
-        ends = np.array([curve.end for curve in self.curves])
+        tables = self._isoCurveTables()
+        f0u, f1u = self._f0(u), self._f1(u)
         # S = f0(s) D_k + f1(s) D_k+1 + f0(u) side0(s) + f1(u) side1(s), D_k = C_k(u) - f0(u) C_k(0) - f1(u) C_k(1)
-        boundary = np.stack([curve(u) for curve in self.curves], axis=1) - f0u * starts - f1u * ends  # (A, n, 3)
-        coefficients = (blend0[:, None] * boundary[:, :-1, None, :] + blend1[:, None] * boundary[:, 1:, None, :]
-                        + f0u[..., None] * self.side0.pieceCoefficients()
-                        + f1u[..., None] * self.side1.pieceCoefficients())
-        return IsoCurves(u, self.knotsMm, coefficients)
+        clipped = np.clip(u, 0.0, 1.0)  # the curves' points at u, as BoundaryCurve gives them
+        boundary = np.empty((len(u), 3 * self.curveCount))  # (A, n * 3): x, y, z of each C_k(u), then D_k
+        for column, (arcLength, coordinate) in enumerate(tables.coordinates):
+            boundary[:, column] = np.interp(clipped, arcLength, coordinate)
+        kernels = _compiledKernels()
+        if kernels is not None:  # the same operations, in one pass
+            coefficients = np.empty((len(u), self.curveCount - 1, 4, 3))
+            kernels.isoCurveCoefficients(boundary, f0u, f1u, tables.starts, tables.ends, *tables.blendings,
+                                         *tables.sides, np.empty(boundary.shape[1]), coefficients)
+            return IsoCurves(u, self.knotsMm, coefficients)
+        boundary -= f0u[:, None] * tables.starts
+        boundary -= f1u[:, None] * tables.ends
+        # (A, K * 12) rows of whole patches, numpy's inner loops along them (not along x, y, z): D_k and D_k+1
+        # repeated for the 4 powers of s, times the blendings' coefficients of that power; in place, as large
+        # temporaries cost more than their arithmetic (fresh pages)
+        coefficients = np.take(boundary, tables.repeatedColumns[:-12], axis=1)
+        coefficients *= tables.repeatedBlendings[0]
+        term = np.take(boundary, tables.repeatedColumns[12:], axis=1)
+        term *= tables.repeatedBlendings[1]
+        coefficients += term
+        coefficients += np.multiply(f0u[:, None], tables.flatSides[0], out=term)
+        coefficients += np.multiply(f1u[:, None], tables.flatSides[1], out=term)
+        return IsoCurves(u, self.knotsMm, coefficients.reshape(len(u), self.curveCount - 1, 4, 3))
+
+    def _isoCurveTables(self) -> _IsoCurveTables:
+        """What isoCurves takes from the curves and the side splines whatever u: made once a surface."""
+        key = (self.curves, self.side0, self.side1, self.blending)
+        cached = getattr(self, "_isoCurveCache", None)
+        if cached is not None and all(a is b for a, b in zip(cached[0], key)):
+            return cached[1]
+        blend0, blend1 = BLENDING_POLYNOMIALS[self.blending]
+        sides = tuple(np.ascontiguousarray(side.pieceCoefficients()) for side in (self.side0, self.side1))  # (K, 4, 3)
+        patches = self.curveCount - 1
+        curveColumns = (3 * np.arange(self.curveCount)[:, None, None] + np.arange(3)[None, None, :]
+                        + np.zeros((1, 4, 1), dtype=int))  # (n, 4, 3): the column of D_k's axis for each power
+        tables = _IsoCurveTables(
+            coordinates=[(curve.normalizedArcLength, np.ascontiguousarray(curve.points[:, axis]))
+                         for curve in self.curves for axis in range(3)],
+            starts=np.concatenate([curve.start for curve in self.curves]),
+            ends=np.concatenate([curve.end for curve in self.curves]),
+            blendings=(blend0, blend1), sides=sides,
+            repeatedColumns=curveColumns.ravel(),
+            repeatedBlendings=tuple(np.tile(np.repeat(blend, 3), patches) for blend in (blend0, blend1)),
+            flatSides=tuple(side.ravel() for side in sides))
+        self._isoCurveCache = (key, tables)
+        return tables
 
     def normals(self, u, t, deltaU: float = 1e-4) -> np.ndarray:
         """Unit surface normals dP/du x dP/dt (dP/du by central differences, one-sided at u = 0, 1);

@@ -51,7 +51,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from . import CompiledSampling
-from .Curves import cumulativeArcLengthMm
 from .Errors import CurvedSectionsError
 from .RuledSurface import checkPixelCount, pcaFrame
 from .Sampling import threadCount
@@ -130,23 +129,63 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
         raise CurvedSectionsError(f"the reference curve position u0 must lie in [0, 1], got {u0!r}")
     tMax = surface.knotsMm[-1]
     curve = _isoCurvesAround(surface, u0)  # 0: the same points as surface.evaluate(u0, t), to round-off, faster
-    coarse = curve.evaluate(0, np.linspace(0.0, tMax, 257))
-    lengthEstimate = cumulativeArcLengthMm(coarse)[-1]
+    lengthEstimate = _arcLengthsMm(curve, np.linspace(0.0, tMax, 257))[-1]
     # M_j every spacingMm of the length of a polyline 4 times denser: the curve's arc length to (k h)^2 / 24
     # relative (k its curvature, h a quarter of the spacing), 1.6e-6 at 10 mm radius and a 1 mm step
-    denseCount = int(np.clip(np.ceil(lengthEstimate / (spacingMm / 4.0)), 256, 200_000)) + 1
+    denseCount = int(min(max(np.ceil(lengthEstimate / (spacingMm / 4.0)), 256), 200_000)) + 1
     tDense = np.linspace(0.0, tMax, denseCount)
-    arc = cumulativeArcLengthMm(curve.evaluate(0, tDense))
+    arc = _arcLengthsMm(curve, tDense)
     count = int(np.floor(arc[-1] / spacingMm + 1e-9)) + 1
     if count < 3:
         raise CurvedSectionsError(f"the reference curve u0 = {u0} is only {arc[-1]:.2f} mm long: "
                                   "too short to flatten")
     t = np.interp(np.arange(count) * spacingMm, arc, tDense)
-    normals = _isoCurveNormals(curve, u0, t)
-    _refuseWhere(~np.all(np.isfinite(normals), axis=1), lambda j: (
+    kernels = _compiledIsoCurveKernels()
+    if kernels is not None:  # the numpy path's operations below, point by point
+        points, normals = np.empty((count, 3)), np.empty((count, 3))
+        low, high = _neighboursInU(u0)
+        kernels.isoCurveNormals(curve.coefficients, curve.innerKnotsMm, curve.knotsMm, curve.lengthsMm, t,
+                                high - low, points, normals)
+    else:
+        patch, s = curve.patchAndLocal(t)  # one patch lookup for the points and the normals
+        normals = _isoCurveNormals(curve, u0, t, (patch, s))
+        points = curve.evaluateLocal(0, patch, s)
+    finite = np.isfinite(normals)
+    _refuseWhere(~(finite[:, 0] & finite[:, 1] & finite[:, 2]), lambda j: (
         f"the surface has no tangent plane at M_{j} ({j * spacingMm:.1f} mm along the reference curve u0 = {u0}): "
         "it is degenerate there (its curves meet or run along each other)"))
-    return ReferenceCurve(float(u0), t, curve.evaluate(0, t), normals, curve)
+    return ReferenceCurve(float(u0), t, points, normals, curve)
+
+
+def _compiledIsoCurveKernels():
+    """CompiledSurfaceKernels for the reference curve's points, lengths and normals (the iso-curves' kernels), or
+    None for the numpy path; under this module's switch (USE_COMPILED), as the flattening's other kernels."""
+    return CompiledSampling.surfaceKernels() if USE_COMPILED else None
+
+
+def _arcLengthsMm(curve, t) -> np.ndarray:
+    """cumulativeArcLengthMm(curve.evaluate(0, t)) on planes of coordinates (np.linalg.norm's sum of squares, in
+    its order); compiled where numba is installed (the same operations, point by point)."""
+    kernels = _compiledIsoCurveKernels()
+    if kernels is not None:
+        lengths = np.empty(len(t))
+        kernels.isoCurveArcLengths(curve.coefficients, 0, curve.innerKnotsMm, curve.knotsMm, curve.lengthsMm, t,
+                                   lengths)
+        return lengths
+    x, y, z = curve.localPlanes(0, *curve.patchAndLocal(t))
+    chords = np.subtract(x[1:], x[:-1])
+    chords *= chords
+    difference = np.subtract(y[1:], y[:-1])
+    difference *= difference
+    chords += difference
+    np.subtract(z[1:], z[:-1], out=difference)
+    difference *= difference
+    chords += difference
+    np.sqrt(chords, out=chords)
+    lengths = np.empty(len(t))
+    lengths[0] = 0.0
+    np.cumsum(chords, out=lengths[1:])
+    return lengths
 
 
 NORMAL_DELTA_U = 1e-4  # the finite differences in u of the normals on C_u0, as CoonsSurface.normals'
@@ -161,20 +200,35 @@ def _isoCurvesAround(surface, u0: float):
     return surface.isoCurves([u0, *_neighboursInU(u0)])
 
 
-def _isoCurveNormals(curves, u0: float, t) -> np.ndarray:
+def _isoCurveNormals(curves, u0: float, t, local=None) -> np.ndarray:
     """surface.normals(u0, t) (the same finite differences) on the iso-curves u0 and u0 -/+ NORMAL_DELTA_U,
-    curves = _isoCurvesAround(surface, u0)."""
+    curves = _isoCurvesAround(surface, u0); local: curves.patchAndLocal(t), if already found. On planes of
+    coordinates, with np.cross's and np.linalg.norm's operations in their order."""
     low, high = _neighboursInU(u0)
-    derivativeU = (curves.evaluate(2, t) - curves.evaluate(1, t)) / (high - low)
-    normal = np.cross(derivativeU, curves.derivativeT(0, t))
+    patch, s = curves.patchAndLocal(t) if local is None else local
+    a = curves.localPlanes(2, patch, s)
+    a -= curves.localPlanes(1, patch, s)
+    a /= high - low  # dS/du
+    b = curves.localPlanes(0, patch, s, derivative=True)
+    cross, product = np.empty_like(a), np.empty_like(a[0])
+    for axis, (first, second) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.multiply(a[first], b[second], out=cross[axis])
+        np.multiply(a[second], b[first], out=product)
+        cross[axis] -= product
+    squares = np.multiply(cross, cross, out=b)
+    length = np.add(squares[0], squares[1], out=product)
+    length += squares[2]
+    np.sqrt(length, out=length)
+    normals = np.empty(length.shape + (3,))
     with np.errstate(invalid="ignore", divide="ignore"):
-        return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
+        np.divide(cross, length, out=normals.transpose((normals.ndim - 1, *range(normals.ndim - 1))))
+    return normals
 
 
 def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
     """The planes' unit normal, pointing along the reference curve: given, or its main PCA axis."""
     if normal_RAS is None:
-        normal = pcaFrame(reference.points_RAS).axisA_RAS
+        normal = _mainAxis(reference.points_RAS)
     else:
         normal = np.asarray(normal_RAS, dtype=float).reshape(-1)
         if normal.shape != (3,) or not np.all(np.isfinite(normal)):
@@ -188,9 +242,41 @@ def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
     return normal
 
 
+def _mainAxis(points_RAS) -> np.ndarray:
+    """pcaFrame(points_RAS).axisA_RAS without the rest of the frame: its operations, in its order (pcaFrame itself
+    where the curve is closed and its first chord decides)."""
+    points_RAS = np.asarray(points_RAS, dtype=float)
+    centered = points_RAS - points_RAS.mean(axis=0)
+    eigenvalues, eigenvectors = np.linalg.eigh(centered.T @ centered / max(len(points_RAS) - 1, 1))
+    axis = eigenvectors[:, ::-1][:, 0]
+    along = (points_RAS[-1] - points_RAS[0]) @ axis
+    if along < 0:
+        return -axis
+    if abs(along) < 1e-9 * np.sqrt(max(np.clip(eigenvalues[::-1], 0.0, None)[0], 1e-300)):
+        return pcaFrame(points_RAS).axisA_RAS
+    return axis
+
+
 def _checkPlanesCutAcross(reference: ReferenceCurve, normal, spacingMm: float) -> None:
     """Each plane must cut the surface across the reference curve: n . dS/dt > 0 at every M_j."""
-    along = np.sum(normal * _unit(reference.curves.derivativeT(0, reference.t)), axis=-1)
+    # np.sum(normal * _unit(dS/dt), axis=-1), on planes of coordinates (np.linalg.norm's and np.sum's operations,
+    # the sum from +0.0); compiled where numba is installed (the same operations, point by point)
+    curves, kernels = reference.curves, _compiledIsoCurveKernels()
+    if kernels is not None:
+        along = np.empty(len(reference.t))
+        kernels.isoCurveAlongNormal(curves.coefficients, curves.innerKnotsMm, curves.knotsMm, curves.lengthsMm,
+                                    reference.t, np.ascontiguousarray(normal, dtype=float), along)
+    else:
+        derivative = curves.localPlanes(0, *curves.patchAndLocal(reference.t), derivative=True)
+        squares = np.multiply(derivative, derivative)
+        length = np.add(squares[0], squares[1])
+        length += squares[2]
+        np.sqrt(length, out=length)
+        derivative /= length
+        along = np.multiply(derivative[0], normal[0], out=squares[0])
+        along += 0.0
+        along += np.multiply(derivative[1], normal[1], out=squares[1])
+        along += np.multiply(derivative[2], normal[2], out=squares[2])
     _refuseWhere(along <= 1e-6, lambda j: (
         f"the planes do not cut the surface across the reference curve at M_{j} ({j * spacingMm:.1f} mm "
         f"along it; {int((along <= 1e-6).sum())} of {len(along)} points): the plane normal is nearly "
@@ -686,9 +772,20 @@ def _refineCutsReference(surface, u, cuts, levels, normal, tGrid, heights, itera
 
 def transversalTangent(reference: ReferenceCurve, normal) -> np.ndarray:
     """Unit tangent of C_h,0 at M_0, toward increasing u."""
-    tangent = _unit(np.cross(normal, reference.normals_RAS[0]))
-    ends = reference.curves.evaluate([1, 2], reference.t[0])
-    towardU = ends[1] - ends[0]
+    # _unit(np.cross(normal, N_0)) on Python floats (the same roundings; numpy's calls cost more on 3 numbers)
+    (a0, a1, a2), (b0, b1, b2) = np.asarray(normal, dtype=float).tolist(), reference.normals_RAS[0].tolist()
+    cross = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+    tangent = np.array(cross) / np.sqrt((cross[0] * cross[0] + cross[1] * cross[1]) + cross[2] * cross[2])
+    curves, kernels = reference.curves, _compiledIsoCurveKernels()
+    if kernels is not None:
+        ends = np.empty((2, 3))
+        for row, column in enumerate((1, 2)):
+            kernels.isoCurvePoints(curves.coefficients, column, curves.innerKnotsMm, curves.knotsMm, curves.lengthsMm,
+                                   reference.t[:1], ends[row:row + 1])
+        towardU = ends[1] - ends[0]
+    else:
+        patch, s = curves.patchAndLocal(reference.t[0])
+        towardU = curves.evaluateLocal(2, patch, s) - curves.evaluateLocal(1, patch, s)
     return tangent if tangent @ towardU >= 0 else -tangent
 
 
@@ -697,13 +794,45 @@ def flattenReferenceCurve(reference: ReferenceCurve) -> tuple[np.ndarray, np.nda
 
     Returns (points (J, 2) with M'_0 at the origin and M'_0 M'_1 along +x, turning angles (J - 2,)).
     """
+    # The chords, _tangentialAngle and the lengths (np.linalg.norm) on contiguous planes of coordinates, with
+    # np.sum's (from +0.0), np.cross's and np.linalg.norm's operations in their order; compiled where numba is
+    # installed (the same operations, point by point)
     points = reference.points_RAS
-    chords = np.diff(points, axis=0)
-    turning = _tangentialAngle(chords[:-1], chords[1:], reference.normals_RAS[1:-1])
-    headings = np.concatenate(([0.0], np.cumsum(turning)))
-    lengths = np.linalg.norm(chords, axis=1)
-    steps = lengths[:, None] * np.column_stack((np.cos(headings), np.sin(headings)))
-    return np.vstack(([0.0, 0.0], np.cumsum(steps, axis=0))), turning
+    kernels = _compiledIsoCurveKernels()
+    if kernels is not None:
+        numerators, denominators = np.empty(len(points) - 2), np.empty(len(points) - 2)
+        lengths = np.empty(len(points) - 1)
+        kernels.tangentialTurns(np.ascontiguousarray(points, dtype=float),
+                                np.ascontiguousarray(reference.normals_RAS, dtype=float), numerators, denominators,
+                                lengths)
+        turning = np.arctan2(numerators, denominators)
+    else:
+        chords = [np.subtract(coordinate[1:], coordinate[:-1]) for coordinate in np.ascontiguousarray(points.T)]
+        normal = np.ascontiguousarray(reference.normals_RAS[1:-1].T)
+
+        def dot(first, second):  # np.sum(first * second, axis=-1): from +0.0 (the sign of a zero sum), in order
+            total = np.multiply(first[0], second[0])
+            total += 0.0
+            total += np.multiply(first[1], second[1])
+            total += np.multiply(first[2], second[2])
+            return total
+
+        def tangential(vector):  # vector - (vector . N) N
+            along = dot(vector, normal)
+            return [component - along * n for component, n in zip(vector, normal)]
+        first, second = tangential([chord[:-1] for chord in chords]), tangential([chord[1:] for chord in chords])
+        cross = [first[1] * second[2] - first[2] * second[1], first[2] * second[0] - first[0] * second[2],
+                 first[0] * second[1] - first[1] * second[0]]
+        turning = np.arctan2(dot(normal, cross), dot(first, second))
+        lengths = np.sqrt(dot(chords, chords))
+    headings = np.empty(len(lengths))
+    headings[0] = 0.0
+    np.cumsum(turning, out=headings[1:])
+    points2D = np.empty((len(headings) + 1, 2))
+    points2D[0] = 0.0
+    np.cumsum(lengths * np.cos(headings), out=points2D[1:, 0])
+    np.cumsum(lengths * np.sin(headings), out=points2D[1:, 1])
+    return points2D, turning
 
 
 def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, referenceColumn: int):
@@ -842,24 +971,43 @@ def lineOrigins(reference: ReferenceCurve, reference2D, normal, stepMm: float) -
     lineX = reference2D[:, 0]
     columns = int(np.floor((lineX[-1] - lineX[0]) / stepMm + 1e-9)) + 1
     x = lineX[0] + np.arange(columns) * stepMm
-    j = np.clip(np.searchsorted(lineX, x, side="right") - 1, 0, len(lineX) - 2)
+    j = np.minimum(np.maximum(np.searchsorted(lineX, x, side="right") - 1, 0), len(lineX) - 2)
     weight = (x - lineX[j]) / (lineX[j + 1] - lineX[j])
+    rest = 1 - weight
     levels = reference.points_RAS @ normal
-    level = (1 - weight) * levels[j] + weight * levels[j + 1]
+    lowLevel, highLevel = levels[j], levels[j + 1]
+    level = rest * lowLevel + weight * highLevel
     curve = reference.curves  # its iso-curve 0: C_u0
-    search = _CutSearch(curve, normal, reference.t[:2])
-    low, high = reference.t[j].copy(), reference.t[j + 1].copy()
-    lowSign = np.sign(levels[j] - level)
-    bracketed = lowSign * np.sign(levels[j + 1] - level) < 0
-    start = (1 - weight) * low + weight * high
-    column = np.zeros(columns, dtype=np.int64)
+    low, high = reference.t[j], reference.t[j + 1]
+    lowSign = np.sign(lowLevel - level)
+    bracketed = lowSign * np.sign(highLevel - level) < 0
+    start = rest * low + weight * high
+    # n . S and n . dS/dt on C_u0: _CutSearch.heightAndSlope's arithmetic (on _patchOf's patches), its tables
+    # for this iso-curve alone
+    heights = curve.heightCoefficients(normal)[0]  # (K, 4)
+    knots, inverseLengths = curve.knotsMm[:-1], 1.0 / curve.lengthsMm
+    kernels = _compiledIsoCurveKernels()
+    if kernels is not None:  # _guardedNewton's steps point by point
+        t = start
+        kernels.isoCurveLevelCrossings(np.ascontiguousarray(heights), curve.innerKnotsMm, knots, inverseLengths,
+                                       level, low, high, lowSign, bracketed, _cutTolerance(levels), 40, t)
+    else:
+        tables = [np.ascontiguousarray(power) for power in heights.T]  # (K,) each
 
-    def heightAndSlope(indices, at):
-        return search.heightAndSlope(column[indices], _patchOf(search, at), at)
-    t = _guardedNewton(heightAndSlope, start, level, low, high, lowSign, bracketed, _cutTolerance(levels), 40)
+        def heightAndSlope(indices, at):
+            patch = np.searchsorted(curve.innerKnotsMm, at, side="right")
+            s = (at - knots[patch]) * inverseLengths[patch]
+            c0, c1, c2, c3 = (table[patch] for table in tables)
+            return ((c3 * s + c2) * s + c1) * s + c0, ((3.0 * c3 * s + 2.0 * c2) * s + c1) * inverseLengths[patch]
+        t = _guardedNewton(heightAndSlope, start, level, low, high, lowSign, bracketed, _cutTolerance(levels), 40)
     t[weight == 0] = reference.t[j[weight == 0]]  # on an M_j exactly (column 0 at least)
-    points_RAS = curve.evaluate(0, t)
-    y = (1 - weight) * reference2D[j, 1] + weight * reference2D[j + 1, 1]
+    if kernels is not None:
+        points_RAS = np.empty((columns, 3))
+        kernels.isoCurvePoints(curve.coefficients, 0, curve.innerKnotsMm, curve.knotsMm, curve.lengthsMm, t,
+                               points_RAS)
+    else:
+        points_RAS = curve.evaluate(0, t)
+    y = rest * reference2D[j, 1] + weight * reference2D[j + 1, 1]
     return LineOrigins(t, points_RAS, np.column_stack((x, y)))
 
 
@@ -896,7 +1044,11 @@ def _raster(lineY, cut_RAS, stepMm: float, maxPixels: int | None):
 
         def compiledBlock(block):
             kernels.rasterColumns(*arguments, block.start, block.stop, mapping, covered)
-        _runBlocks(compiledBlock, _blocks(columns, 4 * samples), columns * samples)
+        # One block of columns a thread, not _blocks' small ones: the kernel takes the columns one by one, in
+        # the caches or not, and each block costs its hand-over to a thread (0.03 to 0.1 ms, some 10 columns).
+        size = max(1, -(-columns // threadCount()))
+        _runBlocks(compiledBlock, [slice(start, min(start + size, columns)) for start in range(0, columns, size)],
+                   columns * samples)
         return mapping, covered, originY
     mapping = np.full((rows, columns, 3), np.nan)
     covered = np.zeros((rows, columns), dtype=bool)
