@@ -208,3 +208,105 @@ def test_a_preview_keeps_the_image_geometry_and_its_pixels_within_a_twentieth_of
     assert json.loads(again.outputs.flattenedVolumeNode.GetAttribute(PARAMETERS_ATTRIBUTE))["preview"] is False
     with pytest.raises(CurvedSectionsError, match="preview must be True or False"):
         logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(preview="yes"))
+
+
+def test_a_preview_has_a_coarser_mesh_and_leaves_the_distortion_map_to_the_full_section(
+        a_scene, a_phantom_volume_node, a_small_phantom, tmp_path):
+    """While a point is dragged the mesh is twice as coarse (the same surface: its points on the full mesh's
+    surface) and the distortion map is not recomputed: its node keeps the full section's map until the next full
+    section, which gives it the new one; a first preview makes no distortion node; a preview is not written."""
+    from CurvedSectionsLib.Logic import PREVIEW_MESH_STEP_FACTOR
+    from CurvedSectionsLib.Outputs import writeSectionFolder
+
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    logic = CurvedSectionsLogic(a_scene)
+    full = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+    fullDistortion = slicer.util.arrayFromVolume(full.outputs.distortionVolumeNode).copy()
+    fullPoints = full.outputs.surfaceModelNode.GetPolyData().GetNumberOfPoints()
+    preview = logic.computeFreeformSection(a_phantom_volume_node, curves,
+                                           FreeformSectionParameters(stepMm=1.0, preview=True), full.outputs)
+    assert PREVIEW_MESH_STEP_FACTOR == 2 and preview.grid.stepMm == 2.0
+    assert preview.outputs.surfaceModelNode is full.outputs.surfaceModelNode
+    previewPoints = preview.outputs.surfaceModelNode.GetPolyData().GetNumberOfPoints()
+    assert previewPoints == preview.grid.points_RAS[..., 0].size and 3.5 < fullPoints / previewPoints < 4.5
+    # the coarse mesh's points are points of the same surface: its rows at the full mesh's curves agree
+    np.testing.assert_allclose(preview.grid.points_RAS[preview.grid.curveRows][:, [0, -1]],
+                               full.grid.points_RAS[full.grid.curveRows][:, [0, -1]], atol=1e-9)
+    assert preview.texture.shape == preview.grid.shape
+    assert preview.distortion is None and preview.distortionSummary is None and preview.summary()["distortion"] is None
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(preview.outputs.distortionVolumeNode), fullDistortion)
+    with pytest.raises(CurvedSectionsError, match="is a preview"):
+        writeSectionFolder(str(tmp_path / "preview"), preview)
+    assert not (tmp_path / "preview").exists()
+    moved = acrossLumenCurves(a_scene, a_small_phantom, heights=(-100.0, -70.0, -40.0, 0.0))
+    after = logic.computeFreeformSection(a_phantom_volume_node, moved, FreeformSectionParameters(stepMm=1.0),
+                                         full.outputs)
+    assert after.distortion.shape == after.image.shape + (3,) and after.image.shape != full.image.shape
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(after.outputs.distortionVolumeNode)[0],
+                                  after.distortion.astype(np.float32))
+    assert after.grid.stepMm == 1.0
+    first = CurvedSectionsLogic(a_scene).computeFreeformSection(
+        a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0, preview=True))
+    assert first.outputs.distortionVolumeNode is None and first.outputs.flattenedVolumeNode is not None
+
+
+def test_the_mesh_computed_beside_the_flattening_equals_the_one_computed_before_it(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    """Without a progress callback the mesh and its texture are computed on a second thread while the
+    flattening runs; with one (which may need the calling thread), before it. The same section either way."""
+    import threading
+
+    from CurvedSectionsLib import CoonsSurface as coonsModule
+
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    threads = []
+    original = coonsModule.CoonsSurface.sampleGrid
+
+    def recordingSampleGrid(surface, *args, **kwargs):
+        threads.append(threading.current_thread().name)
+        return original(surface, *args, **kwargs)
+    coonsModule.CoonsSurface.sampleGrid = recordingSampleGrid
+    try:
+        beside = CurvedSectionsLogic(a_scene).computeFreeformSection(
+            a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+        before = CurvedSectionsLogic(a_scene).computeFreeformSection(
+            a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0), progress=lambda *_: None)
+    finally:
+        coonsModule.CoonsSurface.sampleGrid = original
+    assert threads[0].startswith("CurvedSectionsMesh") and threads[1] == threading.current_thread().name
+    for name in ("points_RAS", "u", "v", "curveRows"):
+        np.testing.assert_array_equal(getattr(beside.grid, name), getattr(before.grid, name))
+    np.testing.assert_array_equal(beside.texture, before.texture)
+    np.testing.assert_array_equal(beside.image, before.image)
+    np.testing.assert_array_equal(beside.mapping_RAS, before.mapping_RAS)
+    assert beside.warnings == before.warnings
+    points = beside.outputs.surfaceModelNode.GetPolyData().GetNumberOfPoints()
+    assert points == beside.grid.points_RAS[..., 0].size
+
+
+def test_an_error_on_the_mesh_thread_comes_first_and_leaves_the_scene_and_the_cache_as_they_were(
+        a_scene, a_phantom_volume_node, a_small_phantom, monkeypatch):
+    """An error while the mesh is computed beside the flattening reaches the caller (before the flattening's
+    own, as when the mesh came first); no node is made, the surface is not cached, and the next run works."""
+    from CurvedSectionsLib import Logic as logicModule
+
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    logic = CurvedSectionsLogic(a_scene)
+    count = nodeCount(a_scene)
+
+    def failingFoldCheck(surface, grid):
+        raise CurvedSectionsError("the fold check failed on purpose")
+    monkeypatch.setattr(logicModule, "foldWarnings", failingFoldCheck)
+    with pytest.raises(CurvedSectionsError, match="failed on purpose"):
+        logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+    # the flattening refuses too (planes along the reference curve): the mesh's error still comes first
+    across = FreeformSectionParameters(stepMm=1.0, planeNormal_RAS=(0.0, 1.0, 0.0))
+    with pytest.raises(CurvedSectionsError, match="failed on purpose"):
+        logic.computeFreeformSection(a_phantom_volume_node, curves, across)
+    assert nodeCount(a_scene) == count and getattr(logic, "_surfaceCache", None) is None
+    monkeypatch.undo()
+    with pytest.raises(CurvedSectionsError, match="do not cut the surface across"):
+        logic.computeFreeformSection(a_phantom_volume_node, curves, across)
+    assert nodeCount(a_scene) == count
+    result = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+    assert result.surfaceReused  # the mesh made beside the refused flattening was cached

@@ -7,7 +7,8 @@ the phantom's descending aorta crossed by 4 axial curves (a 112 x 59 pixel image
 tree (the demo's figure 8 section, whose plane cuts meet iso-curves more than once).
 
 Printed per case: the median, min and max over repeated runs of each stage of
-CurvedSectionsLogic.computeFreeformSection (timed inside one full update, so that the stages add up to it),
+CurvedSectionsLogic.computeFreeformSection (timed inside one full update, so that the stages add up to it; those
+marked "beside the flattening" ran on the logic's mesh thread meanwhile and are not in the sum),
 the full update with the surface cache cleared, and the updates that reuse the surface (only the reference
 curve u0 or only the plane normal changed). `--profile` adds the cProfile listing of a few full updates.
 
@@ -24,6 +25,7 @@ import io
 import os
 import pstats
 import sys
+import threading
 import time
 
 import numpy as np
@@ -56,8 +58,11 @@ _TIMED_FUNCTIONS = (
     ("output nodes (MRML)", CurvedSectionsLogic, "_writeFreeformOutputs"),
 )
 _FLATTENING = ("flattening (flattenSurface)", logicModule, "flattenSurface")
-_SAMPLING = (CurvedSectionsLogic, "_sampleVolume")
+_SAMPLER = (CurvedSectionsLogic, "_volumeSampler")  # the samplers it makes are timed
 _SURFACE = (CurvedSectionsLogic, "_freeformSurface")
+# The stages that run on the logic's mesh thread, beside the flattening, where the update has no progress callback
+MESH_THREAD_PREFIX = "CurvedSectionsMesh"
+BESIDE = " (beside the flattening)"
 
 
 class StageTimer:
@@ -67,18 +72,37 @@ class StageTimer:
         self.current = {}
         self.inSurface = False
 
-    def _wrap(self, owner, name, stage):
-        original = owner.__dict__[name]
-        function = original.__func__ if isinstance(original, staticmethod) else original
+    def _add(self, label, start):
+        if threading.current_thread().name.startswith(MESH_THREAD_PREFIX):
+            label += BESIDE
+        self.current[label] = self.current.get(label, 0.0) + (time.perf_counter() - start) * 1e3
 
+    def _timed(self, function, stage):
         def timed(*args, **kwargs):
             start = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
-                label = stage(self) if callable(stage) else stage
-                self.current[label] = self.current.get(label, 0.0) + (time.perf_counter() - start) * 1e3
+                self._add(stage, start)
+        return timed
+
+    def _wrap(self, owner, name, stage):
+        original = owner.__dict__[name]
+        function = original.__func__ if isinstance(original, staticmethod) else original
+        timed = self._timed(function, stage)
         setattr(owner, name, staticmethod(timed) if isinstance(original, staticmethod) else timed)
+        return owner, name, original
+
+    def _wrapSampler(self, owner, name):
+        """The samplers owner.name makes, timed as the mesh texture where made for the surface."""
+        original = owner.__dict__[name]
+        function = original.__func__
+
+        def makeSampler(*args, **kwargs):
+            sampler, readsMrml = function(*args, **kwargs)
+            stage = "sampling: mesh texture" if self.inSurface else "sampling: flattened image"
+            return self._timed(sampler, stage), readsMrml
+        setattr(owner, name, staticmethod(makeSampler))
         return owner, name, original
 
     @contextlib.contextmanager
@@ -100,8 +124,7 @@ class StageTimer:
             for stage, owner, name in _TIMED_FUNCTIONS + (_FLATTENING,):
                 if name in owner.__dict__:
                     wrapped.append(self._wrap(owner, name, stage))
-            wrapped.append(self._wrap(*_SAMPLING, lambda timer: "sampling: mesh texture" if timer.inSurface
-                                      else "sampling: flattened image"))
+            wrapped.append(self._wrapSampler(*_SAMPLER))
             wrapped.append(surface(*_SURFACE))
             yield self
         finally:
@@ -144,6 +167,7 @@ def aortaCurves_RAS(phantom, heightsMm=(-100.0, -70.0, -40.0, 10.0), halfLengthM
 
 
 STAGE_ORDER = ("surface: Coons patches", "surface: mesh grid", "sampling: mesh texture", "surface: fold check",
+               "surface: mesh grid" + BESIDE, "sampling: mesh texture" + BESIDE, "surface: fold check" + BESIDE,
                "flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
                "flattening: raster", "flattening: rest", "sampling: flattened image", "distortion map",
                "distortion summary", "grid overlay", "output nodes (MRML)", "rest of the update")
@@ -152,11 +176,14 @@ FLATTENING_PARTS = ("flattening: reference curve", "flattening: plane cuts", "fl
 
 
 def stageTable(title, runs, shape):
-    """runs: list of {stage: ms} from StageTimer; the flattening's unnamed part and the rest derived."""
+    """runs: list of {stage: ms} from StageTimer; the flattening's unnamed part and the rest derived. The stages
+    on the mesh thread overlap the flattening: the rest is what the calling thread spent outside its stages
+    (waiting for the mesh thread included)."""
     for times in runs:
         flattening = times.get(_FLATTENING[0], 0.0)
         times["flattening: rest"] = flattening - sum(times.get(part, 0.0) for part in FLATTENING_PARTS)
-        named = [value for key, value in times.items() if key in STAGE_ORDER and key != "rest of the update"]
+        named = [value for key, value in times.items()
+                 if key in STAGE_ORDER and key != "rest of the update" and not key.endswith(BESIDE)]
         times["rest of the update"] = times["FULL"] - sum(named)
     table = Table(title, ("stage", "output", "median ms", "min ms", "max ms", "ns/pixel (median)"))
     pixels = shape[0] * shape[1]

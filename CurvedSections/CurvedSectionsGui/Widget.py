@@ -519,7 +519,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                      "surface {area:.0f} mm², {seconds:.2f} s.").format(
                 count=summary["curveCount"], columns=columns, rows=rows, step=step, area=summary["surfaceAreaMm2"],
                 seconds=result.seconds)
-            angular = (summary["distortion"].get("angularDistortion") or {}).get("band")
+            angular = ((summary["distortion"] or {}).get("angularDistortion") or {}).get("band")  # None in a preview
             if angular:
                 text += " " + _("Angular distortion near the reference curve: mean {mean:.3f}, max {max:.3f}.").format(
                     mean=angular["mean"], max=angular["max"])

@@ -485,17 +485,22 @@ class CoonsSurface:
         with np.errstate(invalid="ignore", divide="ignore"):
             return normal / np.linalg.norm(normal, axis=-1, keepdims=True)
 
-    def sampleGrid(self, stepMm: float, maxPixels: int | None = None) -> CoonsGrid:
-        """The surface on a grid: u every ~stepMm along the longest curve, v every ~stepMm across."""
+    def gridLayout(self, stepMm: float, maxPixels: int | None = None) -> tuple[int, list[int]]:
+        """(columns, rows of each patch) of sampleGrid(stepMm); refuses a grid of more than maxPixels points."""
         from .RuledSurface import checkPixelCount
 
         if not stepMm > 0:
             raise CurvedSectionsError(f"step must be > 0 mm, got {stepMm}")
         columns = int(np.ceil(max(curve.lengthMm for curve in self.curves) / stepMm)) + 1
         rowsPerPatch = self._rowsPerPatch(stepMm)
-        rows = sum(rowsPerPatch) + 1
         if maxPixels is not None:
-            checkPixelCount(rows, columns, maxPixels, "surface mesh", "points", "use a larger step")
+            checkPixelCount(sum(rowsPerPatch) + 1, columns, maxPixels, "surface mesh", "points", "use a larger step")
+        return columns, rowsPerPatch
+
+    def sampleGrid(self, stepMm: float, maxPixels: int | None = None, layout=None) -> CoonsGrid:
+        """The surface on a grid: u every ~stepMm along the longest curve, v every ~stepMm across. layout: its
+        gridLayout(stepMm), when already made (and checked)."""
+        columns, rowsPerPatch = self.gridLayout(stepMm, maxPixels) if layout is None else layout
         u = np.linspace(0.0, 1.0, columns)
         v = np.concatenate([k + np.arange(count) / count for k, count in enumerate(rowsPerPatch)]
                            + [[self.curveCount - 1.0]])

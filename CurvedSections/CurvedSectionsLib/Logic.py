@@ -15,7 +15,9 @@ import contextlib
 import dataclasses
 import json
 import logging
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import slicer
@@ -37,8 +39,10 @@ MAX_OUTPUT_PIXELS = 4096 * 4096
 # Largest free-form section, in points of its mesh and pixels of its flattened image (e.g. 724 x 724). Its
 # flattening cuts 4 iso-curves a pixel along one line a column (README, Performance).
 MAX_FREEFORM_PIXELS = 1 << 19
-# FreeformSectionParameters.preview: iso-curves cut a pixel along the flattening's lines (4 otherwise)
+# FreeformSectionParameters.preview: iso-curves cut a pixel along the flattening's lines (4 otherwise), and the
+# 3D mesh's spacing in pixels (a quarter of the points; the flattened image keeps its pixel size)
 PREVIEW_LINE_SAMPLES_PER_PIXEL = 1
+PREVIEW_MESH_STEP_FACTOR = 2
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"
 SECTION_TYPE_ATTRIBUTE = "CurvedSections.SectionType"  # ruled | freeform
@@ -149,8 +153,10 @@ class FreeformSectionParameters:
     slabSampleCount: int = 9
     # While a control point is dragged: the flattening cuts 1 iso-curve a pixel along its lines instead of 4
     # (PREVIEW_LINE_SAMPLES_PER_PIXEL): the flattening about 3 times faster, the same pixel size and extent (to
-    # a row where a line ends), pixels within about 1e-2 of a pixel on smooth surfaces. The module and the web
-    # app compute the full section when the drag ends.
+    # a row where a line ends), pixels within about 1e-2 of a pixel on smooth surfaces. The 3D mesh is twice as
+    # coarse (PREVIEW_MESH_STEP_FACTOR); the distortion map and its summary are not computed (the distortion
+    # node keeps the last full section's map; result.distortion and distortionSummary are None) and fold
+    # warnings are not logged. The module and the web app compute the full section when the drag ends.
     preview: bool = False
 
     def validate(self) -> None:
@@ -232,8 +238,8 @@ class FreeformSectionResult:
     flattening: FlattenedSurface
     image: np.ndarray  # (rows, columns): the flattened image
     insideMask: np.ndarray  # (rows, columns): True where a quad covers the pixel and its point is in the volume
-    distortion: np.ndarray  # (rows, columns, 3): DISTORTION_COMPONENTS
-    distortionSummary: dict
+    distortion: np.ndarray | None  # (rows, columns, 3): DISTORTION_COMPONENTS; None in a preview
+    distortionSummary: dict | None  # None in a preview
     gridLabels: np.ndarray  # (rows, columns) uint8: 1 lines C'_h, 2 reference curve C'_u0
     interpolation: str
     parameters: FreeformSectionParameters
@@ -280,6 +286,20 @@ class FreeformSectionResult:
             "surfaceReused": self.surfaceReused,
             "seconds": self.seconds,
         }
+
+
+_meshThread = None
+_meshThreadLock = threading.Lock()
+
+
+def _meshExecutor() -> ThreadPoolExecutor:
+    """The thread that computes a free-form section's mesh and texture beside its flattening (one is enough:
+    each stage already spreads its blocks over the sampling threads where that pays)."""
+    global _meshThread
+    with _meshThreadLock:
+        if _meshThread is None:
+            _meshThread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="CurvedSectionsMesh")
+        return _meshThread
 
 
 # Directrix samples above which a ruled request is first sized on a coarser sampling (see below).
@@ -388,19 +408,25 @@ class CurvedSectionsLogic:
             raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curveNodes)}")
         self._checkOutputsAreNotInputs(outputs, volumeNode, *curveNodes)
         _report(progress, 0.0, "Computing the free-form surface")
-        (surface, grid, texture, interpolation, warnings), reused = self._freeformSurface(
-            volumeNode, volumeArray, curveNodes, parameters, progress)
+        (surface, mesh), reused = self._freeformSurface(volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
-        flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-                                    maxPixels=MAX_FREEFORM_PIXELS, lineSamplesPerPixel=(
-                                        PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None))
+        try:
+            flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
+                                        maxPixels=MAX_FREEFORM_PIXELS, lineSamplesPerPixel=(
+                                            PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None))
+        except BaseException:
+            mesh()  # the mesh's own error first (as when it was computed before the flattening), and no thread left
+            raise
+        grid, texture, interpolation, warnings = mesh()
         _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
         _refuseSectionsEntirelyOutside(inside, volumeNode, [f"curve {mrml.nodeName(node)}" for node in curveNodes])
-        _report(progress, 0.85, "Distortion map")
-        distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
-        summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
+        distortion = summary = None  # a preview leaves them to the full section that follows it
+        if not parameters.preview:
+            _report(progress, 0.85, "Distortion map")
+            distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
+            summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
                                        summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,
@@ -412,11 +438,15 @@ class CurvedSectionsLogic:
         return result
 
     def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters, progress=None):
-        """The Coons surface, its mesh and texture; reused while curves, volume and sampling are unchanged
-        (changing only u0, the plane orientation, the band or the grid recomputes the flattening alone).
-        Cached only once complete, so a cancel leaves the cache as it was."""
+        """((surface, mesh), reused): the Coons surface, and mesh() giving its mesh grid, texture, interpolation
+        used and fold warnings; reused while curves, volume and sampling are unchanged (changing only u0, the
+        plane orientation, the band or the grid recomputes the flattening alone). Without a progress callback
+        (which may need the calling thread) and with a sampling that needs no MRML, the mesh is computed on a
+        second thread meanwhile, beside the flattening: mesh() waits for it (call it also where the flattening
+        fails). Cached once complete (by mesh()), so a cancel leaves the cache as it was."""
         curvePoints = [mrml.curvePoints_World(node) for node in curveNodes]
-        key = (tuple(points.tobytes() for points in curvePoints), parameters.stepMm, parameters.orientCurves,
+        meshStepMm = parameters.stepMm * (PREVIEW_MESH_STEP_FACTOR if parameters.preview else 1)
+        key = (tuple(points.tobytes() for points in curvePoints), meshStepMm, parameters.orientCurves,
                parameters.interpolation, parameters.slabMode, parameters.slabThicknessMm, parameters.slabSampleCount,
                volumeNode.GetID(), volumeNode.GetImageData().GetMTime(),
                tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel()),  # the volume's geometry and transforms
@@ -425,19 +455,34 @@ class CurvedSectionsLogic:
                else 0)
         cached = getattr(self, "_surfaceCache", None)
         if cached is not None and cached[0] == key:
-            return cached[1], True
+            surface, *meshParts = cached[1]
+            return (surface, lambda: tuple(meshParts)), True
         names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
         surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves)
-        grid = surface.sampleGrid(parameters.stepMm, maxPixels=MAX_FREEFORM_PIXELS)
-        _report(progress, 0.05, "Sampling the volume on the surface")
-        texture, _, interpolation = self._sampleVolume(volumeNode, volumeArray, grid.points_RAS,
-                                                       parameters.interpolation, parameters,
-                                                       _slabProgress(progress, 0.05, 0.1, "Sampling the surface"))
-        warnings = foldWarnings(surface, grid)
-        for warning in warnings:
-            logging.warning("Free-form section: %s", warning)
-        self._surfaceCache = (key, (surface, grid, texture, interpolation, warnings))
-        return self._surfaceCache[1], False
+        sampler, samplerReadsMrml = self._volumeSampler(volumeNode, volumeArray, parameters.interpolation, parameters)
+        layout = surface.gridLayout(meshStepMm, MAX_FREEFORM_PIXELS)  # a mesh too large refused before anything else
+
+        def meshParts():
+            grid = surface.sampleGrid(meshStepMm, layout=layout)
+            _report(progress, 0.05, "Sampling the volume on the surface")
+            texture, _, interpolation = sampler(grid.points_RAS,
+                                                _slabProgress(progress, 0.05, 0.1, "Sampling the surface"))
+            return grid, texture, interpolation, foldWarnings(surface, grid)
+        if progress is None and not samplerReadsMrml:
+            waitForParts = _meshExecutor().submit(meshParts).result
+        else:  # here, before the flattening, the progress reported in order
+            parts = meshParts()
+            waitForParts = lambda: parts  # noqa: E731
+        done = []
+
+        def mesh():
+            if not done:
+                done.append(waitForParts())
+                for warning in done[0][3] if not parameters.preview else ():  # not at every step of a drag
+                    logging.warning("Free-form section: %s", warning)
+                self._surfaceCache = (key, (surface, *done[0]))
+            return done[0]
+        return (surface, mesh), False
 
     def _writeFreeformOutputs(self, result: FreeformSectionResult, volumeNode, baseName: str) -> None:
         with self._outputNodes(result.outputs, baseName) as ensure:
@@ -446,7 +491,9 @@ class CurvedSectionsLogic:
                                mrml.outputVolumeClass(volumeNode), "flattened")
             mapping = ensure("mappingVolumeNode", "vtkMRMLVectorVolumeNode", "mapping")
             overlay = ensure("gridOverlayVolumeNode", "vtkMRMLLabelMapVolumeNode", "flattening grid")
-            distortion = ensure("distortionVolumeNode", "vtkMRMLVectorVolumeNode", "distortion")
+            # a preview leaves the distortion node (if any) to the full section that follows it
+            distortion = (ensure("distortionVolumeNode", "vtkMRMLVectorVolumeNode", "distortion")
+                          if result.distortion is not None else None)
             surface = ensure("surfaceModelNode", "vtkMRMLModelNode", "free-form surface")
             ijkToRas = result.imageIjkToRas
             # The nodes share the result's arrays, as the ruled section's do (no copies: each update makes new
@@ -454,12 +501,14 @@ class CurvedSectionsLogic:
             mrml.updateVolumeNodeSharingArray(flattened, result.image[np.newaxis], ijkToRas)
             mrml.updateVolumeNodeSharingArray(mapping, result.mapping_RAS[np.newaxis], ijkToRas)
             mrml.updateVolumeNodeSharingArray(overlay, result.gridLabels[np.newaxis], ijkToRas)
-            mrml.updateVolumeNodeSharingArray(distortion, result.distortion[np.newaxis].astype(np.float32), ijkToRas)
+            if distortion is not None:
+                mrml.updateVolumeNodeSharingArray(distortion, result.distortion[np.newaxis].astype(np.float32),
+                                                  ijkToRas)
+                distortion.SetAttribute("CurvedSections.Components", ",".join(DISTORTION_COMPONENTS))
+                flattened.SetNodeReferenceID(DISTORTION_REFERENCE_ROLE, distortion.GetID())
             mapping.SetHideFromEditors(True)
-            distortion.SetAttribute("CurvedSections.Components", ",".join(DISTORTION_COMPONENTS))
             flattened.SetNodeReferenceID(mrml.MAPPING_REFERENCE_ROLE, mapping.GetID())
             flattened.SetNodeReferenceID(GRID_REFERENCE_ROLE, overlay.GetID())
-            flattened.SetNodeReferenceID(DISTORTION_REFERENCE_ROLE, distortion.GetID())
             flattened.SetAttribute(PARAMETERS_ATTRIBUTE, json.dumps(dataclasses.asdict(result.parameters)))
             flattened.SetAttribute(SECTION_TYPE_ATTRIBUTE, result.sectionType)
             colorNodeId = self._showLikeInput(flattened, volumeNode, result.window, result.level)
@@ -584,6 +633,14 @@ class CurvedSectionsLogic:
         normal over slabThicknessMm, centred on the surface (points_RAS must then be a grid), and
         betweenSamples(done, total), when given, is called after each sample but the last.
         """
+        return CurvedSectionsLogic._volumeSampler(volumeNode, volumeArray, interpolation, parameters)[0](
+            points_RAS, betweenSamples)
+
+    @staticmethod
+    def _volumeSampler(volumeNode, volumeArray, interpolation: str, parameters=None):
+        """(sampler, readsMrml): sampler(points_RAS, betweenSamples=None) is _sampleVolume with the volume node's
+        properties read now; readsMrml: it still reads the node (its non-linear transform maps the points),
+        False where it computes on arrays alone (and may run on another thread)."""
         labelmap = mrml.isLabelmap(volumeNode)
         interpolation = "nearest" if labelmap else interpolation
         vector = volumeArray.ndim == 4
@@ -592,7 +649,6 @@ class CurvedSectionsLogic:
         offsetsMm = [0.0]
         if parameters is not None and parameters.slabMode != "none" and parameters.slabThicknessMm > 0:
             offsetsMm = np.linspace(-0.5, 0.5, parameters.slabSampleCount) * parameters.slabThicknessMm
-            normals = np.nan_to_num(surfaceNormals(points_RAS))
         # Under no transform or linear ones, the sampler maps the world points to voxels itself (sampleArrayWorld:
         # the same coordinates as worldToIjkPoints, without making them); a non-linear transform maps them first.
         transformNode = volumeNode.GetParentTransformNode()
@@ -604,25 +660,29 @@ class CurvedSectionsLogic:
                 return sampleArrayWorld(array, points, worldToIjk, interpolation, fill, outputDtype=dtype)
             return sampleArray(array, points, interpolation, fill, outputDtype=dtype)
 
-        samples, insides = [], []
-        for index, offset in enumerate(offsetsMm):
-            if index and betweenSamples is not None:
-                betweenSamples(index, len(offsetsMm))
-            shifted = points_RAS if offset == 0.0 else points_RAS + offset * normals
-            points = shifted if worldToIjk is not None else mrml.worldToIjkPoints(volumeNode, shifted)
-            if vector:
-                perComponent = [sample(volumeArray[..., c], points) for c in range(volumeArray.shape[-1])]
-                values, inside = np.stack([v for v, _ in perComponent], axis=-1), perComponent[0][1]
-            else:
-                values, inside = sample(volumeArray, points)
-            samples.append(values)
-            insides.append(inside)
-        if len(samples) == 1:
-            return samples[0], insides[0], interpolation
-        stack = np.stack(samples)
-        inside = np.any(insides, axis=0)
-        reduce = {"max": np.max, "min": np.min, "mean": np.mean}[parameters.slabMode]
-        return reduce(stack, axis=0).astype(dtype), inside, interpolation
+        def sampler(points_RAS, betweenSamples=None):
+            if len(offsetsMm) > 1:
+                normals = np.nan_to_num(surfaceNormals(points_RAS))
+            samples, insides = [], []
+            for index, offset in enumerate(offsetsMm):
+                if index and betweenSamples is not None:
+                    betweenSamples(index, len(offsetsMm))
+                shifted = points_RAS if offset == 0.0 else points_RAS + offset * normals
+                points = shifted if worldToIjk is not None else mrml.worldToIjkPoints(volumeNode, shifted)
+                if vector:
+                    perComponent = [sample(volumeArray[..., c], points) for c in range(volumeArray.shape[-1])]
+                    values, inside = np.stack([v for v, _ in perComponent], axis=-1), perComponent[0][1]
+                else:
+                    values, inside = sample(volumeArray, points)
+                samples.append(values)
+                insides.append(inside)
+            if len(samples) == 1:
+                return samples[0], insides[0], interpolation
+            stack = np.stack(samples)
+            inside = np.any(insides, axis=0)
+            reduce = {"max": np.max, "min": np.min, "mean": np.mean}[parameters.slabMode]
+            return reduce(stack, axis=0).astype(dtype), inside, interpolation
+        return sampler, worldToIjk is None
 
     def _checkOutputsAreNotInputs(self, outputs: SectionOutputs, *inputNodes) -> None:
         """Given outputs must be nodes of this scene, of the class they are filled as, each used once and

@@ -112,6 +112,9 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
     """
     if imageFormat not in IMAGE_FORMATS:
         raise CurvedSectionsError(f"image format must be one of {', '.join(IMAGE_FORMATS)}; got {imageFormat!r}")
+    if getattr(result.parameters, "preview", False):
+        raise CurvedSectionsError("this free-form section is a preview (computed while a point was dragged, without "
+                                  "its distortion map): compute the full section to write it")
     ijkToRas = result.imageIjkToRas
     report = sectionReport(result, extra)
     writers = {
