@@ -27,7 +27,7 @@ import threading
 import numpy as np
 
 from . import CompiledSampling
-from .Curves import cumulativeArcLengthMm, validatedPolyline
+from .Curves import cumulativeArcLengthMm, validatedPolylineAndLengths
 from .Errors import CurvedSectionsError
 from .Sampling import forRowBlocks
 
@@ -134,17 +134,22 @@ class NaturalCubicSpline:
 class BoundaryCurve:
     """A polyline parameterized by normalized arc length u in [0, 1]."""
 
-    def __init__(self, points: np.ndarray, name: str):
-        points = validatedPolyline(points, name)
-        lengths = cumulativeArcLengthMm(points)
-        keep = np.concatenate(([True], np.diff(lengths) > 0))
-        self.points, lengths = points[keep], lengths[keep]
+    def __init__(self, points: np.ndarray, name: str, validated: bool = False):
+        """validated: points are another BoundaryCurve's, reversed (checked, no repeated points)."""
+        if validated:
+            points = np.ascontiguousarray(points)
+            lengths = cumulativeArcLengthMm(points)
+        else:
+            points, lengths = validatedPolylineAndLengths(points, name)
+            keep = np.concatenate(([True], np.diff(lengths) > 0))
+            points, lengths = points[keep], lengths[keep]
+        self.points = points
         self.lengthMm = float(lengths[-1])
         self.normalizedArcLength = lengths / self.lengthMm
         self.name = name
 
     def reversed(self) -> "BoundaryCurve":
-        return BoundaryCurve(self.points[::-1], self.name)
+        return BoundaryCurve(self.points[::-1], self.name, validated=True)
 
     def __call__(self, u) -> np.ndarray:
         u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
@@ -361,6 +366,7 @@ class CoonsSurface:
         self.curves, self.reversedFlags = orientCurves(curves) if orient else (curves, [False] * len(curves))
         uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
         samples = np.stack([curve(uMeasure) for curve in self.curves])
+        self._measureSamples = samples  # (n, _MEASURE_SAMPLES, 3), also for _rowsPerPatch
         gaps = np.linalg.norm(np.diff(samples, axis=0), axis=-1)  # (n - 1, samples)
         meanGaps = gaps.mean(axis=1)
         for index, gap in enumerate(meanGaps):
@@ -513,9 +519,7 @@ class CoonsSurface:
         length of a side) over stepMm. The same sums as measuring each patch on its own (the distances between
         the curves at _MEASURE_SAMPLES values of u, each side as 64 chords), the curves and the side splines
         evaluated once for all patches."""
-        uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
-        samples = np.stack([curve(uMeasure) for curve in self.curves])
-        gapsMm = np.linalg.norm(np.diff(samples, axis=0), axis=-1).max(axis=1)
+        gapsMm = np.linalg.norm(np.diff(self._measureSamples, axis=0), axis=-1).max(axis=1)
         t = np.stack([np.linspace(self.knotsMm[k], self.knotsMm[k + 1], 64) for k in range(self.curveCount - 1)])
         sidesMm = [np.cumsum(np.linalg.norm(np.diff(side(t), axis=1), axis=-1), axis=1)[:, -1]
                    for side in (self.side0, self.side1)]

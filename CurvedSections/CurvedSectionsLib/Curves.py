@@ -20,6 +20,11 @@ def cumulativeArcLengthMm(points: np.ndarray) -> np.ndarray:
 
 def validatedPolyline(points, curveName: str = "curve") -> np.ndarray:
     """The polyline as a float (N, 3) array; raises when it cannot define a curve."""
+    return validatedPolylineAndLengths(points, curveName)[0]
+
+
+def validatedPolylineAndLengths(points, curveName: str = "curve") -> tuple[np.ndarray, np.ndarray]:
+    """validatedPolyline(points), and its cumulativeArcLengthMm (computed once for both)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise CurvedSectionsError(f"{curveName}: expected an array of 3D points, got shape {points.shape}")
@@ -27,9 +32,10 @@ def validatedPolyline(points, curveName: str = "curve") -> np.ndarray:
         raise CurvedSectionsError(f"{curveName}: needs at least 2 points, has {len(points)}")
     if not np.all(np.isfinite(points)):
         raise CurvedSectionsError(f"{curveName}: has non-finite (NaN or infinite) coordinates")
-    if cumulativeArcLengthMm(points)[-1] <= 1e-9 * max(1.0, np.abs(points).max()):
+    lengths = cumulativeArcLengthMm(points)
+    if lengths[-1] <= 1e-9 * max(1.0, np.abs(points).max()):
         raise CurvedSectionsError(f"{curveName}: all points coincide, the curve has zero length")
-    return points
+    return points, lengths
 
 
 def resampleByArcLengthMm(points, stepMm: float, curveName: str = "curve") -> tuple[np.ndarray, np.ndarray]:
