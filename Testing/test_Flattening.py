@@ -232,6 +232,71 @@ def test_grid_overlay_marks_lines_every_10_mm_and_the_reference_curve(a_flattene
     assert (labels == REFERENCE_CURVE_LABEL).sum(axis=0).min() >= 1  # the reference crosses every column
 
 
+def gridOverlayReference(flattened, spacingMm: float = 10.0) -> np.ndarray:
+    """gridOverlay as first written, mark by mark: the reference the vectorized one is tested against."""
+    rows, columns = flattened.shape
+    labels = np.zeros((rows, columns), dtype=np.uint8)
+    step = flattened.stepMm
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(flattened.reference.points_RAS, axis=0),
+                                                             axis=1))))
+    for mark in np.arange(0.0, arc[-1] + 1e-9, spacingMm):
+        j = int(np.argmin(np.abs(arc - mark)))
+        column = int(round((flattened.reference2D[j, 0] - flattened.originXMm) / step))
+        if not 0 <= column < columns:
+            continue
+        extent = flattened.lineY[column][np.isfinite(flattened.lineY[column])]
+        low = int(np.ceil((extent.min() - flattened.originYMm) / step - 1e-9))
+        high = int(np.floor((extent.max() - flattened.originYMm) / step + 1e-9))
+        labels[max(low, 0):min(high, rows - 1) + 1, column] = GRID_LINE_LABEL
+    dense = flattened.reference2D
+    columnsOnCurve = np.rint((dense[:, 0] - flattened.originXMm) / step).astype(int)
+    rowsOnCurve = np.rint((dense[:, 1] - flattened.originYMm) / step).astype(int)
+    keep = (columnsOnCurve >= 0) & (columnsOnCurve < columns) & (rowsOnCurve >= 0) & (rowsOnCurve < rows)
+    labels[rowsOnCurve[keep], columnsOnCurve[keep]] = REFERENCE_CURVE_LABEL
+    return labels
+
+
+GRID_SPACINGS_MM = (10.0, 3.7, 1.0, 0.35)
+
+
+@pytest.mark.parametrize("seed, folded, u0, stepMm", [(0, False, 0.5, 0.8), (1, False, 0.2, 0.5), (2, False, 0.9, 1.0),
+                                                      (3, False, 0.0, 0.7), (4, False, 1.0, 0.6),
+                                                      (0, True, 0.35, 0.8), (1, True, 0.65, 0.5), (2, True, 0.0, 0.9)])
+def test_grid_overlay_gives_the_labels_of_the_mark_by_mark_version(seed, folded, u0, stepMm):
+    """Random surfaces (folded: lines that end early), several u0, steps and grid spacings."""
+    from test_FlatteningFastPath import randomSurface
+    try:
+        flattened = flattenSurface(randomSurface(seed, folded, mirrored=seed % 2 == 1), u0=u0,
+                                   normal_RAS=[0.0, 0.0, 1.0] if folded else None, stepMm=stepMm)
+    except CurvedSectionsError as error:
+        pytest.skip(f"refused: {error}")
+    for spacingMm in GRID_SPACINGS_MM:
+        np.testing.assert_array_equal(gridOverlay(flattened, spacingMm), gridOverlayReference(flattened, spacingMm),
+                                      err_msg=f"spacing {spacingMm}")
+
+
+@pytest.mark.parametrize("surfaceName", ["a_half_cylinder", "a_sphere_cap"])
+def test_grid_overlay_gives_the_mark_by_mark_labels_with_repeated_and_shifted_reference_points(request, surfaceName):
+    """Ties between M_j at the same distance from a mark (repeated points), marks on M_j exactly, columns that
+    go out of the image (x shifted), lines cut short."""
+    import dataclasses
+    flattened = flattenSurface(request.getfixturevalue(surfaceName), u0=0.4, stepMm=0.5)
+    points = flattened.reference.points_RAS.copy()
+    points[5::7] = points[4::7][:len(points[5::7])]  # a repeated M_j every 7
+    repeated = dataclasses.replace(flattened, reference=dataclasses.replace(flattened.reference, points_RAS=points))
+    lineY = flattened.lineY.copy()
+    lineY[::3, :flattened.referenceColumn // 2] = np.nan
+    lineY[1::4, -flattened.referenceColumn // 3:] = np.nan
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))))
+    variants = [repeated, dataclasses.replace(repeated, originXMm=flattened.originXMm + 7.3),
+                dataclasses.replace(repeated, originXMm=flattened.originXMm - 5.1, lineY=lineY),
+                dataclasses.replace(flattened, lineY=lineY, originYMm=flattened.originYMm + 2.2)]
+    for number, variant in enumerate(variants):
+        for spacingMm in GRID_SPACINGS_MM + (float(arc[12]), float(arc[5] + arc[6]) / 2, float(arc[-1]) / 3):
+            np.testing.assert_array_equal(gridOverlay(variant, spacingMm), gridOverlayReference(variant, spacingMm),
+                                          err_msg=f"variant {number}, spacing {spacingMm}")
+
+
 @pytest.mark.parametrize("surfaceName", ["a_half_cylinder", "a_sphere_cap"])
 def test_one_sample_a_pixel_along_the_lines_keeps_the_invariants_within_a_hundredth_of_a_pixel(request, surfaceName):
     """The preview's sampling: the same image geometry, the invariants of the lines, and pixels within 1e-2 of a

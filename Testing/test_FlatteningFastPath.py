@@ -526,6 +526,79 @@ def test_the_compiled_kernels_give_the_numpy_paths_flattening_bit_for_bit(monkey
     assert (compiledPath.originXMm, compiledPath.originYMm) == (numpyPath.originXMm, numpyPath.originYMm)
 
 
+def edgeSurfaces():
+    """Surfaces whose cut search meets its edges: every iso-curve starts and ends on a plane (curves in the
+    planes z = 0, 12, 24, 36 exactly: the planes through C_u0's ends snapped onto them), iso-curves no plane cuts
+    (curves rising along z by 60 mm: those beyond C_u0's heights), folded iso-curves between increasing ones."""
+    s = np.linspace(0.0, 1.0, 30)
+    ends = [np.column_stack([40.0 * s, 3.0 * np.sin(np.pi * s * (1 + k)) + 4.0 * k, np.full(30, 12.0 * k)])
+            for k in range(4)]
+    rising = [np.column_stack([40.0 * s, 2.0 * np.sin(3 * s) + 3.0 * k, 12.0 * k + 60.0 * s]) for k in range(4)]
+    yield pytest.param(CoonsSurface(ends), 0.5, [0.0, 0.0, 1.0], id="ends-on-planes")
+    yield pytest.param(CoonsSurface(rising), 0.0, [0.0, 0.0, 1.0], id="uncut-iso-curves")
+    yield pytest.param(randomSurface(1, folded=True), 0.0, [0.0, 0.0, 1.0], id="folded")
+    yield pytest.param(randomSurface(5), 0.5, None, id="smooth")
+
+
+@pytest.mark.parametrize("surface, u0, normal", edgeSurfaces())
+def test_the_compiled_cut_search_in_chunks_and_blocks_of_any_size_is_the_numpy_paths(monkeypatch, surface, u0,
+                                                                                     normal):
+    kernels = CompiledSampling.flatteningKernels()
+    if kernels is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.7)
+    arguments = (surface, flattened.lines, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
+                 flattened.stepMm, surface.isoCurves(flattened.u))
+    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
+    _, sigma, valid = Flattening._searchCuts(*arguments)
+    monkeypatch.setattr(Flattening, "USE_COMPILED", True)
+    monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
+    previous = Sampling.threadCount()
+    try:
+        for chunk, perThread, threads in ((1, 1, 1), (3, 5, 2), (16, 2, 3), (1000, 1, 2)):
+            monkeypatch.setattr(kernels, "CUT_CHUNK", chunk)
+            monkeypatch.setattr(Flattening, "_SEARCH_BLOCKS_PER_THREAD", perThread)
+            Sampling.setThreadCount(threads)
+            _, compiledSigma, compiledValid = Flattening._searchCuts(*arguments)
+            np.testing.assert_array_equal(compiledValid, valid)
+            np.testing.assert_array_equal(compiledSigma[valid], sigma[valid])
+    finally:
+        Sampling.setThreadCount(previous)
+
+
+def test_the_cut_search_edges_are_met():
+    """edgeSurfaces' cases do reach the edges they are named after."""
+    cases = {case.id: case.values for case in edgeSurfaces()}
+    for name, (surface, u0, normal) in cases.items():
+        flattened = flattenSurface(surface, u0=u0, normal_RAS=normal, stepMm=0.7)
+        curves = surface.isoCurves(flattened.u)
+        search, sigma, valid = Flattening._searchCuts(surface, flattened.lines, flattened.planeNormal_RAS,
+                                                      flattened.u, flattened.referenceColumn, flattened.stepMm, curves)
+        if name == "ends-on-planes":  # the first plane cuts every iso-curve at its start, snapped onto it
+            assert valid[0].all() and (sigma[0] == 0.0).all()
+        elif name == "uncut-iso-curves":
+            assert (~valid.any(axis=0)).sum() > 100
+
+
+@pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
+def test_the_compiled_cut_points_ends_give_the_raster_shape_of_nanmin_and_nanmax(monkeypatch, seed, folded, blending,
+                                                                                mirrored, u0, normal):
+    if CompiledSampling.flatteningKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    monkeypatch.setattr(Flattening, "USE_COMPILED", True)
+    results = []
+    original = Flattening.cutPoints
+    monkeypatch.setattr(Flattening, "cutPoints", lambda *arguments: results.append(original(*arguments)) or results[-1])
+    flattened = flatteningOrSkip(randomSurface(seed, folded, blending, mirrored), u0=u0, normal_RAS=normal, stepMm=0.8)
+    _, distances, ends = results[-1]
+    known = ~np.isnan(flattened.lineY)
+    np.testing.assert_array_equal(ends[:, 0], np.argmax(known, axis=1))
+    np.testing.assert_array_equal(ends[:, 1], known.shape[1] - 1 - np.argmax(known[:, ::-1], axis=1))
+    for stepMm in (flattened.stepMm, 0.37, 1.3):
+        assert (Flattening._rasterShape(flattened.lineY, stepMm, None, ends)
+                == Flattening._rasterShape(flattened.lineY, stepMm, None))
+
+
 def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
     monkeypatch.setattr(Flattening, "USE_COMPILED", False)
     assert Flattening._compiledKernels() is None

@@ -7,11 +7,11 @@ image column at a time instead of one array pass at a time: the results equal th
 (Testing/test_FlatteningFastPath.py runs every comparison with and without them). error_model="numpy": a
 division by zero gives inf or NaN as numpy's does (under np.errstate(divide="ignore")), not an exception.
 
-- increasingColumnCuts: _cutsOfIncreasingColumns for a range of iso-curves: their heights n . S on the search
-  grid, whether they increase, np.interp's start of every cut, its Newton steps on its patch, the ends'
-  snapping; the few cuts these steps do not settle are flagged for _guardedNewton (numpy, as before).
+- increasingColumnCuts: _cutsOfIncreasingColumns for a range of iso-curves, a few at a time: their heights n . S
+  on the search grid, whether they increase, np.interp's start of every cut, its Newton steps on its patch, the
+  ends' snapping; the few cuts these steps do not settle are flagged for _guardedNewton (numpy, as before).
 - cutPointsRows: cutPoints for a range of planes: the cut points, the chords, the distances along the lines
-  from C_u0, the points beyond an ended line set to NaN.
+  from C_u0, the points beyond an ended line set to NaN, each line's ends (_rasterShape's extremes).
 - rasterColumns: _raster for a range of image columns, each along its own line.
 """
 
@@ -21,6 +21,9 @@ import numba
 import numpy as np
 
 _OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
+
+# Iso-curves increasingColumnCuts takes at a time: their starts and cuts (chunk, J) stay in the processor's caches.
+CUT_CHUNK = 16
 
 
 @numba.njit(**_OPTIONS)
@@ -51,153 +54,199 @@ def searchRight(values, key):
 
 @numba.njit(**_OPTIONS)
 def increasingColumnCuts(heightCoefficients, gridPatch, gridS, sigmaGrid, levels, tolerance, firstColumn, endColumn,
-                         referenceColumn, heights, starts, sigma, valid, guarded, increasing):
+                         referenceColumn, sigma, valid, guarded, increasing, chunk):
     """Cuts of the iso-curves a in [firstColumn, endColumn) except referenceColumn, into sigma (J, A) as
     patch + s, valid (J, A) and guarded (J, A) (the cuts _guardedNewton must still refine: sigma holds their
     np.interp start there); increasing[a] = False and valid[:, a] = False where the heights on the search grid
-    do not increase (searched afterwards, column by column). heightCoefficients (A, K, 4), levels
-    non-decreasing (J,); heights (B,) and starts (endColumn - firstColumn, J) are buffers. Returns the count of
-    cuts flagged in guarded.
+    do not increase (searched afterwards, column by column; sigma[:, a] left as it was). heightCoefficients
+    (A, K, 4), levels non-decreasing (J,). Returns the count of cuts flagged in guarded.
 
-    Two loops: iso-curve by iso-curve, the np.interp starts of all planes (the interval walk's branches are
-    hard to predict: apart from it, the steps of consecutive cuts overlap in the processor); then plane by
-    plane, their Newton steps, so that the writes into the (J, A) arrays run along their rows (each write of
-    a column would reach another page: three times slower). One function without helpers: numba's inlined
-    helpers returning tuples made such loops several times slower."""
+    chunk iso-curves at a time, each in passes over its planes: its heights on the grid (patch by patch), the
+    grid intervals' slopes, the np.interp starts (the interval walked from plane to plane), the coefficients
+    of each start's patch, one Newton step of every plane, then the few cuts that need more (the ends'
+    snapping, two more steps, the guarded ones); the chunk's results then go into the (J, A) arrays row by row.
+    The passes without branches are vectorized. Indices are cast to unsigned (numba.uint64) where they are not
+    plain counts from 0: numba tests signed ones for negative values, which kept every loop here scalar."""
     gridCount = len(gridS)
     planes = len(levels)
     patchCount = heightCoefficients.shape[1]
-    count = endColumn - firstColumn
-    isActive, snapping = np.zeros(count, np.bool_), np.zeros(count, np.bool_)
-    lowPlanes, highPlanes = np.zeros(count, np.int64), np.zeros(count, np.int64)
-    firsts, lasts, nearEndsOf = np.zeros(count), np.zeros(count), np.zeros(count)
-    for index in range(count):
-        a = firstColumn + index
-        if a == referenceColumn:
-            continue
-        rising = True  # _CutSearch.heightsOnGrid, and whether the heights increase
-        for b in range(gridCount):
-            k = gridPatch[b]
-            s = gridS[b]
-            heights[b] = ((heightCoefficients[a, k, 3] * s + heightCoefficients[a, k, 2]) * s
-                          + heightCoefficients[a, k, 1]) * s + heightCoefficients[a, k, 0]
-            if b > 0 and not heights[b] > heights[b - 1]:
-                rising = False
-        if not rising:
-            increasing[a] = False
-            for j in range(planes):
-                valid[j, a] = False
-            continue
-        first, last = heights[0], heights[gridCount - 1]
-        nearEnds = 1e-9 * max(1.0, max(abs(first), abs(last)))
-        lowPlane = searchLeft(levels, first - nearEnds)
-        highPlane = searchRight(levels, last + nearEnds)
-        isActive[index] = True
-        lowPlanes[index], highPlanes[index] = lowPlane, highPlane
-        firsts[index], lasts[index], nearEndsOf[index] = first, last, nearEnds
-        snapping[index] = lowPlane < highPlane and (abs(levels[min(lowPlane, planes - 1)] - first) <= nearEnds
-                                                    or abs(levels[max(highPlane - 1, 0)] - last) <= nearEnds)
-        node = 0  # np.interp(levels, heights, sigmaGrid), in its arithmetic, the interval walked from plane to plane
-        for j in range(planes):
-            level = levels[j]
-            if level != level:
-                start = level
-            elif level < first:
-                start = sigmaGrid[0]
-            elif level > last:
-                start = sigmaGrid[gridCount - 1]
-            else:
-                while node < gridCount - 1 and heights[node + 1] <= level:
-                    node += 1
-                while node > 0 and heights[node] > level:
-                    node -= 1
-                if node == gridCount - 1 or heights[node] == level:
-                    start = sigmaGrid[node]
-                else:
-                    slope = (sigmaGrid[node + 1] - sigmaGrid[node]) / (heights[node + 1] - heights[node])
-                    start = slope * (level - heights[node]) + sigmaGrid[node]
-                    if start != start:  # np.interp's other direction
-                        start = slope * (level - heights[node + 1]) + sigmaGrid[node + 1]
-                        if start != start and sigmaGrid[node] == sigmaGrid[node + 1]:
-                            start = sigmaGrid[node]
-            starts[index, j] = start
+    pieceCount = 1  # the runs of the grid on one patch
+    for b in range(gridCount - 1):
+        if gridPatch[b + 1] != gridPatch[b]:
+            pieceCount += 1
+    pieceEnds = np.empty(pieceCount, np.int64)
+    piece = 0
+    for b in range(gridCount - 1):
+        if gridPatch[b + 1] != gridPatch[b]:
+            pieceEnds[piece] = b + 1
+            piece += 1
+    pieceEnds[pieceCount - 1] = gridCount
+    heights, slopes = np.empty(gridCount), np.empty(gridCount)
+    found = np.empty((chunk, planes))  # each iso-curve's starts, then its cuts
+    patches, stepped = np.empty(planes), np.empty(planes)
+    k0s, k1s, k2s, k3s = np.empty(planes), np.empty(planes), np.empty(planes), np.empty(planes)
+    rejects = np.empty(planes, np.bool_)
+    lowPlanes, highPlanes = np.zeros(chunk, np.int64), np.zeros(chunk, np.int64)
+    written = np.zeros(chunk, np.bool_)
     guardedCount = 0
-    for j in range(planes):
-        level = levels[j]
+    for chunkStart in range(firstColumn, endColumn, chunk):
+        count = min(chunk, endColumn - chunkStart)
+        allWritten = True
         for index in range(count):
-            if not isActive[index]:
+            a = numba.uint64(chunkStart + index)
+            lowPlanes[index], highPlanes[index] = 0, 0  # no plane: valid False
+            written[index] = False
+            if chunkStart + index == referenceColumn:
+                allWritten = False
                 continue
-            a = firstColumn + index
-            start = starts[index, j]
-            inside = lowPlanes[index] <= j < highPlanes[index]
-            valid[j, a] = inside
-            if not inside:
-                sigma[j, a] = start
+            begin = 0  # _CutSearch.heightsOnGrid
+            for piece in range(pieceCount):
+                end = pieceEnds[piece]
+                k = numba.uint64(gridPatch[begin])
+                c0, c1 = heightCoefficients[a, k, 0], heightCoefficients[a, k, 1]
+                c2, c3 = heightCoefficients[a, k, 2], heightCoefficients[a, k, 3]
+                for b in range(numba.uint64(begin), numba.uint64(end)):
+                    s = gridS[b]
+                    heights[b] = ((c3 * s + c2) * s + c1) * s + c0
+                begin = end
+            falls = 0
+            for b in range(gridCount - 1):
+                falls += np.uint8(not heights[b + 1] > heights[b])
+            if falls:
+                increasing[a] = False
+                allWritten = False
                 continue
-            # One Newton step on the start's patch
-            patch = min(int(start), patchCount - 1)
-            s = start - patch
-            c0, c1 = heightCoefficients[a, patch, 0], heightCoefficients[a, patch, 1]
-            c2, c3 = heightCoefficients[a, patch, 2], heightCoefficients[a, patch, 3]
-            residual = ((c3 * s + c2) * s + c1) * s + c0 - level
-            stepped = s - residual / ((3.0 * c3 * s + 2.0 * c2) * s + c1)
-            converged = abs(residual) < tolerance
-            rejected = not (converged or (abs(((c3 * stepped + c2) * stepped + c1) * stepped + c0 - level) < tolerance
-                                          and abs(stepped - 0.5) <= 0.5))
-            if converged:
-                stepped = s
-            stepped = patch + stepped
-            if snapping[index]:  # the planes snapped onto the curve's ends, at t = 0 and tMax exactly
-                first, last, nearEnds = firsts[index], lasts[index], nearEndsOf[index]
-                onFirst = abs(level - first) <= nearEnds
-                onLast = abs((first if onFirst else level) - last) <= nearEnds
-                if onFirst:
-                    stepped = 0.0
-                if onLast:
-                    stepped = float(patchCount)
-                if onFirst or onLast:
-                    rejected = False
-            if rejected:  # two more Newton steps where one was not enough
-                part = stepped - patch
-                for _ in range(2):
-                    part = part - (((c3 * part + c2) * part + c1) * part + c0 - level) \
-                        / ((3.0 * c3 * part + 2.0 * c2) * part + c1)
-                    if abs(((c3 * part + c2) * part + c1) * part + c0 - level) < tolerance \
-                            and abs(part - 0.5) <= 0.5:
-                        stepped = patch + part
-                        rejected = False
-                        break
-            if rejected:
-                guarded[j, a] = True
-                guardedCount += 1
-                sigma[j, a] = start
+            written[index] = True
+            for b in range(gridCount - 1):  # np.interp's slopes
+                slopes[b] = (sigmaGrid[b + 1] - sigmaGrid[b]) / (heights[b + 1] - heights[b])
+            first, last = heights[0], heights[gridCount - 1]
+            nearEnds = 1e-9 * max(1.0, max(abs(first), abs(last)))
+            lowPlane = searchLeft(levels, first - nearEnds)
+            highPlane = searchRight(levels, last + nearEnds)
+            lowPlanes[index], highPlanes[index] = lowPlane, highPlane
+            snapping = lowPlane < highPlane and (abs(levels[min(lowPlane, planes - 1)] - first) <= nearEnds
+                                                 or abs(levels[max(highPlane - 1, 0)] - last) <= nearEnds)
+            node = 0  # np.interp(levels, heights, sigmaGrid), in its arithmetic
+            for j in range(planes):
+                level = levels[j]
+                if level != level:
+                    start = level
+                elif level < first:
+                    start = sigmaGrid[0]
+                elif level > last:
+                    start = sigmaGrid[gridCount - 1]
+                else:
+                    while node < gridCount - 1 and heights[numba.uint64(node + 1)] <= level:
+                        node += 1
+                    while node > 0 and heights[numba.uint64(node)] > level:
+                        node -= 1
+                    low, high = numba.uint64(node), numba.uint64(node + 1)
+                    if node == gridCount - 1 or heights[low] == level:
+                        start = sigmaGrid[low]
+                    else:
+                        slope = slopes[low]
+                        start = slope * (level - heights[low]) + sigmaGrid[low]
+                        if start != start:  # np.interp's other direction
+                            start = slope * (level - heights[high]) + sigmaGrid[high]
+                            if start != start and sigmaGrid[low] == sigmaGrid[high]:
+                                start = sigmaGrid[low]
+                found[index, j] = start
+            cutFirst, cutEnd = numba.uint64(lowPlane), numba.uint64(highPlane)
+            for j in range(cutFirst, cutEnd):  # the coefficients of each start's patch
+                patch = min(int(found[index, j]), patchCount - 1)
+                patches[j] = patch
+                k = numba.uint64(patch)
+                k0s[j], k1s[j] = heightCoefficients[a, k, 0], heightCoefficients[a, k, 1]
+                k2s[j], k3s[j] = heightCoefficients[a, k, 2], heightCoefficients[a, k, 3]
+            rejectedCount = 0
+            for j in range(cutFirst, cutEnd):  # one Newton step on the start's patch
+                level = levels[j]
+                c0, c1, c2, c3 = k0s[j], k1s[j], k2s[j], k3s[j]
+                s = found[index, j] - patches[j]
+                residual = ((c3 * s + c2) * s + c1) * s + c0 - level
+                step = s - residual / ((3.0 * c3 * s + 2.0 * c2) * s + c1)
+                converged = abs(residual) < tolerance
+                settled = (abs(((c3 * step + c2) * step + c1) * step + c0 - level) < tolerance) \
+                    & (abs(step - 0.5) <= 0.5)
+                rejected = not (converged | settled)
+                rejects[j] = rejected
+                rejectedCount += rejected
+                stepped[j] = patches[j] + (s if converged else step)
+            if snapping or rejectedCount:
+                for j in range(cutFirst, cutEnd):
+                    level = levels[j]
+                    rejected = rejects[j]
+                    if snapping:  # the planes snapped onto the curve's ends, at t = 0 and tMax exactly
+                        onFirst = abs(level - first) <= nearEnds
+                        onLast = abs((first if onFirst else level) - last) <= nearEnds
+                        if onFirst:
+                            stepped[j] = 0.0
+                        if onLast:
+                            stepped[j] = float(patchCount)
+                        if onFirst or onLast:
+                            rejected = False
+                    if rejected:  # two more Newton steps where one was not enough
+                        patch = int(patches[j])
+                        c0, c1, c2, c3 = k0s[j], k1s[j], k2s[j], k3s[j]
+                        part = stepped[j] - patch
+                        for _ in range(2):
+                            part = part - (((c3 * part + c2) * part + c1) * part + c0 - level) \
+                                / ((3.0 * c3 * part + 2.0 * c2) * part + c1)
+                            if abs(((c3 * part + c2) * part + c1) * part + c0 - level) < tolerance \
+                                    and abs(part - 0.5) <= 0.5:
+                                stepped[j] = patch + part
+                                rejected = False
+                                break
+                    if rejected:
+                        guarded[j, a] = True
+                        guardedCount += 1
+                        stepped[j] = found[index, j]
+            for j in range(cutFirst, cutEnd):
+                found[index, j] = stepped[j]
+        for j in range(planes):  # into the (J, A) arrays, along their rows
+            row = numba.uint64(j)
+            if allWritten:
+                for index in range(count):
+                    a = numba.uint64(chunkStart + index)
+                    sigma[row, a] = found[index, j]
+                    valid[row, a] = lowPlanes[index] <= j < highPlanes[index]
             else:
-                sigma[j, a] = stepped
+                for index in range(count):
+                    a = numba.uint64(chunkStart + index)
+                    if chunkStart + index != referenceColumn:
+                        valid[row, a] = lowPlanes[index] <= j < highPlanes[index]
+                    if written[index]:
+                        sigma[row, a] = found[index, j]
     return guardedCount
 
 
 @numba.njit(**_OPTIONS)
 def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, firstRow, endRow, cut, distances,
-                  chords):
-    """cutPoints for the planes j in [firstRow, endRow): cut (J, A, 3) and distances (J, A); coefficients
-    (A, K, 4, 3), referencePoints (J, 3), chords a buffer (A - 1,)."""
+                  chords, ends):
+    """cutPoints for the planes j in [firstRow, endRow): cut (J, A, 3), distances (J, A) and ends (J, 2), each
+    line's first and last sample not NaN; coefficients (A, K, 4, 3), referencePoints (J, 3), chords a buffer
+    (A - 1,). The coefficients read through one flat index; the sums from C_u0 toward both ends side by side
+    (two independent chains of additions, each in its order); the NaN beyond an ended line from its end only."""
     columnCount = sigma.shape[1]
     patchCount = coefficients.shape[1]
+    table = coefficients.reshape(-1)
     nan = math.nan
+    forwardCount, backwardCount = columnCount - 1 - referenceColumn, referenceColumn
+    common = min(forwardCount, backwardCount)
     for j in range(firstRow, endRow):
         for a in range(columnCount):
-            if a == referenceColumn:
-                for axis in range(3):
-                    cut[j, a, axis] = referencePoints[j, axis]
-            elif not valid[j, a]:
-                for axis in range(3):
-                    cut[j, a, axis] = nan
+            if valid[j, a]:
+                at = sigma[j, a]
+                patch = min(int(at), patchCount - 1)
+                s = at - patch
+                k = (a * patchCount + patch) * 12  # coefficients[a, patch, power, axis] at k + 3 * power + axis
+                cut[j, a, 0] = ((s * table[k + 9] + table[k + 6]) * s + table[k + 3]) * s + table[k]
+                cut[j, a, 1] = ((s * table[k + 10] + table[k + 7]) * s + table[k + 4]) * s + table[k + 1]
+                cut[j, a, 2] = ((s * table[k + 11] + table[k + 8]) * s + table[k + 5]) * s + table[k + 2]
             else:
-                patch = min(int(sigma[j, a]), patchCount - 1)
-                s = sigma[j, a] - patch
-                for axis in range(3):
-                    cut[j, a, axis] = ((s * coefficients[a, patch, 3, axis] + coefficients[a, patch, 2, axis]) * s
-                                       + coefficients[a, patch, 1, axis]) * s + coefficients[a, patch, 0, axis]
+                cut[j, a, 0] = cut[j, a, 1] = cut[j, a, 2] = nan
+        for axis in range(3):
+            cut[j, referenceColumn, axis] = referencePoints[j, axis]
         for a in range(columnCount - 1):  # np.linalg.norm's sum of squares, in its order
             difference = cut[j, a + 1, 0] - cut[j, a, 0]
             chord = difference * difference
@@ -207,18 +256,30 @@ def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, 
             chord += difference * difference
             chords[a] = math.sqrt(chord)
         distances[j, referenceColumn] = 0.0
-        total = 0.0
-        for a in range(referenceColumn + 1, columnCount):
-            total += chords[a - 1]
-            distances[j, a] = total
-        total = 0.0
-        for a in range(referenceColumn - 1, -1, -1):
-            total += chords[a]
-            distances[j, a] = -total
-        for a in range(columnCount):  # beyond a missing cut, away from C_u0
-            if distances[j, a] != distances[j, a]:
-                for axis in range(3):
-                    cut[j, a, axis] = nan
+        forward = backward = 0.0
+        for n in range(common):
+            forward += chords[referenceColumn + n]
+            distances[j, referenceColumn + 1 + n] = forward
+            backward += chords[referenceColumn - 1 - n]
+            distances[j, referenceColumn - 1 - n] = -backward
+        for n in range(common, forwardCount):
+            forward += chords[referenceColumn + n]
+            distances[j, referenceColumn + 1 + n] = forward
+        for n in range(common, backwardCount):
+            backward += chords[referenceColumn - 1 - n]
+            distances[j, referenceColumn - 1 - n] = -backward
+        # beyond a missing cut, away from C_u0: a NaN sum stays NaN to the line's end
+        low, high = 0, columnCount - 1
+        if backward != backward:
+            while distances[j, low] != distances[j, low]:
+                cut[j, low, 0] = cut[j, low, 1] = cut[j, low, 2] = nan
+                low += 1
+        if forward != forward:
+            while distances[j, high] != distances[j, high]:
+                cut[j, high, 0] = cut[j, high, 1] = cut[j, high, 2] = nan
+                high -= 1
+        ends[j, 0] = low
+        ends[j, 1] = high
 
 
 @numba.njit(**_OPTIONS)

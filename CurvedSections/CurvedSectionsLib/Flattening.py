@@ -404,6 +404,10 @@ def _runBlocks(work, blocks, points: int) -> None:
         pass
 
 
+# Blocks of iso-curves a thread of the compiled cut search: fewer hand-overs, the load still shared when a thread lags.
+_SEARCH_BLOCKS_PER_THREAD = 2
+
+
 def _cutTolerance(levels) -> float:
     """|n . S - level| below which a cut lies on its plane."""
     return 1e-10 + 64 * np.finfo(float).eps * float(np.abs(levels).max(initial=0.0))
@@ -596,10 +600,12 @@ def _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curv
     levels = reference.points_RAS @ normal
     tolerance = _cutTolerance(levels)
     planes, columnCount = len(levels), len(u)
-    sigma = np.zeros((planes, columnCount))
-    valid = np.ones((planes, columnCount), dtype=bool)
+    # Not filled: the search writes every column but those of non-increasing iso-curves, whose cuts are made anew below.
+    sigma = np.empty((planes, columnCount))
+    valid = np.empty((planes, columnCount), dtype=bool)
     referencePatch, referenceS = curves.patchAndLocal(reference.t)
     sigma[:, referenceColumn] = referencePatch + referenceS
+    valid[:, referenceColumn] = True
     increasing = np.ones(columnCount, dtype=bool)
     kernels = _compiledKernels()
     # The compiled kernel finds which planes cut a curve by bisection: on levels in order (they are where the
@@ -625,7 +631,12 @@ def _searchCuts(surface, reference, normal, u, referenceColumn, tSpacingMm, curv
             found, inside = _cutsOfIncreasingColumns(search, np.arange(columnCount)[columns], heights, levels,
                                                      tolerance)
             sigma[:, columns], valid[:, columns] = found.T, inside.T
-    _runBlocks(searchBlock or numpySearchBlock, _blocks(columnCount, planes + len(tGrid)), columnCount * planes)
+    if searchBlock is None:
+        blocks = _blocks(columnCount, planes + len(tGrid))
+    else:  # the kernel keeps its working set small itself: blocks only for the threads to share
+        size = max(1, -(-columnCount // (_SEARCH_BLOCKS_PER_THREAD * threadCount())))
+        blocks = [slice(start, min(start + size, columnCount)) for start in range(0, columnCount, size)]
+    _runBlocks(searchBlock or numpySearchBlock, blocks, columnCount * planes)
     if not increasing.all():
         cuts = np.where(valid, search.tOf(np.where(valid, sigma, 0.0)), np.nan)
         cuts[:, referenceColumn] = reference.t
@@ -648,9 +659,8 @@ def _compiledSearchBlock(kernels, search: _CutSearch, levels, tolerance: float, 
 
     def searchBlock(block):
         if kernels.increasingColumnCuts(coefficients, gridPatch, gridS, sigmaGrid, levels, tolerance, block.start,
-                                        block.stop, referenceColumn, np.empty(len(gridS)),
-                                        np.empty((block.stop - block.start, len(levels))),
-                                        sigma, valid, guarded, increasing):
+                                        block.stop, referenceColumn, sigma, valid, guarded, increasing,
+                                        kernels.CUT_CHUNK):
             planes, columns = np.nonzero(guarded[:, block])
             columns += block.start
             unique, rows = np.unique(columns, return_inverse=True)
@@ -840,22 +850,24 @@ def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, reference
 
     Returns (cut_RAS (J, A, 3): S(u[a], t of the cut) on the patch the search found, NaN where a curve has
     ended (at its first missing cut away from C_u0), the M_j themselves on C_u0; distances (J, A): signed
-    arc length along each transversal curve's polyline from M_j, toward increasing u, NaN where it has ended).
+    arc length along each transversal curve's polyline from M_j, toward increasing u, NaN where it has ended;
+    ends (J, 2): the first and last sample of each line not NaN, from the compiled kernel, None on the numpy path).
     """
     planes, columnCount = sigma.shape
     cut_RAS = np.empty((planes, columnCount, 3))
     distances = np.empty((planes, columnCount))
     kernels = _compiledKernels()
     if kernels is not None:  # the same arithmetic compiled, plane by plane
-        arguments = (np.ascontiguousarray(curves.coefficients), np.ascontiguousarray(sigma),
+        ends = np.empty((planes, 2), dtype=np.int64)
+        arguments = (np.ascontiguousarray(curves.coefficients, dtype=float), np.ascontiguousarray(sigma),
                      np.ascontiguousarray(valid), np.ascontiguousarray(reference.points_RAS, dtype=float),
                      referenceColumn)
 
         def compiledBlock(rows):
             kernels.cutPointsRows(*arguments, rows.start, rows.stop, cut_RAS, distances,
-                                  np.empty(max(columnCount - 1, 1)))
+                                  np.empty(max(columnCount - 1, 1)), ends)
         _runBlocks(compiledBlock, _blocks(planes, 8 * columnCount), planes * columnCount)
-        return cut_RAS, distances
+        return cut_RAS, distances, ends
     tables = [[np.ascontiguousarray(curves.coefficients[:, :, power, axis]).ravel() for power in range(4)]
               for axis in range(3)]
     columnIndex = np.arange(columnCount) * curves.patchCount
@@ -906,7 +918,7 @@ def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, reference
             cut_RAS[rows, :, axis] = coordinate
     for rows in _blocks(planes, 8 * columnCount):  # bound by memory traffic: a second thread does not help
         pointsBlock(rows)
-    return cut_RAS, distances
+    return cut_RAS, distances, None
 
 
 def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.0, samplesPerPixel: int = 4,
@@ -950,13 +962,13 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     curves = surface.isoCurves(u)
     # searched from a grid along t at the planes' spacing, a pixel: Newton's steps take each cut onto its plane
     search, sigma, valid = _searchCuts(surface, lines, normal, u, referenceColumn, stepMm, curves)
-    cut_RAS, distances = cutPoints(curves, search, sigma, valid, lines, referenceColumn)
+    cut_RAS, distances, ends = cutPoints(curves, search, sigma, valid, lines, referenceColumn)
     lineOrigin2D = lines.points2D
     if rowsAlongIncreasingU:
         lineY = np.add(lineOrigin2D[:, 1:2], distances, out=distances)
     else:
         lineY = np.subtract(lineOrigin2D[:, 1:2], distances, out=distances)
-    mapping, covered, originY = _raster(lineY, cut_RAS, stepMm, maxPixels)
+    mapping, covered, originY = _raster(lineY, cut_RAS, stepMm, maxPixels, ends)
     return FlattenedSurface(normal, reference, lines, u, referenceColumn, cut_RAS, lineOrigin2D[:, 0], lineY,
                             reference2D, turning, crossAngle, bool(rowsAlongIncreasingU), mapping, covered,
                             float(stepMm), float(lineOrigin2D[0, 0]), originY)
@@ -1020,20 +1032,29 @@ def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
         f"({j * spacingMm:.1f} mm along it, |sin| = {abs(sine[j]):.3f} < {MINIMUM_LINE_SINE}): they would overlap"))
 
 
-def _rasterShape(lineY, stepMm: float, maxPixels: int | None):
+def _rasterShape(lineY, stepMm: float, maxPixels: int | None, ends=None):
+    """(rows, columns, y of row 0) of the raster. ends (C, 2), where given: each line's first and last sample not
+    NaN (cutPoints' compiled kernel); its y are monotonic between them (distances summed from C_u0, rounding
+    monotonic too), so its extremes are at these ends: np.nanmin and np.nanmax of lineY without reading it all."""
     columns = len(lineY)
-    originY = np.floor(np.nanmin(lineY) / stepMm + 1e-9) * stepMm  # a line ending a hair below a row starts there
-    rows = int(np.floor((np.nanmax(lineY) - originY) / stepMm + 1e-9)) + 1
+    if ends is None:
+        lowest, highest = np.nanmin(lineY), np.nanmax(lineY)
+    else:
+        extremes = np.take_along_axis(lineY, ends, axis=1)
+        lowest, highest = np.nanmin(extremes), np.nanmax(extremes)
+    originY = np.floor(lowest / stepMm + 1e-9) * stepMm  # a line ending a hair below a row starts there
+    rows = int(np.floor((highest - originY) / stepMm + 1e-9)) + 1
     if maxPixels is not None:
         checkPixelCount(rows, columns, maxPixels, advice="use a larger step")
     return rows, columns, float(originY)
 
 
-def _raster(lineY, cut_RAS, stepMm: float, maxPixels: int | None):
+def _raster(lineY, cut_RAS, stepMm: float, maxPixels: int | None, ends=None):
     """3D point of every pixel centre: column c is the line c, and along it the pixels inside the line take
     the piecewise linear interpolation (np.interp's) of its cut points at their y. Returns (mapping, covered,
-    y of row 0). The columns are done together, laid end to end (_rasterReference does them one by one)."""
-    rows, columns, originY = _rasterShape(lineY, stepMm, maxPixels)
+    y of row 0). The columns are done together, laid end to end (_rasterReference does them one by one).
+    ends: cutPoints' (see _rasterShape), or None."""
+    rows, columns, originY = _rasterShape(lineY, stepMm, maxPixels, ends)
     ys = originY + np.arange(rows) * stepMm
     samples = lineY.shape[1]
     kernels = _compiledKernels()
@@ -1155,15 +1176,28 @@ def gridOverlay(flattened: FlattenedSurface, spacingMm: float = 10.0) -> np.ndar
     step = flattened.stepMm
     arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(flattened.reference.points_RAS, axis=0),
                                                              axis=1))))
-    for mark in np.arange(0.0, arc[-1] + 1e-9, spacingMm):
-        j = int(np.argmin(np.abs(arc - mark)))
-        column = int(round((flattened.reference2D[j, 0] - flattened.originXMm) / step))
-        if not 0 <= column < columns:
-            continue
-        extent = flattened.lineY[column][np.isfinite(flattened.lineY[column])]
-        low = int(np.ceil((extent.min() - flattened.originYMm) / step - 1e-9))
-        high = int(np.floor((extent.max() - flattened.originYMm) / step + 1e-9))
-        labels[max(low, 0):min(high, rows - 1) + 1, column] = GRID_LINE_LABEL
+    marks = np.arange(0.0, arc[-1] + 1e-9, spacingMm)
+    # np.argmin(np.abs(arc - mark)) of every mark: arc does not decrease, so the nearest M_j is the last below the
+    # mark or the first at or above it, the earlier where they tie; a run of equal distances before it (rounding,
+    # repeated M_j) is left to np.argmin itself
+    above = np.searchsorted(arc, marks, side="left")
+    below = np.maximum(above - 1, 0)
+    above = np.minimum(above, len(arc) - 1)
+    belowDistance, aboveDistance = np.abs(arc[below] - marks), np.abs(arc[above] - marks)
+    nearest = np.where(belowDistance <= aboveDistance, below, above)
+    distance = np.minimum(belowDistance, aboveDistance)
+    before = np.maximum(nearest - 1, 0)
+    for m in np.flatnonzero((nearest > 0) & (np.abs(arc[before] - marks) == distance)):
+        nearest[m] = np.argmin(np.abs(arc - marks[m]))
+    markColumns = np.rint((flattened.reference2D[nearest, 0] - flattened.originXMm) / step).astype(np.int64)
+    markColumns = markColumns[(markColumns >= 0) & (markColumns < columns)]
+    if len(markColumns):
+        lineY = flattened.lineY[markColumns]
+        finite = np.isfinite(lineY)
+        low = np.ceil((np.where(finite, lineY, np.inf).min(axis=1) - flattened.originYMm) / step - 1e-9)
+        high = np.floor((np.where(finite, lineY, -np.inf).max(axis=1) - flattened.originYMm) / step + 1e-9)
+        row = np.arange(rows)[:, None]
+        labels[:, markColumns] = np.where((row >= low) & (row <= high), GRID_LINE_LABEL, 0)  # a column's marks alike
     dense = flattened.reference2D
     columnsOnCurve = np.rint((dense[:, 0] - flattened.originXMm) / step).astype(int)
     rowsOnCurve = np.rint((dense[:, 1] - flattened.originYMm) / step).astype(int)
