@@ -154,6 +154,38 @@ def test_the_compiled_kernels_map_world_points_as_numpy_rounds_them_here(monkeyp
     assert used
 
 
+def test_tiles_of_equal_sizes_cover_every_index_once():
+    for count in (0, 1, 2, 5, 33, 513):
+        for tileCount in (1, 2, 3, 4, 7, 600):
+            tiles = Sampling._evenTiles(count, tileCount, lambda first, end: (first, end))
+            assert len(tiles) == min(tileCount, count)
+            assert [index for first, end in tiles for index in range(first, end)] == list(range(count))
+            sizes = [end - first for first, end in tiles]
+            assert not sizes or max(sizes) - min(sizes) <= 1
+
+
+@pytest.mark.parametrize("threads,chunkPoints", [(1, 100), (2, 100), (3, 100), (3, 1000), (4, 32768)])
+@pytest.mark.parametrize("acrossSlices", [False, True], ids=["row tiles", "strip tiles"])
+@pytest.mark.parametrize("mode", ["linear", "nearest"])
+def test_sampling_world_points_in_tiles_of_odd_sizes_equals_sampling_their_voxel_coordinates(
+        monkeypatch, threads, chunkPoints, acrossSlices, mode):
+    """Tiles split among 1 to 4 threads (two a thread, of at least CHUNK_POINTS points): odd counts of rows and
+    strips, a last strip narrower than STRIP_COLUMNS, fewer rows or strips than tiles."""
+    monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunkPoints)
+    previous = Sampling.threadCount()
+    Sampling.setThreadCount(threads)
+    try:
+        shape = (9, 11, 13)
+        array = randomVolume(shape, np.int16)
+        worldToIjk, ijkToRas = obliqueMatrix(int(acrossSlices), shape)
+        for rows, columns in ((37, 53), (4, 35), (5, 1201), (41, 2)):
+            points = worldGrid(ijkToRas, shape, rows, columns, seed=rows, acrossSlices=acrossSlices)
+            assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, -7),
+                            sampleArray(array, applyHomogeneous(worldToIjk, points), mode, -7))
+    finally:
+        Sampling.setThreadCount(previous)
+
+
 def test_grids_whose_rows_cross_the_slices_are_walked_in_strips_of_columns():
     shape = (50, 60, 70)
     worldToIjk, ijkToRas = obliqueMatrix(0, shape)

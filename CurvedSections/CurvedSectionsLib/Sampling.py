@@ -153,6 +153,8 @@ def _weightedGather(array_KJI: np.ndarray, perAxis, dtype) -> np.ndarray:
 # Buffers: about 8 MB per sampling thread, kept for the next call.
 
 CHUNK_POINTS = 32768
+# sampleArrayWorld splits its points into this many tiles a thread (of at least CHUNK_POINTS points each).
+TILES_PER_THREAD = 2
 # sampleArrayWorld walks a grid whose columns run closer in memory than its rows in strips this many columns wide.
 STRIP_COLUMNS = 16
 
@@ -658,14 +660,18 @@ def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk
     columns = outShape[-1]
     rows = int(np.prod(outShape[:-1]))
     flatPoints = points_World.reshape(-1, 3)
+    # Few tiles of equal size: two a thread (of at least CHUNK_POINTS points), not one every CHUNK_POINTS points.
+    # The kernel walks a tile in blocks of its own, so larger tiles cost nothing, while each tile handed to a thread
+    # costs a hand-over, and tiles of unequal sizes left one thread working alone at the end (263,000 points: 11
+    # tiles, the last a third of the others; 10 to 15 % slower).
+    tileCount = max(1, min(TILES_PER_THREAD * _threadCount, rows * columns // CHUNK_POINTS))
     if _walkInStrips(flatPoints.reshape(rows, columns, 3), matrix, plan.strides):
         # tiles of whole strips of columns, each walked in strips of STRIP_COLUMNS columns, row by row
-        perTile = STRIP_COLUMNS * max(1, CHUNK_POINTS // (STRIP_COLUMNS * max(rows, 1)))
-        tiles = [(0, rows, column, min(column + perTile, columns)) for column in range(0, columns, perTile)]
+        tiles = _evenTiles(-(-columns // STRIP_COLUMNS), tileCount, lambda first, end: (
+            0, rows, first * STRIP_COLUMNS, min(end * STRIP_COLUMNS, columns)))
         stripColumns = STRIP_COLUMNS
     elif columns <= CHUNK_POINTS:  # tiles of whole rows, walked row by row
-        perTile = max(1, CHUNK_POINTS // columns)
-        tiles = [(row, min(row + perTile, rows), 0, columns) for row in range(0, rows, perTile)]
+        tiles = _evenTiles(rows, tileCount, lambda first, end: (first, end, 0, columns))
         stripColumns = columns
     else:  # tiles of pieces of one row
         tiles = [(row, row + 1, column, min(column + CHUNK_POINTS, columns))
@@ -677,6 +683,13 @@ def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk
     _runChunks(lambda tile: plan.compiled.sampleWorldTile(flatPoints, matrix3x4, fused, columns, tile, stripColumns,
                                                           values, inside), tiles)
     return values.reshape(outShape), inside.reshape(outShape)
+
+
+def _evenTiles(count: int, tileCount: int, tile) -> list:
+    """tile(first, end) for at most tileCount ranges of sizes differing by at most one, covering range(count)."""
+    tileCount = max(1, min(tileCount, count))
+    edges = [count * index // tileCount for index in range(tileCount + 1)]
+    return [tile(first, end) for first, end in zip(edges[:-1], edges[1:]) if end > first]
 
 
 def _walkInStrips(points_World: np.ndarray, worldToIjk: np.ndarray, strides_IJK) -> bool:
