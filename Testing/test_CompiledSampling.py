@@ -163,3 +163,113 @@ def test_requests_the_kernels_cannot_compute_exactly_stay_on_the_other_paths():
     assert Sampling._prepare(half, "linear", 0.0, np.float64).compiled is None
     values, inside = Sampling.sampleArray(half, np.array([[1.0, 1.0, 1.5]]), "linear", 0.0, np.float64)
     assert inside.all() and values[0] == pytest.approx(17.5)
+
+
+# --- World points (sampleArrayWorld): blocks of whole strip rows, pieces of long rows, side threads --------------
+
+def worldPoints(rows, columns, shape_KJI, acrossSlices, seed):
+    """(rows, columns, 3) world points over and around a volume, under the oblique world-to-voxel matrix returned
+    with them: the grid's rows along i and j (or along k, acrossSlices: then walked in strips of columns), NaN rows
+    and points, infinite points, voxel centres and points on the footprint's border."""
+    rng = np.random.default_rng(seed)
+    rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    ijkToRas = np.eye(4)
+    ijkToRas[:3, :3] = rotation * rng.uniform(0.4, 1.6, size=3)
+    ijkToRas[:3, 3] = rng.uniform(-60.0, 60.0, size=3)
+    size = np.array(shape_KJI[::-1], float)
+    along = np.linspace(-0.1, 1.1, columns)[np.newaxis, :, np.newaxis]
+    down = np.linspace(-0.1, 1.1, rows)[:, np.newaxis, np.newaxis]
+    first, second = ([0.0, 0.0, 1.0], [0.7, 0.7, 0.0]) if acrossSlices else ([0.7, 0.7, 0.0], [0.0, 0.0, 1.0])
+    points_IJK = size * (0.05 + 0.9 * along * first + 0.8 * down * second) + rng.normal(0, 0.2, (rows, columns, 3))
+    points_IJK[::5, ::3] = np.round(points_IJK[::5, ::3])
+    points_IJK[1::7, :, 1] = -0.5
+    points = Sampling.applyHomogeneous(ijkToRas, points_IJK)
+    if rows > 3:
+        points[2] = np.nan
+    points[::11, ::4] = np.nan
+    points[4::13, 1::17] = np.inf
+    return points, np.linalg.inv(ijkToRas)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # infinite points mapped by numpy
+@pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", np.int16, np.float32), ("linear", np.uint8, np.float32),
+                                                    ("linear", np.float32, np.float32),
+                                                    ("linear", np.int32, np.float64), ("nearest", np.int16, None),
+                                                    ("nearest", np.int16, np.float32)])
+def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_equal_the_numpy_path(
+        monkeypatch, mode, dtype, outputDtype):
+    """The world kernel groups whole rows of a strip into a block, cuts rows wider than a block into pieces of
+    about equal widths and prefetches the points two rows ahead in strips: grids of widths about the block's
+    (CompiledSampling.BLOCK_POINTS, 256) and strips (rows across the slices) narrower than the grid, on one
+    thread and two."""
+    array = randomArray((12, 17, 23), dtype)
+    walks = set()
+    previous = Sampling.threadCount()
+    try:
+        for threads in (1, 2):
+            Sampling.setThreadCount(threads)
+            for rows, columns, acrossSlices in ((3, 1, False), (2, 2, False), (37, 255, False), (9, 256, False),
+                                                (7, 257, False), (3, 513, False), (2, 1100, False),
+                                                (41, 40, True), (300, 37, True), (5, 700, True), (1, 90, True)):
+                points, worldToIjk = worldPoints(rows, columns, array.shape, acrossSlices, seed=rows + columns)
+                strides = Sampling._prepare(array, mode, 0.0, outputDtype).strides
+                walks.add(Sampling._walkInStrips(points, worldToIjk, strides))
+
+                def sample():
+                    return Sampling.sampleArrayWorld(array, points, worldToIjk, mode, -5.0, outputDtype)
+                compiled, plain = bothPaths(monkeypatch, sample)
+                assertIdentical(compiled, plain)
+                with np.errstate(invalid="ignore"):  # infinite points
+                    voxelPoints = Sampling.applyHomogeneous(worldToIjk, points)
+                assertIdentical(compiled, Sampling.sampleArray(array, voxelPoints, mode, -5.0, outputDtype))
+                if mode == "linear":  # and the reference, to the computation type's rounding
+                    reference = Sampling.sampleArrayReference(array, voxelPoints, mode, -5.0, outputDtype)
+                    np.testing.assert_array_equal(compiled[1], reference[1])
+                    np.testing.assert_allclose(compiled[0], reference[0], rtol=0, atol=2e-3)
+                if rows * columns > 50:
+                    assert compiled[1].any() and not compiled[1].all()
+    finally:
+        Sampling.setThreadCount(previous)
+    assert walks == {True, False}  # both walks: row by row, and in strips of columns
+
+
+def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_threads(monkeypatch):
+    """On the logic's mesh thread (and the sampling threads themselves) sampling and forRowBlocks hand nothing to
+    the sampling threads; elsewhere, large enough requests are split among them. The values are the same."""
+    array = randomArray((30, 40, 50), np.int16)
+    points, worldToIjk = worldPoints(300, 260, array.shape, False, seed=4)
+    with np.errstate(invalid="ignore"):  # infinite points
+        voxelPoints = Sampling.applyHomogeneous(worldToIjk, points)
+    ruledOrigins = voxelPoints[5]
+    tileThreads = []
+    original = CompiledSampling.CompiledPlan.sampleWorldTile
+    monkeypatch.setattr(CompiledSampling.CompiledPlan, "sampleWorldTile", lambda self, *args: (
+        tileThreads.append(threading.current_thread().name), original(self, *args))[1])
+
+    def everything():
+        blockThreads = []
+        Sampling.forRowBlocks(lambda first, end: blockThreads.append(threading.current_thread().name), 600, 600)
+        return (Sampling.sampleArrayWorld(array, points, worldToIjk), Sampling.sampleArray(array, voxelPoints),
+                Sampling.sampleRuledGrid(array, ruledOrigins, [0.01, 0.02, 0.1], 300),
+                Sampling.sampleArray(array, voxelPoints[:100], "cubic")), blockThreads
+
+    previous = Sampling.threadCount()
+    Sampling.setThreadCount(2)
+    try:
+        expected, blockThreads = everything()
+        # several tiles, on the sampling threads (which of the two takes each is the scheduler's choice)
+        assert len(tileThreads) > 1 and all(name.startswith("CurvedSectionsSampling") for name in tileThreads)
+        assert len(blockThreads) > 1 and all(name.startswith("CurvedSectionsSampling") for name in blockThreads)
+        for name in ("CurvedSectionsMesh_0", "CurvedSectionsSampling_side"):
+            tileThreads.clear()
+            result = {}
+            side = threading.Thread(target=lambda: result.update(zip(("values", "blocks"), everything())), name=name)
+            assert not Sampling.onSideThread()
+            side.start()
+            side.join()
+            assert tileThreads == [name]  # one tile, in the side thread itself
+            assert result["blocks"] and set(result["blocks"]) == {name}
+            for first, second in zip(result["values"], expected):
+                assertIdentical(first, second)
+    finally:
+        Sampling.setThreadCount(previous)

@@ -7,7 +7,10 @@ Sampling a CT is bound by memory latency, not by arithmetic: most taps miss the 
 works in blocks of points, in three passes like the numpy path, but without its per-call overhead: the
 cells and fractions of a block, then the taps of the whole block in one loop that does nothing but load
 (the processor keeps many misses in flight), then the lerps. Twice as fast as one loop doing all three
-per point.
+per point. sampleWorldPoints instead prefetches each cell's taps as soon as the cell is known and then gathers
+and lerps in one loop: with the misses in flight that way, its time is mostly arithmetic (the 263,000 points of
+a flattened free-form image on one thread: about 24 ns a point, 18 of them with every tap in the first-level
+cache).
 
 Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
 tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (uint64), positions
@@ -43,7 +46,8 @@ def fusedMultiplyAdd(typingContext, a, b, c):
 @intrinsic
 def prefetch(typingContext, array, index):
     """Asks the processor to bring the cache line of array[index] in (llvm.prefetch: a read, to be kept in every
-    cache level); no effect on results."""
+    cache level); no effect on results. index counts elements from the array's first one (of a C-contiguous 2D
+    array too: its flat index)."""
     if not isinstance(array, types.Array) or not isinstance(index, types.Integer):
         return None
     signature = types.void(array, index)
@@ -211,16 +215,70 @@ def prefetchCell(flat, tapSteps, linear, base):
 
 @numba.njit(nogil=True, cache=True, inline="always")
 def storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values):
-    """The values of a block's count points, stored at their positions in values (1D)."""
+    """The values of a block's count points, stored at their positions in values (1D).
+
+    Linear: each point's 8 taps gathered and lerped in one loop, as linearBlock computes them (the same casts to
+    the computation type, taps' type, and the same lerps in the same order) but without storing the taps: their
+    cache lines were prefetched while the block's cells were computed (prefetchCell), so that the gathers no longer
+    need a loop of their own to keep misses in flight (and the lerps no pass over stored taps)."""
     if linear:
-        linearBlock(flat, tapSteps, count, cells, fractions, taps)
+        tapI, tapJ, tapK = numba.uint64(tapSteps[0]), numba.uint64(tapSteps[1]), numba.uint64(tapSteps[2])
+        computeType = taps.dtype.type
         for index in range(count):
             slot = numba.uint64(index)
-            values[positions[slot]] = taps[0, slot]
+            base = cells[slot]
+            tap0 = computeType(flat[base])
+            tap1 = computeType(flat[base + tapI])
+            tap2 = computeType(flat[base + tapJ])
+            tap3 = computeType(flat[base + tapJ + tapI])
+            tap4 = computeType(flat[base + tapK])
+            tap5 = computeType(flat[base + tapK + tapI])
+            tap6 = computeType(flat[base + tapK + tapJ])
+            tap7 = computeType(flat[base + tapK + tapJ + tapI])
+            fractionI = fractions[0, slot]
+            row00 = (tap1 - tap0) * fractionI + tap0
+            row01 = (tap3 - tap2) * fractionI + tap2
+            row10 = (tap5 - tap4) * fractionI + tap4
+            row11 = (tap7 - tap6) * fractionI + tap6
+            plane0 = (row01 - row00) * fractions[1, slot] + row00
+            plane1 = (row11 - row10) * fractions[1, slot] + row10
+            values[positions[slot]] = (plane1 - plane0) * fractions[2, slot] + plane0
     else:
         for index in range(count):
             slot = numba.uint64(index)
             values[positions[slot]] = flat[cells[slot]]
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRows, fused, columns, endRow, piece,
+               prefetchRows, values, inside, fill, cells, positions, fractions, taps):
+    """One block of sampleWorldPoints: the points of rows firstRow..endRow, columns first..end (piece), their cells
+    (the taps' cache lines prefetched, and where prefetchRows the points two rows ahead), then their values."""
+    rowX, rowY, rowZ = matrixRows
+    firstRow, blockEndRow, firstColumn, endColumn = piece
+    count = 0
+    for row in range(firstRow, blockEndRow):
+        for column in range(firstColumn, endColumn):
+            n = numba.uint64(row * columns + column)
+            if prefetchRows and row + 2 < endRow:
+                prefetch(points, (n + numba.uint64(2 * columns)) * numba.uint64(3))
+            worldX, worldY, worldZ = points[n, 0], points[n, 1], points[n, 2]
+            x = affineCoordinate(rowX, worldX, worldY, worldZ, fused)
+            y = affineCoordinate(rowY, worldX, worldY, worldZ, fused)
+            z = affineCoordinate(rowZ, worldX, worldY, worldZ, fused)
+            if outsideFootprint(limits, x, y, z):
+                inside[n] = False
+                values[n] = fill
+                continue
+            inside[n] = True
+            if linear:
+                linearCell(sizes, strides, x, y, z, cells, fractions, count)
+            else:
+                nearestCell(sizes, strides, x, y, z, cells, count)
+            prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
+            positions[numba.uint64(count)] = n
+            count += 1
+    storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
 
 
 @numba.njit(nogil=True, cache=True)
@@ -233,34 +291,33 @@ def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, fi
     The tile is walked in strips of stripColumns columns, each strip row by row (one strip: row by row): where
     the grid's rows cross the volume's slices, its columns run within them, and a strip a few columns wide keeps
     each of its columns' cache lines for the next row (walking whole columns instead would touch a line of the
-    points, values and mask per point).
+    points, values and mask per point). A block is a group of whole rows of a strip (or one of a row's pieces of
+    about equal widths), so that the loop computing its cells holds no test for a full block (fewer registers
+    spilled), and in a strip narrower than the grid the points two rows ahead are prefetched (a row of a strip is
+    a few cache lines of points, the next row a whole grid row further on). With storeBlock's single loop, against
+    blocks of 256 points across the rows and linearBlock's loops: 8 to 14 % less time for a flattened free-form
+    image, 10 % for its full mesh's texture, 3 % for a preview's (one thread, the same values bit for bit).
     """
     block = len(cells)
     limits, sizes, strides, tapSteps = unpacked(geometry)
     rowX, rowY, rowZ = unpackedMatrix(matrix)
-    count = 0
     for stripStart in range(firstColumn, endColumn, stripColumns):
         stripEnd = min(stripStart + stripColumns, endColumn)
-        for row in range(firstRow, endRow):
-            for column in range(stripStart, stripEnd):
-                n = numba.uint64(row * columns + column)
-                worldX, worldY, worldZ = points[n, 0], points[n, 1], points[n, 2]
-                x = affineCoordinate(rowX, worldX, worldY, worldZ, fused)
-                y = affineCoordinate(rowY, worldX, worldY, worldZ, fused)
-                z = affineCoordinate(rowZ, worldX, worldY, worldZ, fused)
-                if outsideFootprint(limits, x, y, z):
-                    inside[n] = False
-                    values[n] = fill
-                    continue
-                inside[n] = True
-                if linear:
-                    linearCell(sizes, strides, x, y, z, cells, fractions, count)
+        width = stripEnd - stripStart
+        rowsPerBlock = max(1, block // width)
+        pieceColumns = -(-width // -(-width // block))  # rows wider than a block: in pieces of equal widths
+        prefetchRows = width < columns
+        for blockRow in range(firstRow, endRow, rowsPerBlock):
+            blockEndRow = min(blockRow + rowsPerBlock, endRow)
+            for pieceStart in range(stripStart, stripEnd, pieceColumns):
+                pieceEnd = min(pieceStart + pieceColumns, stripEnd)
+                # the same block, compiled apart with and without the points' prefetch (not taken, its test alone
+                # still cost row walks 3 %)
+                if prefetchRows:
+                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ), fused,
+                               columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), True, values, inside,
+                               fill, cells, positions, fractions, taps)
                 else:
-                    nearestCell(sizes, strides, x, y, z, cells, count)
-                prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
-                positions[numba.uint64(count)] = n
-                count += 1
-                if count == block:
-                    storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
-                    count = 0
-    storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
+                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ), fused,
+                               columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), False, values, inside,
+                               fill, cells, positions, fractions, taps)

@@ -12,9 +12,10 @@ Conventions:
   "cubic" is Keys' cubic convolution (a = -0.5, the Catmull-Rom kernel), which is local (4 x 4 x 4
   voxels) and needs no B-spline prefilter of the whole volume.
 
-sampleArray computes this in chunks on a few threads, with float32 arithmetic where the voxel type
-fits in float32 (see "Fast path" below); sampleArrayReference is the same definition written plainly in
-float64, which the fast path is tested against. sampleRuledGrid samples a ruled surface's grid
+sampleArray computes this in chunks on a few threads (in the calling thread alone where that runs beside
+others: onSideThread), with float32 arithmetic where the voxel type fits in float32 (see "Fast path"
+below); sampleArrayReference is the same definition written plainly in float64, which the fast path is
+tested against. sampleRuledGrid samples a ruled surface's grid
 without materializing its points, sampleArrayWorld world points given the world-to-voxel matrix (the
 compiled kernels map them themselves, as applyHomogeneous rounds). Cubic sampling of 8 and 16 bit
 integer volumes goes through vtkImageReslice (see "Cubic interpolation through VTK"). Where numba is
@@ -171,7 +172,8 @@ _workspaces = threading.local()
 
 
 def threadCount() -> int:
-    """Threads used by sampleArray and sampleRuledGrid (default: the CPU count, at most 4)."""
+    """Threads used by sampleArray, sampleArrayWorld and sampleRuledGrid (default: the CPU count, at most 4), but
+    for calls on a side thread (onSideThread), which sample in that thread alone."""
     return _threadCount
 
 
@@ -481,8 +483,22 @@ def _cubicChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values,
         _fillOutside(plan, workspace, values, inside)
 
 
+# Threads that run beside others: the logic's mesh thread (the mesh and its texture beside the flattening) and
+# the sampling threads themselves. Their chunks run in the thread itself (as CoonsSurface's rows do there). Handed
+# to the sampling threads, a preview's mesh texture (66,000 points) waited for them while the flattening's threads
+# held the 2 cores: 7.5 ms median beside the flattening against 2.6 ms in the mesh thread itself, for no less CPU
+# time in all, its tiles in the queue ahead of any the main thread hands the sampling threads meanwhile. A sampling
+# thread waiting for its own pool could also deadlock it.
+SIDE_THREAD_PREFIXES = ("CurvedSectionsMesh", "CurvedSectionsSampling")
+
+
+def onSideThread() -> bool:
+    """Whether the calling thread is one of SIDE_THREAD_PREFIXES' (where sampling uses no other thread)."""
+    return threading.current_thread().name.startswith(SIDE_THREAD_PREFIXES)
+
+
 def _runChunks(work, chunks) -> None:
-    if _threadCount > 1 and len(chunks) > 1:
+    if _threadCount > 1 and len(chunks) > 1 and not onSideThread():
         for _ in _pool().map(work, chunks):
             pass
     else:
@@ -492,7 +508,8 @@ def _runChunks(work, chunks) -> None:
 
 def forRowBlocks(work, rowCount: int, columnCount: int, minimumPixels: int = 65536) -> None:
     """Calls work(firstRow, endRow) for blocks of rows covering range(rowCount), on the sampling threads
-    when the grid is large enough to gain from it (numpy releases the GIL inside large operations)."""
+    when the grid is large enough to gain from it (numpy releases the GIL inside large operations), in the
+    calling thread on a side thread (onSideThread)."""
     blocks = max(1, min(2 * _threadCount, rowCount * columnCount // max(minimumPixels, 1)))
     edges = np.linspace(0, rowCount, blocks + 1).round().astype(int)
     _runChunks(lambda block: work(*block), [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a])
@@ -562,7 +579,7 @@ def _vtkCubic(plan: _SamplingPlan, array_KJI: np.ndarray, shape, coordinatePlane
     reslice.SetBorder(True)
     reslice.SetBorderThickness(0.5 + 1e-6)
     reslice.SetBackgroundLevel(float(plan.fill))
-    reslice.SetNumberOfThreads(_threadCount)
+    reslice.SetNumberOfThreads(1 if onSideThread() else _threadCount)
     reslice.Update()
     values = numpy_support.vtk_to_numpy(reslice.GetOutput().GetPointData().GetScalars()).reshape(rows, columns)
     values = np.array(values, dtype=np.float32)  # our own memory, not the filter's
@@ -664,7 +681,8 @@ def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk
     # The kernel walks a tile in blocks of its own, so larger tiles cost nothing, while each tile handed to a thread
     # costs a hand-over, and tiles of unequal sizes left one thread working alone at the end (263,000 points: 11
     # tiles, the last a third of the others; 10 to 15 % slower).
-    tileCount = max(1, min(TILES_PER_THREAD * _threadCount, rows * columns // CHUNK_POINTS))
+    threads = 1 if onSideThread() else _threadCount  # a side thread samples alone, in one tile
+    tileCount = 1 if threads == 1 else max(1, min(TILES_PER_THREAD * threads, rows * columns // CHUNK_POINTS))
     if _walkInStrips(flatPoints.reshape(rows, columns, 3), matrix, plan.strides):
         # tiles of whole strips of columns, each walked in strips of STRIP_COLUMNS columns, row by row
         tiles = _evenTiles(-(-columns // STRIP_COLUMNS), tileCount, lambda first, end: (
