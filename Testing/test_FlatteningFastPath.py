@@ -652,6 +652,114 @@ def test_fold_warnings_count_the_quads_the_first_version_counted(seed):
     assert [int(warning.split("(")[1].split()[0]) for warning in folds] == expected
 
 
+# --- The flattening's small steps, fused or on Python floats --------------------------------------
+
+def awkwardVectors(rng, count: int) -> np.ndarray:
+    """(count, 3, 3) random vectors, some with zeros of either sign and coordinates equal by rounding."""
+    vectors = rng.normal(size=(count, 3, 3))
+    vectors[1::4][rng.random((len(vectors[1::4]), 3, 3)) < 0.4] = 0.0
+    negative = vectors[2::4]
+    negative[rng.random(negative.shape) < 0.4] = -0.0
+    vectors[3::4] = np.round(vectors[3::4], 1)
+    return vectors
+
+
+def test_the_cross_angle_on_python_floats_is_tangential_angles_bit_for_bit():
+    for first, second, normal in awkwardVectors(np.random.default_rng(7), 4000):
+        assertSameBits(Flattening._tangentialAngleOfVectors(first, second, normal),
+                       Flattening._tangentialAngle(first, second, normal))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_line_check_refuses_where_the_unit_chords_sine_is_small(seed):
+    """_checkLinesCrossReference's sine written out: the first bad chord of _unit(np.diff(...))[:, 0]."""
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        angles = rng.uniform(-0.2, 0.2, 40) + rng.choice([0.0, np.pi / 2 - 0.1, np.pi / 2 - 0.0999], 40,
+                                                          p=[0.96, 0.02, 0.02])
+        steps = np.column_stack((np.cos(angles), np.sin(angles))) * rng.uniform(1e-3, 1e3)
+        points2D = np.concatenate(([[0.0, 0.0]], np.cumsum(steps, axis=0)))
+        bad = np.flatnonzero(Flattening._unit(np.diff(points2D, axis=0))[:, 0] < Flattening.MINIMUM_LINE_SINE)
+        if len(bad):
+            with pytest.raises(CurvedSectionsError, match=f"at M_{bad[0]} "):
+                Flattening._checkLinesCrossReference(points2D, 1.0)
+        else:
+            Flattening._checkLinesCrossReference(points2D, 1.0)
+
+
+def test_the_compiled_centered_points_are_numpys_bit_for_bit():
+    kernels = CompiledSampling.flatteningKernels()
+    if kernels is None:
+        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    rng = np.random.default_rng(3)
+    for count in (1, 2, 3, 7, 100, 2077, 50_001):
+        points = rng.normal(size=(count, 3)) * 80.0 + rng.normal(size=3) * 500.0
+        if count == 7:
+            points[:, 1] = -0.0  # the sum from +0.0, as numpy's
+        centered = np.empty(points.shape)
+        kernels.centeredPoints(points, centered)
+        assertSameBits(centered, points - points.mean(axis=0))
+
+
+def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatch):
+    import threading
+    import time
+
+    monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
+    previous = Sampling.threadCount()
+    try:
+        Sampling.setThreadCount(3)
+        done, lock = [], threading.Lock()
+
+        def work(block):
+            time.sleep(0.002)
+            with lock:
+                done.append((block, threading.current_thread()))
+        Flattening._runBlocks(work, list(range(40)), 1)
+        assert sorted(block for block, _ in done) == list(range(40))
+        threads = {thread for _, thread in done}
+        assert threading.current_thread() in threads and 1 < len(threads) <= 3
+
+        def failing(block):
+            if block == 5:
+                raise ValueError("block 5")
+        with pytest.raises(ValueError, match="block 5"):
+            Flattening._runBlocks(failing, list(range(40)), 1)
+        Sampling.setThreadCount(1)
+        done.clear()
+        Flattening._runBlocks(work, list(range(5)), 1)
+        assert [block for block, _ in done] == list(range(5))
+        assert {thread for _, thread in done} == {threading.current_thread()}
+    finally:
+        Sampling.setThreadCount(previous)
+
+
+@pytest.mark.parametrize("seed, folded", [(1, False), (2, True), (4, False), (8, True)])
+def test_the_lines_y_are_the_distances_from_the_line_starts_either_way(monkeypatch, seed, folded):
+    """cutPoints' lineY on both paths and in both directions (flattenings made here all have their rows along
+    decreasing u): the line starts plus or minus the distances of the numpy path, NaN signs included."""
+    surface = randomSurface(seed, folded)
+    flattening = flatteningOrSkip(surface, u0=0.4, stepMm=0.7)
+    curves = surface.isoCurves(flattening.u)
+    search, sigma, valid = Flattening._searchCuts(surface, flattening.lines, flattening.planeNormal_RAS,
+                                                  flattening.u, flattening.referenceColumn, 0.7, curves)
+    starts = flattening.lines.points2D[:, 1]
+    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
+    _, distances, _ = Flattening.cutPoints(curves, search, sigma, valid, flattening.lines, flattening.referenceColumn,
+                                           np.zeros(len(starts)))  # 0 + d: d, but for the sign of a zero
+    assert np.isnan(distances).any() or folded
+    for along in (True, False):
+        expected = np.add(starts[:, None], distances) if along else np.subtract(starts[:, None], distances)
+        for compiled in (False, True):
+            if compiled and CompiledSampling.flatteningKernels() is None:
+                continue
+            monkeypatch.setattr(Flattening, "USE_COMPILED", compiled)
+            cut_RAS, lineY, ends = Flattening.cutPoints(curves, search, sigma.copy(), valid.copy(), flattening.lines,
+                                                        flattening.referenceColumn, starts, along)
+            assertSameBits(lineY, expected, f"compiled {compiled}, along increasing u {along}")
+            assertSameBits(cut_RAS, flattening.cut_RAS)
+
+
 # --- The benchmark ----------------------------------------------------------------------------
 
 def test_the_free_form_benchmark_runs_and_prints_its_tables():

@@ -11,8 +11,10 @@ division by zero gives inf or NaN as numpy's does (under np.errstate(divide="ign
   on the search grid, whether they increase, np.interp's start of every cut, its Newton steps on its patch, the
   ends' snapping; the few cuts these steps do not settle are flagged for _guardedNewton (numpy, as before).
 - cutPointsRows: cutPoints for a range of planes: the cut points, the chords, the distances along the lines
-  from C_u0, the points beyond an ended line set to NaN, each line's ends (_rasterShape's extremes).
+  from C_u0 and the lines' y from them, the points beyond an ended line set to NaN, each line's ends
+  (_rasterShape's extremes).
 - rasterColumns: _raster for a range of image columns, each along its own line.
+- centeredPoints: the reference curve's points minus their mean, for the plane normal's PCA (_mainAxis).
 """
 
 import math
@@ -221,12 +223,16 @@ def increasingColumnCuts(heightCoefficients, gridPatch, gridS, sigmaGrid, levels
 
 
 @numba.njit(**_OPTIONS)
-def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, firstRow, endRow, cut, distances,
-                  chords, ends):
-    """cutPoints for the planes j in [firstRow, endRow): cut (J, A, 3), distances (J, A) and ends (J, 2), each
+def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, lineStartsY, subtract, firstRow,
+                  endRow, cut, lineY, chords, ends):
+    """cutPoints for the planes j in [firstRow, endRow): cut (J, A, 3), lineY (J, A) and ends (J, 2), each
     line's first and last sample not NaN; coefficients (A, K, 4, 3), referencePoints (J, 3), chords a buffer
     (A - 1,). The coefficients read through one flat index; the sums from C_u0 toward both ends side by side
-    (two independent chains of additions, each in its order); the NaN beyond an ended line from its end only."""
+    (two independent chains of additions, each in its order); the NaN beyond an ended line from its end only.
+    lineY: the distances d along the lines from C_u0 (the sums written as before), then each row made y in a pass
+    of its own, lineStartsY[j] + d or, where subtract, lineStartsY[j] - d: the numpy path's operations on the
+    stored d, NaN signs included (an expression such as start - (-backward) may be folded into start + backward,
+    whose NaN has the other sign)."""
     columnCount = sigma.shape[1]
     patchCount = coefficients.shape[1]
     table = coefficients.reshape(-1)
@@ -255,31 +261,38 @@ def cutPointsRows(coefficients, sigma, valid, referencePoints, referenceColumn, 
             difference = cut[j, a + 1, 2] - cut[j, a, 2]
             chord += difference * difference
             chords[a] = math.sqrt(chord)
-        distances[j, referenceColumn] = 0.0
+        lineY[j, referenceColumn] = 0.0
         forward = backward = 0.0
         for n in range(common):
             forward += chords[referenceColumn + n]
-            distances[j, referenceColumn + 1 + n] = forward
+            lineY[j, referenceColumn + 1 + n] = forward
             backward += chords[referenceColumn - 1 - n]
-            distances[j, referenceColumn - 1 - n] = -backward
+            lineY[j, referenceColumn - 1 - n] = -backward
         for n in range(common, forwardCount):
             forward += chords[referenceColumn + n]
-            distances[j, referenceColumn + 1 + n] = forward
+            lineY[j, referenceColumn + 1 + n] = forward
         for n in range(common, backwardCount):
             backward += chords[referenceColumn - 1 - n]
-            distances[j, referenceColumn - 1 - n] = -backward
+            lineY[j, referenceColumn - 1 - n] = -backward
         # beyond a missing cut, away from C_u0: a NaN sum stays NaN to the line's end
         low, high = 0, columnCount - 1
         if backward != backward:
-            while distances[j, low] != distances[j, low]:
+            while lineY[j, low] != lineY[j, low]:
                 cut[j, low, 0] = cut[j, low, 1] = cut[j, low, 2] = nan
                 low += 1
         if forward != forward:
-            while distances[j, high] != distances[j, high]:
+            while lineY[j, high] != lineY[j, high]:
                 cut[j, high, 0] = cut[j, high, 1] = cut[j, high, 2] = nan
                 high -= 1
         ends[j, 0] = low
         ends[j, 1] = high
+        start, row = lineStartsY[j], lineY[j]
+        if subtract:
+            for a in range(columnCount):
+                row[a] = start - row[a]
+        else:
+            for a in range(columnCount):
+                row[a] = start + row[a]
 
 
 @numba.njit(**_OPTIONS)
@@ -382,3 +395,20 @@ def rasterColumns(lineY, points, ys, firstColumn, endColumn, mapping, covered):
                 else:
                     mapping[row, c, axis] = (highPoint - lowPoint) / (highY - lowY) * (query - lowY) + lowPoint
             covered[row, c] = True
+
+
+@numba.njit(**_OPTIONS)
+def centeredPoints(points, centered):
+    """Flattening._mainAxis's centered = points - points.mean(axis=0), points (J, 3): numpy's sum along axis 0 of
+    such an array, from +0.0 row after row (not pairwise), divided by J, then each point minus it; into centered
+    (J, 3), allocated by numpy (so that the matrix product that follows sees the same array)."""
+    count = points.shape[0]
+    mean = np.zeros(3)
+    for index in range(count):
+        for axis in range(3):
+            mean[axis] += points[index, axis]
+    for axis in range(3):
+        mean[axis] /= count
+    for index in range(count):
+        for axis in range(3):
+            centered[index, axis] = points[index, axis] - mean[axis]

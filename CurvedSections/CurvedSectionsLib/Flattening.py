@@ -45,6 +45,7 @@ CURVED_SECTIONS_COMPILED=0 keeps the numpy path.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -121,6 +122,20 @@ def _tangentialAngle(first, second, normal):
     first = first - np.sum(first * normal, axis=-1, keepdims=True) * normal
     second = second - np.sum(second * normal, axis=-1, keepdims=True) * normal
     return np.arctan2(np.sum(normal * np.cross(first, second), axis=-1), np.sum(first * second, axis=-1))
+
+
+def _tangentialAngleOfVectors(first, second, normal) -> float:
+    """_tangentialAngle of three 3-vectors, on Python floats: its roundings (np.sum's from +0.0, np.cross's products
+    and differences), without numpy's calls on 3 numbers; np.arctan2 on the two floats, as it runs on 0-d arrays."""
+    (f0, f1, f2), (g0, g1, g2), (n0, n1, n2) = (np.asarray(vector, dtype=float).tolist()
+                                                for vector in (first, second, normal))
+    along = ((f0 * n0 + 0.0) + f1 * n1) + f2 * n2
+    f0, f1, f2 = f0 - along * n0, f1 - along * n1, f2 - along * n2
+    along = ((g0 * n0 + 0.0) + g1 * n1) + g2 * n2
+    g0, g1, g2 = g0 - along * n0, g1 - along * n1, g2 - along * n2
+    cross = (f1 * g2 - f2 * g1, f2 * g0 - f0 * g2, f0 * g1 - f1 * g0)
+    return float(np.arctan2(((n0 * cross[0] + 0.0) + n1 * cross[1]) + n2 * cross[2],
+                            ((f0 * g0 + 0.0) + f1 * g1) + f2 * g2))
 
 
 def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
@@ -244,9 +259,15 @@ def planeNormal(reference: ReferenceCurve, normal_RAS=None) -> np.ndarray:
 
 def _mainAxis(points_RAS) -> np.ndarray:
     """pcaFrame(points_RAS).axisA_RAS without the rest of the frame: its operations, in its order (pcaFrame itself
-    where the curve is closed and its first chord decides)."""
+    where the curve is closed and its first chord decides); the centered points through a compiled kernel where
+    numba is installed (the same operations)."""
     points_RAS = np.asarray(points_RAS, dtype=float)
-    centered = points_RAS - points_RAS.mean(axis=0)
+    kernels = _compiledKernels()
+    if kernels is not None and points_RAS.ndim == 2 and points_RAS.shape[1] == 3 and len(points_RAS):
+        centered = np.empty(points_RAS.shape)  # the same operations in one pass (the mean's sum row by row)
+        kernels.centeredPoints(np.ascontiguousarray(points_RAS), centered)
+    else:
+        centered = points_RAS - points_RAS.mean(axis=0)
     eigenvalues, eigenvectors = np.linalg.eigh(centered.T @ centered / max(len(points_RAS) - 1, 1))
     axis = eigenvectors[:, ::-1][:, 0]
     along = (points_RAS[-1] - points_RAS[0]) @ axis
@@ -386,8 +407,10 @@ _THREADED_POINTS = 1 << 16
 
 
 def _runBlocks(work, blocks, points: int) -> None:
-    """work(block) for every block: on Sampling's threads (Sampling.threadCount(), numpy releases the GIL)
-    where there are several blocks and points, in the calling thread otherwise."""
+    """work(block) for every block: on Sampling.threadCount() threads (numpy and the kernels release the GIL)
+    where there are several blocks and points, in the calling thread otherwise. The calling thread is one of
+    them: it and threadCount() - 1 threads of the pool take the blocks in turn, each the next one left when it
+    is free (a future a thread, not a block: a future's hand-over costs some 0.03 to 0.1 ms of CPU)."""
     global _executor
     threads = min(threadCount(), len(blocks)) if points >= _THREADED_POINTS else 1
     if threads <= 1:
@@ -400,12 +423,33 @@ def _runBlocks(work, blocks, points: int) -> None:
                 _executor.shutdown(wait=False)
             _executor = ThreadPoolExecutor(max_workers=threadCount(), thread_name_prefix="CurvedSectionsFlattening")
         executor = _executor
-    for _ in executor.map(work, blocks):
-        pass
+    remaining, lock = iter(blocks), threading.Lock()
+    failed = []  # after an error, the threads take no more blocks
+
+    def takeBlocks():
+        while not failed:
+            with lock:
+                block = next(remaining, None)
+            if block is None:
+                return
+            try:
+                work(block)
+            except BaseException:
+                failed.append(True)
+                raise
+    futures = [executor.submit(takeBlocks) for _ in range(threads - 1)]
+    try:
+        takeBlocks()
+    finally:  # every block done (or abandoned) before returning, the first error raised
+        for future in futures:
+            future.result()
 
 
-# Blocks of iso-curves a thread of the compiled cut search: fewer hand-overs, the load still shared when a thread lags.
+# Blocks of iso-curves a thread of the compiled cut search (and of planes, of the compiled cut points): fewer calls,
+# the load still shared when a thread lags.
 _SEARCH_BLOCKS_PER_THREAD = 2
+# Blocks of image columns a thread of the compiled raster.
+_RASTER_BLOCKS_PER_THREAD = 2
 
 
 def _cutTolerance(levels) -> float:
@@ -422,16 +466,25 @@ class _CutSearch:
         self.patchCount = curves.patchCount
         heights = curves.heightCoefficients(normal)  # (A, K, 4)
         self.heightCoefficients = heights
-        self.flatHeights = [np.ascontiguousarray(heights[..., p]).ravel() for p in range(4)]
         self.knotsMm, self.inverseLengths = curves.knotsMm[:-1], 1.0 / curves.lengthsMm
         gridPatch, gridS = curves.patchAndLocal(tGrid)
         self.gridPatch = gridPatch
         self.intervalPatch = gridPatch[:-1]  # each interval [tGrid[b], tGrid[b + 1]] lies in one patch
-        self.gridPieces = [(int(k), slice(int(np.searchsorted(gridPatch, k, side="left")),
-                                          int(np.searchsorted(gridPatch, k, side="right"))))
-                           for k in np.unique(gridPatch)]  # tGrid is sorted: each patch's t are a slice
         self.gridS = gridS
         self.sigmaGrid = gridPatch + gridS  # sigma = patch + s, continuous and piecewise linear in t
+
+    # The numpy path's tables, made where first used (the compiled search needs them only for its rare guarded
+    # cuts and folded iso-curves); threads that make them at once make the same ones.
+    @functools.cached_property
+    def flatHeights(self):
+        return [np.ascontiguousarray(self.heightCoefficients[..., p]).ravel() for p in range(4)]
+
+    @functools.cached_property
+    def gridPieces(self):
+        gridPatch = self.gridPatch
+        return [(int(k), slice(int(np.searchsorted(gridPatch, k, side="left")),
+                               int(np.searchsorted(gridPatch, k, side="right"))))
+                for k in np.unique(gridPatch)]  # tGrid is sorted: each patch's t are a slice
 
     def patchAndLocal(self, sigma):
         """(patch, s) of cuts given as sigma = patch + s (finite)."""
@@ -845,29 +898,38 @@ def flattenReferenceCurve(reference: ReferenceCurve) -> tuple[np.ndarray, np.nda
     return points2D, turning
 
 
-def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, referenceColumn: int):
-    """The transversal curves' points and the distances along them, from the cuts as _searchCuts gives them.
+def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, referenceColumn: int, lineStartsY,
+              rowsAlongIncreasingU: bool = True):
+    """The transversal curves' points and their y along the lines, from the cuts as _searchCuts gives them.
 
     Returns (cut_RAS (J, A, 3): S(u[a], t of the cut) on the patch the search found, NaN where a curve has
-    ended (at its first missing cut away from C_u0), the M_j themselves on C_u0; distances (J, A): signed
-    arc length along each transversal curve's polyline from M_j, toward increasing u, NaN where it has ended;
-    ends (J, 2): the first and last sample of each line not NaN, from the compiled kernel, None on the numpy path).
+    ended (at its first missing cut away from C_u0), the M_j themselves on C_u0; lineY (J, A): lineStartsY[j]
+    (the y of M'_j) plus, or minus where not rowsAlongIncreasingU, the signed arc length along each transversal
+    curve's polyline from M_j toward increasing u, NaN where it has ended; ends (J, 2): the first and last sample
+    of each line not NaN, from the compiled kernel, None on the numpy path).
     """
     planes, columnCount = sigma.shape
     cut_RAS = np.empty((planes, columnCount, 3))
     distances = np.empty((planes, columnCount))
     kernels = _compiledKernels()
-    if kernels is not None:  # the same arithmetic compiled, plane by plane
+    if kernels is not None:  # the same arithmetic compiled, plane by plane, lineY in place of the distances
         ends = np.empty((planes, 2), dtype=np.int64)
         arguments = (np.ascontiguousarray(curves.coefficients, dtype=float), np.ascontiguousarray(sigma),
                      np.ascontiguousarray(valid), np.ascontiguousarray(reference.points_RAS, dtype=float),
-                     referenceColumn)
+                     referenceColumn, np.ascontiguousarray(lineStartsY, dtype=float),
+                     not rowsAlongIncreasingU)
+
+        lineY = distances
 
         def compiledBlock(rows):
-            kernels.cutPointsRows(*arguments, rows.start, rows.stop, cut_RAS, distances,
-                                  np.empty(max(columnCount - 1, 1)), ends)
-        _runBlocks(compiledBlock, _blocks(planes, 8 * columnCount), planes * columnCount)
-        return cut_RAS, distances, ends
+            kernels.cutPointsRows(*arguments, rows.start, rows.stop, cut_RAS, lineY, np.empty(max(columnCount - 1, 1)),
+                                  ends)
+        # a few blocks a thread (the kernel takes the planes one by one, in the caches or not): fewer calls and
+        # allocations, the load still shared where a thread lags
+        size = max(1, -(-planes // (_SEARCH_BLOCKS_PER_THREAD * threadCount())))
+        _runBlocks(compiledBlock, [slice(start, min(start + size, planes)) for start in range(0, planes, size)],
+                   planes * columnCount)
+        return cut_RAS, lineY, ends
     tables = [[np.ascontiguousarray(curves.coefficients[:, :, power, axis]).ravel() for power in range(4)]
               for axis in range(3)]
     columnIndex = np.arange(columnCount) * curves.patchCount
@@ -918,7 +980,12 @@ def cutPoints(curves, search, sigma, valid, reference: ReferenceCurve, reference
             cut_RAS[rows, :, axis] = coordinate
     for rows in _blocks(planes, 8 * columnCount):  # bound by memory traffic: a second thread does not help
         pointsBlock(rows)
-    return cut_RAS, distances, None
+    lineStartsY = np.asarray(lineStartsY, dtype=float)[:, None]
+    if rowsAlongIncreasingU:
+        lineY = np.add(lineStartsY, distances, out=distances)
+    else:
+        lineY = np.subtract(lineStartsY, distances, out=distances)
+    return cut_RAS, lineY, None
 
 
 def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.0, samplesPerPixel: int = 4,
@@ -945,8 +1012,8 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     reference2D, turning = flattenReferenceCurve(reference)
     # The angle at M_0 from C_u0 (its first chord, as C'_u0 is made of chords) to C_h,0, whose tangent
     # lies in both the plane and the tangent plane (n x N), oriented toward increasing u.
-    crossAngle = float(_tangentialAngle(reference.points_RAS[1] - reference.points_RAS[0],
-                                        transversalTangent(reference, normal), reference.normals_RAS[0]))
+    crossAngle = _tangentialAngleOfVectors(reference.points_RAS[1] - reference.points_RAS[0],
+                                           transversalTangent(reference, normal), reference.normals_RAS[0])
     # Turn the plane so that the lines run along +y and C'_u0 goes toward +x.
     rowsAlongIncreasingU = np.sin(crossAngle) > 0
     lineAngle = crossAngle if rowsAlongIncreasingU else crossAngle + np.pi
@@ -962,12 +1029,9 @@ def flattenSurface(surface, u0: float = 0.5, normal_RAS=None, stepMm: float = 1.
     curves = surface.isoCurves(u)
     # searched from a grid along t at the planes' spacing, a pixel: Newton's steps take each cut onto its plane
     search, sigma, valid = _searchCuts(surface, lines, normal, u, referenceColumn, stepMm, curves)
-    cut_RAS, distances, ends = cutPoints(curves, search, sigma, valid, lines, referenceColumn)
     lineOrigin2D = lines.points2D
-    if rowsAlongIncreasingU:
-        lineY = np.add(lineOrigin2D[:, 1:2], distances, out=distances)
-    else:
-        lineY = np.subtract(lineOrigin2D[:, 1:2], distances, out=distances)
+    cut_RAS, lineY, ends = cutPoints(curves, search, sigma, valid, lines, referenceColumn, lineOrigin2D[:, 1],
+                                     rowsAlongIncreasingU)
     mapping, covered, originY = _raster(lineY, cut_RAS, stepMm, maxPixels, ends)
     return FlattenedSurface(normal, reference, lines, u, referenceColumn, cut_RAS, lineOrigin2D[:, 0], lineY,
                             reference2D, turning, crossAngle, bool(rowsAlongIncreasingU), mapping, covered,
@@ -1025,8 +1089,13 @@ def lineOrigins(reference: ReferenceCurve, reference2D, normal, stepMm: float) -
 
 def _checkLinesCrossReference(reference2D, spacingMm: float) -> None:
     """The lines (along y) must stay well away from tangent to C'_u0, or they would overlap."""
-    directions = _unit(np.diff(reference2D, axis=0))
-    sine = directions[:, 0]  # sin of the angle between a segment of C'_u0 and the lines (+y)
+    # sin of the angle between a segment of C'_u0 and the lines (+y): _unit(np.diff(reference2D, axis=0))[:, 0], its
+    # length's sum of squares (two, the first at least +0.0) written out, without np.linalg.norm's reduction of pairs
+    x, y = reference2D[:, 0], reference2D[:, 1]
+    along, across = np.subtract(x[1:], x[:-1]), np.subtract(y[1:], y[:-1])
+    length = np.multiply(along, along)
+    length += np.multiply(across, across, out=across)
+    sine = np.divide(along, np.sqrt(length, out=length), out=along)
     _refuseWhere(sine < MINIMUM_LINE_SINE, lambda j: (
         f"the flattened transversal lines come close to tangent to the reference curve at M_{j} "
         f"({j * spacingMm:.1f} mm along it, |sin| = {abs(sine[j]):.3f} < {MINIMUM_LINE_SINE}): they would overlap"))
@@ -1065,9 +1134,9 @@ def _raster(lineY, cut_RAS, stepMm: float, maxPixels: int | None, ends=None):
 
         def compiledBlock(block):
             kernels.rasterColumns(*arguments, block.start, block.stop, mapping, covered)
-        # One block of columns a thread, not _blocks' small ones: the kernel takes the columns one by one, in
-        # the caches or not, and each block costs its hand-over to a thread (0.03 to 0.1 ms, some 10 columns).
-        size = max(1, -(-columns // threadCount()))
+        # A few blocks of columns a thread, not _blocks' small ones: the kernel takes the columns one by one, in
+        # the caches or not, and each block costs a call; several, so that a thread that lags has less left.
+        size = max(1, -(-columns // (_RASTER_BLOCKS_PER_THREAD * threadCount())))
         _runBlocks(compiledBlock, [slice(start, min(start + size, columns)) for start in range(0, columns, size)],
                    columns * samples)
         return mapping, covered, originY
