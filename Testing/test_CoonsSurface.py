@@ -175,3 +175,127 @@ def test_bad_boundary_curves_are_refused_with_the_curve_named():
         CoonsSurface([good[0], np.ones((4, 3))], ["lower", "upper"])
     with pytest.raises(CurvedSectionsError, match="lower and upper coincide"):
         CoonsSurface([good[0], good[0]], ["lower", "upper"])
+
+
+def _assertSameSurface(surface, reference):
+    """Bit for bit: the curves, their orientation, the knots, the side splines and a mesh grid."""
+    assert surface.reversedFlags == reference.reversedFlags
+    for curve, referenceCurve in zip(surface.curves, reference.curves):
+        assert curve.name == referenceCurve.name and curve.lengthMm == referenceCurve.lengthMm
+        assert np.array_equal(curve.points, referenceCurve.points)
+        assert np.array_equal(curve.normalizedArcLength, referenceCurve.normalizedArcLength)
+    assert np.array_equal(surface.knotsMm, reference.knotsMm)
+    assert np.array_equal(surface.minimumGapsMm, reference.minimumGapsMm)
+    for side, referenceSide in ((surface.side0, reference.side0), (surface.side1, reference.side1)):
+        assert np.array_equal(side.secondDerivatives, referenceSide.secondDerivatives)
+    assert surface.gridLayout(0.7) == reference.gridLayout(0.7)
+    assert np.array_equal(surface.sampleGrid(1.3).points_RAS, reference.sampleGrid(1.3).points_RAS)
+
+
+def test_a_curve_cache_gives_the_same_surfaces_while_one_curve_is_dragged_and_reuses_the_others():
+    from CurvedSectionsLib.CoonsSurface import BoundaryCurveCache
+
+    curves = wavyCurves(5)
+    curves[1], curves[3] = curves[1][::-1].copy(), curves[3][::-1].copy()  # drawn the other way round: reversed
+    names = [f"c{index}" for index in range(5)]
+    cache = BoundaryCurveCache()
+    previous = None
+    for step in range(6):
+        dragged = [curve.copy() for curve in curves]
+        dragged[step % 5][len(dragged[step % 5]) // 2] += [0.0, 0.3, -0.2 * (step + 1)]  # one point moved
+        copies = [curve.copy() for curve in dragged]
+        surface = CoonsSurface(dragged, names, curveCache=cache)
+        _assertSameSurface(surface, CoonsSurface(copies, names))
+        assert all(np.array_equal(curve, copy) for curve, copy in zip(dragged, copies))  # inputs unchanged
+        assert surface.reversedFlags == [False, True, False, True, False]
+        if previous is not None:  # the same curve objects (and reversals) where the points did not change
+            changed = {step % 5, (step - 1) % 5}
+            for index in range(5):
+                assert (surface.curves[index] is previous.curves[index]) == (index not in changed)
+        previous = surface
+        for curve in dragged:  # the cache keeps copies: a caller changing its arrays afterwards changes nothing
+            curve += 100.0
+        again = CoonsSurface(copies, names, curveCache=cache)
+        assert all(curve is cached for curve, cached in zip(again.curves, surface.curves))
+        _assertSameSurface(again, CoonsSurface(copies, names))
+    unoriented = CoonsSurface(curves, names, orient=False, curveCache=cache)
+    _assertSameSurface(unoriented, CoonsSurface(curves, names, orient=False))
+
+
+def test_a_curve_cache_refuses_bad_curves_as_the_surface_does_and_keeps_a_bounded_number():
+    from CurvedSectionsLib.CoonsSurface import BoundaryCurveCache
+
+    good = wavyCurves(2)
+    cache = BoundaryCurveCache()
+    with pytest.raises(CurvedSectionsError, match="lower: needs at least 2 points"):
+        CoonsSurface([good[0][:1], good[1]], ["lower", "upper"], curveCache=cache)
+    with pytest.raises(CurvedSectionsError, match="upper: all points coincide"):
+        CoonsSurface([good[0], np.ones((4, 3))], ["lower", "upper"], curveCache=cache)
+    with pytest.raises(CurvedSectionsError, match="upper: has non-finite"):
+        CoonsSurface([good[0], np.full((4, 3), np.nan)], ["lower", "upper"], curveCache=cache)
+    with pytest.raises(CurvedSectionsError, match="lower and upper coincide"):
+        CoonsSurface([good[0], good[0]], ["lower", "upper"], curveCache=cache)
+    # the same points under another name are another curve (the name is in the messages)
+    surface = CoonsSurface([good[0], good[1]], ["first", "second"], curveCache=cache)
+    assert [curve.name for curve in surface.curves] == ["first", "second"]
+    for offset in range(3 * BoundaryCurveCache.MINIMUM_SIZE):
+        CoonsSurface([good[0] + offset, good[1] + offset], curveCache=cache)
+    assert len(cache._curves) == BoundaryCurveCache.MINIMUM_SIZE
+
+
+def test_rows_per_patch_and_joined_side_splines_equal_their_first_form_bit_for_bit():
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        count = int(rng.integers(2, 8))
+        base = np.cumsum(rng.normal(size=(int(rng.integers(3, 40)), 3)) * rng.uniform(0.1, 30), axis=0)
+        curves = [base + rng.normal(size=3) * 40 * (k + 1) + rng.normal(size=base.shape) * rng.uniform(0, 5)
+                  for k in range(count)]
+        surface = CoonsSurface(curves)
+        for stepMm in (0.1, 0.37, 1.0, 4.0):
+            assert surface._rowsPerPatch(stepMm) == surface._rowsPerPatchReference(stepMm)
+        t = np.concatenate([rng.uniform(0.0, surface.knotsMm[-1], 50), surface.knotsMm])
+        joined = NaturalCubicSpline.joined((surface.side0, surface.side1))
+        for derivative in (0, 1):
+            values = joined(t, derivative)
+            assert np.array_equal(values[:, :3], surface.side0(t, derivative))
+            assert np.array_equal(values[:, 3:], surface.side1(t, derivative))
+    with pytest.raises(ValueError, match="same knots"):
+        NaturalCubicSpline.joined((NaturalCubicSpline([0.0, 1.0], np.zeros((2, 3))),
+                                   NaturalCubicSpline([0.0, 2.0], np.zeros((2, 3)))))
+
+
+def test_splines_made_together_are_those_made_one_by_one_bit_for_bit():
+    rng = np.random.default_rng(12)
+    for trial in range(300):
+        count = int(rng.integers(2, 14))
+        knots = np.concatenate(([0.0], np.cumsum(rng.uniform(0.01, 50.0, count - 1))))
+        valuesList = [rng.normal(size=(count, 3)) * 30 for _ in range(int(rng.integers(1, 4)))]
+        together = NaturalCubicSpline.sharingKnots(knots, valuesList)
+        for spline, values in zip(together, valuesList):
+            alone = NaturalCubicSpline(knots, values)
+            assert np.array_equal(spline.secondDerivatives, alone.secondDerivatives)
+            assert np.array_equal(spline.values, alone.values) and np.array_equal(spline.knots, alone.knots)
+            t = rng.uniform(-1.0, knots[-1] + 1.0, 20)
+            assert np.array_equal(spline(t), alone(t)) and np.array_equal(spline(t, 1), alone(t, 1))
+    surface = CoonsSurface(wavyCurves(5))
+    for side, column in ((surface.side0, 0), (surface.side1, -1)):
+        alone = NaturalCubicSpline(surface.knotsMm, surface._measureSamples[:, column])
+        assert np.array_equal(side.secondDerivatives, alone.secondDerivatives)
+        assert np.array_equal(side.pieceCoefficients(), alone.pieceCoefficients())
+    with pytest.raises(CurvedSectionsError, match="knots must increase"):
+        NaturalCubicSpline.sharingKnots([0.0, 1.0, 1.0], [np.zeros((3, 3)), np.ones((3, 3))])
+
+
+def test_boundary_curves_are_read_only_copies_of_the_points_given():
+    curves = wavyCurves(3)
+    curves[1] = curves[1][::-1].copy()
+    given = [curve.copy() for curve in curves]
+    surface = CoonsSurface(curves)
+    assert surface.reversedFlags == [False, True, False]
+    for curve, points in zip(surface.curves, curves):
+        assert not np.shares_memory(curve.points, points)
+        for array in (curve.points, curve.normalizedArcLength, curve.measureSamples(11)):
+            with pytest.raises(ValueError, match="read-only"):
+                array[0] = 0.0
+    assert all(np.array_equal(curve, points) for curve, points in zip(curves, given))
+    assert all(curve.flags.writeable for curve in curves)  # the caller's arrays stay as they were

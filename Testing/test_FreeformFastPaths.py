@@ -441,6 +441,61 @@ def test_the_compiled_fold_check_decides_near_perpendicular_neighbours_as_the_nu
     assert turnedQuadCounts(exact, np.array([0, rows - 1])) == turnedQuadCountsReference(exact, [0, rows - 1]) == [0]
 
 
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
+def test_fold_counts_of_small_grids_equal_the_first_version(paths):
+    """Grids of 2 to 6 rows and columns (one quad a row, patches of one row), half of them on whole coordinates:
+    zero, equal and exactly perpendicular normals, decided by the unit normals' arithmetic."""
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        rows, columns = (int(count) for count in rng.integers(2, 7, size=2))
+        points = rng.normal(size=(rows, columns, 3))
+        if trial % 2:
+            points = np.round(points)
+        curveRows = sorted({0, rows - 1, *(int(row) for row in rng.integers(0, rows, size=2))})
+        assert turnedQuadCounts(points, np.array(curveRows)) == turnedQuadCountsReference(points, curveRows), trial
+
+
+def onThread(name, function):
+    """function() run on a thread named name... (as the logic's mesh thread, "CurvedSectionsMesh_0")."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1, thread_name_prefix=name) as executor:
+        return executor.submit(function).result()
+
+
+@compiledOnly
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_mesh_grid_is_horners_rule_bit_for_bit_on_any_thread(monkeypatch, seed):
+    """The compiled grid (rows of x, y, z contiguous) is ((c3 s + c2) s + c1) s + c0 of each iso-curve's
+    polynomial in its row's patch, the same bits as numpy's passes of that sum (no fused multiply-add), whether
+    its rows are shared between Sampling's threads (a large grid) or computed on the logic's mesh thread."""
+    monkeypatch.setattr(coonsModule, "USE_COMPILED", True)
+    surface = CoonsSurface(randomCurves(seed, folded=seed % 2 == 1))
+    columns, rowsPerPatch = surface.gridLayout(1.0)
+    # about 150000 points (several blocks of rows on Sampling's threads) for the first ones, fewer for the others
+    stepMm = float(np.sqrt(columns * (sum(rowsPerPatch) + 1) / 150000.0)) if seed < 2 else 0.9
+    grid = surface.sampleGrid(stepMm)
+    curves = surface.isoCurves(grid.u)
+    patch, s = curves.patchAndLocal(surface.tFromV(grid.v))
+    c = curves.coefficients[:, patch].transpose(1, 0, 2, 3)  # (rows, columns, 4, 3)
+    s = s[:, None, None]
+    expected = ((c[..., 3, :] * s + c[..., 2, :]) * s + c[..., 1, :]) * s + c[..., 0, :]
+    assert grid.points_RAS.shape == expected.shape and (seed >= 2 or expected[..., 0].size > 65536)
+    np.testing.assert_array_equal(grid.points_RAS, expected)
+    np.testing.assert_array_equal(onThread("CurvedSectionsMesh", lambda: surface.sampleGrid(stepMm)).points_RAS,
+                                  expected)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+@pytest.mark.parametrize("threadName", ["CurvedSectionsMesh", "CurvedSectionsSampling"])
+def test_fold_counts_on_a_side_thread_are_those_of_the_first_version(paths, threadName):
+    """On the logic's mesh thread (and Sampling's own threads) the fold check runs its blocks of rows in the thread
+    itself (Sampling.onSideThread), not on Sampling's threads: the same counts."""
+    for name, points, curveRows in awkwardGrids():
+        expected = turnedQuadCountsReference(points, curveRows)
+        assert onThread(threadName, lambda: turnedQuadCounts(points, np.array(curveRows))) == expected, name
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_fold_warnings_are_the_same_on_both_paths(monkeypatch, seed):
     try:
@@ -533,3 +588,53 @@ def test_a_shared_volume_array_is_named_as_a_copied_one(a_scene):
     mrml.updateVolumeNodeSharingArray(shared, array, np.eye(4))
     assertSameContents({key: value for key, value in nodeContents(copied).items() if key != "className"},
                        {key: value for key, value in nodeContents(shared).items() if key != "className"})
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint8, np.int8, np.int16, np.uint16, np.int32,
+                                   np.uint32, np.int64, np.uint64])
+def test_shared_vtk_arrays_are_those_of_numpy_to_vtk_and_share_the_memory(dtype):
+    import gc
+
+    for shape in ((0,), (7,), (5, 1), (6, 3), (4, 4)):
+        for _ in range(2):  # a type seen first goes through numpy_to_vtk itself, then through the fast path
+            array = (np.arange(int(np.prod(shape))) % 100).astype(dtype).reshape(shape)
+            shared, reference = mrml._sharedVtkArray(array), numpy_support.numpy_to_vtk(array, deep=False)
+            assert shared.GetClassName() == reference.GetClassName()
+            assert shared.GetNumberOfComponents() == reference.GetNumberOfComponents()
+            assert shared.GetNumberOfTuples() == reference.GetNumberOfTuples()
+            values = numpy_support.vtk_to_numpy(shared)
+            assert values.dtype == array.dtype and np.array_equal(values, numpy_support.vtk_to_numpy(reference))
+            if array.size:
+                assert np.shares_memory(values, array)
+            expected = array.copy()
+            del array, values, reference
+            gc.collect()  # the VTK array keeps the numpy array's memory
+            assert np.array_equal(numpy_support.vtk_to_numpy(shared).reshape(expected.shape), expected)
+    strided = np.arange(20, dtype=dtype)[::2]  # not contiguous: numpy_to_vtk's copy
+    assert np.array_equal(numpy_support.vtk_to_numpy(mrml._sharedVtkArray(strided)), strided)
+
+
+def test_matrix_conversions_keep_every_element_in_place():
+    matrix = np.random.default_rng(5).normal(size=(4, 4)) * 1e3
+    vtkMatrix = mrml._numpyToMatrix(matrix)
+    assert [[vtkMatrix.GetElement(row, column) for column in range(4)] for row in range(4)] == matrix.tolist()
+    assert np.array_equal(mrml._matrixToNumpy(vtkMatrix), matrix)
+    single = matrix.astype(np.float32)
+    assert np.array_equal(mrml._matrixToNumpy(mrml._numpyToMatrix(single)), single)
+
+
+def test_curve_points_are_read_as_vtk_to_numpy_gives_them(a_scene):
+    rng = np.random.default_rng(8)
+    curve = addCurve(a_scene, rng.normal(size=(6, 3)) * 40, "random")
+    transform = a_scene.AddNewNodeByClass("vtkMRMLLinearTransformNode")
+    matrix = vtk.vtkMatrix4x4()
+    matrix.SetElement(0, 3, 12.5)
+    matrix.SetElement(1, 0, 0.3)
+    transform.SetMatrixTransformToParent(matrix)
+    for parent in (None, transform.GetID()):
+        curve.SetAndObserveTransformNodeID(parent)
+        points = mrml.curvePoints_World(curve)
+        expected = numpy_support.vtk_to_numpy(curve.GetCurvePointsWorld().GetData()).astype(float)
+        assert points.dtype == np.float64 and points.shape == expected.shape and len(points) > 6
+        assert np.array_equal(points, expected)
+        assert not np.shares_memory(points, numpy_support.vtk_to_numpy(curve.GetCurvePointsWorld().GetData()))

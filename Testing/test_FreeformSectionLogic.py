@@ -310,3 +310,28 @@ def test_an_error_on_the_mesh_thread_comes_first_and_leaves_the_scene_and_the_ca
     assert nodeCount(a_scene) == count
     result = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
     assert result.surfaceReused  # the mesh made beside the refused flattening was cached
+
+
+def test_dragging_a_control_point_reuses_the_other_curves_and_gives_the_section_a_new_logic_gives(
+        a_scene, a_phantom_volume_node, a_small_phantom):
+    curves = acrossLumenCurves(a_scene, a_small_phantom)
+    logic = CurvedSectionsLogic(a_scene)
+    previous = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
+    dragged = curves[2]
+    start = np.array(dragged.GetNthControlPointPosition(1))
+    for step, preview in ((1, True), (2, True), (3, False)):  # as while a point is dragged, then its release
+        dragged.SetNthControlPointPosition(1, *(start + [0.0, 1.5 * step, 0.5 * step]))
+        parameters = FreeformSectionParameters(stepMm=1.0, preview=preview)
+        result = logic.computeFreeformSection(a_phantom_volume_node, curves, parameters, previous.outputs)
+        fresh = CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves, parameters)
+        assert not result.surfaceReused and result.surface.reversedFlags == [False, True, False, True]
+        for index, (curve, earlier) in enumerate(zip(result.surface.curves, previous.surface.curves)):
+            assert (curve is earlier) == (index != 2)  # the dragged curve made anew, the others reused
+        for name in ("image", "mapping_RAS", "texture", "gridLabels", "insideMask"):
+            assert np.array_equal(getattr(result, name), getattr(fresh, name), equal_nan=True), name
+        assert np.array_equal(result.grid.points_RAS, fresh.grid.points_RAS)
+        assert np.array_equal(result.surface.knotsMm, fresh.surface.knotsMm)
+        assert result.warnings == fresh.warnings
+        if not preview:
+            assert np.array_equal(result.distortion, fresh.distortion, equal_nan=True)
+        previous = result

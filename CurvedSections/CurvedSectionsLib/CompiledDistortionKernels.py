@@ -11,7 +11,9 @@ division by zero gives inf or NaN as numpy's does, not an exception.
   the three measures, NaN off the covered pixels. Each divided difference is computed once (the forward one of
   a row is the backward one of the next), and the loops run on one row's coordinates copied into (3, columns)
   buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time
-  (the numpy path's arithmetic, which a bit-for-bit result needs).
+  (the numpy path's arithmetic, which a bit-for-bit result needs: no reciprocal of stepMm). Measured: without
+  the measures' square roots and division the kernel still takes 70 % of its time (the six divisions by stepMm,
+  the loads of the interleaved coordinates); filling the differences while loading the rows gained nothing.
 - summaryValues: the values Distortion.distortionSummary reduces: each measure's finite values in row-major
   order (numpy's boolean indexing order, so that numpy's pairwise mean of them is the same sum), those of the
   pixels within the band, and their maxima; one pass over the maps, three measures, about 10 cycles a pixel.
@@ -56,9 +58,7 @@ def distortionRows(mapping, covered, stepMm, firstRow, endRow, maps):
                 forward[k, c] = (following[k, c] - current[k, c]) / stepMm
     for r in range(firstRow, endRow):
         forward, backward = backward, forward  # the previous row's forward differences: this row's backward ones
-        for k in range(3):
-            for c in range(columns):
-                current[k, c] = following[k, c]
+        current, following = following, current  # this row's coordinates; following is filled below where read
         if r < rows - 1:
             for c in range(columns):
                 for k in range(3):
@@ -122,15 +122,11 @@ def distortionRows(mapping, covered, stepMm, firstRow, endRow, maps):
             measures[0, c] = sigma1 * sigma2
             measures[1, c] = sigma1 / sigma2
             measures[2, c] = math.sqrt(e)
-        for c in range(columns):
-            if covered[r, c]:
-                maps[r, c, 0] = measures[0, c]
-                maps[r, c, 1] = measures[1, c]
-                maps[r, c, 2] = measures[2, c]
-            else:
-                maps[r, c, 0] = nan
-                maps[r, c, 1] = nan
-                maps[r, c, 2] = nan
+        out, keep = maps[r], covered[r]
+        for c in range(columns):  # selects, not branches: about 5% faster
+            out[c, 0] = measures[0, c] if keep[c] else nan
+            out[c, 1] = measures[1, c] if keep[c] else nan
+            out[c, 2] = measures[2, c] if keep[c] else nan
 
 
 @numba.njit(**_OPTIONS)

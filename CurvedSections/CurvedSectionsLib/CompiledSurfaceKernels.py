@@ -4,12 +4,15 @@ CompiledSampling.surfaceKernels; CoonsSurface keeps its numpy path otherwise).
 Module-level functions, so that numba caches their machine code on disk (cache=True). error_model="numpy": a
 division by zero gives inf or NaN as numpy's does, not an exception.
 
-- gridRows: the points of a range of mesh rows from the iso-curves' polynomials (IsoCurves.coefficients), by
-  Horner's rule; IsoCurves.grid sums the same powers of s with einsum: the same points to round-off (about
-  1e-13 mm), in one pass instead of a product and a copy per patch.
+- gridRows: the points of a range of mesh rows from the iso-curves' polynomials (IsoCurves.coefficients, laid
+  out by gridPlanes as a row of points holds them), by Horner's rule; IsoCurves.grid sums the same powers of s
+  with einsum: the same points to round-off (about 1e-13 mm), in one pass instead of a product and a copy per
+  patch.
 - turnedQuadCounts: the fold check's count of the quads of a range of rows of one patch that face over 90
   degrees away from a neighbour in the patch, the same counts as the numpy path's (below); each quad's normal
-  computed once, on rolling rows, instead of some twenty array passes.
+  computed once, on rolling rows, instead of some twenty array passes. Of its time (about 7 ns a quad on this
+  2 GHz machine), the normals take half (reading the interleaved points costs as much as their arithmetic), the
+  two sign tests a quad the rest.
 - isoCurveCoefficients: CoonsSurface.isoCurves' polynomials from the curves' points at u, in one pass.
 - isoCurvePoints, isoCurveArcLengths, isoCurveNormals, isoCurveAlongNormal, isoCurveLevelCrossings,
   tangentialTurns: the flattening's steps along the reference curve C_u0 on its iso-curves
@@ -26,7 +29,8 @@ about 12 units of the last place (2.7e-15) of |n| |m| (each term by a few, and t
 most |n| |m|), and d by less than 3. Only the rare pairs closer to perpendicular than that (and the NaN or zero
 normals of degenerate quads) are decided by the numpy path's own operations (exactFaceAway), so the counts
 equal the numpy path's exactly. The normals of a row and the signs of its pairs are computed in loops without
-branches, on vectors; the square roots and divisions the unit normals take were half of the kernel's time.
+branches, on vectors, which count the unsure pairs: only a row's pairs with some are gone over again. The square
+roots and divisions the unit normals take were half of the kernel's time.
 
 The ruled section's grid and surface mesh (RuledSurface.ruledSurfaceGrid, RuledSurfaceGrid.surfacePointsClamped_RAS,
 MrmlAdapters.gridPolyData) have kernels here too: ruledGridRows, clampedRulingRows, validQuadCount and
@@ -38,24 +42,39 @@ ruling, the numpy path's masked copies, repeats and boolean indexing took 8 ms o
 import math
 
 import numba
+import numpy as np
 
 _OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
 
 
 @numba.njit(**_OPTIONS)
-def gridRows(coefficients, patches, local, firstRow, endRow, points):
-    """points[r, a] = sum_p coefficients[a, patches[r], p] local[r]^p (Horner) for r in firstRow..endRow;
-    coefficients (A, K, 4, 3), points (R, A, 3)."""
+def gridPlanes(coefficients):
+    """gridRows' planes (K, 4, A * 3) from the iso-curves' coefficients (A, K, 4, 3) (numpy's transposed copy
+    took five times as long)."""
+    columns, patches = coefficients.shape[0], coefficients.shape[1]
+    planes = np.empty((patches, 4, columns * 3))
+    for column in range(columns):
+        for patch in range(patches):
+            for power in range(4):
+                for axis in range(3):
+                    planes[patch, power, 3 * column + axis] = coefficients[column, patch, power, axis]
+    return planes
+
+
+@numba.njit(**_OPTIONS)
+def gridRows(planes, patches, local, firstRow, endRow, points):
+    """points[r, j] = sum_p planes[patches[r], p, j] local[r]^p (Horner) for r in firstRow..endRow; planes
+    (K, 4, A * 3): the iso-curves' polynomials (IsoCurves.coefficients (A, K, 4, 3)) of each patch and power,
+    x, y, z of the A iso-curves in turn, as points (R, A * 3) holds them: one contiguous, vectorized loop a row
+    (reading the coefficients (A, K, 4, 3) in place, a gather of 4 values a coordinate, took twice as long)."""
+    width = points.shape[1]
     for row in range(firstRow, endRow):
         patch = patches[row]
         s = local[row]
-        for column in range(coefficients.shape[0]):
-            for axis in range(3):
-                c0 = coefficients[column, patch, 0, axis]
-                c1 = coefficients[column, patch, 1, axis]
-                c2 = coefficients[column, patch, 2, axis]
-                c3 = coefficients[column, patch, 3, axis]
-                points[row, column, axis] = ((c3 * s + c2) * s + c1) * s + c0
+        c0, c1, c2, c3 = planes[patch, 0], planes[patch, 1], planes[patch, 2], planes[patch, 3]
+        out = points[row]
+        for index in range(width):
+            out[index] = ((c3[index] * s + c2[index]) * s + c1[index]) * s + c0[index]
 
 
 @numba.njit(**_OPTIONS)
@@ -245,24 +264,19 @@ def tangentialTurns(points, normals, numerators, denominators, chordLengths):
         denominators[index] = ((f0 * g0 + 0.0) + f1 * g1) + f2 * g2
 
 @numba.njit(**_OPTIONS)
-def quadNormals(points, row, planes, normals):
+def quadNormals(points, row, normals):
     """normals[0:3, c]: the normal (P[r, c+1] - P[r, c]) x (P[r+1, c] - P[r, c]) of each quad of row r as
-    foldWarnings computes it, normals[3, c] its squared length; planes (6, columns): a buffer for the two rows'
-    coordinates, made contiguous so that the second loop runs on vectors."""
-    columns = points.shape[1]
-    for column in range(columns):
-        for axis in range(3):
-            planes[axis, column] = points[row, column, axis]
-            planes[3 + axis, column] = points[row + 1, column, axis]
-    x0, y0, z0, x1, y1, z1 = planes[0], planes[1], planes[2], planes[3], planes[4], planes[5]
+    foldWarnings computes it, normals[3, c] its squared length; read from points (rows, columns, 3) in place
+    (measured as fast as copying each row into contiguous planes first, as the first version did)."""
+    top, bottom = points[row], points[row + 1]
     normals0, normals1, normals2, squaredLengths = normals[0], normals[1], normals[2], normals[3]
-    for column in range(columns - 1):
-        a0 = x0[column + 1] - x0[column]
-        a1 = y0[column + 1] - y0[column]
-        a2 = z0[column + 1] - z0[column]
-        b0 = x1[column] - x0[column]
-        b1 = y1[column] - y0[column]
-        b2 = z1[column] - z0[column]
+    for column in range(normals.shape[1]):
+        a0 = top[column + 1, 0] - top[column, 0]
+        a1 = top[column + 1, 1] - top[column, 1]
+        a2 = top[column + 1, 2] - top[column, 2]
+        b0 = bottom[column, 0] - top[column, 0]
+        b1 = bottom[column, 1] - top[column, 1]
+        b2 = bottom[column, 2] - top[column, 2]
         n0 = a1 * b2 - a2 * b1
         n1 = a2 * b0 - a0 * b2
         n2 = a0 * b1 - a1 * b0
@@ -284,57 +298,85 @@ def exactFaceAway(first, firstColumn, second, secondColumn):
 
 
 @numba.njit(**_OPTIONS)
-def faceAwaySigns(first, firstOffset, second, count, away, unsure):
-    """For c < count, whether the quads first[:, c + firstOffset] and second[:, c] face away from each other
-    (their normals' plain dot product is negative), and whether that sign may differ from the numpy path's
-    (module notes): NaN, infinite, zero and extremely small normals, and pairs closer to perpendicular than
-    1e-12. Without branches, so that the loop runs on vectors."""
+def _unsure(dot, scale):
+    """Whether the sign of the plain dot product may differ from the numpy path's (module notes): NaN, infinite,
+    zero and extremely small normals (scale = |n|^2 |m|^2), and pairs closer to perpendicular than 1e-12."""
+    return not ((scale > 1e-250) & (dot * dot > 1e-24 * scale))
+
+
+@numba.njit(**_OPTIONS)
+def faceAwaySigns(first, firstOffset, second, count, away):
+    """away[c] for c < count: whether the quads first[:, c + firstOffset] and second[:, c] face away from each
+    other (their normals' plain dot product is negative); returns how many of these signs may differ from the
+    numpy path's (_unsure). Without branches, so that the loop runs on vectors."""
+    unsure = 0
     for column in range(count):
         other = column + firstOffset
         dot = (first[0, other] * second[0, column] + first[1, other] * second[1, column]
                + first[2, other] * second[2, column])
-        scale = first[3, other] * second[3, column]  # |n|^2 |m|^2
         away[column] = dot < 0
-        unsure[column] = not ((scale > 1e-250) & (dot * dot > 1e-24 * scale))
+        unsure += _unsure(dot, first[3, other] * second[3, column])
+    return unsure
 
 
 @numba.njit(**_OPTIONS)
-def faceAway(first, firstOffset, second, count, away, unsure):
+def faceAway(first, firstOffset, second, count, away):
     """away[c] for c < count: the quads first[:, c + firstOffset] and second[:, c] face away from each other,
-    as the numpy path finds."""
-    faceAwaySigns(first, firstOffset, second, count, away, unsure)
-    for column in range(count):
-        if unsure[column]:
-            away[column] = exactFaceAway(first, column + firstOffset, second, column)
+    as the numpy path finds: the unsure pairs (rare) decided again by its operations."""
+    if faceAwaySigns(first, firstOffset, second, count, away):
+        for column in range(count):
+            other = column + firstOffset
+            dot = (first[0, other] * second[0, column] + first[1, other] * second[1, column]
+                   + first[2, other] * second[2, column])
+            if _unsure(dot, first[3, other] * second[3, column]):
+                away[column] = exactFaceAway(first, other, second, column)
 
 
 @numba.njit(**_OPTIONS)
-def turnedQuadCounts(points, patchFirst, patchEnd, firstRow, endRow, planes, current, following, above, right, below,
-                     unsure):
+def rightAndBelowSigns(current, following, right, below):
+    """faceAwaySigns of a row's pairs in one pass (about 8% faster than two, each normal of the row read once):
+    right[c + 1] for the quads c and c + 1 of current (c < quads - 1), below[c] for the quads c of current and
+    following; returns how many of these signs are unsure."""
+    quads = current.shape[1]
+    unsure = 0
+    for column in range(quads - 1):
+        n0, n1, n2, nn = current[0, column], current[1, column], current[2, column], current[3, column]
+        dotRight = (current[0, column + 1] * n0 + current[1, column + 1] * n1 + current[2, column + 1] * n2)
+        dotBelow = (following[0, column] * n0 + following[1, column] * n1 + following[2, column] * n2)
+        right[column + 1] = dotRight < 0
+        below[column] = dotBelow < 0
+        unsure += _unsure(dotRight, current[3, column + 1] * nn) + _unsure(dotBelow, following[3, column] * nn)
+    unsure += faceAwaySigns(following, quads - 1, current[:, quads - 1:], 1, below[quads - 1:])
+    return unsure
+
+
+@numba.njit(**_OPTIONS)
+def turnedQuadCounts(points, patchFirst, patchEnd, firstRow, endRow):
     """The number of quads in rows firstRow..endRow (within the patch's quad rows patchFirst..patchEnd) facing
     away from a neighbour in the patch: the one before and after in their row, above and below in the patch.
-    points (rows, columns, 3); buffers: planes (6, columns), current and following (4, columns - 1), above,
-    right, below and unsure (columns - 1,) bool."""
+    points (rows, columns, 3), columns >= 2. Each quad's normals computed once, on rolling rows; the flags as
+    bytes: right[c + 1] for quads c and c + 1 of the row (right[0] and right[quads] stay 0)."""
     quads = points.shape[1] - 1
-    quadNormals(points, firstRow, planes, current)
+    current, following = np.empty((4, quads)), np.empty((4, quads))
+    above, below = np.zeros(quads, np.uint8), np.zeros(quads, np.uint8)
+    right = np.zeros(quads + 1, np.uint8)
+    quadNormals(points, firstRow, current)
     if firstRow > patchFirst:  # the row above, in the patch: the first row's quads may face away from it
-        quadNormals(points, firstRow - 1, planes, following)
-        faceAway(current, 0, following, quads, above, unsure)
-    else:
-        above[:] = False
+        quadNormals(points, firstRow - 1, following)
+        faceAway(current, 0, following, quads, above)
     count = 0
     for row in range(firstRow, endRow):
-        faceAway(current, 1, current, quads - 1, right, unsure)  # right[c]: quads c and c + 1
-        right[quads - 1] = False
         if row + 1 < patchEnd:
-            quadNormals(points, row + 1, planes, following)
-            faceAway(following, 0, current, quads, below, unsure)
+            quadNormals(points, row + 1, following)
+            if rightAndBelowSigns(current, following, right, below):  # some unsure: both again, one by one
+                faceAway(current, 1, current, quads - 1, right[1:])
+                faceAway(following, 0, current, quads, below)
         else:
-            below[:] = False
-        count += above[0] | right[0] | below[0]
-        for column in range(1, quads):
-            count += above[column] | right[column - 1] | right[column] | below[column]
-        above[:] = below  # the next row's quads above
+            faceAway(current, 1, current, quads - 1, right[1:])
+            below[:] = 0
+        for column in range(quads):
+            count += above[column] | right[column] | right[column + 1] | below[column]
+        above, below = below, above  # the next row's quads above
         current, following = following, current
     return count
 

@@ -22,6 +22,7 @@ shape. Derivatives below are taken with respect to t.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 
 import numpy as np
@@ -75,7 +76,9 @@ BLENDING_POLYNOMIALS = {
 class NaturalCubicSpline:
     """C2 interpolating cubic spline of 3D points with natural end conditions (no scipy needed)."""
 
-    def __init__(self, knots: np.ndarray, values: np.ndarray):
+    def __init__(self, knots: np.ndarray, values: np.ndarray, systems: int = 1):
+        """systems: the columns of values are that many splines' side by side, each solved as its own system
+        (sharingKnots)."""
         self.knots = np.asarray(knots, dtype=float)
         self.values = np.asarray(values, dtype=float)
         count = len(self.knots)
@@ -96,7 +99,27 @@ class NaturalCubicSpline:
                     matrix[row, row + 1] = h1
                 rightSide[row] = 6.0 * ((self.values[row + 2] - self.values[row + 1]) / h1
                                         - (self.values[row + 1] - self.values[row]) / h0)
-            self.secondDerivatives[1:-1] = np.linalg.solve(matrix, rightSide)
+            if systems == 1:
+                self.secondDerivatives[1:-1] = np.linalg.solve(matrix, rightSide)
+            else:  # one batched call: each system solved as a call of its own solves it (the same LAPACK solve)
+                solved = np.linalg.solve(np.stack([matrix] * systems), np.stack(np.split(rightSide, systems, axis=1)))
+                self.secondDerivatives[1:-1] = np.concatenate(list(solved), axis=1)
+
+    @classmethod
+    def sharingKnots(cls, knots: np.ndarray, valuesList: list) -> list["NaturalCubicSpline"]:
+        """[NaturalCubicSpline(knots, values) for values in valuesList] ((n, d) each, the same d), bit for bit, made
+        together: the matrix built once, the right sides in one pass, the systems in one batched solve."""
+        valuesList = [np.asarray(values, dtype=float) for values in valuesList]
+        joined = cls(knots, np.concatenate(valuesList, axis=1), systems=len(valuesList))
+        width = valuesList[0].shape[1]
+        splines = []
+        for index, values in enumerate(valuesList):
+            spline = cls.__new__(cls)
+            spline.knots, spline.values = joined.knots, values
+            columns = slice(index * width, (index + 1) * width)
+            spline.secondDerivatives = np.ascontiguousarray(joined.secondDerivatives[:, columns])
+            splines.append(spline)
+        return splines
 
     def __call__(self, t, derivative: int = 0, interval=None) -> np.ndarray:
         """Value (or first derivative) at t; interval forces the polynomial piece (one-sided limits)."""
@@ -119,6 +142,18 @@ class NaturalCubicSpline:
             return (y1 - y0) / h + (-(3 * a * a - 1) * m0 + (3 * b * b - 1) * m1) * (h / 6.0)
         raise ValueError("derivative must be 0 or 1")
 
+    @classmethod
+    def joined(cls, splines) -> "NaturalCubicSpline":
+        """Splines of the same knots as one, their coordinates side by side: each value as the spline of its own
+        gives it (the same arithmetic on each coordinate), for several evaluated in one call."""
+        if any(not np.array_equal(spline.knots, splines[0].knots) for spline in splines):
+            raise ValueError("joined splines need the same knots")
+        joined = cls.__new__(cls)
+        joined.knots = splines[0].knots
+        joined.values = np.concatenate([spline.values for spline in splines], axis=1)
+        joined.secondDerivatives = np.concatenate([spline.secondDerivatives for spline in splines], axis=1)
+        return joined
+
     def pieceCoefficients(self) -> np.ndarray:
         """(intervals, 4, 3): piece k is sum_p c[k, p] s^p in its local s = (t - knots[k]) / (knots[k+1] - knots[k])."""
         h2 = (np.diff(self.knots) ** 2 / 6.0)[:, None]
@@ -137,7 +172,7 @@ class BoundaryCurve:
     def __init__(self, points: np.ndarray, name: str, validated: bool = False):
         """validated: points are another BoundaryCurve's, reversed (checked, no repeated points)."""
         if validated:
-            points = np.ascontiguousarray(points)
+            points = np.array(points, order="C")  # a copy (made read-only below)
             lengths = cumulativeArcLengthMm(points)
         else:
             points, lengths = validatedPolylineAndLengths(points, name)
@@ -147,9 +182,25 @@ class BoundaryCurve:
         self.lengthMm = float(lengths[-1])
         self.normalizedArcLength = lengths / self.lengthMm
         self.name = name
+        # A curve is never changed (a BoundaryCurveCache gives it to later surfaces): its arrays (its own copies) are
+        # read-only, its reversal and samples made once
+        points.setflags(write=False)
+        self.normalizedArcLength.setflags(write=False)
+        self._reversed = None
+        self._samplesByCount = {}
 
     def reversed(self) -> "BoundaryCurve":
-        return BoundaryCurve(self.points[::-1], self.name, validated=True)
+        if self._reversed is None:
+            self._reversed = BoundaryCurve(self.points[::-1], self.name, validated=True)
+        return self._reversed
+
+    def measureSamples(self, count: int) -> np.ndarray:
+        """(count, 3): the curve at np.linspace(0, 1, count), made once (the caller leaves it unchanged)."""
+        samples = self._samplesByCount.get(count)
+        if samples is None:
+            samples = self._samplesByCount[count] = self(np.linspace(0.0, 1.0, count))
+            samples.setflags(write=False)
+        return samples
 
     def __call__(self, u) -> np.ndarray:
         u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
@@ -164,13 +215,46 @@ class BoundaryCurve:
         return self.points[-1]
 
 
+class BoundaryCurveCache:
+    """The BoundaryCurves of recent polylines, by their names and their points' bytes: while a control point is
+    dragged, one curve of a free-form section changes, and the others' validation, arc lengths, reversals and
+    measuring samples are reused from the last surface (the same arrays: the same surface, bit for bit). Keeps at
+    least MINIMUM_SIZE curves, and twice as many as the last surface had; the least recently used go first. Curves
+    of more than MAXIMUM_POINTS points are made anew each time (not kept: a few megabytes each)."""
+
+    MINIMUM_SIZE = 16
+    MAXIMUM_POINTS = 1 << 16
+
+    def __init__(self):
+        self._curves = {}  # key -> BoundaryCurve, the most recently used last
+
+    def curves(self, curves_RAS: list, curveNames: list[str]) -> list[BoundaryCurve]:
+        result = []
+        for points, name in zip(curves_RAS, curveNames):
+            points = np.asarray(points, dtype=float)
+            key = (name, points.shape, points.tobytes())
+            curve = self._curves.pop(key, None)
+            if curve is None:
+                curve = BoundaryCurve(points, name)  # its points a copy, never the caller's array
+            if len(points) <= self.MAXIMUM_POINTS:
+                self._curves[key] = curve
+            result.append(curve)
+        while len(self._curves) > max(self.MINIMUM_SIZE, 2 * len(result)):
+            self._curves.pop(next(iter(self._curves)))
+        return result
+
+
 def orientCurves(curves: list[BoundaryCurve]) -> tuple[list[BoundaryCurve], list[bool]]:
     """Reverses each curve whose ends lie closer to the previous curve's ends the other way round."""
+    def distance(a, b):  # np.linalg.norm(a - b) of 3-vectors (its sqrt(x.dot(x))) without its checks
+        difference = a - b
+        return math.sqrt(difference.dot(difference))
+
     oriented, reversedFlags = [curves[0]], [False]
     for curve in curves[1:]:
         previous = oriented[-1]
-        straight = np.linalg.norm(curve.start - previous.start) + np.linalg.norm(curve.end - previous.end)
-        crossed = np.linalg.norm(curve.end - previous.start) + np.linalg.norm(curve.start - previous.end)
+        straight = distance(curve.start, previous.start) + distance(curve.end, previous.end)
+        crossed = distance(curve.end, previous.start) + distance(curve.start, previous.end)
         flip = crossed < straight
         oriented.append(curve.reversed() if flip else curve)
         reversedFlags.append(bool(flip))
@@ -354,7 +438,8 @@ class CoonsSurface:
     _MEASURE_SAMPLES = 101
 
     def __init__(self, curves_RAS: list, curveNames: list[str] | None = None, orient: bool = True,
-                 blending: str = "hermite"):
+                 blending: str = "hermite", curveCache: BoundaryCurveCache | None = None):
+        """curveCache: where the curves are taken from and kept, reused where unchanged (see BoundaryCurveCache)."""
         if blending not in BLENDINGS:
             raise CurvedSectionsError(f"blending must be one of {', '.join(BLENDINGS)}; got {blending!r}")
         self.blending = blending
@@ -362,12 +447,15 @@ class CoonsSurface:
         if len(curves_RAS) < 2:
             raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curves_RAS)}")
         curveNames = curveNames or [f"curve {index + 1}" for index in range(len(curves_RAS))]
-        curves = [BoundaryCurve(points, name) for points, name in zip(curves_RAS, curveNames)]
+        if curveCache is not None:
+            curves = curveCache.curves(curves_RAS, curveNames)
+        else:
+            curves = [BoundaryCurve(points, name) for points, name in zip(curves_RAS, curveNames)]
         self.curves, self.reversedFlags = orientCurves(curves) if orient else (curves, [False] * len(curves))
-        uMeasure = np.linspace(0.0, 1.0, self._MEASURE_SAMPLES)
-        samples = np.stack([curve(uMeasure) for curve in self.curves])
-        self._measureSamples = samples  # (n, _MEASURE_SAMPLES, 3), also for _rowsPerPatch
+        samples = np.stack([curve.measureSamples(self._MEASURE_SAMPLES) for curve in self.curves])
+        self._measureSamples = samples  # (n, _MEASURE_SAMPLES, 3)
         gaps = np.linalg.norm(np.diff(samples, axis=0), axis=-1)  # (n - 1, samples)
+        self._maximumGapsMm = gaps.max(axis=1)  # for _rowsPerPatch
         meanGaps = gaps.mean(axis=1)
         for index, gap in enumerate(meanGaps):
             if gap <= 1e-9:
@@ -375,8 +463,8 @@ class CoonsSurface:
                                           "there is no surface between them")
         self.knotsMm = np.concatenate(([0.0], np.cumsum(meanGaps)))
         self.minimumGapsMm = gaps.min(axis=1)
-        self.side0 = NaturalCubicSpline(self.knotsMm, samples[:, 0])
-        self.side1 = NaturalCubicSpline(self.knotsMm, samples[:, -1])
+        # NaturalCubicSpline(self.knotsMm, samples[:, 0]) and (..., samples[:, -1]), made together
+        self.side0, self.side1 = NaturalCubicSpline.sharingKnots(self.knotsMm, [samples[:, 0], samples[:, -1]])
 
     @property
     def curveCount(self) -> int:
@@ -518,7 +606,17 @@ class CoonsSurface:
         """Mesh rows of each patch: its widest extent across (the largest distance between its curves, or the
         length of a side) over stepMm. The same sums as measuring each patch on its own (the distances between
         the curves at _MEASURE_SAMPLES values of u, each side as 64 chords), the curves and the side splines
-        evaluated once for all patches."""
+        evaluated once for all patches: _rowsPerPatchReference's values, bit for bit, in fewer numpy calls (the
+        gaps from __init__, one linspace for all patches, both sides in one evaluation)."""
+        t = np.linspace(self.knotsMm[:-1], self.knotsMm[1:], 64, axis=1)  # (K, 64)
+        sides = NaturalCubicSpline.joined((self.side0, self.side1))(t)  # (K, 64, 6): side0's x, y, z, side1's
+        sidesMm = np.cumsum(np.linalg.norm(np.diff(sides, axis=1).reshape(*t.shape[:1], 63, 2, 3), axis=-1),
+                            axis=1)[:, -1]  # (K, 2)
+        return [max(1, int(np.ceil(max(gap, side0, side1) / stepMm)))
+                for gap, (side0, side1) in zip(self._maximumGapsMm, sidesMm.tolist())]
+
+    def _rowsPerPatchReference(self, stepMm: float) -> list[int]:
+        """_rowsPerPatch as first written (the tests compare them)."""
         gapsMm = np.linalg.norm(np.diff(self._measureSamples, axis=0), axis=-1).max(axis=1)
         t = np.stack([np.linspace(self.knotsMm[k], self.knotsMm[k + 1], 64) for k in range(self.curveCount - 1)])
         sidesMm = [np.cumsum(np.linalg.norm(np.diff(side(t), axis=1), axis=-1), axis=1)[:, -1]
@@ -528,18 +626,22 @@ class CoonsSurface:
 
 
 def _gridPoints(curves: IsoCurves, t: np.ndarray) -> np.ndarray:
-    """curves.grid(t) (len(t), A, 3); compiled, Horner's rule on the sampling threads (the same points to
-    round-off, about 1e-13 mm)."""
+    """curves.grid(t) (len(t), A, 3); compiled, Horner's rule (the same points to round-off, about 1e-13 mm), on
+    the sampling threads (in the calling thread alone on a side thread such as the logic's mesh thread:
+    Sampling.forRowBlocks)."""
     kernels = _compiledKernels()
     if kernels is None:
         return curves.grid(t)
     patches, local = curves.patchAndLocal(t)
     patches = np.ascontiguousarray(patches, dtype=np.int64)
     local = np.ascontiguousarray(local, dtype=float)
-    coefficients = np.ascontiguousarray(curves.coefficients, dtype=float)
-    points = np.empty((len(local), coefficients.shape[0], 3))
-    forRowBlocks(lambda first, end: kernels.gridRows(coefficients, patches, local, first, end, points),
-                 len(local), coefficients.shape[0])
+    # (K, 4, A * 3): each patch's and power's coefficients, x, y, z of the iso-curves in turn, as a row of points
+    planes = kernels.gridPlanes(np.ascontiguousarray(curves.coefficients, dtype=float))
+    columns = curves.coefficients.shape[0]
+    points = np.empty((len(local), columns, 3))
+    flatRows = points.reshape(len(local), columns * 3)
+    forRowBlocks(lambda first, end: kernels.gridRows(planes, patches, local, first, end, flatRows), len(local),
+                 columns)
     return points
 
 
@@ -584,17 +686,17 @@ def turnedQuadCounts(points_RAS: np.ndarray, curveRows: np.ndarray) -> list[int]
     counts = [0] * (len(curveRows) - 1)
 
     def work(first, end):  # quad rows first..end, in one or more patches
-        buffers = (np.empty((6, columns)), np.empty((4, columns - 1)), np.empty((4, columns - 1)),
-                   *(np.empty(columns - 1, bool) for _ in range(4)))
         for k in range(len(counts)):
             patchFirst, patchEnd = curveRows[k], curveRows[k + 1]
             if max(first, patchFirst) < min(end, patchEnd):
                 count = kernels.turnedQuadCounts(points_RAS, patchFirst, patchEnd, max(first, patchFirst),
-                                                 min(end, patchEnd), *buffers)
+                                                 min(end, patchEnd))
                 with lock:
                     counts[k] += count
 
     lock = threading.Lock()
+    # On the logic's mesh thread, forRowBlocks runs the blocks there (Sampling.onSideThread): handed to Sampling's
+    # pool, they waited behind the flattening's blocks and took 20 to 40 % more CPU time in all (513 x 513).
     forRowBlocks(work, rows - 1, columns - 1)
     return counts
 

@@ -23,7 +23,7 @@ import numpy as np
 import slicer
 
 from . import MrmlAdapters as mrml
-from .CoonsSurface import CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
+from .CoonsSurface import BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
 from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
 from .Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
 from .Flattening import FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay
@@ -443,22 +443,28 @@ class CurvedSectionsLogic:
         plane orientation, the band or the grid recomputes the flattening alone). Without a progress callback
         (which may need the calling thread) and with a sampling that needs no MRML, the mesh is computed on a
         second thread meanwhile, beside the flattening: mesh() waits for it (call it also where the flattening
-        fails). Cached once complete (by mesh()), so a cancel leaves the cache as it was."""
+        fails). Cached once complete (by mesh()), so a cancel leaves the cache as it was. A new surface takes the
+        boundary curves that did not change (all but the dragged one) from _boundaryCurveCache: the same surface."""
         curvePoints = [mrml.curvePoints_World(node) for node in curveNodes]
         meshStepMm = parameters.stepMm * (PREVIEW_MESH_STEP_FACTOR if parameters.preview else 1)
+        transformNode = volumeNode.GetParentTransformNode()
+        if transformNode is None or transformNode.IsTransformToWorldLinear():  # the whole map: three points would
+            geometry = tuple(mrml.worldToIjkMatrix(volumeNode).ravel())  # leave a plane's worth of maps unnoticed
+        else:
+            geometry = tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel())
         key = (tuple(points.tobytes() for points in curvePoints), meshStepMm, parameters.orientCurves,
                parameters.interpolation, parameters.slabMode, parameters.slabThicknessMm, parameters.slabSampleCount,
                volumeNode.GetID(), volumeNode.GetImageData().GetMTime(),
-               tuple(mrml.worldToIjkPoints(volumeNode, np.eye(3)).ravel()),  # the volume's geometry and transforms
+               geometry,  # the volume's geometry and transforms
                # a non-linear transform can change away from the three points above
-               volumeNode.GetParentTransformNode().GetTransformToWorldMTime() if volumeNode.GetParentTransformNode()
-               else 0)
+               transformNode.GetTransformToWorldMTime() if transformNode else 0)
         cached = getattr(self, "_surfaceCache", None)
         if cached is not None and cached[0] == key:
             surface, *meshParts = cached[1]
             return (surface, lambda: tuple(meshParts)), True
         names = [f"curve {mrml.nodeName(node)}" for node in curveNodes]
-        surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves)
+        surface = CoonsSurface(curvePoints, names, orient=parameters.orientCurves,
+                               curveCache=self._boundaryCurveCache())
         sampler, samplerReadsMrml = self._volumeSampler(volumeNode, volumeArray, parameters.interpolation, parameters)
         layout = surface.gridLayout(meshStepMm, MAX_FREEFORM_PIXELS)  # a mesh too large refused before anything else
 
@@ -708,6 +714,13 @@ class CurvedSectionsLogic:
                 raise CurvedSectionsError(f"outputs {seen[id(node)]} and {field.name} are the same node "
                                           f"{mrml.nodeName(node)}")
             seen[id(node)] = field.name
+
+    def _boundaryCurveCache(self) -> BoundaryCurveCache:
+        """The boundary curves of recent free-form sections, reused for the curves a drag leaves unchanged."""
+        cache = getattr(self, "_curveCache", None)
+        if cache is None:
+            cache = self._curveCache = BoundaryCurveCache()
+        return cache
 
     def _ruledSurfaceCache(self) -> RuledSurfaceCache:
         """The PCA frames and unrolled directrices of the last few ruled sections (see RuledSurfaceCache)."""

@@ -62,7 +62,8 @@ def curvePoints_World(curveNode) -> np.ndarray:
     points = curveNode.GetCurvePointsWorld()
     if points is None or points.GetNumberOfPoints() < 2:
         raise CurvedSectionsError(f"curve {nodeName(curveNode)} has no interpolated points")
-    return numpy_support.vtk_to_numpy(points.GetData()).astype(float)
+    # vtk_to_numpy(...).astype(float) in one copy from the array's buffer (float32 points, usually): a third of its time
+    return np.array(points.GetData(), dtype=float).reshape(-1, 3)
 
 
 def controlPoints_World(curveNode) -> np.ndarray:
@@ -73,15 +74,33 @@ def controlPoints_World(curveNode) -> np.ndarray:
 # --- Volumes -------------------------------------------------------------------------------
 
 def _matrixToNumpy(vtkMatrix) -> np.ndarray:
-    return np.array([[vtkMatrix.GetElement(row, column) for column in range(4)] for row in range(4)])
+    return np.array(vtkMatrix.GetData(), dtype=float).reshape(4, 4)  # its 16 elements row by row, in one call
 
 
 def _numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
     matrix = vtk.vtkMatrix4x4()
-    for row in range(4):
-        for column in range(4):
-            matrix.SetElement(row, column, float(array[row, column]))
+    matrix.DeepCopy(np.asarray(array, dtype=float).reshape(16).tolist())  # row by row, in one call
     return matrix
+
+
+# The VTK array type of each numpy dtype that VTK arrays can share (numpy_support's; filled as they come)
+_VTK_ARRAY_TYPES = {}
+
+
+def _sharedVtkArray(array: np.ndarray):
+    """numpy_support.numpy_to_vtk(array, deep=False) of a C-contiguous 1D or 2D array of a native numeric type, in a
+    tenth of its time (40 us, mostly spent finding the VTK type): a VTK array of the same type and components using
+    array's memory, which it keeps a reference to. Other arrays go through numpy_to_vtk itself."""
+    vtkType = _VTK_ARRAY_TYPES.get(array.dtype) if isinstance(array, np.ndarray) else None
+    if vtkType is None or array.ndim not in (1, 2) or not array.flags.c_contiguous:
+        if isinstance(array, np.ndarray) and array.dtype.kind in "iuf" and array.dtype.isnative:
+            _VTK_ARRAY_TYPES.setdefault(array.dtype, numpy_support.get_vtk_array_type(array.dtype))
+        return numpy_support.numpy_to_vtk(array, deep=False)
+    vtkArray = vtk.vtkDataArray.CreateDataArray(vtkType)
+    vtkArray.SetNumberOfComponents(array.shape[1] if array.ndim == 2 else 1)
+    vtkArray.SetVoidArray(array.reshape(-1), array.size, 1)  # 1: VTK never frees the memory
+    vtkArray._numpy_reference = array  # as numpy_to_vtk keeps it
+    return vtkArray
 
 
 def worldToIjkMatrix(volumeNode) -> np.ndarray:
@@ -251,8 +270,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
         updateVolumeNode(volumeNode, array, ijkToRas)
         return
     components = array.shape[3] if array.ndim == 4 else 1
-    scalars = numpy_support.numpy_to_vtk(array.reshape(-1, components) if components > 1 else array.reshape(-1),
-                                         deep=False)
+    scalars = _sharedVtkArray(array.reshape(-1, components) if components > 1 else array.reshape(-1))
     scalars.SetName(IMAGE_SCALARS_NAME)
     imageData = volumeNode.GetImageData()
     if imageData is None:
@@ -362,8 +380,7 @@ def _triangleCells(connectivity: np.ndarray) -> vtk.vtkCellArray:
     connectivity = connectivity.reshape(-1)
     offsets = _triangleOffsets(connectivity.size // 3)
     cells = vtk.vtkCellArray()
-    if not cells.SetData(numpy_support.numpy_to_vtk(offsets, deep=False),
-                         numpy_support.numpy_to_vtk(connectivity, deep=False)):
+    if not cells.SetData(_sharedVtkArray(offsets), _sharedVtkArray(connectivity)):
         raise CurvedSectionsError("could not build the surface mesh cells")
     return cells
 
@@ -442,8 +459,8 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     rows, columns = points_RAS.shape[:2]
     cells = gridCells(valid)
     vtkPoints = vtk.vtkPoints()
-    vtkPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64),
-                                                 deep=copy))
+    flatPoints = np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64)
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(flatPoints, deep=True) if copy else _sharedVtkArray(flatPoints))
     polyData = vtk.vtkPolyData()
     polyData.SetPoints(vtkPoints)
     polyData.SetPolys(cells)
@@ -452,7 +469,8 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
         flatScalars = np.ascontiguousarray(np.clip(scalars, 0, 255).reshape(rows * columns, -1), dtype=np.uint8)
     else:
         flatScalars = np.ascontiguousarray(scalars.reshape(-1), dtype=np.float32)
-    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=copy or scalars.ndim == 3)
+    deep = copy or scalars.ndim == 3
+    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=True) if deep else _sharedVtkArray(flatScalars)
     scalarArray.SetName(SURFACE_SCALARS_NAME)
     polyData.GetPointData().SetScalars(scalarArray)
     return polyData
