@@ -9,8 +9,9 @@ tree (the demo's figure 8 section, whose plane cuts meet iso-curves more than on
 Printed per case: the median, min and max over repeated runs of each stage of
 CurvedSectionsLogic.computeFreeformSection (timed inside one full update, so that the stages add up to it; those
 marked "beside the flattening" ran on the logic's mesh thread meanwhile and are not in the sum),
-the full update with the surface cache cleared, and the updates that reuse the surface (only the reference
-curve u0 or only the plane normal changed). `--profile` adds the cProfile listing of a few full updates.
+the full update and the preview after a control point of the middle curve moved (as in a drag: the surface
+recomputed, one curve new; the point is moved before the timer starts), and the updates that reuse the surface
+(only the reference curve u0 or only the plane normal changed). `--profile` adds the cProfile listing of a few full updates.
 
 Run: .venv/bin/python tools/benchmarkFreeform.py [--quick] [--repeats N] [--profile] [--numpy-flattening]
 (also part of tools/benchmark.py's default run, and alone with tools/benchmark.py --freeform).
@@ -131,7 +132,9 @@ class StageTimer:
             for owner, name, original in reversed(wrapped):
                 setattr(owner, name, original)
 
-    def run(self, function):
+    def run(self, function, prepare=None):
+        if prepare is not None:
+            prepare()  # untimed
         self.current = {}
         start = time.perf_counter()
         function()
@@ -198,21 +201,44 @@ def stageTable(title, runs, shape):
     return table
 
 
+class PointDrag:
+    """Moves a control point of the middle curve to a new place before each update, as a drag does: the surface is
+    recomputed with one curve new (the logic reuses the other curves' arc lengths and checks). The point runs back
+    and forth over 64 places 0.01 mm apart, more than the logic keeps curves of."""
+
+    PLACES = 64
+
+    def __init__(self, curveNode):
+        self.curveNode = curveNode
+        self.index = curveNode.GetNumberOfControlPoints() // 2
+        self.start = np.array(curveNode.GetNthControlPointPosition(self.index))
+        self.count = 0
+
+    def __call__(self):
+        self.count += 1
+        step = self.count % (2 * self.PLACES)
+        place = step if step < self.PLACES else 2 * self.PLACES - step
+        self.curveNode.SetNthControlPointPosition(self.index, *(self.start + [0.0, 0.01 * place, 0.0]))
+        mrml.curvePoints_World(self.curveNode)  # the curve node's interpolation, not the section's work
+
+
 def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
-    """Stage table of full updates (surface cache cleared), then full and reusing updates without timers."""
+    """Stage table of full updates (a control point moved before each), then full and reusing updates without
+    timers."""
     first = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
     outputs, shape = first.outputs, first.image.shape
+    drag = PointDrag(curveNodes[len(curveNodes) // 2])
 
     def full(parameters=parameters):
-        logic._surfaceCache = None
         return logic.computeFreeformSection(volumeNode, curveNodes, parameters, outputs)
     previewParameters = _replace(parameters, preview=True)
     for kind, stageParameters in (("", parameters), (" (preview, as while a point is dragged)", previewParameters)):
         timer = StageTimer()
         started = cpuSnapshot()
         with timer.active():
+            drag()
             full(stageParameters)  # warm up
-            runs = [timer.run(lambda: full(stageParameters)) for _ in range(repeats)]
+            runs = [timer.run(lambda: full(stageParameters), drag) for _ in range(repeats)]
         table = stageTable(f"Free-form section update{kind}, stages: {label}, {parameters.interpolation}, step "
                            f"{parameters.stepMm} mm", runs, shape)
         table.started = started
@@ -224,16 +250,18 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
     normal = first.flattening.planeNormal_RAS
     tilted = normal + 0.05 * np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     normals = iter([tuple(normal), tuple(tilted)] * 1000)
-    cases = (("FULL UPDATE (surface recomputed)", full),
-             ("PREVIEW while a point is dragged (surface recomputed)", lambda: full(previewParameters)),
+    cases = (("FULL UPDATE (a point moved, surface recomputed)", full, drag),
+             ("PREVIEW while a point is dragged (surface recomputed)", lambda: full(previewParameters), drag),
              ("u0 changed (surface reused)", lambda: logic.computeFreeformSection(
-                 volumeNode, curveNodes, _replace(parameters, referenceU=float(next(references))), outputs)),
+                 volumeNode, curveNodes, _replace(parameters, referenceU=float(next(references))), outputs), None),
              ("plane normal changed (surface reused)", lambda: logic.computeFreeformSection(
-                 volumeNode, curveNodes, _replace(parameters, planeNormal_RAS=next(normals)), outputs)))
-    for name, function in cases:
+                 volumeNode, curveNodes, _replace(parameters, planeNormal_RAS=next(normals)), outputs), None))
+    for name, function, prepare in cases:
         function()
         times = []
         for _ in range(repeats):
+            if prepare is not None:
+                prepare()
             start = time.perf_counter()
             result = function()
             times.append((time.perf_counter() - start) * 1e3)
