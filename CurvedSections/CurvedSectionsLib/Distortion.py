@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import threading
 
 import numpy as np
 
@@ -41,7 +40,6 @@ BLOCK_PIXELS = 16384
 # images of fewer pixels are computed in the calling thread alone (threads would cost more than they save)
 _THREADED_PIXELS = 1 << 16
 _THREADED_BLOCK_PIXELS = 1 << 13  # compiled maps on threads: at least this many pixels a block of rows
-_SAMPLING_THREADS = "CurvedSectionsSampling"  # the name prefix of Sampling's pool threads
 # order statistics: below this many values, np.partition of them all; above, first a sample of every
 # _SAMPLE_STRIDE-th value gives a threshold a few standard deviations below the rank
 _PREFILTER_VALUES = 4096
@@ -103,9 +101,10 @@ def _compiledMaps(kernels, mapping, covered, stepMm):
 
 
 def _threads(pixels: int) -> int:
-    """Threads for an image of pixels: Sampling's count for large ones, 1 for small ones or on Sampling's own
-    threads (which must not wait on their pool)."""
-    if pixels < _THREADED_PIXELS or threading.current_thread().name.startswith(_SAMPLING_THREADS):
+    """Threads for an image of pixels: Sampling's count for large ones, 1 for small ones or on a side thread
+    (Sampling.onSideThread: Sampling's own threads, which must not wait on their pool, and the logic's mesh
+    thread)."""
+    if pixels < _THREADED_PIXELS or Sampling.onSideThread():
         return 1
     return Sampling.threadCount()
 
