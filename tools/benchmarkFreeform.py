@@ -221,6 +221,10 @@ class PointDrag:
         self.curveNode.SetNthControlPointPosition(self.index, *(self.start + [0.0, 0.01 * place, 0.0]))
         mrml.curvePoints_World(self.curveNode)  # the curve node's interpolation, not the section's work
 
+    def reset(self):
+        """The point back where it started (the tables after the drag use the curves as given)."""
+        self.curveNode.SetNthControlPointPosition(self.index, *self.start)
+
 
 def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
     """Stage table of full updates (a control point moved before each), then full and reusing updates without
@@ -270,6 +274,7 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
         summary.add(name, f"{columns} x {rows}", float(np.median(times)), float(times.min()), float(times.max()),
                     float(np.median(times) * 1e6 / (rows * columns)))
     summary.print()
+    drag.reset()
     return full
 
 
