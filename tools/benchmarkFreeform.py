@@ -311,6 +311,56 @@ def samplingDensityTable(surface, parameters, repeats):
     table.print()
 
 
+def scalingTable(scene, curveNodes, repeats, quick: bool = False):
+    """Issue 8's scaling: the same free-form section (full and preview) from 256^3, 512^3 and 768^3 volumes at a
+    fixed output, and at three output sizes (steps 0.8, 0.4 and 0.29 mm, the last near MAX_FREEFORM_PIXELS) on the
+    512^3 volume; a control point moved before each update (untimed), the cases taken in turn in each round so that
+    a busy moment of the machine weighs on all of them alike."""
+    sizes, target = ((24, 48, 72), 48) if quick else ((256, 512, 768), 512)
+    steps, targetStep = ((8.0, 4.0, 2.9), 4.0) if quick else ((0.8, 0.4, 0.29), 0.4)
+    volumeNodes = {}
+    for voxels in sizes:
+        array = randomCt(voxels)
+        volumeNodes[voxels] = mrml.addVolumeFromArray(scene, array, volumeIjkToRas(voxels), f"ct{voxels}")
+        del array
+    cases = [(voxels, targetStep, preview) for preview in (False, True) for voxels in sizes]
+    cases += [(target, stepMm, preview) for preview in (False, True) for stepMm in steps if stepMm != targetStep]
+    drag = PointDrag(curveNodes[len(curveNodes) // 2])
+    runners, shapes = [], []
+    for voxels, stepMm, preview in cases:
+        caseLogic = CurvedSectionsLogic(scene)
+        parameters = FreeformSectionParameters(stepMm=stepMm, preview=preview)
+        first = caseLogic.computeFreeformSection(volumeNodes[voxels], curveNodes, parameters)
+        shapes.append(first.image.shape)
+        runners.append(lambda caseLogic=caseLogic, node=volumeNodes[voxels], parameters=parameters,
+                       outputs=first.outputs: caseLogic.computeFreeformSection(node, curveNodes, parameters, outputs))
+    times = [[] for _ in cases]
+    started = cpuSnapshot()
+    for _ in range(repeats):
+        for index, runner in enumerate(runners):
+            drag()
+            start = time.perf_counter()
+            runner()
+            times[index].append((time.perf_counter() - start) * 1e3)
+    drag.reset()
+    table = Table("Scaling of the free-form update (interleaved runs, a point moved before each): with the volume "
+                  "size at a fixed output, with the output size on a fixed volume",
+                  ("update", "volume", "output", "pixels", "median ms", "min ms", "max ms", "ns/pixel (median)",
+                   f"median / {target}^3 at {targetStep} mm"))
+    table.started = started
+    references = {preview: float(np.median(times[cases.index((target, targetStep, preview))]))
+                  for preview in (False, True)}
+    for (voxels, stepMm, preview), shape, caseTimes in zip(cases, shapes, times):
+        caseTimes = np.array(caseTimes)
+        median = float(np.median(caseTimes))
+        pixels = shape[0] * shape[1]
+        table.add("preview" if preview else "full", f"{voxels}^3 int16", f"{shape[1]} x {shape[0]}", pixels, median,
+                  float(caseTimes.min()), float(caseTimes.max()), median * 1e6 / pixels, median / references[preview])
+    table.print()
+    for node in volumeNodes.values():
+        scene.RemoveNode(node)
+
+
 def _replace(parameters, **changes):
     import dataclasses
 
@@ -347,6 +397,7 @@ def benchmarkFreeform(repeats: int, quick: bool = False, profile: bool = False) 
         profileUpdates(full)
     samplingDensityTable(full().surface, parameters, max(3, repeats // 4))
     scene.RemoveNode(volumeNode)
+    scalingTable(scene, curveNodes, repeats, quick)
 
     from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS, makePhantom
 
