@@ -122,6 +122,51 @@ def test_large_ruled_grids_split_into_tiles_on_threads_equal_the_numpy_path(monk
     assert compiled[1].any() and not compiled[1].all()  # both inside and outside pixels were sampled
 
 
+@pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", np.int16, np.float32),
+                                                    ("linear", np.float64, np.float64),
+                                                    ("nearest", np.int16, None), ("nearest", np.uint8, np.float32)])
+def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_the_numpy_path(
+        monkeypatch, mode, dtype, outputDtype):
+    """sampleGrid cuts each row of a tile into pieces of about equal widths of at most a block
+    (CompiledSampling.BLOCK_POINTS, 256), prefetches their taps and gathers and lerps in one loop, and compiles the
+    masked and unmasked blocks apart: grid widths about one and two blocks, tiles of pieces of rows (rows longer
+    than a chunk), with and without a mask, on one thread and two; against the numpy path and the reference."""
+    array = randomArray((20, 23, 29), dtype)
+    rng = np.random.default_rng(11)
+    chunkPoints = Sampling.CHUNK_POINTS
+    previous = Sampling.threadCount()
+    try:
+        for threads in (1, 2):
+            Sampling.setThreadCount(threads)
+            for rows, columns, chunk in ((3, 1, None), (2, 2, None), (5, 255, None), (4, 256, None), (6, 257, None),
+                                         (3, 511, None), (2, 512, None), (3, 513, None), (7, 700, 300),
+                                         (5, 1100, 600)):
+                if chunk is not None:  # tiles of pieces of rows: firstColumn > 0
+                    monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunk)
+                origins = np.column_stack([np.linspace(-2, 30, columns), 11 + 9 * np.sin(np.linspace(0, 5, columns)),
+                                           rng.uniform(-1, 3, columns)])
+                origins[::41] = np.nan
+                origins[1::53, 2] = 19.0  # the last slice's centre: the last cell, fraction 1
+                step = np.array([0.03, -0.05, 0.9])
+                valid = rng.random((rows, columns)) > 0.3
+                for mask in (None, valid):
+                    compiled, plain = bothPaths(monkeypatch, lambda: Sampling.sampleRuledGrid(
+                        array, origins, step, rows, mode, -3.0, outputDtype, valid=mask))
+                    assertIdentical(compiled, plain)
+                    points = origins[np.newaxis] + np.arange(rows)[:, np.newaxis, np.newaxis] * step
+                    reference = Sampling.sampleArrayReference(array, points, mode, -3.0, compiled[0].dtype)
+                    expectedInside = reference[1] if mask is None else reference[1] & mask
+                    np.testing.assert_array_equal(compiled[1], expectedInside)
+                    np.testing.assert_allclose(compiled[0][expectedInside], reference[0][expectedInside], rtol=0,
+                                               atol=2e-3)
+                    assert (compiled[0][~expectedInside] == np.asarray(-3.0).astype(compiled[0].dtype)).all()
+                    if rows * columns > 50:
+                        assert compiled[1].any() and not compiled[1].all()
+                monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunkPoints)
+    finally:
+        Sampling.setThreadCount(previous)
+
+
 def test_several_python_threads_may_sample_at_once_with_the_compiled_kernels():
     array = randomArray((30, 40, 50), np.float32)
     pointSets = [awkwardPoints(array.shape, 40000, seed=seed) for seed in range(4)]

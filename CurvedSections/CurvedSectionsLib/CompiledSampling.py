@@ -163,11 +163,12 @@ class CompiledPlan:
         self.linear = plan.interpolation == "linear"
         self.kernel = kernels.sampleGrid
         self.worldKernel = kernels.sampleWorldPoints
-        # Buffers of one block: cells, positions, fractions, taps (the last two only used by linear sampling).
+        # Buffers of one block: cells, positions, fractions (only used by linear sampling), and taps, whose type
+        # alone the kernels use (they gather and lerp each point's taps in registers: CompiledSamplingKernels).
         # Unsigned indices: numba adds no wrap-around of negative indices to their loads and stores (10 % faster).
         self.bufferSpecs = ((BLOCK_POINTS, np.uint64), (BLOCK_POINTS, np.uint64),
                             ((3, BLOCK_POINTS) if self.linear else (3, 1), plan.computeDtype),
-                            ((8, BLOCK_POINTS) if self.linear else (8, 1), plan.computeDtype))
+                            ((1, 1), plan.computeDtype))
 
     @classmethod
     def make(cls, plan):

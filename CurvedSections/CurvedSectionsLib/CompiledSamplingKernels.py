@@ -4,18 +4,20 @@ Module-level functions, so that numba caches their machine code on disk (cache=T
 loads it instead of compiling again.
 
 Sampling a CT is bound by memory latency, not by arithmetic: most taps miss the caches. So each kernel
-works in blocks of points, in three passes like the numpy path, but without its per-call overhead: the
-cells and fractions of a block, then the taps of the whole block in one loop that does nothing but load
-(the processor keeps many misses in flight), then the lerps. Twice as fast as one loop doing all three
-per point. sampleWorldPoints instead prefetches each cell's taps as soon as the cell is known and then gathers
-and lerps in one loop: with the misses in flight that way, its time is mostly arithmetic (the 263,000 points of
-a flattened free-form image on one thread: about 24 ns a point, 18 of them with every tap in the first-level
-cache).
+works in blocks of points, without the numpy path's per-call overhead: first the cells and fractions of a
+block, each cell's taps prefetched as soon as the cell is known (the processor keeps many misses in flight),
+then the taps gathered and lerped in one loop (storeBlock). The kernels first worked in three passes (the cells,
+then a loop of the block's gathers alone, then one of its lerps): twice as fast as one loop doing everything per
+point without a prefetch, but 1.6 times as slow as the prefetch and the single loop (sampleGrid, a 512 x 511
+ruled grid of a 512^3 int16 volume on one thread: trilinear 10.5 against 6.0 ms, nearest 5.2 against 3.5 ms).
+With the misses in flight that way, the time is mostly arithmetic (the 263,000 points of a flattened free-form
+image on one thread: about 24 ns a point, 18 of them with every tap in the first-level cache).
 
 Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
 tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (uint64), positions
-(uint64: where each point of the block goes), fractions (3, block) and taps (8, block) of the computation type,
-so that storing into them casts exactly as the numpy path does (nearest sampling uses cells and positions).
+(uint64: where each point of the block goes), fractions (3, block) of the computation type, so that storing into
+them casts exactly as the numpy path does, and taps, an array of the computation type whose type alone is used
+(the taps' casts; nearest sampling uses cells and positions).
 
 sampleWorldPoints takes world points and the world-to-voxel matrix instead of voxel coordinates, and maps
 each point as Sampling.applyHomogeneous rounds it (affineCoordinate): a (rows, columns, 3) array of voxel
@@ -105,34 +107,6 @@ def nearestCell(sizes, strides, x, y, z, cells, slot):
     cells[numba.uint64(slot)] = indexK * strides[2] + indexJ * strides[1] + indexI * strides[0]
 
 
-@numba.njit(nogil=True, cache=True, inline="always")
-def linearBlock(flat, tapSteps, count, cells, fractions, taps):
-    """Gathers the 8 taps of each of count cells, then stores the trilinear value in taps[0] (the lerps
-    along i, j then k, in the numpy path's order)."""
-    tapI, tapJ, tapK = numba.uint64(tapSteps[0]), numba.uint64(tapSteps[1]), numba.uint64(tapSteps[2])
-    for index in range(count):
-        slot = numba.uint64(index)
-        base = cells[slot]
-        taps[0, slot] = flat[base]
-        taps[1, slot] = flat[base + tapI]
-        taps[2, slot] = flat[base + tapJ]
-        taps[3, slot] = flat[base + tapJ + tapI]
-        taps[4, slot] = flat[base + tapK]
-        taps[5, slot] = flat[base + tapK + tapI]
-        taps[6, slot] = flat[base + tapK + tapJ]
-        taps[7, slot] = flat[base + tapK + tapJ + tapI]
-    for index in range(count):
-        slot = numba.uint64(index)
-        fractionI = fractions[0, slot]
-        row00 = (taps[1, slot] - taps[0, slot]) * fractionI + taps[0, slot]
-        row01 = (taps[3, slot] - taps[2, slot]) * fractionI + taps[2, slot]
-        row10 = (taps[5, slot] - taps[4, slot]) * fractionI + taps[4, slot]
-        row11 = (taps[7, slot] - taps[6, slot]) * fractionI + taps[6, slot]
-        plane0 = (row01 - row00) * fractions[1, slot] + row00
-        plane1 = (row11 - row10) * fractions[1, slot] + row10
-        taps[0, slot] = (plane1 - plane0) * fractions[2, slot] + plane0
-
-
 @numba.njit(nogil=True, cache=True)
 def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, masked, valid, values,
                inside, fill, cells, positions, fractions, taps):
@@ -140,34 +114,53 @@ def sampleGrid(flat, geometry, linear, origins, step, firstRow, endRow, firstCol
     linear, else nearest. Arbitrary points are the grid of one row with origins = points and step 0 (adding
     0.0 changes no coordinate). masked: only where valid[r, c] (a ruled grid's onSurface), the others the fill
     value and not inside, their taps never loaded (with a rotated ruling, the pixels beyond the surface's
-    half-width); valid is not read otherwise."""
+    half-width); valid is not read otherwise.
+
+    Each row is cut into pieces of about equal widths of at most a block (gridBlock), its row term row * step
+    computed once (the same product the sum origins[c] + row * step takes). Against blocks of the full size and a
+    last shorter one, whose gathers, then lerps ran in loops of their own: 30 to 40 % less time for the ruled
+    section's 512 x 511 grid, trilinear or nearest (bit for bit the same values)."""
     block = len(cells)
     limits, sizes, strides, tapSteps = unpacked(geometry)
+    width = endColumn - firstColumn
+    pieceColumns = -(-width // -(-width // block)) if width > 0 else 1  # a row in pieces of about equal widths
     for row in range(firstRow, endRow):
-        for start in range(firstColumn, endColumn, block):
-            count = 0
-            for column in range(start, min(start + block, endColumn)):
-                x = origins[column, 0] + row * step[0]
-                y = origins[column, 1] + row * step[1]
-                z = origins[column, 2] + row * step[2]
-                if (masked and not valid[row, column]) or outsideFootprint(limits, x, y, z):
-                    inside[row, column] = False
-                    values[row, column] = fill
-                    continue
-                inside[row, column] = True
-                if linear:
-                    linearCell(sizes, strides, x, y, z, cells, fractions, count)
-                else:
-                    nearestCell(sizes, strides, x, y, z, cells, count)
-                positions[count] = column
-                count += 1
-            if linear:
-                linearBlock(flat, tapSteps, count, cells, fractions, taps)
-                for slot in range(count):
-                    values[row, positions[slot]] = taps[0, slot]
+        rowTerms = (row * step[0], row * step[1], row * step[2])
+        for pieceStart in range(firstColumn, endColumn, pieceColumns):
+            pieceEnd = min(pieceStart + pieceColumns, endColumn)
+            # the same block compiled apart with and without the mask (as worldBlock with its prefetch)
+            if masked:
+                gridBlock(flat, limits, sizes, strides, tapSteps, linear, origins, rowTerms, row, pieceStart,
+                          pieceEnd, True, valid, values, inside, fill, cells, positions, fractions, taps)
             else:
-                for slot in range(count):
-                    values[row, positions[slot]] = flat[cells[slot]]
+                gridBlock(flat, limits, sizes, strides, tapSteps, linear, origins, rowTerms, row, pieceStart,
+                          pieceEnd, False, valid, values, inside, fill, cells, positions, fractions, taps)
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def gridBlock(flat, limits, sizes, strides, tapSteps, linear, origins, rowTerms, row, firstColumn, endColumn,
+              masked, valid, values, inside, fill, cells, positions, fractions, taps):
+    """One block of sampleGrid: columns firstColumn..endColumn of a row (rowTerms: row * step), their cells (the
+    taps' cache lines prefetched), then their values (storeBlock, on the row of values)."""
+    termX, termY, termZ = rowTerms
+    count = 0
+    for column in range(firstColumn, endColumn):
+        x = origins[column, 0] + termX
+        y = origins[column, 1] + termY
+        z = origins[column, 2] + termZ
+        if (masked and not valid[row, column]) or outsideFootprint(limits, x, y, z):
+            inside[row, column] = False
+            values[row, column] = fill
+            continue
+        inside[row, column] = True
+        if linear:
+            linearCell(sizes, strides, x, y, z, cells, fractions, count)
+        else:
+            nearestCell(sizes, strides, x, y, z, cells, count)
+        prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
+        positions[numba.uint64(count)] = column
+        count += 1
+    storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values[row])
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
@@ -217,10 +210,10 @@ def prefetchCell(flat, tapSteps, linear, base):
 def storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values):
     """The values of a block's count points, stored at their positions in values (1D).
 
-    Linear: each point's 8 taps gathered and lerped in one loop, as linearBlock computes them (the same casts to
-    the computation type, taps' type, and the same lerps in the same order) but without storing the taps: their
-    cache lines were prefetched while the block's cells were computed (prefetchCell), so that the gathers no longer
-    need a loop of their own to keep misses in flight (and the lerps no pass over stored taps)."""
+    Linear: each point's 8 taps gathered and lerped in one loop, as the numpy path computes them (each tap cast to
+    the computation type, taps' type; the lerps along i, then j, then k, in its order), without storing the taps:
+    their cache lines were prefetched while the block's cells were computed (prefetchCell), so that the gathers
+    need no loop of their own to keep misses in flight (and the lerps no pass over stored taps)."""
     if linear:
         tapI, tapJ, tapK = numba.uint64(tapSteps[0]), numba.uint64(tapSteps[1]), numba.uint64(tapSteps[2])
         computeType = taps.dtype.type
@@ -295,8 +288,9 @@ def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, fi
     about equal widths), so that the loop computing its cells holds no test for a full block (fewer registers
     spilled), and in a strip narrower than the grid the points two rows ahead are prefetched (a row of a strip is
     a few cache lines of points, the next row a whole grid row further on). With storeBlock's single loop, against
-    blocks of 256 points across the rows and linearBlock's loops: 8 to 14 % less time for a flattened free-form
-    image, 10 % for its full mesh's texture, 3 % for a preview's (one thread, the same values bit for bit).
+    blocks of 256 points across the rows and loops of the gathers, then of the lerps: 8 to 14 % less time for a
+    flattened free-form image, 10 % for its full mesh's texture, 3 % for a preview's (one thread, the same values
+    bit for bit).
     """
     block = len(cells)
     limits, sizes, strides, tapSteps = unpacked(geometry)
