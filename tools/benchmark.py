@@ -259,7 +259,8 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
                             worldToIjk[:3, :3] @ rowStep_RAS, grid.shape[0], mrml.fillValue(volumeNode))
     table.print()
 
-    # Scaling: one full linear update per case and round, the cases taken in turn.
+    # Scaling: one full linear update per case and round (after an untimed one, as in a drag: consecutive updates
+    # of one section), the cases taken in turn.
     cases = [(f"{voxels}^3 int16", volumeNodes[voxels], targetOutput) for voxels in sizes]
     cases += [(f"{targetVoxels}^3 int16", volumeNode, outputPixels) for outputPixels in outputs
               if outputPixels != targetOutput]
@@ -275,6 +276,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
     started = cpuSnapshot()
     for _ in range(repeats):
         for index, runner in enumerate(runners):
+            runner()  # untimed: a case timed right after another's larger buffers were freed pays their page faults
             start = time.perf_counter()
             runner()
             times[index].append(time.perf_counter() - start)

@@ -315,7 +315,8 @@ def scalingTable(scene, curveNodes, repeats, quick: bool = False):
     """Issue 8's scaling: the same free-form section (full and preview) from 256^3, 512^3 and 768^3 volumes at a
     fixed output, and at three output sizes (steps 0.8, 0.4 and 0.29 mm, the last near MAX_FREEFORM_PIXELS) on the
     512^3 volume; a control point moved before each update (untimed), the cases taken in turn in each round so that
-    a busy moment of the machine weighs on all of them alike."""
+    a busy moment of the machine weighs on all of them alike, each timed update after an untimed one of its case (as
+    in a drag: consecutive updates of one section)."""
     sizes, target = ((24, 48, 72), 48) if quick else ((256, 512, 768), 512)
     steps, targetStep = ((8.0, 4.0, 2.9), 4.0) if quick else ((0.8, 0.4, 0.29), 0.4)
     volumeNodes = {}
@@ -338,6 +339,8 @@ def scalingTable(scene, curveNodes, repeats, quick: bool = False):
     started = cpuSnapshot()
     for _ in range(repeats):
         for index, runner in enumerate(runners):
+            drag()
+            runner()  # untimed: an update right after another case's larger buffers were freed pays their page faults
             drag()
             start = time.perf_counter()
             runner()
