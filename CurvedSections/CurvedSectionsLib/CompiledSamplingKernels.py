@@ -153,13 +153,7 @@ def gridBlock(flat, limits, sizes, strides, tapSteps, linear, origins, rowTerms,
             values[row, column] = fill
             continue
         inside[row, column] = True
-        if linear:
-            linearCell(sizes, strides, x, y, z, cells, fractions, count)
-        else:
-            nearestCell(sizes, strides, x, y, z, cells, count)
-        prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
-        positions[numba.uint64(count)] = column
-        count += 1
+        count = queuedCell(flat, sizes, strides, tapSteps, linear, x, y, z, cells, fractions, positions, column, count)
     storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values[row])
 
 
@@ -204,6 +198,19 @@ def prefetchCell(flat, tapSteps, linear, base):
         prefetch(flat, base + tapJ)
         prefetch(flat, base + tapK)
         prefetch(flat, base + tapK + tapJ)
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def queuedCell(flat, sizes, strides, tapSteps, linear, x, y, z, cells, fractions, positions, position, count):
+    """A point inside the footprint queued in a block's slot count: its cell (and fractions), its taps prefetched,
+    the output position it goes to; returns the next slot."""
+    if linear:
+        linearCell(sizes, strides, x, y, z, cells, fractions, count)
+    else:
+        nearestCell(sizes, strides, x, y, z, cells, count)
+    prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
+    positions[numba.uint64(count)] = position
+    return count + 1
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
@@ -264,13 +271,7 @@ def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRow
                 values[n] = fill
                 continue
             inside[n] = True
-            if linear:
-                linearCell(sizes, strides, x, y, z, cells, fractions, count)
-            else:
-                nearestCell(sizes, strides, x, y, z, cells, count)
-            prefetchCell(flat, tapSteps, linear, cells[numba.uint64(count)])
-            positions[numba.uint64(count)] = n
-            count += 1
+            count = queuedCell(flat, sizes, strides, tapSteps, linear, x, y, z, cells, fractions, positions, n, count)
     storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions, values)
 
 
