@@ -271,5 +271,6 @@ def test_the_benchmark_runs_and_prints_its_tables():
     completed = subprocess.run([sys.executable, str(script), "--quick"], capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr
     for heading in ("Ruled section update", "FULL UPDATE", "scipy map_coordinates", "vtkProbeFilter",
-                    "Memory-mapped", "ru_maxrss"):
+                    "Memory-mapped", "ru_maxrss", "Issue 8's targets", "full update <= 10 ms median",
+                    "free-form refined section"):
         assert heading in completed.stdout

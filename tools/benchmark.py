@@ -12,6 +12,7 @@ Builds its own volumes (random int16 CTs of 256^3, 512^3 and 768^3 voxels coveri
 - peak memory (ru_maxrss, and tracemalloc during one update), and how much of the memory-mapped
   file the sampling brings into memory;
 - the free-form section update, stage by stage (tools/benchmarkFreeform.py; --freeform runs it alone).
+- last, issue 8's targets (README, Performance) beside the figures of this run that they apply to.
 
 Times are wall-clock on whatever else the machine runs: the minimum is the least disturbed figure.
 Run: .venv/bin/python tools/benchmark.py [--quick] [--ruled] [--repeats N]   (or `make bench`)
@@ -37,6 +38,9 @@ from CurvedSectionsLib import MrmlAdapters as mrml
 from CurvedSectionsLib import CompiledSampling, RuledSurface, Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
 from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
+
+if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
+    sys.modules.setdefault("benchmark", sys.modules[__name__])
 
 CUBE_MM = 256.0  # every volume covers [0, 256) mm on each axis, whatever its voxel count
 MEMMAP_SHAPE_IJK = (2048, 1216, 1871)
@@ -135,6 +139,33 @@ class Table:
         sys.stdout.flush()
 
 
+# Issue 8's targets, each recorded by the table that measures it and printed together at the end of the run
+TARGETS = []
+
+
+def recordTarget(target: str, measured: str, met) -> None:
+    """One row of the targets table: met True, False, or None for a figure that has no target of its own."""
+    TARGETS.append((target, measured, "-" if met is None else ("met" if met else "NOT MET")))
+
+
+def scalingMet(medians, pixels, slack: float = 1.25):
+    """(text, met) for "about linear in the pixels": each larger output at most slack times the pixel ratio."""
+    ratios = [(medians[index + 1] / medians[index], pixels[index + 1] / pixels[index])
+              for index in range(len(medians) - 1)]
+    text = ", ".join(f"x{time:.2f} time for x{count:.2f} pixels" for time, count in ratios)
+    return text, all(time <= slack * count for time, count in ratios)
+
+
+def printTargets(quick: bool) -> None:
+    if not TARGETS:
+        return
+    table = Table("Issue 8's targets on this machine" + (" (--quick: not the targets' sizes, nothing to judge)"
+                                                         if quick else ""), ("target", "measured", "status"))
+    for row in TARGETS:
+        table.add(*(row if not quick else (*row[:2], "-")))
+    table.print()
+
+
 TIMING_COLUMNS = ("stage", "volume", "output", "interp.", "median ms", "min ms", "max ms", "ns/pixel (median)")
 
 
@@ -210,8 +241,11 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
             addTiming(table, "output nodes", volumeLabel, shape, "-", timeRuns(
                 lambda: logic._writeOutputs(result, volumeNode, curveNode), runs))
         outputNodes = result.outputs
-        addTiming(table, "FULL UPDATE", volumeLabel, shape, interpolation, timeRuns(
-            lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
+        times = timeRuns(lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs)
+        addTiming(table, "FULL UPDATE", volumeLabel, shape, interpolation, times)
+        if interpolation == "linear":
+            recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, trilinear: full update <= 10 ms median",
+                         f"{np.median(times):.1f} ms", bool(np.median(times) <= 10.0))
         if interpolation != "linear":
             continue
         # A rotated ruling: the directrix runs up and down the image, pixels beyond the half-width are masked
@@ -292,6 +326,17 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
         scaling.add(label, f"{shape[1]} x {shape[0]}", shape[0] * shape[1], median, float(caseTimes.min()),
                     float(caseTimes.max()), median * 1e6 / (shape[0] * shape[1]), median / (reference * 1e3))
     scaling.print()
+    medians = [float(np.median(caseTimes)) * 1e3 for caseTimes in times]
+    volumeMedians = medians[:len(sizes)]
+    spread = max(volumeMedians) / min(volumeMedians)
+    recordTarget(f"ruled, the same section from {', '.join(f'{voxels}^3' for voxels in sizes)}: within 1.5x",
+                 f"{spread:.2f}x ({' / '.join(f'{value:.1f}' for value in volumeMedians)} ms)", bool(spread <= 1.5))
+    order = sorted([sizes.index(targetVoxels)] + list(range(len(sizes), len(cases))),
+                   key=lambda index: shapes[index][0] * shapes[index][1])
+    text, met = scalingMet([medians[index] for index in order], [shapes[index][0] * shapes[index][1]
+                                                                 for index in order])
+    recordTarget(f"ruled, outputs {', '.join(f'{outputPixels}^2' for outputPixels in outputs)}: about linear "
+                 "(at most 1.25 x the pixel ratio)", text, met)
     for node in list(volumeNodes.values()):
         scene.RemoveNode(node)
     return comparisonInputs, memoryNotes
@@ -443,6 +488,10 @@ def benchmarkMemmap(repeats, quick):
                 lambda: sampleRuledGrid(volume, origins_IJK, rowStep_IJK, rows, interpolation), runs))
         values, inside = sampleRuledGrid(volume, origins_IJK, rowStep_IJK, rows, "linear")
         after = currentRssMb()
+        broughtIn = (after - before) * 2 ** 20 / nbytes
+        recordTarget(f"memory-mapped {nbytes / 1e9:.2f} GB uint8 file: sampling touches only voxels near the surface "
+                     "(under 10 % of the file)", f"{after - before:.0f} MB brought in ({100 * broughtIn:.1f} %)",
+                     bool(broughtIn < 0.1))
         table.print()
         print(f"Resident memory of the process: {before:.0f} MB before sampling the memory-mapped volume, "
               f"{after:.0f} MB after ({after - before:.1f} MB brought in, "
@@ -468,6 +517,7 @@ def main(argv=None) -> int:
     from benchmarkFreeform import benchmarkFreeform  # here: it imports this module's helpers
     if args.freeform:
         benchmarkFreeform(repeats, args.quick)
+        printTargets(args.quick)
         return 0
     scene = mrml.createScene()
     sizes = (24, 32, 48) if args.quick else (256, 512, 768)  # the same 256 mm cube
@@ -477,6 +527,7 @@ def main(argv=None) -> int:
         print()
         for note in memoryNotes:
             print(note)
+        printTargets(args.quick)
         return 0
     benchmarkMemmap(repeats, args.quick)  # first, while the process holds little memory
     comparisonInputs, memoryNotes = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
@@ -487,6 +538,7 @@ def main(argv=None) -> int:
     for note in memoryNotes:
         print(note)
     print(f"Peak resident memory of the process (ru_maxrss): {peakRssMb():.0f} MB")
+    printTargets(args.quick)
     print(f"Machine at the end: load average {' '.join(f'{value:.2f}' for value in os.getloadavg())}; "
           f"benchmark took {time.perf_counter() - started:.0f} s")
     return 0

@@ -39,7 +39,8 @@ from CurvedSectionsLib.Flattening import flattenSurface
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from benchmark import CUBE_MM, Table, cpuSnapshot, machineDescription, otherLoad, randomCt, volumeIjkToRas  # noqa: E402
+from benchmark import (CUBE_MM, Table, cpuSnapshot, machineDescription, otherLoad, printTargets,  # noqa: E402
+                       randomCt, recordTarget, scalingMet, volumeIjkToRas)
 
 # (stage, module, function name): each is timed where the update calls it; the functions of the logic module
 # are replaced by timed wrappers during the measured runs only. Stages whose function a version of the library
@@ -226,9 +227,9 @@ class PointDrag:
         self.curveNode.SetNthControlPointPosition(self.index, *self.start)
 
 
-def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
+def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label, targets: bool = False):
     """Stage table of full updates (a control point moved before each), then full and reusing updates without
-    timers."""
+    timers; targets: record issue 8's free-form targets from them."""
     first = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
     outputs, shape = first.outputs, first.image.shape
     drag = PointDrag(curveNodes[len(curveNodes) // 2])
@@ -260,6 +261,7 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
                  volumeNode, curveNodes, _replace(parameters, referenceU=float(next(references))), outputs), None),
              ("plane normal changed (surface reused)", lambda: logic.computeFreeformSection(
                  volumeNode, curveNodes, _replace(parameters, planeNormal_RAS=next(normals)), outputs), None))
+    medians = {}
     for name, function, prepare in cases:
         function()
         times = []
@@ -273,7 +275,13 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label):
         rows, columns = result.image.shape
         summary.add(name, f"{columns} x {rows}", float(np.median(times)), float(times.min()), float(times.max()),
                     float(np.median(times) * 1e6 / (rows * columns)))
+        medians[name.split()[0]] = float(np.median(times))
     summary.print()
+    if targets:
+        recordTarget(f"free-form, {columns} x {rows} ({label}): update while a point is dragged, every stage "
+                     "<= 25 ms median", f"{medians['PREVIEW']:.1f} ms", medians["PREVIEW"] <= 25.0)
+        recordTarget("free-form, the same: the refined section once the point is released (4 cuts a pixel, full "
+                     "mesh, distortion map)", f"{medians['FULL']:.1f} ms", None)
     drag.reset()
     return full
 
@@ -360,6 +368,19 @@ def scalingTable(scene, curveNodes, repeats, quick: bool = False):
         table.add("preview" if preview else "full", f"{voxels}^3 int16", f"{shape[1]} x {shape[0]}", pixels, median,
                   float(caseTimes.min()), float(caseTimes.max()), median * 1e6 / pixels, median / references[preview])
     table.print()
+    medians = {case: float(np.median(caseTimes)) for case, caseTimes in zip(cases, times)}
+    pixels = {case: shape[0] * shape[1] for case, shape in zip(cases, shapes)}
+    for preview, kind in ((True, "while dragging"), (False, "refined section")):
+        volumeMedians = [medians[voxels, targetStep, preview] for voxels in sizes]
+        spread = max(volumeMedians) / min(volumeMedians)
+        recordTarget(f"free-form {kind}, the same section from {', '.join(f'{voxels}^3' for voxels in sizes)}: "
+                     "within 1.5x", f"{spread:.2f}x ({' / '.join(f'{value:.1f}' for value in volumeMedians)} ms)",
+                     bool(spread <= 1.5))
+        bySize = sorted(steps, reverse=True)
+        text, met = scalingMet([medians[target, stepMm, preview] for stepMm in bySize],
+                               [pixels[target, stepMm, preview] for stepMm in bySize])
+        recordTarget(f"free-form {kind}, outputs {', '.join(f'{pixels[target, stepMm, preview]}' for stepMm in bySize)} "
+                     "pixels: about linear (at most 1.25 x the pixel ratio)", text, met)
     for node in volumeNodes.values():
         scene.RemoveNode(node)
 
@@ -395,7 +416,7 @@ def benchmarkFreeform(repeats: int, quick: bool = False, profile: bool = False) 
     stepMm = 4.0 if quick else 0.4
     parameters = FreeformSectionParameters(stepMm=stepMm)
     full = timeUpdates(logic, volumeNode, curveNodes, parameters, repeats,
-                       f"5 curves across a tube, {voxels}^3 int16 volume")
+                       f"5 curves across a tube, {voxels}^3 int16 volume", targets=True)
     if profile:
         profileUpdates(full)
     samplingDensityTable(full().surface, parameters, max(3, repeats // 4))
@@ -430,6 +451,7 @@ def main(argv=None) -> int:
     print(f"Machine: {machineDescription()}, compiled flattening {compiledFlattening}")
     started = cpuSnapshot()
     benchmarkFreeform(args.repeats or (3 if args.quick else 20), args.quick, args.profile)
+    printTargets(args.quick)
     print(f"\nFree-form benchmark done{otherLoad(started)}")
     return 0
 
