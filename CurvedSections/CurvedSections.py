@@ -76,8 +76,11 @@ right-click to stop.</li>
 curves as tubes, and the flattened image (view F).</li>
 <li>With <b>Auto-update</b> on, moving, adding or removing a control point or changing a parameter updates
 the same output nodes a moment later. While a point is dragged, the section follows it (a free-form section
-as a quicker preview: a coarser 3D mesh, and the distortion map left as it was); the full section comes when
-the point is released.</li>
+as a quicker preview: a coarser 3D mesh, and the distortion map left as it was unless the distortion overlay
+is shown); the full section comes when the point is released.</li>
+<li>Free-form: <b>Distortion overlay</b> colours view F from blue to red by a measure of the flattening's
+distortion (angular distortion, area ratio or length ratio across the lines), where the reference curve and
+plane orientation put it.</li>
 <li>Click in view F: the slice views jump to that point in the patient (Shift + move works too). Moving the
 crosshair in the slice views marks the point on view F when it is on the section.</li>
 <li><b>Measure</b>: select or create a point list, line or curve and place it on view F: points show their 3D

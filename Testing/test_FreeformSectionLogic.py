@@ -208,6 +208,8 @@ def test_a_preview_keeps_the_image_geometry_and_its_pixels_within_a_twentieth_of
     assert json.loads(again.outputs.flattenedVolumeNode.GetAttribute(PARAMETERS_ATTRIBUTE))["preview"] is False
     with pytest.raises(CurvedSectionsError, match="preview must be True or False"):
         logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(preview="yes"))
+    with pytest.raises(CurvedSectionsError, match="previewDistortion must be True or False"):
+        logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(previewDistortion=1))
 
 
 def test_a_preview_has_a_coarser_mesh_and_leaves_the_distortion_map_to_the_full_section(

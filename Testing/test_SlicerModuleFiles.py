@@ -55,7 +55,7 @@ MAX_SCREENSHOT_BYTES = 300 * 1024
 
 # Parameters that do not change the section (display settings and the outputs themselves); every other
 # parameter must be in WidgetSupport.COMPUTE_PARAMETER_NAMES, so that changing it auto-updates.
-DISPLAY_PARAMETERS = {"autoUpdate", "tubeDiameterMm", "showGridOverlay"}
+DISPLAY_PARAMETERS = {"autoUpdate", "tubeDiameterMm", "showGridOverlay", "distortionOverlay"}
 OUTPUT_PARAMETERS = {"outputSurfaceModel", "outputFlattenedVolume", "outputGridOverlay", "outputDistortionMap"}
 
 # Widget classes that slicer.parameterNodeWrapper can bind to each kind of parameter
@@ -441,7 +441,7 @@ def test_enum_parameters_label_every_member_and_default_to_a_member():
     fields, defaults, enums = parameterNodeFields(), parameterNodeDefaults(), enumClasses()
     enumFields = {name: ast.unparse(annotation) for name, annotation in fields.items()
                   if parameterKind(annotation) == "enum"}
-    assert set(enumFields) == {"sectionType", "slabMode", "planeOrientation"}
+    assert set(enumFields) == {"sectionType", "slabMode", "planeOrientation", "distortionOverlay"}
     for parameter, enumName in enumFields.items():
         classDef = enums[enumName]
         members = enumMembers(classDef)
@@ -453,6 +453,8 @@ def test_enum_parameters_label_every_member_and_default_to_a_member():
     # The values are the library's words.
     assert enumMembers(enums["SlabMode"]) == ["none", "max", "min", "mean"]
     assert enumMembers(enums["SectionType"]) == ["ruled", "freeform"]
+    overlays = enumMembers(enums["DistortionOverlay"])  # none first (the default), then the measures, any order
+    assert overlays[0] == "none" and sorted(overlays) == sorted(WidgetSupport.DISTORTION_OVERLAY_CHOICES)
 
 
 def test_every_parameter_either_recomputes_the_section_or_is_a_display_setting_or_an_output():

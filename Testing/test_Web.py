@@ -31,6 +31,7 @@ import pytest
 import slicer
 
 from CurvedSectionsLib import Cli, Mapping, Phantom
+from CurvedSectionsLib.Distortion import DISTORTION_COMPONENTS
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
@@ -217,6 +218,18 @@ def test_dragging_previews_free_form_sections_at_a_coarser_step_then_computes_th
     assert not status["dragging"] and status["section"]["upToDate"]
     assert status["section"]["summary"]["spacingMm"] == [1.0, 1.0]
     assert not a_controller._results["freeform"].parameters.preview
+    assert a_controller._results["freeform"].distortion is not None  # the full section's map
+    # with the page's distortion overlay shown, the previews carry the distortion map too
+    a_controller.distortionOverlayShown = True
+    second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent)
+    second.SetNthControlPointPosition(1, 17, 26, 27)
+    a_controller.schedule.run()
+    preview = a_controller._results["freeform"]
+    assert preview.parameters.preview and preview.parameters.previewDistortion
+    assert preview.distortion is not None and preview.distortion.shape[:2] == preview.image.shape
+    assert preview.distortionSummary is None
+    second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent)
+    a_controller.schedule.run()
 
 
 def addPatientSliceNodes(scene):
@@ -609,6 +622,40 @@ def test_dragging_a_point_updates_the_section_within_a_fraction_of_a_second(brow
     final = browser_run["record"]["finalStatus"]
     expected = headlessFreeform(phantom, final["curves"])
     assert final["section"]["imageSize"] == [expected.image.shape[1], expected.image.shape[0]]
+
+
+def test_the_distortion_overlay_colours_the_surface_and_leaves_the_rest_grey(browser_run, phantom):
+    """The page's distortion overlay: the angular distortion as the flattened view's foreground, half opaque, from
+    blue (none) to red; off the surface the image shows through unchanged; "none" takes it away again."""
+    from scipy import ndimage
+
+    step = browser_run["steps"]["distortion"]
+    status = step["status"]
+    view = status["views"]["Flattened"]
+    assert view["foregroundVolumeId"] and view["backgroundVolumeId"] == status["section"]["flattenedVolume"]["id"]
+    assert step["cleared"]["views"]["Flattened"]["foregroundVolumeId"] is None
+    expected = headlessFreeform(phantom, status["curves"])
+    assert status["section"]["imageSize"] == [expected.image.shape[1], expected.image.shape[0]]
+    angular = expected.distortion[..., DISTORTION_COMPONENTS.index("angularDistortion")]
+    onSurface = ndimage.binary_erosion(np.isfinite(angular), iterations=2)
+    offSurface = ~ndimage.binary_dilation(np.isfinite(angular), iterations=2)  # the image's ragged ends
+    assert onSurface.sum() > 100 and offSurface.sum() > 3, (onSurface.sum(), offSurface.sum())
+    picture = readPng(ARTIFACTS_DIR / "07-freeform-distortion-flattened.png")
+
+    def colours(mask):
+        rows, columns = np.nonzero(mask)
+        screen = np.rint(screenPositionsOfPixels(status, np.column_stack((columns, rows)))).astype(int)
+        inside = ((screen[:, 0] >= 0) & (screen[:, 0] < picture.shape[1]) & (screen[:, 1] >= 0)
+                  & (screen[:, 1] < picture.shape[0]))
+        assert inside.mean() > 0.99
+        return picture[screen[inside, 1], screen[inside, 0]], angular[rows[inside], columns[inside]]
+    surface, values = colours(onSurface)
+    saturation = surface.max(axis=-1) - surface.min(axis=-1)
+    assert np.mean(saturation > 80) > 0.95, np.percentile(saturation, [5, 50])  # half a full colour over the grey
+    low = values < 1.1  # blue to cyan: blue the strongest channel
+    assert low.sum() > 50 and np.mean(surface[low].argmax(axis=-1) == 2) > 0.9
+    rest, _ = colours(offSurface)
+    assert np.mean(rest.max(axis=-1) - rest.min(axis=-1) < 20) > 0.95  # grey: the flattened image alone
 
 
 def test_a_bad_step_shows_a_message_in_the_page(browser_run):

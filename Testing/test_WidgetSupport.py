@@ -15,9 +15,10 @@ import slicer
 import vtk
 
 from CurvedSectionsLib import Measurement, WidgetSupport
+from CurvedSectionsLib.Distortion import DISTORTION_COMPONENTS, OVERLAY_UNCOVERED
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode
+from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
 
 
@@ -39,13 +40,19 @@ class PlaneOrientation(enum.Enum):
     sliceView = "sliceView"
 
 
+class DistortionOverlay(enum.Enum):
+    none = "none"
+    angularDistortion = "angularDistortion"
+
+
 def aParameterNode(scene, **values):
     """A stand-in for the module's parameterNodeWrapper: the same fields, on a real scripted module node."""
     fields = dict(inputVolume=None, sectionType=SectionType.ruled, inputCurve=None, inputCurves=[], stepMm=1.0,
                   interpolation="linear", slabMode=SlabMode.none, slabThicknessMm=5.0, slabSampleCount=9,
                   rotationDeg=0.0, halfWidthMm=20.0, referenceU=0.5, planeOrientation=PlaneOrientation.automatic,
                   planeNode=None, planeSliceViewName="Red", orientCurves=True, gridSpacingMm=10.0, autoUpdate=True,
-                  tubeDiameterMm=2.0, showGridOverlay=True, outputSurfaceModel=None, outputFlattenedVolume=None,
+                  tubeDiameterMm=2.0, showGridOverlay=True, distortionOverlay=DistortionOverlay.none,
+                  outputSurfaceModel=None, outputFlattenedVolume=None,
                   outputGridOverlay=None, outputDistortionMap=None)
     fields.update(values)
     return types.SimpleNamespace(parameterNode=scene.AddNewNodeByClass("vtkMRMLScriptedModuleNode"), **fields)
@@ -191,6 +198,119 @@ def test_free_form_outputs_include_the_grid_overlay_and_the_distortion_map(a_sce
     assert p.outputGridOverlay.IsA("vtkMRMLLabelMapVolumeNode")
     assert p.outputDistortionMap.IsA("vtkMRMLVectorVolumeNode")
     assert WidgetSupport.sectionOutputs(p).gridOverlayVolumeNode is p.outputGridOverlay
+
+
+@pytest.fixture
+def a_freeform_section(a_scene, a_phantom_volume_node, a_small_phantom):
+    """(parameter node, logic, result): the aorta tree's free-form section through the parameter node."""
+    curves = [addCurve(a_scene, points, name) for name, points in
+              zip(("arch", "lower", "upper"), aortaTreeBoundaryCurves_RAS(a_small_phantom))]
+    p = aParameterNode(a_scene, inputVolume=a_phantom_volume_node, sectionType=SectionType.freeform,
+                       inputCurves=curves, stepMm=1.0)
+    logic = CurvedSectionsLogic(a_scene)
+    result = logic.computeFreeformSection(p.inputVolume, WidgetSupport.presentCurves(p.inputCurves),
+                                          WidgetSupport.freeformSectionParameters(p, a_scene))
+    WidgetSupport.storeOutputs(p, result.outputs)
+    return p, logic, result
+
+
+def test_the_distortion_overlay_is_one_measure_of_the_map_transparent_off_the_surface(a_scene, a_freeform_section):
+    p, _, result = a_freeform_section
+    distortionNode = p.outputDistortionMap
+    overlay = WidgetSupport.updateDistortionOverlay(a_scene, distortionNode, "angularDistortion")
+    values = slicer.util.arrayFromVolume(overlay)[0]
+    angular = result.distortion[..., DISTORTION_COMPONENTS.index("angularDistortion")]
+    assert values.shape == result.image.shape and values.dtype == np.float32
+    finite = np.isfinite(angular)
+    assert finite.sum() > 0.5 * finite.size and not finite.all()  # the tree's section has pixels off the surface
+    np.testing.assert_array_equal(values[finite], angular[finite].astype(np.float32))
+    assert np.all(values[~finite] == OVERLAY_UNCOVERED)
+    assert np.all(angular[finite] >= 1.0)  # sigma1 / sigma2
+    np.testing.assert_array_equal(ijkToRasMatrix(overlay), ijkToRasMatrix(distortionNode))
+    # coloured from blue at 1 to red at 1.5; off the surface below the threshold, so transparent
+    display = overlay.GetDisplayNode()
+    colours = WidgetSupport.distortionColorNode(a_scene)
+    assert display.GetColorNodeID() == colours.GetID()
+    lookup = colours.GetLookupTable()
+    for value, rgb in ((1.0, (0, 0, 1)), (1.25, (0, 1, 0)), (1.5, (1, 0, 0))):  # through the window to the table
+        index = (value - (display.GetLevel() - display.GetWindow() / 2)) / display.GetWindow() * 255
+        np.testing.assert_allclose(lookup.GetTableValue(int(round(index)))[:3], rgb, atol=0.01)
+    assert (display.GetWindow(), display.GetLevel()) == (0.5, 1.25)
+    assert display.GetApplyThreshold() and display.GetLowerThreshold() > OVERLAY_UNCOVERED
+    assert display.GetLowerThreshold() < float(np.nanmin(result.distortion))  # every measure shows on the surface
+    assert overlay.GetAttribute(WidgetSupport.DISTORTION_OVERLAY_MEASURE_ATTRIBUTE) == "angularDistortion"
+
+
+def test_the_distortion_overlay_node_is_made_once_and_follows_the_measure_and_new_sections(
+        a_scene, a_freeform_section):
+    p, logic, _ = a_freeform_section
+    volumes = a_scene.GetNumberOfNodesByClass("vtkMRMLScalarVolumeNode")
+    overlay = WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "angularDistortion")
+    assert a_scene.GetNumberOfNodesByClass("vtkMRMLScalarVolumeNode") == volumes + 1
+    colourTables = a_scene.GetNumberOfNodesByClass("vtkMRMLColorTableNode")
+    assert p.outputDistortionMap.GetNodeReference(WidgetSupport.DISTORTION_OVERLAY_REFERENCE_ROLE) is overlay
+    assert WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "areaRatio") is overlay
+    area = slicer.util.arrayFromVolume(p.outputDistortionMap)[0][..., DISTORTION_COMPONENTS.index("areaRatio")]
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(overlay)[0][np.isfinite(area)], area[np.isfinite(area)])
+    assert (overlay.GetDisplayNode().GetWindow(), overlay.GetDisplayNode().GetLevel()) == (1.0, 1.0)  # 0.5 to 1.5
+    # a new section with another step: the same node, the new map's shape
+    p.stepMm = 2.0
+    result = logic.computeFreeformSection(p.inputVolume, WidgetSupport.presentCurves(p.inputCurves),
+                                          WidgetSupport.freeformSectionParameters(p, a_scene),
+                                          WidgetSupport.sectionOutputs(p))
+    assert WidgetSupport.updateDistortionOverlay(a_scene, result.outputs.distortionVolumeNode, "areaRatio") is overlay
+    assert slicer.util.arrayFromVolume(overlay)[0].shape == result.image.shape
+    assert a_scene.GetNumberOfNodesByClass("vtkMRMLScalarVolumeNode") == volumes + 1
+    # none, or no map yet: no overlay (and no node made); an unknown measure is named
+    assert WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "none") is None
+    assert WidgetSupport.updateDistortionOverlay(a_scene, None, "areaRatio") is None
+    empty = addNode(a_scene, "vtkMRMLVectorVolumeNode", "no map yet")
+    assert WidgetSupport.updateDistortionOverlay(a_scene, empty, "areaRatio") is None
+    with pytest.raises(CurvedSectionsError, match="shear"):
+        WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "shear")
+    assert a_scene.GetNumberOfNodesByClass("vtkMRMLScalarVolumeNode") == volumes + 2  # the overlay, the empty map
+    assert a_scene.GetNumberOfNodesByClass("vtkMRMLColorTableNode") == colourTables  # one colour table, once
+
+
+def test_the_flattened_view_shows_the_distortion_overlay_as_its_foreground_and_clears_it(
+        a_scene, a_freeform_section, a_flattened_view):
+    p, _, _ = a_freeform_section
+    overlay = WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "angularDistortion")
+    WidgetSupport.showInFlattenedView(a_flattened_view, p.outputFlattenedVolume, p.outputGridOverlay,
+                                      foregroundVolumeNode=overlay)
+    compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(a_flattened_view)
+    assert compositeNode.GetBackgroundVolumeID() == p.outputFlattenedVolume.GetID()
+    assert compositeNode.GetLabelVolumeID() == p.outputGridOverlay.GetID()
+    assert compositeNode.GetForegroundVolumeID() == overlay.GetID()
+    assert compositeNode.GetForegroundOpacity() == WidgetSupport.DISTORTION_OVERLAY_OPACITY
+    WidgetSupport.showInFlattenedView(a_flattened_view, p.outputFlattenedVolume, p.outputGridOverlay)
+    assert compositeNode.GetForegroundVolumeID() is None
+
+
+def test_previews_update_the_distortion_map_while_the_overlay_is_shown(a_scene, a_freeform_section):
+    p, logic, full = a_freeform_section
+    assert not WidgetSupport.freeformSectionParameters(p, a_scene, preview=True).previewDistortion
+    p.distortionOverlay = DistortionOverlay.angularDistortion
+    assert not WidgetSupport.freeformSectionParameters(p, a_scene).previewDistortion  # a full section has it anyway
+    parameters = WidgetSupport.freeformSectionParameters(p, a_scene, preview=True)
+    assert parameters.preview and parameters.previewDistortion
+    curves = WidgetSupport.presentCurves(p.inputCurves)
+    curves[0].SetNthControlPointPosition(0, *(np.array(curves[0].GetNthControlPointPosition(0)) + [0.0, 0.0, 3.0]))
+    preview = logic.computeFreeformSection(p.inputVolume, curves, parameters, WidgetSupport.sectionOutputs(p))
+    assert preview.distortionSummary is None  # the summary waits for the full section
+    assert preview.outputs.distortionVolumeNode is p.outputDistortionMap
+    stored = slicer.util.arrayFromVolume(p.outputDistortionMap)[0]
+    assert stored.shape[:2] == preview.image.shape  # the moved curve's map, not the last full section's
+    np.testing.assert_array_equal(stored, preview.distortion.astype(np.float32))
+    assert not np.array_equal(preview.distortion.shape, full.distortion.shape) or not np.allclose(
+        preview.distortion, full.distortion, equal_nan=True)
+    # the same map as the full section of the moved curve, to the preview's 1 cut a pixel along the lines
+    fullAgain = logic.computeFreeformSection(p.inputVolume, curves, WidgetSupport.freeformSectionParameters(p, a_scene),
+                                             WidgetSupport.sectionOutputs(p))
+    assert fullAgain.image.shape == preview.image.shape
+    both = np.isfinite(fullAgain.distortion) & np.isfinite(preview.distortion)
+    assert both.mean() > 0.5
+    np.testing.assert_allclose(preview.distortion[both], fullAgain.distortion[both], rtol=0.02)
 
 
 def test_the_compute_key_changes_with_section_inputs_and_not_with_display_settings(a_scene, an_aorta_curve_node):

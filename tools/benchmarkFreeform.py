@@ -257,6 +257,8 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label, targe
     normals = iter([tuple(normal), tuple(tilted)] * 1000)
     cases = (("FULL UPDATE (a point moved, surface recomputed)", full, drag),
              ("PREVIEW while a point is dragged (surface recomputed)", lambda: full(previewParameters), drag),
+             ("preview with the distortion map (its overlay shown)",
+              lambda: full(_replace(previewParameters, previewDistortion=True)), drag),
              ("u0 changed (surface reused)", lambda: logic.computeFreeformSection(
                  volumeNode, curveNodes, _replace(parameters, referenceU=float(next(references))), outputs), None),
              ("plane normal changed (surface reused)", lambda: logic.computeFreeformSection(

@@ -55,6 +55,21 @@ class PlaneOrientation(enum.Enum):
                 PlaneOrientation.sliceView: _("Normal of a slice view")}[self]
 
 
+class DistortionOverlay(enum.Enum):
+    """The values of WidgetSupport.DISTORTION_OVERLAY_CHOICES: none or a measure of the distortion map."""
+
+    none = "none"
+    angularDistortion = "angularDistortion"
+    areaRatio = "areaRatio"
+    lengthRatioAcrossLines = "lengthRatioAcrossLines"
+
+    def label(self):
+        return {DistortionOverlay.none: _("None"),
+                DistortionOverlay.angularDistortion: _("Angular distortion \u03c31/\u03c32 (blue 1, red 1.5)"),
+                DistortionOverlay.areaRatio: _("Area ratio (blue 0.5, red 1.5)"),
+                DistortionOverlay.lengthRatioAcrossLines: _("Length ratio across the lines (blue 0.5, red 1.5)")}[self]
+
+
 #
 # CurvedSectionsParameterNode
 #
@@ -82,6 +97,8 @@ class CurvedSectionsParameterNode:
     autoUpdate - recompute a moment after an input or parameter changes (after the first Apply).
     tubeDiameterMm - diameter of the input curves drawn as tubes.
     showGridOverlay - free-form: show the grid overlay on the flattened view.
+    distortionOverlay - free-form: a measure of the distortion map shown in colour over the flattened view (or
+        none); while it is shown, the previews computed during a drag update the distortion map too.
     outputSurfaceModel, outputFlattenedVolume, outputGridOverlay, outputDistortionMap - the outputs, created
         by the first Apply and updated in place after.
     """
@@ -106,6 +123,7 @@ class CurvedSectionsParameterNode:
     autoUpdate: bool = True
     tubeDiameterMm: Annotated[float, WithinRange(0.1, 20.0)] = 2.0
     showGridOverlay: bool = True
+    distortionOverlay: DistortionOverlay = DistortionOverlay.none
     outputSurfaceModel: vtkMRMLModelNode
     outputFlattenedVolume: vtkMRMLScalarVolumeNode
     outputGridOverlay: vtkMRMLLabelMapVolumeNode

@@ -286,6 +286,18 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
         flattenedSlice = WidgetSupport.sliceNodeByName(slicer.mrmlScene, WidgetSupport.FLATTENED_VIEW_NAME)
         self.assertEqual(slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(flattenedSlice).GetLabelVolumeID(),
                          p.outputGridOverlay.GetID())
+        # The distortion overlay: the angular distortion in colour as view F's foreground, gone again with "none"
+        compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(flattenedSlice)
+        self.assertIsNone(compositeNode.GetForegroundVolumeID())
+        widget.ui.distortionOverlayComboBox.setCurrentIndex(1)
+        self.assertEqual(p.distortionOverlay.value, "angularDistortion")
+        overlay = p.outputDistortionMap.GetNodeReference(WidgetSupport.DISTORTION_OVERLAY_REFERENCE_ROLE)
+        self.assertIsNotNone(overlay)
+        self.assertEqual(compositeNode.GetForegroundVolumeID(), overlay.GetID())
+        self.assertEqual(slicer.util.arrayFromVolume(overlay).shape,
+                         slicer.util.arrayFromVolume(p.outputFlattenedVolume).shape)
+        widget.ui.distortionOverlayComboBox.setCurrentIndex(0)
+        self.assertIsNone(compositeNode.GetForegroundVolumeID())
 
         widget.ui.freeformCurvesListWidget.setCurrentRow(2)
         widget.ui.removeFreeformCurveButton.click()

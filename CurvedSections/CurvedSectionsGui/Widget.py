@@ -185,7 +185,8 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         for widget in (self.ui.ruledCurveFrame, self.ui.ruledParametersFrame):
             widget.visible = not freeform
         for widget in (self.ui.freeformCurvesFrame, self.ui.freeformParametersFrame, self.ui.freeformOutputsFrame,
-                       self.ui.showGridOverlayCheckBox):
+                       self.ui.showGridOverlayCheckBox, self.ui.distortionOverlayLabel,
+                       self.ui.distortionOverlayComboBox):
             widget.visible = freeform
         if p is not None:
             self.ui.planeNodeSelector.enabled = p.planeOrientation == PlaneOrientation.planeNode
@@ -582,20 +583,25 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         self._measurementTimer.start()
 
     def _updateFlattenedViewLayers(self, fit: bool = False, force: bool = False) -> None:
-        """The flattened image in view F, with the grid overlay of a free-form section as its label layer
-        (only when they changed, unless forced: turning the view resets it to the image's plane)."""
+        """The flattened image in view F, with the grid overlay of a free-form section as its label layer and
+        its distortion overlay as its foreground (only when they changed, unless forced, as after each section:
+        turning the view resets it to the image's plane, and the distortion overlay is made anew from the map)."""
         p = self._parameterNode
         sliceNode = self._flattenedSliceNode()
         if p is None or sliceNode is None or p.outputFlattenedVolume is None:
             return
         overlay = None
-        if p.sectionType == SectionType.freeform and p.showGridOverlay:
+        freeform = p.sectionType == SectionType.freeform
+        if freeform and p.showGridOverlay:
             overlay = p.outputGridOverlay
-        key = (sliceNode.GetID(), p.outputFlattenedVolume.GetID(), overlay.GetID() if overlay else None)
+        measure = WidgetSupport.plainValue(p.distortionOverlay) if freeform else "none"
+        key = (sliceNode.GetID(), p.outputFlattenedVolume.GetID(), overlay.GetID() if overlay else None, measure)
         if key == self._lastLayersKey and not (force or fit):
             return
         self._lastLayersKey = key
-        WidgetSupport.showInFlattenedView(sliceNode, p.outputFlattenedVolume, overlay)
+        distortionOverlay = WidgetSupport.updateDistortionOverlay(slicer.mrmlScene, p.outputDistortionMap, measure)
+        WidgetSupport.showInFlattenedView(sliceNode, p.outputFlattenedVolume, overlay,
+                                          foregroundVolumeNode=distortionOverlay)
         if fit:
             self.fitFlattenedView()
 

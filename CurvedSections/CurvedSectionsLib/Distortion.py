@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from . import CompiledSampling, Sampling
+from .Errors import CurvedSectionsError
 from .Mapping import centralDifferences, mappingDerivatives
 
 DISTORTION_COMPONENTS = ("areaRatio", "angularDistortion", "lengthRatioAcrossLines")
@@ -44,6 +45,27 @@ _THREADED_BLOCK_PIXELS = 1 << 13  # compiled maps on threads: at least this many
 # _SAMPLE_STRIDE-th value gives a threshold a few standard deviations below the rank
 _PREFILTER_VALUES = 4096
 _SAMPLE_STRIDE = 64
+
+
+# The distortion overlay (a front end's colour layer over the flattened image): one measure, its colour scale
+# from low to high (values beyond it take its end colours), uncovered pixels OVERLAY_UNCOVERED (transparent:
+# below OVERLAY_THRESHOLD, which every measure is above: none is negative).
+OVERLAY_RANGES = {"angularDistortion": (1.0, 1.5), "areaRatio": (0.5, 1.5), "lengthRatioAcrossLines": (0.5, 1.5)}
+OVERLAY_UNCOVERED = -1.0
+OVERLAY_THRESHOLD = -0.5
+
+
+def overlayValues(maps: np.ndarray, measure: str) -> np.ndarray:
+    """(rows, columns) float32: the measure (one of DISTORTION_COMPONENTS) of a distortion map (rows, columns, 3),
+    OVERLAY_UNCOVERED where it is not finite (off the surface)."""
+    if measure not in DISTORTION_COMPONENTS:
+        raise CurvedSectionsError(f"unknown distortion measure {measure!r}: one of {', '.join(DISTORTION_COMPONENTS)}")
+    maps = np.asarray(maps)
+    if maps.ndim != 3 or maps.shape[2] != len(DISTORTION_COMPONENTS):
+        raise CurvedSectionsError(f"a distortion map is (rows, columns, {len(DISTORTION_COMPONENTS)}), got {maps.shape}")
+    values = maps[..., DISTORTION_COMPONENTS.index(measure)].astype(np.float32)
+    values[~np.isfinite(values)] = OVERLAY_UNCOVERED
+    return values
 
 
 def _compiledKernels():

@@ -158,11 +158,15 @@ class FreeformSectionParameters:
     # node keeps the last full section's map; result.distortion and distortionSummary are None) and fold
     # warnings are not logged. The module and the web app compute the full section when the drag ends.
     preview: bool = False
+    # A preview computes the distortion map too (not its summary): what the module and the web app ask for
+    # while the distortion overlay is shown, so that it follows the drag (about 6 ms more for 513 x 513 pixels).
+    previewDistortion: bool = False
 
     def validate(self) -> None:
         validateSlab(self)
-        if not isinstance(self.preview, (bool, np.bool_)):
-            raise CurvedSectionsError(f"preview must be True or False, got {self.preview!r}")
+        for name in ("preview", "previewDistortion"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise CurvedSectionsError(f"{name} must be True or False, got {getattr(self, name)!r}")
         for name in ("stepMm", "bandMm", "gridSpacingMm"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
@@ -238,7 +242,8 @@ class FreeformSectionResult:
     flattening: FlattenedSurface
     image: np.ndarray  # (rows, columns): the flattened image
     insideMask: np.ndarray  # (rows, columns): True where a quad covers the pixel and its point is in the volume
-    distortion: np.ndarray | None  # (rows, columns, 3): DISTORTION_COMPONENTS; None in a preview
+    distortion: np.ndarray | None  # (rows, columns, 3): DISTORTION_COMPONENTS; None in a preview (unless
+    # parameters.previewDistortion)
     distortionSummary: dict | None  # None in a preview
     gridLabels: np.ndarray  # (rows, columns) uint8: 1 lines C'_h, 2 reference curve C'_u0
     interpolation: str
@@ -423,9 +428,10 @@ class CurvedSectionsLogic:
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
         _refuseSectionsEntirelyOutside(inside, volumeNode, [f"curve {mrml.nodeName(node)}" for node in curveNodes])
         distortion = summary = None  # a preview leaves them to the full section that follows it
-        if not parameters.preview:
+        if not parameters.preview or parameters.previewDistortion:
             _report(progress, 0.85, "Distortion map")
             distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
+        if not parameters.preview:
             summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,

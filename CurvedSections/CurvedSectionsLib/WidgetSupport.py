@@ -7,7 +7,8 @@ slicer.app, so that it runs (and is tested) without the Slicer application.
 - the plane orientation of a free-form flattening from a markups plane or a slice view;
 - clicks in the flattened view: display position -> flattened frame -> pixel -> patient point, and back;
 - readings of markups placed on the flattened view (3D points, image and surface lengths);
-- display helpers: curves as tubes, nodes hidden from or shown only in the flattened view;
+- display helpers: curves as tubes, nodes hidden from or shown only in the flattened view, the distortion
+  overlay (one measure of a free-form section's distortion map, coloured, over the flattened image);
 - when an auto-update recomputes (AutoUpdatePolicy; the widget's single-shot timer asks it).
 """
 
@@ -21,6 +22,8 @@ import slicer
 import vtk
 
 from . import Mapping, Measurement
+from . import MrmlAdapters as mrml
+from .Distortion import DISTORTION_COMPONENTS, OVERLAY_RANGES, OVERLAY_THRESHOLD, overlayValues
 from .Errors import CurvedSectionsError
 from .Logic import FreeformSectionParameters, RuledSectionParameters, SectionOutputs
 from .MrmlAdapters import MAPPING_REFERENCE_ROLE, nodeName
@@ -43,6 +46,17 @@ DRAG_UPDATE_DELAY_MS = 50
 SLOW_UPDATE_SECONDS = 0.5
 # Mouse press and release at most this far apart (display pixels) make a click, not a drag.
 CLICK_TOLERANCE_PIXELS = 3
+
+# The distortion overlay: "none" or one of Distortion.DISTORTION_COMPONENTS, shown as the flattened view's
+# foreground (the grid overlay stays its label layer), found from the distortion node by this reference.
+DISTORTION_OVERLAY_CHOICES = ("none",) + DISTORTION_COMPONENTS
+DISTORTION_OVERLAY_REFERENCE_ROLE = "CurvedSectionsDistortionOverlay"
+DISTORTION_OVERLAY_MEASURE_ATTRIBUTE = "CurvedSections.DistortionMeasure"
+# Its colour table, made once per scene (Slicer's own "Rainbow" runs from red to purple): blue, cyan, green, yellow,
+# red, evenly from the low end of a measure's range to its high end.
+DISTORTION_OVERLAY_COLOR_TAG = "CurvedSectionsDistortion"
+DISTORTION_OVERLAY_COLOR_STOPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (0.0, 1.0, 0.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
+DISTORTION_OVERLAY_OPACITY = 0.5
 
 # Parameter node fields whose change recomputes the section (the others are display settings).
 COMPUTE_PARAMETER_NAMES = (
@@ -183,24 +197,85 @@ def showCurveAsTube(curveNode, diameterMm: float) -> None:
             displayNode.SetLineDiameter(float(diameterMm))
 
 
-def showInFlattenedView(sliceNode, flattenedVolumeNode, labelVolumeNode=None, labelOpacity: float = 0.6) -> None:
+def showInFlattenedView(sliceNode, flattenedVolumeNode, labelVolumeNode=None, labelOpacity: float = 0.6,
+                        foregroundVolumeNode=None, foregroundOpacity: float = DISTORTION_OVERLAY_OPACITY) -> None:
     """The flattened image as the background of the flattened view, the grid overlay (or nothing) as its
-    label layer, the view turned into the image's plane. Fitting needs the slice logic (the caller)."""
+    label layer, the distortion overlay (or nothing) as its foreground, the view turned into the image's
+    plane. Fitting needs the slice logic (the caller)."""
     compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(sliceNode)
     if compositeNode is None:
         raise CurvedSectionsError(f"slice view {sliceNode.GetLayoutName()} has no composite node")
     flattenedId = flattenedVolumeNode.GetID() if flattenedVolumeNode is not None else None
     labelId = labelVolumeNode.GetID() if labelVolumeNode is not None else None
+    foregroundId = foregroundVolumeNode.GetID() if foregroundVolumeNode is not None else None
     if compositeNode.GetBackgroundVolumeID() != flattenedId:
         compositeNode.SetBackgroundVolumeID(flattenedId)
-    if compositeNode.GetForegroundVolumeID() is not None:
-        compositeNode.SetForegroundVolumeID(None)
+    if compositeNode.GetForegroundVolumeID() != foregroundId:
+        compositeNode.SetForegroundVolumeID(foregroundId)
+    if foregroundId is not None and compositeNode.GetForegroundOpacity() != foregroundOpacity:
+        compositeNode.SetForegroundOpacity(foregroundOpacity)
     if compositeNode.GetLabelVolumeID() != labelId:
         compositeNode.SetLabelVolumeID(labelId)
     if labelId is not None:
         compositeNode.SetLabelOpacity(labelOpacity)
     if flattenedVolumeNode is not None:
         sliceNode.RotateToVolumePlane(flattenedVolumeNode)
+
+
+def updateDistortionOverlay(scene, distortionVolumeNode, measure: str):
+    """The distortion overlay of a free-form section's distortion node, updated from its map: a scalar volume of
+    one measure (DISTORTION_OVERLAY_CHOICES), coloured from blue at the low end of its Distortion.OVERLAY_RANGES
+    range to red at the high end (beyond it, the end colours), transparent off the surface (a threshold), with
+    the map's geometry. Made once per distortion node and found from it after (a node reference); None for
+    "none" or where there is no map yet (it would be left as it was)."""
+    if measure not in DISTORTION_OVERLAY_CHOICES:
+        raise CurvedSectionsError(f"unknown distortion overlay {measure!r}: one of {', '.join(DISTORTION_OVERLAY_CHOICES)}")
+    imageData = distortionVolumeNode.GetImageData() if distortionVolumeNode is not None else None
+    if measure == "none" or imageData is None or imageData.GetPointData().GetScalars() is None:
+        return None
+    values = overlayValues(slicer.util.arrayFromVolume(distortionVolumeNode)[0], measure)  # checks the components before any node is made
+    overlay = distortionVolumeNode.GetNodeReference(DISTORTION_OVERLAY_REFERENCE_ROLE)
+    if overlay is None:
+        overlay = mrml.addNode(scene, "vtkMRMLScalarVolumeNode", f"{nodeName(distortionVolumeNode)} overlay")
+        distortionVolumeNode.SetNodeReferenceID(DISTORTION_OVERLAY_REFERENCE_ROLE, overlay.GetID())
+    mrml.updateVolumeNodeSharingArray(overlay, values[np.newaxis], mrml.ijkToRasMatrix(distortionVolumeNode))
+    overlay.SetAttribute(DISTORTION_OVERLAY_MEASURE_ATTRIBUTE, measure)
+    if overlay.GetDisplayNode() is None:
+        overlay.CreateDefaultDisplayNodes()
+    display = overlay.GetDisplayNode()
+    low, high = OVERLAY_RANGES[measure]
+    with slicer.util.NodeModify(display):
+        display.AutoWindowLevelOff()
+        display.SetWindowLevel(high - low, (high + low) / 2)
+        display.AutoThresholdOff()
+        display.SetApplyThreshold(1)
+        display.SetThreshold(OVERLAY_THRESHOLD, float(np.finfo(np.float32).max))
+        display.SetAndObserveColorNodeID(distortionColorNode(scene).GetID())
+    return overlay
+
+
+def distortionColorNode(scene):
+    """The distortion overlay's colour table (DISTORTION_OVERLAY_COLOR_STOPS over 256 colours), the scene's
+    singleton of tag DISTORTION_OVERLAY_COLOR_TAG: added the first time."""
+    node = scene.GetSingletonNode(DISTORTION_OVERLAY_COLOR_TAG, "vtkMRMLColorTableNode")
+    if node is not None:
+        return node
+    node = scene.CreateNodeByClass("vtkMRMLColorTableNode")
+    node.SetSingletonTag(DISTORTION_OVERLAY_COLOR_TAG)
+    node.SetName("CurvedSections distortion")
+    node.SetTypeToUser()
+    node.SetNumberOfColors(256)
+    stops = np.array(DISTORTION_OVERLAY_COLOR_STOPS)
+    segments = len(stops) - 1
+    for index in range(256):
+        position = index / 255 * segments
+        segment = min(int(position), segments - 1)
+        fraction = position - segment
+        node.SetColor(index, *(stops[segment] * (1 - fraction) + stops[segment + 1] * fraction), 1.0)
+    node.GetLookupTable().SetRange(0, 255)
+    scene.AddNode(node)
+    node.UnRegister(None)  # CreateNodeByClass's reference: the scene keeps the node
+    return node
 
 
 def showVolumeInEmptyViews(scene, volumeNode, viewNames=PATIENT_SLICE_VIEW_NAMES) -> None:
@@ -250,12 +325,15 @@ def planeNormal_RAS(parameterNode, scene):
 
 
 def freeformSectionParameters(parameterNode, scene, preview: bool = False) -> FreeformSectionParameters:
-    """The library's parameters from the parameter node; preview: while a control point is dragged."""
+    """The library's parameters from the parameter node; preview: while a control point is dragged (with the
+    distortion map where the distortion overlay is shown)."""
     p = parameterNode
     return FreeformSectionParameters(stepMm=float(p.stepMm), interpolation=str(p.interpolation),
                                      orientCurves=bool(p.orientCurves), referenceU=float(p.referenceU),
                                      planeNormal_RAS=planeNormal_RAS(p, scene), gridSpacingMm=float(p.gridSpacingMm),
-                                     preview=bool(preview), **_slab(p))
+                                     preview=bool(preview),
+                                     previewDistortion=bool(preview) and plainValue(p.distortionOverlay) != "none",
+                                     **_slab(p))
 
 
 def sectionOutputs(parameterNode) -> SectionOutputs:

@@ -4,8 +4,8 @@
 //   node e2e.js --url http://127.0.0.1:PORT/ --artifacts DIR [--chromium /usr/bin/chromium] [--timeout-ms 100000]
 //
 // Drives Debian's chromium through playwright-core: places curves by clicking on the axial slice view,
-// switches to free-form, adds curves, clicks on the flattened image, reorders, drags a point, enters a bad
-// value and downloads the outputs. Screenshots go to DIR; DIR/e2e-result.json holds, for each step, the
+// switches to free-form, adds curves, clicks on the flattened image, reorders, drags a point, shows the distortion
+// overlay, enters a bad value and downloads the outputs. Screenshots go to DIR; DIR/e2e-result.json holds, for each step, the
 // server's status (GET /curved-sections/status) and what the page showed, for the Python test to check
 // against the library. Exit code 0 when every step ran, 1 when one failed (the result file says which).
 'use strict';
@@ -326,6 +326,24 @@ async function run() {
     const status = await waitForStatus((s) => settled(s) && !s.dragging && s.curves.length === 3,
                                        'full-quality section after the drag');
     return { pointBefore: point, client: [x, y], moves, status };
+  });
+
+  await step('distortion', async () => {
+    // The distortion overlay: the angular distortion in colour as the flattened view's foreground, then none.
+    const before = await getStatus();
+    const box = await viewBox('Flattened');
+    await page.locator('.v-select:has(#cs-distortion-overlay) .v-field').click();
+    await page.getByRole('option', { name: /angular distortion/ }).click();
+    const status = await waitForStatus((s) => s.views.Flattened.foregroundVolumeId && settled(s),
+                                       'the distortion overlay in the flattened view');
+    await waitForNewImage('Flattened', box.src).catch(() => null);
+    await sleep(800);
+    await screenshot('07-freeform-distortion-flattened.png', 'Flattened');
+    const shown = await getStatus();
+    await page.locator('.v-select:has(#cs-distortion-overlay) .v-field').click();
+    await page.getByRole('option', { name: /no distortion overlay/ }).click();
+    const cleared = await waitForStatus((s) => !s.views.Flattened.foregroundVolumeId, 'the overlay gone again');
+    return { before, status: shown, statusBeforeScreenshot: status, cleared };
   });
 
   await step('bad-step', async () => {

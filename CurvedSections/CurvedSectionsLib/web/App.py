@@ -143,9 +143,14 @@ class CurvedSectionsWebApp(TrameApp):
             shown = (flattened.GetID(), tuple(flattened.GetImageData().GetDimensions()))
         overlay = outputs.gridOverlayVolumeNode
         showGrid = bool(self.state.cs_showGrid) and overlay is not None and shown[0] is not None
-        # As the Slicer widget shows it: background the image, label layer the grid, the view in its plane.
+        measure = str(self.state.cs_distortionOverlay or "none")
+        self.controller.distortionOverlayShown = measure != "none"
+        distortion = (WidgetSupport.updateDistortionOverlay(self.slicerApp.scene, outputs.distortionVolumeNode, measure)
+                      if shown[0] is not None else None)
+        # As the Slicer widget shows it: background the image, label layer the grid, foreground the distortion
+        # overlay, the view in its plane.
         WidgetSupport.showInFlattenedView(self.flattenedView.get_view_node(), flattened if shown[0] else None,
-                                          overlay if showGrid else None)
+                                          overlay if showGrid else None, foregroundVolumeNode=distortion)
         if shown[0] is not None and (shown[0] != self._flattenedShown[0] or not self._imageFitsView(flattened)):
             self.flattenedView.fit_view_to_content()  # only then: the image stays put while a point is dragged
         if shown[0] is not None and self._threeDFitPending and not self.controller.updatePending:
@@ -190,6 +195,7 @@ class CurvedSectionsWebApp(TrameApp):
             value = getattr(parameters, field)
             state[stateName] = ", ".join(f"{v:g}" for v in value) if field == "planeNormal_RAS" else value
         state.cs_showGrid = False
+        state.cs_distortionOverlay = "none"
         state.cs_volumeName = self.volumeNode.GetName()
         self._writeControllerState()
 
@@ -232,7 +238,7 @@ class CurvedSectionsWebApp(TrameApp):
         def onParametersChanged(**values):
             controller.setParameters(**{field: values[name] for name, field in PARAMETER_STATE.items()})
 
-        @state.change("cs_showGrid")
+        @state.change("cs_showGrid", "cs_distortionOverlay")
         def onShowGridChanged(**_):
             self._showFlattened()
 
@@ -287,6 +293,8 @@ class CurvedSectionsWebApp(TrameApp):
                           "renderWindowSize": list(view.render_window().GetSize()),
                           "sliceOffsetMm": view.get_slice_value(),
                           "backgroundVolumeId": compositeNode.GetBackgroundVolumeID(),
+                          "foregroundVolumeId": compositeNode.GetForegroundVolumeID(),
+                          "labelVolumeId": compositeNode.GetLabelVolumeID(),
                           "visibleIn3d": bool(sliceNode.GetSliceVisible())}
         views[THREED_VIEW] = {"viewNodeId": self.threeDView.get_view_node_id(),
                               "renderWindowSize": list(self.threeDView.render_window().GetSize())}

@@ -153,6 +153,8 @@ class SectionController:
         self.message = Message(INFO, "Press New curve, then click on a slice view to place the curve's points.")
         self.listeners: list = []  # callables(controller), called after every update
         self.computeCount = 0
+        # The page shows the distortion overlay: previews while dragging then compute the distortion map too
+        self.distortionOverlayShown = False
         self.lastComputeSeconds: float | None = None
         self.lastLatencySeconds: float | None = None  # from the first change to the outputs updated
         self.lastUpdateEpochSeconds: float | None = None  # wall clock when the outputs were last updated
@@ -396,6 +398,7 @@ class SectionController:
         self._preview["freeform"] = self.dragging
         if self.dragging:  # the library's preview, at a coarser step too where the step is finer
             parameters.preview = True
+            parameters.previewDistortion = bool(self.distortionOverlayShown)
             parameters.stepMm = max(parameters.stepMm, INTERACTIVE_FREEFORM_STEP_MM)
         return self.logic.computeFreeformSection(self.volumeNode, self.curveNodes, parameters,
                                                  self._outputs["freeform"])

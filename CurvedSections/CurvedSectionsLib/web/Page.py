@@ -30,6 +30,10 @@ html { overflow-y: hidden; }
 _PLANE_ITEMS = [{"title": "automatic (main axis of u0 curve)", "value": "auto"},
                 {"title": "R-L (normal along R)", "value": "R"}, {"title": "A-P (normal along A)", "value": "A"},
                 {"title": "S-I (normal along S)", "value": "S"}, {"title": "custom normal", "value": "custom"}]
+_DISTORTION_ITEMS = [{"title": "no distortion overlay", "value": "none"},
+                     {"title": "angular distortion (blue 1, red 1.5)", "value": "angularDistortion"},
+                     {"title": "area ratio (blue 0.5, red 1.5)", "value": "areaRatio"},
+                     {"title": "length ratio across the lines (blue 0.5, red 1.5)", "value": "lengthRatioAcrossLines"}]
 _SLAB_ITEMS = [{"title": "no slab", "value": "none"}, {"title": "maximum (MIP)", "value": "max"},
                {"title": "minimum (MinIP)", "value": "min"}, {"title": "mean", "value": "mean"}]
 
@@ -139,6 +143,9 @@ def _panel() -> None:
                           v_if="cs_planeOrientation === 'custom'")
             v3.VCheckbox(label="Show the distance grid", v_model=("cs_showGrid",), density="compact",
                          hide_details=True, id="cs-show-grid")
+            v3.VSelect(label="Distortion overlay", v_model=("cs_distortionOverlay",),
+                       items=("cs_distortionItems", _DISTORTION_ITEMS), density="compact", hide_details=True,
+                       variant="outlined", id="cs-distortion-overlay")
         _numberField("Step (mm)", "cs_stepMm", "cs-step")
         v3.VSelect(label="Interpolation", v_model=("cs_interpolation",),
                    items=("cs_interpolationItems", ["nearest", "linear", "cubic"]), density="compact",
