@@ -201,6 +201,24 @@ def test_freeform_command_writes_the_surface_in_lps_and_a_report_with_its_area(
         image = sitk.ReadImage(str(out / name))
         assert image.GetSize() == (imageColumns, imageRows, 1) and image.GetNumberOfComponentsPerPixel() == components
     np.testing.assert_allclose(sitk.ReadImage(str(out / "flattened.nrrd")).GetSpacing(), [1.5, 1.5, 1.5])
+    # distortion-overlay.png: preview.png with the angular distortion over the surface in colour
+    from CurvedSectionsLib.Distortion import overlayPicture
+
+    def png(name):
+        reader = vtk.vtkPNGReader()
+        reader.SetFileName(str(out / name))
+        reader.Update()
+        image = reader.GetOutput()
+        assert image.GetDimensions()[:2] == (imageColumns, imageRows)
+        return vtk.util.numpy_support.vtk_to_numpy(image.GetPointData().GetScalars()).reshape(
+            imageRows, imageColumns, -1)
+    preview, overlay = png("preview.png")[..., 0], png("distortion-overlay.png")
+    maps = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "distortion.nrrd")))[0]
+    np.testing.assert_array_equal(overlay, overlayPicture(preview, maps))
+    onSurface = np.isfinite(maps[..., 1])
+    assert 0.5 < onSurface.mean() < 1.0
+    assert np.all(overlay[~onSurface] == preview[~onSurface][:, np.newaxis])
+    assert np.all(overlay[onSurface].max(axis=-1) - overlay[onSurface].min(axis=-1) > 100)  # half a full colour
     distortion = report["distortion"]["angularDistortion"]
     assert 1.0 <= distortion["band"]["mean"] <= distortion["overall"]["max"]
     # Mapping (LPS) of the pixels on C'_u0 lies on the surface written in surface.vtk.

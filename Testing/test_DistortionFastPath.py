@@ -18,6 +18,7 @@ import pytest
 
 from CurvedSectionsLib import CompiledSampling, Distortion, Sampling
 from CurvedSectionsLib.CoonsSurface import CoonsSurface
+from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Distortion import (
     distortionMaps, distortionMapsReference, distortionSummary, distortionSummaryReference, percentileOfFinite,
 )
@@ -268,3 +269,41 @@ def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
                                env={**os.environ, "CURVED_SECTIONS_COMPILED": "0"})
     assert completed.returncode == 0, completed.stderr
     assert completed.stdout.split() == ["None", "None", "(3,", "4,", "3)"]
+
+
+# --- The distortion overlay's colours (the module's view F, the web page and distortion-overlay.png) ----------
+
+def test_the_overlay_colours_run_from_blue_through_green_to_red():
+    table = Distortion.overlayColourTable()
+    assert table.shape == (Distortion.OVERLAY_COLOURS, 3) and table.min() >= 0 and table.max() <= 1
+    np.testing.assert_allclose(table[0], [0, 0, 1])
+    np.testing.assert_allclose(table[-1], [1, 0, 0])
+    np.testing.assert_allclose(table[len(table) // 2], [0.008, 1, 0], atol=0.01)  # green at the middle
+    assert np.all(np.abs(np.diff(table, axis=0)) <= 4.0 / (len(table) - 1) + 1e-12)  # no jumps
+
+
+def test_the_overlay_picture_blends_the_measure_over_the_image_and_leaves_the_rest_alone():
+    maps = np.full((3, 4, 3), np.nan)
+    angular = Distortion.DISTORTION_COMPONENTS.index("angularDistortion")
+    maps[0, :, angular] = [1.0, 1.25, 1.5, 3.0]  # low end, middle, high end, beyond it
+    maps[1, :2, angular] = 0.9  # below the range: its low colour
+    grey = np.arange(12, dtype=np.uint8).reshape(3, 4) * 20
+    picture = Distortion.overlayPicture(grey, maps)
+    assert picture.shape == (3, 4, 3) and picture.dtype == np.uint8
+
+    def expected(g, colour):
+        return np.rint(0.5 * g + 0.5 * 255 * np.array(colour))
+    for column, colour in enumerate(([0, 0, 1], [0.008, 1, 0], [1, 0, 0], [1, 0, 0])):
+        np.testing.assert_allclose(picture[0, column], expected(grey[0, column], colour), atol=1.5)
+    np.testing.assert_allclose(picture[1, 0], expected(grey[1, 0], [0, 0, 1]), atol=1.5)
+    assert np.all(picture[1, 2:] == grey[1, 2:, np.newaxis]) and np.all(picture[2] == grey[2, :, np.newaxis])
+    # an RGB picture keeps its colours off the surface; another measure takes its own range
+    rgb = np.stack([grey, grey // 2, 255 - grey], axis=-1)
+    maps[2, 0, Distortion.DISTORTION_COMPONENTS.index("areaRatio")] = 0.5
+    area = Distortion.overlayPicture(rgb, maps, "areaRatio")
+    np.testing.assert_allclose(area[2, 0], np.rint(0.5 * rgb[2, 0] + 0.5 * 255 * np.array([0, 0, 1])), atol=1.5)
+    assert np.all(area[0] == rgb[0])
+    with pytest.raises(CurvedSectionsError, match=r"distortion map's size \(3, 4\)"):
+        Distortion.overlayPicture(grey[:2], maps)
+    with pytest.raises(CurvedSectionsError, match="unknown distortion measure 'shear'"):
+        Distortion.overlayPicture(grey, maps, "shear")

@@ -53,6 +53,11 @@ _SAMPLE_STRIDE = 64
 OVERLAY_RANGES = {"angularDistortion": (1.0, 1.5), "areaRatio": (0.5, 1.5), "lengthRatioAcrossLines": (0.5, 1.5)}
 OVERLAY_UNCOVERED = -1.0
 OVERLAY_THRESHOLD = -0.5
+# Its colours: blue, cyan, green, yellow, red, evenly from the low end of the range to the high end, over
+# OVERLAY_COLOURS entries (Slicer's own "Rainbow" table runs from red to purple); shown half opaque.
+OVERLAY_COLOUR_STOPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (0.0, 1.0, 0.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
+OVERLAY_COLOURS = 256
+OVERLAY_OPACITY = 0.5
 
 
 def overlayValues(maps: np.ndarray, measure: str) -> np.ndarray:
@@ -66,6 +71,32 @@ def overlayValues(maps: np.ndarray, measure: str) -> np.ndarray:
     values = maps[..., DISTORTION_COMPONENTS.index(measure)].astype(np.float32)
     values[~np.isfinite(values)] = OVERLAY_UNCOVERED
     return values
+
+
+def overlayColourTable() -> np.ndarray:
+    """(OVERLAY_COLOURS, 3) in [0, 1]: OVERLAY_COLOUR_STOPS joined by straight segments of equal length."""
+    stops = np.array(OVERLAY_COLOUR_STOPS)
+    position = np.arange(OVERLAY_COLOURS) / (OVERLAY_COLOURS - 1) * (len(stops) - 1)
+    segment = np.minimum(position.astype(int), len(stops) - 2)
+    fraction = (position - segment)[:, np.newaxis]
+    return stops[segment] * (1 - fraction) + stops[segment + 1] * fraction
+
+
+def overlayPicture(picture: np.ndarray, maps: np.ndarray, measure: str = "angularDistortion") -> np.ndarray:
+    """(rows, columns, 3) uint8: a picture of the flattened image (rows, columns) grey or (rows, columns, 3) RGB,
+    uint8) with the distortion overlay of the measure over it, OVERLAY_OPACITY opaque where the map is finite,
+    as the module's flattened view shows it (the value's place in its range picks one of OVERLAY_COLOURS)."""
+    values = overlayValues(maps, measure)
+    picture = np.asarray(picture)
+    if picture.shape[:2] != values.shape or picture.ndim not in (2, 3) or picture.dtype != np.uint8:
+        raise CurvedSectionsError(f"the picture ({picture.shape}, {picture.dtype}) must be uint8 and the distortion "
+                                  f"map's size {values.shape}")
+    rgb = np.repeat(picture[..., np.newaxis], 3, axis=-1) if picture.ndim == 2 else picture[..., :3]
+    low, high = OVERLAY_RANGES[measure]
+    index = np.rint(np.clip((values - low) / (high - low), 0.0, 1.0) * (OVERLAY_COLOURS - 1)).astype(int)
+    blended = (1 - OVERLAY_OPACITY) * rgb + OVERLAY_OPACITY * 255.0 * overlayColourTable()[index]
+    covered = (values != OVERLAY_UNCOVERED)[..., np.newaxis]
+    return np.where(covered, np.rint(blended), rgb).astype(np.uint8)
 
 
 def _compiledKernels():

@@ -263,14 +263,27 @@ def writeModel(path: str, modelNode) -> None:
         raise CurvedSectionsError(f"cannot write model file {path}")
 
 
-def writePreviewPng(path: str, image_JI: np.ndarray, window: float, level: float) -> None:
-    """An 8-bit grey picture of a flattened image; row j = 0 at the bottom, as in the slice view."""
+def previewPixels(image_JI: np.ndarray, window: float, level: float) -> np.ndarray:
+    """The 8-bit grey picture (rows, columns) of a flattened image through its window and level."""
     low = level - window / 2.0
     grey = np.clip((np.asarray(image_JI, dtype=float) - low) / max(window, 1e-12) * 255.0, 0, 255)
-    grey = np.ascontiguousarray(np.rint(grey).astype(np.uint8))
+    return np.rint(grey).astype(np.uint8)
+
+
+def writePreviewPng(path: str, image_JI: np.ndarray, window: float, level: float) -> None:
+    """An 8-bit grey picture of a flattened image; row j = 0 at the bottom, as in the slice view."""
+    writePng(path, previewPixels(image_JI, window, level))
+
+
+def writePng(path: str, pixels_JI: np.ndarray) -> None:
+    """A uint8 picture (rows, columns) grey or (rows, columns, 3) RGB; row j = 0 at the bottom, as in the
+    slice view."""
+    pixels = np.ascontiguousarray(pixels_JI, dtype=np.uint8)
     vtkImage = vtk.vtkImageData()
-    vtkImage.SetDimensions(grey.shape[1], grey.shape[0], 1)
-    vtkImage.GetPointData().SetScalars(numpy_support.numpy_to_vtk(grey.reshape(-1), deep=True))
+    vtkImage.SetDimensions(pixels.shape[1], pixels.shape[0], 1)
+    components = pixels.shape[2] if pixels.ndim == 3 else 1
+    vtkImage.GetPointData().SetScalars(numpy_support.numpy_to_vtk(pixels.reshape(-1, components) if components > 1
+                                                                  else pixels.reshape(-1), deep=True))
     writer = vtk.vtkPNGWriter()
     writer.SetFileName(path)
     writer.SetInputData(vtkImage)

@@ -1,6 +1,7 @@
 """Writing a computed section to a folder: the files contract of the command line.
 
-DIR receives flattened.nrrd, mapping.nrrd, mask.nrrd, surface.vtk, preview.png and report.json.
+DIR receives flattened.nrrd, mapping.nrrd, mask.nrrd, surface.vtk, preview.png and report.json (and for
+free-form sections grid.nrrd, distortion.nrrd and distortion-overlay.png).
 Everything is written into a temporary folder inside DIR first and moved in place at the end, so
 an interrupted run leaves no half-written file under a final name; existing outputs are only
 replaced when the caller says so.
@@ -18,6 +19,7 @@ import numpy as np
 
 from . import __version__
 from . import FileIO
+from .Distortion import overlayPicture
 from .Errors import CurvedSectionsError
 
 SECTION_FILES = ("flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json")
@@ -105,7 +107,9 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
     """Writes the files of a ruled or free-form section into outDir; returns the report.
 
     Both: SECTION_FILES. Free-form sections add grid.nrrd (label map: 1 the lines C'_h, 2 the reference
-    curve) and distortion.nrrd (3 components: area ratio, angular distortion, length ratio across lines).
+    curve), distortion.nrrd (3 components: area ratio, angular distortion, length ratio across lines) and
+    distortion-overlay.png (preview.png with the angular distortion over it in colour, as the module's
+    distortion overlay shows it: Distortion.overlayPicture).
     imageFormat "nii.gz" writes the images as NIfTI instead (flattened.nii.gz, ...). extraWriters
     ({file name: writer(path)}, e.g. scene.mrb) are written with them; report.json is moved in place last,
     so a folder that holds it holds every file.
@@ -130,6 +134,8 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
         writers["grid.nrrd"] = lambda path: FileIO.writeImage(path, result.gridLabels[np.newaxis], ijkToRas)
         writers["distortion.nrrd"] = lambda path: FileIO.writeImage(
             path, result.distortion[np.newaxis].astype(np.float32), ijkToRas, isVector=True)
+        writers["distortion-overlay.png"] = lambda path: FileIO.writePng(path, overlayPicture(
+            FileIO.previewPixels(result.image, result.window, result.level), result.distortion, OVERLAY_PNG_MEASURE))
     writers = {_imageFileName(name, imageFormat): writer for name, writer in writers.items()}
     writers.update(extraWriters or {})
     writers["report.json"] = writers.pop("report.json")
@@ -137,7 +143,8 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
     return report
 
 
-FREEFORM_FILES = SECTION_FILES + ("grid.nrrd", "distortion.nrrd")
+FREEFORM_FILES = SECTION_FILES + ("grid.nrrd", "distortion.nrrd", "distortion-overlay.png")
+OVERLAY_PNG_MEASURE = "angularDistortion"  # distortion-overlay.png: the preview with this measure's overlay
 IMAGE_FORMATS = ("nrrd", "nii.gz")
 SCENE_FILE = "scene.mrb"
 

@@ -23,7 +23,8 @@ import vtk
 
 from . import Mapping, Measurement
 from . import MrmlAdapters as mrml
-from .Distortion import DISTORTION_COMPONENTS, OVERLAY_RANGES, OVERLAY_THRESHOLD, overlayValues
+from .Distortion import (DISTORTION_COMPONENTS, OVERLAY_OPACITY, OVERLAY_RANGES, OVERLAY_THRESHOLD, overlayColourTable,
+                         overlayValues)
 from .Errors import CurvedSectionsError
 from .Logic import FreeformSectionParameters, RuledSectionParameters, SectionOutputs
 from .MrmlAdapters import MAPPING_REFERENCE_ROLE, nodeName
@@ -52,11 +53,9 @@ CLICK_TOLERANCE_PIXELS = 3
 DISTORTION_OVERLAY_CHOICES = ("none",) + DISTORTION_COMPONENTS
 DISTORTION_OVERLAY_REFERENCE_ROLE = "CurvedSectionsDistortionOverlay"
 DISTORTION_OVERLAY_MEASURE_ATTRIBUTE = "CurvedSections.DistortionMeasure"
-# Its colour table, made once per scene (Slicer's own "Rainbow" runs from red to purple): blue, cyan, green, yellow,
-# red, evenly from the low end of a measure's range to its high end.
+# Its colour table (Distortion.OVERLAY_COLOUR_STOPS), made once per scene.
 DISTORTION_OVERLAY_COLOR_TAG = "CurvedSectionsDistortion"
-DISTORTION_OVERLAY_COLOR_STOPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (0.0, 1.0, 0.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
-DISTORTION_OVERLAY_OPACITY = 0.5
+DISTORTION_OVERLAY_OPACITY = OVERLAY_OPACITY
 
 # Parameter node fields whose change recomputes the section (the others are display settings).
 COMPUTE_PARAMETER_NAMES = (
@@ -255,8 +254,8 @@ def updateDistortionOverlay(scene, distortionVolumeNode, measure: str):
 
 
 def distortionColorNode(scene):
-    """The distortion overlay's colour table (DISTORTION_OVERLAY_COLOR_STOPS over 256 colours), the scene's
-    singleton of tag DISTORTION_OVERLAY_COLOR_TAG: added the first time."""
+    """The distortion overlay's colour table (Distortion.overlayColourTable), the scene's singleton of tag
+    DISTORTION_OVERLAY_COLOR_TAG: added the first time."""
     node = scene.GetSingletonNode(DISTORTION_OVERLAY_COLOR_TAG, "vtkMRMLColorTableNode")
     if node is not None:
         return node
@@ -264,15 +263,11 @@ def distortionColorNode(scene):
     node.SetSingletonTag(DISTORTION_OVERLAY_COLOR_TAG)
     node.SetName("CurvedSections distortion")
     node.SetTypeToUser()
-    node.SetNumberOfColors(256)
-    stops = np.array(DISTORTION_OVERLAY_COLOR_STOPS)
-    segments = len(stops) - 1
-    for index in range(256):
-        position = index / 255 * segments
-        segment = min(int(position), segments - 1)
-        fraction = position - segment
-        node.SetColor(index, *(stops[segment] * (1 - fraction) + stops[segment + 1] * fraction), 1.0)
-    node.GetLookupTable().SetRange(0, 255)
+    table = overlayColourTable()
+    node.SetNumberOfColors(len(table))
+    for index, colour in enumerate(table):
+        node.SetColor(index, *colour, 1.0)
+    node.GetLookupTable().SetRange(0, len(table) - 1)
     scene.AddNode(node)
     node.UnRegister(None)  # CreateNodeByClass's reference: the scene keeps the node
     return node
