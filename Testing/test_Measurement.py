@@ -199,6 +199,52 @@ def test_colour_volume_channels_are_each_sampled_at_their_own_values(a_scene):
     np.testing.assert_array_equal(result.image[row, :, 2], 77)
 
 
+def test_a_section_of_a_colour_volume_is_written_with_its_colours_and_its_size(a_scene, tmp_path):
+    """The report and preview.png of a colour volume's section: (rows, columns, 3) images have their size in the
+    summary (the module's status line and report.json) and their own colours in the picture."""
+    import vtk
+    from vtk.util import numpy_support
+
+    from CurvedSectionsLib.Outputs import writeSectionFolder
+
+    k, j, i = np.meshgrid(np.arange(20), np.arange(30), np.arange(40), indexing="ij")
+    rgb = np.stack([(i * 5) % 256, (j * 7) % 256, np.full_like(i, 77)], axis=-1).astype(np.uint8)
+    volume = a_scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
+    slicer.util.updateVolumeFromArray(volume, rgb)
+    curve = addCurve(a_scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
+    curve.SetCurveTypeToLinear()
+    result = CurvedSectionsLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
+        halfWidthMm=4, stepMm=1.0, interpolation="nearest"))
+    rows, columns = result.image.shape[:2]
+    assert result.summary()["imageSize"] == [columns, rows]
+    report = writeSectionFolder(str(tmp_path), result)
+    assert report["imageSize"] == [columns, rows]
+    reader = vtk.vtkPNGReader()
+    reader.SetFileName(str(tmp_path / "preview.png"))
+    reader.Update()
+    picture = reader.GetOutput()
+    assert picture.GetDimensions()[:2] == (columns, rows) and picture.GetNumberOfScalarComponents() == 3
+    pixels = numpy_support.vtk_to_numpy(picture.GetPointData().GetScalars()).reshape(rows, columns, 3)
+    np.testing.assert_array_equal(pixels, result.image)
+    import SimpleITK as sitk
+
+    flattened = sitk.ReadImage(str(tmp_path / "flattened.nrrd"))
+    assert flattened.GetNumberOfComponentsPerPixel() == 3 and flattened.GetSize() == (columns, rows, 1)
+    np.testing.assert_array_equal(sitk.GetArrayFromImage(flattened)[0], result.image)
+    # a free-form section of it too, with its distortion overlay over the colours
+    curves = [addCurve(a_scene, [[5.0, 10.0 + offset, 6.0], [20.0, 12.0 + offset, 6.0], [30.0, 10.0 + offset, 6.0]])
+              for offset in (0.0, 8.0, 16.0)]
+    freeform = CurvedSectionsLogic(a_scene).computeFreeformSection(volume, curves, FreeformSectionParameters(
+        stepMm=1.0, interpolation="nearest"))
+    rows, columns = freeform.image.shape[:2]
+    assert freeform.image.shape == (rows, columns, 3)
+    assert writeSectionFolder(str(tmp_path / "freeform"), freeform)["imageSize"] == [columns, rows]
+    reader.SetFileName(str(tmp_path / "freeform" / "distortion-overlay.png"))
+    reader.Update()
+    assert reader.GetOutput().GetDimensions()[:2] == (columns, rows)
+    assert reader.GetOutput().GetNumberOfScalarComponents() == 3
+
+
 def test_sections_of_a_colour_volume_update_their_own_outputs_again(a_scene):
     """Auto-update passes the outputs of the last section back: a colour section's flattened image is a vector
     volume, which the output check must take for a colour input (and still refuse for a scalar one)."""

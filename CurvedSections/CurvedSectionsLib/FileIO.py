@@ -264,7 +264,11 @@ def writeModel(path: str, modelNode) -> None:
 
 
 def previewPixels(image_JI: np.ndarray, window: float, level: float) -> np.ndarray:
-    """The 8-bit grey picture (rows, columns) of a flattened image through its window and level."""
+    """The 8-bit grey picture (rows, columns) of a flattened image through its window and level; the image's own
+    colours (rows, columns, 3) for one of an RGB volume (uint8), as Slicer shows it."""
+    image = np.asarray(image_JI)
+    if image.ndim == 3 and image.dtype == np.uint8:
+        return image[..., :3]
     low = level - window / 2.0
     grey = np.clip((np.asarray(image_JI, dtype=float) - low) / max(window, 1e-12) * 255.0, 0, 255)
     return np.rint(grey).astype(np.uint8)

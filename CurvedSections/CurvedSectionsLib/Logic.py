@@ -210,7 +210,7 @@ class RuledSectionResult:
         return mrml.flattenedIjkToRas(self.grid.stepMm, self.grid.firstRowOffsetMm)
 
     def summary(self) -> dict:
-        rows, columns = self.image.shape
+        rows, columns = self.image.shape[:2]  # (rows, columns, 3) for a colour volume
         return {
             "sectionType": self.sectionType,
             "parameters": dataclasses.asdict(self.parameters),
@@ -265,7 +265,7 @@ class FreeformSectionResult:
 
     def summary(self) -> dict:
         gridRows, gridColumns = self.grid.shape
-        rows, columns = self.image.shape
+        rows, columns = self.image.shape[:2]  # (rows, columns, 3) for a colour volume
         flattening = self.flattening
         return {
             "sectionType": self.sectionType,

@@ -122,7 +122,8 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
     ijkToRas = result.imageIjkToRas
     report = sectionReport(result, extra)
     writers = {
-        "flattened.nrrd": lambda path: FileIO.writeImage(path, result.image[np.newaxis], ijkToRas),
+        "flattened.nrrd": lambda path: FileIO.writeImage(path, result.image[np.newaxis], ijkToRas,
+                                                         isVector=result.image.ndim == 3),  # a colour volume's RGB
         "mapping.nrrd": lambda path: FileIO.writeImage(path, (result.mapping_RAS * RAS_TO_LPS)[np.newaxis],
                                                        ijkToRas, isVector=True),
         "mask.nrrd": lambda path: FileIO.writeImage(path, result.insideMask[np.newaxis].astype(np.uint8), ijkToRas),
