@@ -128,3 +128,17 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
     referenceInMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(
         worldToIjkMatrix(aorta), result.mapping_RAS[onReference]), "nearest", outputDtype=None)
     assert referenceInMask.mean() >= 0.95
+    # The distortion overlay shows where the angles are kept: at M_0 (column 0 of C'_u0), where the flattening
+    # keeps the angle between C_u0 and the line; away from it the lines stay parallel in the image while the
+    # planes' cuts turn on the surface, so the angular distortion grows (README, the flattening).
+    from CurvedSectionsLib import WidgetSupport
+    from CurvedSectionsLib.Distortion import OVERLAY_UNCOVERED
+
+    overlay = WidgetSupport.updateDistortionOverlay(scene, result.outputs.distortionVolumeNode, "angularDistortion")
+    values = slicer.util.arrayFromVolume(overlay)[0]
+    shown = values != OVERLAY_UNCOVERED
+    assert np.array_equal(shown, np.isfinite(result.distortion[..., 1])) and shown.sum() > 1000
+    rowsOfReference = np.flatnonzero(onReference[:, 0] & shown[:, 0])
+    assert rowsOfReference.size and values[rowsOfReference, 0].min() < 1.02
+    # measured: 1.010 at M_0, median 1.37, 95th percentile 1.59
+    assert np.median(values[shown]) > 1.05 and np.percentile(values[shown], 95) > 1.2
