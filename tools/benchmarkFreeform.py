@@ -381,8 +381,9 @@ def scalingTable(scene, curveNodes, repeats, quick: bool = False):
         bySize = sorted(steps, reverse=True)
         text, met = scalingMet([medians[target, stepMm, preview] for stepMm in bySize],
                                [pixels[target, stepMm, preview] for stepMm in bySize])
-        recordTarget(f"free-form {kind}, outputs {', '.join(f'{pixels[target, stepMm, preview]}' for stepMm in bySize)} "
-                     "pixels: about linear (at most 1.25 x the pixel ratio)", text, met)
+        counts = ", ".join(str(pixels[target, stepMm, preview]) for stepMm in bySize)
+        recordTarget(f"free-form {kind}, outputs {counts} pixels: about linear (at most 1.25 x the pixel ratio)",
+                     text, met)
     for node in volumeNodes.values():
         scene.RemoveNode(node)
 

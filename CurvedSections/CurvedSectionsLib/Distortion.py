@@ -67,7 +67,8 @@ def overlayValues(maps: np.ndarray, measure: str) -> np.ndarray:
         raise CurvedSectionsError(f"unknown distortion measure {measure!r}: one of {', '.join(DISTORTION_COMPONENTS)}")
     maps = np.asarray(maps)
     if maps.ndim != 3 or maps.shape[2] != len(DISTORTION_COMPONENTS):
-        raise CurvedSectionsError(f"a distortion map is (rows, columns, {len(DISTORTION_COMPONENTS)}), got {maps.shape}")
+        raise CurvedSectionsError(
+            f"a distortion map is (rows, columns, {len(DISTORTION_COMPONENTS)}), got {maps.shape}")
     values = maps[..., DISTORTION_COMPONENTS.index(measure)].astype(np.float32)
     values[~np.isfinite(values)] = OVERLAY_UNCOVERED
     return values

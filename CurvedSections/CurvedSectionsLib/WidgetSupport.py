@@ -228,11 +228,13 @@ def updateDistortionOverlay(scene, distortionVolumeNode, measure: str):
     the map's geometry. Made once per distortion node and found from it after (a node reference); None for
     "none" or where there is no map yet (it would be left as it was)."""
     if measure not in DISTORTION_OVERLAY_CHOICES:
-        raise CurvedSectionsError(f"unknown distortion overlay {measure!r}: one of {', '.join(DISTORTION_OVERLAY_CHOICES)}")
+        raise CurvedSectionsError(
+            f"unknown distortion overlay {measure!r}: one of {', '.join(DISTORTION_OVERLAY_CHOICES)}")
     imageData = distortionVolumeNode.GetImageData() if distortionVolumeNode is not None else None
     if measure == "none" or imageData is None or imageData.GetPointData().GetScalars() is None:
         return None
-    values = overlayValues(slicer.util.arrayFromVolume(distortionVolumeNode)[0], measure)  # checks the components before any node is made
+    # the components checked before any node is made
+    values = overlayValues(slicer.util.arrayFromVolume(distortionVolumeNode)[0], measure)
     overlay = distortionVolumeNode.GetNodeReference(DISTORTION_OVERLAY_REFERENCE_ROLE)
     if overlay is None:
         overlay = mrml.addNode(scene, "vtkMRMLScalarVolumeNode", f"{nodeName(distortionVolumeNode)} overlay")

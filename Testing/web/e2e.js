@@ -5,9 +5,9 @@
 //
 // Drives Debian's chromium through playwright-core: places curves by clicking on the axial slice view,
 // switches to free-form, adds curves, clicks on the flattened image, reorders, drags a point, shows the distortion
-// overlay, enters a bad value and downloads the outputs. Screenshots go to DIR; DIR/e2e-result.json holds, for each step, the
-// server's status (GET /curved-sections/status) and what the page showed, for the Python test to check
-// against the library. Exit code 0 when every step ran, 1 when one failed (the result file says which).
+// overlay, enters a bad value and downloads the outputs. Screenshots go to DIR; DIR/e2e-result.json holds, for
+// each step, the server's status (GET /curved-sections/status) and what the page showed, for the Python test
+// to check against the library. Exit code 0 when every step ran, 1 when one failed (the result file says which).
 'use strict';
 
 const fs = require('fs');
