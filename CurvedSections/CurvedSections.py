@@ -75,9 +75,10 @@ right-click to stop.</li>
 <li>Click <b>Apply</b>. The layout shows the slice views, the 3D view with the textured surface and the
 curves as tubes, and the flattened image (view F).</li>
 <li>With <b>Auto-update</b> on, moving, adding or removing a control point or changing a parameter updates
-the same output nodes a moment later. While a point is dragged, the section follows it (a free-form section
-as a quicker preview: a coarser 3D mesh, and the distortion map left as it was unless the distortion overlay
-is shown); the full section comes when the point is released.</li>
+the same output nodes a moment later (and, while a slider is moved, every 0.3 s meanwhile). While a point is
+dragged, the section follows it (a free-form section as a quicker preview: a coarser 3D mesh, and the
+distortion map left as it was unless the distortion overlay is shown); the full section comes when the point
+is released.</li>
 <li>Free-form: <b>Distortion overlay</b> colours view F from blue to red by a measure of the flattening's
 distortion (angular distortion, area ratio or length ratio across the lines), where the reference curve and
 plane orientation put it.</li>

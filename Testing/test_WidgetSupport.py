@@ -470,6 +470,31 @@ def test_every_change_restarts_the_timer_while_sections_are_fast():
     assert not policy.pending
 
 
+def test_a_long_burst_of_changes_is_computed_meanwhile_as_a_dragged_slider_needs():
+    """A debounce for short bursts (a value typed), a throttle once a burst has lasted maxWaitMs (a slider held
+    and moved): the running timer is then left to fire, and the next burst starts after the section."""
+    now = [0.0]
+    policy = WidgetSupport.AutoUpdatePolicy(delayMs=150, maxWaitMs=300, clock=lambda: now[0])
+    policy.finished(0.04)
+    restarts = []
+    for step in range(20):  # a change every 20 ms for 0.4 s
+        now[0] = 0.02 * step
+        restarts.append(policy.inputChanged(timerActive=step > 0))
+    assert all(restarts[:15]) and not any(restarts[15:])  # restarted until 0.3 s into the burst, then left running
+    policy.started()
+    policy.finished(0.04)
+    now[0] = 0.5
+    assert policy.inputChanged(timerActive=False)  # the next change starts a new burst
+    now[0] = 0.6
+    assert policy.inputChanged(timerActive=True)  # 0.1 s into it: restarted again
+    # slow sections keep waiting for the end of the burst
+    policy.started()
+    policy.finished(2.0)
+    for step in range(20):
+        now[0] = 1.0 + 0.02 * step
+        assert policy.inputChanged(timerActive=step > 0)
+
+
 def test_slow_sections_wait_for_the_end_of_the_drag():
     policy = WidgetSupport.AutoUpdatePolicy(slowSeconds=0.5)
     policy.finished(2.0)
