@@ -181,15 +181,20 @@ def test_bad_slab_parameters_are_refused(a_scene, a_phantom_volume_node, an_aort
                                                          RuledSectionParameters(**overrides))
 
 
-def test_colour_volume_channels_are_each_sampled_at_their_own_values(a_scene):
+def aColourVolumeSection(scene):
+    """(volume, result): an RGB volume (red 5 i, green 7 j, blue 77) and a ruled section along i through it."""
     k, j, i = np.meshgrid(np.arange(20), np.arange(30), np.arange(40), indexing="ij")
     rgb = np.stack([(i * 5) % 256, (j * 7) % 256, np.full_like(i, 77)], axis=-1).astype(np.uint8)
-    volume = a_scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
+    volume = scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
     slicer.util.updateVolumeFromArray(volume, rgb)
-    curve = addCurve(a_scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
+    curve = addCurve(scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
     curve.SetCurveTypeToLinear()
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
+    return volume, CurvedSectionsLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters(
         halfWidthMm=4, stepMm=1.0, interpolation="nearest"))
+
+
+def test_colour_volume_channels_are_each_sampled_at_their_own_values(a_scene):
+    _, result = aColourVolumeSection(a_scene)
     assert result.outputs.flattenedVolumeNode.IsA("vtkMRMLVectorVolumeNode")
     assert result.image.shape[-1] == 3 and result.image.dtype == np.uint8
     row = int(round(result.grid.directrixRows[0]))
@@ -207,14 +212,7 @@ def test_a_section_of_a_colour_volume_is_written_with_its_colours_and_its_size(a
 
     from CurvedSectionsLib.Outputs import writeSectionFolder
 
-    k, j, i = np.meshgrid(np.arange(20), np.arange(30), np.arange(40), indexing="ij")
-    rgb = np.stack([(i * 5) % 256, (j * 7) % 256, np.full_like(i, 77)], axis=-1).astype(np.uint8)
-    volume = a_scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
-    slicer.util.updateVolumeFromArray(volume, rgb)
-    curve = addCurve(a_scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
-    curve.SetCurveTypeToLinear()
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
-        halfWidthMm=4, stepMm=1.0, interpolation="nearest"))
+    volume, result = aColourVolumeSection(a_scene)
     rows, columns = result.image.shape[:2]
     assert result.summary()["imageSize"] == [columns, rows]
     report = writeSectionFolder(str(tmp_path), result)
