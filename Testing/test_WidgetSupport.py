@@ -250,6 +250,9 @@ def test_the_distortion_overlay_node_is_made_once_and_follows_the_measure_and_ne
     colourTables = a_scene.GetNumberOfNodesByClass("vtkMRMLColorTableNode")
     assert p.outputDistortionMap.GetNodeReference(WidgetSupport.DISTORTION_OVERLAY_REFERENCE_ROLE) is overlay
     assert WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "areaRatio") is overlay
+    version = overlay.GetImageData().GetMTime()
+    assert WidgetSupport.updateDistortionOverlay(a_scene, p.outputDistortionMap, "areaRatio") is overlay
+    assert overlay.GetImageData().GetMTime() == version  # the same map and measure: nothing redone
     area = slicer.util.arrayFromVolume(p.outputDistortionMap)[0][..., DISTORTION_COMPONENTS.index("areaRatio")]
     np.testing.assert_array_equal(slicer.util.arrayFromVolume(overlay)[0][np.isfinite(area)], area[np.isfinite(area)])
     assert (overlay.GetDisplayNode().GetWindow(), overlay.GetDisplayNode().GetLevel()) == (1.0, 1.0)  # 0.5 to 1.5

@@ -58,6 +58,7 @@ CLICK_TOLERANCE_PIXELS = 3
 DISTORTION_OVERLAY_CHOICES = ("none",) + DISTORTION_COMPONENTS
 DISTORTION_OVERLAY_REFERENCE_ROLE = "CurvedSectionsDistortionOverlay"
 DISTORTION_OVERLAY_MEASURE_ATTRIBUTE = "CurvedSections.DistortionMeasure"
+_DISTORTION_OVERLAY_SOURCE_ATTRIBUTE = "CurvedSections.DistortionSource"  # the measure and the map's MTime
 # Its colour table (Distortion.OVERLAY_COLOUR_STOPS), made once per scene.
 DISTORTION_OVERLAY_COLOR_TAG = "CurvedSectionsDistortion"
 DISTORTION_OVERLAY_OPACITY = OVERLAY_OPACITY
@@ -230,22 +231,27 @@ def updateDistortionOverlay(scene, distortionVolumeNode, measure: str):
     """The distortion overlay of a free-form section's distortion node, updated from its map: a scalar volume of
     one measure (DISTORTION_OVERLAY_CHOICES), coloured from blue at the low end of its Distortion.OVERLAY_RANGES
     range to red at the high end (beyond it, the end colours), transparent off the surface (a threshold), with
-    the map's geometry. Made once per distortion node and found from it after (a node reference); None for
-    "none" or where there is no map yet (it would be left as it was)."""
+    the map's geometry. Made once per distortion node and found from it after (a node reference), and left as
+    it is while the map and the measure are (the front ends call this at every refresh of the view); None for
+    "none" or where there is no map yet."""
     if measure not in DISTORTION_OVERLAY_CHOICES:
         raise CurvedSectionsError(
             f"unknown distortion overlay {measure!r}: one of {', '.join(DISTORTION_OVERLAY_CHOICES)}")
     imageData = distortionVolumeNode.GetImageData() if distortionVolumeNode is not None else None
     if measure == "none" or imageData is None or imageData.GetPointData().GetScalars() is None:
         return None
+    overlay = distortionVolumeNode.GetNodeReference(DISTORTION_OVERLAY_REFERENCE_ROLE)
+    source = f"{measure} {imageData.GetMTime()}"  # the map's version: unchanged, the overlay is left as it is
+    if overlay is not None and overlay.GetAttribute(_DISTORTION_OVERLAY_SOURCE_ATTRIBUTE) == source:
+        return overlay
     # the components checked before any node is made
     values = overlayValues(slicer.util.arrayFromVolume(distortionVolumeNode)[0], measure)
-    overlay = distortionVolumeNode.GetNodeReference(DISTORTION_OVERLAY_REFERENCE_ROLE)
     if overlay is None:
         overlay = mrml.addNode(scene, "vtkMRMLScalarVolumeNode", f"{nodeName(distortionVolumeNode)} overlay")
         distortionVolumeNode.SetNodeReferenceID(DISTORTION_OVERLAY_REFERENCE_ROLE, overlay.GetID())
     mrml.updateVolumeNodeSharingArray(overlay, values[np.newaxis], mrml.ijkToRasMatrix(distortionVolumeNode))
     overlay.SetAttribute(DISTORTION_OVERLAY_MEASURE_ATTRIBUTE, measure)
+    overlay.SetAttribute(_DISTORTION_OVERLAY_SOURCE_ATTRIBUTE, source)
     if overlay.GetDisplayNode() is None:
         overlay.CreateDefaultDisplayNodes()
     display = overlay.GetDisplayNode()
