@@ -275,7 +275,7 @@ def previewPixels(image_JI: np.ndarray, window: float, level: float) -> np.ndarr
 
 
 def writePreviewPng(path: str, image_JI: np.ndarray, window: float, level: float) -> None:
-    """An 8-bit grey picture of a flattened image; row j = 0 at the bottom, as in the slice view."""
+    """previewPixels of a flattened image as a PNG; row j = 0 at the bottom, as in the slice view."""
     writePng(path, previewPixels(image_JI, window, level))
 
 
@@ -286,8 +286,7 @@ def writePng(path: str, pixels_JI: np.ndarray) -> None:
     vtkImage = vtk.vtkImageData()
     vtkImage.SetDimensions(pixels.shape[1], pixels.shape[0], 1)
     components = pixels.shape[2] if pixels.ndim == 3 else 1
-    vtkImage.GetPointData().SetScalars(numpy_support.numpy_to_vtk(pixels.reshape(-1, components) if components > 1
-                                                                  else pixels.reshape(-1), deep=True))
+    vtkImage.GetPointData().SetScalars(numpy_support.numpy_to_vtk(pixels.reshape(-1, components), deep=True))
     writer = vtk.vtkPNGWriter()
     writer.SetFileName(path)
     writer.SetInputData(vtkImage)
