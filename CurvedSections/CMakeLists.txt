@@ -4,41 +4,44 @@ set(MODULE_NAME CurvedSections)
 #-----------------------------------------------------------------------------
 # Every Python file of the module, of its library package and of its user interface package, listed
 # explicitly (Testing/test_SlicerModuleFiles.py checks that each file of both packages is listed).
-# CurvedSectionsLib/web/, the browser front end, ships as files only: it runs on trame outside Slicer and
-# the module never imports it. CurvedSectionsGui/ needs the Slicer application (qt, slicer.app).
+# CurvedSectionsGui/ needs the Slicer application (qt, slicer.app). CurvedSectionsWeb/, the browser front
+# end, is not listed: it runs on trame outside Slicer, is installed by pip (the web extra), and the module
+# never imports it.
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/Errors.py
-  ${MODULE_NAME}Lib/Curves.py
-  ${MODULE_NAME}Lib/Mapping.py
-  ${MODULE_NAME}Lib/CompiledSamplingKernels.py
-  ${MODULE_NAME}Lib/CompiledFlatteningKernels.py
-  ${MODULE_NAME}Lib/CompiledDistortionKernels.py
-  ${MODULE_NAME}Lib/CompiledSurfaceKernels.py
-  ${MODULE_NAME}Lib/CompiledSampling.py
-  ${MODULE_NAME}Lib/Sampling.py
-  ${MODULE_NAME}Lib/RuledSurface.py
-  ${MODULE_NAME}Lib/CoonsSurface.py
-  ${MODULE_NAME}Lib/Flattening.py
-  ${MODULE_NAME}Lib/Distortion.py
-  ${MODULE_NAME}Lib/Phantom.py
-  ${MODULE_NAME}Lib/MrmlAdapters.py
-  ${MODULE_NAME}Lib/FileIO.py
-  ${MODULE_NAME}Lib/Inputs.py
   ${MODULE_NAME}Lib/Logic.py
-  ${MODULE_NAME}Lib/Measurement.py
-  ${MODULE_NAME}Lib/Outputs.py
-  ${MODULE_NAME}Lib/SceneBundle.py
-  ${MODULE_NAME}Lib/Cli.py
-  ${MODULE_NAME}Lib/Batch.py
-  ${MODULE_NAME}Lib/Demo.py
-  ${MODULE_NAME}Lib/WidgetSupport.py
-  ${MODULE_NAME}Lib/web/__init__.py
-  ${MODULE_NAME}Lib/web/Controller.py
-  ${MODULE_NAME}Lib/web/Page.py
-  ${MODULE_NAME}Lib/web/App.py
-  ${MODULE_NAME}Lib/web/Server.py
+  ${MODULE_NAME}Lib/Phantom.py
+  ${MODULE_NAME}Lib/cli/__init__.py
+  ${MODULE_NAME}Lib/cli/Batch.py
+  ${MODULE_NAME}Lib/cli/Cli.py
+  ${MODULE_NAME}Lib/cli/Demo.py
+  ${MODULE_NAME}Lib/compute/__init__.py
+  ${MODULE_NAME}Lib/compute/Backend.py
+  ${MODULE_NAME}Lib/compute/DistortionKernels.py
+  ${MODULE_NAME}Lib/compute/FlatteningKernels.py
+  ${MODULE_NAME}Lib/compute/SamplingKernels.py
+  ${MODULE_NAME}Lib/compute/SurfaceKernels.py
+  ${MODULE_NAME}Lib/files/__init__.py
+  ${MODULE_NAME}Lib/files/FileIO.py
+  ${MODULE_NAME}Lib/files/Inputs.py
+  ${MODULE_NAME}Lib/files/Outputs.py
+  ${MODULE_NAME}Lib/files/SceneBundle.py
+  ${MODULE_NAME}Lib/geometry/__init__.py
+  ${MODULE_NAME}Lib/geometry/CoonsSurface.py
+  ${MODULE_NAME}Lib/geometry/Curves.py
+  ${MODULE_NAME}Lib/geometry/Distortion.py
+  ${MODULE_NAME}Lib/geometry/Flattening.py
+  ${MODULE_NAME}Lib/geometry/Mapping.py
+  ${MODULE_NAME}Lib/geometry/RuledSurface.py
+  ${MODULE_NAME}Lib/mrml/__init__.py
+  ${MODULE_NAME}Lib/mrml/Measurement.py
+  ${MODULE_NAME}Lib/mrml/MrmlAdapters.py
+  ${MODULE_NAME}Lib/sampling/__init__.py
+  ${MODULE_NAME}Lib/sampling/Sampling.py
+  ${MODULE_NAME}Lib/views/__init__.py
+  ${MODULE_NAME}Lib/views/WidgetSupport.py
   ${MODULE_NAME}Gui/__init__.py
   ${MODULE_NAME}Gui/Parameters.py
   ${MODULE_NAME}Gui/ModuleLogic.py

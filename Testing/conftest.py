@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsLib.Phantom import makePhantom
 from sectionKinds import SECTION_KINDS
 

@@ -14,10 +14,10 @@ given one curve adds the two derived ones to the scene each time.
 import numpy as np
 from vtk.util import numpy_support
 
-from CurvedSectionsLib import FileIO
+from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addCurve, createScene
-from CurvedSectionsLib.RuledSurface import pcaFrame, rulingVector
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
+from CurvedSectionsLib.geometry.RuledSurface import pcaFrame, rulingVector
 
 SECTION_KINDS = ("ruled", "freeform")
 FREEFORM_SPREAD = 0.1  # the derived curves are 10 % wider than the given one, across the ruling
@@ -160,7 +160,7 @@ def assertSectionInvariants(result, volumeNode):
     the image holds the volume's fill value outside the mask; and its flattening's own invariant: ruled,
     neighbouring rows are the step apart along the ruling; free-form, see
     assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve."""
-    from CurvedSectionsLib.MrmlAdapters import fillValue
+    from CurvedSectionsLib.mrml.MrmlAdapters import fillValue
 
     finite = np.isfinite(result.mapping_RAS)
     on = onSurface(result)

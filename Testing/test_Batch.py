@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from CurvedSectionsLib import FileIO
-from CurvedSectionsLib.Batch import BatchProgress, STAGING_PREFIX, SUMMARY_FILE, readSummary
-from CurvedSectionsLib.Cli import EXIT_BAD_INPUT, EXIT_CASES_FAILED, main
-from CurvedSectionsLib.MrmlAdapters import addCurve, createScene
-from CurvedSectionsLib.Outputs import sectionFileNames
+from CurvedSectionsLib.files import FileIO
+from CurvedSectionsLib.cli.Batch import BatchProgress, STAGING_PREFIX, SUMMARY_FILE, readSummary
+from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, EXIT_CASES_FAILED, main
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
+from CurvedSectionsLib.files.Outputs import sectionFileNames
 
 RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 AORTA_LENGTH_MM = 354.20  # the phantom aorta's curve at 2 mm voxels (test_InputFormats checks it too)
@@ -61,7 +61,7 @@ def caseFiles(case):
 def a_finished_batch(batch_inputs, tmp_path_factory):
     """The manifest run with --jobs 2: (output folder, exit code, stdout, stderr, summary rows as written)."""
     out = tmp_path_factory.mktemp("batch") / "out"
-    command = [sys.executable, "-m", "CurvedSectionsLib.Cli", "batch", "--manifest", str(batch_inputs / "manifest.csv"),
+    command = [sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "batch", "--manifest", str(batch_inputs / "manifest.csv"),
                "--out", str(out), "--jobs", "2"]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=300)
     return out, completed.returncode, completed.stdout, completed.stderr, readSummary(out)
@@ -155,7 +155,7 @@ def test_progress_is_a_bar_on_a_terminal_plain_lines_otherwise_and_nothing_when_
 def test_an_interrupted_batch_leaves_no_partial_outputs_under_final_names_and_resume_finishes_it(
         batch_inputs, tmp_path):
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "CurvedSectionsLib.Cli", "batch", "--manifest", str(batch_inputs / "manifest.csv"),
+    command = [sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "batch", "--manifest", str(batch_inputs / "manifest.csv"),
                "--out", str(out), "--jobs", "1"]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 120

@@ -10,7 +10,7 @@ import slicer
 from conftest import arrayChecksum, nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addVolumeFromArray
+from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray
 from sectionKinds import SECTION_KINDS, boundaryCurves
 from test_Safety import inputState, outputState
 

@@ -10,11 +10,11 @@ import pytest
 import SimpleITK as sitk
 import vtk
 
-from CurvedSectionsLib import FileIO
-from CurvedSectionsLib.Cli import EXIT_BAD_INPUT, main
+from CurvedSectionsLib.files import FileIO
+from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addCurve, createScene
-from CurvedSectionsLib.Outputs import SECTION_FILES
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
+from CurvedSectionsLib.files.Outputs import SECTION_FILES
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def test_bad_input_gives_one_line_and_a_non_zero_exit_without_traceback(phantom_
                  "--out": str(tmp_path / "out")}
     for key, value in change.items():
         arguments[key] = value if value.replace("-", "").replace(".", "").isdigit() else str(tmp_path / value)
-    command = [sys.executable, "-m", "CurvedSectionsLib.Cli", "ruled"] + [item for pair in arguments.items() for item in pair]
+    command = [sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "ruled"] + [item for pair in arguments.items() for item in pair]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert completed.returncode == EXIT_BAD_INPUT
     lines = completed.stderr.strip().splitlines()
@@ -146,7 +146,7 @@ def test_console_script_is_installed_and_runs_the_demo(tmp_path):
         assert (tmp_path / name).exists()
     for section in ("aorta", "dental"):
         assert sorted(os.listdir(tmp_path / section)) == sorted(SECTION_FILES)
-    from CurvedSectionsLib.Outputs import FREEFORM_FILES
+    from CurvedSectionsLib.files.Outputs import FREEFORM_FILES
 
     assert sorted(os.listdir(tmp_path / "aorta-tree")) == sorted(FREEFORM_FILES)
     tree = json.loads((tmp_path / "aorta-tree" / "report.json").read_text())
@@ -187,13 +187,13 @@ def test_freeform_command_writes_the_surface_in_lps_and_a_report_with_its_area(
     assert polyData.GetNumberOfPoints() == rows * columns
     points_LPS = vtk.util.numpy_support.vtk_to_numpy(polyData.GetPoints().GetData()).reshape(rows, columns, 3)
     # The area in the report is the area of the written mesh.
-    from CurvedSectionsLib.CoonsSurface import gridAreaMm2
+    from CurvedSectionsLib.geometry.CoonsSurface import gridAreaMm2
 
     assert report["surfaceAreaMm2"] == pytest.approx(gridAreaMm2(points_LPS.astype(float)), rel=1e-4)
     # The first curve's first control point (written in RAS) is the mesh corner, in LPS.
     first = json.loads(axial_curve_files[0].read_text())["markups"][0]["controlPoints"][0]["position"]
     np.testing.assert_allclose(points_LPS[0, 0], np.array(first) * [-1, -1, 1], atol=1e-3)
-    from CurvedSectionsLib.Outputs import FREEFORM_FILES
+    from CurvedSectionsLib.files.Outputs import FREEFORM_FILES
 
     assert sorted(os.listdir(out)) == sorted(FREEFORM_FILES)
     imageColumns, imageRows = report["imageSize"]
@@ -202,7 +202,7 @@ def test_freeform_command_writes_the_surface_in_lps_and_a_report_with_its_area(
         assert image.GetSize() == (imageColumns, imageRows, 1) and image.GetNumberOfComponentsPerPixel() == components
     np.testing.assert_allclose(sitk.ReadImage(str(out / "flattened.nrrd")).GetSpacing(), [1.5, 1.5, 1.5])
     # distortion-overlay.png: preview.png with the angular distortion over the surface in colour
-    from CurvedSectionsLib.Distortion import overlayPicture
+    from CurvedSectionsLib.geometry.Distortion import overlayPicture
 
     def png(name):
         reader = vtk.vtkPNGReader()

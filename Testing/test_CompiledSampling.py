@@ -9,26 +9,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from CurvedSectionsLib import CompiledSampling, Sampling
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.sampling import Sampling
 
 LIBRARY_PARENT = Path(__file__).resolve().parents[1] / "CurvedSections"
 
-pytestmark = pytest.mark.skipif(not CompiledSampling.available(),
-                                reason=f"compiled sampling unavailable: {CompiledSampling.unavailableReason()}")
+pytestmark = pytest.mark.skipif(not Backend.available(),
+                                reason=f"compiled sampling unavailable: {Backend.unavailableReason()}")
 
 
 def bothPaths(monkeypatch, call):
     """(compiled result, numpy result) of call(), asserting that the compiled kernels were used."""
     monkeypatch.setattr(Sampling, "USE_COMPILED", True)
     used = []
-    original = CompiledSampling.CompiledPlan.make
+    original = Backend.CompiledPlan.make
 
     def spy(plan):
         compiled = original(plan)
         used.append(compiled is not None)
         return compiled
 
-    monkeypatch.setattr(CompiledSampling.CompiledPlan, "make", spy)
+    monkeypatch.setattr(Backend.CompiledPlan, "make", spy)
     compiled = call()
     assert used and all(used), "the compiled kernels were not used"
     monkeypatch.setattr(Sampling, "USE_COMPILED", False)
@@ -128,7 +129,7 @@ def test_large_ruled_grids_split_into_tiles_on_threads_equal_the_numpy_path(monk
 def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_the_numpy_path(
         monkeypatch, mode, dtype, outputDtype):
     """sampleGrid cuts each row of a tile into pieces of about equal widths of at most a block
-    (CompiledSampling.BLOCK_POINTS, 256), prefetches their taps and gathers and lerps in one loop, and compiles the
+    (Backend.BLOCK_POINTS, 256), prefetches their taps and gathers and lerps in one loop, and compiles the
     masked and unmasked blocks apart: grid widths about one and two blocks, tiles of pieces of rows (rows longer
     than a chunk), with and without a mask, on one thread and two; against the numpy path and the reference."""
     array = randomArray((20, 23, 29), dtype)
@@ -187,9 +188,9 @@ def test_several_python_threads_may_sample_at_once_with_the_compiled_kernels():
 
 
 def test_the_environment_variable_turns_the_compiled_kernels_off():
-    code = ("from CurvedSectionsLib import CompiledSampling, Sampling; import numpy as np; "
+    code = ("from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.sampling import Sampling; import numpy as np; "
             "plan = Sampling._prepare(np.zeros((2, 2, 2), np.int16), 'linear', 0.0, np.float32); "
-            "print(CompiledSampling.available(), plan.compiled, CompiledSampling.unavailableReason())")
+            "print(Backend.available(), plan.compiled, Backend.unavailableReason())")
     environment = dict(os.environ, CURVED_SECTIONS_COMPILED="0",
                        PYTHONPATH=os.pathsep.join([str(LIBRARY_PARENT), os.environ.get("PYTHONPATH", "")]))
     output = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True,
@@ -245,7 +246,7 @@ def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_equal_the_
         monkeypatch, mode, dtype, outputDtype):
     """The world kernel groups whole rows of a strip into a block, cuts rows wider than a block into pieces of
     about equal widths and prefetches the points two rows ahead in strips: grids of widths about the block's
-    (CompiledSampling.BLOCK_POINTS, 256) and strips (rows across the slices) narrower than the grid, on one
+    (Backend.BLOCK_POINTS, 256) and strips (rows across the slices) narrower than the grid, on one
     thread and two."""
     array = randomArray((12, 17, 23), dtype)
     walks = set()
@@ -287,8 +288,8 @@ def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_thr
         voxelPoints = Sampling.applyHomogeneous(worldToIjk, points)
     ruledOrigins = voxelPoints[5]
     tileThreads = []
-    original = CompiledSampling.CompiledPlan.sampleWorldTile
-    monkeypatch.setattr(CompiledSampling.CompiledPlan, "sampleWorldTile", lambda self, *args: (
+    original = Backend.CompiledPlan.sampleWorldTile
+    monkeypatch.setattr(Backend.CompiledPlan, "sampleWorldTile", lambda self, *args: (
         tileThreads.append(threading.current_thread().name), original(self, *args))[1])
 
     def everything():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from CurvedSectionsLib.CoonsSurface import CoonsSurface, NaturalCubicSpline, foldWarnings, gridAreaMm2
+from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface, NaturalCubicSpline, foldWarnings, gridAreaMm2
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 
@@ -193,7 +193,7 @@ def _assertSameSurface(surface, reference):
 
 
 def test_a_curve_cache_gives_the_same_surfaces_while_one_curve_is_dragged_and_reuses_the_others():
-    from CurvedSectionsLib.CoonsSurface import BoundaryCurveCache
+    from CurvedSectionsLib.geometry.CoonsSurface import BoundaryCurveCache
 
     curves = wavyCurves(5)
     curves[1], curves[3] = curves[1][::-1].copy(), curves[3][::-1].copy()  # drawn the other way round: reversed
@@ -223,7 +223,7 @@ def test_a_curve_cache_gives_the_same_surfaces_while_one_curve_is_dragged_and_re
 
 
 def test_a_curve_cache_refuses_bad_curves_as_the_surface_does_and_keeps_a_bounded_number():
-    from CurvedSectionsLib.CoonsSurface import BoundaryCurveCache
+    from CurvedSectionsLib.geometry.CoonsSurface import BoundaryCurveCache
 
     good = wavyCurves(2)
     cache = BoundaryCurveCache()

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from CurvedSectionsLib import FileIO
-from CurvedSectionsLib.Cli import main
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
+from CurvedSectionsLib.files import FileIO
+from CurvedSectionsLib.cli.Cli import main
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsLib import Phantom
 from CurvedSectionsLib.Phantom import makePhantom, sampleAnatomy, tissueHu, toothHu
-from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, applyHomogeneous
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, applyHomogeneous
 from sectionKinds import alongCurveAxis, assertSectionInvariants, cliArguments, computeSection
 
 LPS_FROM_RAS = np.diag([-1.0, -1.0, 1.0])

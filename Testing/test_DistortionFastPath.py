@@ -1,7 +1,7 @@
 """The fast paths of the distortion map and summary against the implementations they replaced, kept as
 references (Distortion.distortionMapsReference, distortionSummaryReference).
 
-Each comparison runs on the compiled kernels (CompiledDistortionKernels, skipped where numba is unavailable)
+Each comparison runs on the compiled kernels (DistortionKernels, skipped where numba is unavailable)
 and on the numpy path: on random mappings (smooth and rough, with NaN pixels, NaN or infinite coordinates,
 uncovered pixels, images of 1 and 2 rows or columns, float32) and on real flattened Coons surfaces. The maps
 must be equal bit for bit (NaN where the reference has NaN), the summaries equal number for number; the
@@ -16,14 +16,16 @@ import sys
 import numpy as np
 import pytest
 
-from CurvedSectionsLib import CompiledSampling, Distortion, Sampling
-from CurvedSectionsLib.CoonsSurface import CoonsSurface
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.geometry import Distortion
+from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Distortion import (
+from CurvedSectionsLib.geometry.Distortion import (
     distortionMaps, distortionMapsReference, distortionSummary, distortionSummaryReference, percentileOfFinite,
 )
-from CurvedSectionsLib.Flattening import distanceToReferenceMm, flattenSurface
-from CurvedSectionsLib.Mapping import centralDifferences, mappingDerivatives
+from CurvedSectionsLib.geometry.Flattening import distanceToReferenceMm, flattenSurface
+from CurvedSectionsLib.geometry.Mapping import centralDifferences, mappingDerivatives
 
 SHAPES = [(60, 70), (1, 6), (6, 1), (1, 1), (2, 2), (2, 9), (9, 2), (3, 3), (37, 130), (130, 3), (0, 5), (5, 0)]
 
@@ -31,8 +33,8 @@ SHAPES = [(60, 70), (1, 6), (6, 1), (1, 1), (2, 2), (2, 9), (9, 2), (3, 3), (37,
 @pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
 def compiled(request, monkeypatch):
     """Distortion on its numpy path, then on its compiled kernels (skipped where numba is unavailable)."""
-    if request.param and CompiledSampling.distortionKernels() is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if request.param and Backend.distortionKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(Distortion, "USE_COMPILED", request.param)
     return request.param
 
@@ -41,7 +43,7 @@ def compiled(request, monkeypatch):
 def kernelCalls(compiled, monkeypatch):
     """Names of the compiled kernels called (empty on the numpy path, which must call none)."""
     calls = []
-    kernels = CompiledSampling.distortionKernels()
+    kernels = Backend.distortionKernels()
     if kernels is not None:
         for name in ("distortionRows", "summaryValues"):
             original = getattr(kernels, name)
@@ -262,9 +264,9 @@ def test_mapping_derivatives_are_the_central_differences_of_both_axes():
 def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
     monkeypatch.setattr(Distortion, "USE_COMPILED", False)
     assert Distortion._compiledKernels() is None
-    code = ("import numpy as np; from CurvedSectionsLib import CompiledSampling, Distortion; "
+    code = ("import numpy as np; from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.geometry import Distortion; "
             "maps = Distortion.distortionMaps(np.zeros((3, 4, 3)), np.ones((3, 4), bool), 1.0); "
-            "print(Distortion._compiledKernels(), CompiledSampling.distortionKernels(), maps.shape)")
+            "print(Distortion._compiledKernels(), Backend.distortionKernels(), maps.shape)")
     completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                                env={**os.environ, "CURVED_SECTIONS_COMPILED": "0"})
     assert completed.returncode == 0, completed.stderr

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from CurvedSectionsLib.CoonsSurface import CoonsSurface
+from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Distortion import distortionMaps, distortionSummary
-from CurvedSectionsLib.Flattening import (
+from CurvedSectionsLib.geometry.Distortion import distortionMaps, distortionSummary
+from CurvedSectionsLib.geometry.Flattening import (
     distanceToReferenceMm, flattenSurface, gridOverlay, transversalCuts,
     GRID_LINE_LABEL, REFERENCE_CURVE_LABEL,
 )

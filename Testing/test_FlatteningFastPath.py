@@ -7,7 +7,7 @@ against the same steps done the first way (_rasterReference); the finite differe
 map and the fold check against their first (np.roll, np.cross) versions, bit for bit. On random surfaces:
 smooth ones, folded ones whose planes cut iso-curves several times, lines in either direction, both
 blendings, several reference curves and plane normals. Each comparison of the flattening runs twice: on the
-compiled kernels (CompiledFlatteningKernels, skipped where numba is unavailable) and on the numpy path; and
+compiled kernels (FlatteningKernels, skipped where numba is unavailable) and on the numpy path; and
 the two paths' flattenings are compared with each other, bit for bit.
 """
 
@@ -19,18 +19,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from CurvedSectionsLib import CompiledSampling, CoonsSurface as coonsModule, Flattening, Sampling
-from CurvedSectionsLib.CoonsSurface import (
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.geometry import CoonsSurface as coonsModule, Flattening
+from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.geometry.CoonsSurface import (
     BLENDING_POLYNOMIALS, BLENDINGS, CoonsSurface, NaturalCubicSpline, foldWarnings, hornerCubicPoints,
 )
-from CurvedSectionsLib.Curves import cumulativeArcLengthMm
+from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Flattening import (
+from CurvedSectionsLib.geometry.Flattening import (
     _rasterReference, flattenReferenceCurve, flattenSurface, lineOrigins, planeNormal, referenceCurve,
     transversalCuts, transversalCutsReference, transversalTangent,
 )
-from CurvedSectionsLib.Mapping import mappingDerivatives
-from CurvedSectionsLib.RuledSurface import pcaFrame
+from CurvedSectionsLib.geometry.Mapping import mappingDerivatives
+from CurvedSectionsLib.geometry.RuledSurface import pcaFrame
 from test_FreeformFastPaths import turnedQuadCountsReference  # the fold check as first written
 
 SEEDS = range(12)
@@ -39,8 +41,8 @@ SEEDS = range(12)
 @pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
 def compiled(request, monkeypatch):
     """Flattening on its numpy path, then on its compiled kernels (skipped where numba is unavailable)."""
-    if request.param and CompiledSampling.flatteningKernels() is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if request.param and Backend.flatteningKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(Flattening, "USE_COMPILED", request.param)
     return request.param
 
@@ -222,8 +224,8 @@ def test_iso_curves_and_their_points_are_the_first_versions_bit_for_bit(monkeypa
     """isoCurves (the compiled sums and the numpy path's rows of whole patches) and evaluate, derivativeT,
     patchAndLocal (on planes of coordinates, one iso-curve's table or whole patches gathered) as first written,
     on columns and t of every shape they take, t at the shared curves and outside [0, tMax] included."""
-    if compiled and CompiledSampling.surfaceKernels() is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if compiled and Backend.surfaceKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
     surface = randomSurface(seed, folded=seed % 2 == 1, blending=blending)
     rng = np.random.default_rng(seed + 200)
@@ -285,9 +287,9 @@ def test_the_compiled_plane_check_and_level_crossings_are_the_first_versions(see
     """The kernels of _checkPlanesCutAcross (n . dS/dt / |dS/dt| on C_u0) and of lineOrigins' guarded Newton
     steps against np.sum(n * _unit(derivativeT)) and _guardedNewton on the first heights, bit for bit: steps from
     anywhere in brackets of any width, levels the curve does not reach, NaN levels, few and many iterations."""
-    kernels = CompiledSampling.surfaceKernels()
+    kernels = Backend.surfaceKernels()
     if kernels is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     rng = np.random.default_rng(seed)
     surface = randomSurface(seed, folded=True)
     curves = surface.isoCurves([0.4, 0.3, 0.5])
@@ -465,9 +467,9 @@ def test_the_compiled_raster_in_blocks_of_any_width_is_the_numpy_paths(monkeypat
     samples. Lines going back, which the kernel takes the first version's way: bit for bit against
     _rasterReference too. (On the grid, np.interp on a falling line reversed takes a pixel at a sample from the
     sample, where the fast paths interpolate to it, and the last of samples at the same y, not the first.)"""
-    kernels = CompiledSampling.flatteningKernels()
+    kernels = Backend.flatteningKernels()
     if kernels is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     rng = np.random.default_rng(seed)
     lineY = linesOnAGrid(rng, 37, 80) if lines == "grid" else linesGoingBack(rng, 37, 80)
     cut_RAS = rng.normal(0.0, 10.0, lineY.shape + (3,))
@@ -505,14 +507,14 @@ def test_one_thread_and_several_give_the_same_flattening(compiled, monkeypatch):
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
 def test_the_compiled_kernels_give_the_numpy_paths_flattening_bit_for_bit(monkeypatch, seed, folded, blending,
                                                                           mirrored, u0, normal):
-    if CompiledSampling.flatteningKernels() is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if Backend.flatteningKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     surface = randomSurface(seed, folded, blending, mirrored)
     flattenings, calls = [], []
     for compiled in (False, True):
         monkeypatch.setattr(Flattening, "USE_COMPILED", compiled)
         flattenings.append(flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8))
-    kernels = CompiledSampling.flatteningKernels()
+    kernels = Backend.flatteningKernels()
     for name in ("increasingColumnCuts", "cutPointsRows", "rasterColumns"):  # the compiled path did run them
         original = getattr(kernels, name)
         monkeypatch.setattr(kernels, name, lambda *arguments, original=original, name=name:
@@ -543,9 +545,9 @@ def edgeSurfaces():
 @pytest.mark.parametrize("surface, u0, normal", edgeSurfaces())
 def test_the_compiled_cut_search_in_chunks_and_blocks_of_any_size_is_the_numpy_paths(monkeypatch, surface, u0,
                                                                                      normal):
-    kernels = CompiledSampling.flatteningKernels()
+    kernels = Backend.flatteningKernels()
     if kernels is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.7)
     arguments = (surface, flattened.lines, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
                  flattened.stepMm, surface.isoCurves(flattened.u))
@@ -583,8 +585,8 @@ def test_the_cut_search_edges_are_met():
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
 def test_the_compiled_cut_points_ends_give_the_raster_shape_of_nanmin_and_nanmax(monkeypatch, seed, folded, blending,
                                                                                 mirrored, u0, normal):
-    if CompiledSampling.flatteningKernels() is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if Backend.flatteningKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(Flattening, "USE_COMPILED", True)
     results = []
     original = Flattening.cutPoints
@@ -602,8 +604,8 @@ def test_the_compiled_cut_points_ends_give_the_raster_shape_of_nanmin_and_nanmax
 def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
     monkeypatch.setattr(Flattening, "USE_COMPILED", False)
     assert Flattening._compiledKernels() is None
-    code = ("from CurvedSectionsLib import CompiledSampling, Flattening; "
-            "print(Flattening._compiledKernels(), CompiledSampling.flatteningKernels())")
+    code = ("from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.geometry import Flattening; "
+            "print(Flattening._compiledKernels(), Backend.flatteningKernels())")
     completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                                env={**os.environ, "CURVED_SECTIONS_COMPILED": "0"})
     assert completed.returncode == 0, completed.stderr
@@ -688,9 +690,9 @@ def test_the_line_check_refuses_where_the_unit_chords_sine_is_small(seed):
 
 
 def test_the_compiled_centered_points_are_numpys_bit_for_bit():
-    kernels = CompiledSampling.flatteningKernels()
+    kernels = Backend.flatteningKernels()
     if kernels is None:
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     rng = np.random.default_rng(3)
     for count in (1, 2, 3, 7, 100, 2077, 50_001):
         points = rng.normal(size=(count, 3)) * 80.0 + rng.normal(size=3) * 500.0
@@ -751,7 +753,7 @@ def test_the_lines_y_are_the_distances_from_the_line_starts_either_way(monkeypat
     for along in (True, False):
         expected = np.add(starts[:, None], distances) if along else np.subtract(starts[:, None], distances)
         for compiled in (False, True):
-            if compiled and CompiledSampling.flatteningKernels() is None:
+            if compiled and Backend.flatteningKernels() is None:
                 continue
             monkeypatch.setattr(Flattening, "USE_COMPILED", compiled)
             cut_RAS, lineY, ends = Flattening.cutPoints(curves, search, sigma.copy(), valid.copy(), flattening.lines,

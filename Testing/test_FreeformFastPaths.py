@@ -11,17 +11,20 @@ import slicer
 import vtk
 from vtk.util import numpy_support
 
-from CurvedSectionsLib import CompiledSampling, CoonsSurface as coonsModule, MrmlAdapters as mrml, Sampling
-from CurvedSectionsLib.CoonsSurface import CoonsSurface, foldWarnings, turnedQuadCounts
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface, foldWarnings, turnedQuadCounts
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, SectionOutputs
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray
-from CurvedSectionsLib.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
+from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld
 
 # Infinite points make numpy's matrix product warn, as they did before.
 pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered in matmul:RuntimeWarning")
-compiledOnly = pytest.mark.skipif(not CompiledSampling.available(),
-                                  reason=f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+compiledOnly = pytest.mark.skipif(not Backend.available(),
+                                  reason=f"compiled kernels unavailable: {Backend.unavailableReason()}")
 
 
 @pytest.fixture(params=[(1, False), (2, False), (1, True), (2, True)],
@@ -29,8 +32,8 @@ compiledOnly = pytest.mark.skipif(not CompiledSampling.available(),
 def paths(request, monkeypatch):
     """Thread count, with the numpy paths or the compiled kernels (sampling and surface)."""
     count, compiled = request.param
-    if compiled and not CompiledSampling.available():
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if compiled and not Backend.available():
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
     monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
     previous = Sampling.threadCount()
@@ -131,9 +134,9 @@ def test_sampling_world_points_equals_sampling_their_voxel_coordinates_bit_for_b
 def test_the_compiled_kernels_map_world_points_as_numpy_rounds_them_here(monkeypatch):
     """affineRounding finds how applyHomogeneous rounds on this machine (numpy's BLAS fuses its multiply-adds or
     not); with it the kernels reproduce its coordinates, so the sampled values are those of the voxel points."""
-    fused = CompiledSampling.affineRounding()
+    fused = Backend.affineRounding()
     assert fused in (True, False)  # a BLAS with another order of sums would give None: then nothing is fused
-    kernels = CompiledSampling._load()
+    kernels = Backend._load()
     rng = np.random.default_rng(7)
     for count in (2, 3, 33, 1000, 50001):
         worldToIjk, _ = obliqueMatrix(count, (5, 5, 5))
@@ -143,8 +146,8 @@ def test_the_compiled_kernels_map_world_points_as_numpy_rounds_them_here(monkeyp
         np.testing.assert_array_equal(mapped, applyHomogeneous(worldToIjk, points))
     # The compiled world-point kernel is what sampleArrayWorld runs (not the voxel-point path).
     used = []
-    original = CompiledSampling.CompiledPlan.sampleWorldTile
-    monkeypatch.setattr(CompiledSampling.CompiledPlan, "sampleWorldTile",
+    original = Backend.CompiledPlan.sampleWorldTile
+    monkeypatch.setattr(Backend.CompiledPlan, "sampleWorldTile",
                         lambda self, *args: used.append(1) or original(self, *args))
     array = randomVolume((6, 7, 8), np.int16)
     worldToIjk, ijkToRas = obliqueMatrix(1, array.shape)
@@ -295,7 +298,7 @@ def test_the_logic_samples_world_points_as_it_did_through_voxel_coordinates(path
 
 @pytest.mark.parametrize("case", ("scalar", "scalar under a linear transform", "colour (RGB)"))
 def test_slabs_sample_world_points_as_they_did(paths, a_scene, case):
-    from CurvedSectionsLib.Mapping import surfaceNormals
+    from CurvedSectionsLib.geometry.Mapping import surfaceNormals
 
     volume = makeVolume(a_scene, case)
     volumeArray = mrml.scalarVolumeArray(volume)
@@ -345,7 +348,7 @@ def test_the_mesh_grid_is_the_surface_to_round_off_with_the_rows_measured_as_bef
     for stepMm in (0.7, 1.0, 2.3):
         assert surface._rowsPerPatch(stepMm) == rowsPerPatchReference(surface, stepMm)
     grids = {}
-    for compiled in ([False, True] if CompiledSampling.available() else [False]):
+    for compiled in ([False, True] if Backend.available() else [False]):
         monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
         grids[compiled] = surface.sampleGrid(0.7)
     numpyGrid = grids[False]
@@ -504,7 +507,7 @@ def test_fold_warnings_are_the_same_on_both_paths(monkeypatch, seed):
         pytest.skip("coinciding curves")
     grid = surface.sampleGrid(0.8)
     warnings = []
-    for compiled in ([False, True] if CompiledSampling.available() else [False]):
+    for compiled in ([False, True] if Backend.available() else [False]):
         monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
         warnings.append(foldWarnings(surface, grid))
     assert all(w == warnings[0] for w in warnings)

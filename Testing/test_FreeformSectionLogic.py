@@ -7,7 +7,7 @@ import slicer
 from conftest import nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addCurve
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve
 from CurvedSectionsLib.Phantom import sampleAnatomy
 
 LUMEN_THRESHOLD_HU = 200.0
@@ -121,7 +121,7 @@ def test_surface_across_the_arch_and_its_three_branches_is_continuous_and_shows_
 def test_free_form_outputs_are_a_textured_surface_a_flattened_volume_its_mapping_grid_and_distortion(
         a_scene, a_phantom_volume_node, a_small_phantom):
     from CurvedSectionsLib.Logic import DISTORTION_REFERENCE_ROLE, GRID_REFERENCE_ROLE
-    from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE
+    from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
     logic = CurvedSectionsLogic(a_scene)
@@ -218,7 +218,7 @@ def test_a_preview_has_a_coarser_mesh_and_leaves_the_distortion_map_to_the_full_
     surface) and the distortion map is not recomputed: its node keeps the full section's map until the next full
     section, which gives it the new one; a first preview makes no distortion node; a preview is not written."""
     from CurvedSectionsLib.Logic import PREVIEW_MESH_STEP_FACTOR
-    from CurvedSectionsLib.Outputs import writeSectionFolder
+    from CurvedSectionsLib.files.Outputs import writeSectionFolder
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
     logic = CurvedSectionsLogic(a_scene)
@@ -258,7 +258,7 @@ def test_the_mesh_computed_beside_the_flattening_equals_the_one_computed_before_
     flattening runs; with one (which may need the calling thread), before it. The same section either way."""
     import threading
 
-    from CurvedSectionsLib import CoonsSurface as coonsModule
+    from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
     threads = []

@@ -20,10 +20,10 @@ from hypothesis import strategies as st
 from vtk.util import numpy_support
 
 from conftest import arrayChecksum
-from CurvedSectionsLib import MrmlAdapters as mrml
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
-from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, applyHomogeneous
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, applyHomogeneous
 from sectionKinds import assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve, computeSection, onSurface
 
 FUZZ_EXAMPLES_VARIABLE = "CURVED_SECTIONS_FUZZ_EXAMPLES"

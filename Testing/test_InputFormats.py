@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from CurvedSectionsLib import FileIO, Inputs
-from CurvedSectionsLib.Cli import EXIT_BAD_INPUT, main
-from CurvedSectionsLib.MrmlAdapters import addCurve, createScene, ijkToRasMatrix, scalarVolumeArray
-from CurvedSectionsLib.Outputs import sectionFileNames
-from CurvedSectionsLib.SceneBundle import EXTRA_PARAMETERS, readSceneBundle
+from CurvedSectionsLib.files import FileIO, Inputs
+from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene, ijkToRasMatrix, scalarVolumeArray
+from CurvedSectionsLib.files.Outputs import sectionFileNames
+from CurvedSectionsLib.files.SceneBundle import EXTRA_PARAMETERS, readSceneBundle
 
 RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 PARAMETERS_SOURCE = Path(__file__).resolve().parents[1] / "CurvedSections" / "CurvedSectionsGui" / "Parameters.py"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from CurvedSectionsLib.Cli import EXIT_BAD_INPUT, main
+from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
 
 GOOD_CURVE = {"@schema": "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/"
                          "Schema/markups-schema-v1.0.3.json#",

@@ -5,11 +5,11 @@ import pytest
 import slicer
 import vtk
 
-from CurvedSectionsLib import Measurement
+from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.Mapping import pixelToPoint, pointToPixel
-from CurvedSectionsLib.MrmlAdapters import addCurve, addNode, addVolumeFromArray
+from CurvedSectionsLib.geometry.Mapping import pixelToPoint, pointToPixel
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addNode, addVolumeFromArray
 from CurvedSectionsLib.Phantom import sampleAnatomy
 from sectionKinds import SECTION_KINDS, boundaryCurves, computeSection
 from test_FreeformSectionLogic import acrossLumenCurves
@@ -210,7 +210,7 @@ def test_a_section_of_a_colour_volume_is_written_with_its_colours_and_its_size(a
     import vtk
     from vtk.util import numpy_support
 
-    from CurvedSectionsLib.Outputs import writeSectionFolder
+    from CurvedSectionsLib.files.Outputs import writeSectionFolder
 
     volume, result = aColourVolumeSection(a_scene)
     rows, columns = result.image.shape[:2]
@@ -289,8 +289,8 @@ def test_a_segmentation_is_sampled_as_its_label_map_with_values_and_colours_kept
 
 
 def test_measuring_still_works_after_the_scene_is_saved_and_loaded_again(a_scene, a_ruled_section, tmp_path):
-    from CurvedSectionsLib.Demo import saveScene
-    from CurvedSectionsLib.MrmlAdapters import createScene
+    from CurvedSectionsLib.cli.Demo import saveScene
+    from CurvedSectionsLib.mrml.MrmlAdapters import createScene
 
     flattened = a_ruled_section.outputs.flattenedVolumeNode
     pixels = np.array([[20.0, 10.0], [120.0, 40.0]])

@@ -8,10 +8,10 @@ import pytest
 import slicer
 
 from conftest import nodeCount
-from CurvedSectionsLib.Demo import saveScene
+from CurvedSectionsLib.cli.Demo import saveScene
 from CurvedSectionsLib.Logic import (DISTORTION_REFERENCE_ROLE, GRID_REFERENCE_ROLE, PARAMETERS_ATTRIBUTE,
                                      SectionOutputs)
-from CurvedSectionsLib.MrmlAdapters import (MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, createScene,
+from CurvedSectionsLib.mrml.MrmlAdapters import (MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, createScene,
                                             ijkToRasMatrix)
 from sectionKinds import assertSectionInvariants, boundaryCurves, computeSection
 

@@ -5,10 +5,10 @@ import pytest
 import slicer
 from scipy import ndimage
 
-from CurvedSectionsLib import FileIO
+from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addCurve, ijkToRasMatrix, worldToIjkMatrix
-from CurvedSectionsLib.Sampling import applyHomogeneous, sampleArray
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, ijkToRasMatrix, worldToIjkMatrix
+from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray
 
 
 def aortaCentroidPath_IJK(mask_KJI, everySlices=3):
@@ -55,7 +55,7 @@ def aortaCentroidPath_IJK(mask_KJI, everySlices=3):
 
 @pytest.fixture(scope="module")
 def ct_scene(real_data_dir):
-    from CurvedSectionsLib.MrmlAdapters import createScene
+    from CurvedSectionsLib.mrml.MrmlAdapters import createScene
 
     scene = createScene()
     ct = FileIO.readVolume(scene, str(real_data_dir / "ct_cropped.nii.gz"), "CT")
@@ -122,7 +122,7 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
     assert inTrueLumen.mean() > 0.1
     assert np.median(result.texture[inTrueLumen.astype(bool)]) > 300
     # The flattening: the pixels on the flattened reference curve map back inside the aorta.
-    from CurvedSectionsLib.Flattening import REFERENCE_CURVE_LABEL
+    from CurvedSectionsLib.geometry.Flattening import REFERENCE_CURVE_LABEL
 
     onReference = result.gridLabels == REFERENCE_CURVE_LABEL
     referenceInMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(
@@ -131,8 +131,8 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
     # The distortion overlay shows where the angles are kept: at M_0 (column 0 of C'_u0), where the flattening
     # keeps the angle between C_u0 and the line; away from it the lines stay parallel in the image while the
     # planes' cuts turn on the surface, so the angular distortion grows (README, the flattening).
-    from CurvedSectionsLib import WidgetSupport
-    from CurvedSectionsLib.Distortion import OVERLAY_UNCOVERED
+    from CurvedSectionsLib.views import WidgetSupport
+    from CurvedSectionsLib.geometry.Distortion import OVERLAY_UNCOVERED
 
     overlay = WidgetSupport.updateDistortionOverlay(scene, result.outputs.distortionVolumeNode, "angularDistortion")
     values = slicer.util.arrayFromVolume(overlay)[0]

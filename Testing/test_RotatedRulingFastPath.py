@@ -18,9 +18,12 @@ import numpy as np
 import pytest
 from vtk.util import numpy_support
 
-from CurvedSectionsLib import CompiledSampling, MrmlAdapters, RuledSurface, Sampling
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.mrml import MrmlAdapters
+from CurvedSectionsLib.geometry import RuledSurface
+from CurvedSectionsLib.sampling import Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene, gridPolyData
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene, gridPolyData
 
 LIBRARY_PARENT = Path(__file__).resolve().parents[1] / "CurvedSections"
 ROTATIONS_DEG = (0.0, 10.0, 45.0, -60.0, 89.0)
@@ -93,8 +96,8 @@ def referenceSampleRuledGrid(array, origins, rowStep, rows, interpolation, fill,
 def path(request, monkeypatch):
     """Runs a test on the compiled kernels and on the numpy path."""
     compiled = request.param == "compiled"
-    if compiled and not CompiledSampling.available():
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if compiled and not Backend.available():
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     for module in (RuledSurface, MrmlAdapters, Sampling):
         monkeypatch.setattr(module, "USE_COMPILED", compiled)
     monkeypatch.setattr(MrmlAdapters, "_maskedTrianglesCache", [])  # cells made on this path only
@@ -274,8 +277,8 @@ def test_masked_ruled_sampling_matches_sampling_every_pixel_then_masking(path, i
 
 
 def test_the_compiled_mesh_and_sampling_kernels_are_used():
-    if not CompiledSampling.available():
-        pytest.skip(f"compiled kernels unavailable: {CompiledSampling.unavailableReason()}")
+    if not Backend.available():
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     array = np.full((8, 8, 8), 5, np.int16)
     plan = Sampling._prepare(array, "linear", -1.0, np.float32)
     assert plan.compiled is not None
@@ -285,7 +288,7 @@ def test_the_compiled_mesh_and_sampling_kernels_are_used():
                              0, 2, 0, 3, values, inside, valid)
     np.testing.assert_array_equal(inside, valid)  # the masked pixels are not sampled: the fill, not inside
     np.testing.assert_array_equal(values, np.where(valid, 5.0, -1.0))
-    kernels = CompiledSampling.surfaceKernels()
+    kernels = Backend.surfaceKernels()
     for name in ("ruledGridRows", "clampedRulingRows", "validQuadCount", "validQuadTriangles"):
         assert hasattr(kernels, name)
 
@@ -297,7 +300,8 @@ import hashlib, sys
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 from vtk.util import numpy_support
-from CurvedSectionsLib import CompiledSampling, MrmlAdapters
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.mrml import MrmlAdapters
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
 scene = MrmlAdapters.createScene()
 array = np.random.default_rng(8).integers(-1024, 3072, size=(40, 40, 40), dtype=np.int16)
@@ -314,7 +318,7 @@ for rotationDeg in (0.0, 10.0, -60.0):
                  numpy_support.vtk_to_numpy(polyData.GetPoints().GetData()),
                  numpy_support.vtk_to_numpy(polyData.GetPolys().GetConnectivityArray())):
         digest.update(np.ascontiguousarray(part).tobytes())
-print(CompiledSampling.available(), digest.hexdigest())
+print(Backend.available(), digest.hexdigest())
 """
     digests = {}
     for setting in ("0", "1"):

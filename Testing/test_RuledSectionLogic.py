@@ -8,7 +8,7 @@ import vtk
 from conftest import arrayChecksum, nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import MAX_OUTPUT_PIXELS, CurvedSectionsLogic, RuledSectionParameters, SectionOutputs
-from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, controlPoints_World
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, controlPoints_World
 from CurvedSectionsLib.Phantom import makePhantom, sampleAnatomy
 
 LUMEN_THRESHOLD_HU = 170.0  # halfway between lumen (300) and tissue (40)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from CurvedSectionsLib.Curves import cumulativeArcLengthMm, resampleByArcLengthMm
+from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.RuledSurface import pcaFrame, rulingVector, ruledSurfaceGrid
+from CurvedSectionsLib.geometry.RuledSurface import pcaFrame, rulingVector, ruledSurfaceGrid
 
 
 def rotationMatrix(axis, angleDeg):

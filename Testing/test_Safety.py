@@ -13,13 +13,13 @@ import slicer
 from vtk.util import numpy_support
 
 from conftest import arrayChecksum, nodeCount
-from CurvedSectionsLib import FileIO
-from CurvedSectionsLib.Demo import saveScene
+from CurvedSectionsLib.files import FileIO
+from CurvedSectionsLib.cli.Demo import saveScene
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import MAX_FREEFORM_PIXELS, MAX_OUTPUT_PIXELS, PARAMETERS_ATTRIBUTE, SectionOutputs
-from CurvedSectionsLib.MrmlAdapters import (MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, createScene,
+from CurvedSectionsLib.mrml.MrmlAdapters import (MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, createScene,
                                             ijkToRasMatrix)
-from CurvedSectionsLib.Outputs import writeSectionFolder
+from CurvedSectionsLib.files.Outputs import writeSectionFolder
 from sectionKinds import SECTION_KINDS, assertSectionInvariants, boundaryCurves, computeSection
 
 
@@ -273,8 +273,8 @@ def test_a_free_form_section_as_large_as_the_largest_ruled_one_fails_at_once(a_s
 
 
 def test_the_free_form_size_limit_is_checked_on_the_flattening_before_it_samples_the_surface():
-    from CurvedSectionsLib.CoonsSurface import CoonsSurface
-    from CurvedSectionsLib.Flattening import flattenSurface
+    from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
+    from CurvedSectionsLib.geometry.Flattening import flattenSurface
 
     # 100 mm curves 100 mm apart at a 1 mm step: 101 x 101 pixels, 101 lines of 401 samples each.
     surface = CoonsSurface([[[0.0, 0.0, z], [100.0, 0.0, z]] for z in (0.0, 100.0)])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, sampleArray
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArray
 
 
 @pytest.fixture

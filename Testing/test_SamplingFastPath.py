@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 import slicer
 
-from CurvedSectionsLib import CompiledSampling, MrmlAdapters, Sampling
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.mrml import MrmlAdapters
+from CurvedSectionsLib.sampling import Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addVolumeFromArray, gridPolyData
-from CurvedSectionsLib.RuledSurface import RuledSurfaceCache, ruledSurfaceGrid
-from CurvedSectionsLib.Sampling import (INTERPOLATION_MODES, sampleArray, sampleArrayReference, sampleRuledGrid,
+from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, gridPolyData
+from CurvedSectionsLib.geometry.RuledSurface import RuledSurfaceCache, ruledSurfaceGrid
+from CurvedSectionsLib.sampling.Sampling import (INTERPOLATION_MODES, sampleArray, sampleArrayReference, sampleRuledGrid,
                                         setThreadCount, threadCount)
 
 
@@ -18,8 +20,8 @@ from CurvedSectionsLib.Sampling import (INTERPOLATION_MODES, sampleArray, sample
 def threads(request, monkeypatch):
     """Thread count, with the numpy path or the compiled kernels (nearest and linear, where numba is installed)."""
     count, compiled = request.param
-    if compiled and not CompiledSampling.available():
-        pytest.skip(f"compiled sampling unavailable: {CompiledSampling.unavailableReason()}")
+    if compiled and not Backend.available():
+        pytest.skip(f"compiled sampling unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
     previous = threadCount()
     setThreadCount(count)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.MrmlAdapters import addCurve
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve
 from conftest import nodeCount
 from sectionKinds import boundaryCurves, computeSection
 

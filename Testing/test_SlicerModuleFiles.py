@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 import slicer
 
-from CurvedSectionsLib import WidgetSupport
+from CurvedSectionsLib.views import WidgetSupport
 
 REPO = Path(__file__).resolve().parents[1]
 MODULE_DIR = REPO / "CurvedSections"
@@ -45,7 +45,7 @@ PARAMETER_NODE_CLASS = "CurvedSectionsParameterNode"
 EXTENSION_FIELDS = ["HOMEPAGE", "CATEGORY", "CONTRIBUTORS", "DESCRIPTION", "ICONURL", "SCREENSHOTURLS", "DEPENDS"]
 SUPPORTED_INTERPRETERS = ["python3.10", "python3.11", "python3.12"]
 # Library subpackages that are not part of the Slicer module (they run outside Slicer, on other packages).
-NOT_PACKAGED_IN_SLICER = {"web"}
+NOT_PACKAGED_IN_SLICER = set()
 # What no file of the library may import (modules and their submodules), and the attributes of the slicer
 # module it may not read: they need the Slicer application (slicer-core has none of them).
 SLICER_APPLICATION_MODULES = ("qt", "ctk", "slicer.ScriptedLoadableModule", "slicer.parameterNodeWrapper",
@@ -248,27 +248,28 @@ def libraryFiles():
 
 
 def topLevelLibraryImports(path, packageDir=LIBRARY_DIR):
-    """Modules of its own package that a file imports at its top level (what a reload must see first):
-    relative imports, and absolute ones naming the package."""
+    """Modules of its own package that a file imports at its top level (what a reload must see first), as
+    dotted names below the package ("geometry.Curves"): relative imports, and absolute ones naming the package."""
+    def module(dotted):
+        return dotted if (packageDir / (dotted.replace(".", "/") + ".py")).exists() else None
+
+    def fromImport(base, names):
+        found = {module(f"{base}.{name}" if base else name) for name in names}
+        return found - {None} or ({module(base)} - {None} if base else set())
+
     imported = set()
     for node in ast.parse(path.read_text(encoding="utf-8")).body:
         if isinstance(node, ast.ImportFrom) and node.level == 1:
-            if node.module:
-                imported.add(node.module.split(".")[0])
-            else:
-                imported.update(alias.name for alias in node.names if (packageDir / f"{alias.name}.py").exists())
+            imported |= fromImport(node.module or "", [alias.name for alias in node.names])
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             parts = node.module.split(".")
             if parts[0] == packageDir.name:
-                if len(parts) > 1:
-                    imported.add(parts[1])
-                else:
-                    imported.update(alias.name for alias in node.names if (packageDir / f"{alias.name}.py").exists())
+                imported |= fromImport(".".join(parts[1:]), [alias.name for alias in node.names])
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 parts = alias.name.split(".")
                 if parts[0] == packageDir.name and len(parts) > 1:
-                    imported.add(parts[1])
+                    imported |= {module(".".join(parts[1:]))} - {None}
     return imported
 
 
@@ -291,13 +292,14 @@ def isWithin(module, parents):
 
 def assertReloadOrder(packageDir, submodules, listName):
     """submodules (a reload list) names every module of the package, each after those it imports at its top."""
-    modules = {path.stem for path in packageDir.glob("*.py") if path.stem != "__init__"}
+    modules = {".".join(path.relative_to(packageDir).with_suffix("").parts) for path in packageDir.rglob("*.py")
+               if path.stem != "__init__" and "__pycache__" not in path.parts}
     assert set(submodules) == modules, (
         f"{listName} misses {sorted(modules - set(submodules))}, has unknown {sorted(set(submodules) - modules)}")
     assert len(submodules) == len(set(submodules)), f"{listName} names a module twice"
     position = {name: index for index, name in enumerate(submodules)}
     for name in submodules:
-        for dependency in topLevelLibraryImports(packageDir / f"{name}.py", packageDir):
+        for dependency in topLevelLibraryImports(packageDir / (name.replace(".", "/") + ".py"), packageDir):
             if dependency in position:
                 assert position[dependency] < position[name], (
                     f"{name} imports {dependency} at its top: {dependency} must be reloaded first")
@@ -640,7 +642,9 @@ def test_every_library_and_user_interface_python_file_is_listed_in_the_module_cm
         assert not missing, f"files missing from MODULE_PYTHON_SCRIPTS in {MODULE_CMAKE}: {sorted(missing)}"
     absent = {entry for entry in listed if not (MODULE_DIR / entry).is_file()}
     assert not absent, f"MODULE_PYTHON_SCRIPTS lists files that do not exist: {sorted(absent)}"
-    assert "CurvedSectionsLib/WidgetSupport.py" in listed
+    # Nothing that Slicer does not need: the web front end runs outside Slicer (a pip extra).
+    assert listed == packageFiles(LIBRARY_DIR) | packageFiles(GUI_DIR) | {"CurvedSections.py"}, sorted(listed)
+    assert not any(entry.startswith("CurvedSectionsWeb/") for entry in listed)
     assert {"CurvedSectionsGui/__init__.py", "CurvedSectionsGui/Widget.py", "CurvedSectionsGui/SelfTest.py"} <= listed
 
 

@@ -14,10 +14,10 @@ import vtk
 from vtk.util import numpy_support
 
 from conftest import arrayChecksum
-from CurvedSectionsLib import MrmlAdapters as mrml
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
 from CurvedSectionsLib.Phantom import sampleAnatomy
-from CurvedSectionsLib.Sampling import applyHomogeneous, sampleArray
+from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray
 from sectionKinds import assertSectionInvariants, boundaryCurves, computeSection, onSurface
 
 MULTILINEAR_SHIFT_MM = np.array([4.0, -3.0, 5.0])

@@ -1,4 +1,4 @@
-"""The web app (CurvedSectionsLib.web): its controller headless, and the page end to end in a real browser.
+"""The web app (CurvedSectionsWeb): its controller headless, and the page end to end in a real browser.
 
 The browser tests start `curved-sections web` on 127.0.0.1 and a free port, and run Testing/web/e2e.js
 (playwright-core driving Debian's chromium), which clicks control points onto the axial slice view,
@@ -30,12 +30,14 @@ import numpy as np
 import pytest
 import slicer
 
-from CurvedSectionsLib import Cli, Mapping, Phantom
-from CurvedSectionsLib.Distortion import DISTORTION_COMPONENTS
+from CurvedSectionsLib.cli import Cli
+from CurvedSectionsLib.geometry import Mapping
+from CurvedSectionsLib import Phantom
+from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import addCurve, addVolumeFromArray, createScene
-from CurvedSectionsLib.web.Controller import (INTERACTIVE_FREEFORM_STEP_MM, SectionController, WebParameters,
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
+from CurvedSectionsWeb.Controller import (INTERACTIVE_FREEFORM_STEP_MM, SectionController, WebParameters,
                                               parseParameter)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -309,7 +311,7 @@ def test_the_web_command_refuses_a_bad_volume_in_one_line(tmp_path, content, mes
     path = tmp_path / "volume.nrrd"
     if content is not None:
         path.write_bytes(content)
-    run = subprocess.run([sys.executable, "-m", "CurvedSectionsLib.Cli", "web", "--volume", str(path), "--port", "0"],
+    run = subprocess.run([sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "web", "--volume", str(path), "--port", "0"],
                          capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, cwd=REPO)
     assert run.returncode == Cli.EXIT_BAD_INPUT
     lines = [line for line in run.stderr.splitlines() if line.startswith("curved-sections:")]
@@ -318,7 +320,7 @@ def test_the_web_command_refuses_a_bad_volume_in_one_line(tmp_path, content, mes
 
 
 def test_the_library_and_the_command_line_work_without_trame():
-    """Every library module but web/ imports with trame blocked, and a section runs through the CLI."""
+    """Every library module imports with trame blocked, and a section runs through the CLI."""
     blocker = (
         "import importlib.abc, pkgutil, sys\n"
         "class Block(importlib.abc.MetaPathFinder):\n"
@@ -327,11 +329,10 @@ def test_the_library_and_the_command_line_work_without_trame():
         "            raise ImportError(f'blocked: {name}')\n"
         "sys.meta_path.insert(0, Block())\n"
         "import CurvedSectionsLib\n"
-        "for module in pkgutil.iter_modules(CurvedSectionsLib.__path__):\n"
-        "    if module.name != 'web':\n"
-        "        __import__(f'CurvedSectionsLib.{module.name}')\n"
-        "import CurvedSectionsLib.web.Controller\n"  # the controller is MRML only, too
-        "from CurvedSectionsLib.Cli import main\n"
+        "for module in pkgutil.walk_packages(CurvedSectionsLib.__path__, 'CurvedSectionsLib.'):\n"
+        "    __import__(module.name)\n"
+        "import CurvedSectionsWeb.Controller\n"  # the controller is MRML only, too
+        "from CurvedSectionsLib.cli.Cli import main\n"
         "sys.exit(main(['web']))\n")
     run = subprocess.run([sys.executable, "-c", blocker], capture_output=True, text=True, timeout=120,
                          stdin=subprocess.DEVNULL)
@@ -341,7 +342,7 @@ def test_the_library_and_the_command_line_work_without_trame():
     moduleFiles = [moduleDir / "CurvedSections.py", *sorted((moduleDir / "CurvedSectionsGui").glob("*.py"))]
     for path in moduleFiles:  # the Slicer module: its file and its user interface package
         moduleText = path.read_text(encoding="utf-8")
-        assert "CurvedSectionsLib.web" not in moduleText and "trame" not in moduleText, path.name
+        assert "CurvedSectionsWeb" not in moduleText and "trame" not in moduleText, path.name
 
 
 # ---------------------------------------------------------------------------------------------
@@ -377,7 +378,7 @@ def browser_run():
     ARTIFACTS_DIR.mkdir(parents=True)
     started = time.monotonic()
     serverLog = open(ARTIFACTS_DIR / "server-stderr.log", "w", encoding="utf-8")
-    server = subprocess.Popen([sys.executable, "-m", "CurvedSectionsLib.Cli", "web", "--port", "0",
+    server = subprocess.Popen([sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "web", "--port", "0",
                                "--host", "127.0.0.1"], cwd=REPO, stdout=subprocess.PIPE, stderr=serverLog,
                               stdin=subprocess.DEVNULL, text=True)
     lines: queue.Queue = queue.Queue()

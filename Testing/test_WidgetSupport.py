@@ -1,4 +1,4 @@
-"""The module widget's MRML-only support (CurvedSectionsLib.WidgetSupport), on real MRML from slicer-core.
+"""The module widget's MRML-only support (CurvedSectionsLib.views.WidgetSupport), on real MRML from slicer-core.
 
 The widget itself needs the Slicer application; what it computes with nodes is here: the layout and its
 views, the library's parameters and outputs from a parameter node, the click chain from the flattened
@@ -14,11 +14,12 @@ import pytest
 import slicer
 import vtk
 
-from CurvedSectionsLib import Measurement, WidgetSupport
-from CurvedSectionsLib.Distortion import DISTORTION_COMPONENTS, OVERLAY_UNCOVERED
+from CurvedSectionsLib.mrml import Measurement
+from CurvedSectionsLib.views import WidgetSupport
+from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, OVERLAY_UNCOVERED
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
 
 

@@ -34,10 +34,12 @@ import numpy as np
 import vtk
 from vtk.util import numpy_support
 
-from CurvedSectionsLib import MrmlAdapters as mrml
-from CurvedSectionsLib import CompiledSampling, RuledSurface, Sampling
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.geometry import RuledSurface
+from CurvedSectionsLib.sampling import Sampling
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
-from CurvedSectionsLib.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
 
 if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
     sys.modules.setdefault("benchmark", sys.modules[__name__])
@@ -61,12 +63,12 @@ def machineDescription() -> str:
 
 
 def compiledSamplingAvailable() -> bool:
-    return CompiledSampling.available()
+    return Backend.available()
 
 
 def compiledSamplingDescription() -> str:
-    if not CompiledSampling.available():
-        return f"off ({CompiledSampling.unavailableReason()})"
+    if not Backend.available():
+        return f"off ({Backend.unavailableReason()})"
     import numba
     return f"numba {numba.__version__}"
 

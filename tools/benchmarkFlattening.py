@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from CurvedSectionsLib.CoonsSurface import CoonsSurface
-from CurvedSectionsLib.Flattening import flattenSurface
+from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
+from CurvedSectionsLib.geometry.Flattening import flattenSurface
 
 STEP_MM = 1.0
 

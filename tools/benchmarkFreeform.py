@@ -31,11 +31,11 @@ import time
 
 import numpy as np
 
-from CurvedSectionsLib import CoonsSurface as coonsModule
-from CurvedSectionsLib import Flattening as flatteningModule
+from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
+from CurvedSectionsLib.geometry import Flattening as flatteningModule
 from CurvedSectionsLib import Logic as logicModule
-from CurvedSectionsLib import MrmlAdapters as mrml
-from CurvedSectionsLib.Flattening import flattenSurface
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.geometry.Flattening import flattenSurface
 from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

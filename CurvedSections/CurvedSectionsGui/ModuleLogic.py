@@ -3,11 +3,11 @@
 import slicer
 from slicer.ScriptedLoadableModule import ScriptedLoadableModuleLogic
 
-from CurvedSectionsLib import WidgetSupport
+from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Logic import CurvedSectionsLogic as CurvedSectionsLibLogic
 from CurvedSectionsLib.Logic import RuledSectionParameters, SectionOutputs
 # The library makes the flattened volume reference its mapping volume under this role.
-from CurvedSectionsLib.MrmlAdapters import MAPPING_REFERENCE_ROLE
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE
 
 from .Parameters import CurvedSectionsParameterNode, SectionType
 

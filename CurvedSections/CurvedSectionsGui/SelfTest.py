@@ -12,7 +12,8 @@ import vtk
 import slicer
 from slicer.ScriptedLoadableModule import ScriptedLoadableModuleTest
 
-from CurvedSectionsLib import Measurement, WidgetSupport
+from CurvedSectionsLib.mrml import Measurement
+from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 from .ModuleLogic import CurvedSectionsLogic

@@ -1,5 +1,5 @@
 """The module panel: qt wiring, timers, dialogs and views. What it does with MRML nodes is in
-CurvedSectionsLib.WidgetSupport (tested without Slicer); sections are computed by the module logic."""
+CurvedSectionsLib.views.WidgetSupport (tested without Slicer); sections are computed by the module logic."""
 
 import contextlib
 import logging
@@ -15,7 +15,8 @@ from slicer.i18n import tr as _
 from slicer.ScriptedLoadableModule import ScriptedLoadableModuleWidget
 from slicer.util import VTKObservationMixin
 
-from CurvedSectionsLib import Measurement, WidgetSupport
+from CurvedSectionsLib.mrml import Measurement
+from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 
 from .ModuleLogic import CurvedSectionsLogic

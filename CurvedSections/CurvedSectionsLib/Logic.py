@@ -22,16 +22,16 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import slicer
 
-from . import MrmlAdapters as mrml
-from .CoonsSurface import BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
-from .Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
-from .Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
-from .Flattening import FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay
-from .Errors import CurvedSectionsError, SectionCancelled
-from .Mapping import surfaceNormals
-from .RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.geometry.CoonsSurface import BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
+from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
+from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
+from CurvedSectionsLib.geometry.Flattening import FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay
+from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
+from CurvedSectionsLib.geometry.Mapping import surfaceNormals
+from CurvedSectionsLib.geometry.RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
                            rulingVector)
-from .Sampling import applyHomogeneous, sampleArray, sampleArrayWorld, sampleRuledGrid, validateInterpolation
+from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld, sampleRuledGrid, validateInterpolation
 
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
@@ -45,7 +45,7 @@ PREVIEW_LINE_SAMPLES_PER_PIXEL = 1
 PREVIEW_MESH_STEP_FACTOR = 2
 
 PARAMETERS_ATTRIBUTE = "CurvedSections.Parameters"
-SECTION_TYPE_ATTRIBUTE = "CurvedSections.SectionType"  # ruled | freeform
+SECTION_TYPE_ATTRIBUTE = mrml.SECTION_TYPE_ATTRIBUTE
 
 # The class each given output node must have (and one it must not: a vector volume is a scalar volume).
 _OUTPUT_CLASSES = {

@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .Errors import CurvedSectionsError
+from CurvedSectionsLib.Errors import CurvedSectionsError
 
 # Hounsfield values of the materials.
 airHu = -1000.0

@@ -1,0 +1,524 @@
+"""What the Slicer module's widget needs besides the section logic, with MRML nodes only: no qt and no
+slicer.app, so that it runs (and is tested) without the Slicer application.
+
+- the layout of the module (slice views, 3D view, one slice view for the flattened image) and its
+  registration with a layout node;
+- the library's parameters and outputs from the module's parameter node;
+- the plane orientation of a free-form flattening from a markups plane or a slice view;
+- clicks in the flattened view: display position -> flattened frame -> pixel -> patient point, and back;
+- readings of markups placed on the flattened view (3D points, image and surface lengths);
+- display helpers: curves as tubes, nodes hidden from or shown only in the flattened view, the distortion
+  overlay (one measure of a free-form section's distortion map, coloured, over the flattened image);
+- when an auto-update recomputes (AutoUpdatePolicy; the widget's single-shot timer asks it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import time
+
+import numpy as np
+import slicer
+import vtk
+
+from CurvedSectionsLib.geometry import Mapping
+from CurvedSectionsLib.mrml import Measurement
+from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.geometry.Distortion import (DISTORTION_COMPONENTS, OVERLAY_OPACITY, OVERLAY_RANGES, OVERLAY_THRESHOLD, overlayColourTable,
+                         overlayValues)
+from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib.Logic import FreeformSectionParameters, RuledSectionParameters, SectionOutputs
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, nodeName
+
+# The slice view that shows the flattened image. It is in its own view group, so that Slicer's own
+# crosshair jumps (which move the views of one group together) never move it with the patient views.
+FLATTENED_VIEW_NAME = "CurvedSectionsFlattened"
+FLATTENED_VIEW_GROUP = 1
+PATIENT_VIEW_GROUP = 0
+PATIENT_SLICE_VIEW_NAMES = ("Red", "Yellow", "Green")
+# First layout id tried; ids held by other layouts are skipped (see registerLayout).
+LAYOUT_ID = 5601
+
+# Auto-update: a burst of changes (a dragged control point, a slider) is computed once, this long after
+# the last change; while a point is dragged, sections that took longer than SLOW_UPDATE_SECONDS wait
+# for the drag to end.
+AUTO_UPDATE_DELAY_MS = 150
+# A burst longer than this (a slider being dragged, a spin box held down) is computed meanwhile as well: once it
+# has lasted this long, a change leaves a running timer running, so sections follow at most about this plus
+# AUTO_UPDATE_DELAY_MS behind (sections that took longer than SLOW_UPDATE_SECONDS still wait for the burst's end).
+AUTO_UPDATE_MAX_WAIT_MS = 150
+# While a point is dragged, the section follows the mouse at most this long behind it (plus its computing).
+DRAG_UPDATE_DELAY_MS = 50
+SLOW_UPDATE_SECONDS = 0.5
+# Mouse press and release at most this far apart (display pixels) make a click, not a drag.
+CLICK_TOLERANCE_PIXELS = 3
+
+# The distortion overlay: "none" or one of Distortion.DISTORTION_COMPONENTS, shown as the flattened view's
+# foreground (the grid overlay stays its label layer), found from the distortion node by this reference.
+DISTORTION_OVERLAY_CHOICES = ("none",) + DISTORTION_COMPONENTS
+DISTORTION_OVERLAY_REFERENCE_ROLE = "CurvedSectionsDistortionOverlay"
+DISTORTION_OVERLAY_MEASURE_ATTRIBUTE = "CurvedSections.DistortionMeasure"
+_DISTORTION_OVERLAY_SOURCE_ATTRIBUTE = "CurvedSections.DistortionSource"  # the measure and the map's MTime
+# Its colour table (Distortion.OVERLAY_COLOUR_STOPS), made once per scene.
+DISTORTION_OVERLAY_COLOR_TAG = "CurvedSectionsDistortion"
+DISTORTION_OVERLAY_OPACITY = OVERLAY_OPACITY
+
+# Parameter node fields whose change recomputes the section (the others are display settings).
+COMPUTE_PARAMETER_NAMES = (
+    "inputVolume", "sectionType", "inputCurve", "inputCurves", "stepMm", "interpolation", "slabMode",
+    "slabThicknessMm", "slabSampleCount", "rotationDeg", "halfWidthMm", "referenceU", "planeOrientation",
+    "planeNode", "planeSliceViewName", "orientCurves", "gridSpacingMm",
+)
+
+
+def plainValue(value):
+    """A parameter value as the library takes it: enums by value, nodes by ID, lists as tuples."""
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, slicer.vtkMRMLNode):
+        return value.GetID()
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "ObservedList":
+        return tuple(plainValue(item) for item in value)
+    return value
+
+
+def computeKey(parameterNode) -> tuple:
+    """The values that determine the section: a change of any of them recomputes it."""
+    return tuple((name, plainValue(getattr(parameterNode, name))) for name in COMPUTE_PARAMETER_NAMES)
+
+
+def presentCurves(curveNodes) -> list:
+    """The curves of a list that are still in a scene (references to removed nodes read as None)."""
+    return [node for node in (curveNodes or []) if node is not None and node.GetScene() is not None]
+
+
+# --- Layout --------------------------------------------------------------------------------
+
+def _sliceView(tag: str, label: str, color: str, orientation: str, group: int) -> str:
+    return (f'<view class="vtkMRMLSliceNode" singletontag="{tag}">'
+            f'<property name="orientation" action="default">{orientation}</property>'
+            f'<property name="viewlabel" action="default">{label}</property>'
+            f'<property name="viewcolor" action="default">{color}</property>'
+            f'<property name="viewgroup" action="default">{group}</property>'
+            '</view>')
+
+
+def layoutDescription(flattenedViewName: str = FLATTENED_VIEW_NAME) -> str:
+    """3D view and the three patient slice views on top, the flattened image across the bottom (it is
+    usually much wider than high: the length of the curve by twice the half-width)."""
+    patientViews = "".join(
+        f"<item>{_sliceView(tag, label, color, orientation, PATIENT_VIEW_GROUP)}</item>"
+        for tag, label, color, orientation in (("Red", "R", "#F34A33", "Axial"),
+                                               ("Yellow", "Y", "#EDD54C", "Sagittal"),
+                                               ("Green", "G", "#6EB04B", "Coronal")))
+    return ('<layout type="vertical" split="true">'
+            '<item splitSize="600"><layout type="horizontal" split="true">'
+            '<item splitSize="600"><view class="vtkMRMLViewNode" singletontag="1">'
+            '<property name="viewlabel" action="default">1</property></view></item>'
+            f'<item splitSize="300"><layout type="vertical">{patientViews}</layout></item>'
+            '</layout></item>'
+            f'<item splitSize="400">{_sliceView(flattenedViewName, "F", "#8E7CC3", "Axial", FLATTENED_VIEW_GROUP)}'
+            '</item></layout>')
+
+
+def registerLayout(layoutNode, description: str | None = None, firstLayoutId: int = LAYOUT_ID) -> int:
+    """Registers the module's layout with a vtkMRMLLayoutNode; returns its id.
+
+    An id already holding another layout is skipped, one holding an earlier version of this layout
+    (it shows the flattened view) is updated.
+    """
+    description = description or layoutDescription()
+    layoutId = firstLayoutId
+    while layoutNode.IsLayoutDescription(layoutId):
+        existing = layoutNode.GetLayoutDescription(layoutId) or ""
+        if f'singletontag="{FLATTENED_VIEW_NAME}"' in existing:
+            if existing != description:
+                layoutNode.SetLayoutDescription(layoutId, description)
+            return layoutId
+        layoutId += 1
+    if not layoutNode.AddLayoutDescription(layoutId, description):
+        raise CurvedSectionsError(f"could not register the Curved Sections layout (id {layoutId})")
+    return layoutId
+
+
+def sliceNodeByName(scene, viewName: str):
+    node = scene.GetNodeByID(f"vtkMRMLSliceNode{viewName}")
+    if node is None:
+        for candidate in scene.GetNodesByClass("vtkMRMLSliceNode"):
+            if candidate.GetLayoutName() == viewName:
+                return candidate
+    return node
+
+
+def viewNodeIds(scene, excluded=()) -> list:
+    """IDs of every slice and 3D view node of the scene but the excluded ones."""
+    excluded = set(excluded)
+    ids = []
+    for className in ("vtkMRMLSliceNode", "vtkMRMLViewNode"):
+        for node in scene.GetNodesByClass(className):
+            if node.GetID() not in excluded:
+                ids.append(node.GetID())
+    return ids
+
+
+def _displayNodes(displayableNode):
+    if displayableNode is None:
+        return []
+    if displayableNode.GetDisplayNode() is None:
+        displayableNode.CreateDefaultDisplayNodes()
+    return [displayableNode.GetNthDisplayNode(index) for index in range(displayableNode.GetNumberOfDisplayNodes())
+            if displayableNode.GetNthDisplayNode(index) is not None]
+
+
+def hideInView(displayableNode, viewNodeId: str) -> None:
+    """Shows a node in every view but one (patient-space nodes in the flattened view would lie on the
+    flattened image at meaningless places). An explicit list of views replaces "all views"."""
+    scene = displayableNode.GetScene() if displayableNode is not None else None
+    for displayNode in _displayNodes(displayableNode):
+        shown = list(displayNode.GetViewNodeIDs())
+        if not shown:  # all views
+            others = viewNodeIds(scene, excluded=[viewNodeId])
+            if others:
+                displayNode.SetViewNodeIDs(others)
+        elif viewNodeId in shown:
+            displayNode.SetViewNodeIDs([view for view in shown if view != viewNodeId])
+
+
+def showOnlyInView(displayableNode, viewNodeId: str) -> None:
+    """Markups placed on the flattened image live in its frame: they are shown there only."""
+    for displayNode in _displayNodes(displayableNode):
+        if list(displayNode.GetViewNodeIDs()) != [viewNodeId]:
+            displayNode.SetViewNodeIDs([viewNodeId])
+
+
+def showCurveAsTube(curveNode, diameterMm: float) -> None:
+    """The curve drawn as a tube of the given diameter in 3D (and as such in the slice views)."""
+    for displayNode in _displayNodes(curveNode):
+        if not displayNode.IsA("vtkMRMLMarkupsDisplayNode"):
+            continue
+        if displayNode.GetCurveLineSizeMode() != slicer.vtkMRMLMarkupsDisplayNode.UseLineDiameter:
+            displayNode.SetCurveLineSizeMode(slicer.vtkMRMLMarkupsDisplayNode.UseLineDiameter)
+        if displayNode.GetLineDiameter() != diameterMm:
+            displayNode.SetLineDiameter(float(diameterMm))
+
+
+def showInFlattenedView(sliceNode, flattenedVolumeNode, labelVolumeNode=None, labelOpacity: float = 0.6,
+                        foregroundVolumeNode=None, foregroundOpacity: float = DISTORTION_OVERLAY_OPACITY) -> None:
+    """The flattened image as the background of the flattened view, the grid overlay (or nothing) as its
+    label layer, the distortion overlay (or nothing) as its foreground, the view turned into the image's
+    plane. Fitting needs the slice logic (the caller)."""
+    compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(sliceNode)
+    if compositeNode is None:
+        raise CurvedSectionsError(f"slice view {sliceNode.GetLayoutName()} has no composite node")
+    flattenedId = flattenedVolumeNode.GetID() if flattenedVolumeNode is not None else None
+    labelId = labelVolumeNode.GetID() if labelVolumeNode is not None else None
+    foregroundId = foregroundVolumeNode.GetID() if foregroundVolumeNode is not None else None
+    if compositeNode.GetBackgroundVolumeID() != flattenedId:
+        compositeNode.SetBackgroundVolumeID(flattenedId)
+    if compositeNode.GetForegroundVolumeID() != foregroundId:
+        compositeNode.SetForegroundVolumeID(foregroundId)
+    if foregroundId is not None and compositeNode.GetForegroundOpacity() != foregroundOpacity:
+        compositeNode.SetForegroundOpacity(foregroundOpacity)
+    if compositeNode.GetLabelVolumeID() != labelId:
+        compositeNode.SetLabelVolumeID(labelId)
+    if labelId is not None:
+        compositeNode.SetLabelOpacity(labelOpacity)
+    if flattenedVolumeNode is not None:
+        sliceNode.RotateToVolumePlane(flattenedVolumeNode)
+
+
+def updateDistortionOverlay(scene, distortionVolumeNode, measure: str):
+    """The distortion overlay of a free-form section's distortion node, updated from its map: a scalar volume of
+    one measure (DISTORTION_OVERLAY_CHOICES), coloured from blue at the low end of its Distortion.OVERLAY_RANGES
+    range to red at the high end (beyond it, the end colours), transparent off the surface (a threshold), with
+    the map's geometry. Made once per distortion node and found from it after (a node reference), and left as
+    it is while the map and the measure are (the front ends call this at every refresh of the view); None for
+    "none" or where there is no map yet."""
+    if measure not in DISTORTION_OVERLAY_CHOICES:
+        raise CurvedSectionsError(
+            f"unknown distortion overlay {measure!r}: one of {', '.join(DISTORTION_OVERLAY_CHOICES)}")
+    imageData = distortionVolumeNode.GetImageData() if distortionVolumeNode is not None else None
+    if measure == "none" or imageData is None or imageData.GetPointData().GetScalars() is None:
+        return None
+    overlay = distortionVolumeNode.GetNodeReference(DISTORTION_OVERLAY_REFERENCE_ROLE)
+    source = f"{measure} {imageData.GetMTime()}"  # the map's version: unchanged, the overlay is left as it is
+    if overlay is not None and overlay.GetAttribute(_DISTORTION_OVERLAY_SOURCE_ATTRIBUTE) == source:
+        return overlay
+    # the components checked before any node is made
+    values = overlayValues(slicer.util.arrayFromVolume(distortionVolumeNode)[0], measure)
+    if overlay is None:
+        overlay = mrml.addNode(scene, "vtkMRMLScalarVolumeNode", f"{nodeName(distortionVolumeNode)} overlay")
+        distortionVolumeNode.SetNodeReferenceID(DISTORTION_OVERLAY_REFERENCE_ROLE, overlay.GetID())
+    mrml.updateVolumeNodeSharingArray(overlay, values[np.newaxis], mrml.ijkToRasMatrix(distortionVolumeNode))
+    overlay.SetAttribute(DISTORTION_OVERLAY_MEASURE_ATTRIBUTE, measure)
+    overlay.SetAttribute(_DISTORTION_OVERLAY_SOURCE_ATTRIBUTE, source)
+    if overlay.GetDisplayNode() is None:
+        overlay.CreateDefaultDisplayNodes()
+    display = overlay.GetDisplayNode()
+    low, high = OVERLAY_RANGES[measure]
+    with slicer.util.NodeModify(display):
+        display.AutoWindowLevelOff()
+        display.SetWindowLevel(high - low, (high + low) / 2)
+        display.AutoThresholdOff()
+        display.SetApplyThreshold(1)
+        display.SetThreshold(OVERLAY_THRESHOLD, float(np.finfo(np.float32).max))
+        display.SetAndObserveColorNodeID(distortionColorNode(scene).GetID())
+    return overlay
+
+
+def distortionColorNode(scene):
+    """The distortion overlay's colour table (Distortion.overlayColourTable), the scene's singleton of tag
+    DISTORTION_OVERLAY_COLOR_TAG: added the first time."""
+    node = scene.GetSingletonNode(DISTORTION_OVERLAY_COLOR_TAG, "vtkMRMLColorTableNode")
+    if node is not None:
+        return node
+    node = scene.CreateNodeByClass("vtkMRMLColorTableNode")
+    node.SetSingletonTag(DISTORTION_OVERLAY_COLOR_TAG)
+    node.SetName("CurvedSections distortion")
+    node.SetTypeToUser()
+    table = overlayColourTable()
+    node.SetNumberOfColors(len(table))
+    for index, colour in enumerate(table):
+        node.SetColor(index, *colour, 1.0)
+    node.GetLookupTable().SetRange(0, len(table) - 1)
+    scene.AddNode(node)
+    node.UnRegister(None)  # CreateNodeByClass's reference: the scene keeps the node
+    return node
+
+
+def showVolumeInEmptyViews(scene, volumeNode, viewNames=PATIENT_SLICE_VIEW_NAMES) -> None:
+    """The input volume as the background of the patient slice views that show nothing yet."""
+    for viewName in viewNames:
+        sliceNode = sliceNodeByName(scene, viewName)
+        compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(sliceNode) if sliceNode else None
+        if compositeNode is not None and not compositeNode.GetBackgroundVolumeID() and volumeNode is not None:
+            compositeNode.SetBackgroundVolumeID(volumeNode.GetID())
+
+
+# --- Parameters ----------------------------------------------------------------------------
+
+def _slab(parameterNode) -> dict:
+    return {"slabMode": plainValue(parameterNode.slabMode), "slabThicknessMm": float(parameterNode.slabThicknessMm),
+            "slabSampleCount": int(parameterNode.slabSampleCount)}
+
+
+def ruledSectionParameters(parameterNode) -> RuledSectionParameters:
+    p = parameterNode
+    return RuledSectionParameters(rotationDeg=float(p.rotationDeg), halfWidthMm=float(p.halfWidthMm),
+                                  stepMm=float(p.stepMm), interpolation=str(p.interpolation), **_slab(p))
+
+
+def planeNormal_RAS(parameterNode, scene):
+    """The normal of the planes along which a free-form flattening keeps distances: None (automatic), the
+    normal of a markups plane, or the normal of a slice view (its slice-to-RAS z axis), in world RAS."""
+    orientation = plainValue(parameterNode.planeOrientation)
+    if orientation == "automatic":
+        return None
+    if orientation == "planeNode":
+        planeNode = parameterNode.planeNode
+        if planeNode is None:
+            raise CurvedSectionsError("select a markups plane for the plane orientation")
+        if not planeNode.GetIsPlaneValid():
+            raise CurvedSectionsError(f"plane {nodeName(planeNode)} is not placed yet")
+        normal = [0.0, 0.0, 0.0]
+        planeNode.GetNormalWorld(normal)
+        return tuple(float(value) for value in normal)
+    if orientation == "sliceView":
+        sliceNode = sliceNodeByName(scene, parameterNode.planeSliceViewName)
+        if sliceNode is None:
+            raise CurvedSectionsError(f"there is no slice view {parameterNode.planeSliceViewName}")
+        sliceToRas = sliceNode.GetSliceToRAS()
+        return tuple(float(sliceToRas.GetElement(row, 2)) for row in range(3))
+    raise CurvedSectionsError(f"unknown plane orientation {orientation!r}")
+
+
+def freeformSectionParameters(parameterNode, scene, preview: bool = False) -> FreeformSectionParameters:
+    """The library's parameters from the parameter node; preview: while a control point is dragged (with the
+    distortion map where the distortion overlay is shown)."""
+    p = parameterNode
+    return FreeformSectionParameters(stepMm=float(p.stepMm), interpolation=str(p.interpolation),
+                                     orientCurves=bool(p.orientCurves), referenceU=float(p.referenceU),
+                                     planeNormal_RAS=planeNormal_RAS(p, scene), gridSpacingMm=float(p.gridSpacingMm),
+                                     preview=bool(preview),
+                                     previewDistortion=bool(preview) and plainValue(p.distortionOverlay) != "none",
+                                     **_slab(p))
+
+
+def sectionOutputs(parameterNode) -> SectionOutputs:
+    """The output nodes of the last computation (None where there is none yet), the mapping volume
+    found through the flattened volume's reference: the library updates given nodes in place."""
+    p = parameterNode
+    flattened = p.outputFlattenedVolume
+    mapping = flattened.GetNodeReference(MAPPING_REFERENCE_ROLE) if flattened is not None else None
+    return SectionOutputs(surfaceModelNode=p.outputSurfaceModel, flattenedVolumeNode=flattened,
+                          mappingVolumeNode=mapping, gridOverlayVolumeNode=p.outputGridOverlay,
+                          distortionVolumeNode=p.outputDistortionMap)
+
+
+def storeOutputs(parameterNode, outputs: SectionOutputs) -> None:
+    """Keeps the output nodes in the parameter node, so that the next computation reuses them."""
+    p = parameterNode
+    with slicer.util.NodeModify(p.parameterNode):
+        p.outputSurfaceModel = outputs.surfaceModelNode
+        p.outputFlattenedVolume = outputs.flattenedVolumeNode
+        if outputs.gridOverlayVolumeNode is not None:
+            p.outputGridOverlay = outputs.gridOverlayVolumeNode
+        if outputs.distortionVolumeNode is not None:
+            p.outputDistortionMap = outputs.distortionVolumeNode
+
+
+# --- Between the flattened view and the patient --------------------------------------------
+
+def displayToWorld(sliceNode, x: float, y: float) -> np.ndarray:
+    """The world point under display position (x, y) of a slice view (the view's XY-to-RAS)."""
+    return np.array(sliceNode.GetXYToRAS().MultiplyPoint((float(x), float(y), 0.0, 1.0))[:3])
+
+
+def worldToDisplay(sliceNode, point_World) -> np.ndarray:
+    """Display position (x, y) of a world point in a slice view (the inverse of displayToWorld)."""
+    rasToXy = vtk.vtkMatrix4x4()
+    vtk.vtkMatrix4x4.Invert(sliceNode.GetXYToRAS(), rasToXy)
+    return np.array(rasToXy.MultiplyPoint((*map(float, point_World), 1.0))[:2])
+
+
+@dataclasses.dataclass
+class FlattenedPick:
+    """A point of the flattened view: its continuous pixel (i, j) and its 3D point (None off the section)."""
+    pixel_IJ: tuple
+    point_RAS: np.ndarray | None
+
+
+def flattenedPointToPatient(flattenedVolumeNode, point_World) -> FlattenedPick:
+    """The patient point of a point given in the flattened volume's frame (where the flattened view and
+    markups placed on it are), by bilinear interpolation of the mapping between pixel centres."""
+    pixel = Measurement.worldToPixels(flattenedVolumeNode, np.asarray(point_World, dtype=float))[0]
+    point = Mapping.pixelToPoint(Measurement.flattenedMapping(flattenedVolumeNode), pixel)
+    onSection = bool(np.all(np.isfinite(point)))
+    return FlattenedPick((float(pixel[0]), float(pixel[1])), point if onSection else None)
+
+
+def patientPointToFlattenedWorld(flattenedVolumeNode, point_RAS, toleranceMm: float):
+    """Where a patient point is in the flattened view (its frame), or None if it is farther than
+    toleranceMm from the section."""
+    try:
+        return np.asarray(Measurement.patientPointToFlattened(flattenedVolumeNode, point_RAS, toleranceMm)
+                          ["flattened_RAS"], dtype=float)
+    except CurvedSectionsError:
+        return None
+
+
+def crosshairTolerance(flattenedVolumeNode) -> float:
+    """How far off the section a crosshair position may be and still be shown on the flattened view."""
+    return max(2.0 * float(flattenedVolumeNode.GetSpacing()[0]), 2.0)
+
+
+# --- Markups placed on the flattened view --------------------------------------------------
+
+@dataclasses.dataclass
+class PointReading:
+    label: str
+    pixel_IJ: tuple
+    point_RAS: np.ndarray | None  # None: the point is off the section
+
+
+def readMarkupsOnFlattened(flattenedVolumeNode, markupsNode) -> dict:
+    """What a markups node placed on the flattened view means in the patient.
+
+    {"kind": "points", "points": [PointReading]} for a point list (defined points only, in order);
+    {"kind": "length", ...measureOnFlattened...} for a line or curve with at least 2 points;
+    {"kind": "incomplete"} for a line or curve still being placed.
+    """
+    if markupsNode.IsA("vtkMRMLMarkupsCurveNode") or markupsNode.IsA("vtkMRMLMarkupsLineNode"):
+        if markupsNode.GetNumberOfDefinedControlPoints() < 2:
+            return {"kind": "incomplete"}
+        return {"kind": "length", **Measurement.measureOnFlattened(flattenedVolumeNode, markupsNode)}
+    mapping = Measurement.flattenedMapping(flattenedVolumeNode)
+    readings = []
+    for index in range(markupsNode.GetNumberOfControlPoints()):
+        if markupsNode.GetNthControlPointPositionStatus(index) != slicer.vtkMRMLMarkupsNode.PositionDefined:
+            continue
+        pixel = Measurement.worldToPixels(flattenedVolumeNode, markupsNode.GetNthControlPointPositionWorld(index))[0]
+        point = Mapping.pixelToPoint(mapping, pixel)
+        readings.append(PointReading(markupsNode.GetNthControlPointLabel(index), (float(pixel[0]), float(pixel[1])),
+                                     point if np.all(np.isfinite(point)) else None))
+    return {"kind": "points", "points": readings}
+
+
+# --- Auto-update ---------------------------------------------------------------------------
+
+class AutoUpdatePolicy:
+    """Decides when a changed input recomputes the section; the widget owns the timer.
+
+    Every change (re)starts the single-shot timer, so a burst of changes is computed once, delayMs
+    after the last; a burst that goes on for longer than maxWaitMs (a slider being dragged) leaves the timer
+    running from then on, so that the section follows it meanwhile (fast sections only). While a control point is dragged, a change leaves a running timer running instead, so
+    that the section follows the mouse, at most dragDelayMs behind it (a restart at every mouse move would
+    wait for the mouse to stop), and the free-form sections computed then are previews
+    (FreeformSectionParameters.preview); the full section follows when the drag ends. A section that took
+    longer than slowSeconds last time is only computed when the drag ends.
+    """
+
+    def __init__(self, delayMs: int = AUTO_UPDATE_DELAY_MS, slowSeconds: float = SLOW_UPDATE_SECONDS,
+                 dragDelayMs: int = DRAG_UPDATE_DELAY_MS, maxWaitMs: int = AUTO_UPDATE_MAX_WAIT_MS,
+                 clock=time.monotonic):
+        self.delayMs = delayMs
+        self.maxWaitMs = maxWaitMs
+        self._clock = clock
+        self._burstStarted = None  # the clock's time of the first change not yet computed
+        self.dragDelayMs = dragDelayMs
+        self.slowSeconds = slowSeconds
+        self.lastSeconds = 0.0
+        self.pending = False
+        self.previewShown = False  # the outputs hold a preview: the drag's end recomputes them
+        self._dragged = set()
+
+    @property
+    def dragging(self) -> bool:
+        return bool(self._dragged)
+
+    @property
+    def timerDelayMs(self) -> int:
+        """The timer's interval for a start now: dragDelayMs while a point is dragged, delayMs otherwise."""
+        return self.dragDelayMs if self.dragging else self.delayMs
+
+    @property
+    def preview(self) -> bool:
+        """Whether a section computed now is a preview: while a control point is dragged."""
+        return self.dragging
+
+    def inputChanged(self, timerActive: bool = False) -> bool:
+        """An input changed: True to (re)start the timer now; False to leave it as it is (while a point is
+        dragged, or once a burst of changes has lasted maxWaitMs, a running timer keeps running) or to wait for
+        the drag to end (slow sections)."""
+        now = self._clock()
+        if not self.pending or self._burstStarted is None:
+            self._burstStarted = now
+        self.pending = True
+        if self.dragging and (timerActive or self.lastSeconds > self.slowSeconds):
+            return False
+        if (timerActive and not self.dragging and self.lastSeconds <= self.slowSeconds
+                and (now - self._burstStarted) * 1000 >= self.maxWaitMs):
+            return False  # a long burst: the running timer fires, the section follows it
+        return True
+
+    def dragStarted(self, key) -> None:
+        self._dragged.add(key)
+
+    def dragEnded(self, key) -> bool:
+        """A drag ended: True to start the timer (a change is waiting, or the outputs hold a preview, and no
+        other drag goes on)."""
+        self._dragged.discard(key)
+        return (self.pending or self.previewShown) and not self.dragging
+
+    def started(self, preview: bool = False) -> None:
+        self.pending = False
+        self._burstStarted = None
+        self.previewShown = preview
+
+    def finished(self, seconds: float) -> None:
+        self.lastSeconds = float(seconds)
+
+    def cancel(self) -> None:
+        self.pending = False
+        self._burstStarted = None

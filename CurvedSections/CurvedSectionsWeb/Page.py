@@ -1,0 +1,177 @@
+"""The page: Slicer's views in a grid, and the side panel that sets the section.
+
+Element ids (cs-...) and the view anchors (.cs-view-anchor[data-view=Red], whose parent element is
+the view's area) are what the browser tests address; keep them stable.
+"""
+
+from __future__ import annotations
+
+from trame.ui.vuetify3 import VAppLayout
+from trame.widgets import client, html
+from trame.widgets import vuetify3 as v3
+from trame_slicer.app.ui import create_vertical_slice_view_gutter_ui, create_vertical_view_gutter_ui
+from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, ViewProps, ViewType
+
+from CurvedSectionsLib.views import WidgetSupport
+
+PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
+THREED_VIEW = "ThreeD"
+FLATTENED_VIEW = "Flattened"
+PANEL_WIDTH_PIXELS = 360
+
+_CSS = """
+html { overflow-y: hidden; }
+.cs-panel .v-input { margin-bottom: 2px; }
+.cs-flattened-empty { position: absolute; inset: 0; display: flex; align-items: center; justify-content: center;
+  text-align: center; padding: 24px; color: #bbb; pointer-events: none; font-size: 0.9rem; }
+.cs-view-title { position: absolute; top: 4px; right: 8px; color: #ddd; font-size: 0.75rem; pointer-events: none; }
+"""
+
+_PLANE_ITEMS = [{"title": "automatic (main axis of u0 curve)", "value": "auto"},
+                {"title": "R-L (normal along R)", "value": "R"}, {"title": "A-P (normal along A)", "value": "A"},
+                {"title": "S-I (normal along S)", "value": "S"}, {"title": "custom normal", "value": "custom"}]
+_DISTORTION_ITEMS = [{"title": "no distortion overlay", "value": "none"},
+                     {"title": "angular distortion (blue 1, red 1.5)", "value": "angularDistortion"},
+                     {"title": "area ratio (blue 0.5, red 1.5)", "value": "areaRatio"},
+                     {"title": "length ratio across the lines (blue 0.5, red 1.5)", "value": "lengthRatioAcrossLines"}]
+_SLAB_ITEMS = [{"title": "no slab", "value": "none"}, {"title": "maximum (MIP)", "value": "max"},
+               {"title": "minimum (MinIP)", "value": "min"}, {"title": "mean", "value": "mean"}]
+
+
+def flattenedViewDefinition() -> ViewLayoutDefinition:
+    return ViewLayoutDefinition(FLATTENED_VIEW, ViewType.SLICE_VIEW,
+                                ViewProps(orientation="Axial", label="F", color="#b36ad9", group=WidgetSupport.FLATTENED_VIEW_GROUP))
+
+
+def pageLayout() -> Layout:
+    """Slice views on top; the 3D view and the flattened image below."""
+    slices = Layout(LayoutDirection.Horizontal, [ViewLayoutDefinition.axial_view(), ViewLayoutDefinition.coronal_view(),
+                                                 ViewLayoutDefinition.sagittal_view()])
+    bottom = Layout(LayoutDirection.Horizontal, [ViewLayoutDefinition.threed_view(), flattenedViewDefinition()])
+    return Layout(LayoutDirection.Vertical, [slices, bottom])
+
+
+def _viewAnchor(tag: str, title: str) -> None:
+    html.Div(classes="cs-view-anchor", style="display: none", raw_attrs=[f'data-view="{tag}"'])
+    html.Div(title, classes="cs-view-title")
+
+
+def sliceViewGutter(server, viewId, view) -> None:
+    """trame-slicer's gutter (reset, show in 3D, slice slider) on patient views; reset only on the flattened one."""
+    tag = view.get_singleton_tag()
+    if tag != FLATTENED_VIEW:
+        create_vertical_slice_view_gutter_ui(server, viewId, view)
+        _viewAnchor(tag, {"Red": "axial", "Green": "coronal", "Yellow": "sagittal"}.get(tag, tag))
+        return
+    create_vertical_view_gutter_ui(server, viewId, view)
+    html.Div("{{ cs_messageText }}", v_if="!cs_hasFlattened", classes="cs-flattened-empty", id="cs-flattened-empty")
+    html.Div("not up to date", v_if="cs_hasFlattened && !cs_sectionCurrent", classes="cs-view-title",
+             style="top: 22px; color: #ffb74d")
+    _viewAnchor(tag, "flattened image (click: show the point in the slice views)")
+
+
+def threeDViewGutter(server, viewId, view) -> None:
+    create_vertical_view_gutter_ui(server, viewId, view)
+    _viewAnchor(THREED_VIEW, "3D")
+
+
+def _numberField(label: str, stateName: str, elementId: str, **kwargs) -> None:
+    v3.VTextField(label=label, v_model=(stateName,), type="number", density="compact", hide_details="auto",
+                  variant="outlined", id=elementId, **kwargs)
+
+
+def _curveList() -> None:
+    with html.Div(classes="d-flex ga-2 flex-wrap"):
+        v3.VBtn("New curve", id="cs-new-curve", prepend_icon="mdi-plus", size="small", color="primary",
+                click="trigger('cs_newCurve')")
+        v3.VBtn("Place points", id="cs-place", v_if="!cs_placing", size="small", prepend_icon="mdi-cursor-default-click",
+                disabled=("!cs_curves.length",), click="trigger('cs_placePoints')")
+        v3.VBtn("Done placing", id="cs-stop", v_else=True, size="small", color="warning", prepend_icon="mdi-check",
+                click="trigger('cs_stopPlacing')")
+    html.Div("{{ cs_placing ? 'Click on a slice view to add points to the selected curve; drag points to move them.'"
+             " : 'Drag a curve\\'s points on the slice views to move them.' }}", classes="text-caption text-grey")
+    with v3.VList(density="compact", id="cs-curve-list", classes="py-0", bg_color="transparent"):
+        with v3.VListItem(v_for="curve in cs_curves", key="curve.id", classes="cs-curve px-1",
+                          active=("curve.active",), click="trigger('cs_selectCurve', [curve.id])",
+                          raw_attrs=[':data-curve-id="curve.id"', ':data-curve-name="curve.name"']):
+            with v3.Template(v_slot_prepend=True):
+                v3.VIcon("mdi-vector-polyline", color=("curve.color",), classes="mr-2")
+            v3.VListItemTitle("{{ curve.index + 1 }}. {{ curve.name }}")
+            v3.VListItemSubtitle("{{ curve.numberOfControlPoints }} points")
+            with v3.Template(v_slot_append=True):
+                for icon, elementClass, offset, disabled in (("mdi-arrow-up", "cs-curve-up", -1, "curve.index === 0"),
+                                                             ("mdi-arrow-down", "cs-curve-down", 1,
+                                                              "curve.index === cs_curves.length - 1")):
+                    v3.VBtn(icon=icon, size="x-small", variant="text", classes=elementClass, disabled=(disabled,),
+                            raw_attrs=[f"@click.stop=\"trigger('cs_moveCurve', [curve.id, {offset}])\""])
+                v3.VBtn(icon="mdi-delete-outline", size="x-small", variant="text", classes="cs-curve-delete",
+                        raw_attrs=["@click.stop=\"trigger('cs_deleteCurve', [curve.id])\""])
+
+
+def _panel() -> None:
+    with html.Div(classes="cs-panel pa-3 d-flex flex-column ga-2"):
+        html.Div("CurvedSections", classes="text-h6")
+        html.Div("volume: {{ cs_volumeName }}", classes="text-caption text-grey", id="cs-volume-name")
+        v3.VAlert(id="cs-message", type=("cs_messageLevel",), text=("cs_messageText",), density="compact",
+                  variant="tonal", raw_attrs=[':data-level="cs_messageLevel"'])
+        html.Div("{{ cs_info }}", id="cs-info", classes="text-caption")
+
+        html.Div("Section", classes="text-subtitle-2 mt-1")
+        with v3.VBtnToggle(v_model=("cs_sectionType",), mandatory=True, density="compact", color="primary",
+                           divided=True, variant="outlined", id="cs-section-type"):
+            v3.VBtn("Ruled", value="ruled", id="cs-type-ruled")
+            v3.VBtn("Free-form", value="freeform", id="cs-type-freeform")
+        html.Div("{{ cs_sectionType === 'ruled' ? 'A ruled surface along the selected curve.' : "
+                 "'A Coons surface through all curves, in list order.' }}", classes="text-caption text-grey")
+
+        html.Div("Curves", classes="text-subtitle-2 mt-1")
+        _curveList()
+
+        html.Div("Parameters", classes="text-subtitle-2 mt-1")
+        with html.Div(v_if="cs_sectionType === 'ruled'", classes="d-flex flex-column ga-2"):
+            v3.VSlider(label="Rotation", v_model=("cs_rotationDeg",), min=-180, max=180, step=1, thumb_label=True,
+                       hide_details=True, density="compact", id="cs-rotation")
+            _numberField("Half-width (mm)", "cs_halfWidthMm", "cs-half-width")
+        with html.Div(v_else=True, classes="d-flex flex-column ga-2"):
+            v3.VSlider(label="Reference u0", v_model=("cs_referenceU",), min=0, max=1, step=0.05, thumb_label=True,
+                       hide_details=True, density="compact", id="cs-reference-u")
+            v3.VSelect(label="Distances kept along planes", v_model=("cs_planeOrientation",),
+                       items=("cs_planeItems", _PLANE_ITEMS), density="compact", hide_details=True,
+                       variant="outlined", id="cs-plane-orientation")
+            v3.VTextField(label="Plane normal x, y, z (RAS)", v_model=("cs_planeNormal",), density="compact",
+                          hide_details="auto", variant="outlined", id="cs-plane-normal",
+                          v_if="cs_planeOrientation === 'custom'")
+            v3.VCheckbox(label="Show the distance grid", v_model=("cs_showGrid",), density="compact",
+                         hide_details=True, id="cs-show-grid")
+            v3.VSelect(label="Distortion overlay", v_model=("cs_distortionOverlay",),
+                       items=("cs_distortionItems", _DISTORTION_ITEMS), density="compact", hide_details=True,
+                       variant="outlined", id="cs-distortion-overlay")
+        _numberField("Step (mm)", "cs_stepMm", "cs-step")
+        v3.VSelect(label="Interpolation", v_model=("cs_interpolation",),
+                   items=("cs_interpolationItems", ["nearest", "linear", "cubic"]), density="compact",
+                   hide_details=True, variant="outlined", id="cs-interpolation")
+        with html.Div(classes="d-flex ga-2"):
+            v3.VSelect(label="Slab", v_model=("cs_slabMode",), items=("cs_slabItems", _SLAB_ITEMS), density="compact",
+                       hide_details=True, variant="outlined", id="cs-slab-mode", style="flex: 1")
+            _numberField("Thickness (mm)", "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
+                         disabled=("cs_slabMode === 'none'",))
+
+        v3.VBtn("Save outputs", id="cs-save", prepend_icon="mdi-download", color="success", classes="mt-2",
+                disabled=("!cs_canSave",),
+                click="utils.download('curved-section-' + cs_sectionType + '.zip', trigger('cs_download'), "
+                      "'application/zip')")
+        html.Div("flattened NRRD, mapping, mask, surface model, preview, report and the curves, as the command line "
+                 "writes them", classes="text-caption text-grey")
+
+
+def buildPage(app):
+    """The whole page for a CurvedSectionsWebApp; returns the trame layout."""
+    with VAppLayout(app.server, full_height=True) as layout:
+        layout.root.theme = "dark"
+        client.Style(_CSS)
+        with v3.VNavigationDrawer(permanent=True, width=PANEL_WIDTH_PIXELS, location="left", id="cs-side-panel"):
+            _panel()
+        with v3.VMain(style="height: 100vh"):
+            with html.Div(style="height: 100%; display: flex; flex-direction: column"):
+                app.layoutManager.initialize_layout_grid(layout)
+    return layout
