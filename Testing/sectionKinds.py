@@ -15,7 +15,7 @@ import numpy as np
 from vtk.util import numpy_support
 
 from CurvedSectionsLib.files import FileIO
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
 from CurvedSectionsLib.geometry.RuledSurface import pcaFrame, rulingVector
 
@@ -64,7 +64,7 @@ def computeSection(kind, scene, volumeNode, curveNodes, stepMm=1.0, halfWidthMm=
 
     freeformParameters are further fields of FreeformSectionParameters (referenceU, planeNormal_RAS, ...).
     """
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     if kind == "ruled":
         if freeformParameters:
             raise TypeError(f"not parameters of a ruled section: {', '.join(freeformParameters)}")

@@ -9,7 +9,7 @@ import slicer
 
 from conftest import arrayChecksum, nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray
 from sectionKinds import SECTION_KINDS, boundaryCurves
 from test_Safety import inputState, outputState
@@ -70,7 +70,7 @@ def test_a_cancel_is_not_an_error_of_the_input():
 def test_progress_rises_from_zero_to_one_between_the_stages(inputs, slab):
     kind, scene, volume, curves = inputs
     progress = Recorder()
-    result = compute(kind, CurvedSectionsLogic(scene), volume, curves, progress, slab=slab)
+    result = compute(kind, SectionLogic(scene), volume, curves, progress, slab=slab)
     fractions = [fraction for fraction, _ in progress.calls]
     assert fractions[0] == 0.0 and fractions[-1] == 1.0
     assert all(later > earlier for earlier, later in zip(fractions, fractions[1:])), fractions
@@ -85,8 +85,8 @@ def test_progress_rises_from_zero_to_one_between_the_stages(inputs, slab):
 
 def test_without_a_callback_the_section_is_the_same(inputs):
     kind, scene, volume, curves = inputs
-    silent = compute(kind, CurvedSectionsLogic(scene), volume, curves)
-    reported = compute(kind, CurvedSectionsLogic(scene), volume, curves, Recorder())
+    silent = compute(kind, SectionLogic(scene), volume, curves)
+    reported = compute(kind, SectionLogic(scene), volume, curves, Recorder())
     for name, array in resultArrays(silent).items():
         np.testing.assert_array_equal(resultArrays(reported)[name], array, err_msg=name)
 
@@ -97,10 +97,10 @@ def test_a_cancel_at_any_stage_leaves_the_scene_and_the_inputs_as_they_were(inpu
     """New outputs: each run on a fresh logic, as a first Apply (the free-form surface is computed, not
     cached). Given outputs: the outputs of a first run and its logic, as an update (the surface cached)."""
     kind, scene, volume, curves = inputs
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     first = compute(kind, logic, volume, curves, slab=slab)
     outputs = first.outputs if withOutputs else None
-    newLogic = (lambda: logic) if withOutputs else (lambda: CurvedSectionsLogic(scene))
+    newLogic = (lambda: logic) if withOutputs else (lambda: SectionLogic(scene))
     reference = Recorder()
     compute(kind, newLogic(), volume, curves, reference, outputs, slab=slab)  # the stages the runs below pass
     before, inputsBefore, outputsBefore = sceneState(scene), inputState(volume, curves), outputState(first.outputs)
@@ -121,8 +121,8 @@ def test_a_cancel_at_any_stage_leaves_the_scene_and_the_inputs_as_they_were(inpu
 def test_a_run_after_cancels_gives_the_same_section_as_a_fresh_one(inputs, withOutputs):
     """The same logic cancelled at every stage (its caches filled by the cancelled runs), then run to the end."""
     kind, scene, volume, curves = inputs
-    logic = CurvedSectionsLogic(scene)
-    outputs = compute(kind, CurvedSectionsLogic(scene), volume, curves).outputs if withOutputs else None
+    logic = SectionLogic(scene)
+    outputs = compute(kind, SectionLogic(scene), volume, curves).outputs if withOutputs else None
     stage = 0
     while True:
         try:
@@ -133,7 +133,7 @@ def test_a_run_after_cancels_gives_the_same_section_as_a_fresh_one(inputs, withO
         break  # the cancel fell on the last call: too late, the section was complete
     assert stage >= 3
     again = compute(kind, logic, volume, curves, Recorder(), outputs)
-    fresh = compute(kind, CurvedSectionsLogic(scene), volume, curves)
+    fresh = compute(kind, SectionLogic(scene), volume, curves)
     for name, array in resultArrays(fresh).items():
         np.testing.assert_array_equal(resultArrays(again)[name], array, err_msg=name)
     for field in ("flattenedVolumeNode", "mappingVolumeNode"):
@@ -146,10 +146,10 @@ def test_a_run_after_cancels_gives_the_same_section_as_a_fresh_one(inputs, withO
 def test_a_cancel_raised_by_the_last_call_comes_too_late_and_is_ignored(inputs):
     kind, scene, volume, curves = inputs
     reference = Recorder()
-    compute(kind, CurvedSectionsLogic(scene), volume, curves, reference)
+    compute(kind, SectionLogic(scene), volume, curves, reference)
     count = nodeCount(scene)
     late = Recorder(cancelAt=len(reference.calls) - 1)
-    result = compute(kind, CurvedSectionsLogic(scene), volume, curves, late)  # does not raise
+    result = compute(kind, SectionLogic(scene), volume, curves, late)  # does not raise
     assert late.calls[-1] == (1.0, "Done")
     assert nodeCount(scene) > count  # the section's new output nodes, complete
     np.testing.assert_array_equal(slicer.util.arrayFromVolume(result.outputs.flattenedVolumeNode)[0], result.image)
@@ -164,14 +164,14 @@ def test_a_cancelled_section_of_a_segmentation_removes_its_temporary_label_map_a
     assert slicer.vtkSlicerSegmentationsModuleLogic.ImportLabelmapToSegmentationNode(labelNode, segmentation)
     curves = boundaryCurves(kind, a_scene, [an_aorta_curve_node], HALF_WIDTH_MM)
     reference = Recorder()
-    compute(kind, CurvedSectionsLogic(a_scene), segmentation, curves, reference)
+    compute(kind, SectionLogic(a_scene), segmentation, curves, reference)
     count, names = nodeCount(a_scene), {node.GetName() for node in a_scene.GetNodesByClass("vtkMRMLNode")}
     for stage in range(len(reference.calls) - 1):
         with pytest.raises(SectionCancelled):
-            compute(kind, CurvedSectionsLogic(a_scene), segmentation, curves, Recorder(cancelAt=stage))
+            compute(kind, SectionLogic(a_scene), segmentation, curves, Recorder(cancelAt=stage))
         assert nodeCount(a_scene) == count
         assert {node.GetName() for node in a_scene.GetNodesByClass("vtkMRMLNode")} == names
     # A section that fails on its parameters, found once the label map was made, leaves nothing behind either.
     with pytest.raises(CurvedSectionsError):
-        compute(kind, CurvedSectionsLogic(a_scene), segmentation, curves, Recorder(), stepMm=0.0)
+        compute(kind, SectionLogic(a_scene), segmentation, curves, Recorder(), stepMm=0.0)
     assert nodeCount(a_scene) == count

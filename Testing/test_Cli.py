@@ -12,7 +12,7 @@ import vtk
 
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
 from CurvedSectionsLib.files.Outputs import SECTION_FILES
 
@@ -56,7 +56,7 @@ def test_ruled_command_writes_every_output_in_lps_with_true_millimetre_spacing(p
     scene = createScene()
     volume = FileIO.readVolume(scene, str(phantom_files / "phantom.nii.gz"))
     curve = FileIO.readCurve(scene, str(phantom_files / "aorta-lps.mrk.json"))
-    expected = CurvedSectionsLogic(scene).computeRuledSection(
+    expected = SectionLogic(scene).computeRuledSection(
         volume, curve, RuledSectionParameters(rotationDeg=10, halfWidthMm=25, stepMm=0.8))
     np.testing.assert_allclose(mapping, expected.mapping_RAS * [-1, -1, 1], atol=1e-6)
     np.testing.assert_allclose(report["ruling_LPS"], expected.grid.ruling_RAS * [-1, -1, 1], atol=1e-12)

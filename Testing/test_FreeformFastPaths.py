@@ -17,7 +17,7 @@ from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.sampling import Sampling
 from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface, foldWarnings, turnedQuadCounts
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, SectionOutputs
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, SectionOutputs
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
 from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld
 
@@ -204,7 +204,7 @@ def test_grids_whose_rows_cross_the_slices_are_walked_in_strips_of_columns():
 # --- The logic's sampling: transforms, colour volumes, label maps, slabs ------------------------
 
 def presentSampleVolume(volumeNode, volumeArray, points_RAS, interpolation, parameters=None):
-    """CurvedSectionsLogic._sampleVolume as it was: voxel coordinates through worldToIjkPoints, then sampleArray
+    """SectionLogic._sampleVolume as it was: voxel coordinates through worldToIjkPoints, then sampleArray
     per component (slabs left out)."""
     labelmap = mrml.isLabelmap(volumeNode)
     interpolation = "nearest" if labelmap else interpolation
@@ -285,13 +285,13 @@ def test_the_logic_samples_world_points_as_it_did_through_voxel_coordinates(path
     points[::5, ::7] = np.nan
     for grid in (points, np.ascontiguousarray(points.transpose(1, 0, 2))):  # rows within, then across slices
         expected = presentSampleVolume(volume, volumeArray, grid, interpolation)
-        result = CurvedSectionsLogic._sampleVolume(volume, volumeArray, grid, interpolation)
+        result = SectionLogic._sampleVolume(volume, volumeArray, grid, interpolation)
         assert result[2] == expected[2]
         assertIdentical(result[:2], expected[:2])
         assert expected[1].any() and not expected[1].all()  # inside and outside points
         if paths:  # the compiled kernels against the numpy path
             monkeypatch.setattr(Sampling, "USE_COMPILED", False)
-            assertIdentical(CurvedSectionsLogic._sampleVolume(volume, volumeArray, grid, interpolation)[:2],
+            assertIdentical(SectionLogic._sampleVolume(volume, volumeArray, grid, interpolation)[:2],
                             expected[:2])
             monkeypatch.setattr(Sampling, "USE_COMPILED", True)
 
@@ -311,7 +311,7 @@ def test_slabs_sample_world_points_as_they_did(paths, a_scene, case):
     dtype = samples[0][0].dtype
     expected = (np.max(np.stack([s[0] for s in samples]), axis=0).astype(dtype),
                 np.any([s[1] for s in samples], axis=0))
-    assertIdentical(CurvedSectionsLogic._sampleVolume(volume, volumeArray, points, "linear", parameters)[:2], expected)
+    assertIdentical(SectionLogic._sampleVolume(volume, volumeArray, points, "linear", parameters)[:2], expected)
 
 
 # --- Mesh grid and fold check --------------------------------------------------------------------
@@ -555,7 +555,7 @@ def test_output_nodes_share_the_results_arrays_and_hold_what_copies_held(monkeyp
     volume = makeVolume(a_scene, volumeCase)
     curves = [addCurve(a_scene, [[-10.0, y, z], [0.0, y + 2, z + 1], [10.0, y, z]], f"c{index}")
               for index, (y, z) in enumerate([(-6.0, 1.0), (0.0, 4.0), (6.0, 2.0)])]
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     result = logic.computeFreeformSection(volume, curves, FreeformSectionParameters(stepMm=0.5))
     shared = {name: nodeContents(getattr(result.outputs, name)) for name in
               ("flattenedVolumeNode", "mappingVolumeNode", "gridOverlayVolumeNode", "distortionVolumeNode")}

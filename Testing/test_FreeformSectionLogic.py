@@ -6,7 +6,7 @@ import slicer
 
 from conftest import nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve
 from CurvedSectionsLib.Phantom import sampleAnatomy
 
@@ -43,7 +43,7 @@ def acrossLumenCurves(scene, phantom, heights=(-100.0, -70.0, -40.0, 10.0), half
 def test_surface_across_the_aorta_in_four_axial_slices_follows_the_lumen(
         a_scene, a_phantom_volume_node, a_small_phantom):
     curves = acrossLumenCurves(a_scene, a_small_phantom)
-    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+    result = SectionLogic(a_scene).computeFreeformSection(
         a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
     assert result.surface.reversedFlags == [False, True, False, True]
     middle = result.texture[:, result.texture.shape[1] // 2]
@@ -80,7 +80,7 @@ def quadsCovering(flattened, x, y):
 @pytest.mark.parametrize("makeCurves", [acrossLumenCurves, aortaTreeCurves])
 def test_no_two_quads_of_the_raster_overlap_on_the_aorta_and_the_aorta_tree(
         a_scene, a_phantom_volume_node, a_small_phantom, makeCurves):
-    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+    result = SectionLogic(a_scene).computeFreeformSection(
         a_phantom_volume_node, makeCurves(a_scene, a_small_phantom), FreeformSectionParameters(stepMm=1.0))
     flattened = result.flattening
     assert np.all(np.diff(flattened.lineX) > 0)
@@ -98,7 +98,7 @@ def test_no_two_quads_of_the_raster_overlap_on_the_aorta_and_the_aorta_tree(
 def test_surface_across_the_arch_and_its_three_branches_is_continuous_and_shows_each_branch(
         a_scene, a_phantom_volume_node, a_small_phantom):
     curves = aortaTreeCurves(a_scene, a_small_phantom)
-    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+    result = SectionLogic(a_scene).computeFreeformSection(
         a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=0.5, interpolation="cubic",
                                                                  includeCurvesModel=True))
     grid = result.grid
@@ -124,7 +124,7 @@ def test_free_form_outputs_are_a_textured_surface_a_flattened_volume_its_mapping
     from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     result = logic.computeFreeformSection(a_phantom_volume_node, curves)
     outputs = result.outputs
     flattened = outputs.flattenedVolumeNode
@@ -160,7 +160,7 @@ def test_free_form_outputs_are_a_textured_surface_a_flattened_volume_its_mapping
 def test_crossing_curves_give_a_warning_in_the_report_not_a_crash(a_scene, a_phantom_volume_node):
     first = addCurve(a_scene, [[-20, 0, 0], [20, 0, 0]], "first")
     second = addCurve(a_scene, [[-20, 0, -15], [20, 0, 5]], "second")  # crosses the first at u = 0.75
-    result = CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, [first, second])
+    result = SectionLogic(a_scene).computeFreeformSection(a_phantom_volume_node, [first, second])
     assert any("cross or touch" in warning for warning in result.summary()["warnings"])
 
 
@@ -176,7 +176,7 @@ def test_bad_boundary_curves_are_refused_naming_the_curve_and_leave_the_scene_as
     curves = makeCurves(a_scene)
     count = nodeCount(a_scene)
     with pytest.raises(CurvedSectionsError, match=message):
-        CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves)
+        SectionLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves)
     assert nodeCount(a_scene) == count
 
 
@@ -189,7 +189,7 @@ def test_a_preview_keeps_the_image_geometry_and_its_pixels_within_a_twentieth_of
     from CurvedSectionsLib.Logic import PARAMETERS_ATTRIBUTE
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     full = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
     fullMapping = full.flattening.mapping_RAS.copy()
     preview = logic.computeFreeformSection(a_phantom_volume_node, curves,
@@ -221,7 +221,7 @@ def test_a_preview_has_a_coarser_mesh_and_leaves_the_distortion_map_to_the_full_
     from CurvedSectionsLib.files.Outputs import writeSectionFolder
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     full = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
     fullDistortion = slicer.util.arrayFromVolume(full.outputs.distortionVolumeNode).copy()
     fullPoints = full.outputs.surfaceModelNode.GetPolyData().GetNumberOfPoints()
@@ -247,7 +247,7 @@ def test_a_preview_has_a_coarser_mesh_and_leaves_the_distortion_map_to_the_full_
     np.testing.assert_array_equal(slicer.util.arrayFromVolume(after.outputs.distortionVolumeNode)[0],
                                   after.distortion.astype(np.float32))
     assert after.grid.stepMm == 1.0
-    first = CurvedSectionsLogic(a_scene).computeFreeformSection(
+    first = SectionLogic(a_scene).computeFreeformSection(
         a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0, preview=True))
     assert first.outputs.distortionVolumeNode is None and first.outputs.flattenedVolumeNode is not None
 
@@ -269,9 +269,9 @@ def test_the_mesh_computed_beside_the_flattening_equals_the_one_computed_before_
         return original(surface, *args, **kwargs)
     coonsModule.CoonsSurface.sampleGrid = recordingSampleGrid
     try:
-        beside = CurvedSectionsLogic(a_scene).computeFreeformSection(
+        beside = SectionLogic(a_scene).computeFreeformSection(
             a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
-        before = CurvedSectionsLogic(a_scene).computeFreeformSection(
+        before = SectionLogic(a_scene).computeFreeformSection(
             a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0), progress=lambda *_: None)
     finally:
         coonsModule.CoonsSurface.sampleGrid = original
@@ -293,7 +293,7 @@ def test_an_error_on_the_mesh_thread_comes_first_and_leaves_the_scene_and_the_ca
     from CurvedSectionsLib import Logic as logicModule
 
     curves = acrossLumenCurves(a_scene, a_small_phantom)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     count = nodeCount(a_scene)
 
     def failingFoldCheck(surface, grid):
@@ -317,7 +317,7 @@ def test_an_error_on_the_mesh_thread_comes_first_and_leaves_the_scene_and_the_ca
 def test_dragging_a_control_point_reuses_the_other_curves_and_gives_the_section_a_new_logic_gives(
         a_scene, a_phantom_volume_node, a_small_phantom):
     curves = acrossLumenCurves(a_scene, a_small_phantom)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     previous = logic.computeFreeformSection(a_phantom_volume_node, curves, FreeformSectionParameters(stepMm=1.0))
     dragged = curves[2]
     start = np.array(dragged.GetNthControlPointPosition(1))
@@ -325,7 +325,7 @@ def test_dragging_a_control_point_reuses_the_other_curves_and_gives_the_section_
         dragged.SetNthControlPointPosition(1, *(start + [0.0, 1.5 * step, 0.5 * step]))
         parameters = FreeformSectionParameters(stepMm=1.0, preview=preview)
         result = logic.computeFreeformSection(a_phantom_volume_node, curves, parameters, previous.outputs)
-        fresh = CurvedSectionsLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves, parameters)
+        fresh = SectionLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves, parameters)
         assert not result.surfaceReused and result.surface.reversedFlags == [False, True, False, True]
         for index, (curve, earlier) in enumerate(zip(result.surface.curves, previous.surface.curves)):
             assert (curve is earlier) == (index != 2)  # the dragged curve made anew, the others reused

@@ -369,7 +369,7 @@ def curveSets(draw, centre, volumeSizeMm):
 @settings(FUZZ_SETTINGS, max_examples=max(1, FUZZ_SETTINGS.max_examples // 4))  # slower: a quarter as many
 @given(data=st.data(), volume=volumes())
 def test_any_free_form_input_gives_a_section_that_keeps_its_invariants_or_a_documented_error(data, volume):
-    from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
+    from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters
 
     array, ijkToRas, labelmap, _ = volume
     centre = applyHomogeneous(ijkToRas, (np.array(array.shape[::-1]) - 1) / 2.0)
@@ -393,7 +393,7 @@ def test_any_free_form_input_gives_a_section_that_keeps_its_invariants_or_a_docu
     note(f"parameters: {parameters}")
     checksums = [inputChecksums(volumeNode, curveNode) for curveNode in curveNodes]
     nodesBefore = scene.GetNumberOfNodes()
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     try:
         result = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
     except CurvedSectionsError as error:

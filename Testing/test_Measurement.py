@@ -7,7 +7,7 @@ import vtk
 
 from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.geometry.Mapping import pixelToPoint, pointToPixel
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addNode, addVolumeFromArray
 from CurvedSectionsLib.Phantom import sampleAnatomy
@@ -17,13 +17,13 @@ from test_FreeformSectionLogic import acrossLumenCurves
 
 @pytest.fixture
 def a_ruled_section(a_scene, a_phantom_volume_node, an_aorta_curve_node):
-    return CurvedSectionsLogic(a_scene).computeRuledSection(
+    return SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, an_aorta_curve_node, RuledSectionParameters(halfWidthMm=25, stepMm=1.0))
 
 
 @pytest.fixture
 def a_freeform_section(a_scene, a_phantom_volume_node, a_small_phantom):
-    return CurvedSectionsLogic(a_scene).computeFreeformSection(
+    return SectionLogic(a_scene).computeFreeformSection(
         a_phantom_volume_node, acrossLumenCurves(a_scene, a_small_phantom), FreeformSectionParameters(stepMm=1.0))
 
 
@@ -157,7 +157,7 @@ def test_a_thin_wire_3_mm_off_the_surface_shows_in_a_max_slab_of_8_mm_only(a_sce
     volume = wireVolume(a_scene, 3.0)
     curve = addCurve(a_scene, [[-12.0, 0.0, 0.0], [12.0, 0.0, 0.0]])  # in the plane z = 0: the ruling is +S?
     curve.SetCurveTypeToLinear()
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
+    result = SectionLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
         halfWidthMm=6, stepMm=0.5, rotationDeg=90.0, slabMode=mode, slabThicknessMm=thicknessMm, slabSampleCount=17))
     # Rotated 90 degrees the ruling lies in the plane z = 0 (along y): the surface normal is along z.
     assert abs(result.grid.ruling_RAS[2]) < 1e-9
@@ -167,7 +167,7 @@ def test_a_thin_wire_3_mm_off_the_surface_shows_in_a_max_slab_of_8_mm_only(a_sce
 def test_mean_slab_of_a_uniform_region_equals_its_value(a_scene):
     volume = wireVolume(a_scene, 8.0)  # wire far from the slab
     curve = addCurve(a_scene, [[-12.0, 0.0, 0.0], [12.0, 0.0, 0.0]])
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
+    result = SectionLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(
         halfWidthMm=5, stepMm=0.5, rotationDeg=90.0, slabMode="mean", slabThicknessMm=4.0))
     np.testing.assert_allclose(result.image[result.insideMask], 100.0, atol=1e-3)
 
@@ -177,7 +177,7 @@ def test_mean_slab_of_a_uniform_region_equals_its_value(a_scene):
                                                 ({"slabMode": "median"}, "slab mode")])
 def test_bad_slab_parameters_are_refused(a_scene, a_phantom_volume_node, an_aorta_curve_node, overrides, message):
     with pytest.raises(CurvedSectionsError, match=message):
-        CurvedSectionsLogic(a_scene).computeRuledSection(a_phantom_volume_node, an_aorta_curve_node,
+        SectionLogic(a_scene).computeRuledSection(a_phantom_volume_node, an_aorta_curve_node,
                                                          RuledSectionParameters(**overrides))
 
 
@@ -189,7 +189,7 @@ def aColourVolumeSection(scene):
     slicer.util.updateVolumeFromArray(volume, rgb)
     curve = addCurve(scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
     curve.SetCurveTypeToLinear()
-    return volume, CurvedSectionsLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters(
+    return volume, SectionLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters(
         halfWidthMm=4, stepMm=1.0, interpolation="nearest"))
 
 
@@ -232,7 +232,7 @@ def test_a_section_of_a_colour_volume_is_written_with_its_colours_and_its_size(a
     # a free-form section of it too, with its distortion overlay over the colours
     curves = [addCurve(a_scene, [[5.0, 10.0 + offset, 6.0], [20.0, 12.0 + offset, 6.0], [30.0, 10.0 + offset, 6.0]])
               for offset in (0.0, 8.0, 16.0)]
-    freeform = CurvedSectionsLogic(a_scene).computeFreeformSection(volume, curves, FreeformSectionParameters(
+    freeform = SectionLogic(a_scene).computeFreeformSection(volume, curves, FreeformSectionParameters(
         stepMm=1.0, interpolation="nearest"))
     rows, columns = freeform.image.shape[:2]
     assert freeform.image.shape == (rows, columns, 3)
@@ -250,7 +250,7 @@ def test_sections_of_a_colour_volume_update_their_own_outputs_again(a_scene):
     rgb = np.stack([(i * 5) % 256, (j * 7) % 256, np.full_like(i, 77)], axis=-1).astype(np.uint8)
     volume = a_scene.AddNewNodeByClass("vtkMRMLVectorVolumeNode", "colour")
     slicer.util.updateVolumeFromArray(volume, rgb)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     curve = addCurve(a_scene, [[5.0, 10.0, 10.0], [30.0, 10.0, 10.0]])
     ruled = logic.computeRuledSection(volume, curve, RuledSectionParameters(halfWidthMm=4, stepMm=1.0))
     again = logic.computeRuledSection(volume, curve, RuledSectionParameters(halfWidthMm=5, stepMm=1.0),
@@ -276,7 +276,7 @@ def test_a_segmentation_is_sampled_as_its_label_map_with_values_and_colours_kept
     segmentation = a_scene.AddNewNodeByClass("vtkMRMLSegmentationNode", "segmentation")
     assert slicer.vtkSlicerSegmentationsModuleLogic.ImportLabelmapToSegmentationNode(labelNode, segmentation)
     volumesBefore = a_scene.GetNodesByClass("vtkMRMLVolumeNode").GetNumberOfItems()
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(segmentation, an_aorta_curve_node,
+    result = SectionLogic(a_scene).computeRuledSection(segmentation, an_aorta_curve_node,
                                                               RuledSectionParameters(halfWidthMm=20))
     flattened = result.outputs.flattenedVolumeNode
     assert flattened.IsA("vtkMRMLLabelMapVolumeNode") and set(np.unique(result.image)) <= {0, 1}

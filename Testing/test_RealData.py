@@ -6,7 +6,7 @@ import slicer
 from scipy import ndimage
 
 from CurvedSectionsLib.files import FileIO
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, ijkToRasMatrix, worldToIjkMatrix
 from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray
 
@@ -71,7 +71,7 @@ def test_section_along_the_real_aorta_keeps_the_directrix_inside_the_aorta_mask(
     path_IJK = aortaCentroidPath_IJK(mask)
     path_RAS = applyHomogeneous(ijkToRasMatrix(aorta), path_IJK)
     curve = addCurve(scene, path_RAS, "AortaCentroids")
-    result = CurvedSectionsLogic(scene).computeRuledSection(
+    result = SectionLogic(scene).computeRuledSection(
         ct, curve, RuledSectionParameters(halfWidthMm=40, stepMm=1.0, interpolation="linear"))
     assert result.curveLengthMm > 250  # ascending, arch and descending aorta
     columns = np.arange(result.image.shape[1])
@@ -112,7 +112,7 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
     # Axial slices through the descending aorta (the lower part of the volume holds only it).
     curves = [addCurve(scene, applyHomogeneous(ijkToRas, acrossMaskCurve_IJK(mask[k], k, trueLumen[k])), f"slice{k}")
               for k in (6, 22, 38, 54, 70)]
-    result = CurvedSectionsLogic(scene).computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
+    result = SectionLogic(scene).computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
     inMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(worldToIjkMatrix(aorta), result.grid.points_RAS),
                             "nearest", outputDtype=None)
     assert inMask.mean() >= 0.8

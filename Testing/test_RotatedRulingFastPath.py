@@ -22,7 +22,7 @@ from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.mrml import MrmlAdapters
 from CurvedSectionsLib.geometry import RuledSurface
 from CurvedSectionsLib.sampling import Sampling
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene, gridPolyData
 
 LIBRARY_PARENT = Path(__file__).resolve().parents[1] / "CurvedSections"
@@ -166,7 +166,7 @@ def test_rotated_ruled_sections_are_the_same_bit_for_bit(path, curveName, a_rand
     array, ijkToRas = a_random_ct
     volumeNode = addVolumeFromArray(scene, array, ijkToRas, "ct")
     curveNode = addCurve(scene, CURVES[curveName], curveName)
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     outputs = None
     checkedMasked = 0
     for rotationDeg in ROTATIONS_DEG:
@@ -302,7 +302,7 @@ sys.path.insert(0, sys.argv[1])
 from vtk.util import numpy_support
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.mrml import MrmlAdapters
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 scene = MrmlAdapters.createScene()
 array = np.random.default_rng(8).integers(-1024, 3072, size=(40, 40, 40), dtype=np.int16)
 volume = MrmlAdapters.addVolumeFromArray(scene, array, np.diag([2.0, 2.0, 2.0, 1.0]), "ct")
@@ -311,7 +311,7 @@ curve = MrmlAdapters.addCurve(scene, np.column_stack([40 + 30 * np.sin(angles), 
                                                       40 + 5 * angles]), "arc")
 digest = hashlib.sha256()
 for rotationDeg in (0.0, 10.0, -60.0):
-    result = CurvedSectionsLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters(
+    result = SectionLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters(
         rotationDeg=rotationDeg, halfWidthMm=14.0, stepMm=0.8))
     polyData = result.outputs.surfaceModelNode.GetPolyData()
     for part in (result.grid.points_RAS, result.image, result.insideMask,
@@ -353,7 +353,7 @@ def test_an_earlier_mesh_kept_by_the_caller_is_never_overwritten(path, a_random_
     array, ijkToRas = a_random_ct
     volumeNode = addVolumeFromArray(scene, array, ijkToRas, "ct")
     curveNode = addCurve(scene, CURVES["helix (3D)"], "helix")
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     result = logic.computeRuledSection(volumeNode, curveNode, RuledSectionParameters(rotationDeg=10.0,
                                                                                      halfWidthMm=15.0))
     kept = result.outputs.surfaceModelNode.GetPolyData()  # held here while later updates replace it

@@ -7,7 +7,7 @@ import vtk
 
 from conftest import arrayChecksum, nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import MAX_OUTPUT_PIXELS, CurvedSectionsLogic, RuledSectionParameters, SectionOutputs
+from CurvedSectionsLib.Logic import MAX_OUTPUT_PIXELS, SectionLogic, RuledSectionParameters, SectionOutputs
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, controlPoints_World
 from CurvedSectionsLib.Phantom import makePhantom, sampleAnatomy
 
@@ -30,7 +30,7 @@ def lumenBandAround(column, row):
 
 def test_section_along_the_aorta_shows_the_lumen_as_one_band_centred_on_the_directrix(
         a_scene, a_phantom_volume_node, an_aorta_curve_node, a_small_phantom):
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+    result = SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, an_aorta_curve_node, RuledSectionParameters(halfWidthMm=30, stepMm=1.0))
     minimumWidth = 2 * a_small_phantom.aortaRadiusMm - 2
     for column in range(result.image.shape[1]):
@@ -48,7 +48,7 @@ def test_section_along_the_aorta_shows_the_lumen_as_one_band_centred_on_the_dire
 def test_flattened_volume_node_has_step_spacing_window_level_and_a_mapping_reference(
         a_scene, a_phantom_volume_node, an_aorta_curve_node):
     parameters = RuledSectionParameters(halfWidthMm=20, stepMm=0.75, interpolation="cubic")
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(a_phantom_volume_node, an_aorta_curve_node, parameters)
+    result = SectionLogic(a_scene).computeRuledSection(a_phantom_volume_node, an_aorta_curve_node, parameters)
     flattened = result.outputs.flattenedVolumeNode
     np.testing.assert_allclose(flattened.GetSpacing(), [0.75, 0.75, 0.75])
     rows, columns = result.image.shape
@@ -64,7 +64,7 @@ def test_flattened_volume_node_has_step_spacing_window_level_and_a_mapping_refer
 
 def test_surface_model_carries_the_sampled_intensities_in_grey_with_the_volume_window(
         a_scene, a_phantom_volume_node, an_aorta_curve_node):
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+    result = SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, an_aorta_curve_node, RuledSectionParameters(halfWidthMm=15, stepMm=2.0))
     model = result.outputs.surfaceModelNode
     polyData = model.GetPolyData()
@@ -85,7 +85,7 @@ def test_surface_model_carries_the_sampled_intensities_in_grey_with_the_volume_w
 
 def test_mapped_points_of_the_section_sample_the_anatomy_they_claim(
         a_scene, a_phantom_volume_node, an_aorta_curve_node, a_small_phantom):
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+    result = SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, an_aorta_curve_node, RuledSectionParameters(halfWidthMm=30, stepMm=1.0))
     inside = result.insideMask
     truth = sampleAnatomy(result.mapping_RAS[inside])
@@ -100,7 +100,7 @@ def test_oblique_anisotropic_volume_gives_the_same_flattened_image_as_an_axis_al
     rotation = np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
     aligned = makePhantom(spacingMm=1.5, edgeWidthMm=2.0)
     oblique = makePhantom(spacingMm=(1.5, 2.0, 2.5), directionMatrix=rotation, edgeWidthMm=2.0)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     parameters = RuledSectionParameters(halfWidthMm=30, stepMm=1.0, interpolation="linear")
     images = []
     for phantom in (aligned, oblique):
@@ -128,7 +128,7 @@ def test_oblique_volume_sampled_at_its_voxel_centres_returns_its_voxels_in_every
     ends_IJK = np.array([[0, j, 6, 1], [19, j, 6, 1]], float)
     curve = addCurve(a_scene, (ends_IJK @ ijkToRas.T)[:, :3])
     curve.SetCurveTypeToLinear()
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     for mode in ("nearest", "linear", "cubic"):
         result = logic.computeRuledSection(volume, curve, RuledSectionParameters(
             halfWidthMm=6 * 1.5, stepMm=1.5, interpolation=mode))
@@ -143,7 +143,7 @@ def test_oblique_volume_sampled_at_its_voxel_centres_returns_its_voxels_in_every
 def test_curve_and_volume_under_parent_transforms_are_used_in_world_coordinates(
         a_scene, a_small_phantom):
     phantom = a_small_phantom
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     parameters = RuledSectionParameters(halfWidthMm=20, stepMm=1.0)
     reference = logic.computeRuledSection(addVolumeFromArray(a_scene, phantom.array_KJI, phantom.ijkToRas),
                                           addCurve(a_scene, phantom.aortaControlPoints_RAS), parameters)
@@ -171,7 +171,7 @@ def test_curve_and_volume_under_parent_transforms_are_used_in_world_coordinates(
 def test_label_map_input_is_sampled_nearest_and_keeps_its_values(a_scene, a_small_phantom, an_aorta_curve_node):
     labels = (a_small_phantom.array_KJI > 170).astype(np.uint8) * 5
     labelNode = addVolumeFromArray(a_scene, labels, a_small_phantom.ijkToRas, "lumen", labelmap=True)
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+    result = SectionLogic(a_scene).computeRuledSection(
         labelNode, an_aorta_curve_node, RuledSectionParameters(halfWidthMm=20, interpolation="cubic"))
     assert result.interpolation == "nearest"
     assert result.outputs.flattenedVolumeNode.IsA("vtkMRMLLabelMapVolumeNode")
@@ -182,7 +182,7 @@ def test_label_map_input_is_sampled_nearest_and_keeps_its_values(a_scene, a_smal
 
 def test_pixels_outside_the_volume_get_its_minimum_and_are_masked(a_scene, a_phantom_volume_node):
     curve = addCurve(a_scene, [[-60.0, 0.0, 140.0], [60.0, 0.0, 140.0]])  # near the top of the volume
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+    result = SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, curve, RuledSectionParameters(halfWidthMm=40))
     outside = ~result.insideMask
     assert outside.any() and result.insideMask.any()
@@ -196,7 +196,7 @@ def test_pixels_outside_the_volume_get_its_minimum_and_are_masked(a_scene, a_pha
 
 def test_rerunning_with_the_same_outputs_updates_them_in_place_and_never_touches_inputs(
         a_scene, a_phantom_volume_node, an_aorta_curve_node):
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     volumeChecksum = arrayChecksum(slicer.util.arrayFromVolume(a_phantom_volume_node))
     controlPoints = controlPoints_World(an_aorta_curve_node).copy()
     first = logic.computeRuledSection(a_phantom_volume_node, an_aorta_curve_node)
@@ -232,13 +232,13 @@ def test_bad_input_is_refused_with_a_message_naming_it_and_leaves_the_scene_as_i
     volume, curve, overrides = makeInputs(a_scene, a_phantom_volume_node)
     count = nodeCount(a_scene)
     with pytest.raises(CurvedSectionsError, match=message):
-        CurvedSectionsLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(**overrides))
+        SectionLogic(a_scene).computeRuledSection(volume, curve, RuledSectionParameters(**overrides))
     assert nodeCount(a_scene) == count
 
 
 def test_an_output_that_is_an_input_is_refused(a_scene, a_phantom_volume_node, an_aorta_curve_node):
     with pytest.raises(CurvedSectionsError, match="inputs are never overwritten"):
-        CurvedSectionsLogic(a_scene).computeRuledSection(
+        SectionLogic(a_scene).computeRuledSection(
             a_phantom_volume_node, an_aorta_curve_node, outputs=SectionOutputs(flattenedVolumeNode=a_phantom_volume_node))
 
 
@@ -247,7 +247,7 @@ def test_size_limit_is_documented_and_large_enough_for_a_fine_panoramic():
 
 
 def test_control_point_moved_changes_the_section(a_scene, a_phantom_volume_node, an_aorta_curve_node):
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     first = logic.computeRuledSection(a_phantom_volume_node, an_aorta_curve_node)
     before = first.image.copy()
     an_aorta_curve_node.SetNthControlPointPositionWorld(4, vtk.vtkVector3d(*(np.array(
@@ -259,7 +259,7 @@ def test_control_point_moved_changes_the_section(a_scene, a_phantom_volume_node,
 def test_panoramic_section_along_the_dental_arch_shows_all_fourteen_teeth_in_one_image(
         a_scene, a_phantom_volume_node, a_small_phantom):
     curve = addCurve(a_scene, a_small_phantom.dentalArchControlPoints_RAS, "DentalArch")
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(
+    result = SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, curve, RuledSectionParameters(halfWidthMm=15, stepMm=0.5, interpolation="cubic"))
     np.testing.assert_allclose(result.grid.ruling_RAS, [0, 0, 1], atol=1e-9)  # planar arch: vertical rulings
     row = result.image[int(round(result.grid.directrixRows[0]))]

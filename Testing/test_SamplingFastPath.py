@@ -8,7 +8,7 @@ import slicer
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.mrml import MrmlAdapters
 from CurvedSectionsLib.sampling import Sampling
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, gridPolyData
 from CurvedSectionsLib.geometry.RuledSurface import RuledSurfaceCache, ruledSurfaceGrid
 from CurvedSectionsLib.sampling.Sampling import (INTERPOLATION_MODES, sampleArray, sampleArrayReference, sampleRuledGrid,
@@ -227,7 +227,7 @@ def test_grid_mesh_reuses_the_cells_of_a_full_grid_and_masks_quads_off_the_surfa
 
 def test_interactive_updates_reuse_the_cache_and_keep_earlier_results_intact(a_scene, a_phantom_volume_node,
                                                                             an_aorta_curve_node):
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     first = logic.computeRuledSection(a_phantom_volume_node, an_aorta_curve_node,
                                       RuledSectionParameters(halfWidthMm=20, stepMm=2.0))
     firstImage, firstMapping = first.image.copy(), first.mapping_RAS.copy()
@@ -257,7 +257,7 @@ def test_interactive_updates_reuse_the_cache_and_keep_earlier_results_intact(a_s
 def test_label_maps_keep_their_type_through_the_ruled_sampler(a_scene, a_small_phantom, an_aorta_curve_node):
     labels = (a_small_phantom.array_KJI > 170).astype(np.int16) * 300
     node = addVolumeFromArray(a_scene, labels, a_small_phantom.ijkToRas, "labels", labelmap=True)
-    result = CurvedSectionsLogic(a_scene).computeRuledSection(node, an_aorta_curve_node,
+    result = SectionLogic(a_scene).computeRuledSection(node, an_aorta_curve_node,
                                                                RuledSectionParameters(halfWidthMm=10))
     assert result.image.dtype == np.int16 and set(np.unique(result.image)) <= {0, 300}
     assert slicer.util.arrayFromVolume(result.outputs.flattenedVolumeNode).dtype == np.int16

@@ -256,12 +256,12 @@ def test_curve_under_a_non_linear_transform_is_used_as_slicer_shows_it_in_world_
 def test_a_free_form_section_follows_a_change_of_the_non_linear_transform_under_its_volume(
         a_scene, a_small_phantom):
     # Its surface and texture are reused while nothing they depend on changes; the transform counts.
-    from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
+    from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters
 
     volume = addVolumeFromArray(a_scene, a_small_phantom.array_KJI, a_small_phantom.ijkToRas)
     underGridFromParent(a_scene, volume)
     curves = [addCurve(a_scene, [[-40.0, 20, z], [0, 25, z], [40, 20, z]]) for z in (-50.0, 50.0)]
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     parameters = FreeformSectionParameters(stepMm=2.0)
     first = logic.computeFreeformSection(volume, curves, parameters)
     firstTexture = first.texture.copy()
@@ -270,7 +270,7 @@ def test_a_free_form_section_follows_a_change_of_the_non_linear_transform_under_
     displacements[:, :, 28:] += 8.0  # only where x > 30 mm: the geometry probed near the origin stays
     grid.GetPointData().GetScalars().Modified()
     again = logic.computeFreeformSection(volume, curves, parameters, first.outputs)
-    fresh = CurvedSectionsLogic(a_scene).computeFreeformSection(volume, curves, parameters)
+    fresh = SectionLogic(a_scene).computeFreeformSection(volume, curves, parameters)
     assert not np.array_equal(again.texture, firstTexture)
     np.testing.assert_array_equal(again.texture, fresh.texture)
     np.testing.assert_array_equal(again.image, fresh.image)

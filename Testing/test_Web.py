@@ -35,7 +35,7 @@ from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib import Phantom
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsWeb.Controller import (INTERACTIVE_FREEFORM_STEP_MM, SectionController, WebParameters,
                                               parseParameter)
@@ -433,7 +433,7 @@ def headlessRuled(phantom, curveStatus):
     scene = createScene()
     volume = addVolumeFromArray(scene, phantom.array_KJI, phantom.ijkToRas, "Phantom")
     curve = addCurve(scene, np.array(curveStatus["controlPoints_RAS"]))
-    return CurvedSectionsLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters())
+    return SectionLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters())
 
 
 def headlessFreeform(phantom, curveStatuses):
@@ -441,7 +441,7 @@ def headlessFreeform(phantom, curveStatuses):
     volume = addVolumeFromArray(scene, phantom.array_KJI, phantom.ijkToRas, "Phantom")
     curves = [addCurve(scene, np.array(curve["controlPoints_RAS"]), curve.get("name", "curve"))
               for curve in curveStatuses]
-    return CurvedSectionsLogic(scene).computeFreeformSection(volume, curves, FreeformSectionParameters())
+    return SectionLogic(scene).computeFreeformSection(volume, curves, FreeformSectionParameters())
 
 
 def readPng(path: Path) -> np.ndarray:

@@ -18,7 +18,7 @@ from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, OVERLAY_UNCOVERED
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
 
@@ -68,7 +68,7 @@ def aLayoutScene():
 
 @pytest.fixture
 def a_ruled_section(a_scene, a_phantom_volume_node, an_aorta_curve_node):
-    return CurvedSectionsLogic(a_scene).computeRuledSection(
+    return SectionLogic(a_scene).computeRuledSection(
         a_phantom_volume_node, an_aorta_curve_node, RuledSectionParameters(halfWidthMm=20, stepMm=1.0))
 
 
@@ -170,7 +170,7 @@ def test_a_missing_plane_or_slice_view_is_a_readable_error(a_scene):
 def test_outputs_stored_in_the_parameter_node_are_reused_by_the_next_computation(
         a_scene, a_phantom_volume_node, an_aorta_curve_node):
     p = aParameterNode(a_scene, inputVolume=a_phantom_volume_node, inputCurve=an_aorta_curve_node)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     first = logic.computeRuledSection(p.inputVolume, p.inputCurve, WidgetSupport.ruledSectionParameters(p),
                                       WidgetSupport.sectionOutputs(p))
     WidgetSupport.storeOutputs(p, first.outputs)
@@ -192,7 +192,7 @@ def test_free_form_outputs_include_the_grid_overlay_and_the_distortion_map(a_sce
               zip(("arch", "lower", "upper"), aortaTreeBoundaryCurves_RAS(a_small_phantom))]
     p = aParameterNode(a_scene, inputVolume=a_phantom_volume_node, sectionType=SectionType.freeform,
                        inputCurves=curves, stepMm=1.0)
-    result = CurvedSectionsLogic(a_scene).computeFreeformSection(
+    result = SectionLogic(a_scene).computeFreeformSection(
         p.inputVolume, WidgetSupport.presentCurves(p.inputCurves), WidgetSupport.freeformSectionParameters(p, a_scene),
         WidgetSupport.sectionOutputs(p))
     WidgetSupport.storeOutputs(p, result.outputs)
@@ -208,7 +208,7 @@ def a_freeform_section(a_scene, a_phantom_volume_node, a_small_phantom):
               zip(("arch", "lower", "upper"), aortaTreeBoundaryCurves_RAS(a_small_phantom))]
     p = aParameterNode(a_scene, inputVolume=a_phantom_volume_node, sectionType=SectionType.freeform,
                        inputCurves=curves, stepMm=1.0)
-    logic = CurvedSectionsLogic(a_scene)
+    logic = SectionLogic(a_scene)
     result = logic.computeFreeformSection(p.inputVolume, WidgetSupport.presentCurves(p.inputCurves),
                                           WidgetSupport.freeformSectionParameters(p, a_scene))
     WidgetSupport.storeOutputs(p, result.outputs)

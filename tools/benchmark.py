@@ -38,7 +38,7 @@ from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry import RuledSurface
 from CurvedSectionsLib.sampling import Sampling
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
 
 if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
@@ -220,7 +220,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
     volumeNode = volumeNodes[targetVoxels]
     volumeArray = mrml.scalarVolumeArray(volumeNode)
     volumeLabel = f"{targetVoxels}^3 int16"
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     curvePoints = mrml.curvePoints_World(curveNode)
     for interpolation in INTERPOLATION_MODES:
         parameters = sectionParameters(targetOutput, interpolation)
@@ -302,7 +302,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
               if outputPixels != targetOutput]
     runners, shapes = [], []
     for label, node, outputPixels in cases:
-        caseLogic = CurvedSectionsLogic(scene)
+        caseLogic = SectionLogic(scene)
         parameters = sectionParameters(outputPixels, "linear")
         first = caseLogic.computeRuledSection(node, curveNode, parameters)
         shapes.append(first.image.shape)

@@ -7,7 +7,7 @@ the phantom's descending aorta crossed by 4 axial curves (a 112 x 59 pixel image
 tree (the demo's figure 8 section, whose plane cuts meet iso-curves more than once).
 
 Printed per case: the median, min and max over repeated runs of each stage of
-CurvedSectionsLogic.computeFreeformSection (timed inside one full update, so that the stages add up to it; those
+SectionLogic.computeFreeformSection (timed inside one full update, so that the stages add up to it; those
 marked "beside the flattening" ran on the logic's mesh thread meanwhile and are not in the sum),
 the full update and the preview after a control point of the middle curve moved (as in a drag: the surface
 recomputed, one curve new; the point is moved before the timer starts), and the updates that reuse the surface
@@ -36,7 +36,7 @@ from CurvedSectionsLib.geometry import Flattening as flatteningModule
 from CurvedSectionsLib import Logic as logicModule
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.geometry.Flattening import flattenSurface
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from benchmark import (CUBE_MM, Table, cpuSnapshot, machineDescription, otherLoad, printTargets,  # noqa: E402
@@ -57,11 +57,11 @@ _TIMED_FUNCTIONS = (
     ("distortion map", logicModule, "distortionMaps"),
     ("distortion summary", logicModule, "distortionSummary"),
     ("grid overlay", logicModule, "gridOverlay"),
-    ("output nodes (MRML)", CurvedSectionsLogic, "_writeFreeformOutputs"),
+    ("output nodes (MRML)", SectionLogic, "_writeFreeformOutputs"),
 )
 _FLATTENING = ("flattening (flattenSurface)", logicModule, "flattenSurface")
-_SAMPLER = (CurvedSectionsLogic, "_volumeSampler")  # the samplers it makes are timed
-_SURFACE = (CurvedSectionsLogic, "_freeformSurface")
+_SAMPLER = (SectionLogic, "_volumeSampler")  # the samplers it makes are timed
+_SURFACE = (SectionLogic, "_freeformSurface")
 # The stages that run on the logic's mesh thread, beside the flattening, where the update has no progress callback
 MESH_THREAD_PREFIX = "CurvedSectionsMesh"
 BESIDE = " (beside the flattening)"
@@ -339,7 +339,7 @@ def scalingTable(scene, curveNodes, repeats, quick: bool = False):
     drag = PointDrag(curveNodes[len(curveNodes) // 2])
     runners, shapes = [], []
     for voxels, stepMm, preview in cases:
-        caseLogic = CurvedSectionsLogic(scene)
+        caseLogic = SectionLogic(scene)
         parameters = FreeformSectionParameters(stepMm=stepMm, preview=preview)
         first = caseLogic.computeFreeformSection(volumeNodes[voxels], curveNodes, parameters)
         shapes.append(first.image.shape)
@@ -409,7 +409,7 @@ def profileUpdates(function, count: int = 3, lines: int = 25):
 
 def benchmarkFreeform(repeats: int, quick: bool = False, profile: bool = False) -> None:
     scene = mrml.createScene()
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     voxels = 48 if quick else 512
     array = randomCt(voxels)
     volumeNode = mrml.addVolumeFromArray(scene, array, volumeIjkToRas(voxels), f"ct{voxels}")
@@ -434,7 +434,7 @@ def benchmarkFreeform(repeats: int, quick: bool = False, profile: bool = False) 
     for name, curves in (("the phantom's descending aorta, 4 axial curves", aortaCurves_RAS(phantom)),
                          ("the phantom's aorta tree (figure 8), 3 curves", aortaTreeBoundaryCurves_RAS(phantom))):
         nodes = [mrml.addCurve(scene, points, f"curve{index}") for index, points in enumerate(curves)]
-        full = timeUpdates(CurvedSectionsLogic(scene), phantomNode, nodes, FreeformSectionParameters(stepMm=1.0),
+        full = timeUpdates(SectionLogic(scene), phantomNode, nodes, FreeformSectionParameters(stepMm=1.0),
                            repeats, f"{name}, phantom on {spacing} voxels")
         if profile:
             profileUpdates(full)

@@ -4,7 +4,7 @@ import slicer
 from slicer.ScriptedLoadableModule import ScriptedLoadableModuleLogic
 
 from CurvedSectionsLib.views import WidgetSupport
-from CurvedSectionsLib.Logic import CurvedSectionsLogic as CurvedSectionsLibLogic
+from CurvedSectionsLib.Logic import SectionLogic
 from CurvedSectionsLib.Logic import RuledSectionParameters, SectionOutputs
 # The library makes the flattened volume reference its mapping volume under this role.
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE
@@ -37,10 +37,10 @@ class CurvedSectionsLogic(ScriptedLoadableModuleLogic):
     def getParameterNode(self):
         return CurvedSectionsParameterNode(super().getParameterNode())
 
-    def sectionLogic(self, scene=None) -> CurvedSectionsLibLogic:
+    def sectionLogic(self, scene=None) -> SectionLogic:
         scene = scene or slicer.mrmlScene
         if self._sectionLogic is None or self._sectionLogic.scene is not scene:
-            self._sectionLogic = CurvedSectionsLibLogic(scene)
+            self._sectionLogic = SectionLogic(scene)
         return self._sectionLogic
 
     def computeSection(self, parameterNode, progress=None, preview: bool = False):

@@ -11,7 +11,7 @@ class CurvedSectionsError(ValueError):
 class SectionCancelled(Exception):
     """A computation stopped by its progress callback (for example the Cancel button of a progress dialog).
 
-    The logic raises nothing itself: a progress callback given to CurvedSectionsLogic.computeRuledSection or
+    The logic raises nothing itself: a progress callback given to SectionLogic.computeRuledSection or
     computeFreeformSection raises it between two stages, and the computation stops there, before any node
     of the scene was created or changed. It is not a CurvedSectionsError: nothing is wrong with the input,
     and callers that report bad input (the command line, batches, the widget's error message) must not

@@ -332,8 +332,9 @@ def _refuseRuledGridsFarOverTheLimit(curvePoints_RAS: np.ndarray, curveLengthMm:
         checkPixelCount(rows, columns, MAX_OUTPUT_PIXELS)
 
 
-class CurvedSectionsLogic:
-    """Computes curved sections of volume nodes in the given scene."""
+class SectionLogic:
+    """The headless logic: computes curved sections of volume nodes in the given scene (the Slicer module's
+    CurvedSectionsLogic, in CurvedSectionsGui.ModuleLogic, wraps it for the application)."""
 
     def __init__(self, scene):
         if scene is None:
@@ -645,7 +646,7 @@ class CurvedSectionsLogic:
         normal over slabThicknessMm, centred on the surface (points_RAS must then be a grid), and
         betweenSamples(done, total), when given, is called after each sample but the last.
         """
-        return CurvedSectionsLogic._volumeSampler(volumeNode, volumeArray, interpolation, parameters)[0](
+        return SectionLogic._volumeSampler(volumeNode, volumeArray, interpolation, parameters)[0](
             points_RAS, betweenSamples)
 
     @staticmethod

@@ -2,7 +2,7 @@
 
 The controller owns the boundary curves (markups curve nodes placed by clicking on Slicer's slice
 views), the section parameters and the output nodes, and recomputes the section through the same
-CurvedSectionsLogic the Slicer module uses whenever a curve or a parameter changes. Changes are
+SectionLogic the Slicer module uses whenever a curve or a parameter changes. Changes are
 coalesced: the first change schedules one update after delaySeconds, later changes until then ride
 along, so dragging a control point recomputes at most once per delay plus computing time.
 
@@ -30,7 +30,7 @@ from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import (SLAB_MODES, CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters,
+from CurvedSectionsLib.Logic import (SLAB_MODES, SectionLogic, FreeformSectionParameters, RuledSectionParameters,
                      SectionOutputs)
 from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, writeSectionFolder
 
@@ -146,7 +146,7 @@ class SectionController:
             raise CurvedSectionsError("no volume given")
         self.scene = scene
         self.volumeNode = volumeNode
-        self.logic = CurvedSectionsLogic(scene)
+        self.logic = SectionLogic(scene)
         self.parameters = WebParameters()
         self.curveNodes: list = []
         self.activeCurveNode = None

@@ -1,6 +1,6 @@
 """CurvedSections in the browser, on trame-slicer: Slicer's own slice, 3D and markups views served to a page.
 
-Only user-interface code lives here; every section is computed by the same CurvedSectionsLogic and
+Only user-interface code lives here; every section is computed by the same SectionLogic and
 Measurement calls the Slicer module uses. The trame dependencies are the optional extra `web`
 (`pip install .[web]`, or `make web`), so nothing outside this package imports trame, and the Slicer
 extension never imports this package.

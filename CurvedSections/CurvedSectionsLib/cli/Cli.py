@@ -303,7 +303,7 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
     Nothing is written on stdout: the batch runs many of these.
     """
     from CurvedSectionsLib.files import Inputs
-    from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
+    from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
     from CurvedSectionsLib.mrml.MrmlAdapters import createScene
     from CurvedSectionsLib.files.Outputs import SCENE_FILE, prepareOutputFolder, sectionFileNames, writeSectionFolder
 
@@ -317,7 +317,7 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
                                    seriesUid=arguments.series_uid)
     curveNodes = [Inputs.readCurve(scene, path, arguments.curve_coordinates) for path in curvePaths]
     Inputs.checkCurvesMeetVolume(volumeNode, curveNodes, [f"curve {path}" for path in curvePaths])
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     if command == "ruled":
         parameters = RuledSectionParameters(rotationDeg=arguments.rotation, halfWidthMm=arguments.half_width,
                                             stepMm=arguments.step, interpolation=arguments.interpolation,

@@ -14,7 +14,7 @@ import sys
 
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import CurvedSectionsLogic, FreeformSectionParameters, RuledSectionParameters
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsLib.files.Outputs import prepareOutputFolder, writeSectionFolder
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS, makePhantom, phantomGridDimensions
@@ -45,7 +45,7 @@ def runDemo(outDir: str, spacingMm: float = 1.0, overwrite: bool = False) -> dic
     FileIO.writeCurve(os.path.join(outDir, "aorta-curve.mrk.json"), aortaCurve)
     FileIO.writeCurve(os.path.join(outDir, "dental-curve.mrk.json"), dentalCurve)
 
-    logic = CurvedSectionsLogic(scene)
+    logic = SectionLogic(scene)
     reports = {}
     for name, curveNode, parameters in (("aorta", aortaCurve, AORTA_PARAMETERS),
                                         ("dental", dentalCurve, DENTAL_PARAMETERS)):
