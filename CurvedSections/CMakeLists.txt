@@ -23,6 +23,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/compute/FlatteningKernels.py
   ${MODULE_NAME}Lib/compute/SamplingKernels.py
   ${MODULE_NAME}Lib/compute/SurfaceKernels.py
+  ${MODULE_NAME}Lib/compute/Threads.py
   ${MODULE_NAME}Lib/files/__init__.py
   ${MODULE_NAME}Lib/files/FileIO.py
   ${MODULE_NAME}Lib/files/Inputs.py

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.sampling import Sampling
 
@@ -113,12 +114,12 @@ def test_large_ruled_grids_split_into_tiles_on_threads_equal_the_numpy_path(monk
                                rng.uniform(0, 2, 700)])
     step = np.array([0.01, -0.02, 0.45])
     monkeypatch.setattr(Sampling, "CHUNK_POINTS", 512)  # rows longer than a chunk: tiles of pieces of rows
-    previous = Sampling.threadCount()
-    Sampling.setThreadCount(2)
+    previous = Threads.threadCount()
+    Threads.setThreadCount(2)
     try:
         compiled, plain = bothPaths(monkeypatch, lambda: Sampling.sampleRuledGrid(array, origins, step, 90))
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
     assertIdentical(compiled, plain)
     assert compiled[1].any() and not compiled[1].all()  # both inside and outside pixels were sampled
 
@@ -135,10 +136,10 @@ def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_
     array = randomArray((20, 23, 29), dtype)
     rng = np.random.default_rng(11)
     chunkPoints = Sampling.CHUNK_POINTS
-    previous = Sampling.threadCount()
+    previous = Threads.threadCount()
     try:
         for threads in (1, 2):
-            Sampling.setThreadCount(threads)
+            Threads.setThreadCount(threads)
             for rows, columns, chunk in ((3, 1, None), (2, 2, None), (5, 255, None), (4, 256, None), (6, 257, None),
                                          (3, 511, None), (2, 512, None), (3, 513, None), (7, 700, 300),
                                          (5, 1100, 600)):
@@ -165,7 +166,7 @@ def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_
                         assert compiled[1].any() and not compiled[1].all()
                 monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunkPoints)
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
 
 
 def test_several_python_threads_may_sample_at_once_with_the_compiled_kernels():
@@ -250,10 +251,10 @@ def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_equal_the_
     thread and two."""
     array = randomArray((12, 17, 23), dtype)
     walks = set()
-    previous = Sampling.threadCount()
+    previous = Threads.threadCount()
     try:
         for threads in (1, 2):
-            Sampling.setThreadCount(threads)
+            Threads.setThreadCount(threads)
             for rows, columns, acrossSlices in ((3, 1, False), (2, 2, False), (37, 255, False), (9, 256, False),
                                                 (7, 257, False), (3, 513, False), (2, 1100, False),
                                                 (41, 40, True), (300, 37, True), (5, 700, True), (1, 90, True)):
@@ -275,7 +276,7 @@ def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_equal_the_
                 if rows * columns > 50:
                     assert compiled[1].any() and not compiled[1].all()
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
     assert walks == {True, False}  # both walks: row by row, and in strips of columns
 
 
@@ -294,13 +295,13 @@ def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_thr
 
     def everything():
         blockThreads = []
-        Sampling.forRowBlocks(lambda first, end: blockThreads.append(threading.current_thread().name), 600, 600)
+        Threads.forRowBlocks(lambda first, end: blockThreads.append(threading.current_thread().name), 600, 600)
         return (Sampling.sampleArrayWorld(array, points, worldToIjk), Sampling.sampleArray(array, voxelPoints),
                 Sampling.sampleRuledGrid(array, ruledOrigins, [0.01, 0.02, 0.1], 300),
                 Sampling.sampleArray(array, voxelPoints[:100], "cubic")), blockThreads
 
-    previous = Sampling.threadCount()
-    Sampling.setThreadCount(2)
+    previous = Threads.threadCount()
+    Threads.setThreadCount(2)
     try:
         expected, blockThreads = everything()
         # several tiles, on the sampling threads (which of the two takes each is the scheduler's choice)
@@ -310,7 +311,7 @@ def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_thr
             tileThreads.clear()
             result = {}
             side = threading.Thread(target=lambda: result.update(zip(("values", "blocks"), everything())), name=name)
-            assert not Sampling.onSideThread()
+            assert not Threads.onSideThread()
             side.start()
             side.join()
             assert tileThreads == [name]  # one tile, in the side thread itself
@@ -318,4 +319,4 @@ def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_thr
             for first, second in zip(result["values"], expected):
                 assertIdentical(first, second)
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import pytest
 
+from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.sampling import Sampling
@@ -110,21 +111,21 @@ def test_several_threads_and_blocks_give_the_same_maps_and_summaries(compiled, m
     distance = np.random.default_rng(3).uniform(0.0, 20.0, covered.shape)
     summary = distortionSummaryReference(reference, distance, 6.0)
     monkeypatch.setattr(Distortion, "_THREADED_PIXELS", 1)
-    previous = Sampling.threadCount()
+    previous = Threads.threadCount()
     try:
         for threads in (1, 2, 3):
-            Sampling.setThreadCount(threads)
+            Threads.setThreadCount(threads)
             for blockPixels in (1, 53, 500, 1 << 20):  # numpy path: rows one by one up to the whole image
                 monkeypatch.setattr(Distortion, "BLOCK_PIXELS", blockPixels)
                 monkeypatch.setattr(Distortion, "_THREADED_BLOCK_PIXELS", blockPixels)  # compiled path: blocks
                 with np.errstate(over="ignore", invalid="ignore"):
                     assertMapsEqual(distortionMaps(mapping, covered, 0.5), reference)
             assert distortionSummary(reference, distance, 6.0) == summary  # values of 1 to 3 blocks of rows
-        Sampling.setThreadCount(1)  # called on Sampling's only thread: computed there, not queued behind itself
-        computed = Sampling._pool().submit(distortionMaps, mapping, covered, 0.5).result(timeout=120)
+        Threads.setThreadCount(1)  # called on Sampling's only thread: computed there, not queued behind itself
+        computed = Threads.pool().submit(distortionMaps, mapping, covered, 0.5).result(timeout=120)
         assertMapsEqual(computed, reference)
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
 
 
 def coonsSurfaces():

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry import CoonsSurface as coonsModule, Flattening
 from CurvedSectionsLib.sampling import Sampling
@@ -492,14 +493,14 @@ def test_one_thread_and_several_give_the_same_flattening(compiled, monkeypatch):
     surface = randomSurface(3)
     monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
     monkeypatch.setattr(Flattening, "_BLOCK_POINTS", 1 << 12)  # many blocks
-    previous = Sampling.threadCount()
+    previous = Threads.threadCount()
     try:
-        Sampling.setThreadCount(1)
+        Threads.setThreadCount(1)
         single = flattenSurface(surface, u0=0.4, stepMm=0.5)
-        Sampling.setThreadCount(3)
+        Threads.setThreadCount(3)
         threaded = flattenSurface(surface, u0=0.4, stepMm=0.5)
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
     for name in ("cut_RAS", "lineY", "mapping_RAS", "covered"):
         np.testing.assert_array_equal(getattr(single, name), getattr(threaded, name))
 
@@ -555,17 +556,17 @@ def test_the_compiled_cut_search_in_chunks_and_blocks_of_any_size_is_the_numpy_p
     _, sigma, valid = Flattening._searchCuts(*arguments)
     monkeypatch.setattr(Flattening, "USE_COMPILED", True)
     monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
-    previous = Sampling.threadCount()
+    previous = Threads.threadCount()
     try:
         for chunk, perThread, threads in ((1, 1, 1), (3, 5, 2), (16, 2, 3), (1000, 1, 2)):
             monkeypatch.setattr(kernels, "CUT_CHUNK", chunk)
             monkeypatch.setattr(Flattening, "_SEARCH_BLOCKS_PER_THREAD", perThread)
-            Sampling.setThreadCount(threads)
+            Threads.setThreadCount(threads)
             _, compiledSigma, compiledValid = Flattening._searchCuts(*arguments)
             np.testing.assert_array_equal(compiledValid, valid)
             np.testing.assert_array_equal(compiledSigma[valid], sigma[valid])
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
 
 
 def test_the_cut_search_edges_are_met():
@@ -708,9 +709,9 @@ def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatc
     import time
 
     monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
-    previous = Sampling.threadCount()
+    previous = Threads.threadCount()
     try:
-        Sampling.setThreadCount(3)
+        Threads.setThreadCount(3)
         done, lock = [], threading.Lock()
 
         def work(block):
@@ -727,13 +728,13 @@ def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatc
                 raise ValueError("block 5")
         with pytest.raises(ValueError, match="block 5"):
             Flattening._runBlocks(failing, list(range(40)), 1)
-        Sampling.setThreadCount(1)
+        Threads.setThreadCount(1)
         done.clear()
         Flattening._runBlocks(work, list(range(5)), 1)
         assert [block for block, _ in done] == list(range(5))
         assert {thread for _, thread in done} == {threading.current_thread()}
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
 
 
 @pytest.mark.parametrize("seed, folded", [(1, False), (2, True), (4, False), (8, True)])

@@ -11,6 +11,7 @@ import slicer
 import vtk
 from vtk.util import numpy_support
 
+from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
@@ -36,10 +37,10 @@ def paths(request, monkeypatch):
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
     monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
-    previous = Sampling.threadCount()
-    Sampling.setThreadCount(count)
+    previous = Threads.threadCount()
+    Threads.setThreadCount(count)
     yield compiled
-    Sampling.setThreadCount(previous)
+    Threads.setThreadCount(previous)
 
 
 def assertIdentical(first, second):
@@ -175,8 +176,8 @@ def test_sampling_world_points_in_tiles_of_odd_sizes_equals_sampling_their_voxel
     """Tiles split among 1 to 4 threads (two a thread, of at least CHUNK_POINTS points): odd counts of rows and
     strips, a last strip narrower than STRIP_COLUMNS, fewer rows or strips than tiles."""
     monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunkPoints)
-    previous = Sampling.threadCount()
-    Sampling.setThreadCount(threads)
+    previous = Threads.threadCount()
+    Threads.setThreadCount(threads)
     try:
         shape = (9, 11, 13)
         array = randomVolume(shape, np.int16)
@@ -186,7 +187,7 @@ def test_sampling_world_points_in_tiles_of_odd_sizes_equals_sampling_their_voxel
             assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, -7),
                             sampleArray(array, applyHomogeneous(worldToIjk, points), mode, -7))
     finally:
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
 
 
 def test_grids_whose_rows_cross_the_slices_are_walked_in_strips_of_columns():
@@ -493,7 +494,7 @@ def test_the_compiled_mesh_grid_is_horners_rule_bit_for_bit_on_any_thread(monkey
 @pytest.mark.parametrize("threadName", ["CurvedSectionsMesh", "CurvedSectionsSampling"])
 def test_fold_counts_on_a_side_thread_are_those_of_the_first_version(paths, threadName):
     """On the logic's mesh thread (and Sampling's own threads) the fold check runs its blocks of rows in the thread
-    itself (Sampling.onSideThread), not on Sampling's threads: the same counts."""
+    itself (Threads.onSideThread), not on Sampling's threads: the same counts."""
     for name, points, curveRows in awkwardGrids():
         expected = turnedQuadCountsReference(points, curveRows)
         assert onThread(threadName, lambda: turnedQuadCounts(points, np.array(curveRows))) == expected, name

@@ -34,6 +34,7 @@ import numpy as np
 import vtk
 from vtk.util import numpy_support
 
+from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry import RuledSurface
@@ -57,7 +58,7 @@ def machineDescription() -> str:
     except (OSError, StopIteration):
         pass
     return (f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, numpy {np.__version__}, "
-            f"VTK {vtk.vtkVersion.GetVTKVersion()}, sampling threads {Sampling.threadCount()}, "
+            f"VTK {vtk.vtkVersion.GetVTKVersion()}, sampling threads {Threads.threadCount()}, "
             f"compiled sampling {compiledSamplingDescription()}, "
             f"load average {' '.join(f'{value:.2f}' for value in os.getloadavg())}")
 
@@ -269,11 +270,11 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
         addTiming(table, "full, width changed", volumeLabel, shape, interpolation, timeRuns(
             lambda: logic.computeRuledSection(volumeNode, curveNode, RuledSectionParameters(
                 halfWidthMm=next(widths), stepMm=parameters.stepMm), outputNodes), runs))
-        previous = Sampling.threadCount()
-        Sampling.setThreadCount(1)
+        previous = Threads.threadCount()
+        Threads.setThreadCount(1)
         addTiming(table, "FULL UPDATE, 1 thread", volumeLabel, shape, interpolation, timeRuns(
             lambda: logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes), runs))
-        Sampling.setThreadCount(previous)
+        Threads.setThreadCount(previous)
         if compiledSamplingAvailable():
             setCompiledRuledStages(False)
             addTiming(table, "FULL UPDATE, numpy only", volumeLabel, shape, interpolation, timeRuns(

@@ -30,7 +30,7 @@ import numpy as np
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, validatedPolylineAndLengths
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.sampling.Sampling import forRowBlocks
+from CurvedSectionsLib.compute.Threads import forRowBlocks
 
 # The mesh grid, the fold check and the iso-curves' polynomials through SurfaceKernels where numba is
 # installed (Backend's switch too): the same fold counts and polynomials, the same grid points to round-off.
@@ -628,7 +628,7 @@ class CoonsSurface:
 def _gridPoints(curves: IsoCurves, t: np.ndarray) -> np.ndarray:
     """curves.grid(t) (len(t), A, 3); compiled, Horner's rule (the same points to round-off, about 1e-13 mm), on
     the sampling threads (in the calling thread alone on a side thread such as the logic's mesh thread:
-    Sampling.forRowBlocks)."""
+    Threads.forRowBlocks)."""
     kernels = _compiledKernels()
     if kernels is None:
         return curves.grid(t)
@@ -695,7 +695,7 @@ def turnedQuadCounts(points_RAS: np.ndarray, curveRows: np.ndarray) -> list[int]
                     counts[k] += count
 
     lock = threading.Lock()
-    # On the logic's mesh thread, forRowBlocks runs the blocks there (Sampling.onSideThread): handed to Sampling's
+    # On the logic's mesh thread, forRowBlocks runs the blocks there (Threads.onSideThread): handed to Sampling's
     # pool, they waited behind the flattening's blocks and took 20 to 40 % more CPU time in all (513 x 513).
     forRowBlocks(work, rows - 1, columns - 1)
     return counts

@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from CurvedSectionsLib.compute import Backend
-from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Mapping import centralDifferences, mappingDerivatives
 
@@ -157,11 +157,11 @@ def _compiledMaps(kernels, mapping, covered, stepMm):
 
 def _threads(pixels: int) -> int:
     """Threads for an image of pixels: Sampling's count for large ones, 1 for small ones or on a side thread
-    (Sampling.onSideThread: Sampling's own threads, which must not wait on their pool, and the logic's mesh
+    (Threads.onSideThread: Sampling's own threads, which must not wait on their pool, and the logic's mesh
     thread)."""
-    if pixels < _THREADED_PIXELS or Sampling.onSideThread():
+    if pixels < _THREADED_PIXELS or Threads.onSideThread():
         return 1
-    return Sampling.threadCount()
+    return Threads.threadCount()
 
 
 def _inTurn(work, count: int, threads: int) -> None:
@@ -179,7 +179,7 @@ def _inTurn(work, count: int, threads: int) -> None:
             if index >= count:
                 return
             work(index)
-    helpers = [Sampling._pool().submit(worker) for _ in range(min(threads, count) - 1)]
+    helpers = [Threads.pool().submit(worker) for _ in range(min(threads, count) - 1)]
     worker()
     for helper in helpers:
         helper.result()

@@ -54,7 +54,7 @@ import numpy as np
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.RuledSurface import checkPixelCount, pcaFrame
-from CurvedSectionsLib.sampling.Sampling import threadCount
+from CurvedSectionsLib.compute.Threads import threadCount
 
 MINIMUM_LINE_SINE = 0.1  # refuse where the lines come closer than this to tangent to C'_u0
 
@@ -407,7 +407,7 @@ _THREADED_POINTS = 1 << 16
 
 
 def _runBlocks(work, blocks, points: int) -> None:
-    """work(block) for every block: on Sampling.threadCount() threads (numpy and the kernels release the GIL)
+    """work(block) for every block: on Threads.threadCount() threads (numpy and the kernels release the GIL)
     where there are several blocks and points, in the calling thread otherwise. The calling thread is one of
     them: it and threadCount() - 1 threads of the pool take the blocks in turn, each the next one left when it
     is free (a future a thread, not a block: a future's hand-over costs some 0.03 to 0.1 ms of CPU)."""

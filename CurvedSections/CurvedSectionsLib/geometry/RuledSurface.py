@@ -35,7 +35,7 @@ import numpy as np
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.sampling.Sampling import forRowBlocks
+from CurvedSectionsLib.compute.Threads import forRowBlocks
 
 SUPERIOR_RAS = np.array([0.0, 0.0, 1.0])
 ANTERIOR_RAS = np.array([0.0, 1.0, 0.0])

@@ -25,13 +25,12 @@ path's arithmetic exactly.
 
 from __future__ import annotations
 
-import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.compute.Threads import forRowBlocks, onSideThread, runChunks, setThreadCount, threadCount  # noqa: F401
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 INTERPOLATION_MODES = ("nearest", "linear", "cubic")
@@ -165,35 +164,7 @@ USE_COMPILED = True
 # Voxel types whose values float32 holds exactly.
 _FLOAT32_EXACT_DTYPES = frozenset(np.dtype(name) for name in ("bool", "int8", "uint8", "int16", "uint16", "float32"))
 
-_threadCount = max(1, min(os.cpu_count() or 1, 4))
-_executor = None
-_executorLock = threading.Lock()
 _workspaces = threading.local()
-
-
-def threadCount() -> int:
-    """Threads used by sampleArray, sampleArrayWorld and sampleRuledGrid (default: the CPU count, at most 4), but
-    for calls on a side thread (onSideThread), which sample in that thread alone."""
-    return _threadCount
-
-
-def setThreadCount(count: int) -> None:
-    """Sets the number of sampling threads (1 samples in the calling thread only)."""
-    global _threadCount, _executor
-    count = max(1, int(count))
-    with _executorLock:
-        if count != _threadCount and _executor is not None:
-            _executor.shutdown(wait=False)
-            _executor = None
-        _threadCount = count
-
-
-def _pool() -> ThreadPoolExecutor:
-    global _executor
-    with _executorLock:
-        if _executor is None:
-            _executor = ThreadPoolExecutor(max_workers=_threadCount, thread_name_prefix="CurvedSectionsSampling")
-        return _executor
 
 
 def _flatView(array_KJI: np.ndarray):
@@ -483,37 +454,6 @@ def _cubicChunk(plan: _SamplingPlan, workspace: _Workspace, coordinates, values,
         _fillOutside(plan, workspace, values, inside)
 
 
-# Threads that run beside others: the logic's mesh thread (the mesh and its texture beside the flattening) and
-# the sampling threads themselves. Their chunks run in the thread itself (as CoonsSurface's rows do there). Handed
-# to the sampling threads, a preview's mesh texture (66,000 points) waited for them while the flattening's threads
-# held the 2 cores: 7.5 ms median beside the flattening against 2.6 ms in the mesh thread itself, for no less CPU
-# time in all, its tiles in the queue ahead of any the main thread hands the sampling threads meanwhile. A sampling
-# thread waiting for its own pool could also deadlock it.
-SIDE_THREAD_PREFIXES = ("CurvedSectionsMesh", "CurvedSectionsSampling")
-
-
-def onSideThread() -> bool:
-    """Whether the calling thread is one of SIDE_THREAD_PREFIXES' (where sampling uses no other thread)."""
-    return threading.current_thread().name.startswith(SIDE_THREAD_PREFIXES)
-
-
-def _runChunks(work, chunks) -> None:
-    if _threadCount > 1 and len(chunks) > 1 and not onSideThread():
-        for _ in _pool().map(work, chunks):
-            pass
-    else:
-        for chunk in chunks:
-            work(chunk)
-
-
-def forRowBlocks(work, rowCount: int, columnCount: int, minimumPixels: int = 65536) -> None:
-    """Calls work(firstRow, endRow) for blocks of rows covering range(rowCount), on the sampling threads
-    when the grid is large enough to gain from it (numpy releases the GIL inside large operations), in the
-    calling thread on a side thread (onSideThread)."""
-    blocks = max(1, min(2 * _threadCount, rowCount * columnCount // max(minimumPixels, 1)))
-    edges = np.linspace(0, rowCount, blocks + 1).round().astype(int)
-    _runChunks(lambda block: work(*block), [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a])
-
 
 # --- Cubic interpolation through VTK -----------------------------------------------------------
 #
@@ -579,7 +519,7 @@ def _vtkCubic(plan: _SamplingPlan, array_KJI: np.ndarray, shape, coordinatePlane
     reslice.SetBorder(True)
     reslice.SetBorderThickness(0.5 + 1e-6)
     reslice.SetBackgroundLevel(float(plan.fill))
-    reslice.SetNumberOfThreads(1 if onSideThread() else _threadCount)
+    reslice.SetNumberOfThreads(1 if onSideThread() else threadCount())
     reslice.Update()
     values = numpy_support.vtk_to_numpy(reslice.GetOutput().GetPointData().GetScalars()).reshape(rows, columns)
     values = np.array(values, dtype=np.float32)  # our own memory, not the filter's
@@ -646,7 +586,7 @@ def _sampleArrayWithPlan(plan: _SamplingPlan, array_KJI: np.ndarray, points_IJK:
             np.copyto(coordinates[axis], flatPoints[start:stop, axis])
         plan.kernel(plan, workspace, coordinates, values[start:stop], inside[start:stop])
 
-    _runChunks(work, range(0, len(flatPoints), CHUNK_POINTS))
+    runChunks(work, range(0, len(flatPoints), CHUNK_POINTS))
     return values.reshape(outShape), inside.reshape(outShape)
 
 
@@ -681,7 +621,7 @@ def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk
     # The kernel walks a tile in blocks of its own, so larger tiles cost nothing, while each tile handed to a thread
     # costs a hand-over, and tiles of unequal sizes left one thread working alone at the end (263,000 points: 11
     # tiles, the last a third of the others; 10 to 15 % slower).
-    threads = 1 if onSideThread() else _threadCount  # a side thread samples alone, in one tile
+    threads = 1 if onSideThread() else threadCount()  # a side thread samples alone, in one tile
     tileCount = 1 if threads == 1 else max(1, min(TILES_PER_THREAD * threads, rows * columns // CHUNK_POINTS))
     if _walkInStrips(flatPoints.reshape(rows, columns, 3), matrix, plan.strides):
         # tiles of whole strips of columns, each walked in strips of STRIP_COLUMNS columns, row by row
@@ -698,7 +638,7 @@ def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk
     values = np.empty(rows * columns, plan.outputDtype)
     inside = np.empty(rows * columns, bool)
     matrix3x4 = np.ascontiguousarray(matrix[:3])
-    _runChunks(lambda tile: plan.compiled.sampleWorldTile(flatPoints, matrix3x4, fused, columns, tile, stripColumns,
+    runChunks(lambda tile: plan.compiled.sampleWorldTile(flatPoints, matrix3x4, fused, columns, tile, stripColumns,
                                                           values, inside), tiles)
     return values.reshape(outShape), inside.reshape(outShape)
 
@@ -803,7 +743,7 @@ def sampleRuledGrid(array_KJI: np.ndarray, columnOrigins_IJK: np.ndarray, rowSte
                         inside[firstRow:endRow, firstColumn:endColumn].reshape(-1), bounds)
 
         if rowCount and columns:
-            _runChunks(work, tiles)
+            runChunks(work, tiles)
     if valid is not None and (compiledValid is None or not rowCount or not len(columnOrigins_IJK)):
         inside &= valid
         np.copyto(values, np.full(1, fillValue, values.dtype)[0], where=~valid, casting="unsafe")
