@@ -42,6 +42,8 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/sampling/__init__.py
   ${MODULE_NAME}Lib/sampling/Sampling.py
   ${MODULE_NAME}Lib/views/__init__.py
+  ${MODULE_NAME}Lib/views/FlattenedViewLink.py
+  ${MODULE_NAME}Lib/views/SectionInputs.py
   ${MODULE_NAME}Lib/views/WidgetSupport.py
   ${MODULE_NAME}Gui/__init__.py
   ${MODULE_NAME}Gui/Parameters.py

@@ -39,7 +39,8 @@ LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "c
                       "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
                       "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
                       "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]
+                      "files.SceneBundle", "Logic", "views.WidgetSupport", "views.FlattenedViewLink",
+                      "views.SectionInputs", "cli.Cli", "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
 

@@ -10,7 +10,7 @@ import slicer
 from conftest import arrayChecksum, nodeCount
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray
+from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, nodesByClass
 from sectionKinds import SECTION_KINDS, boundaryCurves
 from test_Safety import inputState, outputState
 
@@ -165,12 +165,12 @@ def test_a_cancelled_section_of_a_segmentation_removes_its_temporary_label_map_a
     curves = boundaryCurves(kind, a_scene, [an_aorta_curve_node], HALF_WIDTH_MM)
     reference = Recorder()
     compute(kind, SectionLogic(a_scene), segmentation, curves, reference)
-    count, names = nodeCount(a_scene), {node.GetName() for node in a_scene.GetNodesByClass("vtkMRMLNode")}
+    count, names = nodeCount(a_scene), {node.GetName() for node in nodesByClass(a_scene, "vtkMRMLNode")}
     for stage in range(len(reference.calls) - 1):
         with pytest.raises(SectionCancelled):
             compute(kind, SectionLogic(a_scene), segmentation, curves, Recorder(cancelAt=stage))
         assert nodeCount(a_scene) == count
-        assert {node.GetName() for node in a_scene.GetNodesByClass("vtkMRMLNode")} == names
+        assert {node.GetName() for node in nodesByClass(a_scene, "vtkMRMLNode")} == names
     # A section that fails on its parameters, found once the label map was made, leaves nothing behind either.
     with pytest.raises(CurvedSectionsError):
         compute(kind, SectionLogic(a_scene), segmentation, curves, Recorder(), stepMm=0.0)

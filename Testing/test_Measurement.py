@@ -9,7 +9,7 @@ from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
 from CurvedSectionsLib.geometry.Mapping import pixelToPoint, pointToPixel
-from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addNode, addVolumeFromArray
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addNode, addVolumeFromArray, nodesByClass
 from CurvedSectionsLib.Phantom import sampleAnatomy
 from sectionKinds import SECTION_KINDS, boundaryCurves, computeSection
 from test_FreeformSectionLogic import acrossLumenCurves
@@ -275,7 +275,7 @@ def test_a_segmentation_is_sampled_as_its_label_map_with_values_and_colours_kept
     labelNode = addVolumeFromArray(a_scene, labels, a_small_phantom.ijkToRas, "lumen", labelmap=True)
     segmentation = a_scene.AddNewNodeByClass("vtkMRMLSegmentationNode", "segmentation")
     assert slicer.vtkSlicerSegmentationsModuleLogic.ImportLabelmapToSegmentationNode(labelNode, segmentation)
-    volumesBefore = a_scene.GetNodesByClass("vtkMRMLVolumeNode").GetNumberOfItems()
+    volumesBefore = len(nodesByClass(a_scene, "vtkMRMLVolumeNode"))
     result = SectionLogic(a_scene).computeRuledSection(segmentation, an_aorta_curve_node,
                                                               RuledSectionParameters(halfWidthMm=20))
     flattened = result.outputs.flattenedVolumeNode
@@ -284,7 +284,7 @@ def test_a_segmentation_is_sampled_as_its_label_map_with_values_and_colours_kept
     assert np.mean(result.image[rows, np.arange(result.image.shape[1])] == 1) > 0.95
     assert flattened.GetDisplayNode().GetColorNodeID()
     # Only the two output volumes were added (flattened and mapping): the temporary label map is gone.
-    assert a_scene.GetNodesByClass("vtkMRMLVolumeNode").GetNumberOfItems() == volumesBefore + 2
+    assert len(nodesByClass(a_scene, "vtkMRMLVolumeNode")) == volumesBefore + 2
     assert not a_scene.GetFirstNodeByName("segmentation labels")
 
 
@@ -339,13 +339,13 @@ def test_repeated_sections_of_a_segmentation_keep_one_colour_table_with_the_segm
         return colour[:3]
 
     result = computeSection(kind, a_scene, segmentation, curves, halfWidthMm=20.0)
-    count, colourTables = a_scene.GetNumberOfNodes(), a_scene.GetNodesByClass("vtkMRMLColorTableNode").GetNumberOfItems()
+    count, colourTables = a_scene.GetNumberOfNodes(), len(nodesByClass(a_scene, "vtkMRMLColorTableNode"))
     np.testing.assert_allclose(labelColour(result), segment.GetColor(), atol=1 / 255)
     segment.SetColor(0.1, 0.8, 0.3)
     for _ in range(3):
         result = computeSection(kind, a_scene, segmentation, curves, halfWidthMm=20.0, outputs=result.outputs)
     assert a_scene.GetNumberOfNodes() == count
-    assert a_scene.GetNodesByClass("vtkMRMLColorTableNode").GetNumberOfItems() == colourTables
+    assert len(nodesByClass(a_scene, "vtkMRMLColorTableNode")) == colourTables
     np.testing.assert_allclose(labelColour(result), [0.1, 0.8, 0.3], atol=1 / 255)  # 8-bit colours
     surfaceDisplay = result.outputs.surfaceModelNode.GetDisplayNode()
     assert surfaceDisplay.GetColorNodeID() == result.outputs.flattenedVolumeNode.GetDisplayNode().GetColorNodeID()

@@ -12,7 +12,7 @@ from CurvedSectionsLib.cli.Demo import saveScene
 from CurvedSectionsLib.Logic import (DISTORTION_REFERENCE_ROLE, GRID_REFERENCE_ROLE, PARAMETERS_ATTRIBUTE,
                                      SectionOutputs)
 from CurvedSectionsLib.mrml.MrmlAdapters import (MAPPING_REFERENCE_ROLE, addCurve, addVolumeFromArray, createScene,
-                                            ijkToRasMatrix)
+                                                 ijkToRasMatrix, nodesByClass)
 from sectionKinds import assertSectionInvariants, boundaryCurves, computeSection
 
 MODULE_NAME = "CurvedSections"
@@ -60,9 +60,8 @@ def loadScene(path):
 
 
 def moduleParameterNode(scene):
-    nodes = scene.GetNodesByClass("vtkMRMLScriptedModuleNode")
-    found = [nodes.GetItemAsObject(i) for i in range(nodes.GetNumberOfItems())
-             if nodes.GetItemAsObject(i).GetAttribute("ModuleName") == MODULE_NAME]
+    found = [node for node in nodesByClass(scene, "vtkMRMLScriptedModuleNode")
+             if node.GetAttribute("ModuleName") == MODULE_NAME]
     assert len(found) == 1
     return found[0]
 

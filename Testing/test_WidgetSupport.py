@@ -19,7 +19,7 @@ from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, OVERLAY_UNCOVERED
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
-from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix, nodesByClass
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
 
 
@@ -91,7 +91,7 @@ def test_the_layout_shows_the_3d_view_the_patient_slice_views_and_the_flattened_
     layoutNode = layoutLogic.GetLayoutNode()
     layoutId = WidgetSupport.registerLayout(layoutNode)
     layoutNode.SetViewArrangement(layoutId)
-    views = {node.GetLayoutName(): node for node in scene.GetNodesByClass("vtkMRMLAbstractViewNode")}
+    views = {node.GetLayoutName(): node for node in nodesByClass(scene, "vtkMRMLAbstractViewNode")}
     assert {"1", "Red", "Yellow", "Green", WidgetSupport.FLATTENED_VIEW_NAME} <= set(views)
     assert views["1"].IsA("vtkMRMLViewNode")
     flattened = views[WidgetSupport.FLATTENED_VIEW_NAME]
@@ -445,6 +445,76 @@ def test_patient_nodes_are_hidden_in_the_flattened_view_and_flattened_markups_sh
     drawn = addNode(a_scene, "vtkMRMLMarkupsLineNode", "drawn")
     WidgetSupport.showOnlyInView(drawn, a_flattened_view.GetID())
     assert drawn.GetDisplayNode().GetViewNodeIDs() == (a_flattened_view.GetID(),)
+
+
+def test_a_view_added_later_shows_the_nodes_hidden_in_the_flattened_view_only(
+        a_scene, an_aorta_curve_node, a_flattened_view):
+    red = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    follower = WidgetSupport.NewViewFollower(a_scene)
+    try:
+        WidgetSupport.hideInView(an_aorta_curve_node, a_flattened_view.GetID())
+        drawn = addNode(a_scene, "vtkMRMLMarkupsLineNode", "drawn")
+        WidgetSupport.showOnlyInView(drawn, a_flattened_view.GetID())
+        chosen = addNode(a_scene, "vtkMRMLMarkupsCurveNode", "shown in red only")
+        chosen.CreateDefaultDisplayNodes()
+        chosen.GetDisplayNode().SetViewNodeIDs([red.GetID()])
+        WidgetSupport.hideInView(chosen, a_flattened_view.GetID())
+        # A layout with more views: a 3D view and a slice view created after the node was hidden.
+        threeD = a_scene.AddNewNodeByClass("vtkMRMLViewNode")
+        compare = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
+        shown = set(an_aorta_curve_node.GetDisplayNode().GetViewNodeIDs())
+        assert shown == {red.GetID(), threeD.GetID(), compare.GetID()}
+        assert a_flattened_view.GetID() not in shown
+        assert drawn.GetDisplayNode().GetViewNodeIDs() == (a_flattened_view.GetID(),)  # F only, still
+        assert chosen.GetDisplayNode().GetViewNodeIDs() == (red.GetID(),)  # the user's choice, kept
+        # Hidden in a second view: neither is shown there, and later views still show it.
+        WidgetSupport.hideInView(an_aorta_curve_node, compare.GetID())
+        later = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
+        assert set(an_aorta_curve_node.GetDisplayNode().GetViewNodeIDs()) == {red.GetID(), threeD.GetID(),
+                                                                              later.GetID()}
+    finally:
+        follower.stop()
+    afterStop = a_scene.AddNewNodeByClass("vtkMRMLViewNode")
+    assert afterStop.GetID() not in an_aorta_curve_node.GetDisplayNode().GetViewNodeIDs()
+
+
+def test_the_views_hidden_in_are_saved_with_the_display_node(a_scene, an_aorta_curve_node, a_flattened_view):
+    a_scene.AddNewNodeByClass("vtkMRMLViewNode")
+    WidgetSupport.hideInView(an_aorta_curve_node, a_flattened_view.GetID())
+    displayNode = an_aorta_curve_node.GetDisplayNode()
+    assert WidgetSupport.hiddenViews(displayNode) == {a_flattened_view.GetID()}
+    # In a scene loaded later, a view added then shows it too (the attribute travels with the scene).
+    WidgetSupport.showInNewView(a_scene, a_scene.AddNewNodeByClass("vtkMRMLSliceNode"))
+    assert len(displayNode.GetViewNodeIDs()) == 2
+
+
+class CollectionRecordingScene(slicer.vtkMRMLScene):
+    """A real scene that keeps the collections GetNodesByClass hands out, to check who releases them."""
+
+    def __init__(self):
+        super().__init__()
+        self.collections = []
+
+    def GetNodesByClass(self, className):
+        collection = super().GetNodesByClass(className)
+        self.collections.append(collection)
+        return collection
+
+
+def test_the_collections_of_nodes_by_class_are_released(a_small_phantom):
+    scene = CollectionRecordingScene()
+    flattened = scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    flattened.SetLayoutName("NotNamedById")
+    scene.AddNewNodeByClass("vtkMRMLViewNode")
+    curve = addCurve(scene, a_small_phantom.aortaControlPoints_RAS, "Aorta")
+    assert nodesByClass(scene, "vtkMRMLSliceNode") == [flattened]
+    assert WidgetSupport.sliceNodeByName(scene, "NotNamedById") is flattened
+    assert len(WidgetSupport.viewNodeIds(scene)) == 2
+    WidgetSupport.hideInView(curve, flattened.GetID())
+    WidgetSupport.showInNewView(scene, scene.AddNewNodeByClass("vtkMRMLViewNode"))
+    assert len(scene.collections) >= 6
+    # Only the test's own reference is left: the collection goes with it (not leaked, as it was).
+    assert [collection.GetReferenceCount() for collection in scene.collections] == [1] * len(scene.collections)
 
 
 def test_the_input_volume_fills_only_patient_views_that_show_nothing(a_scene, a_phantom_volume_node):

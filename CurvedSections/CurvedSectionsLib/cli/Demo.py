@@ -15,7 +15,7 @@ import sys
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene, nodesByClass
 from CurvedSectionsLib.files.Outputs import prepareOutputFolder, writeSectionFolder
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS, makePhantom, phantomGridDimensions
 
@@ -103,9 +103,7 @@ def saveScene(scene, outDir: str, fileName: str) -> str:
 
 
 def _storableNodes(scene):
-    nodes = scene.GetNodesByClass("vtkMRMLStorableNode")
-    for index in range(nodes.GetNumberOfItems()):
-        node = nodes.GetItemAsObject(index)
+    for node in nodesByClass(scene, "vtkMRMLStorableNode"):
         if node.GetSaveWithScene():
             yield node
 

@@ -245,6 +245,20 @@ def flattenedIjkToRas(stepMm: float, firstRowOffsetMm: float) -> np.ndarray:
     return matrix
 
 
+def nodesByClass(scene, className: str) -> list:
+    """The nodes of a class (and its subclasses) in a scene, in scene order.
+
+    vtkMRMLScene.GetNodesByClass returns a new collection that the caller must delete ("You are responsible
+    for deleting the returned collection", vtkMRMLScene.h): Python's reference alone would leave it alive, so
+    it is released here, as slicer.util.getNodesByClass does. Every caller in the module goes through this.
+    """
+    collection = scene.GetNodesByClass(className)
+    if collection is None:
+        return []
+    collection.UnRegister(None)  # the reference GetNodesByClass gave the caller; Python keeps its own
+    return [collection.GetItemAsObject(index) for index in range(collection.GetNumberOfItems())]
+
+
 def addNode(scene, className: str, name: str):
     node = scene.AddNewNodeByClass(className, scene.GenerateUniqueName(name))
     if node is None:

@@ -7,8 +7,9 @@ slicer.app, so that it runs (and is tested) without the Slicer application.
 - the plane orientation of a free-form flattening from a markups plane or a slice view;
 - clicks in the flattened view: display position -> flattened frame -> pixel -> patient point, and back;
 - readings of markups placed on the flattened view (3D points, image and surface lengths);
-- display helpers: curves as tubes, nodes hidden from or shown only in the flattened view, the distortion
-  overlay (one measure of a free-form section's distortion map, coloured, over the flattened image);
+- display helpers: curves as tubes, nodes hidden from or shown only in the flattened view (views added later
+  show the hidden nodes too: NewViewFollower), the distortion overlay (one measure of a free-form section's
+  distortion map, coloured, over the flattened image);
 - when an auto-update recomputes (AutoUpdatePolicy; the widget's single-shot timer asks it).
 """
 
@@ -29,7 +30,7 @@ from CurvedSectionsLib.geometry.Distortion import (DISTORTION_COMPONENTS, OVERLA
                          overlayValues)
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import FreeformSectionParameters, RuledSectionParameters, SectionOutputs
-from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, nodeName
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, nodeName, nodesByClass
 
 # The slice view that shows the flattened image. It is in its own view group, so that Slicer's own
 # crosshair jumps (which move the views of one group together) never move it with the patient views.
@@ -63,6 +64,11 @@ _DISTORTION_OVERLAY_SOURCE_ATTRIBUTE = "CurvedSections.DistortionSource"  # the 
 # Its colour table (Distortion.OVERLAY_COLOUR_STOPS), made once per scene.
 DISTORTION_OVERLAY_COLOR_TAG = "CurvedSectionsDistortion"
 DISTORTION_OVERLAY_OPACITY = OVERLAY_OPACITY
+
+# On a display node hidden in some views by hideInView: the IDs of those views (space-separated). Its view list
+# then means "every view but these", and NewViewFollower adds the views created later to it.
+HIDDEN_IN_VIEWS_ATTRIBUTE = "CurvedSections.HiddenInViews"
+VIEW_NODE_CLASSES = ("vtkMRMLSliceNode", "vtkMRMLViewNode")
 
 # Parameter node fields whose change recomputes the section (the others are display settings).
 COMPUTE_PARAMETER_NAMES = (
@@ -145,7 +151,7 @@ def registerLayout(layoutNode, description: str | None = None, firstLayoutId: in
 def sliceNodeByName(scene, viewName: str):
     node = scene.GetNodeByID(f"vtkMRMLSliceNode{viewName}")
     if node is None:
-        for candidate in scene.GetNodesByClass("vtkMRMLSliceNode"):
+        for candidate in nodesByClass(scene, "vtkMRMLSliceNode"):
             if candidate.GetLayoutName() == viewName:
                 return candidate
     return node
@@ -154,12 +160,8 @@ def sliceNodeByName(scene, viewName: str):
 def viewNodeIds(scene, excluded=()) -> list:
     """IDs of every slice and 3D view node of the scene but the excluded ones."""
     excluded = set(excluded)
-    ids = []
-    for className in ("vtkMRMLSliceNode", "vtkMRMLViewNode"):
-        for node in scene.GetNodesByClass(className):
-            if node.GetID() not in excluded:
-                ids.append(node.GetID())
-    return ids
+    return [node.GetID() for className in VIEW_NODE_CLASSES for node in nodesByClass(scene, className)
+            if node.GetID() not in excluded]
 
 
 def _displayNodes(displayableNode):
@@ -171,25 +173,74 @@ def _displayNodes(displayableNode):
             if displayableNode.GetNthDisplayNode(index) is not None]
 
 
+def hiddenViews(displayNode) -> set:
+    """The views hideInView hid a display node in (its view list then means every other view)."""
+    return set((displayNode.GetAttribute(HIDDEN_IN_VIEWS_ATTRIBUTE) or "").split())
+
+
 def hideInView(displayableNode, viewNodeId: str) -> None:
     """Shows a node in every view but one (patient-space nodes in the flattened view would lie on the
-    flattened image at meaningless places). An explicit list of views replaces "all views"."""
+    flattened image at meaningless places).
+
+    MRML has no "every view but": a display node shows in all views (an empty list) or in those it lists.
+    A node shown in all views gets the list of every other view of the scene, and HIDDEN_IN_VIEWS_ATTRIBUTE
+    names the hidden ones, so that NewViewFollower adds the views created later. A node already shown in
+    chosen views only loses that view.
+    """
     scene = displayableNode.GetScene() if displayableNode is not None else None
     for displayNode in _displayNodes(displayableNode):
         shown = list(displayNode.GetViewNodeIDs())
-        if not shown:  # all views
-            others = viewNodeIds(scene, excluded=[viewNodeId])
-            if others:
+        hidden = hiddenViews(displayNode)
+        if not shown or hidden:  # all views, or all views but those already hidden
+            hidden.add(viewNodeId)
+            others = viewNodeIds(scene, excluded=hidden)
+            if not others:
+                continue  # no other view yet: an empty list would mean all views, this one included
+            displayNode.SetAttribute(HIDDEN_IN_VIEWS_ATTRIBUTE, " ".join(sorted(hidden)))
+            if others != shown:
                 displayNode.SetViewNodeIDs(others)
         elif viewNodeId in shown:
             displayNode.SetViewNodeIDs([view for view in shown if view != viewNodeId])
 
 
 def showOnlyInView(displayableNode, viewNodeId: str) -> None:
-    """Markups placed on the flattened image live in its frame: they are shown there only."""
+    """Markups placed on the flattened image live in its frame: they are shown there only (and not in the
+    views created later)."""
     for displayNode in _displayNodes(displayableNode):
+        if displayNode.GetAttribute(HIDDEN_IN_VIEWS_ATTRIBUTE) is not None:
+            displayNode.RemoveAttribute(HIDDEN_IN_VIEWS_ATTRIBUTE)
         if list(displayNode.GetViewNodeIDs()) != [viewNodeId]:
             displayNode.SetViewNodeIDs([viewNodeId])
+
+
+def showInNewView(scene, viewNode) -> None:
+    """A view added to the scene shows the nodes that hideInView hid in other views only."""
+    if viewNode is None or not any(viewNode.IsA(className) for className in VIEW_NODE_CLASSES):
+        return
+    viewId = viewNode.GetID()
+    for displayNode in nodesByClass(scene, "vtkMRMLDisplayNode"):
+        hidden = hiddenViews(displayNode)
+        shown = list(displayNode.GetViewNodeIDs())
+        if hidden and shown and viewId not in hidden and viewId not in shown:
+            displayNode.AddViewNodeID(viewId)
+
+
+class NewViewFollower:
+    """Observes a scene while it lives: each slice or 3D view added to it (a layout with more views, another
+    scene's views) shows the nodes hidden in some views only (hideInView)."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        self._tag = scene.AddObserver(slicer.vtkMRMLScene.NodeAddedEvent, self._onNodeAdded)
+
+    @vtk.calldata_type(vtk.VTK_OBJECT)
+    def _onNodeAdded(self, scene, event, node) -> None:
+        showInNewView(scene, node)
+
+    def stop(self) -> None:
+        if self._tag is not None:
+            self.scene.RemoveObserver(self._tag)
+            self._tag = None
 
 
 def showCurveAsTube(curveNode, diameterMm: float) -> None:
