@@ -48,6 +48,10 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Gui/__init__.py
   ${MODULE_NAME}Gui/Parameters.py
   ${MODULE_NAME}Gui/ModuleLogic.py
+  ${MODULE_NAME}Gui/CurveList.py
+  ${MODULE_NAME}Gui/Computing.py
+  ${MODULE_NAME}Gui/FlattenedView.py
+  ${MODULE_NAME}Gui/MeasurementPanel.py
   ${MODULE_NAME}Gui/Widget.py
   ${MODULE_NAME}Gui/SelfTest.py
   )

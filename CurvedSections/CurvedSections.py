@@ -5,7 +5,8 @@ CurvedSectionsLib (usable without Slicer) computes the sections (Logic), measure
 what the widget does with MRML nodes (WidgetSupport: layout, parameters, clicks in the flattened view,
 display helpers, when auto-update recomputes), tested without Slicer. CurvedSectionsGui holds what needs the
 Slicer application: the parameter node (Parameters), the module logic handing it to the library
-(ModuleLogic), the panel (Widget: qt wiring, timers, dialogs) and the self-test (SelfTest). This file holds
+(ModuleLogic), the panel (Widget, with its parts CurveList, Computing, FlattenedView and MeasurementPanel: qt
+wiring, timers, dialogs) and the self-test (SelfTest). This file holds
 the module description and puts in its namespace the names Slicer looks up there: CurvedSectionsWidget
 (whose Reload reloads both packages first), CurvedSectionsLogic and CurvedSectionsTest.
 """
@@ -42,7 +43,8 @@ LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "c
                       "files.SceneBundle", "Logic", "views.WidgetSupport", "views.FlattenedViewLink",
                       "views.SectionInputs", "cli.Cli", "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
-GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
+GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel", "Widget",
+                  "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]
@@ -58,7 +60,8 @@ class CurvedSections(ScriptedLoadableModule):
         ScriptedLoadableModule.__init__(self, parent)
         self.parent.title = _("Curved Sections")
         self.parent.categories = [translate("qSlicerAbstractCoreModule", "Utilities")]
-        self.parent.dependencies = []
+        # The panel places curves with the Markups module's widgets and jumps the slice views with its logic.
+        self.parent.dependencies = ["Markups"]
         self.parent.contributors = ["CurvedSections developers"]
         self.parent.helpText = _("""
 <p>Cuts a volume with a curved surface and unrolls the surface into a flat image, on which distances are
@@ -86,7 +89,9 @@ is released.</li>
 distortion (angular distortion, area ratio or length ratio across the lines), where the reference curve and
 plane orientation put it.</li>
 <li>Click in view F: the slice views jump to that point in the patient (Shift + move works too). Moving the
-crosshair in the slice views marks the point on view F when it is on the section.</li>
+crosshair in the slice views marks the point on view F when it is on the section. While another module is
+shown, view F moves nothing and nothing recomputes; back in this module, inputs changed meanwhile (points
+moved in the Markups module) are recomputed with Auto-update on.</li>
 <li><b>Measure</b>: select or create a point list, line or curve and place it on view F: points show their 3D
 coordinates, lines and curves their length in the image and along the surface.</li>
 </ol>

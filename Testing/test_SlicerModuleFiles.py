@@ -42,7 +42,13 @@ EXTENSION_CMAKE = REPO / "CMakeLists.txt"
 CATALOG_ENTRY = REPO / "CurvedSections.json"
 ICONS = [MODULE_DIR / "Resources" / "Icons" / "CurvedSections.png", REPO / "Resources" / "Icons" / "CurvedSections.png"]
 PARAMETER_NODE_CLASS = "CurvedSectionsParameterNode"
-EXTENSION_FIELDS = ["HOMEPAGE", "CATEGORY", "CONTRIBUTORS", "DESCRIPTION", "ICONURL", "SCREENSHOTURLS", "DEPENDS"]
+# The fields of Slicer 5.10's extension template (Utilities/Templates/Extensions/Default/CMakeLists.txt); the
+# category moved to the Extensions Index entry (the catalog JSON) with Slicer commit 437e338 ("Switch extension
+# index entry format from s4ext to json").
+EXTENSION_FIELDS = ["HOMEPAGE", "CONTRIBUTORS", "DESCRIPTION", "ICONURL", "SCREENSHOTURLS", "DEPENDS"]
+MOVED_TO_THE_CATALOG_ENTRY = ["CATEGORY"]
+# cmake_minimum_required(VERSION 3.20.6...3.22.6 FATAL_ERROR) in that template (Slicer commit c225408).
+TEMPLATE_CMAKE_VERSIONS = ((3, 20, 6), (3, 22, 6))
 SUPPORTED_INTERPRETERS = ["python3.10", "python3.11", "python3.12"]
 # Library subpackages that are not part of the Slicer module (they run outside Slicer, on other packages).
 NOT_PACKAGED_IN_SLICER = set()
@@ -609,6 +615,29 @@ def test_the_help_text_has_a_how_to_and_the_acknowledgement_cites_the_paper():
         assert words in " ".join(acknowledgement.split()), f"acknowledgement does not cite {words!r}"
 
 
+def moduleDependencies():
+    """The list literal of `self.parent.dependencies = [...]` in the module file."""
+    for node in ast.walk(moduleTree()):
+        if isinstance(node, ast.Assign) and any(ast.unparse(t) == "self.parent.dependencies" for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise AssertionError("the module file sets no self.parent.dependencies")
+
+
+def test_the_module_depends_on_every_slicer_module_it_uses():
+    """Slicer loads a module's dependencies first: the panel places curves with the Markups module's place
+    widgets (qSlicerMarkupsPlaceWidget) and jumps the slice views with slicer.modules.markups.logic()."""
+    dependencies = {name.lower() for name in moduleDependencies()}
+    used = set()
+    for path in [MODULE_SOURCE] + [p for p in guiFiles() if p != SELF_TEST_SOURCE]:
+        for node in ast.walk(sourceTree(path)):
+            if isinstance(node, ast.Attribute) and ast.unparse(node.value) == "slicer.modules":
+                used.add(node.attr.lower())
+            if isinstance(node, ast.Attribute) and node.attr.startswith("qSlicerMarkups"):
+                used.add("markups")
+    assert "markups" in used
+    assert used <= dependencies, f"modules used but not declared as dependencies: {sorted(used - dependencies)}"
+
+
 def test_the_self_test_runs_every_test_method_it_defines():
     testClass = moduleClasses(SELF_TEST_SOURCE)["CurvedSectionsTest"]
     assert any(ast.unparse(base) == "ScriptedLoadableModuleTest" for base in testClass.bases)
@@ -674,6 +703,18 @@ def test_the_extension_cmakelists_sets_every_extension_field_to_a_non_empty_valu
     assert "Saroul" in fields["DESCRIPTION"] and "free-form" in fields["DESCRIPTION"]
 
 
+def test_the_extension_cmakelists_follows_slicer_5_10s_extension_template():
+    text = re.sub(r"#[^\n]*", "", EXTENSION_CMAKE.read_text(encoding="utf-8"))
+    match = re.search(r"cmake_minimum_required\(\s*VERSION\s+([\d.]+)\.\.\.([\d.]+)\s+FATAL_ERROR\s*\)", text)
+    assert match, "cmake_minimum_required(VERSION <min>...<max> FATAL_ERROR) not found"
+    minimum, maximum = (tuple(int(part) for part in version.split(".")) for version in match.groups())
+    assert minimum >= TEMPLATE_CMAKE_VERSIONS[0], f"CMake {match.group(1)} is older than Slicer 5.10's template asks"
+    assert maximum >= TEMPLATE_CMAKE_VERSIONS[1], f"CMake policies up to {match.group(2)} only"
+    assert text.index("cmake_minimum_required") < text.index("project(")
+    moved = [field for field in MOVED_TO_THE_CATALOG_ENTRY if re.search(r"set\(\s*EXTENSION_" + field + r"\b", text)]
+    assert not moved, f"EXTENSION_{moved} belong in {CATALOG_ENTRY.name} now"
+
+
 def test_the_extension_urls_all_point_to_files_of_the_repository():
     fields = extensionFields()
     assert fields["HOMEPAGE"].startswith("https://github.com/")
@@ -714,7 +755,9 @@ def test_the_catalog_entry_agrees_with_the_extension_cmakelists():
     entry, fields = catalogEntry(), extensionFields()
     project = re.search(r"project\((\w+)", EXTENSION_CMAKE.read_text(encoding="utf-8")).group(1)
     assert CATALOG_ENTRY.stem == project  # the Extensions Index names the file after the extension
-    assert entry["category"] == fields["CATEGORY"]
+    # The category is the catalog entry's alone now: the module's own category in the module file.
+    moduleCategories = re.findall(r'translate\("qSlicerAbstractCoreModule", "([^"]+)"\)', MODULE_SOURCE.read_text(encoding="utf-8"))
+    assert entry["category"] in moduleCategories and entry["category"].strip()
     assert entry["scm_url"].removesuffix(".git") == fields["HOMEPAGE"]
     depends = [] if fields["DEPENDS"] == "NA" else fields["DEPENDS"].split()
     assert entry.get("build_dependencies", []) == depends

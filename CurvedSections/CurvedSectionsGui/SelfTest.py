@@ -18,7 +18,7 @@ from CurvedSectionsLib.Errors import CurvedSectionsError
 
 from .ModuleLogic import CurvedSectionsLogic
 from .Parameters import SectionType
-from .Widget import LONG_COMPUTATION_SECONDS
+from .Computing import LONG_COMPUTATION_SECONDS
 
 
 #
@@ -46,7 +46,11 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
                      self.test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint,
                      self.test_MarkupsPlacedOnTheFlattenedViewAreMeasured,
                      self.test_WidgetShowsErrorsInThePanel,
-                     self.test_CancelInTheProgressDialogLeavesTheSceneAsItWas):
+                     self.test_CancelInTheProgressDialogLeavesTheSceneAsItWas,
+                     self.test_WidgetMadeWithoutAParentIsSetUp,
+                     self.test_LeavingTheModuleStopsViewFAndComingBackRecomputesEditsMadeMeanwhile,
+                     self.test_ViewsOfAnotherLayoutShowTheCurveHiddenInViewF,
+                     self.test_PreselectionSkipsTheModulesOwnNodes):
             self.setUp()
             test()
 
@@ -468,4 +472,112 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
         self.assertEqual((p.outputFlattenedVolume.GetID(), p.outputSurfaceModel.GetID()), ids)
         again = self._flattenedArray(p)
         self.assertTrue(before.shape != again.shape or not np.array_equal(before, again))
+        self.delayDisplay("Test passed")
+
+    # --- Panel life cycle ------------------------------------------------------------------
+
+    def test_WidgetMadeWithoutAParentIsSetUp(self):
+        self.delayDisplay("Widget: made without a parent")
+        from .Widget import CurvedSectionsWidget
+
+        widget = CurvedSectionsWidget()  # ScriptedLoadableModuleWidget.__init__ calls setup() itself
+        try:
+            self.assertIsNotNone(widget.logic)
+            self.assertIsNotNone(widget._parameterNode)
+            # The observers setup() added are still there (VTKObservationMixin is initialized once).
+            self.assertTrue(widget.hasObserver(slicer.mrmlScene, slicer.mrmlScene.StartCloseEvent,
+                                               widget.onSceneStartClose))
+            self.assertTrue(widget._isShown())
+        finally:
+            widget.cleanup()
+            widget.parent.deleteLater()
+        self.delayDisplay("Test passed")
+
+    def _clickInFlattenedView(self, flattened):
+        import numpy as np
+
+        sliceWidget = slicer.app.layoutManager().sliceWidget(WidgetSupport.FLATTENED_VIEW_NAME)
+        mapping = Measurement.flattenedMapping(flattened)
+        rows, columns = mapping.shape[:2]
+        world = Measurement.pixelsToFlattenedWorld(flattened, [[columns // 3, rows // 2]])[0]
+        x, y = np.rint(WidgetSupport.worldToDisplay(sliceWidget.mrmlSliceNode(), world))
+        interactionNode = slicer.app.applicationLogic().GetInteractionNode()
+        interactionNode.SetCurrentInteractionMode(interactionNode.ViewTransform)
+        interactor = sliceWidget.sliceView().interactor()
+        interactor.SetEventPosition(int(x), int(y))
+        interactor.InvokeEvent(vtk.vtkCommand.LeftButtonPressEvent)
+        interactor.InvokeEvent(vtk.vtkCommand.LeftButtonReleaseEvent)
+        slicer.app.processEvents()
+
+    def test_LeavingTheModuleStopsViewFAndComingBackRecomputesEditsMadeMeanwhile(self):
+        self.delayDisplay("Widget: another module shown, then the module again")
+        import numpy as np
+
+        widget, p, curveNode = self._ruledWidget(autoUpdate=True)
+        widget.ui.applyButton.click()
+        wrapper = widget._parameterNode
+        self.assertTrue(widget._flattenedViewLink.observing)
+        crosshairNode = slicer.mrmlScene.GetFirstNodeByClass("vtkMRMLCrosshairNode")
+        crosshairNode.SetCrosshairRAS(0.0, 0.0, 0.0)
+        count = widget.computationCount
+        slicer.util.selectModule("Data")
+        self.assertFalse(widget._flattenedViewLink.observing)
+        self._clickInFlattenedView(p.outputFlattenedVolume)  # with another module shown: moves nothing
+        np.testing.assert_allclose(crosshairNode.GetCrosshairRAS(), [0.0, 0.0, 0.0])
+        index = curveNode.GetNumberOfControlPoints() // 2
+        position = np.array(curveNode.GetNthControlPointPosition(index))
+        curveNode.SetNthControlPointPosition(index, *(position + [0.0, 8.0, 0.0]))  # as in the Markups module
+        time.sleep(2 * WidgetSupport.AUTO_UPDATE_DELAY_MS / 1000)
+        slicer.app.processEvents()
+        self.assertEqual(widget.computationCount, count, "recomputed while another module was shown")
+
+        slicer.util.selectModule("CurvedSections")
+        self.assertIs(widget._parameterNode, wrapper)  # the same wrapper, connected once
+        self.assertEqual(len(wrapper._parameterGUIs), 1)
+        self.assertTrue(widget._flattenedViewLink.observing)
+        self.assertTrue(self._waitFor(lambda: widget.computationCount > count), "the edit made meanwhile was lost")
+        self._clickInFlattenedView(p.outputFlattenedVolume)
+        self.assertGreater(np.linalg.norm(crosshairNode.GetCrosshairRAS()), 0.0)  # clicks in F work again
+        count = widget.computationCount
+        slicer.util.selectModule("Data")
+        slicer.util.selectModule("CurvedSections")  # nothing changed: nothing recomputes
+        time.sleep(2 * WidgetSupport.AUTO_UPDATE_DELAY_MS / 1000)
+        slicer.app.processEvents()
+        self.assertEqual(widget.computationCount, count)
+        self.delayDisplay("Test passed")
+
+    def test_ViewsOfAnotherLayoutShowTheCurveHiddenInViewF(self):
+        self.delayDisplay("Widget: a layout with more views shows the curves hidden in view F")
+        widget, p, curveNode = self._ruledWidget()
+        widget.ui.applyButton.click()
+        layoutManager = slicer.app.layoutManager()
+        moduleLayout = layoutManager.layout
+        flattenedSlice = WidgetSupport.sliceNodeByName(slicer.mrmlScene, WidgetSupport.FLATTENED_VIEW_NAME)
+        try:
+            layoutManager.setLayout(slicer.vtkMRMLLayoutNode.SlicerLayoutThreeOverThreeView)
+            slicer.app.processEvents()
+            added = WidgetSupport.sliceNodeByName(slicer.mrmlScene, "Red+")
+            self.assertIsNotNone(added)
+            for node in (curveNode, p.outputSurfaceModel):
+                shown = node.GetDisplayNode().GetViewNodeIDs()
+                self.assertIn(added.GetID(), shown)
+                self.assertNotIn(flattenedSlice.GetID(), shown)
+        finally:
+            layoutManager.setLayout(moduleLayout)
+        self.delayDisplay("Test passed")
+
+    def test_PreselectionSkipsTheModulesOwnNodes(self):
+        self.delayDisplay("Widget: preselection skips the module's outputs and closed curves")
+        widget, p, curveNode = self._ruledWidget()
+        widget.ui.applyButton.click()
+        volumeNode = p.inputVolume
+        closed = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsClosedCurveNode", "closed")
+        slicer.util.updateMarkupsControlPointsFromArray(closed, slicer.util.arrayFromMarkupsControlPoints(curveNode))
+        slicer.mrmlScene.RemoveNode(volumeNode)
+        slicer.mrmlScene.RemoveNode(curveNode)
+        volumeNode, curveNode = self._phantomScene("Aorta")  # added after the outputs and the closed curve
+        p.inputVolume, p.inputCurve = None, None
+        widget.initializeParameterNode()
+        self.assertEqual(p.inputVolume, volumeNode)
+        self.assertEqual(p.inputCurve, curveNode)
         self.delayDisplay("Test passed")

@@ -4,7 +4,11 @@ slicer.mrmlScene, the parameter node wrapper, ScriptedLoadableModule).
 Parameters   the module's parameter node (parameterNodeWrapper) and its choices
 ModuleLogic  the module logic (ScriptedLoadableModuleLogic) handing the parameter node to the library,
              and the layout registration
-Widget       the module panel: qt wiring, timers, dialogs, views
+Widget       the module panel: qt wiring, timers, the parameter node; its parts are mixins:
+  CurveList         the free-form curve list, the place widget, New curve
+  Computing         auto-update and computing (progress dialog, Cancel, messages)
+  FlattenedView     the layout, view F's layers, the link between F and the patient views
+  MeasurementPanel  measuring markups placed on view F
 SelfTest     the Slicer self-test (ScriptedLoadableModuleTest) on the library's phantom
 
 The module file CurvedSections.py puts CurvedSectionsWidget, CurvedSectionsLogic and CurvedSectionsTest in

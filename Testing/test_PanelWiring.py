@@ -1,0 +1,221 @@
+"""The module panel's wiring, read from its source (it needs the Slicer application, so it cannot run here).
+
+The panel (CurvedSectionsGui: Widget.py and its mixins CurveList, Computing, FlattenedView, MeasurementPanel)
+is parsed with `ast`; what it does with MRML nodes is tested on real MRML in test_WidgetSupport.py,
+test_FlattenedViewLink.py and test_SectionInputs.py, and the panel itself runs in the Slicer self-test
+(CurvedSectionsGui/SelfTest.py). Checked here: the constructor works without a parent, exit() stops what
+enter() starts, the parameter node is connected once, the inputs are compared on enter(), the crosshair's
+frame and the preselection come from the headless library, collections are released, and the size rules.
+"""
+
+import ast
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+MODULE_DIR = REPO / "CurvedSections"
+GUI_DIR = MODULE_DIR / "CurvedSectionsGui"
+VIEWS_DIR = MODULE_DIR / "CurvedSectionsLib" / "views"
+WIDGET_SOURCE = GUI_DIR / "Widget.py"
+SELF_TEST_SOURCE = GUI_DIR / "SelfTest.py"
+PANEL_FILES = ["Widget.py", "CurveList.py", "Computing.py", "FlattenedView.py", "MeasurementPanel.py"]
+PANEL_CLASS = "CurvedSectionsWidget"
+# Issue 18's size rule: no file over about 600 lines, no function over about 80 (unless its top says why).
+MAX_FILE_LINES = 600
+MAX_FUNCTION_LINES = 80
+# What the panel may read of its bases: ScriptedLoadableModuleWidget (Slicer 5.10,
+# Base/Python/slicer/ScriptedLoadableModule.py) and VTKObservationMixin (Base/Python/slicer/util.py).
+BASE_ATTRIBUTES = {"parent", "layout", "moduleName", "developerMode", "resourcePath", "addObserver",
+                   "removeObserver", "removeObservers", "hasObserver", "getObserver"}
+
+
+def tree(path):
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
+def panelClasses():
+    """{file name: ClassDef} of the panel class and its mixins."""
+    classes = {}
+    for name in PANEL_FILES:
+        found = [node for node in tree(GUI_DIR / name).body if isinstance(node, ast.ClassDef)]
+        assert len(found) == 1, f"{name} holds {len(found)} classes"
+        classes[name] = found[0]
+    return classes
+
+
+def panelMethods():
+    """{method name: FunctionDef} of the panel and its mixins (each name defined once)."""
+    methods = {}
+    for fileName, classDef in panelClasses().items():
+        for item in classDef.body:
+            if isinstance(item, ast.FunctionDef):
+                assert item.name not in methods, f"{item.name} defined twice (again in {fileName})"
+                methods[item.name] = item
+    return methods
+
+
+def calls(function):
+    """Dotted names of every call in a function, in source order ("self._isShown", "link.stop")."""
+    found = [node for node in ast.walk(function) if isinstance(node, ast.Call)]
+    return [ast.unparse(node.func) for node in sorted(found, key=lambda node: (node.lineno, node.col_offset))]
+
+
+def panelSources():
+    return {name: (GUI_DIR / name).read_text(encoding="utf-8") for name in PANEL_FILES}
+
+
+def test_the_panel_is_one_class_and_its_mixins_and_each_self_name_it_uses_is_defined():
+    classes = panelClasses()
+    widget = classes["Widget.py"]
+    assert widget.name == PANEL_CLASS
+    bases = [ast.unparse(base) for base in widget.bases]
+    mixins = {classDef.name for name, classDef in classes.items() if name != "Widget.py"}
+    assert bases[:2] == ["ScriptedLoadableModuleWidget", "VTKObservationMixin"] and set(bases[2:]) == mixins
+    defined = set(panelMethods()) | BASE_ATTRIBUTES | {"ui"}
+    used = {}
+    for fileName, classDef in classes.items():
+        for node in ast.walk(classDef):
+            if isinstance(node, ast.Attribute) and ast.unparse(node.value) == "self":
+                if isinstance(node.ctx, ast.Store):
+                    defined.add(node.attr)
+                else:
+                    used.setdefault(node.attr, fileName)
+    undefined = {name: fileName for name, fileName in used.items() if name not in defined}
+    assert not undefined, f"self names used but defined nowhere in the panel: {undefined}"
+
+
+def test_a_widget_made_without_a_parent_has_everything_before_setup_runs():
+    """Without a parent, ScriptedLoadableModuleWidget.__init__ calls setup() itself; its super().__init__()
+    runs VTKObservationMixin.__init__, which a second call would undo (forgetting setup()'s observers)."""
+    init = panelMethods()["__init__"]
+    last = init.body[-1]
+    assert isinstance(last, ast.Expr) and ast.unparse(last.value) == "ScriptedLoadableModuleWidget.__init__(self, parent)"
+    assert "VTKObservationMixin.__init__" not in calls(init)
+    assigned = {node.attr for node in ast.walk(init) if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)}
+    assert {"autoUpdatePolicy", "logic", "_flattenedViewLink", "_parameterNode", "_lastInputSignature"} <= assigned
+    for name, source in panelSources().items():
+        assert "VTKObservationMixin.__init__(" not in source, name
+        # A widget made without a parent has a plain qMRMLWidget as its parent, with no isEntered.
+        assert "parent.isEntered" not in source, f"{name} reads parent.isEntered: use self._isShown()"
+    isShown = panelMethods()["_isShown"]
+    assert "getattr(self.parent, 'isEntered', True)" in ast.unparse(isShown)
+
+
+def test_exit_stops_the_link_with_view_f_and_enter_restores_it():
+    methods = panelMethods()
+    assert "self._stopFlattenedViewLink" in calls(methods["exit"])
+    assert "self._stopFlattenedViewLink" in calls(methods["cleanup"])
+    assert "self._startFlattenedViewLink" in calls(methods["enter"])
+    stop = calls(methods["_stopFlattenedViewLink"])
+    assert "self._flattenedViewLink.stop" in stop and "self._crosshairTimer.stop" in stop
+    start = methods["_startFlattenedViewLink"]
+    first = start.body[1] if isinstance(start.body[0], ast.Expr) and isinstance(start.body[0].value, ast.Constant) \
+        else start.body[0]
+    assert ast.unparse(first) == "if not self._isShown():\n    return", "the link starts only with the panel shown"
+    assert "self._flattenedViewLink.start" in calls(start)
+    # Every observer of view F's interactor and of the crosshair is the link's (FlattenedViewLink.stop
+    # removes them all; test_FlattenedViewLink.py checks it on a real interactor).
+    for name, source in panelSources().items():
+        for event in ("LeftButtonPressEvent", "LeftButtonReleaseEvent", "MouseMoveEvent"):
+            assert event not in source, f"{name} observes {event} itself"
+    for function in ast.walk(ast.Module(body=list(panelClasses().values()), type_ignores=[])):
+        if isinstance(function, ast.Call) and ast.unparse(function.func) == "self.addObserver":
+            observed = ast.unparse(function.args[0]).lower()
+            assert "crosshair" not in observed and "interactor" not in observed, ast.unparse(function)
+
+
+def test_the_crosshair_frame_is_decided_by_the_link_not_guessed_from_the_mouse():
+    for name, source in panelSources().items():
+        assert "GetCursorPositionXYZ" not in source, f"{name} guesses the crosshair's view from the mouse"
+    update = ast.unparse(panelMethods()["_updateCursorFromCrosshair"])
+    assert "self._pendingCrosshair" in update and "inFlattenedFrame" in update
+
+
+def test_the_parameter_node_is_connected_once_and_stays_connected_while_hidden():
+    """parameterNodeWrapper's connectGui adds an observer of the node that disconnectGui leaves: one
+    connectGui per enter() piled them up."""
+    methods = panelMethods()
+    connecting = [name for name, method in methods.items() if any(c.endswith(".connectGui") for c in calls(method))]
+    assert connecting == ["setParameterNode"]
+    setParameterNode = methods["setParameterNode"]
+    body = [s for s in setParameterNode.body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
+    guard = body[0]
+    assert isinstance(guard, ast.If) and ast.unparse(guard.test) == "self._isCurrentParameterNode(inputParameterNode)"
+    assert isinstance(guard.body[-1], ast.Return)
+    assert not any(c.endswith("connectGui") for c in calls(guard))
+    assert "parameterNode is parameterNode.parameterNode" in ast.unparse(methods["_isCurrentParameterNode"])
+    for name in ("exit", "enter"):
+        forbidden = {"self._parameterNode.disconnectGui", "self._disconnectParameterNode", "self.setParameterNode(None)"}
+        assert not forbidden & set(calls(methods[name])), f"{name} disconnects the parameter node"
+    assert "self._observeParameterNode" in calls(methods["exit"])
+
+
+def test_enter_recomputes_when_the_inputs_changed_while_the_panel_was_hidden():
+    methods = panelMethods()
+    enter = calls(methods["enter"])
+    assert enter.index("self.initializeParameterNode") < enter.index("self._updateIfInputsChanged")
+    update = methods["_updateIfInputsChanged"]
+    text = ast.unparse(update)
+    assert "self._inputSignature() != self._lastInputSignature" in text and "self._inputChanged" in calls(update)
+    assert "SectionInputs.inputSignature" in calls(methods["_inputSignature"])
+    # The signature of the last section: taken when it is computed, and for outputs loaded with a scene.
+    for name in ("computeSection", "setParameterNode"):
+        assigned = [ast.unparse(node) for node in ast.walk(methods[name]) if isinstance(node, ast.Assign)]
+        assert "self._lastInputSignature = self._inputSignature()" in assigned, name
+    # And what the signature covers is what auto-update observes.
+    assert "self._inputNodes" in calls(methods["_inputSignature"])
+
+
+def test_inputs_are_preselected_by_the_library_rule_never_by_the_first_node_of_a_class():
+    methods = panelMethods()
+    initialize = calls(methods["initializeParameterNode"])
+    assert "SectionInputs.preselectedVolume" in initialize and "SectionInputs.preselectedCurve" in initialize
+    for name, method in methods.items():
+        for node in ast.walk(method):
+            if isinstance(node, ast.Call) and ast.unparse(node.func).endswith("GetFirstNodeByClass"):
+                assert ast.literal_eval(node.args[0]) == "vtkMRMLCrosshairNode", f"{name}: {ast.unparse(node)}"
+    # Measurements placed on F, and their patient copies, are marked as the module's.
+    mark = [c for m in ("onMeasurementMarkupsChanged", "onMapMeasurementToPatient") for c in calls(methods[m])]
+    assert mark.count("SectionInputs.markAsModuleNode") == 2
+
+
+def test_the_views_created_later_follow_the_nodes_hidden_in_view_f():
+    methods = panelMethods()
+    assert "WidgetSupport.NewViewFollower" in calls(methods["setup"])
+    assert "self._newViewFollower.stop" in calls(methods["cleanup"])
+
+
+def test_every_collection_of_nodes_by_class_goes_through_the_helper_that_releases_it():
+    """vtkMRMLScene.GetNodesByClass returns a collection the caller must delete: MrmlAdapters.nodesByClass."""
+    offenders = []
+    for path in sorted(MODULE_DIR.rglob("*.py")) + sorted((REPO / "Testing").rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        for function in ast.walk(tree(path)):
+            if not isinstance(function, ast.FunctionDef):
+                continue
+            for node in ast.walk(function):
+                if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                        and node.func.attr in ("GetNodesByClass", "GetNodesByClassByName")
+                        and function.name not in ("nodesByClass", "GetNodesByClass")):
+                    offenders.append(f"{path.relative_to(REPO)}:{node.lineno} in {function.name}")
+    assert not offenders, "\n".join(offenders)
+    helper = next(node for node in ast.walk(tree(MODULE_DIR / "CurvedSectionsLib" / "mrml" / "MrmlAdapters.py"))
+                  if isinstance(node, ast.FunctionDef) and node.name == "nodesByClass")
+    assert "collection.UnRegister" in calls(helper)
+
+
+def functionLengths(path):
+    for node in ast.walk(tree(path)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield node.name, node.end_lineno - node.lineno + 1
+
+
+def test_the_panel_and_the_views_library_keep_to_the_size_rule():
+    files = sorted(GUI_DIR.glob("*.py")) + sorted(VIEWS_DIR.glob("*.py"))
+    for path in files:
+        lines = path.read_text(encoding="utf-8").count("\n")
+        assert lines <= MAX_FILE_LINES, f"{path.name} has {lines} lines"
+        long = [(name, length) for name, length in functionLengths(path) if length > MAX_FUNCTION_LINES]
+        assert not long, f"functions of {path.name} over {MAX_FUNCTION_LINES} lines: {long}"
+    widget = panelClasses()["Widget.py"]
+    assert widget.end_lineno - widget.lineno < MAX_FILE_LINES // 2, "the panel's parts belong in its mixins"
