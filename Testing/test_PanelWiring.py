@@ -88,9 +88,11 @@ def test_a_widget_made_without_a_parent_has_everything_before_setup_runs():
     runs VTKObservationMixin.__init__, which a second call would undo (forgetting setup()'s observers)."""
     init = panelMethods()["__init__"]
     last = init.body[-1]
-    assert isinstance(last, ast.Expr) and ast.unparse(last.value) == "ScriptedLoadableModuleWidget.__init__(self, parent)"
+    assert isinstance(last, ast.Expr)
+    assert ast.unparse(last.value) == "ScriptedLoadableModuleWidget.__init__(self, parent)"
     assert "VTKObservationMixin.__init__" not in calls(init)
-    assigned = {node.attr for node in ast.walk(init) if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)}
+    assigned = {node.attr for node in ast.walk(init)
+                if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)}
     assert {"autoUpdatePolicy", "logic", "_flattenedViewLink", "_parameterNode", "_lastInputSignature"} <= assigned
     for name, source in panelSources().items():
         assert "VTKObservationMixin.__init__(" not in source, name
@@ -144,7 +146,8 @@ def test_the_parameter_node_is_connected_once_and_stays_connected_while_hidden()
     assert not any(c.endswith("connectGui") for c in calls(guard))
     assert "parameterNode is parameterNode.parameterNode" in ast.unparse(methods["_isCurrentParameterNode"])
     for name in ("exit", "enter"):
-        forbidden = {"self._parameterNode.disconnectGui", "self._disconnectParameterNode", "self.setParameterNode(None)"}
+        forbidden = {"self._parameterNode.disconnectGui", "self._disconnectParameterNode",
+                     "self.setParameterNode(None)"}
         assert not forbidden & set(calls(methods[name])), f"{name} disconnects the parameter node"
     assert "self._observeParameterNode" in calls(methods["exit"])
 

@@ -756,7 +756,8 @@ def test_the_catalog_entry_agrees_with_the_extension_cmakelists():
     project = re.search(r"project\((\w+)", EXTENSION_CMAKE.read_text(encoding="utf-8")).group(1)
     assert CATALOG_ENTRY.stem == project  # the Extensions Index names the file after the extension
     # The category is the catalog entry's alone now: the module's own category in the module file.
-    moduleCategories = re.findall(r'translate\("qSlicerAbstractCoreModule", "([^"]+)"\)', MODULE_SOURCE.read_text(encoding="utf-8"))
+    moduleCategories = re.findall(r'translate\("qSlicerAbstractCoreModule", "([^"]+)"\)',
+                                  MODULE_SOURCE.read_text(encoding="utf-8"))
     assert entry["category"] in moduleCategories and entry["category"].strip()
     assert entry["scm_url"].removesuffix(".git") == fields["HOMEPAGE"]
     depends = [] if fields["DEPENDS"] == "NA" else fields["DEPENDS"].split()

@@ -453,6 +453,9 @@ def test_a_view_added_later_shows_the_nodes_hidden_in_the_flattened_view_only(
     follower = WidgetSupport.NewViewFollower(a_scene)
     try:
         WidgetSupport.hideInView(an_aorta_curve_node, a_flattened_view.GetID())
+        surface = addNode(a_scene, "vtkMRMLModelNode", "surface")
+        surface.CreateDefaultDisplayNodes()
+        WidgetSupport.hideInView(surface, a_flattened_view.GetID())
         drawn = addNode(a_scene, "vtkMRMLMarkupsLineNode", "drawn")
         WidgetSupport.showOnlyInView(drawn, a_flattened_view.GetID())
         chosen = addNode(a_scene, "vtkMRMLMarkupsCurveNode", "shown in red only")
@@ -462,9 +465,8 @@ def test_a_view_added_later_shows_the_nodes_hidden_in_the_flattened_view_only(
         # A layout with more views: a 3D view and a slice view created after the node was hidden.
         threeD = a_scene.AddNewNodeByClass("vtkMRMLViewNode")
         compare = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
-        shown = set(an_aorta_curve_node.GetDisplayNode().GetViewNodeIDs())
-        assert shown == {red.GetID(), threeD.GetID(), compare.GetID()}
-        assert a_flattened_view.GetID() not in shown
+        for node in (an_aorta_curve_node, surface):
+            assert set(node.GetDisplayNode().GetViewNodeIDs()) == {red.GetID(), threeD.GetID(), compare.GetID()}
         assert drawn.GetDisplayNode().GetViewNodeIDs() == (a_flattened_view.GetID(),)  # F only, still
         assert chosen.GetDisplayNode().GetViewNodeIDs() == (red.GetID(),)  # the user's choice, kept
         # Hidden in a second view: neither is shown there, and later views still show it.

@@ -92,7 +92,8 @@ class CurveListMixin:
         p = self._parameterNode
         freeform = p.sectionType == SectionType.freeform
         baseName = _("Boundary curve") if freeform else _("Section curve")
-        curve = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsCurveNode", slicer.mrmlScene.GenerateUniqueName(baseName))
+        curve = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLMarkupsCurveNode",
+                                                   slicer.mrmlScene.GenerateUniqueName(baseName))
         curve.CreateDefaultDisplayNodes()
         WidgetSupport.showCurveAsTube(curve, p.tubeDiameterMm)
         self._hideInFlattenedView([curve])

@@ -63,8 +63,9 @@ class MeasurementPanelMixin:
         if reading["kind"] == "incomplete":
             return _("Place a second point on view F.")
         if reading["kind"] == "length":
-            text = _("Length in the image: {image:.2f} mm. Along the surface: {surface:.2f} mm ({difference:+.2%}).").format(
-                image=reading["imageLengthMm"], surface=reading["surfaceLengthMm"], difference=reading["relativeDifference"])
+            text = _("Length in the image: {image:.2f} mm. Along the surface: {surface:.2f} mm ({difference:+.2%}).")
+            text = text.format(image=reading["imageLengthMm"], surface=reading["surfaceLengthMm"],
+                               difference=reading["relativeDifference"])
             if not reading["alongPreservedOrientation"]:
                 text += " " + _("A free-form flattening keeps lengths only along the image columns: the surface "
                                 "length is the true one.")
@@ -73,7 +74,8 @@ class MeasurementPanelMixin:
         for point in reading["points"][:LISTED_POINTS]:
             i, j = point.pixel_IJ
             if point.point_RAS is None:
-                lines.append(_("{label}: pixel ({i:.1f}, {j:.1f}) is not on the section").format(label=point.label, i=i, j=j))
+                lines.append(_("{label}: pixel ({i:.1f}, {j:.1f}) is not on the section").format(
+                    label=point.label, i=i, j=j))
             else:
                 x, y, z = point.point_RAS
                 lines.append(_("{label}: R {x:.1f}, A {y:.1f}, S {z:.1f} mm").format(label=point.label, x=x, y=y, z=z))

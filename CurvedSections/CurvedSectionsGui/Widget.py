@@ -251,7 +251,8 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         self.ui.applyButton.toolTip = reason or _("Compute the section (the outputs are updated in place)")
         p = self._parameterNode
         flattened = p.outputFlattenedVolume if p else None
-        self.ui.mapMeasurementToPatientButton.enabled = bool(flattened and self.ui.measurementMarkupsSelector.currentNode())
+        measured = self.ui.measurementMarkupsSelector.currentNode()
+        self.ui.mapMeasurementToPatientButton.enabled = bool(flattened and measured)
 
     def _sectionCurves(self) -> list:
         p = self._parameterNode

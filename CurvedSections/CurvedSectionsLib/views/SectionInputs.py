@@ -69,7 +69,8 @@ def _referenceRoles(node) -> list:
 def _shownOnlyIn(node, viewNodeId) -> bool:
     displayNodes = [node.GetNthDisplayNode(index) for index in range(node.GetNumberOfDisplayNodes())]
     displayNodes = [displayNode for displayNode in displayNodes if displayNode is not None]
-    return bool(displayNodes) and all(list(displayNode.GetViewNodeIDs()) == [viewNodeId] for displayNode in displayNodes)
+    return bool(displayNodes) and all(list(displayNode.GetViewNodeIDs()) == [viewNodeId]
+                                      for displayNode in displayNodes)
 
 
 def preselectableVolumes(scene) -> list:
