@@ -97,7 +97,7 @@ def test_nothing_to_preselect_in_an_empty_scene(a_scene):
 # --- What a section is computed from -------------------------------------------------------
 
 
-def test_the_signature_changes_with_a_moved_point_a_transform_or_new_voxels_and_not_with_the_display(
+def test_the_signature_changes_with_a_moved_point_a_normal_a_transform_or_new_voxels_not_with_the_display(
         a_scene, a_phantom_volume_node, an_aorta_curve_node):
     plane = a_scene.AddNewNodeByClass("vtkMRMLMarkupsPlaneNode")
     plane.SetOrigin(0.0, 0.0, 0.0)
@@ -137,9 +137,13 @@ def test_the_signature_changes_with_a_moved_point_a_transform_or_new_voxels_and_
     plane.SetNormal(0.0, 1.0, 0.0)
     assert signature() != first
     plane.SetNormal(0.0, 0.0, 1.0)
+    plane.SetOrigin(10.0, 20.0, 30.0)  # a free-form flattening takes the plane's normal only
+    sliceNode.SetSliceOffset(25.0)  # and the slice view's normal: scrolling it changes nothing
+    assert signature() == first
     sliceNode.SetOrientationToSagittal()
     assert signature() != first
     sliceNode.SetOrientationToAxial()
+    assert signature() == first
     beforeVoxels = signature()
     array = slicer.util.arrayFromVolume(a_phantom_volume_node)
     array[0, 0, 0] += 100

@@ -106,9 +106,9 @@ def preselectedCurve(scene):
 # --- What a section is computed from -------------------------------------------------------
 
 
-def _matrixTuple(matrix) -> tuple:
+def _matrixTuple(matrix, columns=range(4)) -> tuple:
     return tuple(round(float(matrix.GetElement(row, column)), SIGNATURE_DECIMALS)
-                 for row in range(4) for column in range(4))
+                 for row in range(4) for column in columns)
 
 
 def _transformState(node) -> tuple:
@@ -117,9 +117,10 @@ def _transformState(node) -> tuple:
 
 
 def nodeState(node) -> tuple:
-    """What a section takes from an input node: a curve's defined control points in world coordinates, a
-    markups plane's origin and normal, a slice view's slice-to-RAS, a volume's voxels (their modification
-    time) and geometry, each node's parent transform. Display settings are not part of it."""
+    """What a section takes from an input node: a curve's defined control points in world coordinates, the
+    normal of a markups plane or of a slice view (a free-form flattening takes nothing else from them: moving
+    the plane or scrolling the view changes no section), a volume's voxels (their modification time), geometry
+    and parent transform. Display settings are not part of it."""
     if node is None:
         return (None,)
     if node.IsA("vtkMRMLMarkupsNode") and not node.IsA("vtkMRMLMarkupsPlaneNode"):
@@ -128,12 +129,11 @@ def nodeState(node) -> tuple:
                   == node.PositionDefined]
         return (node.GetID(), tuple(points))
     if node.IsA("vtkMRMLMarkupsPlaneNode"):
-        origin, normal = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-        node.GetOriginWorld(origin)
+        normal = [0.0, 0.0, 0.0]
         node.GetNormalWorld(normal)
-        return (node.GetID(), tuple(np.round(origin + normal, SIGNATURE_DECIMALS)))
+        return (node.GetID(), node.GetIsPlaneValid(), tuple(np.round(normal, SIGNATURE_DECIMALS)))
     if node.IsA("vtkMRMLSliceNode"):
-        return (node.GetID(), _matrixTuple(node.GetSliceToRAS()))
+        return (node.GetID(), _matrixTuple(node.GetSliceToRAS(), columns=[2]))
     if node.IsA("vtkMRMLVolumeNode"):
         ijkToRas = vtk.vtkMatrix4x4()
         node.GetIJKToRASMatrix(ijkToRas)
