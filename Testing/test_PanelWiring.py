@@ -26,6 +26,12 @@ MAX_FUNCTION_LINES = 80
 # Base/Python/slicer/ScriptedLoadableModule.py) and VTKObservationMixin (Base/Python/slicer/util.py).
 BASE_ATTRIBUTES = {"parent", "layout", "moduleName", "developerMode", "resourcePath", "addObserver",
                    "removeObserver", "removeObservers", "hasObserver", "getObserver"}
+# The methods of those bases (5.10): a mixin, after them in the panel's MRO, must not define one (it would
+# never be called), nor Widget.py override one by mistake.
+BASE_METHODS = {"__init__", "_onModuleAboutToBeUnloaded", "cleanup", "onEditSource", "onReload", "onReloadAndTest",
+                "onTest", "resourcePath", "setup", "setupDeveloperSection", "addObserver", "removeObserver",
+                "removeObservers", "getObserver", "hasObserver", "observer", "Observations"}
+OVERRIDDEN_ON_PURPOSE = {"__init__", "setup", "cleanup"}
 
 
 def tree(path):
@@ -81,6 +87,10 @@ def test_the_panel_is_one_class_and_its_mixins_and_each_self_name_it_uses_is_def
                     used.setdefault(node.attr, fileName)
     undefined = {name: fileName for name, fileName in used.items() if name not in defined}
     assert not undefined, f"self names used but defined nowhere in the panel: {undefined}"
+    for fileName, classDef in classes.items():
+        own = {item.name for item in classDef.body if isinstance(item, ast.FunctionDef)}
+        allowed = OVERRIDDEN_ON_PURPOSE if fileName == "Widget.py" else set()
+        assert not (own & BASE_METHODS) - allowed, f"{fileName} redefines {sorted((own & BASE_METHODS) - allowed)}"
 
 
 def test_a_widget_made_without_a_parent_has_everything_before_setup_runs():
