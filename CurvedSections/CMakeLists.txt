@@ -12,10 +12,12 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/Errors.py
   ${MODULE_NAME}Lib/Logic.py
+  ${MODULE_NAME}Lib/CrossSectionLogic.py
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
   ${MODULE_NAME}Lib/cli/Cli.py
+  ${MODULE_NAME}Lib/cli/CrossSectionsCommand.py
   ${MODULE_NAME}Lib/cli/Demo.py
   ${MODULE_NAME}Lib/compute/__init__.py
   ${MODULE_NAME}Lib/compute/Backend.py
@@ -25,15 +27,19 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/compute/SurfaceKernels.py
   ${MODULE_NAME}Lib/compute/Threads.py
   ${MODULE_NAME}Lib/files/__init__.py
+  ${MODULE_NAME}Lib/files/CrossSectionOutputs.py
   ${MODULE_NAME}Lib/files/FileIO.py
   ${MODULE_NAME}Lib/files/Inputs.py
   ${MODULE_NAME}Lib/files/Outputs.py
+  ${MODULE_NAME}Lib/files/ProfilePlot.py
   ${MODULE_NAME}Lib/files/SceneBundle.py
   ${MODULE_NAME}Lib/geometry/__init__.py
   ${MODULE_NAME}Lib/geometry/CoonsSurface.py
+  ${MODULE_NAME}Lib/geometry/CrossSections.py
   ${MODULE_NAME}Lib/geometry/Curves.py
   ${MODULE_NAME}Lib/geometry/Distortion.py
   ${MODULE_NAME}Lib/geometry/Flattening.py
+  ${MODULE_NAME}Lib/geometry/Lumen.py
   ${MODULE_NAME}Lib/geometry/Mapping.py
   ${MODULE_NAME}Lib/geometry/RuledSurface.py
   ${MODULE_NAME}Lib/mrml/__init__.py

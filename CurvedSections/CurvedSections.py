@@ -36,10 +36,12 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
                       "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads",
-                      "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
-                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]
+                      "sampling.Sampling", "geometry.Curves", "geometry.CrossSections", "geometry.Lumen",
+                      "geometry.Mapping", "geometry.RuledSurface", "geometry.CoonsSurface", "geometry.Flattening",
+                      "geometry.Distortion", "Phantom", "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO",
+                      "files.Inputs", "files.Outputs", "files.ProfilePlot", "files.CrossSectionOutputs",
+                      "files.SceneBundle", "Logic", "CrossSectionLogic", "views.WidgetSupport",
+                      "cli.CrossSectionsCommand", "cli.Cli", "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
 

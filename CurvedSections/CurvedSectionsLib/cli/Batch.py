@@ -1,7 +1,7 @@
 """`curved-sections batch`: one section per row of a CSV manifest, each case in its own folder.
 
 The manifest has a header line and one case a row. Columns: ``case`` (the case id, also its folder name:
-letters, digits, ``.``, ``_``, ``-``), ``type`` (ruled or freeform), ``volume`` (file or DICOM folder),
+letters, digits, ``.``, ``_``, ``-``), ``type`` (ruled, freeform or cross-sections), ``volume`` (file or DICOM folder),
 ``curves`` (curve files separated by ``;``, in order), and optionally any option of the single commands
 under its long name (``half-width``, ``step``, ``interpolation``, ``series-uid``, ``curve-coordinates``,
 ``format``, ``scene``, ...). Empty cells are not set; relative paths are relative to the manifest's folder.
@@ -40,12 +40,15 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import Cli
+from CurvedSectionsLib.cli import Cli, CrossSectionsCommand
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 SUMMARY_FILE = "summary.csv"
 SUMMARY_COLUMNS = ("case", "type", "status", "error", "curveLengthsMm", "imageColumns", "imageRows",
                    "sectionSeconds", "caseSeconds", "warnings", "folder")
+# cross-sections cases with lumen measures: the smallest and largest lumen area and where along the curve they are
+LUMEN_SUMMARY_COLUMNS = ("minAreaMm2", "minAreaArcLengthMm", "maxAreaMm2", "maxAreaArcLengthMm")
+SUMMARY_COLUMNS = SUMMARY_COLUMNS[:-2] + LUMEN_SUMMARY_COLUMNS + SUMMARY_COLUMNS[-2:]
 REQUIRED_COLUMNS = ("case", "type", "volume", "curves")
 STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, renamed to DIR/<case> when complete
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
@@ -94,14 +97,15 @@ def readManifest(path: str) -> list[BatchCase]:
     duplicated = sorted({name for name in header if header.count(name) > 1 and name})
     if duplicated:
         raise CurvedSectionsError(f"manifest {path} has the column {', '.join(duplicated)} twice")
-    known = set(Cli._optionActions("ruled")) | set(Cli._optionActions("freeform"))
+    known = set().union(*(Cli._optionActions(command) for command in Cli.SECTION_COMMANDS))
     for name in header:
         if name in ("case", "type", "curves") or not name:
             continue
         if Cli.optionKey(name) in _BATCH_OPTIONS:
             raise CurvedSectionsError(f"manifest {path}: column {name} is set for the whole batch, not per case")
         if Cli.optionKey(name) not in known:
-            raise CurvedSectionsError(f"manifest {path}: column {name} is no option of ruled or freeform")
+            raise CurvedSectionsError(f"manifest {path}: column {name} is no option of "
+                                      f"{', '.join(Cli.SECTION_COMMANDS)}")
     cases, seen = [], {}
     for number, row in numbered[1:]:
         if len(row) > len(header) and any(cell.strip() for cell in row[len(header):]):
@@ -131,7 +135,7 @@ def _missingInput(arguments: argparse.Namespace) -> str | None:
             return f"curve file not found: {path}"
         if os.path.isdir(path):
             return f"curve file {path} is a folder"
-    return None
+    return CrossSectionsCommand.missingInput(arguments) if hasattr(arguments, "lumen_threshold") else None
 
 
 def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
@@ -140,7 +144,7 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
     manifestFolder = os.path.dirname(os.path.abspath(manifestPath))
     for case in cases:
         if case.command not in Cli.SECTION_COMMANDS:
-            case.problem = f"type must be ruled or freeform, got {case.command or 'nothing'!r}"
+            case.problem = f"type must be one of {', '.join(Cli.SECTION_COMMANDS)}, got {case.command or 'nothing'!r}"
             continue
         source = "manifest"
         try:
@@ -161,7 +165,10 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
 def expectedFiles(case: BatchCase) -> tuple:
     from CurvedSectionsLib.files.Outputs import sectionFileNames
 
-    return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"])
+    if case.command == CrossSectionsCommand.COMMAND:
+        return CrossSectionsCommand.fileNames(argparse.Namespace(**case.arguments))
+    rotations = ("rotations.nrrd",) if case.arguments.get("rotations") is not None else ()
+    return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"]) + rotations
 
 
 def caseIsComplete(folder: str, fileNames) -> bool:
@@ -193,9 +200,12 @@ class _CollectedWarnings(logging.Handler):
 def _reportFields(report: dict) -> dict:
     lengths = ([curve["lengthMm"] for curve in report["curves"]] if "curves" in report
                else [report["curveLengthMm"]])
-    columns, rows = report["imageSize"]
-    return {"curveLengthsMm": ";".join(f"{length:.2f}" for length in lengths), "imageColumns": columns,
-            "imageRows": rows, "sectionSeconds": round(float(report["seconds"]), 3)}
+    columns, rows = report["imageSize"][:2]
+    fields = {"curveLengthsMm": ";".join(f"{length:.2f}" for length in lengths), "imageColumns": columns,
+              "imageRows": rows, "sectionSeconds": round(float(report["seconds"]), 3)}
+    lumen = report.get("lumen") or {}
+    fields.update({name: round(float(lumen[name]), 3) for name in LUMEN_SUMMARY_COLUMNS if name in lumen})
+    return fields
 
 
 def _moveInPlace(stagingFolder: str, caseFolder: str, overwrite: bool) -> None:

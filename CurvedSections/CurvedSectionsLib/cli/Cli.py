@@ -9,6 +9,8 @@
   curved-sections batch --manifest FILE.csv --out DIR [--jobs N] [--resume] [--overwrite] [--quiet]
                         [--config FILE] [--dask-scheduler ADDRESS]
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
+  curved-sections cross-sections --volume FILE --curve FILE [--spacing MM] [--size MM] [--step MM]
+                                 [--interpolation ...] [--segmentation FILE[:LABEL] | --lumen-threshold HU] --out DIR
   curved-sections web [--volume FILE] [--port N] [--host 127.0.0.1]   (needs the extra: pip install .[web])
 
 ruled and freeform also take [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS]
@@ -31,6 +33,7 @@ import os
 import shutil
 import sys
 
+from CurvedSectionsLib.cli import CrossSectionsCommand
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 EXIT_BAD_INPUT = 2
@@ -38,9 +41,9 @@ EXIT_INTERNAL_ERROR = 1
 EXIT_CASES_FAILED = 1  # batch: one or more cases failed; the others are done
 EXIT_INTERRUPTED = 130  # Ctrl-C, as shells report SIGINT
 
-SECTION_COMMANDS = ("ruled", "freeform")
+SECTION_COMMANDS = ("ruled", "freeform", CrossSectionsCommand.COMMAND)
 IMAGE_FORMATS = ("nrrd", "nii.gz")  # as Outputs.IMAGE_FORMATS (not imported here: --help stays fast)
-_PATH_OPTIONS = ("volume", "curve", "out")
+_PATH_OPTIONS = ("volume", "curve", "out", "segmentation")
 _OPTION_ALIASES = {"curves": "curve"}
 _TRUE_WORDS = ("true", "yes", "1", "on")
 _FALSE_WORDS = ("false", "no", "0", "off")
@@ -121,7 +124,10 @@ def buildParser() -> argparse.ArgumentParser:
         "batch": commands.add_parser("batch", help="one section per row of a CSV manifest, cases in parallel"),
         "demo": commands.add_parser("demo", help="build the synthetic phantom and compute example sections"),
         "web": commands.add_parser("web", help="serve the interactive sections in the browser (extra: web)"),
+        CrossSectionsCommand.COMMAND: commands.add_parser(CrossSectionsCommand.COMMAND, help=CrossSectionsCommand.HELP),
     }
+    CrossSectionsCommand.addArguments(parser.commandParsers[CrossSectionsCommand.COMMAND])
+    CrossSectionsCommand.addRotationsArgument(parser.commandParsers["ruled"])
     _addRuledArguments(parser.commandParsers["ruled"])
     _addFreeformArguments(parser.commandParsers["freeform"])
     _addBatchArguments(parser.commandParsers["batch"])
@@ -307,6 +313,8 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
     from CurvedSectionsLib.mrml.MrmlAdapters import createScene
     from CurvedSectionsLib.files.Outputs import SCENE_FILE, prepareOutputFolder, sectionFileNames, writeSectionFolder
 
+    if command == CrossSectionsCommand.COMMAND:
+        return CrossSectionsCommand.runCrossSections(arguments, writeFolder)
     _requireArguments(arguments)
     writeFolder = writeFolder or arguments.out
     curvePaths = [arguments.curve] if command == "ruled" else list(arguments.curve)
@@ -336,6 +344,9 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
         inputs["dicomSeriesInstanceUid"] = seriesUid
     extra = {"inputs": inputs, "options": optionValues(command, arguments), "configFile": arguments.config}
     extraWriters = {}
+    if command == "ruled" and getattr(arguments, "rotations", None) is not None:  # rotations.nrrd
+        CrossSectionsCommand.addRotationSeries(scene, volumeNode, curveNodes[0], parameters, arguments.rotations, extra,
+                                               extraWriters)
     if arguments.scene:
         from CurvedSectionsLib.files import SceneBundle
 
@@ -439,7 +450,8 @@ def main(argv=None) -> int:
             outDirExisted = outDir is not None and os.path.exists(outDir)
         if arguments.command == "batch":
             return runBatch(arguments)  # 0, or EXIT_CASES_FAILED when a case failed
-        {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo, "web": runWeb}[arguments.command](arguments)
+        {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo, "web": runWeb,
+         CrossSectionsCommand.COMMAND: CrossSectionsCommand.run}[arguments.command](arguments)
         return 0
     except KeyboardInterrupt:
         _removeFolderIfNothingWritten(outDir, outDirExisted)

@@ -13,12 +13,37 @@ import slicer
 import vtk
 from vtk.util import numpy_support
 
-from CurvedSectionsLib.geometry import Mapping
+from CurvedSectionsLib.geometry import CrossSections, Mapping
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 # A line drawn on a free-form flattening runs along the distance-preserving lines within this angle.
 ALONG_LINES_TOLERANCE_DEG = 1.0
+# The section type of straightened volumes (cross-sections along a curve): a mapping of several slices
+STACK_SECTION_TYPE = "cross-sections"
+
+
+def isStraightenedVolume(volumeNode) -> bool:
+    """Whether a section volume is a stack of planes (cross-sections, the straightened volume): its mapping has a
+    3D point for every voxel of every slice, continuous positions map by trilinear interpolation."""
+    return volumeNode is not None and volumeNode.GetAttribute(mrml.SECTION_TYPE_ATTRIBUTE) == STACK_SECTION_TYPE
+
+
+def mappingStack(sectionVolumeNode) -> np.ndarray:
+    """(slices, rows, columns, 3) world RAS point of every voxel of a section volume (one slice for flattened ones)."""
+    if sectionVolumeNode is None:
+        raise CurvedSectionsError("no flattened volume given")
+    mappingNode = sectionVolumeNode.GetNodeReference(mrml.MAPPING_REFERENCE_ROLE)
+    if mappingNode is None or mappingNode.GetImageData() is None:
+        raise CurvedSectionsError(f"{mrml.nodeName(sectionVolumeNode)} is not a flattened section: it has no "
+                                  "mapping to the patient")
+    return slicer.util.arrayFromVolume(mappingNode).astype(float)
+
+
+def voxelsToPatient(straightenedVolumeNode, voxels_IJK) -> np.ndarray:
+    """World RAS points (N, 3) of continuous voxel positions (N, 3) of a straightened volume (NaN outside it)."""
+    return CrossSections.voxelToPoint(mappingStack(straightenedVolumeNode),
+                                      np.asarray(voxels_IJK, dtype=float).reshape(-1, 3))
 
 
 def flattenedMapping(flattenedVolumeNode) -> np.ndarray:
@@ -70,6 +95,8 @@ def mapMarkupsToPatient(scene, flattenedVolumeNode, markupsNode, name: str | Non
     Points map to their 3D points. Lines and curves become curves whose points follow the surface under
     the drawn geometry (every 1/10 pixel), not straight 3D chords between the mapped control points.
     """
+    if isStraightenedVolume(flattenedVolumeNode):
+        return _mapStackMarkupsToPatient(scene, flattenedVolumeNode, markupsNode, name)
     mapping = flattenedMapping(flattenedVolumeNode)
     pixels = _markupsPixels(flattenedVolumeNode, markupsNode)
     name = name or f"{mrml.nodeName(markupsNode)} in patient"
@@ -85,6 +112,37 @@ def mapMarkupsToPatient(scene, flattenedVolumeNode, markupsNode, name: str | Non
     if len(missing):
         raise CurvedSectionsError(f"control point {int(missing[0]) + 1} of {mrml.nodeName(markupsNode)} lies on a "
                                   "pixel with no 3D point (off the surface)")
+    output = mrml.addNode(scene, markupsNode.GetClassName(), name)
+    for index, point in enumerate(points):
+        output.AddControlPoint(vtk.vtkVector3d(*point), markupsNode.GetNthControlPointLabel(index))
+    output.CreateDefaultDisplayNodes()
+    return output
+
+
+def _mapStackMarkupsToPatient(scene, straightenedVolumeNode, markupsNode, name: str | None):
+    """mapMarkupsToPatient for a straightened volume: its voxel positions (i, j, k) mapped by trilinear interpolation;
+    lines and curves followed every 1/10 voxel."""
+    mapping = mappingStack(straightenedVolumeNode)
+    _markupsPixels(straightenedVolumeNode, markupsNode)  # the same checks of the markups as on flattened images
+    isPath = markupsNode.IsA("vtkMRMLMarkupsCurveNode") or markupsNode.IsA("vtkMRMLMarkupsLineNode")
+    world = (np.array(markupsNode.GetCurvePointsWorld().GetData(), dtype=float).reshape(-1, 3) if isPath
+             else mrml.controlPoints_World(markupsNode))
+    voxels = mrml.worldToIjkPoints(straightenedVolumeNode, world)
+    name = name or f"{mrml.nodeName(markupsNode)} in patient"
+    if isPath:
+        points = CrossSections.voxelToPoint(mapping, CrossSections.denseVoxelPath(voxels, Mapping.PATH_SAMPLES_PER_PIXEL))
+        if not np.all(np.isfinite(points)):
+            raise CurvedSectionsError(f"{mrml.nodeName(markupsNode)} leaves the straightened volume")
+        className = "vtkMRMLMarkupsClosedCurveNode" if markupsNode.IsA("vtkMRMLMarkupsClosedCurveNode") \
+            else "vtkMRMLMarkupsCurveNode"
+        output = mrml.addCurve(scene, points[::Mapping.PATH_SAMPLES_PER_PIXEL // 2 or 1], name, className)
+        output.SetCurveTypeToLinear()
+        return output
+    points = CrossSections.voxelToPoint(mapping, voxels)
+    missing = np.flatnonzero(~np.all(np.isfinite(points), axis=1))
+    if len(missing):
+        raise CurvedSectionsError(f"control point {int(missing[0]) + 1} of {mrml.nodeName(markupsNode)} lies outside "
+                                  "the straightened volume")
     output = mrml.addNode(scene, markupsNode.GetClassName(), name)
     for index, point in enumerate(points):
         output.AddControlPoint(vtk.vtkVector3d(*point), markupsNode.GetNthControlPointLabel(index))
@@ -135,19 +193,28 @@ def exportGridTransform(scene, flattenedVolumeNode, name: str | None = None):
     several pixels: the transform's inverse is then ambiguous, and the node says so in its attribute
     CurvedSections.InverseAmbiguous.
     """
-    mapping = flattenedMapping(flattenedVolumeNode)
-    rows, columns = mapping.shape[:2]
-    pixels = np.stack(np.meshgrid(np.arange(columns), np.arange(rows)), axis=-1).reshape(-1, 2)
-    positions = pixelsToFlattenedWorld(flattenedVolumeNode, pixels).reshape(rows, columns, 3)
-    displacement = np.nan_to_num(mapping - positions, nan=0.0)
-    # Three identical slices (k = -1, 0, 1) so that points a little off the image plane move too.
-    field = np.ascontiguousarray(np.repeat(displacement[np.newaxis], 3, axis=0))
     ijkToRas = mrml.ijkToRasMatrix(flattenedVolumeNode)
     spacing = np.linalg.norm(ijkToRas[:3, :3], axis=0)
     direction = ijkToRas[:3, :3] / spacing
-    origin = ijkToRas[:3, 3] - direction[:, 2] * spacing[2]
+    if isStraightenedVolume(flattenedVolumeNode):  # a displacement for every voxel of the stack
+        mapping = mappingStack(flattenedVolumeNode)
+        slices, rows, columns = mapping.shape[:3]
+        voxels = np.stack(np.meshgrid(np.arange(columns), np.arange(rows), np.arange(slices)), axis=-1)
+        positions = voxels.transpose(2, 0, 1, 3) @ ijkToRas[:3, :3].T + ijkToRas[:3, 3]
+        field = np.ascontiguousarray(np.nan_to_num(mapping - positions, nan=0.0))
+        origin = ijkToRas[:3, 3]
+    else:
+        mapping = flattenedMapping(flattenedVolumeNode)
+        rows, columns = mapping.shape[:2]
+        pixels = np.stack(np.meshgrid(np.arange(columns), np.arange(rows)), axis=-1).reshape(-1, 2)
+        positions = pixelsToFlattenedWorld(flattenedVolumeNode, pixels).reshape(rows, columns, 3)
+        displacement = np.nan_to_num(mapping - positions, nan=0.0)
+        # Three identical slices (k = -1, 0, 1) so that points a little off the image plane move too.
+        field = np.ascontiguousarray(np.repeat(displacement[np.newaxis], 3, axis=0))
+        origin = ijkToRas[:3, 3] - direction[:, 2] * spacing[2]
+        slices = 3
     image = vtk.vtkImageData()
-    image.SetDimensions(columns, rows, 3)
+    image.SetDimensions(columns, rows, slices)
     image.SetOrigin(origin)
     image.SetSpacing(spacing)
     vectors = numpy_support.numpy_to_vtk(field.reshape(-1, 3), deep=True, array_type=vtk.VTK_DOUBLE)
@@ -163,6 +230,6 @@ def exportGridTransform(scene, flattenedVolumeNode, name: str | None = None):
     transformNode = mrml.addNode(scene, "vtkMRMLGridTransformNode",
                                  name or f"{mrml.nodeName(flattenedVolumeNode)} to patient")
     transformNode.SetAndObserveTransformToParent(gridTransform)
-    transformNode.SetAttribute("CurvedSections.InverseAmbiguous",
-                               "true" if Mapping.foldedFraction(mapping) > 0 else "false")
+    folded = Mapping.foldedFraction(mapping) if mapping.ndim == 3 else CrossSections.foldedVoxelFraction(mapping)
+    transformNode.SetAttribute("CurvedSections.InverseAmbiguous", "true" if folded > 0 else "false")
     return transformNode
