@@ -260,7 +260,9 @@ class CrossSectionLogic(SectionLogic):
             for field in dataclasses.fields(outputs):
                 node = getattr(outputs, field.name)
                 if node is not None and node.GetScene() is self.scene:
-                    self.scene.RemoveNode(node)
+                    displayNodes = [node.GetNthDisplayNode(index) for index in range(node.GetNumberOfDisplayNodes())]
+                    for display in [node] + [display for display in displayNodes if display is not None]:
+                        self.scene.RemoveNode(display)
         top = max(-firstRow for _, _, firstRow in sections)  # canvas rows below the curve's first point
         rows = top + max(image.shape[0] + firstRow for image, _, firstRow in sections)
         columns = max(image.shape[1] for image, _, _ in sections)

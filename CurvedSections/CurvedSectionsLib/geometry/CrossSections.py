@@ -62,10 +62,15 @@ def curveSamples(curvePoints, spacingMm: float, curveName: str = "curve"):
     curveLengthMm = float(lengths[-1])
     count = int(np.floor(curveLengthMm / spacingMm + 1e-9)) + 1
     arcLengthsMm = np.arange(count) * float(spacingMm)
-    halfChordMm = min(TANGENT_HALF_CHORD_MM, 0.5 * spacingMm, 0.5 * curveLengthMm)
-    before = _pointsAtArcLengths(points, lengths, np.clip(arcLengthsMm - halfChordMm, 0.0, curveLengthMm))
-    after = _pointsAtArcLengths(points, lengths, np.clip(arcLengthsMm + halfChordMm, 0.0, curveLengthMm))
-    tangents = after - before
+    h = min(TANGENT_HALF_CHORD_MM, 0.5 * spacingMm, 0.25 * curveLengthMm)
+    at = lambda offsetMm: _pointsAtArcLengths(points, lengths, np.clip(arcLengthsMm + offsetMm, 0.0, curveLengthMm))
+    tangents = at(h) - at(-h)
+    # Within h of an end, the one-sided second-order difference (-3 P(s) + 4 P(s + h) - P(s + 2 h)) / 2h
+    start, end = arcLengthsMm - h < -1e-12, arcLengthsMm + h > curveLengthMm + 1e-12
+    if start.any() or end.any():
+        here, forward, backward = at(0.0), 4.0 * at(h) - at(2.0 * h), 4.0 * at(-h) - at(-2.0 * h)
+        tangents[start] = (forward - 3.0 * here)[start]
+        tangents[end] = (3.0 * here - backward)[end]
     norms = np.linalg.norm(tangents, axis=1)
     if np.any(norms <= 1e-12):
         raise CurvedSectionsError(f"{curveName}: the tangent is undefined at {int(np.sum(norms <= 1e-12))} samples")
