@@ -38,11 +38,12 @@ def addArguments(parser: argparse.ArgumentParser) -> None:
                         help="side of each square plane, mm (default 60; the curve at its centre)")
     parser.add_argument("--step", type=float, default=1.0, metavar="MM", help="pixel size in the planes, mm (default 1)")
     parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
-    lumen = parser.add_mutually_exclusive_group()
-    lumen.add_argument("--segmentation", metavar="FILE[:LABEL]",
-                       help="label map of the lumen; with :LABEL only that label (default: every non-zero label)")
-    lumen.add_argument("--lumen-threshold", type=float, metavar="HU",
-                       help="the lumen is the region at or above this intensity around the curve")
+    # --segmentation and --lumen-threshold exclude each other: checked in runCrossSections (config files too)
+    parser.add_argument("--segmentation", metavar="FILE[:LABEL]",
+                        help="label map of the lumen; with :LABEL only that label (default: every non-zero label); "
+                             "not with --lumen-threshold")
+    parser.add_argument("--lumen-threshold", type=float, metavar="HU",
+                        help="the lumen is the region at or above this intensity around the curve")
     parser.add_argument("--out", metavar="DIR", help="output folder (required)")
     parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
 
