@@ -279,3 +279,58 @@ def test_a_rotation_series_holds_each_ruled_section_on_one_canvas_with_the_curve
         assert not series.insideMask[index, :start].any() and not series.insideMask[index, start + rows:].any()
     with pytest.raises(CurvedSectionsError, match="number of rotations"):
         logic.computeRotationSeries(volume, curve, parameters, 0)
+
+
+# --- The real aorta ----------------------------------------------------------------------------------------
+
+def independentLumenAreasMm2(mask_KJI, rasToIjk, centers, tangents, halfSizeMm=40.0, stepMm=0.25):
+    """The same mask's lumen area in planes through the same centres and normals, computed apart from the library:
+    scipy.ndimage.map_coordinates resampling (linear) at a finer step, thresholded at 0.5, and the 4-connected part of
+    the mask holding the plane's centre (scipy.ndimage.label), counted."""
+    from scipy import ndimage
+
+    offsets = np.arange(-halfSizeMm, halfSizeMm + 1e-9, stepMm)
+    field = mask_KJI.astype(np.float32)
+    areas = []
+    for centre, tangent in zip(centers, tangents):
+        helper = np.eye(3)[np.argmin(np.abs(tangent))]
+        first = np.cross(tangent, helper)
+        first /= np.linalg.norm(first)
+        second = np.cross(tangent, first)
+        points = centre + offsets[:, None, None] * first + offsets[None, :, None] * second
+        ijk = points @ rasToIjk[:3, :3].T + rasToIjk[:3, 3]
+        values = ndimage.map_coordinates(field, [ijk[..., 2], ijk[..., 1], ijk[..., 0]], order=1, cval=0.0)
+        labels, _ = ndimage.label(values >= 0.5)
+        middle = len(offsets) // 2
+        label = labels[middle, middle]
+        areas.append(np.sum(labels == label) * stepMm * stepMm if label else np.nan)
+    return np.array(areas)
+
+
+def test_lumen_areas_along_the_real_aorta_agree_with_an_independent_computation(real_data_dir):
+    from test_RealData import aortaCentroidPath_IJK
+
+    from CurvedSectionsLib.files import FileIO
+    from CurvedSectionsLib.sampling.Sampling import applyHomogeneous
+
+    scene = createScene()
+    ct = FileIO.readVolume(scene, str(real_data_dir / "ct_cropped.nii.gz"), "CT")
+    aorta = FileIO.readVolume(scene, str(real_data_dir / "aorta.nii.gz"), "aorta", labelmap=True)
+    mask = slicer.util.arrayFromVolume(aorta) > 0
+    curve = addCurve(scene, applyHomogeneous(ijkToRasMatrix(aorta), aortaCentroidPath_IJK(mask)), "AortaCentroids")
+    result = CrossSectionLogic(scene).computeCrossSections(ct, curve, CrossSectionParameters(
+        sizeMm=80, stepMm=1.0, spacingMm=4.0), segmentationNode=aorta)
+    assert result.frames.curveLengthMm > 250
+    mine = result.lumen.areaMm2
+    rasToIjk = np.linalg.inv(ijkToRasMatrix(aorta))
+    theirs = independentLumenAreasMm2(mask, rasToIjk, result.frames.centers, result.frames.tangents)
+    both = np.isfinite(mine) & np.isfinite(theirs)
+    assert both.mean() > 0.8
+    relative = np.abs(mine[both] / theirs[both] - 1.0)
+    assert np.median(relative) < 0.10  # the issue's bound; measured: 0.1 % median, 1 % at most
+    assert np.percentile(relative, 95) < 0.03
+    assert np.all(result.lumen.minDiameterMm[both] <= result.lumen.equivalentDiameterMm[both])
+    assert np.all(result.lumen.equivalentDiameterMm[both] <= result.lumen.maxDiameterMm[both])
+    # An aorta: equivalent diameters of 15 to 45 mm; the CT is bright (contrast) at the planes' centres in the lumen.
+    assert 15 < np.median(result.lumen.equivalentDiameterMm[both]) < 45
+    assert np.median(result.image[both, 40, 40]) > 150
