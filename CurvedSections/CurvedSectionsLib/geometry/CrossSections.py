@@ -22,6 +22,7 @@ import dataclasses
 
 import numpy as np
 
+from CurvedSectionsLib.compute.Threads import forRowBlocks
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Curves import validatedPolylineAndLengths
 
@@ -93,26 +94,35 @@ def rotationMinimizingAxes(points: np.ndarray, tangents: np.ndarray, firstAxis: 
     """The first axis r_k of a rotation-minimizing frame along the points (double reflection, Wang et al. 2008).
 
     points, tangents: (N, 3), unit tangents; firstAxis: r_0, orthogonal to tangents[0]. Returns (N, 3) unit vectors,
-    each orthogonal to its tangent (re-orthogonalized against round-off).
+    each orthogonal to its tangent (re-orthogonalized against round-off). The recurrence is sequential: it runs on
+    Python floats (a tenth of the time of numpy's calls on 3-vectors).
     """
-    axes = np.empty_like(points, dtype=float)
-    axis = np.asarray(firstAxis, dtype=float)
-    axes[0] = axis
-    for index in range(len(points) - 1):
-        chord = points[index + 1] - points[index]
-        c1 = chord @ chord
+    def dot(a, b):
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+    def reflect(vector, normal, scale):  # vector - scale * (normal . vector) * normal
+        factor = scale * dot(normal, vector)
+        return (vector[0] - factor * normal[0], vector[1] - factor * normal[1], vector[2] - factor * normal[2])
+
+    pointList, tangentList = np.asarray(points, float).tolist(), np.asarray(tangents, float).tolist()
+    axis = tuple(float(value) for value in firstAxis)
+    axes = [axis]
+    for index in range(len(pointList) - 1):
+        here, there, tangent, nextTangent = pointList[index], pointList[index + 1], tangentList[index], tangentList[index + 1]
+        chord = (there[0] - here[0], there[1] - here[1], there[2] - here[2])
+        c1 = dot(chord, chord)
         if c1 > 1e-24:  # reflection 1, in the bisector plane of the chord
-            axisL = axis - (2.0 / c1) * (chord @ axis) * chord
-            tangentL = tangents[index] - (2.0 / c1) * (chord @ tangents[index]) * chord
+            axisL, tangentL = reflect(axis, chord, 2.0 / c1), reflect(tangent, chord, 2.0 / c1)
         else:
-            axisL, tangentL = axis, tangents[index]
-        second = tangents[index + 1] - tangentL
-        c2 = second @ second
-        axis = axisL - (2.0 / c2) * (second @ axisL) * second if c2 > 1e-24 else axisL  # reflection 2
-        axis = axis - (axis @ tangents[index + 1]) * tangents[index + 1]
-        axis /= np.linalg.norm(axis)
-        axes[index + 1] = axis
-    return axes
+            axisL, tangentL = axis, tangent
+        second = (nextTangent[0] - tangentL[0], nextTangent[1] - tangentL[1], nextTangent[2] - tangentL[2])
+        c2 = dot(second, second)
+        axis = reflect(axisL, second, 2.0 / c2) if c2 > 1e-24 else axisL  # reflection 2
+        axis = reflect(axis, nextTangent, 1.0)
+        norm = dot(axis, axis) ** 0.5
+        axis = (axis[0] / norm, axis[1] / norm, axis[2] / norm)
+        axes.append(axis)
+    return np.array(axes, dtype=float).reshape(len(pointList), 3)
 
 
 def planeFrames(curvePoints, spacingMm: float, firstAxisHint, curveName: str = "curve") -> PlaneFrames:
@@ -148,13 +158,18 @@ def planeOffsetsMm(pixels: int, stepMm: float) -> np.ndarray:
 
 
 def planeGridPoints(frames: PlaneFrames, pixels: int, stepMm: float, out: np.ndarray | None = None) -> np.ndarray:
-    """(planes, rows j, columns i, 3): the point of every pixel centre, centre + a_i u + a_j v."""
+    """(planes, rows j, columns i, 3): the point of every pixel centre, centre + a_i u + a_j v. One component at a time
+    (three passes over (planes, rows, columns), no 4D temporaries; the fastest numpy layout tried), blocks of planes
+    on the sampling threads."""
     offsets = planeOffsetsMm(pixels, stepMm)
     points = np.empty((frames.count, pixels, pixels, 3)) if out is None else out
-    for axis in range(3):  # one component at a time: three (planes, rows, columns) passes, no 4D temporaries
-        np.add((frames.axesU[:, axis, None] * offsets)[:, None, :],
-               (frames.axesV[:, axis, None] * offsets + frames.centers[:, axis, None])[:, :, None],
-               out=points[..., axis])
+
+    def fill(first, end):
+        for axis in range(3):
+            np.add((frames.axesU[first:end, axis, None] * offsets)[:, None, :],
+                   (frames.axesV[first:end, axis, None] * offsets + frames.centers[first:end, axis, None])[:, :, None],
+                   out=points[first:end, ..., axis])
+    forRowBlocks(fill, frames.count, pixels * pixels)
     return points
 
 
