@@ -334,3 +334,11 @@ def test_lumen_areas_along_the_real_aorta_agree_with_an_independent_computation(
     # An aorta: equivalent diameters of 15 to 45 mm; the CT is bright (contrast) at the planes' centres in the lumen.
     assert 15 < np.median(result.lumen.equivalentDiameterMm[both]) < 45
     assert np.median(result.image[both, 40, 40]) > 150
+
+
+def test_flattened_image_measures_refuse_a_straightened_volume(oblique_tube):
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    node = CrossSectionLogic(scene).computeCrossSections(volume, curve, CrossSectionParameters(sizeMm=6)).outputs \
+        .straightenedVolumeNode
+    with pytest.raises(CurvedSectionsError, match="straightened volume"):
+        Measurement.patientPointToFlattened(node, OBLIQUE_START)

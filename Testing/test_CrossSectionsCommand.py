@@ -60,7 +60,8 @@ def readCsv(path):
 
 def test_cross_sections_command_writes_the_stack_table_profile_mapping_and_report(tube_files, tmp_path, capsys):
     out = tmp_path / "out"
-    assert runCli("cross-sections", "--volume", tube_files / "tube.nii.gz", "--curve", tube_files / "centreline.mrk.json",
+    assert runCli("cross-sections", "--volume", tube_files / "tube.nii.gz",
+                  "--curve", tube_files / "centreline.mrk.json",
                   "--size", 20, "--step", 0.5, "--spacing", 2, "--lumen-threshold", 150, "--out", out) == 0
     assert sorted(os.listdir(out)) == sorted(crossSectionFileNames(True))
     assert "cross-sections: 21 planes of 41 x 41 pixels" in capsys.readouterr().out
@@ -100,7 +101,8 @@ def test_cross_sections_command_writes_the_stack_table_profile_mapping_and_repor
 
 def test_a_segmentation_label_gives_the_lumen_and_without_one_there_is_no_profile(tube_files, tmp_path):
     out = tmp_path / "labels"
-    assert runCli("cross-sections", "--volume", tube_files / "tube.nii.gz", "--curve", tube_files / "centreline.mrk.json",
+    assert runCli("cross-sections", "--volume", tube_files / "tube.nii.gz",
+                  "--curve", tube_files / "centreline.mrk.json",
                   "--size", 20, "--step", 0.5, "--spacing", 4, "--segmentation", f"{tube_files / 'lumen.nii.gz'}:3",
                   "--out", out) == 0
     areas = np.array([float(row["lumenAreaMm2"]) for row in readCsv(out / "cross-sections.csv")])
@@ -108,7 +110,8 @@ def test_a_segmentation_label_gives_the_lumen_and_without_one_there_is_no_profil
     report = json.loads((out / "report.json").read_text())
     assert report["lumen"]["source"] == {"segmentation": "lumen", "label": 3}
     plain = tmp_path / "plain"
-    assert runCli("cross-sections", "--volume", tube_files / "tube.nii.gz", "--curve", tube_files / "centreline.mrk.json",
+    assert runCli("cross-sections", "--volume", tube_files / "tube.nii.gz",
+                  "--curve", tube_files / "centreline.mrk.json",
                   "--out", plain) == 0
     assert sorted(os.listdir(plain)) == sorted(crossSectionFileNames(False))
     assert tuple(readCsv(plain / "cross-sections.csv")[0]) == CSV_COLUMNS

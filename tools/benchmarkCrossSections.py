@@ -46,7 +46,8 @@ import numpy as np
 import vtk
 from vtk.util import numpy_support
 from vmtk import vtkvmtk, vmtkscripts
-volumePath, pointsPath, pixels, stepMm, repeats = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+volumePath, pointsPath = sys.argv[1], sys.argv[2]
+pixels, stepMm, repeats = int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
 array = np.load(volumePath, mmap_mode="r")
 image = vtk.vtkImageData()
 image.SetDimensions(array.shape[2], array.shape[1], array.shape[0])
@@ -222,7 +223,8 @@ def main() -> None:
     agreement = float(np.max(np.abs(resliced[inside] - ours[inside])))
     rows.append((f"vtkImageReslice, one Update a plane (int16 output; max difference to ours {agreement:.3g})",
                  timed(lambda: resliceEveryPlane(image, frames, pixels, stepMm), arguments.repeats)))
-    rows.append(("vtkProbeFilter on the same points", timed(lambda: probeFilter(image, points), max(1, arguments.repeats // 2))))
+    rows.append(("vtkProbeFilter on the same points",
+                 timed(lambda: probeFilter(image, points), max(1, arguments.repeats // 2))))
     python = vmtkPython()
     if python is None:
         print("vmtk: skipped (no Python with vmtk: /work/vmtk-venv, or set VMTK_PYTHON)")

@@ -135,7 +135,7 @@ class CrossSectionResult:
 
 @dataclasses.dataclass
 class RotationSeries:
-    """N ruled sections at rotations spread over 180 degrees, one per slice, on one canvas (see computeRotationSeries)."""
+    """N ruled sections at rotations spread over 180 degrees, one per slice, on one canvas (computeRotationSeries)."""
 
     image: np.ndarray  # (rotations, rows, columns)
     insideMask: np.ndarray  # (rotations, rows, columns): on the section and inside the volume
@@ -277,5 +277,5 @@ class CrossSectionLogic(SectionLogic):
             canvas[index, start:start + image.shape[0], :image.shape[1]] = image
             insideMask[index, start:start + image.shape[0], :image.shape[1]] = inside
         window, level = mrml.windowLevel(volumeNode)
-        return RotationSeries(canvas, insideMask, rotationsDeg, float(parameters.stepMm), -top * float(parameters.stepMm),
-                              window, level)
+        stepMm = float(parameters.stepMm)
+        return RotationSeries(canvas, insideMask, rotationsDeg, stepMm, -top * stepMm, window, level)

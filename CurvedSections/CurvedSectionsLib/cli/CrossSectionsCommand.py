@@ -36,7 +36,8 @@ def addArguments(parser: argparse.ArgumentParser) -> None:
                              "stack the straightened volume)")
     parser.add_argument("--size", type=float, default=60.0, metavar="MM",
                         help="side of each square plane, mm (default 60; the curve at its centre)")
-    parser.add_argument("--step", type=float, default=1.0, metavar="MM", help="pixel size in the planes, mm (default 1)")
+    parser.add_argument("--step", type=float, default=1.0, metavar="MM",
+                        help="pixel size in the planes, mm (default 1)")
     parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
     # --segmentation and --lumen-threshold exclude each other: checked in runCrossSections (config files too)
     parser.add_argument("--segmentation", metavar="FILE[:LABEL]",
@@ -141,7 +142,7 @@ def run(arguments) -> dict:
 
 
 def addRotationSeries(scene, volumeNode, curveNode, parameters, count: int, extra: dict, extraWriters: dict) -> None:
-    """ruled --rotations N: computes the series and adds rotations.nrrd to the writers and its rotations to the report."""
+    """ruled --rotations N: computes the series, adds rotations.nrrd to the writers and its rotations to the report."""
     from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic
     from CurvedSectionsLib.files.CrossSectionOutputs import ROTATIONS_FILE, rotationsReport, rotationsWriter
 

@@ -108,7 +108,8 @@ def rotationMinimizingAxes(points: np.ndarray, tangents: np.ndarray, firstAxis: 
     axis = tuple(float(value) for value in firstAxis)
     axes = [axis]
     for index in range(len(pointList) - 1):
-        here, there, tangent, nextTangent = pointList[index], pointList[index + 1], tangentList[index], tangentList[index + 1]
+        here, there = pointList[index], pointList[index + 1]
+        tangent, nextTangent = tangentList[index], tangentList[index + 1]
         chord = (there[0] - here[0], there[1] - here[1], there[2] - here[2])
         c1 = dot(chord, chord)
         if c1 > 1e-24:  # reflection 1, in the bisector plane of the chord

@@ -50,6 +50,10 @@ def flattenedMapping(flattenedVolumeNode) -> np.ndarray:
     """(rows, columns, 3) world RAS point of every pixel of a flattened volume node."""
     if flattenedVolumeNode is None:
         raise CurvedSectionsError("no flattened volume given")
+    if isStraightenedVolume(flattenedVolumeNode):  # its first plane alone would be taken for the whole
+        raise CurvedSectionsError(f"{mrml.nodeName(flattenedVolumeNode)} is a straightened volume (cross-sections), "
+                                  "not a flattened image: use voxelsToPatient, mapMarkupsToPatient or "
+                                  "exportGridTransform")
     mappingNode = flattenedVolumeNode.GetNodeReference(mrml.MAPPING_REFERENCE_ROLE)
     if mappingNode is None or mappingNode.GetImageData() is None:
         raise CurvedSectionsError(f"{mrml.nodeName(flattenedVolumeNode)} is not a flattened section: it has no "
@@ -130,7 +134,8 @@ def _mapStackMarkupsToPatient(scene, straightenedVolumeNode, markupsNode, name: 
     voxels = mrml.worldToIjkPoints(straightenedVolumeNode, world)
     name = name or f"{mrml.nodeName(markupsNode)} in patient"
     if isPath:
-        points = CrossSections.voxelToPoint(mapping, CrossSections.denseVoxelPath(voxels, Mapping.PATH_SAMPLES_PER_PIXEL))
+        path = CrossSections.denseVoxelPath(voxels, Mapping.PATH_SAMPLES_PER_PIXEL)
+        points = CrossSections.voxelToPoint(mapping, path)
         if not np.all(np.isfinite(points)):
             raise CurvedSectionsError(f"{mrml.nodeName(markupsNode)} leaves the straightened volume")
         className = "vtkMRMLMarkupsClosedCurveNode" if markupsNode.IsA("vtkMRMLMarkupsClosedCurveNode") \
