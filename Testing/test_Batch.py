@@ -125,7 +125,7 @@ def test_a_manifest_that_cannot_be_read_stops_the_batch_before_it_starts(batch_i
     assert len(error) == 1 and "has no column type" in error[0]
     (tmp_path / "manifest.csv").write_text("case,type,volume,curves,colour\na,ruled,v.nii,c.mrk.json,red\n")
     assert main(["batch", "--manifest", tmp_path / "manifest.csv", "--out", tmp_path / "out"]) == EXIT_BAD_INPUT
-    assert "column colour is no option of ruled or freeform" in capsys.readouterr().err
+    assert "column colour is no option of ruled, freeform or cross-sections" in capsys.readouterr().err
     (tmp_path / "a-file").write_text("")
     assert runBatch(batch_inputs, tmp_path / "a-file" / "out") == EXIT_BAD_INPUT
     assert "cannot create output folder" in capsys.readouterr().err

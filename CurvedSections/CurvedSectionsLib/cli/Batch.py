@@ -105,7 +105,7 @@ def readManifest(path: str) -> list[BatchCase]:
             raise CurvedSectionsError(f"manifest {path}: column {name} is set for the whole batch, not per case")
         if Cli.optionKey(name) not in known:
             raise CurvedSectionsError(f"manifest {path}: column {name} is no option of "
-                                      f"{', '.join(Cli.SECTION_COMMANDS)}")
+                                      f"{', '.join(Cli.SECTION_COMMANDS[:-1])} or {Cli.SECTION_COMMANDS[-1]}")
     cases, seen = [], {}
     for number, row in numbered[1:]:
         if len(row) > len(header) and any(cell.strip() for cell in row[len(header):]):
@@ -144,7 +144,8 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
     manifestFolder = os.path.dirname(os.path.abspath(manifestPath))
     for case in cases:
         if case.command not in Cli.SECTION_COMMANDS:
-            case.problem = f"type must be one of {', '.join(Cli.SECTION_COMMANDS)}, got {case.command or 'nothing'!r}"
+            case.problem = (f"type must be {', '.join(Cli.SECTION_COMMANDS[:-1])} or {Cli.SECTION_COMMANDS[-1]}, "
+                            f"got {case.command or 'nothing'!r}")
             continue
         source = "manifest"
         try:
