@@ -201,3 +201,17 @@ def test_the_logic_gives_the_command_lines_numbers(tube_files):
     np.testing.assert_allclose(result.lumen.areaMm2, np.pi * RADIUS_MM ** 2, rtol=0.01)
     ruled = CrossSectionLogic(scene).computeRotationSeries(volume, curve, RuledSectionParameters(halfWidthMm=6), 2)
     np.testing.assert_allclose(ruled.rotationsDeg, [0, 90])
+
+
+def test_a_config_file_gives_the_options_with_paths_relative_to_it(tube_files, tmp_path):
+    config = tube_files / "cross-sections.json"
+    config.write_text(json.dumps({"volume": "tube.nii.gz", "curve": "centreline.mrk.json",
+                                  "segmentation": "lumen.nii.gz:3", "size": 16, "step": 0.5, "spacing": 10}))
+    out = tmp_path / "configured"
+    assert runCli("cross-sections", "--config", config, "--spacing", 20, "--out", out) == 0  # the command line wins
+    report = json.loads((out / "report.json").read_text())
+    assert report["options"]["spacing"] == 20 and report["options"]["size"] == 16
+    assert report["inputs"]["segmentation"] == str(tube_files / "lumen.nii.gz")
+    assert report["imageSize"] == [33, 33, 3] and report["lumen"]["source"]["label"] == 3
+    config.write_text(json.dumps({"volume": "tube.nii.gz", "curve": "centreline.mrk.json", "half-width": 3}))
+    assert runCli("cross-sections", "--config", config, "--out", tmp_path / "refused") == EXIT_BAD_INPUT
