@@ -126,11 +126,11 @@ def buildParser() -> argparse.ArgumentParser:
         "web": commands.add_parser("web", help="serve the interactive sections in the browser (extra: web)"),
         CrossSectionsCommand.COMMAND: commands.add_parser(CrossSectionsCommand.COMMAND, help=CrossSectionsCommand.HELP),
     }
-    CrossSectionsCommand.addArguments(parser.commandParsers[CrossSectionsCommand.COMMAND])
-    CrossSectionsCommand.addRotationsArgument(parser.commandParsers["ruled"])
     _addRuledArguments(parser.commandParsers["ruled"])
     _addFreeformArguments(parser.commandParsers["freeform"])
     _addBatchArguments(parser.commandParsers["batch"])
+    CrossSectionsCommand.addArguments(parser.commandParsers[CrossSectionsCommand.COMMAND])
+    CrossSectionsCommand.addRotationsArgument(parser.commandParsers["ruled"])  # ruled --rotations N
     demo = parser.commandParsers["demo"]
     demo.add_argument("--out", required=True, metavar="DIR", help="output folder")
     demo.add_argument("--spacing", type=float, default=1.0, metavar="MM", help="phantom voxel size (default 1)")
