@@ -36,15 +36,16 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # this file again. Testing/test_SlicerModuleFiles.py checks both orders and that every file is listed.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
-                      "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads",
-                      "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
-                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "Logic", "views.WidgetSupport", "views.FlattenedViewLink",
-                      "views.SectionInputs", "cli.Cli", "cli.Batch", "cli.Demo"]
+                      "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads", "geometry.Curves",
+                      "geometry.Mapping", "geometry.RuledSurface", "geometry.CoonsSurface", "geometry.Flattening",
+                      "geometry.Distortion", "geometry.CrossSections", "geometry.Lumen", "sampling.Sampling",
+                      "Phantom", "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs",
+                      "files.Outputs", "files.SceneBundle", "files.ProfilePlot", "files.CrossSectionOutputs",
+                      "Logic", "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink",
+                      "views.SectionInputs", "cli.CrossSectionsCommand", "cli.Cli", "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
-GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel", "Widget",
-                  "SelfTest"]
+GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
+                  "Widget", "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]
