@@ -10,13 +10,17 @@ set(MODULE_NAME CurvedSections)
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
+  ${MODULE_NAME}Lib/AutoUpdate.py
   ${MODULE_NAME}Lib/Errors.py
   ${MODULE_NAME}Lib/Logic.py
   ${MODULE_NAME}Lib/Phantom.py
+  ${MODULE_NAME}Lib/Request.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
   ${MODULE_NAME}Lib/cli/Cli.py
   ${MODULE_NAME}Lib/cli/Demo.py
+  ${MODULE_NAME}Lib/cli/Options.py
+  ${MODULE_NAME}Lib/cli/Run.py
   ${MODULE_NAME}Lib/compute/__init__.py
   ${MODULE_NAME}Lib/compute/Backend.py
   ${MODULE_NAME}Lib/compute/DistortionKernels.py

@@ -34,12 +34,13 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # button of developer mode: the library first, then the user interface, which imports it; Slicer then reads
 # this file again. Testing/test_SlicerModuleFiles.py checks both orders and that every file is listed.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
-LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
-                      "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads",
-                      "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
-                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]
+LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "compute.SamplingKernels",
+                      "compute.FlatteningKernels", "compute.DistortionKernels", "compute.SurfaceKernels",
+                      "compute.Threads", "sampling.Sampling", "geometry.Curves", "geometry.Mapping",
+                      "geometry.RuledSurface", "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion",
+                      "Phantom", "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs",
+                      "files.Outputs", "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Options", "cli.Run",
+                      "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
 

@@ -43,7 +43,7 @@ def test_ruled_command_writes_every_output_in_lps_with_true_millimetre_spacing(p
     report = json.loads((out / "report.json").read_text())
     columns, rows = report["imageSize"]
     assert report["parameters"] == {"rotationDeg": 10.0, "halfWidthMm": 25.0, "stepMm": 0.8, "interpolation": "linear",
-                                    "slabMode": "none", "slabThicknessMm": 0.0, "slabSampleCount": 9}
+                                    "slabMode": "none", "slabThicknessMm": 5.0, "slabSampleCount": 9}
     assert report["coordinateSystem"] == "LPS" and {"vtk", "numpy", "python"} <= set(report["softwareVersions"])
     assert report["curveLengthMm"] > 300 and report["seconds"] > 0
 
@@ -111,8 +111,8 @@ def test_existing_outputs_are_not_overwritten_without_the_flag(phantom_files, tm
 @pytest.mark.parametrize("change, message", [
     ({"--volume": "missing.nrrd"}, "volume file not found"),
     ({"--curve": "missing.mrk.json"}, "curve file not found"),
-    ({"--step": "0"}, "step must be > 0"),
-    ({"--half-width": "-3"}, "half-width must be > 0"),
+    ({"--step": "0"}, "--step must be a number from 0.001 to 1000 mm, got 0"),
+    ({"--half-width": "-3"}, "--half-width must be a number from 0.001 to 100000 mm, got -3"),
     ({"--curve": "fiducials.mrk.json"}, "holds no curve"),
     ({"--curve": "broken.mrk.json"}, "not a markups JSON"),
     ({"--volume": "broken.nrrd"}, "cannot read volume"),

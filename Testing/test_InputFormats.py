@@ -171,7 +171,7 @@ def test_config_file_sets_the_options_and_command_line_flags_override_it(input_f
     assert main(["ruled", "--config", config, "--half-width", "12", "--out", tmp_path / "out"]) == 0
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["parameters"] == {"rotationDeg": 30.0, "halfWidthMm": 12.0, "stepMm": 2.0,
-                                    "interpolation": "nearest", "slabMode": "none", "slabThicknessMm": 0.0,
+                                    "interpolation": "nearest", "slabMode": "none", "slabThicknessMm": 5.0,
                                     "slabSampleCount": 9}
     assert report["options"]["half-width"] == 12.0 and report["options"]["format"] == "nii.gz"
     assert report["options"]["curve"] == str(tmp_path / "aorta.mrk.json")

@@ -139,31 +139,33 @@ BAD_CURVES = {
 
 BAD_VALUES = {
     "ruled": {
-        "step NaN": (["--step", "nan"], "stepMm must be a finite number"),
-        "step infinite": (["--step", "inf"], "stepMm must be a finite number"),
-        "step zero": (["--step", "0"], "step must be > 0 mm"),
-        "half-width infinite": (["--half-width", "inf"], "halfWidthMm must be a finite number"),
-        "rotation NaN": (["--rotation", "nan"], "rotationDeg must be a finite number"),
+        "step NaN": (["--step", "nan"], "--step must be a number from 0.001 to 1000 mm, got nan"),
+        "step infinite": (["--step", "inf"], "--step must be a number from 0.001 to 1000 mm, got inf"),
+        "step zero": (["--step", "0"], "--step must be a number from 0.001 to 1000 mm, got 0"),
+        "half-width infinite": (["--half-width", "inf"], "--half-width must be a number from 0.001 to 100000 mm, "
+                                                         "got inf"),
+        "rotation NaN": (["--rotation", "nan"], "--rotation must be a number from -360 to 360 deg, got nan"),
     },
     "freeform": {
-        "step NaN": (["--step", "nan"], "stepMm must be a number > 0, got nan"),
-        "step infinite": (["--step", "inf"], "stepMm must be a number > 0, got inf"),
-        "step zero": (["--step", "0"], "stepMm must be a number > 0, got 0.0"),
-        "reference past 1": (["--reference", "1.5"], "the reference curve position u0 must lie in [0, 1], got 1.5"),
-        "reference below 0": (["--reference", "-0.1"], "u0 must lie in [0, 1], got -0.1"),
-        "reference NaN": (["--reference", "nan"], "u0 must lie in [0, 1], got nan"),
-        "reference infinite": (["--reference", "inf"], "u0 must lie in [0, 1], got inf"),
-        "plane normal of 2 numbers": (["--plane-normal", "1,2"], "--plane-normal takes three numbers X,Y,Z; got '1,2'"),
-        "plane normal of 4 numbers": (["--plane-normal", "1,2,3,4"], "three numbers X,Y,Z; got '1,2,3,4'"),
-        "plane normal as words": (["--plane-normal", "up"], "three numbers X,Y,Z; got 'up'"),
-        "plane normal empty": (["--plane-normal", ""], "three numbers X,Y,Z; got ''"),
-        "plane normal NaN": (["--plane-normal", "nan,0,1"], "three finite numbers X,Y,Z; got 'nan,0,1'"),
-        "plane normal infinite": (["--plane-normal", "0,-inf,1"], "three finite numbers X,Y,Z; got '0,-inf,1'"),
-        "plane normal zero": (["--plane-normal", "0,0,0"], "the plane normal has zero length"),
+        "step NaN": (["--step", "nan"], "--step must be a number from 0.001 to 1000 mm, got nan"),
+        "step infinite": (["--step", "inf"], "--step must be a number from 0.001 to 1000 mm, got inf"),
+        "step zero": (["--step", "0"], "--step must be a number from 0.001 to 1000 mm, got 0"),
+        "reference past 1": (["--reference", "1.5"], "--reference must be a number from 0 to 1, got 1.5"),
+        "reference below 0": (["--reference", "-0.1"], "--reference must be a number from 0 to 1, got -0.1"),
+        "reference NaN": (["--reference", "nan"], "--reference must be a number from 0 to 1, got nan"),
+        "reference infinite": (["--reference", "inf"], "--reference must be a number from 0 to 1, got inf"),
+        "plane normal of 2 numbers": (["--plane-normal", "1,2"],
+                                      "--plane-normal takes three finite numbers X,Y,Z, not all 0; got '1,2'"),
+        "plane normal of 4 numbers": (["--plane-normal", "1,2,3,4"], "not all 0; got '1,2,3,4'"),
+        "plane normal as words": (["--plane-normal", "up"], "three finite numbers X,Y,Z, not all 0; got 'up'"),
+        "plane normal empty": (["--plane-normal", ""], "three finite numbers X,Y,Z, not all 0; got ''"),
+        "plane normal NaN": (["--plane-normal", "nan,0,1"], "finite numbers X,Y,Z, not all 0; got 'nan,0,1'"),
+        "plane normal infinite": (["--plane-normal", "0,-inf,1"], "finite numbers X,Y,Z, not all 0; got '0,-inf,1'"),
+        "plane normal zero": (["--plane-normal", "0,0,0"], "takes three finite numbers X,Y,Z, not all 0"),
         # The surface runs from one curve to the other along P: planes of normal S contain that direction.
         "planes along the reference curve": (["--plane-normal", "0,0,1"], "the planes do not cut the surface across"),
-        "band zero": (["--band", "0"], "bandMm must be a number > 0, got 0.0"),
-        "band NaN": (["--band", "nan"], "bandMm must be a number > 0, got nan"),
+        "band zero": (["--band", "0"], "--band must be a number from 0.01 to 10000 mm, got 0"),
+        "band NaN": (["--band", "nan"], "--band must be a number from 0.01 to 10000 mm, got nan"),
     },
 }
 BAD_VALUE_CASES = [(command, case) for command, cases in BAD_VALUES.items() for case in cases]
@@ -237,8 +239,8 @@ def test_a_free_form_section_through_one_curve_gives_one_line_and_no_outputs(goo
 
 
 @pytest.mark.parametrize("spacing, message", [
-    ("0", "spacingMm must be positive and finite"), ("-1", "must be positive"), ("nan", "must be positive"),
-    ("inf", "must be positive"), ("0.05", "over the limit"),
+    ("0", "--spacing must be a number from 0.1 to 20 mm, got 0"), ("-1", "--spacing must be a number from 0.1 to 20"),
+    ("nan", "got nan"), ("inf", "got inf"), ("1e300", "got 1e+300"), ("0.05", "from 0.1 to 20 mm, got 0.05"),
 ])
 def test_a_bad_demo_spacing_is_refused_before_any_folder_is_made(spacing, message, tmp_path, capfd):
     capfd.readouterr()

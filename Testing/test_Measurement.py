@@ -172,9 +172,10 @@ def test_mean_slab_of_a_uniform_region_equals_its_value(a_scene):
     np.testing.assert_allclose(result.image[result.insideMask], 100.0, atol=1e-3)
 
 
-@pytest.mark.parametrize("overrides, message", [({"slabThicknessMm": -1.0, "slabMode": "max"}, "slab thickness"),
-                                                ({"slabSampleCount": 0, "slabMode": "max"}, "sample count"),
-                                                ({"slabMode": "median"}, "slab mode")])
+@pytest.mark.parametrize("overrides, message", [
+    ({"slabThicknessMm": -1.0, "slabMode": "max"}, "Slab thickness must be a number from 0 to 1000 mm, got -1"),
+    ({"slabSampleCount": 0, "slabMode": "max"}, "Slab samples must be an integer from 1 to 255, got 0"),
+    ({"slabMode": "median"}, "Slab mode must be one of none, max, min, mean")])
 def test_bad_slab_parameters_are_refused(a_scene, a_phantom_volume_node, an_aorta_curve_node, overrides, message):
     with pytest.raises(CurvedSectionsError, match=message):
         SectionLogic(a_scene).computeRuledSection(a_phantom_volume_node, an_aorta_curve_node,

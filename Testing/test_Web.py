@@ -146,16 +146,20 @@ def test_a_bad_parameter_is_refused_with_a_message_and_the_last_good_value_kept(
     a_controller.addCurve(axialCurve(11.0))
     a_controller.schedule.run()
     a_controller.setParameters(halfWidthMm="wide")
-    assert a_controller.message.level == "error" and "half-width" in a_controller.message.text
+    assert a_controller.message.level == "error"
+    assert a_controller.message.text == "Half-width must be a number from 0.001 to 100000 mm; got 'wide'"
     assert a_controller.parameters.halfWidthMm == 40.0
     assert not a_controller.schedule.pending
     a_controller.setParameters(halfWidthMm="40")  # back to a good value: the message goes with the update
     a_controller.schedule.run()
     assert a_controller.message.level == "success"
-    a_controller.setParameters(stepMm=0)  # a number the library refuses
-    a_controller.schedule.run()
-    assert a_controller.message.level == "warning" and "step" in a_controller.message.text
-    assert not a_controller.status()["section"]["upToDate"]
+    for bad in (0, -1, "nan", "inf", 1e300):  # out of Request's range: refused by the page, named by its label
+        a_controller.setParameters(stepMm=bad)
+        assert a_controller.message.level == "error", bad
+        assert a_controller.message.text.startswith("Step must be a number from 0.001 to 1000 mm, got "), bad
+        assert "stepMm" not in a_controller.message.text and len(a_controller.message.text) < 80
+        assert a_controller.parameters.stepMm == 1.0 and not a_controller.schedule.pending
+    assert a_controller.status()["section"]["upToDate"]  # the last good section stays
 
 
 @pytest.mark.parametrize("name, value, expected", [
@@ -661,8 +665,9 @@ def test_the_distortion_overlay_colours_the_surface_and_leaves_the_rest_grey(bro
 
 def test_a_bad_step_shows_a_message_in_the_page(browser_run):
     step = browser_run["steps"]["bad-step"]
-    assert step["status"]["message"]["level"] in ("warning", "error")
-    assert "step" in step["message"]["text"] and step["message"]["text"] == step["status"]["message"]["text"]
+    assert step["status"]["message"]["level"] == "error"  # refused by the page's check (Request's range)
+    assert step["message"]["text"] == "Step must be a number from 0.001 to 1000 mm, got 0"
+    assert step["message"]["text"] == step["status"]["message"]["text"]
     assert step["restoredMessage"]["level"] == "success"
 
 

@@ -9,7 +9,7 @@ from CurvedSectionsLib.Logic import RuledSectionParameters, SectionOutputs
 # The library makes the flattened volume reference its mapping volume under this role.
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE
 
-from .Parameters import CurvedSectionsParameterNode, SectionType
+from .Parameters import CurvedSectionsParameterNode
 
 
 def registerLayout() -> None:
@@ -52,15 +52,9 @@ class CurvedSectionsLogic(ScriptedLoadableModuleLogic):
         preview: a free-form section computed while a control point is dragged (FreeformSectionParameters.preview).
         """
         p = parameterNode
-        outputs = WidgetSupport.sectionOutputs(p)
-        if p.sectionType == SectionType.freeform:
-            result = self.sectionLogic().computeFreeformSection(
-                p.inputVolume, WidgetSupport.presentCurves(p.inputCurves),
-                WidgetSupport.freeformSectionParameters(p, slicer.mrmlScene, preview), outputs, progress)
-        else:
-            result = self.sectionLogic().computeRuledSection(p.inputVolume, p.inputCurve,
-                                                             WidgetSupport.ruledSectionParameters(p), outputs,
-                                                             progress)
+        result = self.sectionLogic().computeSection(  # the one dispatch on the section type
+            WidgetSupport.plainValue(p.sectionType), p.inputVolume, WidgetSupport.sectionCurves(p),
+            WidgetSupport.sectionParameters(p, slicer.mrmlScene, preview), WidgetSupport.sectionOutputs(p), progress)
         WidgetSupport.storeOutputs(p, result.outputs)
         return result
 

@@ -31,7 +31,10 @@ from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.geometry.Mapping import surfaceNormals
 from CurvedSectionsLib.geometry.RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
                            rulingVector)
-from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld, sampleRuledGrid, validateInterpolation
+from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld, sampleRuledGrid
+# The parameter classes and the choices live in Request (one description of a request); imported from here too.
+from CurvedSectionsLib.Request import (SLAB_MODES, FreeformSectionParameters, RuledSectionParameters,  # noqa: F401
+                                       sectionType as _sectionType)
 
 # Largest flattened image computed, in pixels (e.g. 4096 x 4096). The surface, the mapping
 # (3 doubles a pixel) and the image of a request this size take about 0.8 GB together.
@@ -60,7 +63,6 @@ GRID_REFERENCE_ROLE = "CurvedSectionsGridOverlay"
 DISTORTION_REFERENCE_ROLE = "CurvedSectionsDistortion"
 
 
-SLAB_MODES = ("none", "max", "min", "mean")
 # Marks a colour table that the export of a segmentation made and section outputs show with (its value:
 # the segmentation's ID); later sections of a segmentation into the same outputs reuse it.
 SEGMENTATION_COLOURS_ATTRIBUTE = "CurvedSections.SegmentationColours"
@@ -102,78 +104,6 @@ def _refuseSectionsEntirelyOutside(inside: np.ndarray, volumeNode, curveNames) -
 def _needsGeneralSampling(parameters, volumeArray) -> bool:
     slab = parameters.slabMode != "none" and parameters.slabThicknessMm > 0
     return slab or volumeArray.ndim == 4
-
-
-def validateSlab(parameters) -> None:
-    if parameters.slabMode not in SLAB_MODES:
-        raise CurvedSectionsError(f"slab mode must be one of {', '.join(SLAB_MODES)}; got {parameters.slabMode!r}")
-    thickness = parameters.slabThicknessMm
-    if not isinstance(thickness, (int, float)) or not np.isfinite(thickness) or thickness < 0:
-        raise CurvedSectionsError(f"slab thickness must be >= 0 mm, got {thickness!r}")
-    count = parameters.slabSampleCount
-    if not isinstance(count, (int, np.integer)) or count < 1:
-        raise CurvedSectionsError(f"slab sample count must be an integer >= 1, got {count!r}")
-
-
-@dataclasses.dataclass
-class RuledSectionParameters:
-    rotationDeg: float = 0.0
-    halfWidthMm: float = 40.0
-    stepMm: float = 1.0
-    interpolation: str = "linear"  # nearest | linear | cubic
-    slabMode: str = "none"  # none | max | min | mean: a thick slab along the surface normal
-    slabThicknessMm: float = 0.0
-    slabSampleCount: int = 9
-
-    def validate(self) -> None:
-        validateSlab(self)
-        for name in ("rotationDeg", "halfWidthMm", "stepMm"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise CurvedSectionsError(f"{name} must be a finite number, got {value!r}")
-        if self.stepMm <= 0:
-            raise CurvedSectionsError(f"step must be > 0 mm, got {self.stepMm}")
-        if self.halfWidthMm <= 0:
-            raise CurvedSectionsError(f"half-width must be > 0 mm, got {self.halfWidthMm}")
-        validateInterpolation(self.interpolation)
-
-
-@dataclasses.dataclass
-class FreeformSectionParameters:
-    stepMm: float = 1.0  # pixel spacing of the flattened image and mesh spacing on the surface, mm
-    interpolation: str = "linear"  # nearest | linear | cubic
-    orientCurves: bool = True  # reverse curves drawn the other way round
-    referenceU: float = 0.5  # u0 of the reference curve C_u0, in [0, 1]
-    planeNormal_RAS: tuple | None = None  # normal of the planes along which distances are kept; None: automatic
-    bandMm: float = 10.0  # half-width of the band around C'_u0 summarized in the distortion report
-    gridSpacingMm: float = 10.0  # spacing along C_u0 of the lines drawn in the grid overlay
-    includeCurvesModel: bool = False  # also output the boundary and side curves as a model
-    slabMode: str = "none"  # none | max | min | mean: a thick slab along the surface normal
-    slabThicknessMm: float = 0.0
-    slabSampleCount: int = 9
-    # While a control point is dragged: the flattening cuts 1 iso-curve a pixel along its lines instead of 4
-    # (PREVIEW_LINE_SAMPLES_PER_PIXEL): the flattening about 3 times faster, the same pixel size and extent (to
-    # a row where a line ends), pixels within about 1e-2 of a pixel on smooth surfaces. The 3D mesh is twice as
-    # coarse (PREVIEW_MESH_STEP_FACTOR); the distortion map and its summary are not computed (the distortion
-    # node keeps the last full section's map; result.distortion and distortionSummary are None) and fold
-    # warnings are not logged. The module and the web app compute the full section when the drag ends.
-    preview: bool = False
-    # A preview computes the distortion map too (not its summary): what the module and the web app ask for
-    # while the distortion overlay is shown, so that it follows the drag (about 6 ms more for 513 x 513 pixels).
-    previewDistortion: bool = False
-
-    def validate(self) -> None:
-        validateSlab(self)
-        for name in ("preview", "previewDistortion"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise CurvedSectionsError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        for name in ("stepMm", "bandMm", "gridSpacingMm"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-                raise CurvedSectionsError(f"{name} must be a number > 0, got {value!r}")
-        if not isinstance(self.referenceU, (int, float)) or not 0.0 <= self.referenceU <= 1.0:
-            raise CurvedSectionsError(f"the reference curve position u0 must lie in [0, 1], got {self.referenceU!r}")
-        validateInterpolation(self.interpolation)
 
 
 @dataclasses.dataclass
@@ -340,6 +270,21 @@ class SectionLogic:
         if scene is None:
             raise CurvedSectionsError("no MRML scene given")
         self.scene = scene
+
+    def computeSection(self, sectionTypeName: str, volumeNode, curveNodes, parameters=None,
+                       outputs: SectionOutputs | None = None, progress=None):
+        """The section of the given type (Request.SECTION_TYPES) through the curves: the one dispatch on the section
+        type, that the module, the web page and the command line use. curveNodes: a list (a ruled section takes
+        its only curve); parameters: that type's parameters class, or None for its defaults."""
+        kind = _sectionType(sectionTypeName)
+        curveNodes = list(curveNodes or [])  # the compute methods say what is missing (too few curves, ...)
+        if kind.singleCurve and len(curveNodes) > 1:
+            raise CurvedSectionsError(f"a {kind.name} section takes one curve, got {len(curveNodes)}")
+        if parameters is not None and not isinstance(parameters, kind.parametersClass):
+            raise CurvedSectionsError(f"a {kind.name} section takes {kind.parametersClass.__name__}, "
+                                      f"not {type(parameters).__name__}")
+        curves = (curveNodes[0] if curveNodes else None) if kind.singleCurve else curveNodes
+        return getattr(self, kind.computeMethod)(volumeNode, curves, parameters, outputs, progress)
 
     def computeRuledSection(self, volumeNode, curveNode, parameters: RuledSectionParameters | None = None,
                             outputs: SectionOutputs | None = None, progress=None) -> RuledSectionResult:

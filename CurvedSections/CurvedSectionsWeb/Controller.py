@@ -30,18 +30,24 @@ from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import (SLAB_MODES, SectionLogic, FreeformSectionParameters, RuledSectionParameters,
-                     SectionOutputs)
+from CurvedSectionsLib import Request
+from CurvedSectionsLib.AutoUpdate import AutoUpdatePolicy
+from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters, SectionOutputs
 from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, writeSectionFolder
 
-SECTION_TYPES = ("ruled", "freeform")
-INTERPOLATIONS = ("nearest", "linear", "cubic")
-# Plane orientations offered for free-form flattening: the planes' normal, RAS; "auto" lets the library
-# take the main axis of the reference curve, "custom" takes WebParameters.planeNormal_RAS.
-PLANE_ORIENTATIONS = {"auto": None, "R": (1.0, 0.0, 0.0), "A": (0.0, 1.0, 0.0), "S": (0.0, 0.0, 1.0), "custom": None}
+SECTION_TYPES = tuple(Request.SECTION_TYPES)
+INTERPOLATIONS = Request.INTERPOLATION_MODES
+SLAB_MODES = Request.SLAB_MODES
+# Plane orientations offered for free-form flattening (Request.WEB_PLANE_ORIENTATIONS): the planes' normal, RAS;
+# "automatic" lets the library take the main axis of the reference curve, "custom" takes
+# WebParameters.planeNormal_RAS. "auto", the page's former word for automatic, is still read.
+PLANE_ORIENTATIONS = {name: Request.PLANE_AXIS_NORMALS_RAS.get(name) for name in Request.WEB_PLANE_ORIENTATIONS}
 # Colours of the curves, in the order they are made (RGB 0..1).
 CURVE_COLORS = ((1.0, 0.55, 0.0), (0.15, 0.8, 1.0), (1.0, 0.3, 0.65), (0.55, 1.0, 0.2), (1.0, 0.9, 0.2),
                 (0.7, 0.5, 1.0))
+# The auto-update policy (AutoUpdate.AutoUpdatePolicy, the module's): the first change starts a timer of this
+# delay, later changes ride along (maxWaitMs 0), so that a drag recomputes at most once per delay plus computing
+# time; the page always follows a drag (its previews are coarse): no section is too slow for that.
 UPDATE_DELAY_SECONDS = 0.03
 CURVE_TUBE_DIAMETER_MM = 1.5
 # While a control point is dragged, free-form sections are previews (FreeformSectionParameters.preview) at this
@@ -62,43 +68,48 @@ class Message:
 class WebParameters:
     """Everything the side panel sets; turned into the library's parameter objects."""
 
-    sectionType: str = "ruled"  # ruled | freeform
-    rotationDeg: float = 0.0
-    halfWidthMm: float = 40.0
-    stepMm: float = 1.0
-    interpolation: str = "linear"
-    slabMode: str = "none"
-    slabThicknessMm: float = 0.0
-    referenceU: float = 0.5
-    planeOrientation: str = "auto"  # a key of PLANE_ORIENTATIONS
+    sectionType: str = "ruled"  # a key of Request.SECTION_TYPES
+    rotationDeg: float = Request.default("rotationDeg")
+    halfWidthMm: float = Request.default("halfWidthMm")
+    stepMm: float = Request.default("stepMm")
+    interpolation: str = Request.default("interpolation")
+    slabMode: str = Request.default("slabMode")
+    slabThicknessMm: float = Request.default("slabThicknessMm")
+    referenceU: float = Request.default("referenceU")
+    planeOrientation: str = Request.default("planeOrientation")  # a key of PLANE_ORIENTATIONS
     planeNormal_RAS: tuple = (0.0, 0.0, 1.0)  # the normal when planeOrientation is "custom"
-    orientCurves: bool = True
+    orientCurves: bool = Request.default("orientCurves")
+
+    def sectionParameters(self, sectionType: str | None = None):
+        """The library's parameters of the section type (default: the one chosen on the page)."""
+        values = {field.name: getattr(self, field.name) for field in dataclasses.fields(self)}
+        values["planeNormal_RAS"] = (tuple(self.planeNormal_RAS) if self.planeOrientation == "custom"
+                                     else PLANE_ORIENTATIONS[self.planeOrientation])
+        return Request.sectionParameters(sectionType or self.sectionType, values)
 
     def ruledParameters(self) -> RuledSectionParameters:
-        return RuledSectionParameters(rotationDeg=self.rotationDeg, halfWidthMm=self.halfWidthMm, stepMm=self.stepMm,
-                                      interpolation=self.interpolation, slabMode=self.slabMode,
-                                      slabThicknessMm=self.slabThicknessMm)
+        return self.sectionParameters(Request.RULED)
 
     def freeformParameters(self) -> FreeformSectionParameters:
-        normal = (tuple(self.planeNormal_RAS) if self.planeOrientation == "custom"
-                  else PLANE_ORIENTATIONS[self.planeOrientation])
-        return FreeformSectionParameters(stepMm=self.stepMm, interpolation=self.interpolation,
-                                         orientCurves=self.orientCurves, referenceU=self.referenceU,
-                                         planeNormal_RAS=normal, slabMode=self.slabMode,
-                                         slabThicknessMm=self.slabThicknessMm)
+        return self.sectionParameters(Request.FREEFORM)
 
 
-_PARAMETER_LABELS = {"rotationDeg": "rotation", "halfWidthMm": "half-width", "stepMm": "step",
-                     "slabThicknessMm": "slab thickness", "referenceU": "reference curve u0"}
+# The page's controls of Request parameters (their labels name them in messages), and the choices offered.
+_NUMBER_PARAMETERS = tuple(spec.name for spec in Request.PARAMETERS
+                           if spec.webControl and spec.choices is None and spec.kind in (int, float))
 _CHOICES = {"sectionType": SECTION_TYPES, "interpolation": INTERPOLATIONS, "slabMode": SLAB_MODES,
             "planeOrientation": tuple(PLANE_ORIENTATIONS)}
 
 
 def parseParameter(name: str, value):
-    """A value from the page (numbers may come as text) checked and converted; raises CurvedSectionsError."""
+    """A value from the page (numbers may come as text) checked and converted (Request.checkValue, with the page's
+    labels); raises CurvedSectionsError."""
+    if name == "planeOrientation":
+        value = Request.PLANE_ORIENTATION_ALIASES.get(value, value)
     if name in _CHOICES:
         if value not in _CHOICES[name]:
-            raise CurvedSectionsError(f"{name} must be one of {', '.join(_CHOICES[name])}; got {value!r}")
+            label = Request.parameter(name).label if name != "sectionType" else "Section type"
+            raise CurvedSectionsError(f"{label} must be one of {', '.join(_CHOICES[name])}; got {value!r}")
         return value
     if name == "orientCurves":
         return bool(value)
@@ -111,16 +122,15 @@ def parseParameter(name: str, value):
             normal = ()
         if len(normal) != 3 or not all(map(math.isfinite, normal)) or not any(normal):
             raise CurvedSectionsError(f"the plane normal needs three numbers x, y, z (RAS), not all 0; got {value!r}")
-        return normal
-    if name not in _PARAMETER_LABELS:
+        return Request.checkPlaneNormal(normal, "Plane normal")
+    if name not in _NUMBER_PARAMETERS:
         raise CurvedSectionsError(f"unknown parameter {name!r}")
+    spec = Request.parameter(name)
     try:
         number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not math.isfinite(number):
-        raise CurvedSectionsError(f"{_PARAMETER_LABELS[name]} must be a number; got {value!r}")
-    return number
+    except (TypeError, ValueError, OverflowError):
+        raise CurvedSectionsError(f"{spec.label} must be {spec.describe()}; got {value!r}") from None
+    return Request.checkValue(name, number)
 
 
 def _defaultSchedule(delaySeconds: float, callback):
@@ -163,6 +173,10 @@ class SectionController:
         self.lastUpdateEpochSeconds: float | None = None  # wall clock when the outputs were last updated
         self.pickedPoint_RAS: np.ndarray | None = None
         self._schedule = schedule or _defaultSchedule
+        # The module's auto-update policy, at the page's delay; the page always follows a drag (slowSeconds inf).
+        delayMs = int(round(delaySeconds * 1000))
+        self.autoUpdatePolicy = AutoUpdatePolicy(delayMs=delayMs, dragDelayMs=delayMs, maxWaitMs=0,
+                                                 slowSeconds=math.inf)
         self._pendingHandle = None
         self._firstChangeTime: float | None = None
         self._observations: dict = {}
@@ -172,7 +186,6 @@ class SectionController:
         self._curveCount = 0
         self._pickNode = None
         self._parameterProblems = False
-        self._draggedCurveIds: set = set()
         self._preview = {sectionType: False for sectionType in SECTION_TYPES}  # computed at the preview step
 
     # --- Views ---------------------------------------------------------------------------
@@ -244,7 +257,7 @@ class SectionController:
             self.stopPlacing()
         for tag in self._observations.pop(curveId, []):
             node.RemoveObserver(tag)
-        self._draggedCurveIds.discard(curveId)
+        self.autoUpdatePolicy.dragEnded(curveId)
         index = self.curveNodes.index(node)
         self.curveNodes.remove(node)
         if node is self.activeCurveNode:
@@ -266,15 +279,15 @@ class SectionController:
         self.requestUpdate()
 
     def _onDragStarted(self, caller, event) -> None:
-        self._draggedCurveIds.add(caller.GetID())
+        self.autoUpdatePolicy.dragStarted(caller.GetID())
 
     def _onDragEnded(self, caller, event) -> None:
-        self._draggedCurveIds.discard(caller.GetID())
-        self.requestUpdate()  # at full quality
+        if self.autoUpdatePolicy.dragEnded(caller.GetID()):
+            self._startTimer()  # at full quality
 
     @property
     def dragging(self) -> bool:
-        return bool(self._draggedCurveIds)
+        return self.autoUpdatePolicy.dragging
 
     # --- Placing points ------------------------------------------------------------------
 
@@ -333,13 +346,18 @@ class SectionController:
     # --- Updates -------------------------------------------------------------------------
 
     def requestUpdate(self) -> None:
-        """Schedules one update after delaySeconds unless one is already waiting (coalescing)."""
+        """Something changed: the auto-update policy says whether to (re)start the timer (the first change does;
+        later ones ride along: coalescing)."""
         if self._firstChangeTime is None:
             self._firstChangeTime = time.perf_counter()
-        if self._pendingHandle is not None:
-            return
+        if self.autoUpdatePolicy.inputChanged(timerActive=self._pendingHandle is not None):
+            self._startTimer()
+
+    def _startTimer(self) -> None:
+        if self._pendingHandle not in (None, True):
+            self._pendingHandle.cancel()
         self._pendingHandle = True  # set before scheduling: a scheduler may call back at once
-        handle = self._schedule(self.delaySeconds, self._runScheduledUpdate)
+        handle = self._schedule(self.autoUpdatePolicy.timerDelayMs / 1000.0, self._runScheduledUpdate)
         if self._pendingHandle is True:
             self._pendingHandle = handle
 
@@ -361,6 +379,8 @@ class SectionController:
         sectionType = self.parameters.sectionType
         startTime = time.perf_counter()
         self._preview[sectionType] = False
+        previews = hasattr(Request.sectionType(sectionType).parametersClass, "preview")
+        self.autoUpdatePolicy.started(preview=self.dragging and previews)
         try:
             result = self._compute(sectionType)
         except CurvedSectionsError as error:
@@ -384,27 +404,29 @@ class SectionController:
             self.lastComputeSeconds = time.perf_counter() - startTime
             self.lastLatencySeconds = time.perf_counter() - changedAt
             self.lastUpdateEpochSeconds = time.time()
+        self.autoUpdatePolicy.finished(time.perf_counter() - startTime)
         self._showOutputsOf(sectionType)
         self._notify()
 
     def _compute(self, sectionType: str):
-        if sectionType == "ruled":
-            if self.activeCurveNode is None:
-                raise CurvedSectionsError("no curve yet: press New curve, then click on a slice view to place "
-                                          "at least 2 points")
-            return self.logic.computeRuledSection(self.volumeNode, self.activeCurveNode,
-                                                  self.parameters.ruledParameters(), self._outputs["ruled"])
-        if len(self.curveNodes) < 2:
-            raise CurvedSectionsError(f"a free-form section needs at least 2 curves, there {'is' if len(self.curveNodes) == 1 else 'are'} "
-                                      f"{len(self.curveNodes)}: press New curve to add one")
-        parameters = self.parameters.freeformParameters()
-        self._preview["freeform"] = self.dragging
-        if self.dragging:  # the library's preview, at a coarser step too where the step is finer
+        kind = Request.sectionType(sectionType)
+        curves = self._curvesOf(sectionType)
+        if not curves:
+            raise CurvedSectionsError("no curve yet: press New curve, then click on a slice view to place "
+                                      "at least 2 points")
+        if len(curves) < kind.minimumCurves:
+            name = kind.label.split(":")[0].lower()
+            raise CurvedSectionsError(f"a {name} section needs at least {kind.minimumCurves} "
+                                      f"curves, there {'is' if len(curves) == 1 else 'are'} {len(curves)}: press New "
+                                      "curve to add one")
+        parameters = self.parameters.sectionParameters(sectionType)
+        self._preview[sectionType] = self.dragging and hasattr(parameters, "preview")
+        if self._preview[sectionType]:  # the library's preview, at a coarser step too where the step is finer
             parameters.preview = True
             parameters.previewDistortion = bool(self.distortionOverlayShown)
             parameters.stepMm = max(parameters.stepMm, INTERACTIVE_FREEFORM_STEP_MM)
-        return self.logic.computeFreeformSection(self.volumeNode, self.curveNodes, parameters,
-                                                 self._outputs["freeform"])
+        return self.logic.computeSection(sectionType, self.volumeNode, curves, parameters,  # the one dispatch
+                                         self._outputs[sectionType])
 
     def _withStaleNote(self, text: str, sectionType: str) -> str:
         if self._results[sectionType] is not None:
@@ -531,7 +553,7 @@ class SectionController:
         return f"curved-section-{sectionType}.zip", buffer.getvalue()
 
     def _curvesOf(self, sectionType: str) -> list:
-        if sectionType == "ruled":
+        if Request.sectionType(sectionType).singleCurve:  # the active curve
             return [self.activeCurveNode] if self.activeCurveNode is not None else []
         return list(self.curveNodes)
 

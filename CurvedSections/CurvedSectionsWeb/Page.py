@@ -12,6 +12,7 @@ from trame.widgets import vuetify3 as v3
 from trame_slicer.app.ui import create_vertical_slice_view_gutter_ui, create_vertical_view_gutter_ui
 from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, ViewProps, ViewType
 
+from CurvedSectionsLib import Request
 from CurvedSectionsLib.views import WidgetSupport
 
 PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
@@ -27,15 +28,24 @@ html { overflow-y: hidden; }
 .cs-view-title { position: absolute; top: 4px; right: 8px; color: #ddd; font-size: 0.75rem; pointer-events: none; }
 """
 
-_PLANE_ITEMS = [{"title": "automatic (main axis of u0 curve)", "value": "auto"},
-                {"title": "R-L (normal along R)", "value": "R"}, {"title": "A-P (normal along A)", "value": "A"},
-                {"title": "S-I (normal along S)", "value": "S"}, {"title": "custom normal", "value": "custom"}]
+_PLANE_ITEMS = [{"title": Request.PLANE_ORIENTATION_LABELS[name], "value": name}
+                for name in Request.WEB_PLANE_ORIENTATIONS]
 _DISTORTION_ITEMS = [{"title": "no distortion overlay", "value": "none"},
                      {"title": "angular distortion (blue 1, red 1.5)", "value": "angularDistortion"},
                      {"title": "area ratio (blue 0.5, red 1.5)", "value": "areaRatio"},
                      {"title": "length ratio across the lines (blue 0.5, red 1.5)", "value": "lengthRatioAcrossLines"}]
-_SLAB_ITEMS = [{"title": "no slab", "value": "none"}, {"title": "maximum (MIP)", "value": "max"},
-               {"title": "minimum (MinIP)", "value": "min"}, {"title": "mean", "value": "mean"}]
+_SLAB_ITEMS = [{"title": Request.SLAB_MODE_LABELS[name], "value": name} for name in Request.SLAB_MODES]
+
+
+def _label(name: str) -> str:
+    """A control's label: the parameter's (Request), with its unit."""
+    spec = Request.parameter(name)
+    return f"{spec.label} ({spec.unit})" if spec.unit and spec.unit != "deg" else spec.label
+
+
+def _sliderRange(name: str) -> dict:
+    spec = Request.parameter(name)
+    return {"min": spec.minimum, "max": spec.maximum}
 
 
 def flattenedViewDefinition() -> ViewLayoutDefinition:
@@ -129,11 +139,13 @@ def _panel() -> None:
 
         html.Div("Parameters", classes="text-subtitle-2 mt-1")
         with html.Div(v_if="cs_sectionType === 'ruled'", classes="d-flex flex-column ga-2"):
-            v3.VSlider(label="Rotation", v_model=("cs_rotationDeg",), min=-180, max=180, step=1, thumb_label=True,
+            v3.VSlider(label=_label("rotationDeg"), v_model=("cs_rotationDeg",), **_sliderRange("rotationDeg"), step=1,
+                       thumb_label=True,
                        hide_details=True, density="compact", id="cs-rotation")
-            _numberField("Half-width (mm)", "cs_halfWidthMm", "cs-half-width")
+            _numberField(_label("halfWidthMm"), "cs_halfWidthMm", "cs-half-width")
         with html.Div(v_else=True, classes="d-flex flex-column ga-2"):
-            v3.VSlider(label="Reference u0", v_model=("cs_referenceU",), min=0, max=1, step=0.05, thumb_label=True,
+            v3.VSlider(label=_label("referenceU"), v_model=("cs_referenceU",), **_sliderRange("referenceU"), step=0.05,
+                       thumb_label=True,
                        hide_details=True, density="compact", id="cs-reference-u")
             v3.VSelect(label="Distances kept along planes", v_model=("cs_planeOrientation",),
                        items=("cs_planeItems", _PLANE_ITEMS), density="compact", hide_details=True,
@@ -146,14 +158,14 @@ def _panel() -> None:
             v3.VSelect(label="Distortion overlay", v_model=("cs_distortionOverlay",),
                        items=("cs_distortionItems", _DISTORTION_ITEMS), density="compact", hide_details=True,
                        variant="outlined", id="cs-distortion-overlay")
-        _numberField("Step (mm)", "cs_stepMm", "cs-step")
-        v3.VSelect(label="Interpolation", v_model=("cs_interpolation",),
-                   items=("cs_interpolationItems", ["nearest", "linear", "cubic"]), density="compact",
+        _numberField(_label("stepMm"), "cs_stepMm", "cs-step")
+        v3.VSelect(label=_label("interpolation"), v_model=("cs_interpolation",),
+                   items=("cs_interpolationItems", list(Request.INTERPOLATION_MODES)), density="compact",
                    hide_details=True, variant="outlined", id="cs-interpolation")
         with html.Div(classes="d-flex ga-2"):
             v3.VSelect(label="Slab", v_model=("cs_slabMode",), items=("cs_slabItems", _SLAB_ITEMS), density="compact",
                        hide_details=True, variant="outlined", id="cs-slab-mode", style="flex: 1")
-            _numberField("Thickness (mm)", "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
+            _numberField(_label("slabThicknessMm"), "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
                          disabled=("cs_slabMode === 'none'",))
 
         v3.VBtn("Save outputs", id="cs-save", prepend_icon="mdi-download", color="success", classes="mt-2",

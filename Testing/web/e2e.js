@@ -348,14 +348,14 @@ async function run() {
 
   await step('bad-step', async () => {
     await page.fill('#cs-step', '0');
-    const status = await waitForStatus((s) => !s.updatePending && s.message.text.includes('step'),
+    const status = await waitForStatus((s) => !s.updatePending && s.message.text.includes('Step must be'),
                                        'a message for step 0');
     await sleep(300);
     const shown = await messageShown();
     await screenshot('06-bad-step-page.png');
     await page.fill('#cs-step', '1');
     const restored = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 1 &&
-                                         !s.message.text.includes('step must'), 'step 1 again');
+                                         !s.message.text.includes('Step must'), 'step 1 again');
     return { status, message: shown, restoredMessage: restored.message };
   });
 

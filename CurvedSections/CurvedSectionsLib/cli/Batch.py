@@ -7,7 +7,7 @@ under its long name (``half-width``, ``step``, ``interpolation``, ``series-uid``
 ``format``, ``scene``, ...). Empty cells are not set; relative paths are relative to the manifest's folder.
 Options come from the defaults, then the batch's --config file, then the row.
 
-Each case runs the code of the single commands (Cli.runSection) in a worker process into a hidden
+Each case runs the code of the single commands (Run.runSection) in a worker process into a hidden
 staging folder in DIR, which is renamed to DIR/<case>/ once every file is written: a case folder is
 there complete or not at all, whatever happens to the run. DIR/summary.csv (rewritten, atomically,
 after every case) gives each case's status (ok, skipped, failed, pending, interrupted), curve lengths,
@@ -18,7 +18,7 @@ Cases run through a concurrent.futures executor: a ProcessPoolExecutor of --jobs
 need CurvedSections installed and the files under the same paths; run them with one thread each,
 ``dask worker ADDRESS --nthreads 1``). Both run the same function, runCase, on the same tasks.
 A case that fails is recorded and the others go on; a worker process that dies is replaced and its case
-tried once more. Exit code: 0 when no case failed, 1 (Cli.EXIT_CASES_FAILED) when one or more did.
+tried once more. Exit code: 0 when no case failed, 1 (Run.EXIT_CASES_FAILED) when one or more did.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import Cli
+from CurvedSectionsLib.cli import Options, Run
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 SUMMARY_FILE = "summary.csv"
@@ -94,14 +94,15 @@ def readManifest(path: str) -> list[BatchCase]:
     duplicated = sorted({name for name in header if header.count(name) > 1 and name})
     if duplicated:
         raise CurvedSectionsError(f"manifest {path} has the column {', '.join(duplicated)} twice")
-    known = set(Cli._optionActions("ruled")) | set(Cli._optionActions("freeform"))
+    known = set().union(*(Options.optionActions(command) for command in Options.SECTION_COMMANDS))
     for name in header:
         if name in ("case", "type", "curves") or not name:
             continue
-        if Cli.optionKey(name) in _BATCH_OPTIONS:
+        if Options.optionKey(name) in _BATCH_OPTIONS:
             raise CurvedSectionsError(f"manifest {path}: column {name} is set for the whole batch, not per case")
-        if Cli.optionKey(name) not in known:
-            raise CurvedSectionsError(f"manifest {path}: column {name} is no option of ruled or freeform")
+        if Options.optionKey(name) not in known:
+            raise CurvedSectionsError(f"manifest {path}: column {name} is no option of "
+                                      f"{' or '.join(Options.SECTION_COMMANDS)}")
     cases, seen = [], {}
     for number, row in numbered[1:]:
         if len(row) > len(header) and any(cell.strip() for cell in row[len(header):]):
@@ -139,12 +140,13 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
     what is wrong with a case goes into its problem, and the case will not run."""
     manifestFolder = os.path.dirname(os.path.abspath(manifestPath))
     for case in cases:
-        if case.command not in Cli.SECTION_COMMANDS:
-            case.problem = f"type must be ruled or freeform, got {case.command or 'nothing'!r}"
+        if case.command not in Options.SECTION_COMMANDS:
+            case.problem = (f"type must be one of {', '.join(Options.SECTION_COMMANDS)}, "
+                            f"got {case.command or 'nothing'!r}")
             continue
         source = "manifest"
         try:
-            arguments = Cli.resolveSectionArguments(
+            arguments = Options.resolveSectionArguments(
                 [case.command], list(layers) + [(source, case.options, manifestFolder, True)])
             if not arguments.volume:
                 raise CurvedSectionsError("no volume given")
@@ -223,13 +225,13 @@ def runCase(task: dict) -> dict:
     collected = _CollectedWarnings()
     logging.getLogger().addHandler(collected)
     if not task.get("debug"):
-        Cli._quietVtk()
+        Run.quietVtk()
     stagingFolder = os.path.join(task["outDir"], f"{STAGING_PREFIX}{task['case']}-{uuid.uuid4().hex[:12]}")
     try:
         os.mkdir(stagingFolder)
         arguments = argparse.Namespace(**task["arguments"])
         arguments.out, arguments.overwrite = caseFolder, False
-        report = Cli.runSection(task["command"], arguments, writeFolder=stagingFolder)
+        report = Run.runSection(task["command"], arguments, writeFolder=stagingFolder)
         _moveInPlace(stagingFolder, caseFolder, task["overwrite"])
         outcome.update(status="ok", **_reportFields(report))
         collected.messages += [warning for warning in report.get("warnings", [])  # unless already logged
@@ -486,7 +488,7 @@ def runBatch(arguments) -> int:
     if jobs < 1:
         raise CurvedSectionsError(f"--jobs must be at least 1, got {jobs}")
     cases = readManifest(manifestPath)
-    layers = [Cli.configLayer(arguments.config, strict=False)] if arguments.config else []
+    layers = [Options.configLayer(arguments.config, strict=False)] if arguments.config else []
     prepareCases(cases, arguments.manifest, layers)
     _prepareBatchFolder(outDir)
 
@@ -546,4 +548,4 @@ def runBatch(arguments) -> int:
                    f"in {_duration(time.monotonic() - started)}"
                    + (f" (failed: {', '.join(failedCases)})" if failedCases else "")
                    + f"; summary: {os.path.join(outDir, SUMMARY_FILE)}")
-    return Cli.EXIT_CASES_FAILED if failedCases else 0
+    return Run.EXIT_CASES_FAILED if failedCases else 0

@@ -1,7 +1,7 @@
 """The command line `curved-sections`: the contract that scripts and pipelines use.
 
   curved-sections ruled --volume FILE --curve FILE [--rotation DEG] [--half-width MM] [--step MM]
-                        [--interpolation nearest|linear|cubic] [--slab-mode max|min|mean --slab-thickness MM]
+                        [--interpolation nearest|linear|cubic] [--slab-mode max|min|mean [--slab-thickness MM]]
                         [--labelmap] [--overwrite] --out DIR
   curved-sections freeform --volume FILE --curve FILE --curve FILE [...] [--step MM]
                            [--interpolation nearest|linear|cubic] [--no-orient] [--reference U0]
@@ -12,8 +12,11 @@
   curved-sections web [--volume FILE] [--port N] [--host 127.0.0.1]   (needs the extra: pip install .[web])
 
 ruled and freeform also take [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS]
-[--format nrrd|nii.gz] [--scene]. Options come from the defaults, then the JSON --config file (keys: the
-long option names, e.g. "half-width"; relative paths are relative to the file), then the command line.
+[--format nrrd|nii.gz] [--scene] and the slab options. Their options, names, defaults and ranges come from
+Request (the one description of a section request) through Options. Options come from the defaults, then the
+JSON --config file (keys: the long option names, e.g. "half-width"; relative paths are relative to the file),
+then the command line. A value out of its range, or a slab option without --slab-mode, is bad input.
+Commands are registered in COMMANDS: (help, function adding its arguments, function running it).
 
 Bad input gives one line on stderr and exit code 2; an unexpected failure gives one line and exit
 code 1 (with the traceback only under --debug). batch exits with 0 when every case succeeded (or was
@@ -24,116 +27,32 @@ start (bad manifest, output folder not writable).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
 import os
 import shutil
 import sys
 
+from CurvedSectionsLib import Request
+from CurvedSectionsLib.cli import Options, Run
+from CurvedSectionsLib.cli.Options import (SECTION_COMMANDS, configLayer, optionKey, optionsFromMapping,  # noqa: F401
+                                           optionValues, readConfigFile, resolveSectionArguments)
+from CurvedSectionsLib.cli.Run import (EXIT_BAD_INPUT, EXIT_CASES_FAILED, EXIT_INTERNAL_ERROR,  # noqa: F401
+                                       EXIT_INTERRUPTED, runSection)
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
-EXIT_BAD_INPUT = 2
-EXIT_INTERNAL_ERROR = 1
-EXIT_CASES_FAILED = 1  # batch: one or more cases failed; the others are done
-EXIT_INTERRUPTED = 130  # Ctrl-C, as shells report SIGINT
+IMAGE_FORMATS = Request.IMAGE_FORMATS
+_ArgumentParser = Options.ArgumentParser
+_optionActions = Options.optionActions
+_quietVtk = Run.quietVtk
 
-SECTION_COMMANDS = ("ruled", "freeform")
-IMAGE_FORMATS = ("nrrd", "nii.gz")  # as Outputs.IMAGE_FORMATS (not imported here: --help stays fast)
-_PATH_OPTIONS = ("volume", "curve", "out")
-_OPTION_ALIASES = {"curves": "curve"}
-_TRUE_WORDS = ("true", "yes", "1", "on")
-_FALSE_WORDS = ("false", "no", "0", "off")
-
-
-class _ArgumentParser(argparse.ArgumentParser):
-    """Usage mistakes in one line on stderr and exit code 2, like every other bad input."""
-
-    def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _addCommonArguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE",
-                        help="JSON file of options (keys: the long option names, e.g. \"half-width\"); "
-                             "options given on the command line override it")
-    parser.add_argument("--volume", metavar="FILE|FOLDER",
-                        help="volume file (NRRD, NIfTI, MHA, ..., also gzip-compressed) or a DICOM series folder "
-                             "(required)")
-    parser.add_argument("--series-uid", metavar="UID",
-                        help="Series Instance UID of the DICOM series to read from the --volume folder "
-                             "(default: the series with the most files)")
-    parser.add_argument("--curve-coordinates", choices=("LPS", "RAS"),
-                        help="coordinate system of CSV curve files (default LPS); files that state their own "
-                             "(.mrk.json, .fcsv) must agree with it")
-    parser.add_argument("--format", choices=IMAGE_FORMATS, default="nrrd",
-                        help="file format of the image outputs (default nrrd)")
-    parser.add_argument("--scene", action="store_true",
-                        help="also write scene.mrb: a Slicer scene bundle with the inputs, outputs and parameters")
-    parser.add_argument("--step", type=float, default=1.0, metavar="MM",
-                        help="pixel (or mesh) spacing on the surface, mm (default 1)")
-    parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
-    parser.add_argument("--labelmap", action="store_true", help="treat the volume as a label map (nearest)")
-    parser.add_argument("--slab-mode", choices=("none", "max", "min", "mean"), default="none",
-                        help="thick slab along the surface normal: maximum (MIP), minimum (MinIP) or mean")
-    parser.add_argument("--slab-thickness", type=float, default=0.0, metavar="MM",
-                        help="slab thickness, centred on the surface, mm (default 0: no slab)")
-    parser.add_argument("--slab-samples", type=int, default=9, metavar="N",
-                        help="samples across the slab (default 9)")
-    parser.add_argument("--out", metavar="DIR", help="output folder (required)")
-    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
-
-
-def _addRuledArguments(parser: argparse.ArgumentParser) -> None:
-    _addCommonArguments(parser)
-    parser.add_argument("--curve", metavar="FILE",
-                        help="the curve (required): Slicer markups (.mrk.json), fiducial CSV (.fcsv) or x,y,z CSV")
-    parser.add_argument("--rotation", type=float, default=0.0, metavar="DEG",
-                        help="rotation of the ruling from the PCA default, degrees (default 0)")
-    parser.add_argument("--half-width", type=float, default=40.0, metavar="MM",
-                        help="extent along the ruling on each side of the curve, mm (default 40)")
-
-
-def _addFreeformArguments(parser: argparse.ArgumentParser) -> None:
-    _addCommonArguments(parser)
-    parser.add_argument("--curve", action="append", metavar="FILE",
-                        help="a boundary curve (.mrk.json, .fcsv or .csv); give two or more, in order")
-    parser.add_argument("--no-orient", action="store_true",
-                        help="keep each curve's direction (by default curves drawn the other way are reversed)")
-    parser.add_argument("--reference", type=float, default=0.5, metavar="U0",
-                        help="position u0 in [0, 1] of the reference curve along the boundary curves (default 0.5)")
-    parser.add_argument("--plane-normal", metavar="X,Y,Z",
-                        help="normal of the planes along which distances are kept, LPS like the files "
-                             "(default: the main axis of the reference curve)")
-    parser.add_argument("--band", type=float, default=10.0, metavar="MM",
-                        help="half-width of the band around the reference curve in the distortion summary")
-
-
-def buildParser() -> argparse.ArgumentParser:
-    parser = _ArgumentParser(prog="curved-sections", description="Curved cross-sections of volume images, flattened.")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug messages")
-    parser.add_argument("--verbose", action="store_true", help="show progress messages")
-    commands = parser.add_subparsers(dest="command", required=True)
-    parser.commandParsers = {
-        "ruled": commands.add_parser("ruled", help="ruled surface along one curve (paper section 3)"),
-        "freeform": commands.add_parser("freeform",
-                                        help="Coons surface through several boundary curves (paper section 4)"),
-        "batch": commands.add_parser("batch", help="one section per row of a CSV manifest, cases in parallel"),
-        "demo": commands.add_parser("demo", help="build the synthetic phantom and compute example sections"),
-        "web": commands.add_parser("web", help="serve the interactive sections in the browser (extra: web)"),
-    }
-    _addRuledArguments(parser.commandParsers["ruled"])
-    _addFreeformArguments(parser.commandParsers["freeform"])
-    _addBatchArguments(parser.commandParsers["batch"])
-    demo = parser.commandParsers["demo"]
-    demo.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    demo.add_argument("--spacing", type=float, default=1.0, metavar="MM", help="phantom voxel size (default 1)")
-    demo.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
-    web = parser.commandParsers["web"]
-    web.add_argument("--volume", metavar="FILE", help="volume file (default: the phantom on 2 mm voxels)")
-    web.add_argument("--port", type=int, default=8080, metavar="N", help="port to listen on (default 8080; 0: any)")
-    web.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    return parser
+# The numeric options of the other commands, checked like the section parameters (Request.checkValue).
+DEMO_SPACING = Request.Parameter("spacingMm", float, 1.0, "Spacing", "phantom voxel size", (), unit="mm",
+                                 minimum=0.1, maximum=20.0, option="spacing", metavar="MM")
+WEB_PORT = Request.Parameter("port", int, 8080, "Port", "port to listen on (0: any)", (), minimum=0, maximum=65535,
+                             option="port", metavar="N")
+BATCH_JOBS = Request.Parameter("jobs", int, None, "Jobs", "cases run in parallel processes (default: the number of "
+                               "cores)", (), minimum=1, maximum=1024, option="jobs", metavar="N")
+_NUMERIC_OPTIONS = {"demo": (DEMO_SPACING,), "web": (WEB_PORT,), "batch": (BATCH_JOBS,)}
 
 
 def _addBatchArguments(parser: argparse.ArgumentParser) -> None:
@@ -143,8 +62,7 @@ def _addBatchArguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder: DIR/<case>/ and DIR/summary.csv")
     parser.add_argument("--config", metavar="FILE", help="JSON file of options for every case; manifest columns "
                                                          "override it")
-    parser.add_argument("--jobs", type=int, metavar="N", help="cases run in parallel processes (default: the number "
-                                                              "of cores)")
+    Options.addParameterOption(parser, BATCH_JOBS)
     parser.add_argument("--resume", action="store_true", help="skip cases whose outputs are complete")
     parser.add_argument("--overwrite", action="store_true", help="replace existing case outputs")
     parser.add_argument("--quiet", action="store_true", help="no progress on stdout")
@@ -153,196 +71,25 @@ def _addBatchArguments(parser: argparse.ArgumentParser) -> None:
                              "instead of local processes")
 
 
-# --- Options from the command line, a config file or a manifest row ------------------------------
-
-def _optionActions(command: str) -> dict:
-    """{long option name without dashes: argparse action} of a command."""
-    commandParser = buildParser().commandParsers[command]
-    return {action.option_strings[-1][2:]: action for action in commandParser._actions
-            if action.option_strings and action.dest != "help"}
+def _addDemoArguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    Options.addParameterOption(parser, DEMO_SPACING)
+    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
 
 
-def optionKey(key) -> str:
-    """The option name a config key or manifest column stands for: "half_width", "--half-width" -> "half-width"."""
-    key = str(key).strip().lstrip("-").replace("_", "-").lower()
-    return _OPTION_ALIASES.get(key, key)
+def _addWebArguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--volume", metavar="FILE", help="volume file (default: the phantom on 2 mm voxels)")
+    Options.addParameterOption(parser, WEB_PORT)
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
 
 
-def _convertOption(action, key: str, value, source: str):
-    where = f"{source}: {key}"
-    if isinstance(action, argparse._StoreTrueAction):
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.strip().lower() in _TRUE_WORDS + _FALSE_WORDS:
-            return value.strip().lower() in _TRUE_WORDS
-        raise CurvedSectionsError(f"{where} must be true or false, got {json.dumps(value)}")
-    if key == "curve":
-        items = value if isinstance(value, list) else value.split(";") if isinstance(value, str) else None
-        if items is None or not all(isinstance(item, str) for item in items):
-            raise CurvedSectionsError(f"{where} must be a file name or a list of them, got {json.dumps(value)}")
-        items = [item.strip() for item in items if item.strip()]
-        if isinstance(action, argparse._AppendAction):
-            return items
-        if len(items) != 1:
-            raise CurvedSectionsError(f"{where}: this command takes one curve, got {len(items)}")
-        return items[0]
-    if key == "plane-normal" and isinstance(value, list):
-        value = ",".join(str(item) for item in value)
-    if isinstance(value, (bool, list, dict)):
-        raise CurvedSectionsError(f"{where} must be a single value, got {json.dumps(value)}")
-    if isinstance(value, str):
-        value = value.strip()
-    if action.type is int and isinstance(value, float) and not value.is_integer():
-        raise CurvedSectionsError(f"{where} must be an integer, got {value}")
-    if action.type is not None:
-        try:
-            value = action.type(value)
-        except (TypeError, ValueError):
-            kind = "an integer" if action.type is int else "a number"
-            raise CurvedSectionsError(f"{where} must be {kind}, got {json.dumps(value)}") from None
-    else:
-        value = str(value)
-    if action.choices is not None and value not in action.choices:
-        raise CurvedSectionsError(f"{where} must be one of {', '.join(action.choices)}, got {json.dumps(value)}")
-    return value
-
-
-def optionsFromMapping(command: str, mapping: dict, source: str, baseFolder: str | None = None,
-                       strict: bool = True) -> dict:
-    """{argparse dest: value} of a config file's or manifest row's options for command, checked and converted.
-
-    Empty values (empty CSV cells, JSON null) are not set. Relative paths are taken relative to baseFolder.
-    With strict False, options of the other section command are ignored (a config shared by a batch).
-    """
-    actions = _optionActions(command)
-    values = {}
-    for rawKey, value in mapping.items():
-        key = optionKey(rawKey)
-        if key == "config":
-            raise CurvedSectionsError(f"{source}: config cannot be set there")
-        empty = value is None or (isinstance(value, str) and not value.strip())
-        action = actions.get(key)
-        if action is None:
-            others = [other for other in SECTION_COMMANDS if other != command and key in _optionActions(other)]
-            if not others:
-                raise CurvedSectionsError(f"{source}: unknown option {rawKey!r}")
-            if empty or not strict:
-                continue
-            raise CurvedSectionsError(f"{source}: {key} is an option of {others[0]}, not of {command}")
-        if empty:
-            continue
-        value = _convertOption(action, key, value, source)
-        if key in _PATH_OPTIONS and baseFolder:
-            value = ([os.path.join(baseFolder, item) for item in value] if isinstance(value, list)
-                     else os.path.join(baseFolder, value))
-        values[action.dest] = value
-    return values
-
-
-def readConfigFile(path: str) -> dict:
-    """The options of a JSON config file: an object {option name: value}."""
-    if not os.path.isfile(path):
-        raise CurvedSectionsError(f"config file not found: {path}" if not os.path.exists(path)
-                                  else f"config file {path} is a folder")
-    try:
-        with open(path, encoding="utf-8") as file:
-            content = json.load(file)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CurvedSectionsError(f"config file {path} is not a JSON file: {error}") from None
-    if not isinstance(content, dict):
-        raise CurvedSectionsError(f"config file {path} must hold a JSON object of options, not a {type(content).__name__}")
-    return content
-
-
-def configLayer(path: str, strict: bool = True) -> tuple:
-    """(source, options, base folder, strict): a config file as a layer for resolveSectionArguments."""
-    return (f"config file {path}", readConfigFile(path), os.path.dirname(os.path.abspath(path)), strict)
-
-
-def _givenDests(argv: list) -> set:
-    """The argparse dests given on the command line argv (not their defaults)."""
-    parser = buildParser()
-    for commandParser in [parser, *parser.commandParsers.values()]:
-        for action in commandParser._actions:
-            if action.option_strings:
-                action.default = argparse.SUPPRESS
-    return set(vars(parser.parse_args(argv))) - {"command"}
-
-
-def resolveSectionArguments(argv: list, layers=()) -> argparse.Namespace:
-    """The arguments of a ruled or freeform command line argv (command first, global options before it):
-    defaults, then the given layers (see configLayer) in order, then argv's --config file, then argv itself."""
-    arguments = buildParser().parse_args(argv)
-    if arguments.command not in SECTION_COMMANDS:
-        raise CurvedSectionsError(f"{arguments.command} is not a section command")
-    given = _givenDests(argv)
-    layers = list(layers) + ([configLayer(arguments.config)] if arguments.config else [])
-    for source, mapping, baseFolder, strict in layers:
-        for dest, value in optionsFromMapping(arguments.command, mapping, source, baseFolder, strict).items():
-            if dest not in given:
-                setattr(arguments, dest, value)
-    return arguments
-
-
-def optionValues(command: str, arguments) -> dict:
-    """{long option name: final value} of a section command: what report.json records (a valid config)."""
-    return {key: getattr(arguments, action.dest, None) for key, action in _optionActions(command).items()
-            if key != "config"}
-
-
-def _requireArguments(arguments) -> None:
-    for dest, option in (("volume", "--volume"), ("curve", "--curve"), ("out", "--out")):
-        if not getattr(arguments, dest, None):
-            raise CurvedSectionsError(f"{option} is required (on the command line or in the --config file)")
-
-
-def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
-    """Reads the inputs, computes a ruled or free-form section and writes its folder; returns the report.
-
-    arguments are resolved (resolveSectionArguments); the files go into writeFolder (default arguments.out).
-    Nothing is written on stdout: the batch runs many of these.
-    """
-    from CurvedSectionsLib.files import Inputs
-    from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
-    from CurvedSectionsLib.mrml.MrmlAdapters import createScene
-    from CurvedSectionsLib.files.Outputs import SCENE_FILE, prepareOutputFolder, sectionFileNames, writeSectionFolder
-
-    _requireArguments(arguments)
-    writeFolder = writeFolder or arguments.out
-    curvePaths = [arguments.curve] if command == "ruled" else list(arguments.curve)
-    prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
-                        overwrite=arguments.overwrite)  # fail before the work
-    scene = createScene()
-    volumeNode = Inputs.readVolume(scene, arguments.volume, labelmap=arguments.labelmap,
-                                   seriesUid=arguments.series_uid)
-    curveNodes = [Inputs.readCurve(scene, path, arguments.curve_coordinates) for path in curvePaths]
-    Inputs.checkCurvesMeetVolume(volumeNode, curveNodes, [f"curve {path}" for path in curvePaths])
-    logic = SectionLogic(scene)
-    if command == "ruled":
-        parameters = RuledSectionParameters(rotationDeg=arguments.rotation, halfWidthMm=arguments.half_width,
-                                            stepMm=arguments.step, interpolation=arguments.interpolation,
-                                            **_slabParameters(arguments))
-        result = logic.computeRuledSection(volumeNode, curveNodes[0], parameters)
-        inputs = {"volume": arguments.volume, "curve": arguments.curve}
-    else:
-        parameters = FreeformSectionParameters(stepMm=arguments.step, interpolation=arguments.interpolation,
-                                               orientCurves=not arguments.no_orient, referenceU=arguments.reference,
-                                               planeNormal_RAS=_planeNormal_RAS(arguments.plane_normal),
-                                               bandMm=arguments.band, **_slabParameters(arguments))
-        result = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
-        inputs = {"volume": arguments.volume, "curves": list(arguments.curve)}
-    seriesUid = volumeNode.GetAttribute(Inputs.DICOM_SERIES_ATTRIBUTE)
-    if seriesUid:
-        inputs["dicomSeriesInstanceUid"] = seriesUid
-    extra = {"inputs": inputs, "options": optionValues(command, arguments), "configFile": arguments.config}
-    extraWriters = {}
-    if arguments.scene:
-        from CurvedSectionsLib.files import SceneBundle
-
-        SceneBundle.addParameterNode(scene, result, volumeNode, curveNodes)
-        extraWriters[SCENE_FILE] = lambda path: SceneBundle.writeSceneBundle(scene, path)
-    return writeSectionFolder(writeFolder, result, extra, overwrite=arguments.overwrite,
-                              imageFormat=arguments.format, extraWriters=extraWriters)
+def checkNumericOptions(arguments) -> None:
+    """The numeric options of a non-section command against their ranges (the section commands' are checked by
+    Options.resolveSectionArguments)."""
+    for spec in _NUMERIC_OPTIONS.get(arguments.command, ()):
+        dest = spec.option.replace("-", "_")
+        if getattr(arguments, dest) is not None:
+            setattr(arguments, dest, Request.checkValue(spec, getattr(arguments, dest), f"--{spec.option}"))
 
 
 def runRuled(arguments) -> dict:
@@ -350,26 +97,6 @@ def runRuled(arguments) -> dict:
     sys.stdout.write(f"ruled section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels, "
                      f"curve length {report['curveLengthMm']:.1f} mm -> {arguments.out}\n")
     return report
-
-
-def _slabParameters(arguments) -> dict:
-    return {"slabMode": arguments.slab_mode, "slabThicknessMm": arguments.slab_thickness,
-            "slabSampleCount": arguments.slab_samples}
-
-
-def _planeNormal_RAS(text):
-    """--plane-normal X,Y,Z (LPS, as files are) as an RAS vector, or None."""
-    if text is None:
-        return None
-    try:
-        values = [float(value) for value in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3:
-        raise CurvedSectionsError(f"--plane-normal takes three numbers X,Y,Z; got {text!r}")
-    if not all(math.isfinite(value) for value in values):  # said here: the library would show them in RAS
-        raise CurvedSectionsError(f"--plane-normal takes three finite numbers X,Y,Z; got {text!r}")
-    return (-values[0], -values[1], values[2])
 
 
 def runFreeform(arguments) -> dict:
@@ -407,12 +134,46 @@ def runWeb(arguments) -> None:
         pass
 
 
-def _quietVtk() -> None:
-    """MRML reports problems through VTK's logger; the CLI reports them itself, in one line."""
-    import vtk
+# The commands: name -> (help, adds its arguments to its parser, runs it and returns an exit code or None for 0).
+# The section types of Request are commands of their own (Options.addSectionArguments, _runSectionCommand);
+# a new command adds itself here.
+COMMANDS = {}
 
-    vtk.vtkObject.GlobalWarningDisplayOff()
-    vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
+
+def _runSectionCommand(arguments) -> int:
+    """A section command: its own summary line where it has one, else the warnings and the image size."""
+    runner = {"ruled": runRuled, "freeform": runFreeform}.get(arguments.command)
+    if runner is not None:
+        runner(arguments)
+        return 0
+    report = runSection(arguments.command, arguments)
+    for warning in report.get("warnings", []):
+        sys.stderr.write(f"curved-sections: warning: {warning}\n")
+    sys.stdout.write(f"{arguments.command} section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels "
+                     f"-> {arguments.out}\n")
+    return 0
+
+
+for _name, _kind in Request.SECTION_TYPES.items():
+    COMMANDS[_name] = (_kind.help, lambda parser, name=_name: Options.addSectionArguments(parser, name),
+                       _runSectionCommand)
+COMMANDS.update({
+    "batch": ("one section per row of a CSV manifest, cases in parallel", _addBatchArguments, runBatch),
+    "demo": ("build the synthetic phantom and compute example sections", _addDemoArguments, runDemo),
+    "web": ("serve the interactive sections in the browser (extra: web)", _addWebArguments, runWeb),
+})
+
+
+def buildParser() -> argparse.ArgumentParser:
+    parser = _ArgumentParser(prog="curved-sections", description="Curved cross-sections of volume images, flattened.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug messages")
+    parser.add_argument("--verbose", action="store_true", help="show progress messages")
+    commands = parser.add_subparsers(dest="command", required=True)
+    parser.commandParsers = {}
+    for name, (helpText, addArguments, _) in COMMANDS.items():
+        parser.commandParsers[name] = commands.add_parser(name, help=helpText)
+        addArguments(parser.commandParsers[name])
+    return parser
 
 
 def _removeFolderIfNothingWritten(outDir: str | None, existedBefore: bool) -> None:
@@ -437,10 +198,8 @@ def main(argv=None) -> int:
             arguments = resolveSectionArguments(argv)  # adds the --config file's options
             outDir = arguments.out
             outDirExisted = outDir is not None and os.path.exists(outDir)
-        if arguments.command == "batch":
-            return runBatch(arguments)  # 0, or EXIT_CASES_FAILED when a case failed
-        {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo, "web": runWeb}[arguments.command](arguments)
-        return 0
+        checkNumericOptions(arguments)
+        return COMMANDS[arguments.command][2](arguments) or 0  # batch: 0, or EXIT_CASES_FAILED when a case failed
     except KeyboardInterrupt:
         _removeFolderIfNothingWritten(outDir, outDirExisted)
         sys.stderr.write("curved-sections: interrupted\n")

@@ -21,6 +21,7 @@ from CurvedSectionsLib import __version__
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.geometry.Distortion import overlayPicture
 from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib.Request import IMAGE_FORMATS  # noqa: F401 (one description of the choices)
 
 SECTION_FILES = ("flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json")
 
@@ -146,7 +147,6 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
 
 FREEFORM_FILES = SECTION_FILES + ("grid.nrrd", "distortion.nrrd", "distortion-overlay.png")
 OVERLAY_PNG_MEASURE = "angularDistortion"  # distortion-overlay.png: the preview with this measure's overlay
-IMAGE_FORMATS = ("nrrd", "nii.gz")
 SCENE_FILE = "scene.mrb"
 
 

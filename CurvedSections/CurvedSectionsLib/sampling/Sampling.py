@@ -32,8 +32,7 @@ import numpy as np
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.compute.Threads import forRowBlocks, onSideThread, runChunks, setThreadCount, threadCount  # noqa: F401
 from CurvedSectionsLib.Errors import CurvedSectionsError
-
-INTERPOLATION_MODES = ("nearest", "linear", "cubic")
+from CurvedSectionsLib.Request import INTERPOLATION_MODES  # one description of the choices
 
 
 def validateInterpolation(interpolation: str) -> str:

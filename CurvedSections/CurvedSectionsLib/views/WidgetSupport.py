@@ -9,14 +9,13 @@ slicer.app, so that it runs (and is tested) without the Slicer application.
 - readings of markups placed on the flattened view (3D points, image and surface lengths);
 - display helpers: curves as tubes, nodes hidden from or shown only in the flattened view, the distortion
   overlay (one measure of a free-form section's distortion map, coloured, over the flattened image);
-- when an auto-update recomputes (AutoUpdatePolicy; the widget's single-shot timer asks it).
+- when an auto-update recomputes: AutoUpdatePolicy, from CurvedSectionsLib.AutoUpdate (shared with the web page).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
-import time
 
 import numpy as np
 import slicer
@@ -27,7 +26,10 @@ from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.geometry.Distortion import (DISTORTION_COMPONENTS, OVERLAY_OPACITY, OVERLAY_RANGES, OVERLAY_THRESHOLD, overlayColourTable,
                          overlayValues)
+from CurvedSectionsLib.AutoUpdate import (  # noqa: F401 (the widget's names of them)
+    AUTO_UPDATE_DELAY_MS, AUTO_UPDATE_MAX_WAIT_MS, DRAG_UPDATE_DELAY_MS, SLOW_UPDATE_SECONDS, AutoUpdatePolicy)
 from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib import Request
 from CurvedSectionsLib.Logic import FreeformSectionParameters, RuledSectionParameters, SectionOutputs
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, nodeName
 
@@ -40,17 +42,6 @@ PATIENT_SLICE_VIEW_NAMES = ("Red", "Yellow", "Green")
 # First layout id tried; ids held by other layouts are skipped (see registerLayout).
 LAYOUT_ID = 5601
 
-# Auto-update: a burst of changes (a dragged control point, a slider) is computed once, this long after
-# the last change; while a point is dragged, sections that took longer than SLOW_UPDATE_SECONDS wait
-# for the drag to end.
-AUTO_UPDATE_DELAY_MS = 150
-# A burst longer than this (a slider being dragged, a spin box held down) is computed meanwhile as well: once it
-# has lasted this long, a change leaves a running timer running, so sections follow at most about this plus
-# AUTO_UPDATE_DELAY_MS behind (sections that took longer than SLOW_UPDATE_SECONDS still wait for the burst's end).
-AUTO_UPDATE_MAX_WAIT_MS = 150
-# While a point is dragged, the section follows the mouse at most this long behind it (plus its computing).
-DRAG_UPDATE_DELAY_MS = 50
-SLOW_UPDATE_SECONDS = 0.5
 # Mouse press and release at most this far apart (display pixels) make a click, not a drag.
 CLICK_TOLERANCE_PIXELS = 3
 
@@ -298,22 +289,48 @@ def showVolumeInEmptyViews(scene, volumeNode, viewNames=PATIENT_SLICE_VIEW_NAMES
 
 # --- Parameters ----------------------------------------------------------------------------
 
-def _slab(parameterNode) -> dict:
-    return {"slabMode": plainValue(parameterNode.slabMode), "slabThicknessMm": float(parameterNode.slabThicknessMm),
-            "slabSampleCount": int(parameterNode.slabSampleCount)}
+def _requestValues(parameterNode) -> dict:
+    """{library field: value} of the parameter node's fields that Request describes (enums by value)."""
+    return {spec.name: plainValue(getattr(parameterNode, spec.parameterNodeField)) for spec in Request.PARAMETERS
+            if spec.parameterNodeField is not None}
+
+
+def sectionParameters(parameterNode, scene=None, preview: bool = False):
+    """The library's parameters of the parameter node's section type (Request.SECTION_TYPES); preview: while a
+    control point is dragged (with the distortion map where the distortion overlay is shown)."""
+    parametersClass = Request.sectionType(plainValue(parameterNode.sectionType)).parametersClass
+    return _parametersOf(parameterNode, parametersClass, scene, preview)
+
+
+def _parametersOf(parameterNode, parametersClass, scene=None, preview: bool = False):
+    p = parameterNode
+    fields = {field.name for field in dataclasses.fields(parametersClass)}
+    values = _requestValues(p)
+    if "planeNormal_RAS" in fields:
+        values["planeNormal_RAS"] = planeNormal_RAS(p, scene)
+    if "preview" in fields:
+        values["preview"] = bool(preview)
+        values["previewDistortion"] = bool(preview) and plainValue(p.distortionOverlay) != "none"
+    return parametersClass(**{name: value for name, value in values.items() if name in fields})
+
+
+def sectionCurves(parameterNode) -> list:
+    """The curves of the parameter node's section type: its one curve, or its list of curves still in a scene."""
+    p = parameterNode
+    if Request.sectionType(plainValue(p.sectionType)).singleCurve:
+        return [p.inputCurve] if p.inputCurve is not None else []
+    return presentCurves(p.inputCurves)
 
 
 def ruledSectionParameters(parameterNode) -> RuledSectionParameters:
-    p = parameterNode
-    return RuledSectionParameters(rotationDeg=float(p.rotationDeg), halfWidthMm=float(p.halfWidthMm),
-                                  stepMm=float(p.stepMm), interpolation=str(p.interpolation), **_slab(p))
+    return _parametersOf(parameterNode, RuledSectionParameters)
 
 
 def planeNormal_RAS(parameterNode, scene):
     """The normal of the planes along which a free-form flattening keeps distances: None (automatic), the
     normal of a markups plane, or the normal of a slice view (its slice-to-RAS z axis), in world RAS."""
     orientation = plainValue(parameterNode.planeOrientation)
-    if orientation == "automatic":
+    if orientation == "automatic":  # Request.PLANE_ORIENTATIONS (the module offers MODULE_PLANE_ORIENTATIONS)
         return None
     if orientation == "planeNode":
         planeNode = parameterNode.planeNode
@@ -334,15 +351,8 @@ def planeNormal_RAS(parameterNode, scene):
 
 
 def freeformSectionParameters(parameterNode, scene, preview: bool = False) -> FreeformSectionParameters:
-    """The library's parameters from the parameter node; preview: while a control point is dragged (with the
-    distortion map where the distortion overlay is shown)."""
-    p = parameterNode
-    return FreeformSectionParameters(stepMm=float(p.stepMm), interpolation=str(p.interpolation),
-                                     orientCurves=bool(p.orientCurves), referenceU=float(p.referenceU),
-                                     planeNormal_RAS=planeNormal_RAS(p, scene), gridSpacingMm=float(p.gridSpacingMm),
-                                     preview=bool(preview),
-                                     previewDistortion=bool(preview) and plainValue(p.distortionOverlay) != "none",
-                                     **_slab(p))
+    """The library's free-form parameters from the parameter node (see sectionParameters)."""
+    return _parametersOf(parameterNode, FreeformSectionParameters, scene, preview)
 
 
 def sectionOutputs(parameterNode) -> SectionOutputs:
@@ -443,82 +453,3 @@ def readMarkupsOnFlattened(flattenedVolumeNode, markupsNode) -> dict:
         readings.append(PointReading(markupsNode.GetNthControlPointLabel(index), (float(pixel[0]), float(pixel[1])),
                                      point if np.all(np.isfinite(point)) else None))
     return {"kind": "points", "points": readings}
-
-
-# --- Auto-update ---------------------------------------------------------------------------
-
-class AutoUpdatePolicy:
-    """Decides when a changed input recomputes the section; the widget owns the timer.
-
-    Every change (re)starts the single-shot timer, so a burst of changes is computed once, delayMs
-    after the last; a burst that goes on for longer than maxWaitMs (a slider being dragged) leaves the timer
-    running from then on, so that the section follows it meanwhile (fast sections only). While a control point is dragged, a change leaves a running timer running instead, so
-    that the section follows the mouse, at most dragDelayMs behind it (a restart at every mouse move would
-    wait for the mouse to stop), and the free-form sections computed then are previews
-    (FreeformSectionParameters.preview); the full section follows when the drag ends. A section that took
-    longer than slowSeconds last time is only computed when the drag ends.
-    """
-
-    def __init__(self, delayMs: int = AUTO_UPDATE_DELAY_MS, slowSeconds: float = SLOW_UPDATE_SECONDS,
-                 dragDelayMs: int = DRAG_UPDATE_DELAY_MS, maxWaitMs: int = AUTO_UPDATE_MAX_WAIT_MS,
-                 clock=time.monotonic):
-        self.delayMs = delayMs
-        self.maxWaitMs = maxWaitMs
-        self._clock = clock
-        self._burstStarted = None  # the clock's time of the first change not yet computed
-        self.dragDelayMs = dragDelayMs
-        self.slowSeconds = slowSeconds
-        self.lastSeconds = 0.0
-        self.pending = False
-        self.previewShown = False  # the outputs hold a preview: the drag's end recomputes them
-        self._dragged = set()
-
-    @property
-    def dragging(self) -> bool:
-        return bool(self._dragged)
-
-    @property
-    def timerDelayMs(self) -> int:
-        """The timer's interval for a start now: dragDelayMs while a point is dragged, delayMs otherwise."""
-        return self.dragDelayMs if self.dragging else self.delayMs
-
-    @property
-    def preview(self) -> bool:
-        """Whether a section computed now is a preview: while a control point is dragged."""
-        return self.dragging
-
-    def inputChanged(self, timerActive: bool = False) -> bool:
-        """An input changed: True to (re)start the timer now; False to leave it as it is (while a point is
-        dragged, or once a burst of changes has lasted maxWaitMs, a running timer keeps running) or to wait for
-        the drag to end (slow sections)."""
-        now = self._clock()
-        if not self.pending or self._burstStarted is None:
-            self._burstStarted = now
-        self.pending = True
-        if self.dragging and (timerActive or self.lastSeconds > self.slowSeconds):
-            return False
-        if (timerActive and not self.dragging and self.lastSeconds <= self.slowSeconds
-                and (now - self._burstStarted) * 1000 >= self.maxWaitMs):
-            return False  # a long burst: the running timer fires, the section follows it
-        return True
-
-    def dragStarted(self, key) -> None:
-        self._dragged.add(key)
-
-    def dragEnded(self, key) -> bool:
-        """A drag ended: True to start the timer (a change is waiting, or the outputs hold a preview, and no
-        other drag goes on)."""
-        self._dragged.discard(key)
-        return (self.pending or self.previewShown) and not self.dragging
-
-    def started(self, preview: bool = False) -> None:
-        self.pending = False
-        self._burstStarted = None
-        self.previewShown = preview
-
-    def finished(self, seconds: float) -> None:
-        self.lastSeconds = float(seconds)
-
-    def cancel(self) -> None:
-        self.pending = False
-        self._burstStarted = None
