@@ -238,6 +238,25 @@ def test_dragging_previews_free_form_sections_at_a_coarser_step_then_computes_th
     a_controller.schedule.run()
 
 
+def test_the_controller_schedules_through_the_modules_auto_update_policy(a_controller):
+    from CurvedSectionsLib.AutoUpdate import AutoUpdatePolicy
+
+    policy = a_controller.autoUpdatePolicy
+    assert isinstance(policy, AutoUpdatePolicy) and policy.delayMs == 30 and policy.maxWaitMs == 0
+    curve = a_controller.addCurve(axialCurve(11.0))
+    a_controller.schedule.run()
+    policy.finished(5.0)  # as if the last section had been slow: the page follows a drag all the same
+    curve.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent)
+    curve.SetNthControlPointPosition(1, 16, 25, 11)
+    curve.SetNthControlPointPosition(1, 17, 25, 11)
+    assert policy.dragging and policy.pending and len(a_controller.schedule.pending) == 1
+    a_controller.schedule.run()
+    assert a_controller.computeCount == 2 and not policy.pending
+    curve.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent)
+    assert not a_controller.schedule.pending  # a ruled section is no preview: nothing to redo at the drag's end
+    assert a_controller.status()["section"]["upToDate"]
+
+
 def addPatientSliceNodes(scene):
     slicer.vtkMRMLSliceNode.AddDefaultSliceOrientationPresets(scene, True)
     nodes = {}

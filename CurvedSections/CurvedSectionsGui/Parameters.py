@@ -1,4 +1,8 @@
-"""The module's parameter node (slicer.parameterNodeWrapper) and the choices of its enum parameters."""
+"""The module's parameter node (slicer.parameterNodeWrapper) and the choices of its enum parameters.
+
+The names, defaults, choices and ranges are those of CurvedSectionsLib.Request (the one description of a section
+request; the sliders may offer a narrower range): Testing/test_Request.py reads this file and checks them.
+"""
 
 import enum
 from typing import Annotated
