@@ -330,6 +330,49 @@ def test_a_config_file_giving_one_option_under_two_keys_is_refused(inputs, tmp_p
                          "give it once")
 
 
+def test_a_manifest_giving_one_option_in_two_columns_is_refused(tmp_path):
+    manifest = tmp_path / "manifest.csv"
+    manifest.write_text("case,type,volume,curves,half-width,half_width\na,ruled,v.nrrd,c.mrk.json,10,20\n")
+    with pytest.raises(Request.CurvedSectionsError, match="has the column half-width, half_width twice"):
+        Batch.readManifest(str(manifest))
+
+
+def test_bad_numbers_in_a_manifest_fail_their_case_in_one_line_naming_the_column(inputs, tmp_path, capfd):
+    manifest = tmp_path / "manifest.csv"
+    rows = [["case", "type", "volume", "curves", "step", "slab-thickness"],
+            ["huge", "ruled", inputs / "phantom.nii.gz", inputs / "aorta.mrk.json", "1e300", ""],
+            ["thin", "ruled", inputs / "phantom.nii.gz", inputs / "aorta.mrk.json", "2", "3"]]
+    with open(manifest, "w", newline="") as file:
+        csv.writer(file).writerows(rows)
+    capfd.readouterr()
+    assert run(["batch", "--manifest", manifest, "--out", tmp_path / "out", "--quiet"]) == Cli.EXIT_CASES_FAILED
+    summary = {row["case"]: row for row in Batch.readSummary(str(tmp_path / "out"))}
+    assert summary["huge"]["error"] == "manifest: step must be a number from 0.001 to 1000 mm, got 1e+300"
+    assert summary["thin"]["error"].startswith("manifest: slab-thickness needs a slab mode (--slab-mode max")
+    assert "Traceback" not in capfd.readouterr().err
+
+
+@pytest.mark.parametrize("command, spec", [
+    pytest.param(command, spec, id=f"{command}-{spec.option}") for command in Request.SECTION_TYPES
+    for spec in Request.parametersOf(command) if spec.option and spec.kind in (int, float)])
+def test_every_numeric_section_option_at_its_largest_value_gives_a_result_or_one_line(command, spec, inputs,
+                                                                                       tmp_path, capfd):
+    out = tmp_path / "out"
+    argv = _sectionCommand(command, inputs, out)
+    argv = argv[:-2] if spec.option == "step" else argv
+    extra = ["--slab-mode", "max"] if spec.option.startswith("slab-") else []
+    capfd.readouterr()
+    exitCode = run(argv + extra + [f"--{spec.option}={spec.maximum:g}"])
+    captured = capfd.readouterr()
+    if exitCode == EXIT_BAD_INPUT:  # a size limit, a curve too short for the step: said in one line
+        _assertOneLineError(exitCode, captured.err)
+        assert not out.exists()
+        return
+    assert exitCode == 0, captured.err
+    report = json.loads((out / "report.json").read_text())
+    assert report["parameters"][spec.name] == spec.maximum
+
+
 # --- One dispatch, one run function, no cycle, a light --help -----------------------------------------
 
 def test_the_one_dispatch_computes_each_section_type_as_its_own_method_does(a_scene, a_phantom_volume_node,
@@ -345,6 +388,16 @@ def test_the_one_dispatch_computes_each_section_type_as_its_own_method_does(a_sc
         logic.computeSection("freeform", a_phantom_volume_node, [an_aorta_curve_node] * 2, parameters)
     with pytest.raises(Request.CurvedSectionsError, match="section type must be one of ruled, freeform; got 'planar'"):
         logic.computeSection("planar", a_phantom_volume_node, [an_aorta_curve_node], parameters)
+
+
+def test_the_module_the_web_page_and_the_command_line_dispatch_through_compute_section():
+    for relative in ("CurvedSectionsGui/ModuleLogic.py", "CurvedSectionsWeb/Controller.py",
+                     "CurvedSectionsLib/cli/Run.py"):
+        calls = {node.func.attr for node in ast.walk(ast.parse((MODULE_FOLDER / relative).read_text("utf-8")))
+                 if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)}
+        assert "computeSection" in calls, relative
+        assert not calls & {"computeRuledSection", "computeFreeformSection"} or relative.endswith("ModuleLogic.py"), (
+            relative)  # the module logic's process() is the console's ruled shortcut
 
 
 def _topImports(path: Path) -> set:

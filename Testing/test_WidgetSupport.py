@@ -132,6 +132,18 @@ def test_ruled_parameters_are_the_parameter_node_values(a_scene):
         slabSampleCount=5)
 
 
+def test_the_parameters_and_curves_follow_the_section_type_of_the_parameter_node(a_scene, an_aorta_curve_node):
+    p = aParameterNode(a_scene, stepMm=0.5, halfWidthMm=12.5, gridSpacingMm=5.0, inputCurve=an_aorta_curve_node)
+    assert WidgetSupport.sectionParameters(p) == RuledSectionParameters(halfWidthMm=12.5, stepMm=0.5,
+                                                                         slabThicknessMm=5.0)
+    assert WidgetSupport.sectionCurves(p) == [an_aorta_curve_node]
+    p.sectionType = SectionType.freeform
+    parameters = WidgetSupport.sectionParameters(p, a_scene, preview=True)
+    assert type(parameters).__name__ == "FreeformSectionParameters" and parameters.preview
+    assert parameters.stepMm == 0.5 and parameters.gridSpacingMm == 5.0 and parameters.planeNormal_RAS is None
+    assert WidgetSupport.sectionCurves(p) == list(p.inputCurves)
+
+
 def test_the_plane_normal_comes_from_the_markups_plane_or_the_slice_view_or_is_automatic(a_scene):
     p = aParameterNode(a_scene, sectionType=SectionType.freeform, referenceU=0.3, gridSpacingMm=5.0)
     parameters = WidgetSupport.freeformSectionParameters(p, a_scene)

@@ -91,7 +91,8 @@ def readManifest(path: str) -> list[BatchCase]:
     if missing:
         raise CurvedSectionsError(f"manifest {path} has no column {', '.join(missing)} (its columns: "
                                   f"{', '.join(numbered[0][1])}); needed: {', '.join(REQUIRED_COLUMNS)}")
-    duplicated = sorted({name for name in header if header.count(name) > 1 and name})
+    keys = [name if name in REQUIRED_COLUMNS else Options.optionKey(name) for name in header]  # half_width: half-width
+    duplicated = sorted({name for name, key in zip(header, keys) if keys.count(key) > 1 and name})
     if duplicated:
         raise CurvedSectionsError(f"manifest {path} has the column {', '.join(duplicated)} twice")
     known = set().union(*(Options.optionActions(command) for command in Options.SECTION_COMMANDS))
