@@ -23,7 +23,7 @@ from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
 
 MODULE_FOLDER = Path(__file__).resolve().parents[1] / "CurvedSections"
 PARAMETERS_FILE = MODULE_FOLDER / "CurvedSectionsGui" / "Parameters.py"
-BAD_NUMBERS = ("0", "-1", "nan", "inf", "-inf", "1e300")
+BAD_NUMBERS = ("0", "-1", "nan", "inf", "-inf", "1e300", "9" * 400)  # and a 400-digit number
 
 
 # --- The front ends match Request -----------------------------------------------------------------
@@ -205,7 +205,7 @@ def _numericCases():
         for spec in Request.parametersOf(command):
             if spec.option and spec.kind in (int, float):
                 for value in BAD_NUMBERS:
-                    cases.append(pytest.param(command, spec, value, id=f"{command}-{spec.option}={value}"))
+                    cases.append(pytest.param(command, spec, value, id=f"{command}-{spec.option}={value[:8]}"))
     return cases
 
 
@@ -256,7 +256,7 @@ def test_every_numeric_section_option_at_bad_values_gives_one_line_or_a_correct_
 
 @pytest.mark.parametrize("command, option, value", [
     (command, option, value) for command, option in (("demo", "spacing"), ("web", "port"), ("batch", "jobs"))
-    for value in BAD_NUMBERS if not (option == "port" and value == "0")])  # port 0: any port (a server starts)
+    for value in BAD_NUMBERS if not (option == "port" and value == "0")], ids=lambda value: str(value)[:8])  # port 0: any port (a server starts)
 def test_every_numeric_option_of_the_other_commands_gives_one_line(command, option, value, tmp_path, capfd):
     argv = {"demo": ["demo", "--out", str(tmp_path / "demo")], "web": ["web"],
             "batch": ["batch", "--manifest", str(tmp_path / "m.csv"), "--out", str(tmp_path / "batch")]}[command]
@@ -264,6 +264,22 @@ def test_every_numeric_option_of_the_other_commands_gives_one_line(command, opti
     exitCode = run(argv + [f"--{option}={value}"])
     _assertOneLineError(exitCode, capfd.readouterr().err, f"--{option}")
     assert not (tmp_path / "demo").exists() and not (tmp_path / "batch").exists()
+
+
+def test_the_one_check_takes_numbers_of_every_type_and_refuses_the_rest_in_short_messages():
+    import numpy as np
+
+    assert Request.checkValue("stepMm", np.float32(0.5)) == 0.5 and type(Request.checkValue("stepMm", 2)) is float
+    assert Request.checkValue("slabSampleCount", np.int64(7)) == 7 and Request.checkValue("slabSampleCount", 7.0) == 7
+    for value, shown in ((10 ** 400, "inf"), (-10 ** 400, "-inf"), (1e300, "1e+300"), (float("nan"), "nan"),
+                         ("2", "'2'"), (None, "None"), (True, "True")):
+        with pytest.raises(Request.CurvedSectionsError) as error:
+            Request.checkValue("stepMm", value)
+        assert str(error.value) == f"Step must be a number from 0.001 to 1000 mm, got {shown}"
+    with pytest.raises(Request.CurvedSectionsError, match="^Slab samples must be an integer from 1 to 255, got 2.5$"):
+        Request.checkValue("slabSampleCount", 2.5)
+    assert Request.checkValue("planeOrientation", "auto") == "automatic"
+    assert Request.checkValue("planeNormal_RAS", (0, 0, 1e300)) == (0.0, 0.0, 1.0)
 
 
 def test_step_1e300_says_so_in_one_line_instead_of_numpy_and_itk_output(inputs, tmp_path, capfd):

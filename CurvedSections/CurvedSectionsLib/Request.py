@@ -148,7 +148,15 @@ def formatNumber(value) -> str:
     """A number as messages show it: %g (no 300 digits), or repr for what is no number."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return repr(value)
-    return f"{float(value):g}"
+    return f"{_float(value):g}"
+
+
+def _float(value) -> float:
+    """A real number as a float; integers too large for one are infinite."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 def checkValue(name, value, label: str | None = None):
@@ -172,7 +180,7 @@ def checkValue(name, value, label: str | None = None):
         raise CurvedSectionsError(f"{label} must be True or False, got {value!r}")
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise CurvedSectionsError(f"{label} must be {spec.describe()}, got {value!r}")
-    number = float(value)
+    number = _float(value)
     if spec.kind is int and (not math.isfinite(number) or not number.is_integer()):
         raise CurvedSectionsError(f"{label} must be {spec.describe()}, got {formatNumber(value)}")
     if not math.isfinite(number) or not spec.minimum <= number <= spec.maximum:
