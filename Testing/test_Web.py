@@ -149,16 +149,20 @@ def test_a_bad_parameter_is_refused_with_a_message_and_the_last_good_value_kept(
     assert a_controller.message.level == "error"
     assert a_controller.message.text == "Half-width must be a number from 0.001 to 100000 mm; got 'wide'"
     assert a_controller.parameters.halfWidthMm == 40.0
-    assert not a_controller.schedule.pending
+    a_controller.schedule.run()
+    assert a_controller.computeCount == 1 and a_controller.message.level == "error"
     a_controller.setParameters(halfWidthMm="40")  # back to a good value: the message goes with the update
     a_controller.schedule.run()
     assert a_controller.message.level == "success"
+    computed = a_controller.computeCount
     for bad in (0, -1, "nan", "inf", 1e300):  # out of Request's range: refused by the page, named by its label
         a_controller.setParameters(stepMm=bad)
         assert a_controller.message.level == "error", bad
         assert a_controller.message.text.startswith("Step must be a number from 0.001 to 1000 mm, got "), bad
         assert "stepMm" not in a_controller.message.text and len(a_controller.message.text) < 80
-        assert a_controller.parameters.stepMm == 1.0 and not a_controller.schedule.pending
+        assert a_controller.parameters.stepMm == 1.0
+        a_controller.schedule.run()  # the page is told (from the event loop); nothing is computed
+        assert a_controller.computeCount == computed and a_controller.message.level == "error"
     assert a_controller.status()["section"]["upToDate"]  # the last good section stays
 
 

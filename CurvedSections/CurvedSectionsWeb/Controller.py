@@ -338,7 +338,9 @@ class SectionController:
         if problems:
             self._parameterProblems = True
             self.message = Message(ERROR, "; ".join(problems))
-            self._notify()
+            # told from the event loop, as updates are: the page's state changes inside its own change callback
+            # (where setParameters is called) do not reach the browser
+            self._schedule(0.0, self._notify)
         elif changed or self._parameterProblems:
             self._parameterProblems = False  # the message of the bad value goes with the next update
             self.requestUpdate()
