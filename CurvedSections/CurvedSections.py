@@ -35,14 +35,16 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # button of developer mode: the library first, then the user interface, which imports it; Slicer then reads
 # this file again. Testing/test_SlicerModuleFiles.py checks both orders and that every file is listed.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
-LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
-                      "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads", "geometry.Curves",
-                      "geometry.Mapping", "geometry.RuledSurface", "geometry.CoonsSurface", "geometry.Flattening",
-                      "geometry.Distortion", "geometry.CrossSections", "geometry.Lumen", "sampling.Sampling",
-                      "Phantom", "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs",
-                      "files.Outputs", "files.SceneBundle", "files.ProfilePlot", "files.CrossSectionOutputs",
-                      "Logic", "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink",
-                      "views.SectionInputs", "cli.CrossSectionsCommand", "cli.Cli", "cli.Batch", "cli.Demo"]
+LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "compute.SamplingKernels",
+                      "compute.FlatteningKernels", "compute.DistortionKernels", "compute.SurfaceKernels",
+                      "compute.Threads", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
+                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion",
+                      "geometry.CrossSections", "geometry.Lumen", "sampling.Sampling", "Phantom",
+                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
+                      "files.SceneBundle", "files.ProfilePlot", "files.CrossSectionOutputs", "Logic",
+                      "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
+                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options", "cli.Run", "cli.Cli",
+                      "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

@@ -6,8 +6,8 @@ straightened volume, with lumen measures) and of rotational series of ruled sect
         [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS] [--overwrite]
   curved-sections ruled ... --rotations N      (adds rotations.nrrd: N ruled sections over 180 degrees)
 
-Cli.py registers the command (addArguments), its option resolution and the batch treat it as a section command,
-and Cli.runSection hands it to runCrossSections. Only argparse is imported here at first: --help stays fast.
+Options builds its parser (CrossSectionsOptions) and resolves its options as a section command's, and
+Run.runSection hands it to runCrossSections. Only argparse is imported here at first: --help stays fast.
 """
 
 from __future__ import annotations
@@ -18,42 +18,7 @@ import sys
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
-COMMAND = "cross-sections"
-HELP = "planes perpendicular to a curve (the straightened volume), with lumen area and diameters"
-
-
-def addArguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `cross-sections` (their names are the contract: keep them)."""
-    parser.add_argument("--config", metavar="FILE",
-                        help="JSON file of options (keys: the long option names); the command line overrides it")
-    parser.add_argument("--volume", metavar="FILE|FOLDER", help="volume file or DICOM series folder (required)")
-    parser.add_argument("--series-uid", metavar="UID", help="Series Instance UID of the DICOM series to read")
-    parser.add_argument("--curve-coordinates", choices=("LPS", "RAS"),
-                        help="coordinate system of CSV curve files (default LPS)")
-    parser.add_argument("--curve", metavar="FILE", help="the curve (required): .mrk.json, .fcsv or x,y,z CSV")
-    parser.add_argument("--spacing", type=float, metavar="MM",
-                        help="distance between planes along the curve, mm (default: the step, which makes the "
-                             "stack the straightened volume)")
-    parser.add_argument("--size", type=float, default=60.0, metavar="MM",
-                        help="side of each square plane, mm (default 60; the curve at its centre)")
-    parser.add_argument("--step", type=float, default=1.0, metavar="MM",
-                        help="pixel size in the planes, mm (default 1)")
-    parser.add_argument("--interpolation", choices=("nearest", "linear", "cubic"), default="linear")
-    # --segmentation and --lumen-threshold exclude each other: checked in runCrossSections (config files too)
-    parser.add_argument("--segmentation", metavar="FILE[:LABEL]",
-                        help="label map of the lumen; with :LABEL only that label (default: every non-zero label); "
-                             "not with --lumen-threshold")
-    parser.add_argument("--lumen-threshold", type=float, metavar="HU",
-                        help="the lumen is the region at or above this intensity around the curve")
-    parser.add_argument("--out", metavar="DIR", help="output folder (required)")
-    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
-
-
-def addRotationsArgument(ruledParser: argparse.ArgumentParser) -> None:
-    """ruled --rotations N (kept apart from the ruled options, which Cli.py defines)."""
-    ruledParser.add_argument("--rotations", type=int, metavar="N",
-                             help="also write rotations.nrrd: N ruled sections at rotations spread over 180 degrees "
-                                  "from --rotation, one per slice, all the same size")
+from CurvedSectionsLib.cli.CrossSectionsOptions import COMMAND, HELP, addArguments, addRotationsArgument  # noqa: F401
 
 
 def splitSegmentation(text: str) -> tuple[str, int | None]:
@@ -85,14 +50,14 @@ def missingInput(arguments) -> str | None:
 
 def runCrossSections(arguments, writeFolder: str | None = None) -> dict:
     """Reads the inputs, computes the cross-sections and writes their folder; returns the report (nothing on stdout)."""
-    from CurvedSectionsLib.cli import Cli
+    from CurvedSectionsLib.cli import Options
     from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic, CrossSectionParameters
     from CurvedSectionsLib.files import Inputs
     from CurvedSectionsLib.files.CrossSectionOutputs import writeCrossSectionFolder
     from CurvedSectionsLib.files.Outputs import prepareOutputFolder
     from CurvedSectionsLib.mrml.MrmlAdapters import createScene
 
-    Cli._requireArguments(arguments)
+    Options.requireArguments(arguments)
     if arguments.segmentation and arguments.lumen_threshold is not None:
         raise CurvedSectionsError("give either --segmentation or --lumen-threshold, not both")
     writeFolder = writeFolder or arguments.out
@@ -116,7 +81,7 @@ def runCrossSections(arguments, writeFolder: str | None = None) -> dict:
     seriesUid = volumeNode.GetAttribute(Inputs.DICOM_SERIES_ATTRIBUTE)
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
-    extra = {"inputs": inputs, "options": Cli.optionValues(COMMAND, arguments), "configFile": arguments.config}
+    extra = {"inputs": inputs, "options": Options.optionValues(COMMAND, arguments), "configFile": arguments.config}
     return writeCrossSectionFolder(writeFolder, result, extra, overwrite=arguments.overwrite,
                                    volumeName=_displayName(arguments.volume), curveName=_displayName(arguments.curve))
 
