@@ -33,9 +33,19 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/geometry/CoonsSurface.py
   ${MODULE_NAME}Lib/geometry/Curves.py
   ${MODULE_NAME}Lib/geometry/Distortion.py
-  ${MODULE_NAME}Lib/geometry/Flattening.py
   ${MODULE_NAME}Lib/geometry/Mapping.py
   ${MODULE_NAME}Lib/geometry/RuledSurface.py
+  ${MODULE_NAME}Lib/geometry/flattening/__init__.py
+  ${MODULE_NAME}Lib/geometry/flattening/Blocks.py
+  ${MODULE_NAME}Lib/geometry/flattening/Compiled.py
+  ${MODULE_NAME}Lib/geometry/flattening/CutPoints.py
+  ${MODULE_NAME}Lib/geometry/flattening/CutSearch.py
+  ${MODULE_NAME}Lib/geometry/flattening/Flatten.py
+  ${MODULE_NAME}Lib/geometry/flattening/FoldedCuts.py
+  ${MODULE_NAME}Lib/geometry/flattening/Lines.py
+  ${MODULE_NAME}Lib/geometry/flattening/PlaneCuts.py
+  ${MODULE_NAME}Lib/geometry/flattening/Raster.py
+  ${MODULE_NAME}Lib/geometry/flattening/ReferenceCurve.py
   ${MODULE_NAME}Lib/mrml/__init__.py
   ${MODULE_NAME}Lib/mrml/Measurement.py
   ${MODULE_NAME}Lib/mrml/MrmlAdapters.py

@@ -37,7 +37,11 @@ LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
                       "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads",
                       "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
-                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
+                      "geometry.CoonsSurface", "geometry.flattening.Compiled", "geometry.flattening.Blocks",
+                      "geometry.flattening.ReferenceCurve", "geometry.flattening.CutSearch",
+                      "geometry.flattening.Lines", "geometry.flattening.FoldedCuts", "geometry.flattening.PlaneCuts",
+                      "geometry.flattening.CutPoints", "geometry.flattening.Raster", "geometry.flattening.Flatten",
+                      "geometry.Distortion", "Phantom",
                       "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
                       "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"

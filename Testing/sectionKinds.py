@@ -114,7 +114,7 @@ def alongCurveAxis(kind):
 
 
 def assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve(flattening, toleranceMm):
-    """The free-form flattening's invariants (Flattening module notes): image column c is the line of its own
+    """The free-form flattening's invariants (flattening.Flatten module notes): image column c is the line of its own
     plane, through the point of C_u0 at x = lineX[c] along C'_u0 (lineX every step from column 0, whose plane
     passes through M_0); its transversal curve lies in that plane and becomes the straight line x = lineX[c]
     keeping the distances between its cut points; C'_u0 keeps the chords between the M_j; in the image,

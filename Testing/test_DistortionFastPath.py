@@ -25,7 +25,7 @@ from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Distortion import (
     distortionMaps, distortionMapsReference, distortionSummary, distortionSummaryReference, percentileOfFinite,
 )
-from CurvedSectionsLib.geometry.Flattening import distanceToReferenceMm, flattenSurface
+from CurvedSectionsLib.geometry.flattening.Flatten import distanceToReferenceMm, flattenSurface
 from CurvedSectionsLib.geometry.Mapping import centralDifferences, mappingDerivatives
 
 SHAPES = [(60, 70), (1, 6), (6, 1), (1, 1), (2, 2), (2, 9), (9, 2), (3, 3), (37, 130), (130, 3), (0, 5), (5, 0)]

@@ -6,10 +6,11 @@ import pytest
 from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Distortion import distortionMaps, distortionSummary
-from CurvedSectionsLib.geometry.Flattening import (
-    distanceToReferenceMm, flattenSurface, gridOverlay, transversalCuts,
-    GRID_LINE_LABEL, REFERENCE_CURVE_LABEL,
+from CurvedSectionsLib.geometry.flattening.Flatten import (
+    distanceToReferenceMm, flattenSurface, gridOverlay, GRID_LINE_LABEL, REFERENCE_CURVE_LABEL,
 )
+from CurvedSectionsLib.geometry.flattening.PlaneCuts import transversalCuts
+from reference.flatteningReference import gridOverlayReference
 
 RADIUS_MM = 40.0
 
@@ -230,30 +231,6 @@ def test_grid_overlay_marks_lines_every_10_mm_and_the_reference_curve(a_flattene
     lineColumns = np.flatnonzero((labels == GRID_LINE_LABEL).sum(axis=0) > flattened.shape[0] // 2)
     np.testing.assert_array_equal(lineColumns, np.arange(0, 71, 10))
     assert (labels == REFERENCE_CURVE_LABEL).sum(axis=0).min() >= 1  # the reference crosses every column
-
-
-def gridOverlayReference(flattened, spacingMm: float = 10.0) -> np.ndarray:
-    """gridOverlay as first written, mark by mark: the reference the vectorized one is tested against."""
-    rows, columns = flattened.shape
-    labels = np.zeros((rows, columns), dtype=np.uint8)
-    step = flattened.stepMm
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(flattened.reference.points_RAS, axis=0),
-                                                             axis=1))))
-    for mark in np.arange(0.0, arc[-1] + 1e-9, spacingMm):
-        j = int(np.argmin(np.abs(arc - mark)))
-        column = int(round((flattened.reference2D[j, 0] - flattened.originXMm) / step))
-        if not 0 <= column < columns:
-            continue
-        extent = flattened.lineY[column][np.isfinite(flattened.lineY[column])]
-        low = int(np.ceil((extent.min() - flattened.originYMm) / step - 1e-9))
-        high = int(np.floor((extent.max() - flattened.originYMm) / step + 1e-9))
-        labels[max(low, 0):min(high, rows - 1) + 1, column] = GRID_LINE_LABEL
-    dense = flattened.reference2D
-    columnsOnCurve = np.rint((dense[:, 0] - flattened.originXMm) / step).astype(int)
-    rowsOnCurve = np.rint((dense[:, 1] - flattened.originYMm) / step).astype(int)
-    keep = (columnsOnCurve >= 0) & (columnsOnCurve < columns) & (rowsOnCurve >= 0) & (rowsOnCurve < rows)
-    labels[rowsOnCurve[keep], columnsOnCurve[keep]] = REFERENCE_CURVE_LABEL
-    return labels
 
 
 GRID_SPACINGS_MM = (10.0, 3.7, 1.0, 0.35)

@@ -1,14 +1,21 @@
 """The vectorized free-form paths against the implementations they replaced, kept as references.
 
 IsoCurves (the surface as polynomials along its iso-curves) against CoonsSurface.evaluate; the cut search
-(transversalCuts) against transversalCutsReference, the column-by-column search with its Newton steps on
-CoonsSurface.evaluate; the cut points, the distances along the lines and the raster of flattenSurface
-against the same steps done the first way (_rasterReference); the finite differences of the distortion
-map and the fold check against their first (np.roll, np.cross) versions, bit for bit. On random surfaces:
-smooth ones, folded ones whose planes cut iso-curves several times, lines in either direction, both
+(PlaneCuts.transversalCuts) against transversalCutsReference (Testing/reference/flatteningReference.py), the
+column-by-column search with its Newton steps on CoonsSurface.evaluate; the cut points, the distances along the
+lines and the raster of flattenSurface against the same steps done the first way; the finite differences of the
+distortion map and the fold check against their first (np.roll, np.cross) versions, bit for bit. On random
+surfaces: smooth ones, folded ones whose planes cut iso-curves several times, lines in either direction, both
 blendings, several reference curves and plane normals. Each comparison of the flattening runs twice: on the
-compiled kernels (FlatteningKernels, skipped where numba is unavailable) and on the numpy path; and
-the two paths' flattenings are compared with each other, bit for bit.
+compiled kernels (FlatteningKernels, skipped where numba is unavailable) and on the numpy path; and the two
+paths' flattenings are compared with each other.
+
+Tolerances of the flattening's comparisons (the compiled kernels and the numpy path do the same steps, not the
+same roundings): lengths and points agree to ROUND_OFF = 1e-9 relative to the surface's extent (the largest
+coordinate, at least 1 mm: 1e-7 mm on the 100 mm surfaces here), parameters t to 1e-9 relative to tMax, angles
+to 1e-9 rad. Discrete decisions (whether a pixel is inside its line, whether a plane cuts an iso-curve) must
+be the same but where their decision value lies within that tolerance of the threshold, where round-off can
+tip them either way (assertCoveredAlike).
 """
 
 import os
@@ -21,22 +28,30 @@ import pytest
 
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
-from CurvedSectionsLib.geometry import CoonsSurface as coonsModule, Flattening
+from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
+from CurvedSectionsLib.geometry.flattening import Blocks, Compiled, Flatten, FoldedCuts, Lines, PlaneCuts
 from CurvedSectionsLib.sampling import Sampling
 from CurvedSectionsLib.geometry.CoonsSurface import (
     BLENDING_POLYNOMIALS, BLENDINGS, CoonsSurface, NaturalCubicSpline, foldWarnings, hornerCubicPoints,
 )
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.geometry.Flattening import (
-    _rasterReference, flattenReferenceCurve, flattenSurface, lineOrigins, planeNormal, referenceCurve,
-    transversalCuts, transversalCutsReference, transversalTangent,
+from CurvedSectionsLib.geometry.flattening.CutSearch import CutSearch, cutTolerance, guardedNewton
+from CurvedSectionsLib.geometry.flattening.Flatten import flattenSurface
+from CurvedSectionsLib.geometry.flattening.Lines import lineOrigins
+from CurvedSectionsLib.geometry.flattening.PlaneCuts import searchCuts, transversalCuts
+from CurvedSectionsLib.geometry.flattening.Raster import END_TOLERANCE_MM, raster, rasterShape
+from CurvedSectionsLib.geometry.flattening.ReferenceCurve import (
+    crossAngleRad, flattenReferenceCurve, neighboursInU, planeNormal, referenceCurve, tangentialAngle,
+    transversalTangent, unit,
 )
 from CurvedSectionsLib.geometry.Mapping import mappingDerivatives
 from CurvedSectionsLib.geometry.RuledSurface import pcaFrame
+from reference.flatteningReference import transversalCutsReference
 from test_FreeformFastPaths import turnedQuadCountsReference  # the fold check as first written
 
 SEEDS = range(12)
+ROUND_OFF = 1e-9  # relative (module notes)
 
 
 @pytest.fixture(params=[False, True], ids=["numpy", "compiled"])
@@ -44,8 +59,56 @@ def compiled(request, monkeypatch):
     """Flattening on its numpy path, then on its compiled kernels (skipped where numba is unavailable)."""
     if request.param and Backend.flatteningKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Flattening, "USE_COMPILED", request.param)
+    monkeypatch.setattr(Compiled, "USE_COMPILED", request.param)
     return request.param
+
+
+def assertClose(actual, expected, scale=1.0, name=""):
+    """Equal to ROUND_OFF relative to scale (at least 1), NaN where the other is NaN."""
+    actual, expected = np.asarray(actual, dtype=float), np.asarray(expected, dtype=float)
+    assert actual.shape == expected.shape, name
+    np.testing.assert_allclose(actual, expected, rtol=0.0, atol=ROUND_OFF * max(1.0, float(scale)), equal_nan=True,
+                               err_msg=name)
+
+
+def extentOf(points):
+    """The largest finite |coordinate| of points: the scale of their round-off."""
+    return float(np.max(np.abs(np.asarray(points)[np.isfinite(points)]), initial=1.0))
+
+
+def assertCoveredAlike(covered, expected, lineY, ys, name="", marginMm=None):
+    """covered equals expected but at pixels whose y lies within marginMm (ROUND_OFF relative to the lines'
+    extent by default) of the threshold that decides them: their line's end, END_TOLERANCE_MM beyond its first
+    or last sample."""
+    covered, expected = np.asarray(covered), np.asarray(expected)
+    assert covered.shape == expected.shape, name
+    rows, columns = np.nonzero(covered != expected)
+    if not len(rows):
+        return
+    lowest, highest = lineEnds(lineY)
+    lowest, highest = lowest[columns], highest[columns]
+    y = ys[rows]
+    margin = ROUND_OFF * extentOf(lineY) if marginMm is None else marginMm
+    atAnEnd = (np.abs(y - (lowest - END_TOLERANCE_MM)) <= margin) | (np.abs(y - (highest + END_TOLERANCE_MM)) <= margin)
+    assert atAnEnd.all(), f"{name}: {int((~atAnEnd).sum())} pixels decided otherwise away from their line's ends"
+
+
+def lineEnds(lineY):
+    """(lower, higher) y of each line's first and last finite sample, NaN where it has fewer than 2."""
+    known = np.isfinite(lineY)
+    first, last = np.argmax(known, axis=1), lineY.shape[1] - 1 - np.argmax(known[:, ::-1], axis=1)
+    ends = np.where(known.sum(axis=1)[:, None] >= 2, np.take_along_axis(lineY, np.column_stack((first, last)), 1),
+                    np.nan)
+    return ends.min(axis=1), ends.max(axis=1)
+
+
+def numpyRaster(lineY, cut_RAS, stepMm):
+    """Raster.raster on its numpy path (np.interp along each line), whatever the switch."""
+    previous, Compiled.USE_COMPILED = Compiled.USE_COMPILED, False
+    try:
+        return raster(lineY, cut_RAS, stepMm, None)
+    finally:
+        Compiled.USE_COMPILED = previous
 
 
 def randomSurface(seed: int, folded: bool = False, blending: str = "hermite", mirrored: bool = False) -> CoonsSurface:
@@ -164,7 +227,7 @@ def isoCurvePointsFirstVersion(curves, columns, t, derivative=False):
 
 def referenceCurveFirstVersion(surface, u0, spacingMm):
     """(t, points, normals) of referenceCurve as first written (np.cross, np.linalg.norm on (J, 3) points)."""
-    low, high = Flattening._neighboursInU(u0)
+    low, high = neighboursInU(u0)
     curves = surface.isoCurves([u0, low, high])
     tMax = surface.knotsMm[-1]
     lengthEstimate = cumulativeArcLengthMm(isoCurvePointsFirstVersion(curves, 0, np.linspace(0.0, tMax, 257)))[-1]
@@ -180,17 +243,16 @@ def referenceCurveFirstVersion(surface, u0, spacingMm):
 
 def flattenReferenceCurveFirstVersion(reference):
     chords = np.diff(reference.points_RAS, axis=0)
-    turning = Flattening._tangentialAngle(chords[:-1], chords[1:], reference.normals_RAS[1:-1])
+    turning = tangentialAngle(chords[:-1], chords[1:], reference.normals_RAS[1:-1])
     headings = np.concatenate(([0.0], np.cumsum(turning)))
     steps = np.linalg.norm(chords, axis=1)[:, None] * np.column_stack((np.cos(headings), np.sin(headings)))
     return np.vstack(([0.0, 0.0], np.cumsum(steps, axis=0))), turning
 
 
 def firstVersionHeights(curves, normal):
-    """The heights n . S and slopes along iso-curve 0 as lineOrigins first took them (_CutSearch, _patchOf)."""
-    search = Flattening._CutSearch(curves, normal, np.array([0.0, 1.0]))
-    return lambda indices, at: search.heightAndSlope(np.zeros(len(at), dtype=np.int64), Flattening._patchOf(search, at),
-                                                     at)
+    """The heights n . S and slopes along iso-curve 0 as lineOrigins first took them (CutSearch, its patchOf)."""
+    search = CutSearch(curves, normal, np.array([0.0, 1.0]))
+    return lambda indices, at: search.heightAndSlope(np.zeros(len(at), dtype=np.int64), search.patchOf(at), at)
 
 
 def lineOriginsFirstVersion(reference, reference2D, normal, stepMm):
@@ -203,8 +265,8 @@ def lineOriginsFirstVersion(reference, reference2D, normal, stepMm):
     low, high = reference.t[j].copy(), reference.t[j + 1].copy()
     lowSign = np.sign(levels[j] - level)
     bracketed = lowSign * np.sign(levels[j + 1] - level) < 0
-    t = Flattening._guardedNewton(firstVersionHeights(reference.curves, normal), (1 - weight) * low + weight * high,
-                                  level, low, high, lowSign, bracketed, Flattening._cutTolerance(levels), 40)
+    t = guardedNewton(firstVersionHeights(reference.curves, normal), (1 - weight) * low + weight * high,
+                      level, low, high, lowSign, bracketed, cutTolerance(levels), 40)
     t[weight == 0] = reference.t[j[weight == 0]]
     y = (1 - weight) * reference2D[j, 1] + weight * reference2D[j + 1, 1]
     return t, isoCurvePointsFirstVersion(reference.curves, 0, t), np.column_stack((x, y))
@@ -257,36 +319,44 @@ def test_iso_curves_and_their_points_are_the_first_versions_bit_for_bit(monkeypa
 
 
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
-def test_the_reference_curve_and_the_lines_are_the_first_versions_bit_for_bit(compiled, monkeypatch, seed, folded,
-                                                                             blending, mirrored, u0, normal):
-    """referenceCurve, planeNormal, flattenReferenceCurve, transversalTangent and lineOrigins (on planes of
-    coordinates, or compiled point by point) against their first versions: the same bits."""
+def test_the_reference_curve_and_the_lines_are_the_first_versions(compiled, monkeypatch, seed, folded, blending,
+                                                                  mirrored, u0, normal):
+    """referenceCurve, planeNormal, flattenReferenceCurve, transversalTangent, crossAngleRad and lineOrigins
+    (on numpy or compiled point by point) against their first versions (np.cross, np.linalg.norm on (J, 3)
+    points, pcaFrame), to round-off."""
     monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
     surface = randomSurface(seed, folded, blending, mirrored)
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
     reference = flattened.reference
-    for actual, expected in zip((reference.t, reference.points_RAS, reference.normals_RAS),
-                                referenceCurveFirstVersion(surface, u0, 0.2)):
-        assertSameBits(actual, expected)
-    assertSameBits(planeNormal(reference), pcaFrame(reference.points_RAS).axisA_RAS * (
-        1 if pcaFrame(reference.points_RAS).axisA_RAS @ (reference.points_RAS[-1] - reference.points_RAS[0]) >= 0
-        else -1))
-    for actual, expected in zip(flattenReferenceCurve(reference), flattenReferenceCurveFirstVersion(reference)):
-        assertSameBits(actual, expected)
+    tMax, extent = surface.knotsMm[-1], extentOf(reference.points_RAS)
+    for actual, expected, scale in zip((reference.t, reference.points_RAS, reference.normals_RAS),
+                                       referenceCurveFirstVersion(surface, u0, 0.2), (tMax, extent, 1.0)):
+        assertClose(actual, expected, scale)
+    frameAxis = pcaFrame(reference.points_RAS).axisA_RAS
+    assertClose(planeNormal(reference),
+                frameAxis * (1 if frameAxis @ (reference.points_RAS[-1] - reference.points_RAS[0]) >= 0 else -1))
+    points2D, turning = flattenReferenceCurve(reference)
+    expectedPoints2D, expectedTurning = flattenReferenceCurveFirstVersion(reference)
+    assertClose(points2D, expectedPoints2D, extent)
+    assertClose(turning, expectedTurning)
     normal = flattened.planeNormal_RAS
-    tangent = Flattening._unit(np.cross(normal, reference.normals_RAS[0]))
+    tangent = unit(np.cross(normal, reference.normals_RAS[0]))
     towardU = np.subtract(*isoCurvePointsFirstVersion(reference.curves, [2, 1], reference.t[0]))
-    assertSameBits(transversalTangent(reference, normal), tangent if tangent @ towardU >= 0 else -tangent)
+    assertClose(transversalTangent(reference, normal), tangent if tangent @ towardU >= 0 else -tangent)
+    assertClose(crossAngleRad(reference, normal), tangentialAngle(reference.points_RAS[1] - reference.points_RAS[0],
+                                                                  transversalTangent(reference, normal),
+                                                                  reference.normals_RAS[0]))
     lines = lineOrigins(reference, flattened.reference2D, normal, 0.8)
-    for actual, expected in zip((lines.t, lines.points_RAS, lines.points2D),
-                                lineOriginsFirstVersion(reference, flattened.reference2D, normal, 0.8)):
-        assertSameBits(actual, expected)
+    for actual, expected, scale in zip((lines.t, lines.points_RAS, lines.points2D),
+                                       lineOriginsFirstVersion(reference, flattened.reference2D, normal, 0.8),
+                                       (tMax, extent, extent)):
+        assertClose(actual, expected, scale)
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_the_compiled_plane_check_and_level_crossings_are_the_first_versions(seed):
-    """The kernels of _checkPlanesCutAcross (n . dS/dt / |dS/dt| on C_u0) and of lineOrigins' guarded Newton
-    steps against np.sum(n * _unit(derivativeT)) and _guardedNewton on the first heights, bit for bit: steps from
+    """The kernels of checkPlanesCutAcross (n . dS/dt / |dS/dt| on C_u0) and of lineOrigins' guarded Newton
+    steps against np.sum(n * unit(derivativeT)) and guardedNewton on the first heights, to round-off: steps from
     anywhere in brackets of any width, levels the curve does not reach, NaN levels, few and many iterations."""
     kernels = Backend.surfaceKernels()
     if kernels is None:
@@ -301,7 +371,7 @@ def test_the_compiled_plane_check_and_level_crossings_are_the_first_versions(see
     along = np.empty(len(t))
     kernels.isoCurveAlongNormal(curves.coefficients, curves.innerKnotsMm, curves.knotsMm, curves.lengthsMm, t,
                                 normal, along)
-    assertSameBits(along, np.sum(normal * Flattening._unit(isoCurvePointsFirstVersion(curves, 0, t, True)), axis=-1))
+    assertClose(along, np.sum(normal * unit(isoCurvePointsFirstVersion(curves, 0, t, True)), axis=-1))
     heightAndSlope = firstVersionHeights(curves, normal)
     count = 400
     low = rng.uniform(0.0, tMax, count)
@@ -317,13 +387,13 @@ def test_the_compiled_plane_check_and_level_crossings_are_the_first_versions(see
     heights = np.ascontiguousarray(curves.heightCoefficients(normal)[0])
     for iterations in (1, 3, 40):
         expected = [start.copy(), low.copy(), high.copy()]
-        Flattening._guardedNewton(heightAndSlope, expected[0], level, expected[1], expected[2], lowSign, bracketed,
-                                  1e-10, iterations)
+        guardedNewton(heightAndSlope, expected[0], level, expected[1], expected[2], lowSign, bracketed, 1e-10,
+                      iterations)
         actual = [start.copy(), low.copy(), high.copy()]
         kernels.isoCurveLevelCrossings(heights, curves.innerKnotsMm, curves.knotsMm[:-1], 1.0 / curves.lengthsMm,
                                        level, actual[1], actual[2], lowSign, bracketed, 1e-10, iterations, actual[0])
         for name, a, b in zip(("t", "low", "high"), actual, expected):
-            assertSameBits(a, b, f"{name} after {iterations}")
+            assertClose(a, b, tMax, f"{name} after {iterations}")
 
 
 def test_a_reference_curve_without_tangent_planes_is_refused_on_both_paths(compiled):
@@ -374,32 +444,34 @@ def test_cut_points_lines_and_raster_are_those_of_the_first_implementation(compi
         1.0 if flattened.rowsAlongIncreasingU else -1.0)
     np.testing.assert_array_equal(np.isfinite(flattened.lineY), np.isfinite(lineY))
     np.testing.assert_allclose(flattened.lineY[valid], lineY[valid], atol=1e-8)
-    mapping, covered, originY = _rasterReference(lineY, cut_RAS, flattened.stepMm, None)
+    mapping, covered, originY = numpyRaster(lineY, cut_RAS, flattened.stepMm)
     assert (flattened.lineX[0], originY) == (flattened.originXMm, flattened.originYMm)
-    np.testing.assert_array_equal(flattened.covered, covered)
-    np.testing.assert_allclose(flattened.mapping_RAS[covered], mapping[covered], atol=1e-8)
-    assert np.isnan(flattened.mapping_RAS[~covered]).all()
+    ys = originY + np.arange(len(covered)) * flattened.stepMm
+    assertCoveredAlike(flattened.covered, covered, lineY, ys, marginMm=1e-8)
+    both = flattened.covered & covered
+    np.testing.assert_allclose(flattened.mapping_RAS[both], mapping[both], atol=1e-8)
+    assert np.isnan(flattened.mapping_RAS[~flattened.covered]).all()
 
 
 def test_the_folded_cases_go_through_the_column_by_column_choice(compiled, monkeypatch):
     calls = []
-    original = Flattening._cutsOnFoldedColumn
+    original = FoldedCuts.cutsOnFoldedColumn
 
     def counted(*arguments):
         calls.append(1)
         return original(*arguments)
-    monkeypatch.setattr(Flattening, "_cutsOnFoldedColumn", counted)
+    monkeypatch.setattr(FoldedCuts, "cutsOnFoldedColumn", counted)
     flattenSurface(randomSurface(1, folded=True), u0=0.0, normal_RAS=[0, 0, 1], stepMm=1.0)
     assert len(calls) > 10
 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(compiled, monkeypatch, seed):
-    """With a tolerance round-off seldom lets the heights reach, most cuts continue through _guardedNewton."""
-    monkeypatch.setattr(Flattening, "_cutTolerance", lambda levels: 1e-15)
+    """With a tolerance round-off seldom lets the heights reach, most cuts continue through guardedNewton."""
+    monkeypatch.setattr(PlaneCuts, "cutTolerance", lambda levels: 1e-15)
     guarded = []
-    original = Flattening._refineFrom
-    monkeypatch.setattr(Flattening, "_refineFrom", lambda *arguments: guarded.append(len(arguments[-2]))
+    original = PlaneCuts.refineFrom
+    monkeypatch.setattr(PlaneCuts, "refineFrom", lambda *arguments: guarded.append(len(arguments[-2]))
                         or original(*arguments))
     surface = randomSurface(seed)
     flattened = flatteningOrSkip(surface, u0=0.5, stepMm=2.0)
@@ -412,21 +484,27 @@ def test_cuts_that_newton_steps_do_not_settle_get_the_guarded_steps_as_before(co
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_the_raster_is_that_of_the_first_implementation_on_lines_either_way_round(compiled, seed):
-    """Same lines into both rasters, with y decreasing along u (as flattenSurface mostly makes them) and
-    increasing, on lines that end before others (NaN ends)."""
+def test_the_raster_puts_each_pixel_on_its_line_within_its_extent_either_way_round(compiled, seed):
+    """The lines of a flattening with y decreasing along u (as flattenSurface mostly makes them) and increasing,
+    on lines that end before others (NaN ends): a pixel is covered where its y lies within its line's, and its
+    point then lies on its column's plane (between two cut points on it)."""
     flattened = flatteningOrSkip(randomSurface(seed, folded=True), u0=0.5, normal_RAS=[0, 0, 1], stepMm=0.5)
     column = flattened.referenceColumn
+    levels = flattened.lines.points_RAS @ flattened.planeNormal_RAS
     directions = set()
     for lineY, cut_RAS in ((flattened.lineY, flattened.cut_RAS), (-flattened.lineY, flattened.cut_RAS),
                            (flattened.lineY[:, ::-1], flattened.cut_RAS[:, ::-1])):
         directions.add(bool(np.nanmean(np.diff(lineY, axis=1)) > 0))
-        fast = Flattening._raster(lineY, cut_RAS, 0.5, None)
-        reference = _rasterReference(lineY, cut_RAS, 0.5, None)
-        np.testing.assert_array_equal(fast[1], reference[1])
-        assert fast[1].sum() > 100
-        np.testing.assert_allclose(fast[0], reference[0], atol=1e-9, equal_nan=True)
-        assert fast[2] == reference[2]
+        mapping, covered, originY = raster(lineY, cut_RAS, 0.5, None)
+        ys = originY + np.arange(len(covered)) * 0.5
+        lowest, highest = lineEnds(lineY)
+        with np.errstate(invalid="ignore"):
+            inside = (ys[:, None] >= lowest - END_TOLERANCE_MM) & (ys[:, None] <= highest + END_TOLERANCE_MM)
+        assertCoveredAlike(covered, inside, lineY, ys)
+        assert covered.sum() > 100 and originY <= np.nanmin(lineY) < originY + 0.5
+        assertClose((mapping @ flattened.planeNormal_RAS)[covered], np.broadcast_to(levels, covered.shape)[covered],
+                    extentOf(cut_RAS))
+        assert np.isnan(mapping[~covered]).all()
     assert directions == {True, False}
     assert np.isnan(flattened.lineY[:, column + 1:]).any() or np.isnan(flattened.lineY[:, :column]).any()
 
@@ -460,39 +538,43 @@ def linesGoingBack(rng, columns: int, samples: int) -> np.ndarray:
 
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("lines, stepMm", [("grid", 0.5), ("grid", 0.05), ("grid", 4.0), ("back", 1.0)])
-@pytest.mark.filterwarnings("ignore:invalid value encountered in cast")  # the numpy path on a line of NaN only
-def test_the_compiled_raster_in_blocks_of_any_width_is_the_numpy_paths(monkeypatch, seed, lines, stepMm):
-    """rasterColumns on lines made for its edges, in blocks of columns of several widths, against the numpy
-    path bit for bit, and its pixels against _rasterReference's: lines rising and falling, samples at the same
-    y, samples at pixel centres, many samples a pixel or pixels a sample, NaN ends, fewer than 2 finite
-    samples. Lines going back, which the kernel takes the first version's way: bit for bit against
-    _rasterReference too. (On the grid, np.interp on a falling line reversed takes a pixel at a sample from the
-    sample, where the fast paths interpolate to it, and the last of samples at the same y, not the first.)"""
+def test_the_raster_on_both_paths_and_in_blocks_of_any_width_interpolates_the_lines(monkeypatch, seed, lines, stepMm):
+    """Both paths (the compiled rasterColumns in blocks of columns of several widths) on lines made for their
+    edges: lines rising and falling, samples at the same y, samples at pixel centres, many samples a pixel or
+    pixels a sample, NaN ends, fewer than 2 finite samples, lines going back. The cut points are an affine
+    function of (y, column), so that each covered pixel's point is known: that function at the pixel."""
+    rng = np.random.default_rng(seed)
+    lineY = linesOnAGrid(rng, 37, 80) if lines == "grid" else linesGoingBack(rng, 37, 80)
+    matrix, offset = rng.normal(0.0, 3.0, (3, 2)), rng.normal(0.0, 10.0, 3)
+    column = np.broadcast_to(np.arange(37.0)[:, None], lineY.shape)
+    cut_RAS = np.stack((lineY, column), axis=-1) @ matrix.T + offset
+    mapping, covered, originY = numpyRaster(lineY, cut_RAS, stepMm)
+    ys = originY + np.arange(len(covered)) * stepMm
+    lowest, highest = lineEnds(lineY)
+    with np.errstate(invalid="ignore"):
+        inside = (ys[:, None] >= lowest - END_TOLERANCE_MM) & (ys[:, None] <= highest + END_TOLERANCE_MM)
+    assert originY <= np.nanmin(lineY) < originY + stepMm and inside.sum() > 100
+    expected = np.stack(np.broadcast_arrays(ys[:, None], np.arange(37.0)[None, :]), axis=-1) @ matrix.T + offset
+    scale = extentOf(cut_RAS)
+    assertCoveredAlike(covered, inside, lineY, ys, "numpy path")
+    assertClose(mapping[covered], expected[covered], scale, "numpy path")
+    assert np.isnan(mapping[~covered]).all()
     kernels = Backend.flatteningKernels()
     if kernels is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    rng = np.random.default_rng(seed)
-    lineY = linesOnAGrid(rng, 37, 80) if lines == "grid" else linesGoingBack(rng, 37, 80)
-    cut_RAS = rng.normal(0.0, 10.0, lineY.shape + (3,))
-    reference, covered, originY = _rasterReference(lineY, cut_RAS, stepMm, None)
-    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
-    numpyPath = Flattening._raster(lineY, cut_RAS, stepMm, None)
-    np.testing.assert_array_equal(numpyPath[1], covered)
-    assert numpyPath[2] == originY and covered.sum() > 100
-    ys = originY + np.arange(len(covered)) * stepMm
     for widths in ([37], [1, 2, 5, 29], [16, 16, 5]):
-        mapping, compiledCovered = np.empty_like(reference), np.empty_like(covered)
+        compiledMapping, compiledCovered = np.empty_like(mapping), np.empty_like(covered)
         for start, stop in zip(np.cumsum([0, *widths[:-1]]), np.cumsum(widths)):
-            kernels.rasterColumns(lineY, cut_RAS, ys, int(start), int(stop), mapping, compiledCovered)
-        np.testing.assert_array_equal(compiledCovered, covered)
-        assert np.array_equal(mapping, numpyPath[0], equal_nan=True)
-        assert lines == "grid" or np.array_equal(mapping, reference, equal_nan=True)
+            kernels.rasterColumns(lineY, cut_RAS, ys, int(start), int(stop), compiledMapping, compiledCovered)
+        assertCoveredAlike(compiledCovered, inside, lineY, ys, f"compiled in blocks {widths}")
+        assertClose(compiledMapping[compiledCovered], expected[compiledCovered], scale, f"compiled in blocks {widths}")
+        assert np.isnan(compiledMapping[~compiledCovered]).all()
 
 
 def test_one_thread_and_several_give_the_same_flattening(compiled, monkeypatch):
     surface = randomSurface(3)
-    monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
-    monkeypatch.setattr(Flattening, "_BLOCK_POINTS", 1 << 12)  # many blocks
+    monkeypatch.setattr(Blocks, "THREADED_POINTS", 0)
+    monkeypatch.setattr(Blocks, "BLOCK_POINTS", 1 << 12)  # many blocks
     previous = Threads.threadCount()
     try:
         Threads.setThreadCount(1)
@@ -506,14 +588,17 @@ def test_one_thread_and_several_give_the_same_flattening(compiled, monkeypatch):
 
 
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
-def test_the_compiled_kernels_give_the_numpy_paths_flattening_bit_for_bit(monkeypatch, seed, folded, blending,
+def test_the_compiled_kernels_give_the_numpy_paths_flattening_to_round_off(monkeypatch, seed, folded, blending,
                                                                           mirrored, u0, normal):
+    """The two paths' flattenings: the same lines, cut points where the same planes cut the same iso-curves (the
+    decisions made on the same heights), points and lengths to ROUND_OFF, the same pixels covered but at the
+    lines' ends (assertCoveredAlike)."""
     if Backend.flatteningKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     surface = randomSurface(seed, folded, blending, mirrored)
     flattenings, calls = [], []
     for compiled in (False, True):
-        monkeypatch.setattr(Flattening, "USE_COMPILED", compiled)
+        monkeypatch.setattr(Compiled, "USE_COMPILED", compiled)
         flattenings.append(flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8))
     kernels = Backend.flatteningKernels()
     for name in ("increasingColumnCuts", "cutPointsRows", "rasterColumns"):  # the compiled path did run them
@@ -524,9 +609,16 @@ def test_the_compiled_kernels_give_the_numpy_paths_flattening_bit_for_bit(monkey
     assert {"cutPointsRows", "rasterColumns"} <= set(calls)
     assert "increasingColumnCuts" in calls or folded
     numpyPath, compiledPath = flattenings
-    for name in ("cut_RAS", "lineY", "mapping_RAS", "covered", "lineX", "reference2D"):
-        np.testing.assert_array_equal(getattr(compiledPath, name), getattr(numpyPath, name), err_msg=name)
-    assert (compiledPath.originXMm, compiledPath.originYMm) == (numpyPath.originXMm, numpyPath.originYMm)
+    extent = extentOf(numpyPath.cut_RAS)
+    for name in ("cut_RAS", "lineY", "lineX", "reference2D"):
+        assertClose(getattr(compiledPath, name), getattr(numpyPath, name), extent, name)
+    assertClose(compiledPath.turningAnglesRad, numpyPath.turningAnglesRad, 1.0, "turningAnglesRad")
+    assertClose([compiledPath.originXMm, compiledPath.originYMm], [numpyPath.originXMm, numpyPath.originYMm], extent)
+    assert compiledPath.shape == numpyPath.shape
+    ys = numpyPath.originYMm + np.arange(numpyPath.shape[0]) * numpyPath.stepMm
+    assertCoveredAlike(compiledPath.covered, numpyPath.covered, numpyPath.lineY, ys, "covered")
+    both = compiledPath.covered & numpyPath.covered
+    assertClose(compiledPath.mapping_RAS[both], numpyPath.mapping_RAS[both], extent, "mapping_RAS")
 
 
 def edgeSurfaces():
@@ -552,19 +644,19 @@ def test_the_compiled_cut_search_in_chunks_and_blocks_of_any_size_is_the_numpy_p
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.7)
     arguments = (surface, flattened.lines, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
                  flattened.stepMm, surface.isoCurves(flattened.u))
-    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
-    _, sigma, valid = Flattening._searchCuts(*arguments)
-    monkeypatch.setattr(Flattening, "USE_COMPILED", True)
-    monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
+    monkeypatch.setattr(Compiled, "USE_COMPILED", False)
+    _, sigma, valid = searchCuts(*arguments)
+    monkeypatch.setattr(Compiled, "USE_COMPILED", True)
+    monkeypatch.setattr(Blocks, "THREADED_POINTS", 0)
     previous = Threads.threadCount()
     try:
         for chunk, perThread, threads in ((1, 1, 1), (3, 5, 2), (16, 2, 3), (1000, 1, 2)):
             monkeypatch.setattr(kernels, "CUT_CHUNK", chunk)
-            monkeypatch.setattr(Flattening, "_SEARCH_BLOCKS_PER_THREAD", perThread)
+            monkeypatch.setattr(Blocks, "SEARCH_BLOCKS_PER_THREAD", perThread)
             Threads.setThreadCount(threads)
-            _, compiledSigma, compiledValid = Flattening._searchCuts(*arguments)
-            np.testing.assert_array_equal(compiledValid, valid)
-            np.testing.assert_array_equal(compiledSigma[valid], sigma[valid])
+            _, compiledSigma, compiledValid = searchCuts(*arguments)
+            np.testing.assert_array_equal(compiledValid, valid)  # decided on the same heights
+            assertClose(compiledSigma[valid], sigma[valid], surface.curveCount)  # sigma = patch + s in [0, K]
     finally:
         Threads.setThreadCount(previous)
 
@@ -575,8 +667,8 @@ def test_the_cut_search_edges_are_met():
     for name, (surface, u0, normal) in cases.items():
         flattened = flattenSurface(surface, u0=u0, normal_RAS=normal, stepMm=0.7)
         curves = surface.isoCurves(flattened.u)
-        search, sigma, valid = Flattening._searchCuts(surface, flattened.lines, flattened.planeNormal_RAS,
-                                                      flattened.u, flattened.referenceColumn, flattened.stepMm, curves)
+        search, sigma, valid = searchCuts(surface, flattened.lines, flattened.planeNormal_RAS, flattened.u,
+                                          flattened.referenceColumn, flattened.stepMm, curves)
         if name == "ends-on-planes":  # the first plane cuts every iso-curve at its start, snapped onto it
             assert valid[0].all() and (sigma[0] == 0.0).all()
         elif name == "uncut-iso-curves":
@@ -588,25 +680,25 @@ def test_the_compiled_cut_points_ends_give_the_raster_shape_of_nanmin_and_nanmax
                                                                                 mirrored, u0, normal):
     if Backend.flatteningKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Flattening, "USE_COMPILED", True)
+    monkeypatch.setattr(Compiled, "USE_COMPILED", True)
     results = []
-    original = Flattening.cutPoints
-    monkeypatch.setattr(Flattening, "cutPoints", lambda *arguments: results.append(original(*arguments)) or results[-1])
+    original = Flatten.cutPoints
+    monkeypatch.setattr(Flatten, "cutPoints", lambda *arguments: results.append(original(*arguments)) or results[-1])
     flattened = flatteningOrSkip(randomSurface(seed, folded, blending, mirrored), u0=u0, normal_RAS=normal, stepMm=0.8)
     _, distances, ends = results[-1]
     known = ~np.isnan(flattened.lineY)
     np.testing.assert_array_equal(ends[:, 0], np.argmax(known, axis=1))
     np.testing.assert_array_equal(ends[:, 1], known.shape[1] - 1 - np.argmax(known[:, ::-1], axis=1))
     for stepMm in (flattened.stepMm, 0.37, 1.3):
-        assert (Flattening._rasterShape(flattened.lineY, stepMm, None, ends)
-                == Flattening._rasterShape(flattened.lineY, stepMm, None))
+        assert rasterShape(flattened.lineY, stepMm, None, ends) == rasterShape(flattened.lineY, stepMm, None)
 
 
 def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
-    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
-    assert Flattening._compiledKernels() is None
-    code = ("from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.geometry import Flattening; "
-            "print(Flattening._compiledKernels(), Backend.flatteningKernels())")
+    monkeypatch.setattr(Compiled, "USE_COMPILED", False)
+    assert Compiled.flatteningKernels() is None and Compiled.isoCurveKernels() is None
+    code = ("from CurvedSectionsLib.compute import Backend; "
+            "from CurvedSectionsLib.geometry.flattening import Compiled; "
+            "print(Compiled.flatteningKernels(), Backend.flatteningKernels())")
     completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                                env={**os.environ, "CURVED_SECTIONS_COMPILED": "0"})
     assert completed.returncode == 0, completed.stderr
@@ -655,7 +747,7 @@ def test_fold_warnings_count_the_quads_the_first_version_counted(seed):
     assert [int(warning.split("(")[1].split()[0]) for warning in folds] == expected
 
 
-# --- The flattening's small steps, fused or on Python floats --------------------------------------
+# --- The flattening's small steps ----------------------------------------------------------------
 
 def awkwardVectors(rng, count: int) -> np.ndarray:
     """(count, 3, 3) random vectors, some with zeros of either sign and coordinates equal by rounding."""
@@ -667,30 +759,40 @@ def awkwardVectors(rng, count: int) -> np.ndarray:
     return vectors
 
 
-def test_the_cross_angle_on_python_floats_is_tangential_angles_bit_for_bit():
-    for first, second, normal in awkwardVectors(np.random.default_rng(7), 4000):
-        assertSameBits(Flattening._tangentialAngleOfVectors(first, second, normal),
-                       Flattening._tangentialAngle(first, second, normal))
+def test_tangential_angles_are_the_angles_of_known_turns():
+    """tangentialAngle of vectors turned by known angles about a normal, tilted out of its plane by any amount."""
+    rng = np.random.default_rng(7)
+    for first, second, normal in awkwardVectors(rng, 400):
+        normal = unit(normal) if np.linalg.norm(normal) > 0.1 else np.array([0.0, 0.0, 1.0])
+        along = unit(np.cross(normal, first)) if np.linalg.norm(np.cross(normal, first)) > 0.1 else \
+            unit(np.cross(normal, [1.0, 2.0, 3.0]))
+        across = np.cross(normal, along)
+        angle = rng.uniform(-np.pi * 0.999, np.pi * 0.999)
+        tilt, otherTilt = rng.normal(0.0, 3.0, 2)
+        start = 2.0 * along + tilt * normal
+        turned = 0.5 * (np.cos(angle) * along + np.sin(angle) * across) + otherTilt * normal
+        np.testing.assert_allclose(tangentialAngle(start, turned, normal), angle, atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_the_line_check_refuses_where_the_unit_chords_sine_is_small(seed):
-    """_checkLinesCrossReference's sine written out: the first bad chord of _unit(np.diff(...))[:, 0]."""
+    """checkLinesCrossReference refuses at the first chord whose angle to the lines has a sine below
+    MINIMUM_LINE_SINE: at unit(np.diff(...))[:, 0] < MINIMUM_LINE_SINE."""
     rng = np.random.default_rng(seed)
     for _ in range(200):
         angles = rng.uniform(-0.2, 0.2, 40) + rng.choice([0.0, np.pi / 2 - 0.1, np.pi / 2 - 0.0999], 40,
                                                           p=[0.96, 0.02, 0.02])
         steps = np.column_stack((np.cos(angles), np.sin(angles))) * rng.uniform(1e-3, 1e3)
         points2D = np.concatenate(([[0.0, 0.0]], np.cumsum(steps, axis=0)))
-        bad = np.flatnonzero(Flattening._unit(np.diff(points2D, axis=0))[:, 0] < Flattening.MINIMUM_LINE_SINE)
+        bad = np.flatnonzero(unit(np.diff(points2D, axis=0))[:, 0] < Lines.MINIMUM_LINE_SINE)
         if len(bad):
             with pytest.raises(CurvedSectionsError, match=f"at M_{bad[0]} "):
-                Flattening._checkLinesCrossReference(points2D, 1.0)
+                Lines.checkLinesCrossReference(points2D, 1.0)
         else:
-            Flattening._checkLinesCrossReference(points2D, 1.0)
+            Lines.checkLinesCrossReference(points2D, 1.0)
 
 
-def test_the_compiled_centered_points_are_numpys_bit_for_bit():
+def test_the_compiled_centered_points_are_numpys():
     kernels = Backend.flatteningKernels()
     if kernels is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
@@ -698,17 +800,17 @@ def test_the_compiled_centered_points_are_numpys_bit_for_bit():
     for count in (1, 2, 3, 7, 100, 2077, 50_001):
         points = rng.normal(size=(count, 3)) * 80.0 + rng.normal(size=3) * 500.0
         if count == 7:
-            points[:, 1] = -0.0  # the sum from +0.0, as numpy's
+            points[:, 1] = -0.0
         centered = np.empty(points.shape)
         kernels.centeredPoints(points, centered)
-        assertSameBits(centered, points - points.mean(axis=0))
+        assertClose(centered, points - points.mean(axis=0), extentOf(points))
 
 
 def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatch):
     import threading
     import time
 
-    monkeypatch.setattr(Flattening, "_THREADED_POINTS", 0)
+    monkeypatch.setattr(Blocks, "THREADED_POINTS", 0)
     previous = Threads.threadCount()
     try:
         Threads.setThreadCount(3)
@@ -718,7 +820,7 @@ def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatc
             time.sleep(0.002)
             with lock:
                 done.append((block, threading.current_thread()))
-        Flattening._runBlocks(work, list(range(40)), 1)
+        Blocks.runBlocks(work, list(range(40)), 1)
         assert sorted(block for block, _ in done) == list(range(40))
         threads = {thread for _, thread in done}
         assert threading.current_thread() in threads and 1 < len(threads) <= 3
@@ -727,10 +829,10 @@ def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatc
             if block == 5:
                 raise ValueError("block 5")
         with pytest.raises(ValueError, match="block 5"):
-            Flattening._runBlocks(failing, list(range(40)), 1)
+            Blocks.runBlocks(failing, list(range(40)), 1)
         Threads.setThreadCount(1)
         done.clear()
-        Flattening._runBlocks(work, list(range(5)), 1)
+        Blocks.runBlocks(work, list(range(5)), 1)
         assert [block for block, _ in done] == list(range(5))
         assert {thread for _, thread in done} == {threading.current_thread()}
     finally:
@@ -740,27 +842,30 @@ def test_the_blocks_run_once_each_on_the_calling_thread_and_the_pools(monkeypatc
 @pytest.mark.parametrize("seed, folded", [(1, False), (2, True), (4, False), (8, True)])
 def test_the_lines_y_are_the_distances_from_the_line_starts_either_way(monkeypatch, seed, folded):
     """cutPoints' lineY on both paths and in both directions (flattenings made here all have their rows along
-    decreasing u): the line starts plus or minus the distances of the numpy path, NaN signs included."""
+    decreasing u): the line starts plus or minus the distances along the transversal curves' polylines, NaN
+    beyond a missing cut; the cut points those of the flattening."""
     surface = randomSurface(seed, folded)
     flattening = flatteningOrSkip(surface, u0=0.4, stepMm=0.7)
     curves = surface.isoCurves(flattening.u)
-    search, sigma, valid = Flattening._searchCuts(surface, flattening.lines, flattening.planeNormal_RAS,
-                                                  flattening.u, flattening.referenceColumn, 0.7, curves)
+    search, sigma, valid = searchCuts(surface, flattening.lines, flattening.planeNormal_RAS, flattening.u,
+                                      flattening.referenceColumn, 0.7, curves)
     starts = flattening.lines.points2D[:, 1]
-    monkeypatch.setattr(Flattening, "USE_COMPILED", False)
-    _, distances, _ = Flattening.cutPoints(curves, search, sigma, valid, flattening.lines, flattening.referenceColumn,
-                                           np.zeros(len(starts)))  # 0 + d: d, but for the sign of a zero
-    assert np.isnan(distances).any() or folded
+    column = flattening.referenceColumn
+    chords = np.linalg.norm(np.diff(flattening.cut_RAS, axis=1), axis=-1)
+    distances = np.concatenate((-np.cumsum(chords[:, :column][:, ::-1], axis=1)[:, ::-1], np.zeros((len(starts), 1)),
+                                np.cumsum(chords[:, column:], axis=1)), axis=1)
+    assert not flattening.rowsAlongIncreasingU and (np.isnan(distances).any() or folded)
+    extent = extentOf(flattening.cut_RAS)
     for along in (True, False):
-        expected = np.add(starts[:, None], distances) if along else np.subtract(starts[:, None], distances)
+        expected = starts[:, None] + distances if along else starts[:, None] - distances
         for compiled in (False, True):
             if compiled and Backend.flatteningKernels() is None:
                 continue
-            monkeypatch.setattr(Flattening, "USE_COMPILED", compiled)
-            cut_RAS, lineY, ends = Flattening.cutPoints(curves, search, sigma.copy(), valid.copy(), flattening.lines,
-                                                        flattening.referenceColumn, starts, along)
-            assertSameBits(lineY, expected, f"compiled {compiled}, along increasing u {along}")
-            assertSameBits(cut_RAS, flattening.cut_RAS)
+            monkeypatch.setattr(Compiled, "USE_COMPILED", compiled)
+            cut_RAS, lineY, ends = Flatten.cutPoints(curves, search, sigma.copy(), valid.copy(), flattening.lines,
+                                                     column, starts, along)
+            assertClose(lineY, expected, extent, f"compiled {compiled}, along increasing u {along}")
+            assertClose(cut_RAS, flattening.cut_RAS, extent)
 
 
 # --- The benchmark ----------------------------------------------------------------------------

@@ -430,7 +430,7 @@ def assertFreeformInvariants(result, volumeNode, array, ijkToRas, labelmap, worl
     assertInsideMaskMatchesTheVoxelFootprint(result, array, ijkToRas, worldToLocal, gridBox)
     flattening = result.flattening
     scale = max(1.0, float(np.nanmax(np.abs(flattening.cut_RAS))))
-    # Cut points lie on their planes to 1e-10 mm, or 1e-9 mm where a plane passes a curve's end (Flattening).
+    # Cut points lie on their planes to 1e-10 mm, or 1e-9 mm where a plane passes a curve's end (flattening).
     assertDistancesAreKeptAlongTheLinesAndTheReferenceCurve(
         flattening, 1e-6 * flattening.stepMm + 2e-9 * scale)
     outputs = result.outputs

@@ -122,7 +122,7 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
     assert inTrueLumen.mean() > 0.1
     assert np.median(result.texture[inTrueLumen.astype(bool)]) > 300
     # The flattening: the pixels on the flattened reference curve map back inside the aorta.
-    from CurvedSectionsLib.geometry.Flattening import REFERENCE_CURVE_LABEL
+    from CurvedSectionsLib.geometry.flattening.Flatten import REFERENCE_CURVE_LABEL
 
     onReference = result.gridLabels == REFERENCE_CURVE_LABEL
     referenceInMask, _ = sampleArray(mask.astype(np.uint8), applyHomogeneous(

@@ -274,7 +274,7 @@ def test_a_free_form_section_as_large_as_the_largest_ruled_one_fails_at_once(a_s
 
 def test_the_free_form_size_limit_is_checked_on_the_flattening_before_it_samples_the_surface():
     from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
-    from CurvedSectionsLib.geometry.Flattening import flattenSurface
+    from CurvedSectionsLib.geometry.flattening.Flatten import flattenSurface
 
     # 100 mm curves 100 mm apart at a 1 mm step: 101 x 101 pixels, 101 lines of 401 samples each.
     surface = CoonsSurface([[[0.0, 0.0, z], [100.0, 0.0, z]] for z in (0.0, 100.0)])

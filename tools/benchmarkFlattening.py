@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
-from CurvedSectionsLib.geometry.Flattening import flattenSurface
+from CurvedSectionsLib.geometry.flattening.Flatten import flattenSurface
 
 STEP_MM = 1.0
 

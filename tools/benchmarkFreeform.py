@@ -32,10 +32,10 @@ import time
 import numpy as np
 
 from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
-from CurvedSectionsLib.geometry import Flattening as flatteningModule
+from CurvedSectionsLib.geometry.flattening import Compiled as flatteningSwitch, Flatten as flatteningModule
 from CurvedSectionsLib import Logic as logicModule
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
-from CurvedSectionsLib.geometry.Flattening import flattenSurface
+from CurvedSectionsLib.geometry.flattening.Flatten import flattenSurface
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -50,10 +50,9 @@ _TIMED_FUNCTIONS = (
     ("surface: mesh grid", coonsModule.CoonsSurface, "sampleGrid"),
     ("surface: fold check", logicModule, "foldWarnings"),
     ("flattening: reference curve", flatteningModule, "referenceCurve"),
-    ("flattening: plane cuts", flatteningModule, "transversalCuts"),  # before the vectorized search
-    ("flattening: plane cuts", flatteningModule, "_searchCuts"),
+    ("flattening: plane cuts", flatteningModule, "searchCuts"),
     ("flattening: cut points", flatteningModule, "cutPoints"),
-    ("flattening: raster", flatteningModule, "_raster"),
+    ("flattening: raster", flatteningModule, "raster"),
     ("distortion map", logicModule, "distortionMaps"),
     ("distortion summary", logicModule, "distortionSummary"),
     ("grid overlay", logicModule, "gridOverlay"),
@@ -446,11 +445,11 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 20; 3 if --quick)")
     parser.add_argument("--profile", action="store_true", help="also print cProfile listings of full updates")
     parser.add_argument("--numpy-flattening", action="store_true",
-                        help="the flattening on its numpy path, without its compiled kernels (Flattening.USE_COMPILED)")
+                        help="the flattening on its numpy path, without its compiled kernels (Compiled.USE_COMPILED)")
     args = parser.parse_args(argv)
     if args.numpy_flattening:
-        flatteningModule.USE_COMPILED = False
-    compiledFlattening = "on" if flatteningModule._compiledKernels() is not None else "off"
+        flatteningSwitch.USE_COMPILED = False
+    compiledFlattening = "on" if flatteningSwitch.flatteningKernels() is not None else "off"
     print(f"Machine: {machineDescription()}, compiled flattening {compiledFlattening}")
     started = cpuSnapshot()
     benchmarkFreeform(args.repeats or (3 if args.quick else 20), args.quick, args.profile)

@@ -26,7 +26,9 @@ from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.geometry.CoonsSurface import BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
-from CurvedSectionsLib.geometry.Flattening import FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay
+from CurvedSectionsLib.geometry.flattening.Flatten import (
+    FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay,
+)
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.geometry.Mapping import surfaceNormals
 from CurvedSectionsLib.geometry.RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
