@@ -241,7 +241,7 @@ GRID_SPACINGS_MM = (10.0, 3.7, 1.0, 0.35)
                                                       (0, True, 0.35, 0.8), (1, True, 0.65, 0.5), (2, True, 0.0, 0.9)])
 def test_grid_overlay_gives_the_labels_of_the_mark_by_mark_version(seed, folded, u0, stepMm):
     """Random surfaces (folded: lines that end early), several u0, steps and grid spacings."""
-    from test_FlatteningFastPath import randomSurface
+    from flatteningCases import randomSurface
     try:
         flattened = flattenSurface(randomSurface(seed, folded, mirrored=seed % 2 == 1), u0=u0,
                                    normal_RAS=[0.0, 0.0, 1.0] if folded else None, stepMm=stepMm)
