@@ -25,6 +25,9 @@ import numba
 import numpy as np
 
 _OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
+# The steps a kernel calls for every iso-curve are inlined into it: a call passes each array by its reference
+# count, which cost the small flattenings' search a quarter of its time.
+_STEP_OPTIONS = dict(_OPTIONS, inline="always")
 
 # Iso-curves increasingColumnCuts takes at a time: their starts and cuts (chunk, J) stay in the processor's caches.
 CUT_CHUNK = 16
@@ -74,7 +77,7 @@ def gridPieceEnds(gridPatch):
     return pieceEnds
 
 
-@numba.njit(**_OPTIONS)
+@numba.njit(**_STEP_OPTIONS)
 def gridHeights(heightCoefficients, a, gridPatch, gridS, pieceEnds, heights):
     """heights[b] = n . S(u[a], tGrid[b]), patch by patch (CutSearch.heightsOnGrid); whether they increase."""
     begin = 0
@@ -93,7 +96,7 @@ def gridHeights(heightCoefficients, a, gridPatch, gridS, pieceEnds, heights):
     return falls == 0
 
 
-@numba.njit(**_OPTIONS)
+@numba.njit(**_STEP_OPTIONS)
 def interpolatedStarts(heights, sigmaGrid, levels, slopes, starts):
     """starts = np.interp(levels, heights, sigmaGrid) on increasing heights, the grid interval walked from plane
     to plane (levels non-decreasing); slopes: a buffer of the grid's size."""
@@ -127,7 +130,7 @@ def interpolatedStarts(heights, sigmaGrid, levels, slopes, starts):
         starts[j] = start
 
 
-@numba.njit(**_OPTIONS)
+@numba.njit(**_STEP_OPTIONS)
 def newtonStepOnPatches(heightCoefficients, a, levels, cutFirst, cutEnd, tolerance, starts, patches, k0s, k1s, k2s,
                         k3s, stepped, rejects):
     """One Newton step of the cuts of planes [cutFirst, cutEnd) on their start's patch (PlaneCuts'
@@ -157,7 +160,7 @@ def newtonStepOnPatches(heightCoefficients, a, levels, cutFirst, cutEnd, toleran
     return rejectedCount
 
 
-@numba.njit(**_OPTIONS)
+@numba.njit(**_STEP_OPTIONS)
 def settleTheRest(levels, cutFirst, cutEnd, tolerance, snapping, first, last, nearEnds, patchCount, starts,
                   patches, k0s, k1s, k2s, k3s, stepped, rejects, guarded, a):
     """The cuts newtonStepOnPatches did not settle, and the planes snapped onto the iso-curve's ends (at t = 0
@@ -194,7 +197,7 @@ def settleTheRest(levels, cutFirst, cutEnd, tolerance, snapping, first, last, ne
     return guardedCount
 
 
-@numba.njit(**_OPTIONS)
+@numba.njit(**_STEP_OPTIONS)
 def columnCuts(heightCoefficients, a, heights, sigmaGrid, levels, tolerance, buffers, cuts, guarded):
     """The cuts of increasing iso-curve a (its heights on the grid) into cuts (J,) as patch + s, its start
     outside [lowPlane, highPlane), the planes that cut it; returns (lowPlane, highPlane, the count flagged in
@@ -221,7 +224,7 @@ def columnCuts(heightCoefficients, a, heights, sigmaGrid, levels, tolerance, buf
     return lowPlane, highPlane, guardedCount
 
 
-@numba.njit(**_OPTIONS)
+@numba.njit(**_STEP_OPTIONS)
 def writeChunk(found, lowPlanes, highPlanes, written, allWritten, chunkStart, count, referenceColumn, sigma, valid):
     """A chunk's cuts found (chunk, J) into sigma (J, A) and valid (J, A), along their rows: valid where the plane
     cuts the iso-curve, sigma where the iso-curve was searched (increasing, not the reference column)."""
