@@ -43,14 +43,19 @@ def _pointsAndDistances(curves, search, sigma, valid, referencePoints_RAS, refer
     """(cut points (R, A, 3), distances along their transversal curves from C_u0 (R, A)) of R planes."""
     patch, s = search.patchAndLocal(np.where(valid, sigma, 0.0))
     points = curves.evaluateLocal(np.arange(sigma.shape[1])[None, :], patch, s)
-    points[~valid] = np.nan  # no point where there is no cut
+    missing = ~valid
+    if missing.any():
+        points[missing] = np.nan  # no point where there is no cut
     points[:, referenceColumn] = referencePoints_RAS
-    chords = np.linalg.norm(np.diff(points, axis=1), axis=-1)
+    steps = np.diff(points, axis=1)
+    chords = np.sqrt(np.einsum("rak,rak->ra", steps, steps))  # np.linalg.norm(steps, axis=-1), 3 times faster
     distances = np.empty(sigma.shape)
     distances[:, referenceColumn] = 0.0
     distances[:, referenceColumn + 1:] = np.cumsum(chords[:, referenceColumn:], axis=1)
     distances[:, :referenceColumn] = -np.cumsum(chords[:, :referenceColumn][:, ::-1], axis=1)[:, ::-1]
-    points[np.isnan(distances)] = np.nan  # beyond a missing cut, away from C_u0: the curve has ended
+    ended = np.isnan(distances)
+    if ended.any():
+        points[ended] = np.nan  # beyond a missing cut, away from C_u0: the curve has ended
     return points, distances
 
 
