@@ -81,8 +81,8 @@ def referenceCurve(surface, u0: float, spacingMm: float) -> ReferenceCurve:
                                   "too short to flatten")
     t = np.interp(np.arange(count) * spacingMm, arc, tDense)
     points, normals = pointsAndNormals(curves, u0, t)
-    finite = np.all(np.isfinite(normals), axis=1)
-    refuseWhere(~finite, lambda j: (
+    finite = np.isfinite(normals)
+    refuseWhere(~(finite[:, 0] & finite[:, 1] & finite[:, 2]), lambda j: (
         f"the surface has no tangent plane at M_{j} ({j * spacingMm:.1f} mm along the reference curve u0 = {u0}): "
         "it is degenerate there (its curves meet or run along each other)"))
     return ReferenceCurve(float(u0), t, points, normals, curves)
