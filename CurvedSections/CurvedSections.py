@@ -38,13 +38,17 @@ LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "compute.SamplingKernels",
                       "compute.FlatteningKernels", "compute.DistortionKernels", "compute.SurfaceKernels",
                       "compute.Threads", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
-                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion",
-                      "geometry.CrossSections", "geometry.Lumen", "sampling.Sampling", "Phantom",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "files.ProfilePlot", "files.CrossSectionOutputs", "Logic",
-                      "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
-                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options", "cli.Run", "cli.Cli",
-                      "cli.Batch", "cli.Demo"]
+                      "geometry.CoonsSurface", "geometry.Distortion", "geometry.CrossSections", "geometry.Lumen",
+                      "geometry.flattening.Compiled", "geometry.flattening.Blocks",
+                      "geometry.flattening.ReferenceCurve", "geometry.flattening.CutSearch",
+                      "geometry.flattening.Lines", "geometry.flattening.FoldedCuts",
+                      "geometry.flattening.PlaneCuts", "geometry.flattening.CutPoints",
+                      "geometry.flattening.Raster", "geometry.flattening.Flatten", "sampling.Sampling", "Phantom",
+                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Outputs",
+                      "files.CrossSectionOutputs", "files.Inputs", "files.ProfilePlot", "files.SceneBundle",
+                      "Logic", "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink",
+                      "views.SectionInputs", "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options",
+                      "cli.Run", "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

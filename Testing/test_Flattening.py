@@ -6,10 +6,11 @@ import pytest
 from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Distortion import distortionMaps, distortionSummary
-from CurvedSectionsLib.geometry.Flattening import (
-    distanceToReferenceMm, flattenSurface, gridOverlay, transversalCuts,
-    GRID_LINE_LABEL, REFERENCE_CURVE_LABEL,
+from CurvedSectionsLib.geometry.flattening.Flatten import (
+    distanceToReferenceMm, flattenSurface, gridOverlay, GRID_LINE_LABEL, REFERENCE_CURVE_LABEL,
 )
+from CurvedSectionsLib.geometry.flattening.PlaneCuts import transversalCuts
+from reference.flatteningReference import gridOverlayReference
 
 RADIUS_MM = 40.0
 
@@ -232,30 +233,6 @@ def test_grid_overlay_marks_lines_every_10_mm_and_the_reference_curve(a_flattene
     assert (labels == REFERENCE_CURVE_LABEL).sum(axis=0).min() >= 1  # the reference crosses every column
 
 
-def gridOverlayReference(flattened, spacingMm: float = 10.0) -> np.ndarray:
-    """gridOverlay as first written, mark by mark: the reference the vectorized one is tested against."""
-    rows, columns = flattened.shape
-    labels = np.zeros((rows, columns), dtype=np.uint8)
-    step = flattened.stepMm
-    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(flattened.reference.points_RAS, axis=0),
-                                                             axis=1))))
-    for mark in np.arange(0.0, arc[-1] + 1e-9, spacingMm):
-        j = int(np.argmin(np.abs(arc - mark)))
-        column = int(round((flattened.reference2D[j, 0] - flattened.originXMm) / step))
-        if not 0 <= column < columns:
-            continue
-        extent = flattened.lineY[column][np.isfinite(flattened.lineY[column])]
-        low = int(np.ceil((extent.min() - flattened.originYMm) / step - 1e-9))
-        high = int(np.floor((extent.max() - flattened.originYMm) / step + 1e-9))
-        labels[max(low, 0):min(high, rows - 1) + 1, column] = GRID_LINE_LABEL
-    dense = flattened.reference2D
-    columnsOnCurve = np.rint((dense[:, 0] - flattened.originXMm) / step).astype(int)
-    rowsOnCurve = np.rint((dense[:, 1] - flattened.originYMm) / step).astype(int)
-    keep = (columnsOnCurve >= 0) & (columnsOnCurve < columns) & (rowsOnCurve >= 0) & (rowsOnCurve < rows)
-    labels[rowsOnCurve[keep], columnsOnCurve[keep]] = REFERENCE_CURVE_LABEL
-    return labels
-
-
 GRID_SPACINGS_MM = (10.0, 3.7, 1.0, 0.35)
 
 
@@ -264,7 +241,7 @@ GRID_SPACINGS_MM = (10.0, 3.7, 1.0, 0.35)
                                                       (0, True, 0.35, 0.8), (1, True, 0.65, 0.5), (2, True, 0.0, 0.9)])
 def test_grid_overlay_gives_the_labels_of_the_mark_by_mark_version(seed, folded, u0, stepMm):
     """Random surfaces (folded: lines that end early), several u0, steps and grid spacings."""
-    from test_FlatteningFastPath import randomSurface
+    from flatteningCases import randomSurface
     try:
         flattened = flattenSurface(randomSurface(seed, folded, mirrored=seed % 2 == 1), u0=u0,
                                    normal_RAS=[0.0, 0.0, 1.0] if folded else None, stepMm=stepMm)
