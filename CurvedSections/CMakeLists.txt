@@ -30,17 +30,25 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/files/Outputs.py
   ${MODULE_NAME}Lib/files/SceneBundle.py
   ${MODULE_NAME}Lib/geometry/__init__.py
+  ${MODULE_NAME}Lib/geometry/CoonsCurves.py
+  ${MODULE_NAME}Lib/geometry/CoonsMesh.py
   ${MODULE_NAME}Lib/geometry/CoonsSurface.py
   ${MODULE_NAME}Lib/geometry/Curves.py
   ${MODULE_NAME}Lib/geometry/Distortion.py
   ${MODULE_NAME}Lib/geometry/Flattening.py
+  ${MODULE_NAME}Lib/geometry/IsoCurves.py
   ${MODULE_NAME}Lib/geometry/Mapping.py
   ${MODULE_NAME}Lib/geometry/RuledSurface.py
   ${MODULE_NAME}Lib/mrml/__init__.py
   ${MODULE_NAME}Lib/mrml/Measurement.py
   ${MODULE_NAME}Lib/mrml/MrmlAdapters.py
   ${MODULE_NAME}Lib/sampling/__init__.py
+  ${MODULE_NAME}Lib/sampling/CompiledPlan.py
+  ${MODULE_NAME}Lib/sampling/Interpolation.py
+  ${MODULE_NAME}Lib/sampling/PointSampling.py
+  ${MODULE_NAME}Lib/sampling/RuledGridSampling.py
   ${MODULE_NAME}Lib/sampling/Sampling.py
+  ${MODULE_NAME}Lib/sampling/VtkCubic.py
   ${MODULE_NAME}Lib/views/__init__.py
   ${MODULE_NAME}Lib/views/WidgetSupport.py
   ${MODULE_NAME}Gui/__init__.py

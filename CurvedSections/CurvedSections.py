@@ -36,7 +36,9 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 LIBRARY_PACKAGE = "CurvedSectionsLib"
 LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
                       "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads",
-                      "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
+                      "sampling.CompiledPlan", "sampling.Interpolation", "sampling.VtkCubic", "sampling.PointSampling",
+                      "sampling.RuledGridSampling", "sampling.Sampling", "geometry.Curves", "geometry.Mapping",
+                      "geometry.RuledSurface", "geometry.CoonsCurves", "geometry.IsoCurves", "geometry.CoonsMesh",
                       "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
                       "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
                       "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]

@@ -5,11 +5,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
 from CurvedSectionsLib.Phantom import makePhantom
 from sectionKinds import SECTION_KINDS
 
 REAL_DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "ts_aorta_cta"
+
+
+@pytest.fixture
+def compiledSwitch():
+    """compiledSwitch(enabled): the compiled kernels on (where available) or off for the rest of the test
+    (Backend.setCompiled), back to the default afterwards."""
+    yield Backend.setCompiled
+    Backend.setCompiled(None)
 
 
 @pytest.fixture(scope="session")

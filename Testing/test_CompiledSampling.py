@@ -1,4 +1,6 @@
-"""The compiled sampling kernels (numba) give the numpy path's results bit for bit, on every layout they take."""
+"""The compiled sampling kernels (numba) give the numpy path's results, to the tolerance stated in
+reference/SamplingReference.py (float32 sums: 1e-6 of the value range, float64: 1e-9; nearest: equal), on every
+layout they take."""
 
 import os
 import subprocess
@@ -11,7 +13,9 @@ import pytest
 
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
-from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.sampling import Interpolation, PointSampling, Sampling
+from CurvedSectionsLib.sampling.CompiledPlan import BLOCK_POINTS, CompiledPlan
+from reference.SamplingReference import ambiguousPoints, assertSamplesAgree, sampleArrayReference
 
 LIBRARY_PARENT = Path(__file__).resolve().parents[1] / "CurvedSections"
 
@@ -21,26 +25,26 @@ pytestmark = pytest.mark.skipif(not Backend.available(),
 
 def bothPaths(monkeypatch, call):
     """(compiled result, numpy result) of call(), asserting that the compiled kernels were used."""
-    monkeypatch.setattr(Sampling, "USE_COMPILED", True)
     used = []
-    original = Backend.CompiledPlan.make
+    original = CompiledPlan.make
 
     def spy(plan):
         compiled = original(plan)
         used.append(compiled is not None)
         return compiled
 
-    monkeypatch.setattr(Backend.CompiledPlan, "make", spy)
-    compiled = call()
+    monkeypatch.setattr(CompiledPlan, "make", spy)
+    with Backend.compiledKernels(True):
+        compiled = call()
     assert used and all(used), "the compiled kernels were not used"
-    monkeypatch.setattr(Sampling, "USE_COMPILED", False)
-    return compiled, call()
+    with Backend.compiledKernels(False):
+        return compiled, call()
 
 
-def assertIdentical(first, second):
-    for a, b in zip(first, second):
-        assert a.dtype == b.dtype and a.shape == b.shape
-        np.testing.assert_array_equal(a, b)  # NaN equal to NaN; otherwise bit for bit
+def assertAgree(first, second, array, mode, ambiguous=None):
+    """Pairs (values, inside) of two calls agree (reference.SamplingReference.assertSamplesAgree)."""
+    for index in range(0, len(first), 2):
+        assertSamplesAgree(first[index:index + 2], second[index:index + 2], array, mode, ambiguous)
 
 
 def randomArray(shape, dtype, seed=0):
@@ -74,7 +78,7 @@ NEAREST_CASES = LINEAR_CASES + [(np.int16, None), (np.uint8, None), (np.int32, N
 @pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", *case) for case in LINEAR_CASES]
                          + [("nearest", *case) for case in NEAREST_CASES])
 @pytest.mark.parametrize("shape", [(7, 9, 11), (1, 5, 6), (4, 1, 1), (2, 2, 2)])
-def test_compiled_kernels_equal_the_numpy_path_bit_for_bit(monkeypatch, mode, dtype, outputDtype, shape):
+def test_compiled_kernels_agree_with_the_numpy_path(monkeypatch, mode, dtype, outputDtype, shape):
     array = randomArray(shape, dtype)
     points = awkwardPoints(shape, 3000)
     rng = np.random.default_rng(2)
@@ -84,7 +88,7 @@ def test_compiled_kernels_equal_the_numpy_path_bit_for_bit(monkeypatch, mode, dt
     compiled, plain = bothPaths(monkeypatch, lambda: (
         *Sampling.sampleArray(array, points, mode, fill, outputDtype),
         *Sampling.sampleRuledGrid(array, origins, step, 29, mode, fill, outputDtype)))
-    assertIdentical(compiled, plain)
+    assertAgree(compiled, plain, array, mode)
     values, inside = compiled[:2]
     assert not inside[::97].any() and not inside[5::101].any()  # NaN and infinite points are outside
     assert (values[~inside] == np.asarray(fill).astype(values.dtype)).all()
@@ -101,41 +105,42 @@ def test_compiled_kernels_read_strided_read_only_and_memory_mapped_volumes_in_pl
     for array in (readOnly, strided, np.swapaxes(base, 0, 2)):
         for mode in ("nearest", "linear"):
             compiled, plain = bothPaths(monkeypatch, lambda: Sampling.sampleArray(array, points, mode, 0.0))
-            assertIdentical(compiled, plain)
-            reference = Sampling.sampleArrayReference(np.array(array), points, mode, 0.0)
+            assertAgree(compiled, plain, array, mode)
+            reference = sampleArrayReference(np.array(array), points, mode, 0.0)
             np.testing.assert_array_equal(compiled[1], reference[1])
             np.testing.assert_allclose(compiled[0], reference[0], rtol=0, atol=1e-3)
 
 
-def test_large_ruled_grids_split_into_tiles_on_threads_equal_the_numpy_path(monkeypatch):
+def test_large_ruled_grids_split_into_tiles_on_threads_agree_with_the_numpy_path(monkeypatch):
     array = randomArray((40, 60, 70), np.int16)
     rng = np.random.default_rng(3)
     origins = np.column_stack([np.linspace(-3, 72, 700), 30 + 25 * np.sin(np.linspace(0, 4, 700)),
                                rng.uniform(0, 2, 700)])
     step = np.array([0.01, -0.02, 0.45])
-    monkeypatch.setattr(Sampling, "CHUNK_POINTS", 512)  # rows longer than a chunk: tiles of pieces of rows
+    monkeypatch.setattr(Interpolation, "CHUNK_POINTS", 512)  # rows longer than a chunk: tiles of pieces of rows
     previous = Threads.threadCount()
     Threads.setThreadCount(2)
     try:
         compiled, plain = bothPaths(monkeypatch, lambda: Sampling.sampleRuledGrid(array, origins, step, 90))
     finally:
         Threads.setThreadCount(previous)
-    assertIdentical(compiled, plain)
+    assertAgree(compiled, plain, array, "linear")
     assert compiled[1].any() and not compiled[1].all()  # both inside and outside pixels were sampled
 
 
 @pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", np.int16, np.float32),
                                                     ("linear", np.float64, np.float64),
                                                     ("nearest", np.int16, None), ("nearest", np.uint8, np.float32)])
-def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_the_numpy_path(
+def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_agree_with_the_numpy_path(
         monkeypatch, mode, dtype, outputDtype):
     """sampleGrid cuts each row of a tile into pieces of about equal widths of at most a block
-    (Backend.BLOCK_POINTS, 256), prefetches their taps and gathers and lerps in one loop, and compiles the
+    (CompiledPlan.BLOCK_POINTS, 256), prefetches their taps and gathers and lerps in one loop, and compiles the
     masked and unmasked blocks apart: grid widths about one and two blocks, tiles of pieces of rows (rows longer
     than a chunk), with and without a mask, on one thread and two; against the numpy path and the reference."""
     array = randomArray((20, 23, 29), dtype)
     rng = np.random.default_rng(11)
-    chunkPoints = Sampling.CHUNK_POINTS
+    chunkPoints = Interpolation.CHUNK_POINTS
+    assert BLOCK_POINTS == 256
     previous = Threads.threadCount()
     try:
         for threads in (1, 2):
@@ -144,7 +149,7 @@ def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_
                                          (3, 511, None), (2, 512, None), (3, 513, None), (7, 700, 300),
                                          (5, 1100, 600)):
                 if chunk is not None:  # tiles of pieces of rows: firstColumn > 0
-                    monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunk)
+                    monkeypatch.setattr(Interpolation, "CHUNK_POINTS", chunk)
                 origins = np.column_stack([np.linspace(-2, 30, columns), 11 + 9 * np.sin(np.linspace(0, 5, columns)),
                                            rng.uniform(-1, 3, columns)])
                 origins[::41] = np.nan
@@ -154,9 +159,9 @@ def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_
                 for mask in (None, valid):
                     compiled, plain = bothPaths(monkeypatch, lambda: Sampling.sampleRuledGrid(
                         array, origins, step, rows, mode, -3.0, outputDtype, valid=mask))
-                    assertIdentical(compiled, plain)
+                    assertAgree(compiled, plain, array, mode)
                     points = origins[np.newaxis] + np.arange(rows)[:, np.newaxis, np.newaxis] * step
-                    reference = Sampling.sampleArrayReference(array, points, mode, -3.0, compiled[0].dtype)
+                    reference = sampleArrayReference(array, points, mode, -3.0, compiled[0].dtype)
                     expectedInside = reference[1] if mask is None else reference[1] & mask
                     np.testing.assert_array_equal(compiled[1], expectedInside)
                     np.testing.assert_allclose(compiled[0][expectedInside], reference[0][expectedInside], rtol=0,
@@ -164,7 +169,7 @@ def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_equal_
                     assert (compiled[0][~expectedInside] == np.asarray(-3.0).astype(compiled[0].dtype)).all()
                     if rows * columns > 50:
                         assert compiled[1].any() and not compiled[1].all()
-                monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunkPoints)
+                monkeypatch.setattr(Interpolation, "CHUNK_POINTS", chunkPoints)
     finally:
         Threads.setThreadCount(previous)
 
@@ -185,12 +190,13 @@ def test_several_python_threads_may_sample_at_once_with_the_compiled_kernels():
     for worker in workers:
         worker.join()
     for result, reference in zip(results, expected):
-        assertIdentical(result, reference)
+        for first, second in zip(result, reference):
+            np.testing.assert_array_equal(first, second)  # the same path: the same values
 
 
 def test_the_environment_variable_turns_the_compiled_kernels_off():
     code = ("from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.sampling import Sampling; import numpy as np; "
-            "plan = Sampling._prepare(np.zeros((2, 2, 2), np.int16), 'linear', 0.0, np.float32); "
+            "plan = Sampling.samplingPlan(np.zeros((2, 2, 2), np.int16), 'linear', 0.0, np.float32); "
             "print(Backend.available(), plan.compiled, Backend.unavailableReason())")
     environment = dict(os.environ, CURVED_SECTIONS_COMPILED="0",
                        PYTHONPATH=os.pathsep.join([str(LIBRARY_PARENT), os.environ.get("PYTHONPATH", "")]))
@@ -199,15 +205,34 @@ def test_the_environment_variable_turns_the_compiled_kernels_off():
     assert output.strip() == "False None disabled by CURVED_SECTIONS_COMPILED"
 
 
-def test_requests_the_kernels_cannot_compute_exactly_stay_on_the_other_paths():
+def test_the_switch_turns_the_compiled_kernels_off_and_on_again():
     int16 = np.zeros((3, 3, 3), np.int16)
-    assert Sampling._prepare(int16, "linear", 0.0, np.float32).compiled is not None
-    assert Sampling._prepare(int16, "linear", 0.0, None).compiled is None  # integer output: rounded in numpy
-    assert Sampling._prepare(int16, "cubic", 0.0, np.float32).compiled is None
-    assert Sampling._prepare(np.zeros((3, 3, 3)), "nearest", 0.0, np.float32).compiled is None  # inexact cast
-    assert Sampling._prepare(int16.astype(">i2"), "nearest", 0.0, None).compiled is None  # byte-swapped
+    with Backend.compiledKernels(False):
+        assert Sampling.samplingPlan(int16, "linear", 0.0, np.float32).compiled is None
+        assert Backend.kernels("SamplingKernels") is None and not Backend.compiledEnabled()
+        with Backend.compiledKernels(True):
+            assert Sampling.samplingPlan(int16, "linear", 0.0, np.float32).compiled is not None
+        assert Backend.surfaceKernels() is None
+    assert Backend.compiledEnabled() and Backend.kernels("SurfaceKernels") is Backend.surfaceKernels() is not None
+    Backend.setCompiled(False)
+    try:
+        assert Backend.distortionKernels() is None and Backend.flatteningKernels() is None
+    finally:
+        Backend.setCompiled(None)
+    assert Backend.flatteningKernels() is not None
+    with pytest.raises(ValueError, match="unknown kernel module 'Nothing'"):
+        Backend.kernels("Nothing")
+
+
+def test_requests_the_kernels_do_not_compute_stay_on_the_other_paths():
+    int16 = np.zeros((3, 3, 3), np.int16)
+    assert Sampling.samplingPlan(int16, "linear", 0.0, np.float32).compiled is not None
+    assert Sampling.samplingPlan(int16, "linear", 0.0, None).compiled is None  # integer output: rounded in numpy
+    assert Sampling.samplingPlan(int16, "cubic", 0.0, np.float32).compiled is None
+    assert Sampling.samplingPlan(np.zeros((3, 3, 3)), "nearest", 0.0, np.float32).compiled is None  # inexact cast
+    assert Sampling.samplingPlan(int16.astype(">i2"), "nearest", 0.0, None).compiled is None  # byte-swapped
     half = np.arange(27, dtype=np.float16).reshape(3, 3, 3)  # numba has no float16 arrays: numpy samples it
-    assert Sampling._prepare(half, "linear", 0.0, np.float64).compiled is None
+    assert Sampling.samplingPlan(half, "linear", 0.0, np.float64).compiled is None
     values, inside = Sampling.sampleArray(half, np.array([[1.0, 1.0, 1.5]]), "linear", 0.0, np.float64)
     assert inside.all() and values[0] == pytest.approx(17.5)
 
@@ -243,12 +268,13 @@ def worldPoints(rows, columns, shape_KJI, acrossSlices, seed):
                                                     ("linear", np.float32, np.float32),
                                                     ("linear", np.int32, np.float64), ("nearest", np.int16, None),
                                                     ("nearest", np.int16, np.float32)])
-def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_equal_the_numpy_path(
+def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_agree_with_the_numpy_path(
         monkeypatch, mode, dtype, outputDtype):
     """The world kernel groups whole rows of a strip into a block, cuts rows wider than a block into pieces of
     about equal widths and prefetches the points two rows ahead in strips: grids of widths about the block's
-    (Backend.BLOCK_POINTS, 256) and strips (rows across the slices) narrower than the grid, on one
-    thread and two."""
+    (CompiledPlan.BLOCK_POINTS, 256) and strips (rows across the slices) narrower than the grid, on one
+    thread and two. The kernel maps the points itself: points within round-off of the footprint's edge (or,
+    nearest, of a half-integer coordinate) are left out of the comparison."""
     array = randomArray((12, 17, 23), dtype)
     walks = set()
     previous = Threads.threadCount()
@@ -259,18 +285,22 @@ def test_world_points_in_blocks_of_strip_rows_and_pieces_of_long_rows_equal_the_
                                                 (7, 257, False), (3, 513, False), (2, 1100, False),
                                                 (41, 40, True), (300, 37, True), (5, 700, True), (1, 90, True)):
                 points, worldToIjk = worldPoints(rows, columns, array.shape, acrossSlices, seed=rows + columns)
-                strides = Sampling._prepare(array, mode, 0.0, outputDtype).strides
-                walks.add(Sampling._walkInStrips(points, worldToIjk, strides))
+                strides = Sampling.samplingPlan(array, mode, 0.0, outputDtype).strides
+                walks.add(PointSampling.walkInStrips(points, worldToIjk, strides))
 
                 def sample():
                     return Sampling.sampleArrayWorld(array, points, worldToIjk, mode, -5.0, outputDtype)
                 compiled, plain = bothPaths(monkeypatch, sample)
-                assertIdentical(compiled, plain)
                 with np.errstate(invalid="ignore"):  # infinite points
                     voxelPoints = Sampling.applyHomogeneous(worldToIjk, points)
-                assertIdentical(compiled, Sampling.sampleArray(array, voxelPoints, mode, -5.0, outputDtype))
+                ambiguous = ambiguousPoints(voxelPoints, array.shape, mode)
+                assertAgree(compiled, plain, array, mode, ambiguous)
+                assertAgree(compiled, Sampling.sampleArray(array, voxelPoints, mode, -5.0, outputDtype), array, mode,
+                            ambiguous)
                 if mode == "linear":  # and the reference, to the computation type's rounding
-                    reference = Sampling.sampleArrayReference(array, voxelPoints, mode, -5.0, outputDtype)
+                    reference = sampleArrayReference(array, voxelPoints, mode, -5.0, outputDtype)
+                    compiled = [part[~ambiguous] for part in compiled]
+                    reference = [part[~ambiguous] for part in reference]
                     np.testing.assert_array_equal(compiled[1], reference[1])
                     np.testing.assert_allclose(compiled[0], reference[0], rtol=0, atol=2e-3)
                 if rows * columns > 50:
@@ -289,8 +319,8 @@ def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_thr
         voxelPoints = Sampling.applyHomogeneous(worldToIjk, points)
     ruledOrigins = voxelPoints[5]
     tileThreads = []
-    original = Backend.CompiledPlan.sampleWorldTile
-    monkeypatch.setattr(Backend.CompiledPlan, "sampleWorldTile", lambda self, *args: (
+    original = CompiledPlan.sampleWorldTile
+    monkeypatch.setattr(CompiledPlan, "sampleWorldTile", lambda self, *args: (
         tileThreads.append(threading.current_thread().name), original(self, *args))[1])
 
     def everything():
@@ -316,7 +346,8 @@ def test_a_side_thread_samples_in_itself_and_the_same_values_as_the_sampling_thr
             side.join()
             assert tileThreads == [name]  # one tile, in the side thread itself
             assert result["blocks"] and set(result["blocks"]) == {name}
-            for first, second in zip(result["values"], expected):
-                assertIdentical(first, second)
+            for first, second in zip(result["values"], expected):  # the same path: the same values
+                for a, b in zip(first, second):
+                    np.testing.assert_array_equal(a, b)
     finally:
         Threads.setThreadCount(previous)

@@ -240,10 +240,24 @@ def test_a_curve_cache_refuses_bad_curves_as_the_surface_does_and_keeps_a_bounde
     assert [curve.name for curve in surface.curves] == ["first", "second"]
     for offset in range(3 * BoundaryCurveCache.MINIMUM_SIZE):
         CoonsSurface([good[0] + offset, good[1] + offset], curveCache=cache)
-    assert len(cache._curves) == BoundaryCurveCache.MINIMUM_SIZE
+    assert len(cache) == BoundaryCurveCache.MINIMUM_SIZE
 
 
-def test_rows_per_patch_and_joined_side_splines_equal_their_first_form_bit_for_bit():
+def measuredRowsPerPatch(surface, stepMm):
+    """Each patch's rows measured on its own: its widest extent across (the largest distance between its curves at
+    MEASURE_SAMPLES values of u, or the length of a side as 64 chords) over stepMm."""
+    u = np.linspace(0.0, 1.0, CoonsSurface.MEASURE_SAMPLES)
+    rows = []
+    for k in range(surface.curveCount - 1):
+        t = np.linspace(surface.knotsMm[k], surface.knotsMm[k + 1], 64)
+        widest = max(np.linalg.norm(surface.curves[k + 1](u) - surface.curves[k](u), axis=-1).max(),
+                     *(np.linalg.norm(np.diff(side(t), axis=0), axis=-1).sum() for side in (surface.side0,
+                                                                                          surface.side1)))
+        rows.append(max(1, int(np.ceil(widest / stepMm))))
+    return rows
+
+
+def test_rows_per_patch_are_each_patchs_widest_extent_and_joined_side_splines_are_each_side():
     rng = np.random.default_rng(11)
     for trial in range(60):
         count = int(rng.integers(2, 8))
@@ -252,7 +266,7 @@ def test_rows_per_patch_and_joined_side_splines_equal_their_first_form_bit_for_b
                   for k in range(count)]
         surface = CoonsSurface(curves)
         for stepMm in (0.1, 0.37, 1.0, 4.0):
-            assert surface._rowsPerPatch(stepMm) == surface._rowsPerPatchReference(stepMm)
+            assert surface.gridLayout(stepMm)[1] == measuredRowsPerPatch(surface, stepMm)
         t = np.concatenate([rng.uniform(0.0, surface.knotsMm[-1], 50), surface.knotsMm])
         joined = NaturalCubicSpline.joined((surface.side0, surface.side1))
         for derivative in (0, 1):
@@ -279,7 +293,8 @@ def test_splines_made_together_are_those_made_one_by_one_bit_for_bit():
             assert np.array_equal(spline(t), alone(t)) and np.array_equal(spline(t, 1), alone(t, 1))
     surface = CoonsSurface(wavyCurves(5))
     for side, column in ((surface.side0, 0), (surface.side1, -1)):
-        alone = NaturalCubicSpline(surface.knotsMm, surface._measureSamples[:, column])
+        ends = np.stack([curve(np.linspace(0.0, 1.0, CoonsSurface.MEASURE_SAMPLES))[column] for curve in surface.curves])
+        alone = NaturalCubicSpline(surface.knotsMm, ends)
         assert np.array_equal(side.secondDerivatives, alone.secondDerivatives)
         assert np.array_equal(side.pieceCoefficients(), alone.pieceCoefficients())
     with pytest.raises(CurvedSectionsError, match="knots must increase"):

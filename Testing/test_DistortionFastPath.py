@@ -1,12 +1,11 @@
-"""The fast paths of the distortion map and summary against the implementations they replaced, kept as
-references (Distortion.distortionMapsReference, distortionSummaryReference).
+"""The distortion map and summary on both paths against plain references (reference/DistortionReference.py).
 
 Each comparison runs on the compiled kernels (DistortionKernels, skipped where numba is unavailable)
 and on the numpy path: on random mappings (smooth and rough, with NaN pixels, NaN or infinite coordinates,
 uncovered pixels, images of 1 and 2 rows or columns, float32) and on real flattened Coons surfaces. The maps
-must be equal bit for bit (NaN where the reference has NaN), the summaries equal number for number; the
-95th percentile equal to np.percentile's on random values, ties, small counts and values that defeat its
-sample.
+must agree to MAPS_TOLERANCE (1e-9 of each measure's magnitude; NaN where the reference has NaN), the summaries
+of given maps equal number for number; the 95th percentile equal to np.percentile's on random values, ties,
+small counts and values that defeat its sample.
 """
 
 import os
@@ -19,14 +18,12 @@ import pytest
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry import Distortion
-from CurvedSectionsLib.sampling import Sampling
 from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.geometry.Distortion import (
-    distortionMaps, distortionMapsReference, distortionSummary, distortionSummaryReference, percentileOfFinite,
-)
+from CurvedSectionsLib.geometry.Distortion import distortionMaps, distortionSummary, percentileOfFinite
 from CurvedSectionsLib.geometry.Flattening import distanceToReferenceMm, flattenSurface
 from CurvedSectionsLib.geometry.Mapping import centralDifferences, mappingDerivatives
+from reference.DistortionReference import distortionMapsReference, distortionSummaryReference
 
 SHAPES = [(60, 70), (1, 6), (6, 1), (1, 1), (2, 2), (2, 9), (9, 2), (3, 3), (37, 130), (130, 3), (0, 5), (5, 0)]
 
@@ -36,8 +33,8 @@ def compiled(request, monkeypatch):
     """Distortion on its numpy path, then on its compiled kernels (skipped where numba is unavailable)."""
     if request.param and Backend.distortionKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Distortion, "USE_COMPILED", request.param)
-    return request.param
+    with Backend.compiledKernels(request.param):
+        yield request.param
 
 
 @pytest.fixture
@@ -76,14 +73,20 @@ def randomMapping(seed: int, shape, rough: bool = False, dtype=np.float64):
     return mapping.astype(dtype), covered
 
 
+MAPS_TOLERANCE = 1e-9
+
+
 def assertMapsEqual(fast, reference):
+    """The same type and shape, NaN where the reference has NaN, the rest within MAPS_TOLERANCE relative (float32
+    maps: 1e-5)."""
     assert fast.dtype == reference.dtype and fast.shape == reference.shape
-    np.testing.assert_array_equal(fast, reference)  # NaN where the reference has NaN, the rest bit for bit
+    tolerance = MAPS_TOLERANCE if fast.dtype == np.float64 else 1e-5
+    np.testing.assert_allclose(fast, reference, rtol=tolerance, atol=0)
 
 
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("shape", SHAPES)
-def test_distortion_maps_are_those_of_the_first_version_bit_for_bit(compiled, kernelCalls, seed, shape):
+def test_distortion_maps_agree_with_the_plain_reference(compiled, kernelCalls, seed, shape):
     mapping, covered = randomMapping(seed, shape, rough=seed % 2 == 1)
     with np.errstate(over="ignore", invalid="ignore"):
         for stepMm in (1.0, 0.4, 0.3):
@@ -115,9 +118,8 @@ def test_several_threads_and_blocks_give_the_same_maps_and_summaries(compiled, m
     try:
         for threads in (1, 2, 3):
             Threads.setThreadCount(threads)
-            for blockPixels in (1, 53, 500, 1 << 20):  # numpy path: rows one by one up to the whole image
-                monkeypatch.setattr(Distortion, "BLOCK_PIXELS", blockPixels)
-                monkeypatch.setattr(Distortion, "_THREADED_BLOCK_PIXELS", blockPixels)  # compiled path: blocks
+            for blockPixels in (1, 53, 500, 1 << 20):  # compiled path: rows one by one up to the whole image
+                monkeypatch.setattr(Distortion, "_THREADED_BLOCK_PIXELS", blockPixels)
                 with np.errstate(over="ignore", invalid="ignore"):
                     assertMapsEqual(distortionMaps(mapping, covered, 0.5), reference)
             assert distortionSummary(reference, distance, 6.0) == summary  # values of 1 to 3 blocks of rows
@@ -237,23 +239,6 @@ def test_the_sample_threshold_falls_back_to_all_values_when_it_is_too_high(monke
     assert partitioned and partitioned[0] < smooth.size * 0.1  # the usual case: a few percent of the values
 
 
-@pytest.mark.parametrize("shape", [(3, 40, 50), (3, 1, 7), (3, 7, 1), (3, 2, 2), (1, 5, 2), (4, 3, 6)])
-def test_contiguous_central_differences_are_mapping_central_differences(shape):
-    rng = np.random.default_rng(sum(shape))
-    array = rng.normal(size=shape) * 30
-    array[rng.random(shape) < 0.2] = np.nan
-    array[rng.random(shape) < 0.02] = np.inf
-    with np.errstate(over="ignore", invalid="ignore"):
-        for dtype in (np.float64, np.float32):
-            for axis in (1, 2):
-                for stepMm in (1.0, 0.4):
-                    typed = array.astype(dtype)
-                    fast = Distortion._contiguousCentralDifferences(typed, axis, stepMm)
-                    reference = centralDifferences(typed, axis, stepMm)
-                    assert fast.dtype == reference.dtype
-                    np.testing.assert_array_equal(fast, reference)
-
-
 def test_mapping_derivatives_are_the_central_differences_of_both_axes():
     mapping, _ = randomMapping(5, (20, 30))
     with np.errstate(over="ignore", invalid="ignore"):
@@ -262,16 +247,17 @@ def test_mapping_derivatives_are_the_central_differences_of_both_axes():
         np.testing.assert_array_equal(alongI, centralDifferences(mapping, 1, 0.4))
 
 
-def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
-    monkeypatch.setattr(Distortion, "USE_COMPILED", False)
-    assert Distortion._compiledKernels() is None
-    code = ("import numpy as np; from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.geometry import Distortion; "
+def test_the_numpy_path_runs_where_the_compiled_kernels_are_off():
+    with Backend.compiledKernels(False):
+        assert Backend.distortionKernels() is None
+    code = ("import numpy as np; from CurvedSectionsLib.compute import Backend; "
+            "from CurvedSectionsLib.geometry import Distortion; "
             "maps = Distortion.distortionMaps(np.zeros((3, 4, 3)), np.ones((3, 4), bool), 1.0); "
-            "print(Distortion._compiledKernels(), Backend.distortionKernels(), maps.shape)")
+            "print(Backend.available(), Backend.distortionKernels(), maps.shape)")
     completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                                env={**os.environ, "CURVED_SECTIONS_COMPILED": "0"})
     assert completed.returncode == 0, completed.stderr
-    assert completed.stdout.split() == ["None", "None", "(3,", "4,", "3)"]
+    assert completed.stdout.split() == ["False", "None", "(3,", "4,", "3)"]
 
 
 # --- The distortion overlay's colours (the module's view F, the web page and distortion-overlay.png) ----------

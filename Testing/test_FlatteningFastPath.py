@@ -221,13 +221,13 @@ def assertSameBits(actual, expected, name=""):
 @pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "compiled"])
 @pytest.mark.parametrize("blending", ["hermite", "linear"])
 @pytest.mark.parametrize("seed", range(6))
-def test_iso_curves_and_their_points_are_the_first_versions_bit_for_bit(monkeypatch, compiled, seed, blending):
+def test_iso_curves_and_their_points_are_the_first_versions_bit_for_bit(compiledSwitch, compiled, seed, blending):
     """isoCurves (the compiled sums and the numpy path's rows of whole patches) and evaluate, derivativeT,
     patchAndLocal (on planes of coordinates, one iso-curve's table or whole patches gathered) as first written,
     on columns and t of every shape they take, t at the shared curves and outside [0, tMax] included."""
     if compiled and Backend.surfaceKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+    compiledSwitch(compiled)
     surface = randomSurface(seed, folded=seed % 2 == 1, blending=blending)
     rng = np.random.default_rng(seed + 200)
     u = np.concatenate(([0.0, 1.0, -0.25, 1.5, 0.5, 0.5], rng.uniform(0.0, 1.0, 40)))
@@ -257,11 +257,11 @@ def test_iso_curves_and_their_points_are_the_first_versions_bit_for_bit(monkeypa
 
 
 @pytest.mark.parametrize("seed, folded, blending, mirrored, u0, normal", flatteningCases())
-def test_the_reference_curve_and_the_lines_are_the_first_versions_bit_for_bit(compiled, monkeypatch, seed, folded,
+def test_the_reference_curve_and_the_lines_are_the_first_versions_bit_for_bit(compiled, compiledSwitch, seed, folded,
                                                                              blending, mirrored, u0, normal):
     """referenceCurve, planeNormal, flattenReferenceCurve, transversalTangent and lineOrigins (on planes of
     coordinates, or compiled point by point) against their first versions: the same bits."""
-    monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
+    compiledSwitch(compiled)
     surface = randomSurface(seed, folded, blending, mirrored)
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8)
     reference = flattened.reference

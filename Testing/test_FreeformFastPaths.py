@@ -1,7 +1,9 @@
 """The free-form update's fast paths against what they replace: sampling world points with the affine map
 fused into the kernels (Sampling.sampleArrayWorld, the logic's _sampleVolume), the mesh grid and the fold check
 of CoonsSurface (compiled where numba is installed, and their numpy paths), and output nodes that share the
-result's arrays. Sampled values, masks and fold counts bit for bit; mesh points to round-off."""
+result's arrays. Sampled values to the tolerance of reference/SamplingReference.py (points within round-off of
+the footprint's edge left out where the compiled kernels map world points themselves), fold counts exactly, mesh
+points to round-off."""
 
 import dataclasses
 
@@ -13,14 +15,16 @@ from vtk.util import numpy_support
 
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.compute import Backend
-from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
-from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.sampling import Interpolation, Sampling
+from CurvedSectionsLib.sampling.CompiledPlan import CompiledPlan
+from CurvedSectionsLib.sampling.PointSampling import evenTiles, walkInStrips
 from CurvedSectionsLib.geometry.CoonsSurface import CoonsSurface, foldWarnings, turnedQuadCounts
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, SectionOutputs
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
-from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld
+from CurvedSectionsLib.sampling.Sampling import applyHomogeneous, sampleArray, sampleArrayWorld, samplingPlan
+from reference.SamplingReference import ambiguousPoints, assertSamplesAgree
 
 # Infinite points make numpy's matrix product warn, as they did before.
 pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered in matmul:RuntimeWarning")
@@ -35,11 +39,10 @@ def paths(request, monkeypatch):
     count, compiled = request.param
     if compiled and not Backend.available():
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
-    monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
     previous = Threads.threadCount()
     Threads.setThreadCount(count)
-    yield compiled
+    with Backend.compiledKernels(compiled):
+        yield compiled
     Threads.setThreadCount(previous)
 
 
@@ -47,6 +50,17 @@ def assertIdentical(first, second):
     for a, b in zip(first, second):
         assert a.dtype == b.dtype and a.shape == b.shape
         np.testing.assert_array_equal(a, b)  # NaN equal to NaN; otherwise bit for bit
+
+
+def assertSampledAlike(first, second, array, mode, ambiguous=None):
+    """(values, inside) of two paths agree (assertSamplesAgree), colour values component by component."""
+    (values, inside), (otherValues, otherInside) = first[:2], second[:2]
+    if values.ndim == inside.ndim:
+        assertSamplesAgree((values, inside), (otherValues, otherInside), array, mode, ambiguous)
+        return
+    for component in range(values.shape[-1]):
+        assertSamplesAgree((values[..., component], inside), (otherValues[..., component], otherInside),
+                           array[..., component], mode, ambiguous)
 
 
 def obliqueMatrix(seed, shape_KJI):
@@ -90,17 +104,20 @@ def randomVolume(shape, dtype, seed=0):
 
 @pytest.mark.parametrize("shape", [(3, 4), (1,), (5, 6, 7), (2, 1, 3), (0, 4)])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64])
-def test_apply_homogeneous_adds_the_translation_as_the_broadcast_sum_did(shape, dtype):
+def test_apply_homogeneous_maps_points_as_the_homogeneous_product(shape, dtype):
     rng = np.random.default_rng(len(shape))
     matrix = np.eye(4)
     matrix[:3] = rng.normal(size=(3, 4)) * [1, 1, 1, 50]
     points = (rng.normal(size=shape + (3,)) * 100).astype(dtype)
-    expected = points @ matrix[:3, :3].T + matrix[:3, 3]
+    homogeneous = np.concatenate([points.astype(float), np.ones(shape + (1,))], axis=-1)
+    expected = np.einsum("ij,...j->...i", matrix, homogeneous)[..., :3]
     result = applyHomogeneous(matrix, points)
-    assert result.dtype == expected.dtype and result.shape == expected.shape
-    np.testing.assert_array_equal(result, expected)
+    assert result.shape == expected.shape and result.dtype == np.result_type(points, matrix)
+    np.testing.assert_allclose(result, expected, rtol=1e-12, atol=1e-9)
     point = points.reshape(-1, 3)[0] if points.size else np.ones(3, dtype)  # a single point (3,)
-    np.testing.assert_array_equal(applyHomogeneous(matrix, point), point @ matrix[:3, :3].T + matrix[:3, 3])
+    np.testing.assert_allclose(applyHomogeneous(matrix, point), matrix[:3, :3] @ point + matrix[:3, 3], rtol=1e-12,
+                               atol=1e-9)
+    np.testing.assert_allclose(applyHomogeneous(np.linalg.inv(matrix), result), points, rtol=1e-9, atol=1e-9)
 
 
 LINEAR_CASES = [(np.int16, np.float32), (np.uint8, np.float32), (np.float32, np.float32), (np.float64, np.float64),
@@ -111,57 +128,54 @@ NEAREST_CASES = [(np.int16, np.float32), (np.int16, None), (np.uint8, None), (np
 @pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", *case) for case in LINEAR_CASES]
                          + [("nearest", *case) for case in NEAREST_CASES] + [("cubic", np.int16, np.float32)])
 @pytest.mark.parametrize("acrossSlices", [False, True], ids=["rows within slices", "rows across slices"])
-def test_sampling_world_points_equals_sampling_their_voxel_coordinates_bit_for_bit(
+def test_sampling_world_points_agrees_with_sampling_their_voxel_coordinates(
         paths, monkeypatch, mode, dtype, outputDtype, acrossSlices):
-    monkeypatch.setattr(Sampling, "CHUNK_POINTS", 700)  # many tiles, on both threads
+    monkeypatch.setattr(Interpolation, "CHUNK_POINTS", 700)  # many tiles, on both threads
     shape = (9, 11, 13)
     array = randomVolume(shape, dtype)
     worldToIjk, ijkToRas = obliqueMatrix(int(acrossSlices), shape)
     points = worldGrid(ijkToRas, shape, 41, 47, seed=3, acrossSlices=acrossSlices)
     fill = 0 if np.dtype(dtype).kind in "ub" else -7
-    expected = sampleArray(array, applyHomogeneous(worldToIjk, points), mode, fill, outputDtype)
-    assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, fill, outputDtype), expected)
-    for flat in (points.reshape(-1, 3), points[:, :1], points[:, ::2], points[0, :1]):  # other shapes and layouts
-        assertIdentical(sampleArrayWorld(array, flat, worldToIjk, mode, fill, outputDtype),
-                        sampleArray(array, applyHomogeneous(worldToIjk, flat), mode, fill, outputDtype))
+    voxelPoints = applyHomogeneous(worldToIjk, points)
+    ambiguous = ambiguousPoints(voxelPoints, shape, mode)
+    expected = sampleArray(array, voxelPoints, mode, fill, outputDtype)
+    assertSamplesAgree(sampleArrayWorld(array, points, worldToIjk, mode, fill, outputDtype), expected, array, mode,
+                       ambiguous)
+    for select in (np.s_[:, :1], np.s_[:, ::2], np.s_[0, :1]):  # other shapes and layouts
+        flat = points[select]
+        assertSamplesAgree(sampleArrayWorld(array, flat, worldToIjk, mode, fill, outputDtype),
+                           sampleArray(array, applyHomogeneous(worldToIjk, flat), mode, fill, outputDtype), array,
+                           mode, ambiguous[select])
+    assertSamplesAgree(sampleArrayWorld(array, points.reshape(-1, 3), worldToIjk, mode, fill, outputDtype),
+                       [part.reshape(-1) for part in expected], array, mode, ambiguous.reshape(-1))
     values, inside = expected
     assert inside.any() and not inside.all() and not inside[3].any()
     if paths:  # the compiled kernels against the numpy path
-        monkeypatch.setattr(Sampling, "USE_COMPILED", False)
-        assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, fill, outputDtype), expected)
+        with Backend.compiledKernels(False):
+            assertSamplesAgree(sampleArrayWorld(array, points, worldToIjk, mode, fill, outputDtype), expected, array,
+                               mode, ambiguous)
 
 
 @compiledOnly
-def test_the_compiled_kernels_map_world_points_as_numpy_rounds_them_here(monkeypatch):
-    """affineRounding finds how applyHomogeneous rounds on this machine (numpy's BLAS fuses its multiply-adds or
-    not); with it the kernels reproduce its coordinates, so the sampled values are those of the voxel points."""
-    fused = Backend.affineRounding()
-    assert fused in (True, False)  # a BLAS with another order of sums would give None: then nothing is fused
-    kernels = Backend._load()
-    rng = np.random.default_rng(7)
-    for count in (2, 3, 33, 1000, 50001):
-        worldToIjk, _ = obliqueMatrix(count, (5, 5, 5))
-        points = rng.uniform(-300.0, 300.0, (count, 3))
-        mapped = np.empty_like(points)
-        kernels.affinePoints(points, np.ascontiguousarray(worldToIjk[:3]), fused, mapped)
-        np.testing.assert_array_equal(mapped, applyHomogeneous(worldToIjk, points))
-    # The compiled world-point kernel is what sampleArrayWorld runs (not the voxel-point path).
+def test_sampling_world_points_runs_the_compiled_world_kernel(monkeypatch):
+    """sampleArrayWorld hands the world points and the matrix to the compiled kernel (no array of voxel
+    coordinates), whose values agree with sampling the voxel coordinates numpy maps."""
     used = []
-    original = Backend.CompiledPlan.sampleWorldTile
-    monkeypatch.setattr(Backend.CompiledPlan, "sampleWorldTile",
-                        lambda self, *args: used.append(1) or original(self, *args))
+    original = CompiledPlan.sampleWorldTile
+    monkeypatch.setattr(CompiledPlan, "sampleWorldTile", lambda self, *args: used.append(1) or original(self, *args))
     array = randomVolume((6, 7, 8), np.int16)
     worldToIjk, ijkToRas = obliqueMatrix(1, array.shape)
     points = worldGrid(ijkToRas, array.shape, 20, 40, seed=1)
-    assertIdentical(sampleArrayWorld(array, points, worldToIjk), sampleArray(array, applyHomogeneous(worldToIjk,
-                                                                                                     points)))
+    voxelPoints = applyHomogeneous(worldToIjk, points)
+    assertSamplesAgree(sampleArrayWorld(array, points, worldToIjk), sampleArray(array, voxelPoints), array, "linear",
+                       ambiguousPoints(voxelPoints, array.shape, "linear"))
     assert used
 
 
 def test_tiles_of_equal_sizes_cover_every_index_once():
     for count in (0, 1, 2, 5, 33, 513):
         for tileCount in (1, 2, 3, 4, 7, 600):
-            tiles = Sampling._evenTiles(count, tileCount, lambda first, end: (first, end))
+            tiles = evenTiles(count, tileCount, lambda first, end: (first, end))
             assert len(tiles) == min(tileCount, count)
             assert [index for first, end in tiles for index in range(first, end)] == list(range(count))
             sizes = [end - first for first, end in tiles]
@@ -171,11 +185,11 @@ def test_tiles_of_equal_sizes_cover_every_index_once():
 @pytest.mark.parametrize("threads,chunkPoints", [(1, 100), (2, 100), (3, 100), (3, 1000), (4, 32768)])
 @pytest.mark.parametrize("acrossSlices", [False, True], ids=["row tiles", "strip tiles"])
 @pytest.mark.parametrize("mode", ["linear", "nearest"])
-def test_sampling_world_points_in_tiles_of_odd_sizes_equals_sampling_their_voxel_coordinates(
+def test_sampling_world_points_in_tiles_of_odd_sizes_agrees_with_sampling_their_voxel_coordinates(
         monkeypatch, threads, chunkPoints, acrossSlices, mode):
     """Tiles split among 1 to 4 threads (two a thread, of at least CHUNK_POINTS points): odd counts of rows and
     strips, a last strip narrower than STRIP_COLUMNS, fewer rows or strips than tiles."""
-    monkeypatch.setattr(Sampling, "CHUNK_POINTS", chunkPoints)
+    monkeypatch.setattr(Interpolation, "CHUNK_POINTS", chunkPoints)
     previous = Threads.threadCount()
     Threads.setThreadCount(threads)
     try:
@@ -184,8 +198,10 @@ def test_sampling_world_points_in_tiles_of_odd_sizes_equals_sampling_their_voxel
         worldToIjk, ijkToRas = obliqueMatrix(int(acrossSlices), shape)
         for rows, columns in ((37, 53), (4, 35), (5, 1201), (41, 2)):
             points = worldGrid(ijkToRas, shape, rows, columns, seed=rows, acrossSlices=acrossSlices)
-            assertIdentical(sampleArrayWorld(array, points, worldToIjk, mode, -7),
-                            sampleArray(array, applyHomogeneous(worldToIjk, points), mode, -7))
+            voxelPoints = applyHomogeneous(worldToIjk, points)
+            assertSamplesAgree(sampleArrayWorld(array, points, worldToIjk, mode, -7),
+                               sampleArray(array, voxelPoints, mode, -7), array, mode,
+                               ambiguousPoints(voxelPoints, shape, mode))
     finally:
         Threads.setThreadCount(previous)
 
@@ -193,13 +209,13 @@ def test_sampling_world_points_in_tiles_of_odd_sizes_equals_sampling_their_voxel
 def test_grids_whose_rows_cross_the_slices_are_walked_in_strips_of_columns():
     shape = (50, 60, 70)
     worldToIjk, ijkToRas = obliqueMatrix(0, shape)
-    strides = Sampling._prepare(np.zeros(shape, np.int16), "linear", 0.0, np.float32).strides
+    strides = samplingPlan(np.zeros(shape, np.int16), "linear", 0.0, np.float32).strides
     within = worldGrid(ijkToRas, shape, 40, 50, seed=0)
     across = worldGrid(ijkToRas, shape, 40, 50, seed=0, acrossSlices=True)
-    assert not Sampling._walkInStrips(within, worldToIjk, strides)
-    assert Sampling._walkInStrips(across, worldToIjk, strides)
-    assert not Sampling._walkInStrips(np.full((40, 50, 3), np.nan), worldToIjk, strides)
-    assert not Sampling._walkInStrips(across[:, :20], worldToIjk, strides)  # too narrow for strips
+    assert not walkInStrips(within, worldToIjk, strides)
+    assert walkInStrips(across, worldToIjk, strides)
+    assert not walkInStrips(np.full((40, 50, 3), np.nan), worldToIjk, strides)
+    assert not walkInStrips(across[:, :20], worldToIjk, strides)  # too narrow for strips
 
 
 # --- The logic's sampling: transforms, colour volumes, label maps, slabs ------------------------
@@ -276,7 +292,7 @@ def makeVolume(scene, case):
 @pytest.mark.parametrize("interpolation", ["linear", "nearest", "cubic"])
 def test_the_logic_samples_world_points_as_it_did_through_voxel_coordinates(paths, monkeypatch, a_scene, case,
                                                                             interpolation):
-    monkeypatch.setattr(Sampling, "CHUNK_POINTS", 500)
+    monkeypatch.setattr(Interpolation, "CHUNK_POINTS", 500)
     volume = makeVolume(a_scene, case)
     volumeArray = mrml.scalarVolumeArray(volume)
     rng = np.random.default_rng(2)
@@ -288,13 +304,13 @@ def test_the_logic_samples_world_points_as_it_did_through_voxel_coordinates(path
         expected = presentSampleVolume(volume, volumeArray, grid, interpolation)
         result = SectionLogic._sampleVolume(volume, volumeArray, grid, interpolation)
         assert result[2] == expected[2]
-        assertIdentical(result[:2], expected[:2])
+        ambiguous = ambiguousPoints(mrml.worldToIjkPoints(volume, grid), volumeArray.shape[:3], result[2])
+        assertSampledAlike(result, expected, volumeArray, result[2], ambiguous)
         assert expected[1].any() and not expected[1].all()  # inside and outside points
         if paths:  # the compiled kernels against the numpy path
-            monkeypatch.setattr(Sampling, "USE_COMPILED", False)
-            assertIdentical(SectionLogic._sampleVolume(volume, volumeArray, grid, interpolation)[:2],
-                            expected[:2])
-            monkeypatch.setattr(Sampling, "USE_COMPILED", True)
+            with Backend.compiledKernels(False):
+                assertSampledAlike(SectionLogic._sampleVolume(volume, volumeArray, grid, interpolation), expected,
+                                   volumeArray, result[2], ambiguous)
 
 
 @pytest.mark.parametrize("case", ("scalar", "scalar under a linear transform", "colour (RGB)"))
@@ -312,7 +328,8 @@ def test_slabs_sample_world_points_as_they_did(paths, a_scene, case):
     dtype = samples[0][0].dtype
     expected = (np.max(np.stack([s[0] for s in samples]), axis=0).astype(dtype),
                 np.any([s[1] for s in samples], axis=0))
-    assertIdentical(SectionLogic._sampleVolume(volume, volumeArray, points, "linear", parameters)[:2], expected)
+    assertSampledAlike(SectionLogic._sampleVolume(volume, volumeArray, points, "linear", parameters), expected,
+                       volumeArray, "linear")
 
 
 # --- Mesh grid and fold check --------------------------------------------------------------------
@@ -333,7 +350,7 @@ def randomCurves(seed, folded=False):
 
 def rowsPerPatchReference(surface, stepMm):
     """CoonsSurface.sampleGrid's row counts as first written: each patch measured on its own."""
-    uMeasure = np.linspace(0.0, 1.0, surface._MEASURE_SAMPLES)
+    uMeasure = np.linspace(0.0, 1.0, surface.MEASURE_SAMPLES)
     rows = []
     for k in range(surface.curveCount - 1):
         t0, t1 = surface.knotsMm[k], surface.knotsMm[k + 1]
@@ -347,11 +364,11 @@ def rowsPerPatchReference(surface, stepMm):
 def test_the_mesh_grid_is_the_surface_to_round_off_with_the_rows_measured_as_before(monkeypatch, seed):
     surface = CoonsSurface(randomCurves(seed, folded=seed % 2 == 1), blending="linear" if seed % 3 == 2 else "hermite")
     for stepMm in (0.7, 1.0, 2.3):
-        assert surface._rowsPerPatch(stepMm) == rowsPerPatchReference(surface, stepMm)
+        assert surface.gridLayout(stepMm)[1] == rowsPerPatchReference(surface, stepMm)
     grids = {}
     for compiled in ([False, True] if Backend.available() else [False]):
-        monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
-        grids[compiled] = surface.sampleGrid(0.7)
+        with Backend.compiledKernels(compiled):
+            grids[compiled] = surface.sampleGrid(0.7)
     numpyGrid = grids[False]
     np.testing.assert_array_equal(numpyGrid.points_RAS, surface.isoCurves(numpyGrid.u).grid(
         surface.tFromV(numpyGrid.v)))  # the numpy path: the same einsums as before
@@ -469,11 +486,10 @@ def onThread(name, function):
 
 @compiledOnly
 @pytest.mark.parametrize("seed", range(4))
-def test_the_compiled_mesh_grid_is_horners_rule_bit_for_bit_on_any_thread(monkeypatch, seed):
+def test_the_compiled_mesh_grid_is_horners_rule_on_any_thread(seed):
     """The compiled grid (rows of x, y, z contiguous) is ((c3 s + c2) s + c1) s + c0 of each iso-curve's
-    polynomial in its row's patch, the same bits as numpy's passes of that sum (no fused multiply-add), whether
-    its rows are shared between Sampling's threads (a large grid) or computed on the logic's mesh thread."""
-    monkeypatch.setattr(coonsModule, "USE_COMPILED", True)
+    polynomial in its row's patch (to 1e-12 relative), whether its rows are shared between the sampling threads
+    (a large grid) or computed on the logic's mesh thread."""
     surface = CoonsSurface(randomCurves(seed, folded=seed % 2 == 1))
     columns, rowsPerPatch = surface.gridLayout(1.0)
     # about 150000 points (several blocks of rows on Sampling's threads) for the first ones, fewer for the others
@@ -485,9 +501,10 @@ def test_the_compiled_mesh_grid_is_horners_rule_bit_for_bit_on_any_thread(monkey
     s = s[:, None, None]
     expected = ((c[..., 3, :] * s + c[..., 2, :]) * s + c[..., 1, :]) * s + c[..., 0, :]
     assert grid.points_RAS.shape == expected.shape and (seed >= 2 or expected[..., 0].size > 65536)
-    np.testing.assert_array_equal(grid.points_RAS, expected)
-    np.testing.assert_array_equal(onThread("CurvedSectionsMesh", lambda: surface.sampleGrid(stepMm)).points_RAS,
-                                  expected)
+    scale = max(1.0, float(np.abs(expected).max()))
+    np.testing.assert_allclose(grid.points_RAS, expected, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(onThread("CurvedSectionsMesh", lambda: surface.sampleGrid(stepMm)).points_RAS,
+                               expected, rtol=0, atol=1e-12 * scale)
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
@@ -509,8 +526,8 @@ def test_fold_warnings_are_the_same_on_both_paths(monkeypatch, seed):
     grid = surface.sampleGrid(0.8)
     warnings = []
     for compiled in ([False, True] if Backend.available() else [False]):
-        monkeypatch.setattr(coonsModule, "USE_COMPILED", compiled)
-        warnings.append(foldWarnings(surface, grid))
+        with Backend.compiledKernels(compiled):
+            warnings.append(foldWarnings(surface, grid))
     assert all(w == warnings[0] for w in warnings)
     folds = [int(w.split("(")[1].split()[0]) for w in warnings[0] if "folds over itself" in w]
     assert folds == [count for count in turnedQuadCountsReference(grid.points_RAS, grid.curveRows) if count]

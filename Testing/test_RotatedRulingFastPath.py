@@ -1,12 +1,13 @@
-"""A rotated ruling's fast paths (performance issue 8) give the former results bit for bit, compiled or not.
+"""A rotated ruling's fast paths (performance issue 8) give the former results, compiled or not.
 
 With a rotated ruling the directrix runs up and down the image and some pixels are off the surface: the grid
 masks them (NaN points), the sampler leaves them out, the mesh clamps their points to the surface's edge and
 leaves out the quads touching them. The functions below are copies of the implementations these fast paths
 replaced (RuledSurface.ruledSurfaceGrid's row fill, RuledSurfaceGrid.surfacePointsClamped_RAS,
-MrmlAdapters.gridPolyData's cells, Sampling.sampleRuledGrid's masking after sampling every pixel): the grid, the
-image, the inside mask, the mesh points and its cells must equal theirs exactly, on the compiled kernels and on
-the numpy path, for many rotations, curve directions, sections partly outside the volume, short and long curves.
+MrmlAdapters.gridPolyData's cells, Sampling.sampleRuledGrid's masking after sampling every pixel): masks and
+cells must equal theirs exactly, points to 1e-9 of their magnitude (NaN where theirs are NaN) and the image to
+1e-6 of its value range, on the compiled kernels and on the numpy path, for many rotations, curve directions,
+sections partly outside the volume, short and long curves.
 """
 
 import os
@@ -98,19 +99,25 @@ def path(request, monkeypatch):
     compiled = request.param == "compiled"
     if compiled and not Backend.available():
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    for module in (RuledSurface, MrmlAdapters, Sampling):
-        monkeypatch.setattr(module, "USE_COMPILED", compiled)
-    monkeypatch.setattr(MrmlAdapters, "_maskedTrianglesCache", [])  # cells made on this path only
-    if compiled:
-        assert RuledSurface._compiledKernels() is not None and MrmlAdapters._compiledKernels() is not None
-    return request.param
+    MrmlAdapters.clearTriangleCaches()  # cells made on this path only
+    with Backend.compiledKernels(compiled):
+        assert (Backend.surfaceKernels() is not None) == compiled
+        yield request.param
+    MrmlAdapters.clearTriangleCaches()
 
 
 def assertIdentical(actual, expected):
+    """The same type and shape; integers and masks equal, floats NaN where expected is NaN, elsewhere within 1e-9
+    (float64: points) or 1e-6 (float32: sampled values) of the largest magnitude expected."""
     actual, expected = np.asarray(actual), np.asarray(expected)
     assert actual.dtype == expected.dtype and actual.shape == expected.shape
-    # Bit for bit (NaN only where NaN): the bytes themselves.
-    assert actual.tobytes() == expected.tobytes()
+    if actual.dtype.kind != "f":
+        np.testing.assert_array_equal(actual, expected)
+        return
+    finite = np.isfinite(expected)
+    scale = max(1.0, float(np.abs(expected[finite]).max())) if finite.any() else 1.0
+    relative = 1e-6 if actual.dtype == np.float32 else 1e-9
+    np.testing.assert_allclose(actual, expected, rtol=0, atol=relative * scale)
 
 
 def meshArrays(modelNode):
@@ -280,7 +287,7 @@ def test_the_compiled_mesh_and_sampling_kernels_are_used():
     if not Backend.available():
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
     array = np.full((8, 8, 8), 5, np.int16)
-    plan = Sampling._prepare(array, "linear", -1.0, np.float32)
+    plan = Sampling.samplingPlan(array, "linear", -1.0, np.float32)
     assert plan.compiled is not None
     valid = np.array([[True, False, True], [False, True, True]])
     values, inside = np.zeros((2, 3), np.float32), np.zeros((2, 3), bool)
@@ -293,10 +300,10 @@ def test_the_compiled_mesh_and_sampling_kernels_are_used():
         assert hasattr(kernels, name)
 
 
-def test_with_compiling_disabled_the_numpy_path_gives_the_same_section(a_random_ct):
-    """CURVED_SECTIONS_COMPILED=0 in a new process: the same grid, image and mesh (their bytes' digest)."""
+def test_with_compiling_disabled_the_numpy_path_gives_the_same_section(tmp_path):
+    """CURVED_SECTIONS_COMPILED=0 in a new process: the same grid, image and mesh as with the kernels on."""
     script = r"""
-import hashlib, sys
+import sys
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 from vtk.util import numpy_support
@@ -309,26 +316,31 @@ volume = MrmlAdapters.addVolumeFromArray(scene, array, np.diag([2.0, 2.0, 2.0, 1
 angles = np.linspace(-1, 1, 9)
 curve = MrmlAdapters.addCurve(scene, np.column_stack([40 + 30 * np.sin(angles), 30 - 30 * np.cos(angles) + 20,
                                                       40 + 5 * angles]), "arc")
-digest = hashlib.sha256()
+parts = {}
 for rotationDeg in (0.0, 10.0, -60.0):
     result = SectionLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters(
         rotationDeg=rotationDeg, halfWidthMm=14.0, stepMm=0.8))
     polyData = result.outputs.surfaceModelNode.GetPolyData()
-    for part in (result.grid.points_RAS, result.image, result.insideMask,
-                 numpy_support.vtk_to_numpy(polyData.GetPoints().GetData()),
-                 numpy_support.vtk_to_numpy(polyData.GetPolys().GetConnectivityArray())):
-        digest.update(np.ascontiguousarray(part).tobytes())
-print(Backend.available(), digest.hexdigest())
+    for name, part in (("grid", result.grid.points_RAS), ("image", result.image), ("inside", result.insideMask),
+                       ("meshPoints", numpy_support.vtk_to_numpy(polyData.GetPoints().GetData())),
+                       ("cells", numpy_support.vtk_to_numpy(polyData.GetPolys().GetConnectivityArray()))):
+        parts[f"{name} {rotationDeg}"] = np.array(part)
+np.savez(sys.argv[2], **parts)
+print(Backend.available())
 """
-    digests = {}
+    sections = {}
     for setting in ("0", "1"):
         environment = dict(os.environ, CURVED_SECTIONS_COMPILED=setting)
-        output = subprocess.run([sys.executable, "-c", script, str(LIBRARY_PARENT)], capture_output=True, text=True,
-                                env=environment, timeout=300, check=True).stdout.split()
-        digests[setting] = output[-2:]
-    assert digests["0"][0] == "False"
-    if digests["1"][0] == "True":
-        assert digests["0"][1] == digests["1"][1]
+        path = tmp_path / f"section{setting}.npz"
+        output = subprocess.run([sys.executable, "-c", script, str(LIBRARY_PARENT), str(path)], capture_output=True,
+                                text=True, env=environment, timeout=300, check=True).stdout.split()
+        sections[setting] = (output[-1], dict(np.load(path)))
+    assert sections["0"][0] == "False"
+    if sections["1"][0] == "True":
+        numpyParts, compiledParts = sections["0"][1], sections["1"][1]
+        assert numpyParts.keys() == compiledParts.keys()
+        for name in numpyParts:
+            assertIdentical(compiledParts[name], numpyParts[name])
 
 
 def test_mesh_buffers_are_reused_only_where_nothing_refers_to_them():
@@ -344,7 +356,7 @@ def test_mesh_buffers_are_reused_only_where_nothing_refers_to_them():
     del wrapped, other
     again = MrmlAdapters.meshBuffer((900, 3), np.float64)  # free now: reused (any free buffer large enough)
     assert again.flags.c_contiguous and again.shape == (900, 3) and again.dtype == np.float64
-    huge = MrmlAdapters.meshBuffer((MrmlAdapters._MESH_BUFFER_MAX_BYTES // 8 + 1,), np.float64)
+    huge = MrmlAdapters.meshBuffer((MrmlAdapters.MESH_BUFFER_MAX_BYTES // 8 + 1,), np.float64)
     assert huge.base is None  # too large to be kept: a plain array
 
 

@@ -7,12 +7,12 @@ import slicer
 
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.mrml import MrmlAdapters
-from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.sampling import Interpolation, Sampling, VtkCubic
 from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, gridPolyData
 from CurvedSectionsLib.geometry.RuledSurface import RuledSurfaceCache, ruledSurfaceGrid
-from CurvedSectionsLib.sampling.Sampling import (INTERPOLATION_MODES, sampleArray, sampleArrayReference, sampleRuledGrid,
-                                        setThreadCount, threadCount)
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArray, sampleRuledGrid, setThreadCount, threadCount
+from reference.SamplingReference import sampleArrayReference
 
 
 @pytest.fixture(params=[(1, False), (2, False), (1, True), (2, True)],
@@ -22,17 +22,17 @@ def threads(request, monkeypatch):
     count, compiled = request.param
     if compiled and not Backend.available():
         pytest.skip(f"compiled sampling unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Sampling, "USE_COMPILED", compiled)
     previous = threadCount()
     setThreadCount(count)
-    yield count
+    with Backend.compiledKernels(compiled):
+        yield count
     setThreadCount(previous)
 
 
 @pytest.fixture
 def small_chunks(monkeypatch):
     """Chunks of 1000 points, so that small tests cross many chunk (and thread) boundaries."""
-    monkeypatch.setattr(Sampling, "CHUNK_POINTS", 1000)
+    monkeypatch.setattr(Interpolation, "CHUNK_POINTS", 1000)
 
 
 def randomVolume(shape, dtype, seed=0):
@@ -83,8 +83,8 @@ def test_fast_path_equals_the_reference_on_random_volumes_and_awkward_points(thr
 @pytest.mark.parametrize("useVtk", [True, False], ids=["VTK", "numpy"])
 @pytest.mark.parametrize("dtype", [np.int16, np.uint8])
 def test_cubic_through_vtk_and_through_numpy_both_match_the_reference(monkeypatch, small_chunks, useVtk, dtype):
-    monkeypatch.setattr(Sampling, "USE_VTK_CUBIC", useVtk)
-    monkeypatch.setattr(Sampling, "_VTK_CUBIC_MINIMUM_POINTS", 0)
+    monkeypatch.setattr(VtkCubic, "USE_VTK_CUBIC", useVtk)
+    monkeypatch.setattr(VtkCubic, "VTK_CUBIC_MINIMUM_POINTS", 0)
     array = randomVolume((9, 10, 12), dtype)
     points = awkwardPoints(array.shape, 20000)
     values, inside = sampleArray(array, points, "cubic", 7)
@@ -123,7 +123,7 @@ def test_every_mode_returns_the_voxels_exactly_at_voxel_centres(threads, mode):
     np.testing.assert_array_equal(values, array)
 
 
-def test_arrays_that_are_not_c_contiguous_are_read_in_place_or_through_the_reference():
+def test_arrays_that_are_not_c_contiguous_are_read_in_place_or_from_a_copy():
     array = randomVolume((9, 10, 11), np.int16)
     points = awkwardPoints(array.shape, 2000)
     for view in (np.asfortranarray(array), randomVolume((9, 10, 22), np.int16)[:, :, ::2], array[::-1]):

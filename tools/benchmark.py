@@ -37,10 +37,12 @@ from vtk.util import numpy_support
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.compute import Backend
-from CurvedSectionsLib.geometry import RuledSurface
-from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.sampling import Sampling, VtkCubic
 from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
-from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleRuledGrid
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "Testing"))
+from reference.SamplingReference import sampleArrayReference  # noqa: E402  (the tests' plain float64 sampler)
 
 if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
     sys.modules.setdefault("benchmark", sys.modules[__name__])
@@ -85,9 +87,7 @@ def currentRssMb() -> float:
 
 def setCompiledRuledStages(enabled: bool) -> None:
     """Switches every compiled stage of the ruled update: the sampling, the grid and the mesh's points and cells."""
-    Sampling.USE_COMPILED = enabled
-    RuledSurface.USE_COMPILED = enabled
-    mrml.USE_COMPILED = enabled
+    Backend.setCompiled(enabled)
 
 
 def timeRuns(function, repeats: int) -> np.ndarray:
@@ -380,18 +380,18 @@ def benchmarkComparisons(inputs, repeats):
                       float(np.median(times) * 1e6 / pixels), float(oursMedian / np.median(times)))
 
         add("CurvedSections sampleRuledGrid" + (" (VTK reslice)" if interpolation == "cubic" else
-                                                (" (compiled)" if Sampling.USE_COMPILED and compiledSamplingAvailable()
+                                                (" (compiled)" if Backend.compiledEnabled()
                                                  else "")), ours)
         if interpolation != "cubic" and compiledSamplingAvailable():
-            Sampling.USE_COMPILED = False
+            Backend.setCompiled(False)
             add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
                 lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
-            Sampling.USE_COMPILED = True
+            Backend.setCompiled(None)
         if interpolation == "cubic":
-            Sampling.USE_VTK_CUBIC = False
+            VtkCubic.USE_VTK_CUBIC = False
             add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
                 lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
-            Sampling.USE_VTK_CUBIC = True
+            VtkCubic.USE_VTK_CUBIC = True
         order = SCIPY_ORDER[interpolation]
         add(f"scipy map_coordinates order {order}" + (" (B-spline, no prefilter)" if order == 3 else ""), timeRuns(
             lambda: ndimage.map_coordinates(array, coordinates_KJI, order=order, mode="nearest", prefilter=False,

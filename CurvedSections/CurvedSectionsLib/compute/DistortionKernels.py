@@ -2,16 +2,15 @@
 Backend.distortionKernels; Distortion keeps its numpy path otherwise).
 
 Module-level functions, so that numba caches their machine code on disk (cache=True). They compute the numpy
-path's arithmetic in its order (no fused multiply-add: fastmath off), a row at a time instead of an array pass
-at a time, so their results equal it bit for bit (Testing/test_DistortionFastPath.py). error_model="numpy": a
-division by zero gives inf or NaN as numpy's does, not an exception.
+path's formulas a row at a time instead of an array pass at a time; Testing/test_DistortionFastPath.py compares
+both with a plain reference to 1e-9 relative. error_model="numpy": a division by zero gives inf or NaN as
+numpy's does, not an exception.
 
 - distortionRows: Distortion.distortionMaps for a range of image rows: Mapping.centralDifferences of the
   mapping's coordinates along both image axes, the first fundamental form (e, f, g), its singular values and
   the three measures, NaN off the covered pixels. Each divided difference is computed once (the forward one of
   a row is the backward one of the next), and the loops run on one row's coordinates copied into (3, columns)
-  buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time
-  (the numpy path's arithmetic, which a bit-for-bit result needs: no reciprocal of stepMm). Measured: without
+  buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time. Measured: without
   the measures' square roots and division the kernel still takes 70 % of its time (the six divisions by stepMm,
   the loads of the interleaved coordinates); filling the differences while loading the rows gained nothing.
 - summaryValues: the values Distortion.distortionSummary reduces: each measure's finite values in row-major

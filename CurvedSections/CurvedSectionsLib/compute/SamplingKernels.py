@@ -1,4 +1,5 @@
-"""The numba kernels of compute.Backend (imported only where numba is installed; see Backend).
+"""The numba kernels of nearest and trilinear sampling (sampling/CompiledPlan; loaded by compute.Backend only
+where numba is installed and the kernels are on).
 
 Module-level functions, so that numba caches their machine code on disk (cache=True) and a new process
 loads it instead of compiling again.
@@ -16,12 +17,12 @@ image on one thread: about 24 ns a point, 18 of them with every tap in the first
 Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
 tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (uint64), positions
 (uint64: where each point of the block goes), fractions (3, block) of the computation type, so that storing into
-them casts exactly as the numpy path does, and taps, an array of the computation type whose type alone is used
+them casts as the numpy path does, and taps, an array of the computation type whose type alone is used
 (the taps' casts; nearest sampling uses cells and positions).
 
 sampleWorldPoints takes world points and the world-to-voxel matrix instead of voxel coordinates, and maps
-each point as Sampling.applyHomogeneous rounds it (affineCoordinate): a (rows, columns, 3) array of voxel
-coordinates costs more to make than the sampling itself.
+each point itself (affineCoordinate): a (rows, columns, 3) array of voxel coordinates costs more to make than the
+sampling itself.
 """
 
 import math
@@ -30,19 +31,6 @@ import numba
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
-
-
-@intrinsic
-def fusedMultiplyAdd(typingContext, a, b, c):
-    """a * b + c rounded once (LLVM's llvm.fma: the processor's instruction, or a correctly rounded library call
-    where it has none). numba offers no fma of its own, and never fuses a * b + c by itself (fastmath off)."""
-    signature = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, arguments):
-        double = ir.DoubleType()
-        function = builder.module.declare_intrinsic("llvm.fma", [double], ir.FunctionType(double, [double] * 3))
-        return builder.call(function, arguments)
-    return signature, codegen
 
 
 @intrinsic
@@ -166,26 +154,10 @@ def unpackedMatrix(matrix):
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def affineCoordinate(row, x, y, z, fused):
-    """One coordinate of an affine map as applyHomogeneous rounds it: numpy's matrix product x m0 + y m1 + z m2
-    (summed in that order; each step a fused multiply-add where fused, as BLAS does on processors that have
-    them), then the translation added."""
+def affineCoordinate(row, x, y, z):
+    """One coordinate of an affine map: x m0 + y m1 + z m2 + translation."""
     m0, m1, m2, translation = row
-    if fused:
-        return fusedMultiplyAdd(z, m2, fusedMultiplyAdd(y, m1, x * m0)) + translation
     return ((x * m0 + y * m1) + z * m2) + translation
-
-
-@numba.njit(nogil=True, cache=True)
-def affinePoints(points, matrix, fused, out):
-    """out[n] = matrix (3, 4) applied to points[n] (N, 3), as sampleWorldPoints maps its points: Backend
-    compares it with applyHomogeneous to find how that rounds."""
-    rowX, rowY, rowZ = unpackedMatrix(matrix)
-    for n in range(points.shape[0]):
-        x, y, z = points[n, 0], points[n, 1], points[n, 2]
-        out[n, 0] = affineCoordinate(rowX, x, y, z, fused)
-        out[n, 1] = affineCoordinate(rowY, x, y, z, fused)
-        out[n, 2] = affineCoordinate(rowZ, x, y, z, fused)
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
@@ -250,7 +222,7 @@ def storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions,
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRows, fused, columns, endRow, piece,
+def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRows, columns, endRow, piece,
                prefetchRows, values, inside, fill, cells, positions, fractions, taps):
     """One block of sampleWorldPoints: the points of rows firstRow..endRow, columns first..end (piece), their cells
     (the taps' cache lines prefetched, and where prefetchRows the points two rows ahead), then their values."""
@@ -263,9 +235,9 @@ def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRow
             if prefetchRows and row + 2 < endRow:
                 prefetch(points, (n + numba.uint64(2 * columns)) * numba.uint64(3))
             worldX, worldY, worldZ = points[n, 0], points[n, 1], points[n, 2]
-            x = affineCoordinate(rowX, worldX, worldY, worldZ, fused)
-            y = affineCoordinate(rowY, worldX, worldY, worldZ, fused)
-            z = affineCoordinate(rowZ, worldX, worldY, worldZ, fused)
+            x = affineCoordinate(rowX, worldX, worldY, worldZ)
+            y = affineCoordinate(rowY, worldX, worldY, worldZ)
+            z = affineCoordinate(rowZ, worldX, worldY, worldZ)
             if outsideFootprint(limits, x, y, z):
                 inside[n] = False
                 values[n] = fill
@@ -276,7 +248,7 @@ def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRow
 
 
 @numba.njit(nogil=True, cache=True)
-def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, firstRow, endRow, firstColumn,
+def sampleWorldPoints(flat, geometry, linear, points, matrix, columns, firstRow, endRow, firstColumn,
                       endColumn, stripColumns, values, inside, fill, cells, positions, fractions, taps):
     """values[n], inside[n] (1D) at the world points points[n] (N, 3) mapped to voxel coordinates by matrix
     (3, 4) as affineCoordinate does, for the points n = row * columns + column of a tile of a (rows, columns)
@@ -309,10 +281,10 @@ def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, fi
                 # the same block, compiled apart with and without the points' prefetch (not taken, its test alone
                 # still cost row walks 3 %)
                 if prefetchRows:
-                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ), fused,
+                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ),
                                columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), True, values, inside,
                                fill, cells, positions, fractions, taps)
                 else:
-                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ), fused,
+                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ),
                                columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), False, values, inside,
                                fill, cells, positions, fractions, taps)

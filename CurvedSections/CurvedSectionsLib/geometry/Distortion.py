@@ -2,23 +2,17 @@
 stretches areas, angles and lengths, per pixel, and its summary inside a band around the reference curve and
 overall. No MRML.
 
-Fast paths (issue 8's free-form update; the first versions, kept as distortionMapsReference and
-distortionSummaryReference, took 26 and 12 ms for 513 x 513 pixels on 2 cores):
-
-- distortionMaps runs DistortionKernels.distortionRows where numba is installed, else numpy on blocks
-  of rows whose coordinates are copied into contiguous (3, rows, columns) planes (the first version made
-  full-size (rows, columns, 3) derivatives and a dozen full-size temporaries). Both compute the first
-  version's arithmetic in its order: the maps are the same bit for bit.
-- distortionSummary takes each measure's finite values once (compiled: every measure and both regions in one
-  pass), their mean with numpy (the same values in the same order: the same pairwise sum), and the 95th
-  percentile from the two order statistics that np.percentile's linear method interpolates, found by
-  np.partition of the values above a threshold taken from a sample (of all values where that sample misses):
-  the same numbers as np.percentile, which partitions a copy of all the values.
+distortionMaps runs DistortionKernels.distortionRows where numba is installed and the kernels are on
+(compute.Backend), else numpy: the same finite differences (Mapping.centralDifferences) and formulas, to about
+1e-12 relative (Testing/test_DistortionFastPath.py). distortionSummary takes each measure's finite values once
+(compiled: every measure and both regions in one pass), their mean with numpy, and the 95th percentile from the
+two order statistics that np.percentile's linear method interpolates, found by np.partition of the values above a
+threshold taken from a sample (of all values where that sample misses): np.percentile's numbers, without
+partitioning a copy of all the values.
 
 Above _THREADED_PIXELS both share their blocks of rows (and the summary its six regions) between the calling
-thread and Sampling's threads: the compiled kernel of the maps is bound by its divisions and square roots,
-and numpy's partitions and passes release the GIL. USE_COMPILED = False (or CURVED_SECTIONS_COMPILED=0, or no
-numba) keeps the numpy paths.
+thread and the sampling threads: the compiled kernel of the maps is bound by its divisions and square roots,
+and numpy's partitions and passes release the GIL.
 """
 
 from __future__ import annotations
@@ -31,14 +25,11 @@ import numpy as np
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.geometry.Mapping import centralDifferences, mappingDerivatives
+from CurvedSectionsLib.geometry.Mapping import mappingDerivatives
 
 DISTORTION_COMPONENTS = ("areaRatio", "angularDistortion", "lengthRatioAcrossLines")
-USE_COMPILED = True
 PERCENTILE = 95  # the summary's "p95"
 
-# numpy path: pixels a block of rows (its dozen temporaries then stay in the processor's second-level cache)
-BLOCK_PIXELS = 16384
 # images of fewer pixels are computed in the calling thread alone (threads would cost more than they save)
 _THREADED_PIXELS = 1 << 16
 _THREADED_BLOCK_PIXELS = 1 << 13  # compiled maps on threads: at least this many pixels a block of rows
@@ -101,36 +92,27 @@ def overlayPicture(picture: np.ndarray, maps: np.ndarray, measure: str = "angula
     return np.where(covered, np.rint(blended), rgb).astype(np.uint8)
 
 
-def _compiledKernels():
-    """DistortionKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
-    return Backend.distortionKernels() if USE_COMPILED else None
-
-
 def distortionMaps(mapping_RAS: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
     """(rows, columns, 3): area ratio, angular distortion (sigma1 / sigma2) and length ratio across the
     lines (|dP/dx|) of the map from the image to the surface, by finite differences; NaN uncovered."""
-    mapping, covered = np.asarray(mapping_RAS), np.asarray(covered)
-    if (mapping.ndim != 3 or mapping.shape[2] != 3 or covered.shape != mapping.shape[:2] or covered.dtype != bool
-            or mapping.dtype not in (np.float32, np.float64)):
-        return distortionMapsReference(mapping, covered, stepMm)
-    kernels = _compiledKernels()
+    mapping, covered = np.asarray(mapping_RAS), np.asarray(covered, dtype=bool)
+    if mapping.ndim != 3 or mapping.shape[2] != 3 or covered.shape != mapping.shape[:2]:
+        raise CurvedSectionsError(f"a mapping is (rows, columns, 3) with a (rows, columns) coverage mask, got "
+                                  f"{mapping.shape} and {covered.shape}")
+    kernels = Backend.distortionKernels()
     if kernels is not None and mapping.dtype == np.float64 and mapping.size:
         return _compiledMaps(kernels, mapping, covered, float(stepMm))
     return _numpyMaps(mapping, covered, stepMm)
 
 
-def distortionMapsReference(mapping_RAS: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
-    """distortionMaps as first written (full-size derivatives): the reference of the tests and the path of
-    inputs the fast paths do not take."""
-    along, across = mappingDerivatives(mapping_RAS, stepMm)  # along the lines (rows, y), across them (x)
-
-    def dot(a, b):  # np.sum(a * b, axis=-1), in its order, without its length-3 inner loops
-        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-    e, f, g = dot(across, across), dot(across, along), dot(along, along)
-    root = np.sqrt(np.maximum(((e - g) / 2) ** 2 + f * f, 0.0))
-    sigma1 = np.sqrt(np.maximum((e + g) / 2 + root, 0.0))
-    sigma2 = np.sqrt(np.maximum((e + g) / 2 - root, 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
+def _numpyMaps(mapping_RAS: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
+    """distortionMaps in numpy: the first fundamental form of the map's derivatives, its singular values."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # NaN (off the surface) and huge points
+        along, across = mappingDerivatives(mapping_RAS, stepMm)  # along the lines (rows, y), across them (x)
+        e, f, g = (np.sum(a * b, axis=-1) for a, b in ((across, across), (across, along), (along, along)))
+        root = np.sqrt(np.maximum(((e - g) / 2) ** 2 + f * f, 0.0))
+        sigma1 = np.sqrt(np.maximum((e + g) / 2 + root, 0.0))
+        sigma2 = np.sqrt(np.maximum((e + g) / 2 - root, 0.0))
         maps = np.stack((sigma1 * sigma2, sigma1 / sigma2, np.sqrt(e)), axis=-1)
     maps[~covered] = np.nan
     return maps
@@ -156,8 +138,8 @@ def _compiledMaps(kernels, mapping, covered, stepMm):
 
 
 def _threads(pixels: int) -> int:
-    """Threads for an image of pixels: Sampling's count for large ones, 1 for small ones or on a side thread
-    (Threads.onSideThread: Sampling's own threads, which must not wait on their pool, and the logic's mesh
+    """Threads for an image of pixels: the sampling threads' count for large ones, 1 for small ones or on a side thread
+    (Threads.onSideThread: the sampling threads themselves, which must not wait on their pool, and the logic's mesh
     thread)."""
     if pixels < _THREADED_PIXELS or Threads.onSideThread():
         return 1
@@ -165,7 +147,7 @@ def _threads(pixels: int) -> int:
 
 
 def _inTurn(work, count: int, threads: int) -> None:
-    """work(index) for index in range(count), taken in turn by this thread and threads - 1 of Sampling's (the
+    """work(index) for index in range(count), taken in turn by this thread and threads - 1 sampling threads (the
     kernels and numpy's partitions and passes release the GIL): a thread slowed by other processes takes
     fewer of them."""
     if threads <= 1 or count <= 1:
@@ -185,77 +167,10 @@ def _inTurn(work, count: int, threads: int) -> None:
         helper.result()
 
 
-def _numpyMaps(mapping, covered, stepMm):
-    """The reference's arithmetic on blocks of rows, their coordinates as contiguous (3, rows, columns) planes:
-    each numpy call then does the three coordinates, on contiguous data (the dot products still sum x, then
-    y, then z)."""
-    rows, columns = mapping.shape[:2]
-    maps = np.empty(mapping.shape, dtype=(np.zeros(0, mapping.dtype) / stepMm).dtype)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for first, end in _rowBlocks(rows, columns, BLOCK_PIXELS):
-            low, high = max(first - 1, 0), min(end + 1, rows)  # the rows next to the block: its along differences
-            planes = np.ascontiguousarray(mapping[low:high].transpose(2, 0, 1))
-            across = _contiguousCentralDifferences(planes, 2, stepMm)[:, first - low:end - low]
-            along = _contiguousCentralDifferences(planes, 1, stepMm)[:, first - low:end - low]
-            e, f, g = _sumOfComponents(across * across), _sumOfComponents(across * along), _sumOfComponents(
-                np.multiply(along, along, out=along))
-            np.copyto(e, np.nan, where=~covered[first:end])  # NaN then in every measure, as the reference sets
-            root = np.subtract(e, g)
-            root /= 2
-            np.square(root, out=root)
-            root += np.multiply(f, f, out=f)
-            np.sqrt(np.maximum(root, 0.0, out=root), out=root)
-            sigma2 = np.add(e, g, out=g)
-            sigma2 /= 2
-            sigma1 = sigma2 + root
-            sigma2 -= root
-            np.sqrt(np.maximum(sigma1, 0.0, out=sigma1), out=sigma1)
-            np.sqrt(np.maximum(sigma2, 0.0, out=sigma2), out=sigma2)
-            block = maps[first:end]
-            np.multiply(sigma1, sigma2, out=block[..., 0])
-            np.divide(sigma1, sigma2, out=block[..., 1])
-            np.sqrt(e, out=block[..., 2])
-    return maps
-
-
-def _contiguousCentralDifferences(array, axis: int, stepMm):
-    """Mapping.centralDifferences(array, axis, stepMm) of a C-contiguous array, bit for bit, from the differences
-    of its flattened memory at the axis' stride: contiguous passes (about three times faster than passes on rows
-    of a few hundred values), and integer indices of the few non-finite central differences. The differences
-    these get wrong, between the end of a line along the axis and the start of the next, are those of the lines'
-    first and last values, replaced by their one-sided differences."""
-    count = array.shape[axis]
-    if count < 2 or not array.size:
-        return centralDifferences(array, axis, stepMm)
-    stride = int(np.prod(array.shape[axis + 1:], dtype=np.int64))
-    flat = array.reshape(-1)
-    step = np.subtract(flat[stride:], flat[:-stride])
-    step = np.divide(step, stepMm, out=step if step.dtype == (step[:0] / stepMm).dtype else None)
-    result = np.empty(flat.shape, dtype=step.dtype)
-    forward, backward = step[stride:], step[:-stride]
-    central = np.add(forward, backward, out=result[stride:-stride])
-    central *= 0.5
-    bad = np.flatnonzero(~np.isfinite(central))
-    if bad.size:
-        forwardBad, backwardBad = forward[bad], backward[bad]
-        central[bad] = np.where(np.isfinite(forwardBad), forwardBad, backwardBad)
-    lines, stepLines = result.reshape(-1, count, stride), step.reshape(-1, stride)
-    lines[:, 0] = stepLines[0::count]  # each line's first value: its forward difference
-    lines[:, -1] = stepLines[count - 2::count]  # its last: its backward one
-    return result.reshape(array.shape)
-
-
-def _sumOfComponents(products):
-    """products[0] + products[1] + products[2], in that order, into a new array."""
-    total = np.add(products[0], products[1])
-    total += products[2]
-    return total
-
-
 def distortionSummary(maps: np.ndarray, distanceMm: np.ndarray, bandMm: float) -> dict:
     """Mean, 95th percentile and max of each distortion measure inside the band and overall."""
     maps, distanceMm = np.asarray(maps), np.asarray(distanceMm)
-    kernels = _compiledKernels()
+    kernels = Backend.distortionKernels()
     threads = _threads(maps.size // 3)
     if (kernels is not None and maps.dtype == np.float64 and maps.ndim == 3
             and maps.shape[2] == len(DISTORTION_COMPONENTS) and distanceMm.shape == maps.shape[:2]
@@ -279,21 +194,6 @@ def distortionSummary(maps: np.ndarray, distanceMm: np.ndarray, bandMm: float) -
     _inTurn(measure, len(regions), threads)
     summary = {name: {part: statistics[index, part] for part in ("band", "overall")}
                for index, name in enumerate(DISTORTION_COMPONENTS)}
-    summary["bandMm"] = float(bandMm)
-    return summary
-
-
-def distortionSummaryReference(maps: np.ndarray, distanceMm: np.ndarray, bandMm: float) -> dict:
-    """distortionSummary as first written (np.percentile of each region's values): the tests' reference."""
-    summary = {}
-    for index, name in enumerate(DISTORTION_COMPONENTS):
-        values = maps[..., index]
-        finite = np.isfinite(values)
-        for region, select in (("band", finite & (distanceMm <= bandMm)), ("overall", finite)):
-            selected = values[select]
-            summary.setdefault(name, {})[region] = (
-                {"mean": float(selected.mean()), "p95": float(np.percentile(selected, PERCENTILE)),
-                 "max": float(selected.max())} if selected.size else None)
     summary["bandMm"] = float(bandMm)
     return summary
 

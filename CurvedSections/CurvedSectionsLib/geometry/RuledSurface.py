@@ -1,5 +1,5 @@
 """Ruled surfaces with a constant ruling vector (paper section 3). numpy (the grid's rows through compiled
-kernels where numba is installed: SurfaceKernels, the same values bit for bit), no MRML.
+kernels where numba is installed and they are on: SurfaceKernels, through compute.Backend), no MRML.
 
 sigma(t, v) = alpha(t) + v * p, where the directrix alpha is the user's curve and p is found by
 principal component analysis of the directrix samples (paper eq. 2) and may be rotated (eq. 3).
@@ -43,16 +43,6 @@ RIGHT_RAS = np.array([1.0, 0.0, 0.0])
 
 # Eigenvalues closer than this (relative to the largest) count as equal.
 _EIGENVALUE_TOLERANCE = 1e-9
-
-# The grid's points and mask and the mesh's clamped points through SurfaceKernels where numba is installed
-# (the same values bit for bit; off with CURVED_SECTIONS_COMPILED=0 too).
-USE_COMPILED = True
-
-
-def _compiledKernels():
-    """SurfaceKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
-    return Backend.surfaceKernels() if USE_COMPILED else None
-
 
 @dataclasses.dataclass(frozen=True)
 class PcaFrame:
@@ -98,8 +88,8 @@ class RuledSurfaceGrid:
         """
         if self.onSurface.all():
             return self.points_RAS
-        kernels = _compiledKernels()
-        if kernels is not None:  # the numpy path's arithmetic in one pass (its repeats and tiles took 3 ms)
+        kernels = Backend.surfaceKernels()
+        if kernels is not None:  # in one pass (numpy's temporaries took 3 ms)
             rowCount, columnCount = self.shape
             clamped = np.empty((rowCount, columnCount, 3)) if out is None else out
             directrixRows = np.ascontiguousarray(self.directrixRows, dtype=float)
@@ -110,17 +100,13 @@ class RuledSurfaceGrid:
                 rowCount, columnCount)
             return clamped
         rows = np.arange(self.shape[0])[:, np.newaxis]
-        offsetsMm = (rows - self.directrixRows[np.newaxis, :]) * self.stepMm
-        np.clip(offsetsMm, -self.halfWidthMm, self.halfWidthMm, out=offsetsMm)
-        # Rows as flat (columns * 3) vectors, as in ruledSurfaceGrid: directrix + offset * ruling.
-        rowCount, columnCount = self.shape
-        clamped = np.repeat(offsetsMm, 3, axis=1)
-        np.multiply(clamped, np.tile(self.ruling_RAS, columnCount), out=clamped)
-        if out is not None:
-            np.add(clamped, self.directrix_RAS.reshape(-1), out=out.reshape(rowCount, columnCount * 3))
-            return out
-        np.add(clamped, self.directrix_RAS.reshape(-1), out=clamped)
-        return clamped.reshape(rowCount, columnCount, 3)
+        offsetsMm = np.clip((rows - self.directrixRows[np.newaxis, :]) * self.stepMm, -self.halfWidthMm,
+                            self.halfWidthMm)
+        clamped = self.directrix_RAS[np.newaxis] + offsetsMm[..., np.newaxis] * self.ruling_RAS
+        if out is None:
+            return clamped
+        out[...] = clamped
+        return out
 
     def rowTranslates_RAS(self) -> tuple[np.ndarray, np.ndarray]:
         """(columnOrigins (columns, 3), rowStep (3,)): the on-surface point of pixel (i, j) is
@@ -280,16 +266,10 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
     ruling = unrolled.ruling_RAS
     columnOrigins = _readOnly(unrolled.columnDirectrix_RAS
                               + np.outer(firstRow * float(stepMm) - columnHeightsMm, ruling))
-    # Rows as flat (columns * 3) vectors: row j = origins + j * (step * ruling repeated per column), two
-    # contiguous passes (the same products and sums as origin + j * step * ruling per component).
     rowStep = float(stepMm) * ruling
-    rowStepTiled = np.tile(rowStep, columns)
-    originsFlat = columnOrigins.reshape(-1)
-    rowIndices = np.arange(rows, dtype=float)[:, np.newaxis]
     onSurface = np.empty((rows, columns), bool)
     gridPoints = np.empty((rows, columns, 3))
-
-    kernels = _compiledKernels()
+    kernels = Backend.surfaceKernels()
 
     def fillRows(firstRow, endRow):
         if kernels is not None:  # the same mask and points in one pass, NaN written with them
@@ -297,12 +277,10 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
                                   endRow, onSurface, gridPoints)
             return
         offsetsMm = rowOffsetsMm[firstRow:endRow, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
-        blockOnSurface = np.less_equal(np.abs(offsetsMm, out=offsetsMm), widthLimitMm, out=onSurface[firstRow:endRow])
-        block = gridPoints[firstRow:endRow].reshape(endRow - firstRow, columns * 3)
-        np.multiply(rowIndices[firstRow:endRow], rowStepTiled, out=block)
-        np.add(block, originsFlat, out=block)
-        if not blockOnSurface.all():
-            np.copyto(gridPoints[firstRow:endRow], np.nan, where=~blockOnSurface[..., np.newaxis])
+        blockOnSurface = np.less_equal(np.abs(offsetsMm), widthLimitMm, out=onSurface[firstRow:endRow])
+        rowIndices = np.arange(firstRow, endRow, dtype=float)[:, np.newaxis, np.newaxis]
+        block = np.add(rowIndices * rowStep, columnOrigins, out=gridPoints[firstRow:endRow])
+        block[~blockOnSurface] = np.nan
 
     forRowBlocks(fillRows, rows, columns)  # large grids on the sampling threads
     return RuledSurfaceGrid(

@@ -319,24 +319,14 @@ _trianglesCacheLock = threading.Lock()  # gridCells may be called from several t
 _triangleOffsetsArray = np.zeros(1, np.int32)
 # Memory of the meshes' own arrays (a rotated ruling's clamped points and masked cells), reused once nothing refers
 # to it: a new array of a few megabytes costs more in first touches of its pages (about 2 us each here) than the
-# writing itself. Only buffers up to _MESH_BUFFER_MAX_BYTES are kept, at most _MESH_BUFFER_COUNT of them.
+# writing itself. Only buffers up to MESH_BUFFER_MAX_BYTES are kept, at most _MESH_BUFFER_COUNT of them.
 _MESH_BUFFER_COUNT = 6
-_MESH_BUFFER_MAX_BYTES = 1 << 25
+MESH_BUFFER_MAX_BYTES = 1 << 25
 _meshBuffers = []
 _meshBufferLock = threading.Lock()
 _probe = [np.empty(1, np.uint8)]
 _FREE_BUFFER_REFERENCES = sys.getrefcount(_probe[0])  # of a buffer only _meshBuffers holds (the list's, the call's)
 del _probe
-
-# The masked mesh's cells through SurfaceKernels where numba is installed (the same cells; off with
-# CURVED_SECTIONS_COMPILED=0 too).
-USE_COMPILED = True
-
-
-def _compiledKernels():
-    """SurfaceKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
-    return Backend.surfaceKernels() if USE_COMPILED else None
-
 
 def meshBuffer(shape, dtype) -> np.ndarray:
     """An uninitialised C-contiguous array for a mesh's own data (its points or cells, shared with VTK arrays).
@@ -346,7 +336,7 @@ def meshBuffer(shape, dtype) -> np.ndarray:
     """
     dtype = np.dtype(dtype)
     nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-    if nbytes > _MESH_BUFFER_MAX_BYTES or nbytes == 0:
+    if nbytes > MESH_BUFFER_MAX_BYTES or nbytes == 0:
         return np.empty(shape, dtype)
     with _meshBufferLock:
         free = [index for index in range(len(_meshBuffers))
@@ -362,6 +352,13 @@ def meshBuffer(shape, dtype) -> np.ndarray:
             buffer = np.empty(nbytes, np.uint8)
             _meshBuffers.append(buffer)
         return buffer[:nbytes].view(dtype).reshape(shape)  # the view refers to the buffer while it is used
+
+
+def clearTriangleCaches() -> None:
+    """Forgets the cells kept for grids of recent shapes and masks (gridCells makes them anew)."""
+    with _trianglesCacheLock:
+        _gridTrianglesCache.clear()
+        _maskedTrianglesCache.clear()
 
 
 def _triangleOffsets(triangles: int) -> np.ndarray:
@@ -412,7 +409,7 @@ def _maskedTriangleConnectivity(valid: np.ndarray) -> np.ndarray:
     row: the rows of _gridTriangles's connectivity that the quad mask selects (connectivity[quadValid], which took
     4.6 ms for 508 x 539 pixels; the compiled kernels make them in 0.7 ms, the numpy path in 1.2)."""
     rows, columns = valid.shape
-    kernels = _compiledKernels()
+    kernels = Backend.surfaceKernels()  # the same cells, compiled where numba is installed and on
     if kernels is not None and rows > 1 and columns > 1:
         validBytes = np.ascontiguousarray(valid).view(np.uint8)  # 0 or 1, as the kernels want them
         # Room for every quad (memory of former meshes: no page is touched but those written), then the prefix.

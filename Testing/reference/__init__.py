@@ -1,0 +1,1 @@
+"""Plain implementations that exist only as the tests' references."""
