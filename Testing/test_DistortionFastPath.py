@@ -113,13 +113,13 @@ def test_several_threads_and_blocks_give_the_same_maps_and_summaries(compiled, m
         reference = distortionMapsReference(mapping, covered, 0.5)
     distance = np.random.default_rng(3).uniform(0.0, 20.0, covered.shape)
     summary = distortionSummaryReference(reference, distance, 6.0)
-    monkeypatch.setattr(Distortion, "_THREADED_PIXELS", 1)
+    monkeypatch.setattr(Distortion, "THREADED_PIXELS", 1)
     previous = Threads.threadCount()
     try:
         for threads in (1, 2, 3):
             Threads.setThreadCount(threads)
             for blockPixels in (1, 53, 500, 1 << 20):  # compiled path: rows one by one up to the whole image
-                monkeypatch.setattr(Distortion, "_THREADED_BLOCK_PIXELS", blockPixels)
+                monkeypatch.setattr(Distortion, "THREADED_BLOCK_PIXELS", blockPixels)
                 with np.errstate(over="ignore", invalid="ignore"):
                     assertMapsEqual(distortionMaps(mapping, covered, 0.5), reference)
             assert distortionSummary(reference, distance, 6.0) == summary  # values of 1 to 3 blocks of rows
@@ -228,8 +228,8 @@ def test_the_95th_percentile_is_numpys(dtype):
 def test_the_sample_threshold_falls_back_to_all_values_when_it_is_too_high(monkeypatch):
     values = np.tile(np.r_[1.0, np.zeros(31)], 1000)  # half the sample is ones: its threshold, above the rank
     partitioned = []
-    original = Distortion._adjacentOrderStatistics
-    monkeypatch.setattr(Distortion, "_adjacentOrderStatistics",
+    original = Distortion.adjacentOrderStatistics
+    monkeypatch.setattr(Distortion, "adjacentOrderStatistics",
                         lambda candidates, rank: partitioned.append(candidates.size) or original(candidates, rank))
     assert percentileOfFinite(values, 95) == np.percentile(values, 95)
     assert partitioned == [values.size]

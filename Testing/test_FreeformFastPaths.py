@@ -619,7 +619,7 @@ def test_shared_vtk_arrays_are_those_of_numpy_to_vtk_and_share_the_memory(dtype)
     for shape in ((0,), (7,), (5, 1), (6, 3), (4, 4)):
         for _ in range(2):  # a type seen first goes through numpy_to_vtk itself, then through the fast path
             array = (np.arange(int(np.prod(shape))) % 100).astype(dtype).reshape(shape)
-            shared, reference = mrml._sharedVtkArray(array), numpy_support.numpy_to_vtk(array, deep=False)
+            shared, reference = mrml.sharedVtkArray(array), numpy_support.numpy_to_vtk(array, deep=False)
             assert shared.GetClassName() == reference.GetClassName()
             assert shared.GetNumberOfComponents() == reference.GetNumberOfComponents()
             assert shared.GetNumberOfTuples() == reference.GetNumberOfTuples()
@@ -632,16 +632,16 @@ def test_shared_vtk_arrays_are_those_of_numpy_to_vtk_and_share_the_memory(dtype)
             gc.collect()  # the VTK array keeps the numpy array's memory
             assert np.array_equal(numpy_support.vtk_to_numpy(shared).reshape(expected.shape), expected)
     strided = np.arange(20, dtype=dtype)[::2]  # not contiguous: numpy_to_vtk's copy
-    assert np.array_equal(numpy_support.vtk_to_numpy(mrml._sharedVtkArray(strided)), strided)
+    assert np.array_equal(numpy_support.vtk_to_numpy(mrml.sharedVtkArray(strided)), strided)
 
 
 def test_matrix_conversions_keep_every_element_in_place():
     matrix = np.random.default_rng(5).normal(size=(4, 4)) * 1e3
-    vtkMatrix = mrml._numpyToMatrix(matrix)
+    vtkMatrix = mrml.numpyToMatrix(matrix)
     assert [[vtkMatrix.GetElement(row, column) for column in range(4)] for row in range(4)] == matrix.tolist()
-    assert np.array_equal(mrml._matrixToNumpy(vtkMatrix), matrix)
+    assert np.array_equal(mrml.matrixToNumpy(vtkMatrix), matrix)
     single = matrix.astype(np.float32)
-    assert np.array_equal(mrml._matrixToNumpy(mrml._numpyToMatrix(single)), single)
+    assert np.array_equal(mrml.matrixToNumpy(mrml.numpyToMatrix(single)), single)
 
 
 def test_curve_points_are_read_as_vtk_to_numpy_gives_them(a_scene):

@@ -13,7 +13,8 @@ division by zero gives inf or NaN as numpy's does, not an exception.
   computed once, on rolling rows, instead of some twenty array passes. Of its time (about 7 ns a quad on this
   2 GHz machine), the normals take half (reading the interleaved points costs as much as their arithmetic), the
   two sign tests a quad the rest.
-- isoCurveCoefficients: CoonsSurface.isoCurves' polynomials from the curves' points at u, in one pass.
+- isoCurveCoefficients: CoonsSurface.isoCurves' polynomials from the curves' points at u, in one pass (the
+  numpy path's broadcast sums in their order).
 - isoCurvePoints, isoCurveArcLengths, isoCurveNormals, isoCurveAlongNormal, isoCurveLevelCrossings,
   tangentialTurns: the flattening's steps along the reference curve C_u0 on its iso-curves
   (Flattening.referenceCurve, _checkPlanesCutAcross, lineOrigins and its guarded Newton steps,
@@ -34,9 +35,8 @@ roots and divisions the unit normals take were half of the kernel's time.
 
 The ruled section's grid and surface mesh (RuledSurface.ruledSurfaceGrid, RuledSurfaceGrid.surfacePointsClamped_RAS,
 MrmlAdapters.gridPolyData) have kernels here too: ruledGridRows, clampedRulingRows, validQuadCount and
-validQuadTriangles. Each computes its numpy path's values with the same operations in the same order (a product
-and a sum rounded apart, numba fusing none), so points, masks and cells are the same bit for bit; with a rotated
-ruling, the numpy path's masked copies, repeats and boolean indexing took 8 ms of an 18 ms update.
+validQuadTriangles: the same masks and cells as the numpy paths, the same points to round-off (tested to 1e-9);
+with a rotated ruling, the numpy path's masked copies, repeats and boolean indexing took 8 ms of an 18 ms update.
 """
 
 import math

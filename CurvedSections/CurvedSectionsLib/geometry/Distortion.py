@@ -10,7 +10,7 @@ two order statistics that np.percentile's linear method interpolates, found by n
 threshold taken from a sample (of all values where that sample misses): np.percentile's numbers, without
 partitioning a copy of all the values.
 
-Above _THREADED_PIXELS both share their blocks of rows (and the summary its six regions) between the calling
+Above THREADED_PIXELS both share their blocks of rows (and the summary its six regions) between the calling
 thread and the sampling threads: the compiled kernel of the maps is bound by its divisions and square roots,
 and numpy's partitions and passes release the GIL.
 """
@@ -31,8 +31,8 @@ DISTORTION_COMPONENTS = ("areaRatio", "angularDistortion", "lengthRatioAcrossLin
 PERCENTILE = 95  # the summary's "p95"
 
 # images of fewer pixels are computed in the calling thread alone (threads would cost more than they save)
-_THREADED_PIXELS = 1 << 16
-_THREADED_BLOCK_PIXELS = 1 << 13  # compiled maps on threads: at least this many pixels a block of rows
+THREADED_PIXELS = 1 << 16
+THREADED_BLOCK_PIXELS = 1 << 13  # compiled maps on threads: at least this many pixels a block of rows
 # order statistics: below this many values, np.partition of them all; above, first a sample of every
 # _SAMPLE_STRIDE-th value gives a threshold a few standard deviations below the rank
 _PREFILTER_VALUES = 4096
@@ -131,7 +131,7 @@ def _compiledMaps(kernels, mapping, covered, stepMm):
     threads = _threads(rows * columns)
     # blocks of an eighth of a thread's share: a thread slowed by other processes leaves little behind
     blocks = [(0, rows)] if threads <= 1 else _rowBlocks(
-        rows, columns, max(_THREADED_BLOCK_PIXELS, -(-rows * columns // (8 * threads))))
+        rows, columns, max(THREADED_BLOCK_PIXELS, -(-rows * columns // (8 * threads))))
     _inTurn(lambda index: kernels.distortionRows(mapping, covered, stepMm, *blocks[index], maps), len(blocks),
             threads)
     return maps
@@ -141,7 +141,7 @@ def _threads(pixels: int) -> int:
     """Threads for an image of pixels: the sampling threads' count for large ones, 1 for small ones or on a side thread
     (Threads.onSideThread: the sampling threads themselves, which must not wait on their pool, and the logic's mesh
     thread)."""
-    if pixels < _THREADED_PIXELS or Threads.onSideThread():
+    if pixels < THREADED_PIXELS or Threads.onSideThread():
         return 1
     return Threads.threadCount()
 
@@ -283,10 +283,11 @@ def _orderStatistics(values: np.ndarray, rank: int) -> tuple:
             candidates = values[values >= threshold]
             below = count - candidates.size
             if below <= rank:
-                return _adjacentOrderStatistics(candidates, rank - below)
-    return _adjacentOrderStatistics(values, rank)
+                return adjacentOrderStatistics(candidates, rank - below)
+    return adjacentOrderStatistics(values, rank)
 
 
-def _adjacentOrderStatistics(values: np.ndarray, rank: int) -> tuple:
+def adjacentOrderStatistics(values: np.ndarray, rank: int) -> tuple:
+    """The rank-th and (rank + 1)-th smallest of values (rank + 1 < values.size), from one partition."""
     partitioned = np.partition(values, rank)
     return partitioned[rank], partitioned[rank + 1:].min()

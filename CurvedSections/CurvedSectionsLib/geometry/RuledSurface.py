@@ -102,11 +102,14 @@ class RuledSurfaceGrid:
         rows = np.arange(self.shape[0])[:, np.newaxis]
         offsetsMm = np.clip((rows - self.directrixRows[np.newaxis, :]) * self.stepMm, -self.halfWidthMm,
                             self.halfWidthMm)
-        clamped = self.directrix_RAS[np.newaxis] + offsetsMm[..., np.newaxis] * self.ruling_RAS
-        if out is None:
-            return clamped
-        out[...] = clamped
-        return out
+        # directrix + offset * ruling on rows as flat (columns * 3) vectors: contiguous passes (numpy's broadcast
+        # over (rows, columns, 3), an inner loop of 3, took eight times as long)
+        rowCount, columnCount = self.shape
+        clamped = np.repeat(offsetsMm, 3, axis=1)
+        clamped *= np.tile(self.ruling_RAS, columnCount)
+        result = (np.empty((rowCount, columnCount, 3)) if out is None else out).reshape(rowCount, columnCount * 3)
+        np.add(clamped, self.directrix_RAS.reshape(-1), out=result)
+        return result.reshape(rowCount, columnCount, 3)
 
     def rowTranslates_RAS(self) -> tuple[np.ndarray, np.ndarray]:
         """(columnOrigins (columns, 3), rowStep (3,)): the on-surface point of pixel (i, j) is
@@ -267,6 +270,10 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
     columnOrigins = _readOnly(unrolled.columnDirectrix_RAS
                               + np.outer(firstRow * float(stepMm) - columnHeightsMm, ruling))
     rowStep = float(stepMm) * ruling
+    # numpy path: rows as flat (columns * 3) vectors, row j = origins + j * rowStep repeated per column, in
+    # contiguous passes (numpy's broadcast over (rows, columns, 3), an inner loop of 3, took eight times as long)
+    rowStepTiled = np.tile(rowStep, columns)
+    originsFlat = columnOrigins.reshape(-1)
     onSurface = np.empty((rows, columns), bool)
     gridPoints = np.empty((rows, columns, 3))
     kernels = Backend.surfaceKernels()
@@ -278,9 +285,11 @@ def ruledSurfaceGrid(curvePoints_RAS: np.ndarray, stepMm: float, halfWidthMm: fl
             return
         offsetsMm = rowOffsetsMm[firstRow:endRow, np.newaxis] - columnHeightsMm[np.newaxis, :]  # v of each pixel
         blockOnSurface = np.less_equal(np.abs(offsetsMm), widthLimitMm, out=onSurface[firstRow:endRow])
-        rowIndices = np.arange(firstRow, endRow, dtype=float)[:, np.newaxis, np.newaxis]
-        block = np.add(rowIndices * rowStep, columnOrigins, out=gridPoints[firstRow:endRow])
-        block[~blockOnSurface] = np.nan
+        block = gridPoints[firstRow:endRow].reshape(endRow - firstRow, columns * 3)
+        np.multiply(np.arange(firstRow, endRow, dtype=float)[:, np.newaxis], rowStepTiled, out=block)
+        np.add(block, originsFlat, out=block)
+        if not blockOnSurface.all():
+            np.copyto(gridPoints[firstRow:endRow], np.nan, where=~blockOnSurface[..., np.newaxis])
 
     forRowBlocks(fillRows, rows, columns)  # large grids on the sampling threads
     return RuledSurfaceGrid(

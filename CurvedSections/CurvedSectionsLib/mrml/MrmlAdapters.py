@@ -74,11 +74,11 @@ def controlPoints_World(curveNode) -> np.ndarray:
 
 # --- Volumes -------------------------------------------------------------------------------
 
-def _matrixToNumpy(vtkMatrix) -> np.ndarray:
+def matrixToNumpy(vtkMatrix) -> np.ndarray:
     return np.array(vtkMatrix.GetData(), dtype=float).reshape(4, 4)  # its 16 elements row by row, in one call
 
 
-def _numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
+def numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
     matrix = vtk.vtkMatrix4x4()
     matrix.DeepCopy(np.asarray(array, dtype=float).reshape(16).tolist())  # row by row, in one call
     return matrix
@@ -88,7 +88,7 @@ def _numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
 _VTK_ARRAY_TYPES = {}
 
 
-def _sharedVtkArray(array: np.ndarray):
+def sharedVtkArray(array: np.ndarray):
     """numpy_support.numpy_to_vtk(array, deep=False) of a C-contiguous 1D or 2D array of a native numeric type, in a
     tenth of its time (40 us, mostly spent finding the VTK type): a VTK array of the same type and components using
     array's memory, which it keeps a reference to. Other arrays go through numpy_to_vtk itself."""
@@ -117,8 +117,8 @@ def worldToIjkMatrix(volumeNode) -> np.ndarray:
                 "which no matrix represents: use worldToIjkPoints")
         fromWorld = vtk.vtkMatrix4x4()
         transformNode.GetMatrixTransformFromWorld(fromWorld)
-        worldToLocal = _matrixToNumpy(fromWorld)
-    return _matrixToNumpy(rasToIjk) @ worldToLocal
+        worldToLocal = matrixToNumpy(fromWorld)
+    return matrixToNumpy(rasToIjk) @ worldToLocal
 
 
 def worldToIjkPoints(volumeNode, points_RAS: np.ndarray) -> np.ndarray:
@@ -135,7 +135,7 @@ def worldToIjkPoints(volumeNode, points_RAS: np.ndarray) -> np.ndarray:
         return applyHomogeneous(worldToIjkMatrix(volumeNode), points_RAS)
     rasToIjk = vtk.vtkMatrix4x4()
     volumeNode.GetRASToIJKMatrix(rasToIjk)
-    return applyHomogeneous(_matrixToNumpy(rasToIjk), transformPointsFromWorld(transformNode, points_RAS))
+    return applyHomogeneous(matrixToNumpy(rasToIjk), transformPointsFromWorld(transformNode, points_RAS))
 
 
 # Points passed to a VTK transform at a time: bounds the temporary vtkPoints (2 x 24 bytes a point).
@@ -167,7 +167,7 @@ def transformPointsFromWorld(transformNode, points_RAS: np.ndarray) -> np.ndarra
 def ijkToRasMatrix(volumeNode) -> np.ndarray:
     matrix = vtk.vtkMatrix4x4()
     volumeNode.GetIJKToRASMatrix(matrix)
-    return _matrixToNumpy(matrix)
+    return matrixToNumpy(matrix)
 
 
 def isLabelmap(volumeNode) -> bool:
@@ -255,7 +255,7 @@ def addNode(scene, className: str, name: str):
 def updateVolumeNode(volumeNode, array_KJI: np.ndarray, ijkToRas: np.ndarray) -> None:
     """Sets voxels and geometry of an output volume node (replacing its image data in place)."""
     slicer.util.updateVolumeFromArray(volumeNode, np.ascontiguousarray(array_KJI))
-    volumeNode.SetIJKToRASMatrix(_numpyToMatrix(ijkToRas))
+    volumeNode.SetIJKToRASMatrix(numpyToMatrix(ijkToRas))
 
 
 def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np.ndarray) -> None:
@@ -271,7 +271,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
         updateVolumeNode(volumeNode, array, ijkToRas)
         return
     components = array.shape[3] if array.ndim == 4 else 1
-    scalars = _sharedVtkArray(array.reshape(-1, components) if components > 1 else array.reshape(-1))
+    scalars = sharedVtkArray(array.reshape(-1, components) if components > 1 else array.reshape(-1))
     scalars.SetName(IMAGE_SCALARS_NAME)
     imageData = volumeNode.GetImageData()
     if imageData is None:
@@ -279,7 +279,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
         volumeNode.SetAndObserveImageData(imageData)
     imageData.SetDimensions(array.shape[2], array.shape[1], array.shape[0])
     imageData.GetPointData().SetScalars(scalars)
-    volumeNode.SetIJKToRASMatrix(_numpyToMatrix(ijkToRas))
+    volumeNode.SetIJKToRASMatrix(numpyToMatrix(ijkToRas))
     # The notifications of slicer.util.updateVolumeFromArray.
     volumeNode.StorableModified()
     volumeNode.Modified()
@@ -378,7 +378,7 @@ def _triangleCells(connectivity: np.ndarray) -> vtk.vtkCellArray:
     connectivity = connectivity.reshape(-1)
     offsets = _triangleOffsets(connectivity.size // 3)
     cells = vtk.vtkCellArray()
-    if not cells.SetData(_sharedVtkArray(offsets), _sharedVtkArray(connectivity)):
+    if not cells.SetData(sharedVtkArray(offsets), sharedVtkArray(connectivity)):
         raise CurvedSectionsError("could not build the surface mesh cells")
     return cells
 
@@ -458,7 +458,7 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     cells = gridCells(valid)
     vtkPoints = vtk.vtkPoints()
     flatPoints = np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64)
-    vtkPoints.SetData(numpy_support.numpy_to_vtk(flatPoints, deep=True) if copy else _sharedVtkArray(flatPoints))
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(flatPoints, deep=True) if copy else sharedVtkArray(flatPoints))
     polyData = vtk.vtkPolyData()
     polyData.SetPoints(vtkPoints)
     polyData.SetPolys(cells)
@@ -468,7 +468,7 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     else:
         flatScalars = np.ascontiguousarray(scalars.reshape(-1), dtype=np.float32)
     deep = copy or scalars.ndim == 3
-    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=True) if deep else _sharedVtkArray(flatScalars)
+    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=True) if deep else sharedVtkArray(flatScalars)
     scalarArray.SetName(SURFACE_SCALARS_NAME)
     polyData.GetPointData().SetScalars(scalarArray)
     return polyData
