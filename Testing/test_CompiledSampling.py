@@ -73,10 +73,12 @@ LINEAR_CASES = [(np.int16, np.float32), (np.uint8, np.float32), (np.uint16, np.f
                 (np.float32, np.float32), (np.float32, None), (np.float64, np.float64), (np.int32, np.float64),
                 (np.int16, np.float64)]
 NEAREST_CASES = LINEAR_CASES + [(np.int16, None), (np.uint8, None), (np.int32, None), (np.int64, None)]
+CUBIC_CASES = [(np.int16, np.float32), (np.uint8, np.float32), (np.float32, np.float32), (np.float64, np.float64),
+               (np.int32, np.float64)]
 
 
 @pytest.mark.parametrize("mode,dtype,outputDtype", [("linear", *case) for case in LINEAR_CASES]
-                         + [("nearest", *case) for case in NEAREST_CASES])
+                         + [("nearest", *case) for case in NEAREST_CASES] + [("cubic", *case) for case in CUBIC_CASES])
 @pytest.mark.parametrize("shape", [(7, 9, 11), (1, 5, 6), (4, 1, 1), (2, 2, 2)])
 def test_compiled_kernels_agree_with_the_numpy_path(monkeypatch, mode, dtype, outputDtype, shape):
     array = randomArray(shape, dtype)
@@ -174,6 +176,30 @@ def test_ruled_grids_in_pieces_of_rows_about_the_block_size_masked_or_not_agree_
         Threads.setThreadCount(previous)
 
 
+@pytest.mark.parametrize("dtype,outputDtype", CUBIC_CASES)
+def test_compiled_cubic_sampling_is_keys_cubic_rounded_once(dtype, outputDtype):
+    """The compiled cubic kernel (issue 21) against the plain float64 Keys reference: within 1e-9 of the value range
+    before its one rounding to the output type (float32: half a unit of its last place more), on points inside,
+    on the border (clamped taps) and outside, volumes of one voxel across, and a ruled grid of every row."""
+    for shape in ((7, 9, 11), (1, 5, 6), (4, 1, 1), (2, 2, 2)):
+        array = randomArray(shape, dtype)
+        points = awkwardPoints(shape, 3000)
+        assert Sampling.samplingPlan(array, "cubic", -7.0, outputDtype).compiled is not None
+        values, inside = Sampling.sampleArray(array, points, "cubic", -7.0, outputDtype)
+        expected, expectedInside = sampleArrayReference(array, points, "cubic", -7.0, np.float64)
+        np.testing.assert_array_equal(inside, expectedInside)
+        assert (values[~inside] == -7.0).all()
+        valueRange = max(1.0, float(np.ptp(array.astype(float))))
+        relative = 2.0 ** -24 if values.dtype == np.float32 else 0.0
+        np.testing.assert_allclose(values[inside], expected[inside], rtol=relative, atol=1e-9 * valueRange)
+    origins = np.column_stack([np.linspace(-1, 11, 300), np.linspace(1, 8, 300), np.full(300, -0.4)])
+    values, inside = Sampling.sampleRuledGrid(array, origins, [0.02, 0.01, 0.35], 9, "cubic", 0.0, outputDtype)
+    points = origins[np.newaxis] + np.arange(9)[:, np.newaxis, np.newaxis] * np.array([0.02, 0.01, 0.35])
+    expected, expectedInside = sampleArrayReference(array, points, "cubic", 0.0, np.float64)
+    np.testing.assert_array_equal(inside, expectedInside)
+    np.testing.assert_allclose(values[inside], expected[inside], rtol=relative, atol=1e-9 * valueRange)
+
+
 def test_several_python_threads_may_sample_at_once_with_the_compiled_kernels():
     array = randomArray((30, 40, 50), np.float32)
     pointSets = [awkwardPoints(array.shape, 40000, seed=seed) for seed in range(4)]
@@ -195,7 +221,8 @@ def test_several_python_threads_may_sample_at_once_with_the_compiled_kernels():
 
 
 def test_the_environment_variable_turns_the_compiled_kernels_off():
-    code = ("from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.sampling import Sampling; import numpy as np; "
+    code = ("from CurvedSectionsLib.compute import Backend; from CurvedSectionsLib.sampling import Sampling; "
+            "import numpy as np; "
             "plan = Sampling.samplingPlan(np.zeros((2, 2, 2), np.int16), 'linear', 0.0, np.float32); "
             "print(Backend.available(), plan.compiled, Backend.unavailableReason())")
     environment = dict(os.environ, CURVED_SECTIONS_COMPILED="0",
@@ -228,7 +255,7 @@ def test_requests_the_kernels_do_not_compute_stay_on_the_other_paths():
     int16 = np.zeros((3, 3, 3), np.int16)
     assert Sampling.samplingPlan(int16, "linear", 0.0, np.float32).compiled is not None
     assert Sampling.samplingPlan(int16, "linear", 0.0, None).compiled is None  # integer output: rounded in numpy
-    assert Sampling.samplingPlan(int16, "cubic", 0.0, np.float32).compiled is None
+    assert Sampling.samplingPlan(int16, "cubic", 0.0, None).compiled is None  # integer output: rounded in numpy
     assert Sampling.samplingPlan(np.zeros((3, 3, 3)), "nearest", 0.0, np.float32).compiled is None  # inexact cast
     assert Sampling.samplingPlan(int16.astype(">i2"), "nearest", 0.0, None).compiled is None  # byte-swapped
     half = np.arange(27, dtype=np.float16).reshape(3, 3, 3)  # numba has no float16 arrays: numpy samples it

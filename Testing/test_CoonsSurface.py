@@ -293,7 +293,8 @@ def test_splines_made_together_are_those_made_one_by_one_bit_for_bit():
             assert np.array_equal(spline(t), alone(t)) and np.array_equal(spline(t, 1), alone(t, 1))
     surface = CoonsSurface(wavyCurves(5))
     for side, column in ((surface.side0, 0), (surface.side1, -1)):
-        ends = np.stack([curve(np.linspace(0.0, 1.0, CoonsSurface.MEASURE_SAMPLES))[column] for curve in surface.curves])
+        u = np.linspace(0.0, 1.0, CoonsSurface.MEASURE_SAMPLES)
+        ends = np.stack([curve(u)[column] for curve in surface.curves])
         alone = NaturalCubicSpline(surface.knotsMm, ends)
         assert np.array_equal(side.secondDerivatives, alone.secondDerivatives)
         assert np.array_equal(side.pieceCoefficients(), alone.pieceCoefficients())

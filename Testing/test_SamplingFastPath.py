@@ -11,7 +11,8 @@ from CurvedSectionsLib.sampling import Interpolation, Sampling, VtkCubic
 from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, gridPolyData
 from CurvedSectionsLib.geometry.RuledSurface import RuledSurfaceCache, ruledSurfaceGrid
-from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArray, sampleRuledGrid, setThreadCount, threadCount
+from CurvedSectionsLib.sampling.Sampling import (INTERPOLATION_MODES, sampleArray, sampleRuledGrid, setThreadCount,
+                                                 threadCount)
 from reference.SamplingReference import sampleArrayReference
 
 
@@ -82,7 +83,10 @@ def test_fast_path_equals_the_reference_on_random_volumes_and_awkward_points(thr
 
 @pytest.mark.parametrize("useVtk", [True, False], ids=["VTK", "numpy"])
 @pytest.mark.parametrize("dtype", [np.int16, np.uint8])
-def test_cubic_through_vtk_and_through_numpy_both_match_the_reference(monkeypatch, small_chunks, useVtk, dtype):
+def test_cubic_through_vtk_and_through_numpy_both_match_the_reference(monkeypatch, compiledSwitch, small_chunks,
+                                                                      useVtk, dtype):
+    """With the compiled kernels off (which sample cubic themselves: test_CompiledSampling)."""
+    compiledSwitch(False)
     monkeypatch.setattr(VtkCubic, "USE_VTK_CUBIC", useVtk)
     monkeypatch.setattr(VtkCubic, "VTK_CUBIC_MINIMUM_POINTS", 0)
     array = randomVolume((9, 10, 12), dtype)

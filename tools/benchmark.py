@@ -142,7 +142,8 @@ class Table:
         sys.stdout.flush()
 
 
-# Issue 8's targets, each recorded by the table that measures it and printed together at the end of the run
+# Issue 8's (and issue 21's cubic) targets, each recorded by the table that measures it and printed together at the
+# end of the run
 TARGETS = []
 
 
@@ -249,6 +250,9 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
         if interpolation == "linear":
             recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, trilinear: full update <= 10 ms median",
                          f"{np.median(times):.1f} ms", bool(np.median(times) <= 10.0))
+        if interpolation == "cubic":  # issue 21
+            recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, cubic (Keys): full update <= 15 ms "
+                         f"median", f"{np.median(times):.1f} ms", bool(np.median(times) <= 15.0))
         if interpolation != "linear":
             continue
         # A rotated ruling: the directrix runs up and down the image, pixels beyond the half-width are masked
@@ -379,19 +383,18 @@ def benchmarkComparisons(inputs, repeats):
             table.add(method, interpolation, float(np.median(times)), float(times.min()), float(times.max()),
                       float(np.median(times) * 1e6 / pixels), float(oursMedian / np.median(times)))
 
-        add("CurvedSections sampleRuledGrid" + (" (VTK reslice)" if interpolation == "cubic" else
-                                                (" (compiled)" if Backend.compiledEnabled()
-                                                 else "")), ours)
-        if interpolation != "cubic" and compiledSamplingAvailable():
+        add("CurvedSections sampleRuledGrid" + (" (compiled)" if Backend.compiledEnabled() else
+                                                (" (VTK reslice)" if interpolation == "cubic" else "")), ours)
+        if compiledSamplingAvailable():
             Backend.setCompiled(False)
-            add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
-                lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
-            Backend.setCompiled(None)
-        if interpolation == "cubic":
+            if interpolation == "cubic":
+                add("CurvedSections sampleRuledGrid (VTK reslice)", timeRuns(
+                    lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
             VtkCubic.USE_VTK_CUBIC = False
             add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
                 lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
             VtkCubic.USE_VTK_CUBIC = True
+            Backend.setCompiled(None)
         order = SCIPY_ORDER[interpolation]
         add(f"scipy map_coordinates order {order}" + (" (B-spline, no prefilter)" if order == 3 else ""), timeRuns(
             lambda: ndimage.map_coordinates(array, coordinates_KJI, order=order, mode="nearest", prefilter=False,

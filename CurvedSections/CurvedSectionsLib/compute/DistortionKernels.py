@@ -10,9 +10,10 @@ numpy's does, not an exception.
   mapping's coordinates along both image axes, the first fundamental form (e, f, g), its singular values and
   the three measures, NaN off the covered pixels. Each divided difference is computed once (the forward one of
   a row is the backward one of the next), and the loops run on one row's coordinates copied into (3, columns)
-  buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time. Measured: without
-  the measures' square roots and division the kernel still takes 70 % of its time (the six divisions by stepMm,
-  the loads of the interleaved coordinates); filling the differences while loading the rows gained nothing.
+  buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time.
+  Measured: without the measures' square roots and division the kernel still takes 70 % of its time (the six
+  divisions by stepMm, the loads of the interleaved coordinates); filling the differences while loading the rows
+  gained nothing.
 - summaryValues: the values Distortion.distortionSummary reduces: each measure's finite values in row-major
   order (numpy's boolean indexing order, so that numpy's pairwise mean of them is the same sum), those of the
   pixels within the band, and their maxima; one pass over the maps, three measures, about 10 cycles a pixel.

@@ -1,5 +1,5 @@
-"""The numba kernels of nearest and trilinear sampling (sampling/CompiledPlan; loaded by compute.Backend only
-where numba is installed and the kernels are on).
+"""The numba kernels of nearest, trilinear and Keys cubic sampling (sampling/CompiledPlan; loaded by
+compute.Backend only where numba is installed and the kernels are on).
 
 Module-level functions, so that numba caches their machine code on disk (cache=True) and a new process
 loads it instead of compiling again.
@@ -288,3 +288,86 @@ def sampleWorldPoints(flat, geometry, linear, points, matrix, columns, firstRow,
                     worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ),
                                columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), False, values, inside,
                                fill, cells, positions, fractions, taps)
+
+
+# --- Keys cubic sampling of a grid (issue 21) ------------------------------------------------------------------
+#
+# Keys' cubic convolution (a = -0.5) as the numpy chunks define it (sampling/Interpolation): the taps floor - 1 to
+# floor + 2 on each axis, clamped to the volume (the border voxel repeats), the weights of the fraction, w1 = 1 - the
+# others. Computed in float64 and stored once in the output type: the float64 value rounded once (the numpy chunks
+# sum in float32 where the voxel type fits). Point by point, each point's 64 taps read in place: the 16 rows of 4
+# taps along i mostly share a cache line, and neighbouring points of a grid row share most of their lines.
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def keysWeights(t):
+    """The four Keys (a = -0.5) weights of the fraction t (1 at the voxel itself where t = 0)."""
+    w0 = ((-0.5 * t + 1.0) * t - 0.5) * t
+    w2 = ((-1.5 * t + 2.0) * t + 0.5) * t
+    w3 = (t - 1.0) * t * t * 0.5
+    return w0, 1.0 - (w0 + w2 + w3), w2, w3
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicOffsets(x, size, stride):
+    """The element offsets of the four taps along one axis of a coordinate inside the footprint (clamped to the
+    volume), and the fraction."""
+    floor = math.floor(x)
+    base = numba.int64(floor) - 1
+    last = size - 1
+    return ((min(max(base, 0), last) * stride, min(max(base + 1, 0), last) * stride,
+             min(max(base + 2, 0), last) * stride, min(max(base + 3, 0), last) * stride), x - floor)
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicRow(flat, base, offsets, weights):
+    """The weighted sum of the four taps along i from base."""
+    i0, i1, i2, i3 = offsets
+    w0, w1, w2, w3 = weights
+    return (w0 * flat[numba.uint64(base + i0)] + w1 * flat[numba.uint64(base + i1)]
+            + w2 * flat[numba.uint64(base + i2)] + w3 * flat[numba.uint64(base + i3)])
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicPlane(flat, base, offsetsJ, weightsJ, offsetsI, weightsI):
+    """The weighted sum of the four rows along j of one slice (base: the slice's offset)."""
+    j0, j1, j2, j3 = offsetsJ
+    w0, w1, w2, w3 = weightsJ
+    return (w0 * cubicRow(flat, base + j0, offsetsI, weightsI) + w1 * cubicRow(flat, base + j1, offsetsI, weightsI)
+            + w2 * cubicRow(flat, base + j2, offsetsI, weightsI) + w3 * cubicRow(flat, base + j3, offsetsI, weightsI))
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicValue(flat, sizes, strides, x, y, z):
+    """Keys' cubic interpolation at an inside point (i, j, k) = (x, y, z), in float64."""
+    offsetsI, fractionI = cubicOffsets(x, sizes[0], strides[0])
+    offsetsJ, fractionJ = cubicOffsets(y, sizes[1], strides[1])
+    offsetsK, fractionK = cubicOffsets(z, sizes[2], strides[2])
+    weightsI, weightsJ = keysWeights(fractionI), keysWeights(fractionJ)
+    k0, k1, k2, k3 = offsetsK
+    w0, w1, w2, w3 = keysWeights(fractionK)
+    return (w0 * cubicPlane(flat, k0, offsetsJ, weightsJ, offsetsI, weightsI)
+            + w1 * cubicPlane(flat, k1, offsetsJ, weightsJ, offsetsI, weightsI)
+            + w2 * cubicPlane(flat, k2, offsetsJ, weightsJ, offsetsI, weightsI)
+            + w3 * cubicPlane(flat, k3, offsetsJ, weightsJ, offsetsI, weightsI))
+
+
+@numba.njit(nogil=True, cache=True)
+def sampleGridCubic(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, masked, valid,
+                    values, inside, fill, cells, positions, fractions, taps):
+    """sampleGrid's values and inside mask with Keys' cubic interpolation (the same arguments; linear and the
+    block buffers unused): values[r, c], inside[r, c] at origins[c] + r * step; where masked, only where
+    valid[r, c], the others the fill value and not inside."""
+    limits, sizes, strides, tapSteps = unpacked(geometry)
+    for row in range(firstRow, endRow):
+        termX, termY, termZ = row * step[0], row * step[1], row * step[2]
+        for column in range(firstColumn, endColumn):
+            x = origins[column, 0] + termX
+            y = origins[column, 1] + termY
+            z = origins[column, 2] + termZ
+            if (masked and not valid[row, column]) or outsideFootprint(limits, x, y, z):
+                inside[row, column] = False
+                values[row, column] = fill
+                continue
+            inside[row, column] = True
+            values[row, column] = cubicValue(flat, sizes, strides, x, y, z)

@@ -267,7 +267,8 @@ class CoonsSurface:
 
 def _gridPoints(curves: IsoCurves, t: np.ndarray) -> np.ndarray:
     """curves.grid(t) (len(t), A, 3); compiled where the kernels are on: Horner's rule (the same points to
-    round-off, about 1e-13 mm), on the sampling threads (in the calling thread alone on a side thread such as the logic's mesh thread:
+    round-off, about 1e-13 mm), on the sampling threads (in the calling thread alone on a side thread such as the
+    logic's mesh thread:
     Threads.forRowBlocks)."""
     kernels = Backend.surfaceKernels()
     if kernels is None:

@@ -5,9 +5,11 @@ clamping, floors, computation type (float32 for voxel types that float32 holds, 
 in compiled loops over blocks of points, on the sampling threads (nogil: one kernel call per tile). Their values
 agree with the numpy path's to the computation type's rounding (Testing/test_CompiledSampling.py).
 
-Only requests whose output the kernels store without a further rounding step are compiled: linear sampling
-whose output type is the computation type, and nearest sampling whose cast to the output type is exact. Others
-(integer outputs of linear sampling, cubic sampling) stay on the numpy chunks (or VTK, VtkCubic).
+Only requests whose output the kernels store without a further rounding step are compiled: linear and cubic
+sampling whose output type is the computation type, and nearest sampling whose cast to the output type is exact.
+Others (integer outputs of linear and cubic sampling) stay on the numpy chunks (or VTK, VtkCubic). Cubic sampling
+(Keys, SamplingKernels.sampleGridCubic) sums in float64 and rounds once to the output type; cubic world points are
+mapped by numpy, then sampled as points.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ def _exactCast(fromDtype: np.dtype, toDtype: np.dtype) -> bool:
 
 def compiledApplies(plan) -> bool:
     """Whether the kernels compute this plan's request (whatever Backend's switch)."""
-    if plan.interpolation == "linear":
+    if plan.interpolation in ("linear", "cubic"):
         applies = plan.outputDtype == plan.computeDtype
     elif plan.interpolation == "nearest":
         applies = plan.outputDtype != np.bool_ and _exactCast(plan.arrayDtype, plan.outputDtype)
@@ -47,8 +49,10 @@ class CompiledPlan:
         self.geometry = np.array([*sizes, *strides, *taps], dtype=np.int64)
         self.fill = plan.fill
         self.linear = plan.interpolation == "linear"
-        self.kernel = kernels.sampleGrid
-        self.worldKernel = kernels.sampleWorldPoints
+        cubic = plan.interpolation == "cubic"
+        self.kernel = kernels.sampleGridCubic if cubic else kernels.sampleGrid
+        # cubic world points: mapped by numpy, then sampled as points (samplePoints)
+        self.worldKernel = None if cubic else kernels.sampleWorldPoints
         # Buffers of one block: cells, positions, fractions (only used by linear sampling), and taps, whose type
         # alone the kernels use (they gather and lerp each point's taps in registers: SamplingKernels).
         # Unsigned indices: numba adds no wrap-around of negative indices to their loads and stores (10 % faster).

@@ -27,6 +27,7 @@ How the chunks compute it:
   taps themselves are clamped.
 Results agree with a float64 evaluation of the same definition (Testing/reference/SamplingReference.py) to
 float32 rounding (about 1e-7 of the value range). Buffers: about 8 MB per sampling thread, kept for the next call.
+Where the compiled kernels are on, a plan's compiled (CompiledPlan) samples instead of these chunks.
 """
 
 from __future__ import annotations

@@ -95,7 +95,7 @@ def sampleArrayWorld(array_KJI: np.ndarray, points_World: np.ndarray, worldToIjk
     outShape = points_World.shape[:-1]
     if plan is None:
         return outsideEverywhere(outShape, fillValue, outputDtype, array_KJI.dtype)
-    if plan.compiled is None or not points_World.size:
+    if plan.compiled is None or plan.compiled.worldKernel is None or not points_World.size:
         with np.errstate(invalid="ignore"):  # infinite points
             return sampleWithPlan(plan, array_KJI, applyHomogeneous(matrix, points_World))
     columns = outShape[-1] if outShape else 1

@@ -2,7 +2,8 @@
 same interpolation as the numpy chunks (Interpolation), in C++ on VTK's threads, 2 to 3 times faster, reading the
 volume in place (memory-mapped arrays too).
 
-It is used for integer volumes of up to 16 bits sampled into float32 (CTs, MRs) on grids of at least
+Where the compiled kernels are off or unavailable, it is used for integer volumes of up to 16 bits sampled into
+float32 (CTs, MRs) on grids of at least
 VTK_CUBIC_MINIMUM_POINTS points: the inside mask and the fill value are applied here from the points themselves,
 so that they are exactly those of the numpy path; VTK resolves positions to 1/65536 of a voxel (its fixed-point
 floor): a difference from a float64 evaluation of a few 1e-5 of the value range at most (where values vary
@@ -23,8 +24,9 @@ FAR_OUTSIDE = -1.0e6  # stands for NaN points in VTK's displacement grid (they a
 
 
 def useVtkCubic(plan: SamplingPlan, array_KJI: np.ndarray, pointCount: int) -> bool:
-    """Whether a cubic request of pointCount points goes through VTK."""
-    return (USE_VTK_CUBIC and plan.interpolation == "cubic" and pointCount >= VTK_CUBIC_MINIMUM_POINTS
+    """Whether a cubic request of pointCount points goes through VTK (where the compiled kernels do not take it)."""
+    return (USE_VTK_CUBIC and plan.interpolation == "cubic" and plan.compiled is None
+            and pointCount >= VTK_CUBIC_MINIMUM_POINTS
             and plan.outputDtype == np.float32
             and array_KJI.dtype in _VTK_CUBIC_DTYPES and array_KJI.dtype.isnative and array_KJI.flags.c_contiguous)
 
