@@ -29,7 +29,7 @@ def compiled(request, monkeypatch):
     """Flattening on its numpy path, then on its compiled kernels (skipped where numba is unavailable)."""
     if request.param and Backend.flatteningKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Compiled, "USE_COMPILED", request.param)
+    Backend.setCompiled(request.param)
     return request.param
 
 
@@ -74,11 +74,8 @@ def lineEnds(lineY):
 
 def numpyRaster(lineY, cut_RAS, stepMm):
     """Raster.raster on its numpy path (np.interp along each line), whatever the switch."""
-    previous, Compiled.USE_COMPILED = Compiled.USE_COMPILED, False
-    try:
+    with Backend.compiledKernels(False):
         return raster(lineY, cut_RAS, stepMm, None)
-    finally:
-        Compiled.USE_COMPILED = previous
 
 
 def randomSurface(seed: int, folded: bool = False, blending: str = "hermite", mirrored: bool = False) -> CoonsSurface:

@@ -222,7 +222,7 @@ def test_the_compiled_kernels_give_the_numpy_paths_flattening_to_round_off(monke
     surface = randomSurface(seed, folded, blending, mirrored)
     flattenings, calls = [], []
     for compiled in (False, True):
-        monkeypatch.setattr(Compiled, "USE_COMPILED", compiled)
+        Backend.setCompiled(compiled)
         flattenings.append(flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.8))
     kernels = Backend.flatteningKernels()
     for name in ("increasingColumnCuts", "cutPointsRows", "rasterColumns"):  # the compiled path did run them
@@ -268,9 +268,9 @@ def test_the_compiled_cut_search_in_chunks_and_blocks_of_any_size_is_the_numpy_p
     flattened = flatteningOrSkip(surface, u0=u0, normal_RAS=normal, stepMm=0.7)
     arguments = (surface, flattened.lines, flattened.planeNormal_RAS, flattened.u, flattened.referenceColumn,
                  flattened.stepMm, surface.isoCurves(flattened.u))
-    monkeypatch.setattr(Compiled, "USE_COMPILED", False)
+    Backend.setCompiled(False)
     _, sigma, valid = searchCuts(*arguments)
-    monkeypatch.setattr(Compiled, "USE_COMPILED", True)
+    Backend.setCompiled(True)
     monkeypatch.setattr(Blocks, "THREADED_POINTS", 0)
     previous = Threads.threadCount()
     try:
@@ -304,7 +304,7 @@ def test_the_compiled_cut_points_ends_give_the_raster_shape_of_nanmin_and_nanmax
                                                                                 mirrored, u0, normal):
     if Backend.flatteningKernels() is None:
         pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
-    monkeypatch.setattr(Compiled, "USE_COMPILED", True)
+    Backend.setCompiled(True)
     results = []
     original = Flatten.cutPoints
     monkeypatch.setattr(Flatten, "cutPoints", lambda *arguments: results.append(original(*arguments)) or results[-1])
@@ -318,7 +318,7 @@ def test_the_compiled_cut_points_ends_give_the_raster_shape_of_nanmin_and_nanmax
 
 
 def test_the_numpy_path_runs_where_the_compiled_kernels_are_off(monkeypatch):
-    monkeypatch.setattr(Compiled, "USE_COMPILED", False)
+    Backend.setCompiled(False)
     assert Compiled.flatteningKernels() is None and Compiled.isoCurveKernels() is None
     code = ("from CurvedSectionsLib.compute import Backend; "
             "from CurvedSectionsLib.geometry.flattening import Compiled; "
@@ -443,7 +443,7 @@ def test_the_lines_y_are_the_distances_from_the_line_starts_either_way(monkeypat
         for compiled in (False, True):
             if compiled and Backend.flatteningKernels() is None:
                 continue
-            monkeypatch.setattr(Compiled, "USE_COMPILED", compiled)
+            Backend.setCompiled(compiled)
             cut_RAS, lineY, ends = Flatten.cutPoints(curves, search, sigma.copy(), valid.copy(), flattening.lines,
                                                      column, starts, along)
             assertClose(lineY, expected, extent, f"compiled {compiled}, along increasing u {along}")

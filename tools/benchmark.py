@@ -37,10 +37,12 @@ from vtk.util import numpy_support
 from CurvedSectionsLib.compute import Threads
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.compute import Backend
-from CurvedSectionsLib.geometry import RuledSurface
-from CurvedSectionsLib.sampling import Sampling
+from CurvedSectionsLib.sampling import Sampling, VtkCubic
 from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
-from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleArrayReference, sampleRuledGrid
+from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleRuledGrid
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "Testing"))
+from reference.SamplingReference import sampleArrayReference  # noqa: E402  (the tests' plain float64 sampler)
 
 if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
     sys.modules.setdefault("benchmark", sys.modules[__name__])
@@ -85,9 +87,7 @@ def currentRssMb() -> float:
 
 def setCompiledRuledStages(enabled: bool) -> None:
     """Switches every compiled stage of the ruled update: the sampling, the grid and the mesh's points and cells."""
-    Sampling.USE_COMPILED = enabled
-    RuledSurface.USE_COMPILED = enabled
-    mrml.USE_COMPILED = enabled
+    Backend.setCompiled(enabled)
 
 
 def timeRuns(function, repeats: int) -> np.ndarray:
@@ -142,7 +142,8 @@ class Table:
         sys.stdout.flush()
 
 
-# Issue 8's targets, each recorded by the table that measures it and printed together at the end of the run
+# Issue 8's (and issue 21's cubic) targets, each recorded by the table that measures it and printed together at the
+# end of the run
 TARGETS = []
 
 
@@ -249,6 +250,9 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
         if interpolation == "linear":
             recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, trilinear: full update <= 10 ms median",
                          f"{np.median(times):.1f} ms", bool(np.median(times) <= 10.0))
+        if interpolation == "cubic":  # issue 21
+            recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, cubic (Keys): full update <= 15 ms "
+                         f"median", f"{np.median(times):.1f} ms", bool(np.median(times) <= 15.0))
         if interpolation != "linear":
             continue
         # A rotated ruling: the directrix runs up and down the image, pixels beyond the half-width are masked
@@ -379,19 +383,18 @@ def benchmarkComparisons(inputs, repeats):
             table.add(method, interpolation, float(np.median(times)), float(times.min()), float(times.max()),
                       float(np.median(times) * 1e6 / pixels), float(oursMedian / np.median(times)))
 
-        add("CurvedSections sampleRuledGrid" + (" (VTK reslice)" if interpolation == "cubic" else
-                                                (" (compiled)" if Sampling.USE_COMPILED and compiledSamplingAvailable()
-                                                 else "")), ours)
-        if interpolation != "cubic" and compiledSamplingAvailable():
-            Sampling.USE_COMPILED = False
+        add("CurvedSections sampleRuledGrid" + (" (compiled)" if Backend.compiledEnabled() else
+                                                (" (VTK reslice)" if interpolation == "cubic" else "")), ours)
+        if compiledSamplingAvailable():
+            Backend.setCompiled(False)
+            if interpolation == "cubic":
+                add("CurvedSections sampleRuledGrid (VTK reslice)", timeRuns(
+                    lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
+            VtkCubic.USE_VTK_CUBIC = False
             add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
                 lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
-            Sampling.USE_COMPILED = True
-        if interpolation == "cubic":
-            Sampling.USE_VTK_CUBIC = False
-            add("CurvedSections sampleRuledGrid (numpy only)", timeRuns(
-                lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation, fill), runs))
-            Sampling.USE_VTK_CUBIC = True
+            VtkCubic.USE_VTK_CUBIC = True
+            Backend.setCompiled(None)
         order = SCIPY_ORDER[interpolation]
         add(f"scipy map_coordinates order {order}" + (" (B-spline, no prefilter)" if order == 3 else ""), timeRuns(
             lambda: ndimage.map_coordinates(array, coordinates_KJI, order=order, mode="nearest", prefilter=False,

@@ -32,6 +32,7 @@ import time
 import numpy as np
 
 from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
+from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry.flattening import Compiled as flatteningSwitch, Flatten as flatteningModule
 from CurvedSectionsLib import Logic as logicModule
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
@@ -445,10 +446,10 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 20; 3 if --quick)")
     parser.add_argument("--profile", action="store_true", help="also print cProfile listings of full updates")
     parser.add_argument("--numpy-flattening", action="store_true",
-                        help="the flattening on its numpy path, without its compiled kernels (Compiled.USE_COMPILED)")
+                        help="every algorithm on its numpy path, without the compiled kernels (Backend.setCompiled)")
     args = parser.parse_args(argv)
     if args.numpy_flattening:
-        flatteningSwitch.USE_COMPILED = False
+        Backend.setCompiled(False)
     compiledFlattening = "on" if flatteningSwitch.flatteningKernels() is not None else "off"
     print(f"Machine: {machineDescription()}, compiled flattening {compiledFlattening}")
     started = cpuSnapshot()

@@ -2,18 +2,18 @@
 Backend.distortionKernels; Distortion keeps its numpy path otherwise).
 
 Module-level functions, so that numba caches their machine code on disk (cache=True). They compute the numpy
-path's arithmetic in its order (no fused multiply-add: fastmath off), a row at a time instead of an array pass
-at a time, so their results equal it bit for bit (Testing/test_DistortionFastPath.py). error_model="numpy": a
-division by zero gives inf or NaN as numpy's does, not an exception.
+path's formulas a row at a time instead of an array pass at a time; Testing/test_DistortionFastPath.py compares
+both with a plain reference to 1e-9 relative. error_model="numpy": a division by zero gives inf or NaN as
+numpy's does, not an exception.
 
 - distortionRows: Distortion.distortionMaps for a range of image rows: Mapping.centralDifferences of the
   mapping's coordinates along both image axes, the first fundamental form (e, f, g), its singular values and
   the three measures, NaN off the covered pixels. Each divided difference is computed once (the forward one of
   a row is the backward one of the next), and the loops run on one row's coordinates copied into (3, columns)
-  buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time
-  (the numpy path's arithmetic, which a bit-for-bit result needs: no reciprocal of stepMm). Measured: without
-  the measures' square roots and division the kernel still takes 70 % of its time (the six divisions by stepMm,
-  the loads of the interleaved coordinates); filling the differences while loading the rows gained nothing.
+  buffers, so that LLVM vectorizes them: seven divisions and four square roots a pixel are most of the time.
+  Measured: without the measures' square roots and division the kernel still takes 70 % of its time (the six
+  divisions by stepMm, the loads of the interleaved coordinates); filling the differences while loading the rows
+  gained nothing.
 - summaryValues: the values Distortion.distortionSummary reduces: each measure's finite values in row-major
   order (numpy's boolean indexing order, so that numpy's pairwise mean of them is the same sum), those of the
   pixels within the band, and their maxima; one pass over the maps, three measures, about 10 cycles a pixel.
@@ -32,7 +32,10 @@ _OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
 
 @numba.njit(**_OPTIONS)
 def distortionRows(mapping, covered, stepMm, firstRow, endRow, maps):
-    """maps[r] (columns, 3) for r in [firstRow, endRow): area ratio, angular distortion and length ratio across
+    """(One function of 96 lines: its loops share rolling row buffers that numba keeps in registers and vectorizes;
+    split into calls, they were not.)
+
+    maps[r] (columns, 3) for r in [firstRow, endRow): area ratio, angular distortion and length ratio across
     the lines of mapping (rows, columns, 3) float64, NaN where covered (rows, columns) is False.
 
     Where a difference is one-sided (the first and last rows and columns), both of its sides are that one

@@ -1,4 +1,5 @@
-"""The numba kernels of compute.Backend (imported only where numba is installed; see Backend).
+"""The numba kernels of nearest, trilinear and Keys cubic sampling (sampling/CompiledPlan; loaded by
+compute.Backend only where numba is installed and the kernels are on).
 
 Module-level functions, so that numba caches their machine code on disk (cache=True) and a new process
 loads it instead of compiling again.
@@ -16,12 +17,12 @@ image on one thread: about 24 ns a point, 18 of them with every tap in the first
 Arguments: flat, the volume's 1D view; geometry, int64 [ni, nj, nk, strideI, strideJ, strideK, tapI, tapJ,
 tapK] (a tap step is 0 on an axis of one voxel); workspace buffers of one block: cells (uint64), positions
 (uint64: where each point of the block goes), fractions (3, block) of the computation type, so that storing into
-them casts exactly as the numpy path does, and taps, an array of the computation type whose type alone is used
+them casts as the numpy path does, and taps, an array of the computation type whose type alone is used
 (the taps' casts; nearest sampling uses cells and positions).
 
 sampleWorldPoints takes world points and the world-to-voxel matrix instead of voxel coordinates, and maps
-each point as Sampling.applyHomogeneous rounds it (affineCoordinate): a (rows, columns, 3) array of voxel
-coordinates costs more to make than the sampling itself.
+each point itself (affineCoordinate): a (rows, columns, 3) array of voxel coordinates costs more to make than the
+sampling itself.
 """
 
 import math
@@ -30,19 +31,6 @@ import numba
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
-
-
-@intrinsic
-def fusedMultiplyAdd(typingContext, a, b, c):
-    """a * b + c rounded once (LLVM's llvm.fma: the processor's instruction, or a correctly rounded library call
-    where it has none). numba offers no fma of its own, and never fuses a * b + c by itself (fastmath off)."""
-    signature = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, arguments):
-        double = ir.DoubleType()
-        function = builder.module.declare_intrinsic("llvm.fma", [double], ir.FunctionType(double, [double] * 3))
-        return builder.call(function, arguments)
-    return signature, codegen
 
 
 @intrinsic
@@ -166,26 +154,10 @@ def unpackedMatrix(matrix):
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def affineCoordinate(row, x, y, z, fused):
-    """One coordinate of an affine map as applyHomogeneous rounds it: numpy's matrix product x m0 + y m1 + z m2
-    (summed in that order; each step a fused multiply-add where fused, as BLAS does on processors that have
-    them), then the translation added."""
+def affineCoordinate(row, x, y, z):
+    """One coordinate of an affine map: x m0 + y m1 + z m2 + translation."""
     m0, m1, m2, translation = row
-    if fused:
-        return fusedMultiplyAdd(z, m2, fusedMultiplyAdd(y, m1, x * m0)) + translation
     return ((x * m0 + y * m1) + z * m2) + translation
-
-
-@numba.njit(nogil=True, cache=True)
-def affinePoints(points, matrix, fused, out):
-    """out[n] = matrix (3, 4) applied to points[n] (N, 3), as sampleWorldPoints maps its points: Backend
-    compares it with applyHomogeneous to find how that rounds."""
-    rowX, rowY, rowZ = unpackedMatrix(matrix)
-    for n in range(points.shape[0]):
-        x, y, z = points[n, 0], points[n, 1], points[n, 2]
-        out[n, 0] = affineCoordinate(rowX, x, y, z, fused)
-        out[n, 1] = affineCoordinate(rowY, x, y, z, fused)
-        out[n, 2] = affineCoordinate(rowZ, x, y, z, fused)
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
@@ -250,7 +222,7 @@ def storeBlock(flat, tapSteps, linear, count, cells, fractions, taps, positions,
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
-def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRows, fused, columns, endRow, piece,
+def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRows, columns, endRow, piece,
                prefetchRows, values, inside, fill, cells, positions, fractions, taps):
     """One block of sampleWorldPoints: the points of rows firstRow..endRow, columns first..end (piece), their cells
     (the taps' cache lines prefetched, and where prefetchRows the points two rows ahead), then their values."""
@@ -263,9 +235,9 @@ def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRow
             if prefetchRows and row + 2 < endRow:
                 prefetch(points, (n + numba.uint64(2 * columns)) * numba.uint64(3))
             worldX, worldY, worldZ = points[n, 0], points[n, 1], points[n, 2]
-            x = affineCoordinate(rowX, worldX, worldY, worldZ, fused)
-            y = affineCoordinate(rowY, worldX, worldY, worldZ, fused)
-            z = affineCoordinate(rowZ, worldX, worldY, worldZ, fused)
+            x = affineCoordinate(rowX, worldX, worldY, worldZ)
+            y = affineCoordinate(rowY, worldX, worldY, worldZ)
+            z = affineCoordinate(rowZ, worldX, worldY, worldZ)
             if outsideFootprint(limits, x, y, z):
                 inside[n] = False
                 values[n] = fill
@@ -276,7 +248,7 @@ def worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, matrixRow
 
 
 @numba.njit(nogil=True, cache=True)
-def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, firstRow, endRow, firstColumn,
+def sampleWorldPoints(flat, geometry, linear, points, matrix, columns, firstRow, endRow, firstColumn,
                       endColumn, stripColumns, values, inside, fill, cells, positions, fractions, taps):
     """values[n], inside[n] (1D) at the world points points[n] (N, 3) mapped to voxel coordinates by matrix
     (3, 4) as affineCoordinate does, for the points n = row * columns + column of a tile of a (rows, columns)
@@ -309,10 +281,95 @@ def sampleWorldPoints(flat, geometry, linear, points, matrix, fused, columns, fi
                 # the same block, compiled apart with and without the points' prefetch (not taken, its test alone
                 # still cost row walks 3 %)
                 if prefetchRows:
-                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ), fused,
+                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ),
                                columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), True, values, inside,
                                fill, cells, positions, fractions, taps)
                 else:
-                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ), fused,
+                    worldBlock(flat, limits, sizes, strides, tapSteps, linear, points, (rowX, rowY, rowZ),
                                columns, endRow, (blockRow, blockEndRow, pieceStart, pieceEnd), False, values, inside,
                                fill, cells, positions, fractions, taps)
+
+
+# --- Keys cubic sampling of a grid (issue 21) ------------------------------------------------------------------
+#
+# Keys' cubic convolution (a = -0.5) as the numpy chunks define it (sampling/Interpolation): the taps floor - 1 to
+# floor + 2 on each axis, clamped to the volume (the border voxel repeats), the weights of the fraction, w1 = 1 - the
+# others. Computed in float64 and stored once in the output type: the float64 value rounded once (the numpy chunks
+# sum in float32 where the voxel type fits). Point by point, each point's 64 taps read in place: the 16 rows of 4
+# taps along i mostly share a cache line, and neighbouring points of a grid row share most of their lines: the
+# kernel is bound by its arithmetic (a prefetch of the taps a few points ahead made it 15 % slower), whose
+# multiply-adds it lets LLVM fuse (fastmath "contract": 5 % faster, each sum rounded once instead of twice).
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def keysWeights(t):
+    """The four Keys (a = -0.5) weights of the fraction t (1 at the voxel itself where t = 0)."""
+    w0 = ((-0.5 * t + 1.0) * t - 0.5) * t
+    w2 = ((-1.5 * t + 2.0) * t + 0.5) * t
+    w3 = (t - 1.0) * t * t * 0.5
+    return w0, 1.0 - (w0 + w2 + w3), w2, w3
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicOffsets(x, size, stride):
+    """The element offsets of the four taps along one axis of a coordinate inside the footprint (clamped to the
+    volume), and the fraction."""
+    floor = math.floor(x)
+    base = numba.int64(floor) - 1
+    last = size - 1
+    return ((min(max(base, 0), last) * stride, min(max(base + 1, 0), last) * stride,
+             min(max(base + 2, 0), last) * stride, min(max(base + 3, 0), last) * stride), x - floor)
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicRow(flat, base, offsets, weights):
+    """The weighted sum of the four taps along i from base."""
+    i0, i1, i2, i3 = offsets
+    w0, w1, w2, w3 = weights
+    return (w0 * flat[numba.uint64(base + i0)] + w1 * flat[numba.uint64(base + i1)]
+            + w2 * flat[numba.uint64(base + i2)] + w3 * flat[numba.uint64(base + i3)])
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicPlane(flat, base, offsetsJ, weightsJ, offsetsI, weightsI):
+    """The weighted sum of the four rows along j of one slice (base: the slice's offset)."""
+    j0, j1, j2, j3 = offsetsJ
+    w0, w1, w2, w3 = weightsJ
+    return (w0 * cubicRow(flat, base + j0, offsetsI, weightsI) + w1 * cubicRow(flat, base + j1, offsetsI, weightsI)
+            + w2 * cubicRow(flat, base + j2, offsetsI, weightsI) + w3 * cubicRow(flat, base + j3, offsetsI, weightsI))
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def cubicValue(flat, sizes, strides, x, y, z):
+    """Keys' cubic interpolation at an inside point (i, j, k) = (x, y, z), in float64."""
+    offsetsI, fractionI = cubicOffsets(x, sizes[0], strides[0])
+    offsetsJ, fractionJ = cubicOffsets(y, sizes[1], strides[1])
+    offsetsK, fractionK = cubicOffsets(z, sizes[2], strides[2])
+    weightsI, weightsJ = keysWeights(fractionI), keysWeights(fractionJ)
+    k0, k1, k2, k3 = offsetsK
+    w0, w1, w2, w3 = keysWeights(fractionK)
+    return (w0 * cubicPlane(flat, k0, offsetsJ, weightsJ, offsetsI, weightsI)
+            + w1 * cubicPlane(flat, k1, offsetsJ, weightsJ, offsetsI, weightsI)
+            + w2 * cubicPlane(flat, k2, offsetsJ, weightsJ, offsetsI, weightsI)
+            + w3 * cubicPlane(flat, k3, offsetsJ, weightsJ, offsetsI, weightsI))
+
+
+@numba.njit(nogil=True, cache=True, fastmath={"contract"})
+def sampleGridCubic(flat, geometry, linear, origins, step, firstRow, endRow, firstColumn, endColumn, masked, valid,
+                    values, inside, fill, cells, positions, fractions, taps):
+    """sampleGrid's values and inside mask with Keys' cubic interpolation (the same arguments; linear and the
+    block buffers unused): values[r, c], inside[r, c] at origins[c] + r * step; where masked, only where
+    valid[r, c], the others the fill value and not inside."""
+    limits, sizes, strides, tapSteps = unpacked(geometry)
+    for row in range(firstRow, endRow):
+        termX, termY, termZ = row * step[0], row * step[1], row * step[2]
+        for column in range(firstColumn, endColumn):
+            x = origins[column, 0] + termX
+            y = origins[column, 1] + termY
+            z = origins[column, 2] + termZ
+            if (masked and not valid[row, column]) or outsideFootprint(limits, x, y, z):
+                inside[row, column] = False
+                values[row, column] = fill
+                continue
+            inside[row, column] = True
+            values[row, column] = cubicValue(flat, sizes, strides, x, y, z)

@@ -13,12 +13,13 @@ division by zero gives inf or NaN as numpy's does, not an exception.
   computed once, on rolling rows, instead of some twenty array passes. Of its time (about 7 ns a quad on this
   2 GHz machine), the normals take half (reading the interleaved points costs as much as their arithmetic), the
   two sign tests a quad the rest.
-- isoCurveCoefficients: CoonsSurface.isoCurves' polynomials from the curves' points at u, in one pass.
+- isoCurveCoefficients: CoonsSurface.isoCurves' polynomials from the curves' points at u, in one pass (the
+  numpy path's broadcast sums in their order).
 - isoCurvePoints, isoCurveArcLengths, isoCurveNormals, isoCurveAlongNormal, isoCurveLevelCrossings,
   tangentialTurns: the flattening's steps along the reference curve C_u0 on its iso-curves
   (Flattening.referenceCurve, _checkPlanesCutAcross, lineOrigins and its guarded Newton steps,
   transversalTangent, flattenReferenceCurve), point by point instead of some hundred array passes on a few
-  thousand points; under Flattening.USE_COMPILED. These and isoCurveCoefficients compute their numpy paths'
+  thousand points; under Backend's switch. These and isoCurveCoefficients compute their numpy paths'
   operations in the same order: the same bits (Testing/test_FlatteningFastPath.py compares both paths with the
   first versions).
 
@@ -34,9 +35,8 @@ roots and divisions the unit normals take were half of the kernel's time.
 
 The ruled section's grid and surface mesh (RuledSurface.ruledSurfaceGrid, RuledSurfaceGrid.surfacePointsClamped_RAS,
 MrmlAdapters.gridPolyData) have kernels here too: ruledGridRows, clampedRulingRows, validQuadCount and
-validQuadTriangles. Each computes its numpy path's values with the same operations in the same order (a product
-and a sum rounded apart, numba fusing none), so points, masks and cells are the same bit for bit; with a rotated
-ruling, the numpy path's masked copies, repeats and boolean indexing took 8 ms of an 18 ms update.
+validQuadTriangles: the same masks and cells as the numpy paths, the same points to round-off (tested to 1e-9);
+with a rotated ruling, the numpy path's masked copies, repeats and boolean indexing took 8 ms of an 18 ms update.
 """
 
 import math
@@ -130,7 +130,7 @@ def isoCurvePoints(coefficients, column, innerKnotsMm, knotsMm, lengthsMm, t, po
 
 @numba.njit(**_OPTIONS)
 def isoCurveArcLengths(coefficients, column, innerKnotsMm, knotsMm, lengthsMm, t, arcLengths):
-    """arcLengths[i]: the length of the polyline of iso-curve column's points at t[0..i] (Flattening._arcLengthsMm:
+    """arcLengths[i]: the length of the polyline of iso-curve column's points at t[0..i] (the flattening's iso-curve arc lengths:
     chords sqrt((dx dx + dy dy) + dz dz), summed in order from 0)."""
     x0 = y0 = z0 = 0.0
     for index in range(t.shape[0]):
@@ -163,7 +163,7 @@ def isoCurveAlong(coefficients, patch, s, length, axis):
 
 @numba.njit(**_OPTIONS)
 def isoCurveNormals(coefficients, innerKnotsMm, knotsMm, lengthsMm, t, deltaU, points, normals):
-    """points[i] = iso-curve 0 at t[i] and normals[i] = Flattening._isoCurveNormals there: (S_2 - S_1) / deltaU
+    """points[i] = iso-curve 0 at t[i] and normals[i] = the flattening's iso-curve normals there: (S_2 - S_1) / deltaU
     x dS_0/dt (np.cross's products and differences), divided by its length (NaN where it is 0)."""
     for index in range(t.shape[0]):
         patch = isoCurvePatch(innerKnotsMm, t[index])
@@ -188,7 +188,7 @@ def isoCurveNormals(coefficients, innerKnotsMm, knotsMm, lengthsMm, t, deltaU, p
 
 @numba.njit(**_OPTIONS)
 def isoCurveAlongNormal(coefficients, innerKnotsMm, knotsMm, lengthsMm, t, normal, along):
-    """along[i] = normal . dS_0/dt / |dS_0/dt| at t[i], as Flattening._checkPlanesCutAcross computes it (the sum
+    """along[i] = normal . dS_0/dt / |dS_0/dt| at t[i], as the flattening's plane check computes it (the sum
     from +0.0, as np.sum's)."""
     for index in range(t.shape[0]):
         patch = isoCurvePatch(innerKnotsMm, t[index])
@@ -204,7 +204,7 @@ def isoCurveAlongNormal(coefficients, innerKnotsMm, knotsMm, lengthsMm, t, norma
 @numba.njit(**_OPTIONS)
 def isoCurveLevelCrossings(heights, innerKnotsMm, knotsMm, inverseLengthsMm, level, low, high, lowSign, bracketed,
                            tolerance, iterations, t):
-    """Flattening._guardedNewton on the height n . S(u0, t) = level[i] of one iso-curve (heights (K, 4): its
+    """CutSearch.guardedNewton on the height n . S(u0, t) = level[i] of one iso-curve (heights (K, 4): its
     polynomials, IsoCurves.heightCoefficients; _CutSearch.heightAndSlope's arithmetic), point by point, in place
     on t, low and high: the same steps, each point until it converges."""
     for index in range(t.shape[0]):

@@ -74,11 +74,11 @@ def controlPoints_World(curveNode) -> np.ndarray:
 
 # --- Volumes -------------------------------------------------------------------------------
 
-def _matrixToNumpy(vtkMatrix) -> np.ndarray:
+def matrixToNumpy(vtkMatrix) -> np.ndarray:
     return np.array(vtkMatrix.GetData(), dtype=float).reshape(4, 4)  # its 16 elements row by row, in one call
 
 
-def _numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
+def numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
     matrix = vtk.vtkMatrix4x4()
     matrix.DeepCopy(np.asarray(array, dtype=float).reshape(16).tolist())  # row by row, in one call
     return matrix
@@ -88,7 +88,7 @@ def _numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
 _VTK_ARRAY_TYPES = {}
 
 
-def _sharedVtkArray(array: np.ndarray):
+def sharedVtkArray(array: np.ndarray):
     """numpy_support.numpy_to_vtk(array, deep=False) of a C-contiguous 1D or 2D array of a native numeric type, in a
     tenth of its time (40 us, mostly spent finding the VTK type): a VTK array of the same type and components using
     array's memory, which it keeps a reference to. Other arrays go through numpy_to_vtk itself."""
@@ -117,8 +117,8 @@ def worldToIjkMatrix(volumeNode) -> np.ndarray:
                 "which no matrix represents: use worldToIjkPoints")
         fromWorld = vtk.vtkMatrix4x4()
         transformNode.GetMatrixTransformFromWorld(fromWorld)
-        worldToLocal = _matrixToNumpy(fromWorld)
-    return _matrixToNumpy(rasToIjk) @ worldToLocal
+        worldToLocal = matrixToNumpy(fromWorld)
+    return matrixToNumpy(rasToIjk) @ worldToLocal
 
 
 def worldToIjkPoints(volumeNode, points_RAS: np.ndarray) -> np.ndarray:
@@ -135,7 +135,7 @@ def worldToIjkPoints(volumeNode, points_RAS: np.ndarray) -> np.ndarray:
         return applyHomogeneous(worldToIjkMatrix(volumeNode), points_RAS)
     rasToIjk = vtk.vtkMatrix4x4()
     volumeNode.GetRASToIJKMatrix(rasToIjk)
-    return applyHomogeneous(_matrixToNumpy(rasToIjk), transformPointsFromWorld(transformNode, points_RAS))
+    return applyHomogeneous(matrixToNumpy(rasToIjk), transformPointsFromWorld(transformNode, points_RAS))
 
 
 # Points passed to a VTK transform at a time: bounds the temporary vtkPoints (2 x 24 bytes a point).
@@ -167,7 +167,7 @@ def transformPointsFromWorld(transformNode, points_RAS: np.ndarray) -> np.ndarra
 def ijkToRasMatrix(volumeNode) -> np.ndarray:
     matrix = vtk.vtkMatrix4x4()
     volumeNode.GetIJKToRASMatrix(matrix)
-    return _matrixToNumpy(matrix)
+    return matrixToNumpy(matrix)
 
 
 def isLabelmap(volumeNode) -> bool:
@@ -269,7 +269,7 @@ def addNode(scene, className: str, name: str):
 def updateVolumeNode(volumeNode, array_KJI: np.ndarray, ijkToRas: np.ndarray) -> None:
     """Sets voxels and geometry of an output volume node (replacing its image data in place)."""
     slicer.util.updateVolumeFromArray(volumeNode, np.ascontiguousarray(array_KJI))
-    volumeNode.SetIJKToRASMatrix(_numpyToMatrix(ijkToRas))
+    volumeNode.SetIJKToRASMatrix(numpyToMatrix(ijkToRas))
 
 
 def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np.ndarray) -> None:
@@ -285,7 +285,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
         updateVolumeNode(volumeNode, array, ijkToRas)
         return
     components = array.shape[3] if array.ndim == 4 else 1
-    scalars = _sharedVtkArray(array.reshape(-1, components) if components > 1 else array.reshape(-1))
+    scalars = sharedVtkArray(array.reshape(-1, components) if components > 1 else array.reshape(-1))
     scalars.SetName(IMAGE_SCALARS_NAME)
     imageData = volumeNode.GetImageData()
     if imageData is None:
@@ -293,7 +293,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
         volumeNode.SetAndObserveImageData(imageData)
     imageData.SetDimensions(array.shape[2], array.shape[1], array.shape[0])
     imageData.GetPointData().SetScalars(scalars)
-    volumeNode.SetIJKToRASMatrix(_numpyToMatrix(ijkToRas))
+    volumeNode.SetIJKToRASMatrix(numpyToMatrix(ijkToRas))
     # The notifications of slicer.util.updateVolumeFromArray.
     volumeNode.StorableModified()
     volumeNode.Modified()
@@ -333,24 +333,14 @@ _trianglesCacheLock = threading.Lock()  # gridCells may be called from several t
 _triangleOffsetsArray = np.zeros(1, np.int32)
 # Memory of the meshes' own arrays (a rotated ruling's clamped points and masked cells), reused once nothing refers
 # to it: a new array of a few megabytes costs more in first touches of its pages (about 2 us each here) than the
-# writing itself. Only buffers up to _MESH_BUFFER_MAX_BYTES are kept, at most _MESH_BUFFER_COUNT of them.
+# writing itself. Only buffers up to MESH_BUFFER_MAX_BYTES are kept, at most _MESH_BUFFER_COUNT of them.
 _MESH_BUFFER_COUNT = 6
-_MESH_BUFFER_MAX_BYTES = 1 << 25
+MESH_BUFFER_MAX_BYTES = 1 << 25
 _meshBuffers = []
 _meshBufferLock = threading.Lock()
 _probe = [np.empty(1, np.uint8)]
 _FREE_BUFFER_REFERENCES = sys.getrefcount(_probe[0])  # of a buffer only _meshBuffers holds (the list's, the call's)
 del _probe
-
-# The masked mesh's cells through SurfaceKernels where numba is installed (the same cells; off with
-# CURVED_SECTIONS_COMPILED=0 too).
-USE_COMPILED = True
-
-
-def _compiledKernels():
-    """SurfaceKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
-    return Backend.surfaceKernels() if USE_COMPILED else None
-
 
 def meshBuffer(shape, dtype) -> np.ndarray:
     """An uninitialised C-contiguous array for a mesh's own data (its points or cells, shared with VTK arrays).
@@ -360,7 +350,7 @@ def meshBuffer(shape, dtype) -> np.ndarray:
     """
     dtype = np.dtype(dtype)
     nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-    if nbytes > _MESH_BUFFER_MAX_BYTES or nbytes == 0:
+    if nbytes > MESH_BUFFER_MAX_BYTES or nbytes == 0:
         return np.empty(shape, dtype)
     with _meshBufferLock:
         free = [index for index in range(len(_meshBuffers))
@@ -376,6 +366,13 @@ def meshBuffer(shape, dtype) -> np.ndarray:
             buffer = np.empty(nbytes, np.uint8)
             _meshBuffers.append(buffer)
         return buffer[:nbytes].view(dtype).reshape(shape)  # the view refers to the buffer while it is used
+
+
+def clearTriangleCaches() -> None:
+    """Forgets the cells kept for grids of recent shapes and masks (gridCells makes them anew)."""
+    with _trianglesCacheLock:
+        _gridTrianglesCache.clear()
+        _maskedTrianglesCache.clear()
 
 
 def _triangleOffsets(triangles: int) -> np.ndarray:
@@ -395,7 +392,7 @@ def _triangleCells(connectivity: np.ndarray) -> vtk.vtkCellArray:
     connectivity = connectivity.reshape(-1)
     offsets = _triangleOffsets(connectivity.size // 3)
     cells = vtk.vtkCellArray()
-    if not cells.SetData(_sharedVtkArray(offsets), _sharedVtkArray(connectivity)):
+    if not cells.SetData(sharedVtkArray(offsets), sharedVtkArray(connectivity)):
         raise CurvedSectionsError("could not build the surface mesh cells")
     return cells
 
@@ -426,7 +423,7 @@ def _maskedTriangleConnectivity(valid: np.ndarray) -> np.ndarray:
     row: the rows of _gridTriangles's connectivity that the quad mask selects (connectivity[quadValid], which took
     4.6 ms for 508 x 539 pixels; the compiled kernels make them in 0.7 ms, the numpy path in 1.2)."""
     rows, columns = valid.shape
-    kernels = _compiledKernels()
+    kernels = Backend.surfaceKernels()  # the same cells, compiled where numba is installed and on
     if kernels is not None and rows > 1 and columns > 1:
         validBytes = np.ascontiguousarray(valid).view(np.uint8)  # 0 or 1, as the kernels want them
         # Room for every quad (memory of former meshes: no page is touched but those written), then the prefix.
@@ -475,7 +472,7 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     cells = gridCells(valid)
     vtkPoints = vtk.vtkPoints()
     flatPoints = np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64)
-    vtkPoints.SetData(numpy_support.numpy_to_vtk(flatPoints, deep=True) if copy else _sharedVtkArray(flatPoints))
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(flatPoints, deep=True) if copy else sharedVtkArray(flatPoints))
     polyData = vtk.vtkPolyData()
     polyData.SetPoints(vtkPoints)
     polyData.SetPolys(cells)
@@ -485,7 +482,7 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     else:
         flatScalars = np.ascontiguousarray(scalars.reshape(-1), dtype=np.float32)
     deep = copy or scalars.ndim == 3
-    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=True) if deep else _sharedVtkArray(flatScalars)
+    scalarArray = numpy_support.numpy_to_vtk(flatScalars, deep=True) if deep else sharedVtkArray(flatScalars)
     scalarArray.SetName(SURFACE_SCALARS_NAME)
     polyData.GetPointData().SetScalars(scalarArray)
     return polyData

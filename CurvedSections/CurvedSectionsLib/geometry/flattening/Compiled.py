@@ -1,23 +1,20 @@
-"""The flattening's compiled-or-numpy switch: the numba kernels where numba is installed and USE_COMPILED is
-on, the numpy path otherwise (USE_COMPILED = False or CURVED_SECTIONS_COMPILED=0). Both paths compute the same
-flattening to round-off (Testing/test_FlatteningFastPath.py compares them to stated tolerances).
+"""The flattening's kernels: the numba kernels where numba is installed and the compiled kernels are on
+(compute.Backend, the one switch: Backend.setCompiled, CURVED_SECTIONS_COMPILED=0), the numpy path otherwise.
+Both paths compute the same flattening to round-off (Testing/test_FlatteningCuts.py and
+test_FlatteningFastPath.py compare them to stated tolerances).
 """
 
 from __future__ import annotations
 
 from CurvedSectionsLib.compute import Backend
 
-# The cut search, cut points and raster (FlatteningKernels), and the reference curve's points, lengths and
-# normals (SurfaceKernels' iso-curve kernels), compiled where numba is installed.
-USE_COMPILED = True
-
 
 def flatteningKernels():
-    """FlatteningKernels, or None for the numpy path (numba unavailable or disabled, USE_COMPILED off)."""
-    return Backend.flatteningKernels() if USE_COMPILED else None
+    """FlatteningKernels (the cut search, cut points and raster), or None for the numpy path."""
+    return Backend.flatteningKernels()
 
 
 def isoCurveKernels():
     """SurfaceKernels (the iso-curves' kernels: the reference curve's points, lengths, normals and level
-    crossings), or None for the numpy path; under the same switch."""
-    return Backend.surfaceKernels() if USE_COMPILED else None
+    crossings), or None for the numpy path."""
+    return Backend.surfaceKernels()
