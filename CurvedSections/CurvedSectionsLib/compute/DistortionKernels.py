@@ -30,12 +30,11 @@ import numpy as np
 _OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
 
 
+# Long: one function, because its loops share rolling row buffers that numba keeps in registers and vectorizes;
+# split into calls, they were not.
 @numba.njit(**_OPTIONS)
 def distortionRows(mapping, covered, stepMm, firstRow, endRow, maps):
-    """(One function of 96 lines: its loops share rolling row buffers that numba keeps in registers and vectorizes;
-    split into calls, they were not.)
-
-    maps[r] (columns, 3) for r in [firstRow, endRow): area ratio, angular distortion and length ratio across
+    """maps[r] (columns, 3) for r in [firstRow, endRow): area ratio, angular distortion and length ratio across
     the lines of mapping (rows, columns, 3) float64, NaN where covered (rows, columns) is False.
 
     Where a difference is one-sided (the first and last rows and columns), both of its sides are that one
