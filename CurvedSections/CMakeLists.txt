@@ -15,6 +15,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
+  ${MODULE_NAME}Lib/cli/CenterlineCommand.py
   ${MODULE_NAME}Lib/cli/Cli.py
   ${MODULE_NAME}Lib/cli/Demo.py
   ${MODULE_NAME}Lib/compute/__init__.py
@@ -41,6 +42,10 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/mrml/MrmlAdapters.py
   ${MODULE_NAME}Lib/sampling/__init__.py
   ${MODULE_NAME}Lib/sampling/Sampling.py
+  ${MODULE_NAME}Lib/segmentation/__init__.py
+  ${MODULE_NAME}Lib/segmentation/Centerline.py
+  ${MODULE_NAME}Lib/segmentation/CenterlineCurves.py
+  ${MODULE_NAME}Lib/segmentation/Masks.py
   ${MODULE_NAME}Lib/views/__init__.py
   ${MODULE_NAME}Lib/views/WidgetSupport.py
   ${MODULE_NAME}Gui/__init__.py

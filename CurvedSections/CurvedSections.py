@@ -39,7 +39,9 @@ LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "c
                       "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
                       "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
                       "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]
+                      "files.SceneBundle", "segmentation.Masks", "segmentation.Centerline",
+                      "segmentation.CenterlineCurves", "Logic", "views.WidgetSupport", "cli.CenterlineCommand",
+                      "cli.Cli", "cli.Batch", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
 

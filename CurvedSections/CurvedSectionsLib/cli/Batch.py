@@ -2,10 +2,11 @@
 
 The manifest has a header line and one case a row. Columns: ``case`` (the case id, also its folder name:
 letters, digits, ``.``, ``_``, ``-``), ``type`` (ruled or freeform), ``volume`` (file or DICOM folder),
-``curves`` (curve files separated by ``;``, in order), and optionally any option of the single commands
-under its long name (``half-width``, ``step``, ``interpolation``, ``series-uid``, ``curve-coordinates``,
-``format``, ``scene``, ...). Empty cells are not set; relative paths are relative to the manifest's folder.
-Options come from the defaults, then the batch's --config file, then the row.
+``curves`` (curve files separated by ``;``, in order) or ``segmentation`` (``FILE[:LABEL]`` items separated
+by ``;``: the curves are the centerlines of those labels, as --curve-from-segmentation), and optionally any
+option of the single commands under its long name (``half-width``, ``step``, ``interpolation``, ``series-uid``,
+``curve-coordinates``, ``format``, ``scene``, ...). Empty cells are not set; relative paths are relative to
+the manifest's folder. Options come from the defaults, then the batch's --config file, then the row.
 
 Each case runs the code of the single commands (Cli.runSection) in a worker process into a hidden
 staging folder in DIR, which is renamed to DIR/<case>/ once every file is written: a case folder is
@@ -40,16 +41,18 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import Cli
+from CurvedSectionsLib.cli import CenterlineCommand, Cli
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 SUMMARY_FILE = "summary.csv"
 SUMMARY_COLUMNS = ("case", "type", "status", "error", "curveLengthsMm", "imageColumns", "imageRows",
                    "sectionSeconds", "caseSeconds", "warnings", "folder")
-REQUIRED_COLUMNS = ("case", "type", "volume", "curves")
+REQUIRED_COLUMNS = ("case", "type", "volume", "curves")  # or, instead of curves, segmentation
+SEGMENTATION_COLUMN = "curve-from-segmentation"  # the segmentation column is that option
 STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, renamed to DIR/<case> when complete
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
-                   "section type": "type", "section-type": "type", "curve": "curves"}
+                   "section type": "type", "section-type": "type", "curve": "curves",
+                   "segmentation": SEGMENTATION_COLUMN}
 _BATCH_OPTIONS = ("out", "overwrite", "config")  # set for the whole batch, not per case
 _CASE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _MAX_ATTEMPTS = 2  # a case whose worker process died is tried once more
@@ -87,7 +90,8 @@ def readManifest(path: str) -> list[BatchCase]:
     if not numbered:
         raise CurvedSectionsError(f"manifest {path} is empty; it needs a header line and one case a row")
     header = [_columnName(name) for name in numbered[0][1]]
-    missing = [column for column in REQUIRED_COLUMNS if column not in header]
+    missing = [column for column in REQUIRED_COLUMNS if column not in header
+               and not (column == "curves" and SEGMENTATION_COLUMN in header)]
     if missing:
         raise CurvedSectionsError(f"manifest {path} has no column {', '.join(missing)} (its columns: "
                                   f"{', '.join(numbered[0][1])}); needed: {', '.join(REQUIRED_COLUMNS)}")
@@ -126,12 +130,12 @@ def _missingInput(arguments: argparse.Namespace) -> str | None:
     """The first input file of a case that is not there, as the single commands would say it."""
     if not os.path.exists(arguments.volume):
         return f"volume file not found: {arguments.volume}"
-    for path in [arguments.curve] if isinstance(arguments.curve, str) else arguments.curve:
+    for path in [arguments.curve] if isinstance(arguments.curve, str) else arguments.curve or []:
         if not os.path.exists(path):
             return f"curve file not found: {path}"
         if os.path.isdir(path):
             return f"curve file {path} is a folder"
-    return None
+    return CenterlineCommand.missingSegmentation(arguments)
 
 
 def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
@@ -148,8 +152,8 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
                 [case.command], list(layers) + [(source, case.options, manifestFolder, True)])
             if not arguments.volume:
                 raise CurvedSectionsError("no volume given")
-            if not arguments.curve:
-                raise CurvedSectionsError("no curves given")
+            if not CenterlineCommand.hasCurves(arguments):
+                raise CurvedSectionsError("no curves (or segmentation) given")
         except CurvedSectionsError as error:
             case.problem = str(error)
             continue

@@ -8,12 +8,16 @@
                            [--plane-normal X,Y,Z] [--band MM] [--labelmap] [--overwrite] --out DIR
   curved-sections batch --manifest FILE.csv --out DIR [--jobs N] [--resume] [--overwrite] [--quiet]
                         [--config FILE] [--dask-scheduler ADDRESS]
+  curved-sections centerline --segmentation FILE [--label N|NAME] [--from X,Y,Z] [--to X,Y,Z]
+                             [--coordinates LPS|RAS] [--point-spacing MM] [--branches] --out CURVE.mrk.json
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
   curved-sections web [--volume FILE] [--port N] [--host 127.0.0.1]   (needs the extra: pip install .[web])
 
 ruled and freeform also take [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS]
-[--format nrrd|nii.gz] [--scene]. Options come from the defaults, then the JSON --config file (keys: the
-long option names, e.g. "half-width"; relative paths are relative to the file), then the command line.
+[--format nrrd|nii.gz] [--scene], and --curve-from-segmentation FILE[:LABEL] instead of --curve (the curve is
+the centerline of that label: CenterlineCommand.py). Options come from the defaults, then the JSON --config
+file (keys: the long option names, e.g. "half-width"; relative paths are relative to the file), then the
+command line.
 
 Bad input gives one line on stderr and exit code 2; an unexpected failure gives one line and exit
 code 1 (with the traceback only under --debug). batch exits with 0 when every case succeeded (or was
@@ -31,6 +35,7 @@ import os
 import shutil
 import sys
 
+from CurvedSectionsLib.cli import CenterlineCommand
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 EXIT_BAD_INPUT = 2
@@ -40,7 +45,7 @@ EXIT_INTERRUPTED = 130  # Ctrl-C, as shells report SIGINT
 
 SECTION_COMMANDS = ("ruled", "freeform")
 IMAGE_FORMATS = ("nrrd", "nii.gz")  # as Outputs.IMAGE_FORMATS (not imported here: --help stays fast)
-_PATH_OPTIONS = ("volume", "curve", "out")
+_PATH_OPTIONS = ("volume", "curve", "out", "curve-from-segmentation")
 _OPTION_ALIASES = {"curves": "curve"}
 _TRUE_WORDS = ("true", "yes", "1", "on")
 _FALSE_WORDS = ("false", "no", "0", "off")
@@ -88,6 +93,7 @@ def _addRuledArguments(parser: argparse.ArgumentParser) -> None:
     _addCommonArguments(parser)
     parser.add_argument("--curve", metavar="FILE",
                         help="the curve (required): Slicer markups (.mrk.json), fiducial CSV (.fcsv) or x,y,z CSV")
+    CenterlineCommand.addCurveFromSegmentationArgument(parser, multiple=False)
     parser.add_argument("--rotation", type=float, default=0.0, metavar="DEG",
                         help="rotation of the ruling from the PCA default, degrees (default 0)")
     parser.add_argument("--half-width", type=float, default=40.0, metavar="MM",
@@ -98,6 +104,7 @@ def _addFreeformArguments(parser: argparse.ArgumentParser) -> None:
     _addCommonArguments(parser)
     parser.add_argument("--curve", action="append", metavar="FILE",
                         help="a boundary curve (.mrk.json, .fcsv or .csv); give two or more, in order")
+    CenterlineCommand.addCurveFromSegmentationArgument(parser, multiple=True)
     parser.add_argument("--no-orient", action="store_true",
                         help="keep each curve's direction (by default curves drawn the other way are reversed)")
     parser.add_argument("--reference", type=float, default=0.5, metavar="U0",
@@ -125,6 +132,7 @@ def buildParser() -> argparse.ArgumentParser:
     _addRuledArguments(parser.commandParsers["ruled"])
     _addFreeformArguments(parser.commandParsers["freeform"])
     _addBatchArguments(parser.commandParsers["batch"])
+    CenterlineCommand.addCenterlineParser(commands, parser.commandParsers)
     demo = parser.commandParsers["demo"]
     demo.add_argument("--out", required=True, metavar="DIR", help="output folder")
     demo.add_argument("--spacing", type=float, default=1.0, metavar="MM", help="phantom voxel size (default 1)")
@@ -176,7 +184,7 @@ def _convertOption(action, key: str, value, source: str):
         if isinstance(value, str) and value.strip().lower() in _TRUE_WORDS + _FALSE_WORDS:
             return value.strip().lower() in _TRUE_WORDS
         raise CurvedSectionsError(f"{where} must be true or false, got {json.dumps(value)}")
-    if key == "curve":
+    if key in ("curve", "curve-from-segmentation"):
         items = value if isinstance(value, list) else value.split(";") if isinstance(value, str) else None
         if items is None or not all(isinstance(item, str) for item in items):
             raise CurvedSectionsError(f"{where} must be a file name or a list of them, got {json.dumps(value)}")
@@ -291,9 +299,12 @@ def optionValues(command: str, arguments) -> dict:
 
 
 def _requireArguments(arguments) -> None:
-    for dest, option in (("volume", "--volume"), ("curve", "--curve"), ("out", "--out")):
+    for dest, option in (("volume", "--volume"), ("out", "--out")):
         if not getattr(arguments, dest, None):
             raise CurvedSectionsError(f"{option} is required (on the command line or in the --config file)")
+    if not CenterlineCommand.hasCurves(arguments):
+        raise CurvedSectionsError("--curve (or --curve-from-segmentation) is required (on the command line or in "
+                                  "the --config file)")
 
 
 def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
@@ -309,14 +320,13 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
 
     _requireArguments(arguments)
     writeFolder = writeFolder or arguments.out
-    curvePaths = [arguments.curve] if command == "ruled" else list(arguments.curve)
     prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
                         overwrite=arguments.overwrite)  # fail before the work
     scene = createScene()
     volumeNode = Inputs.readVolume(scene, arguments.volume, labelmap=arguments.labelmap,
                                    seriesUid=arguments.series_uid)
-    curveNodes = [Inputs.readCurve(scene, path, arguments.curve_coordinates) for path in curvePaths]
-    Inputs.checkCurvesMeetVolume(volumeNode, curveNodes, [f"curve {path}" for path in curvePaths])
+    curveNodes, curveNames, segmentations = CenterlineCommand.readSectionCurves(scene, command, arguments, volumeNode)
+    Inputs.checkCurvesMeetVolume(volumeNode, curveNodes, curveNames)
     logic = SectionLogic(scene)
     if command == "ruled":
         parameters = RuledSectionParameters(rotationDeg=arguments.rotation, halfWidthMm=arguments.half_width,
@@ -330,7 +340,9 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
                                                planeNormal_RAS=_planeNormal_RAS(arguments.plane_normal),
                                                bandMm=arguments.band, **_slabParameters(arguments))
         result = logic.computeFreeformSection(volumeNode, curveNodes, parameters)
-        inputs = {"volume": arguments.volume, "curves": list(arguments.curve)}
+        inputs = {"volume": arguments.volume, "curves": list(arguments.curve or [])}
+    if segmentations:
+        inputs["curveFromSegmentation"] = segmentations
     seriesUid = volumeNode.GetAttribute(Inputs.DICOM_SERIES_ATTRIBUTE)
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
@@ -439,7 +451,8 @@ def main(argv=None) -> int:
             outDirExisted = outDir is not None and os.path.exists(outDir)
         if arguments.command == "batch":
             return runBatch(arguments)  # 0, or EXIT_CASES_FAILED when a case failed
-        {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo, "web": runWeb}[arguments.command](arguments)
+        {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo, "web": runWeb,
+         "centerline": CenterlineCommand.runCenterline}[arguments.command](arguments)
         return 0
     except KeyboardInterrupt:
         _removeFolderIfNothingWritten(outDir, outDirExisted)
