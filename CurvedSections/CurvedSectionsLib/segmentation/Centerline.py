@@ -328,7 +328,10 @@ def computeCenterline(mask_KJI: np.ndarray, ijkToRas: np.ndarray, start_RAS=None
     """The centerline of a binary mask [k, j, i] on the grid ijkToRas (RAS), between start_RAS and end_RAS
     (points snapped to the mask within snapDistanceMm), or between the ends of its longest path (then it
     starts at its superior end). With branches, one more CenterlineBranch per side branch."""
-    from skimage.graph import MCP_Geometric
+    try:
+        from skimage.graph import MCP_Geometric
+    except ImportError:
+        raise CurvedSectionsError("centerlines need scikit-image (pip install scikit-image)") from None
 
     started = time.perf_counter()
     mask_KJI = np.asarray(mask_KJI)

@@ -35,7 +35,7 @@ class Segment:
     name: str | None = None
 
     def description(self) -> str:
-        return f"{self.name!r} (label {self.labelValue})" if self.name else f"label {self.labelValue}"
+        return f"segment {self.name!r} (label {self.labelValue})" if self.name else f"label {self.labelValue}"
 
 
 @dataclasses.dataclass
