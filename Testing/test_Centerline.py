@@ -153,6 +153,19 @@ def test_a_branching_tube_gives_one_curve_per_branch_each_within_half_a_voxel_of
     assert len(computeCenterline(mask, np.eye(4)).branches) == 1
 
 
+def test_large_masks_find_their_ends_on_coarser_blocks_with_the_same_accuracy(monkeypatch):
+    from CurvedSectionsLib.segmentation import Centerline
+
+    monkeypatch.setattr(Centerline, "COARSE_ENDS_VOXELS", 1000)  # the Y tree's box holds 245 760 voxels
+    main, branch, mask = yTree()
+    result = computeCenterline(mask, np.eye(4), branches=True)
+    assert len(result.branches) == 2
+    mainPoints = toKji(result.branches[0].points_RAS, np.eye(4))
+    assert sorted([mainPoints[0, 0], mainPoints[-1, 0]]) == pytest.approx([-0.5, 79.5], abs=1.0)
+    assert distancesToAxis(mainPoints, main, 5.0)[np.abs(mainPoints[:, 0] - 35.0) > 10].max() <= 0.5
+    assert np.linalg.norm(toKji(result.branches[1].points_RAS, np.eye(4))[-1] - branch[1]) <= 3.0 + 1.0
+
+
 def test_small_bumps_are_not_branches():
     main = np.array([[-3.0, 20.0, 20.0], [60.0, 20.0, 20.0]])
     mask = tubeMask(main, 5.0, (56, 40, 40))

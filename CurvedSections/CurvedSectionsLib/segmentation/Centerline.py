@@ -9,7 +9,8 @@ The method (README, "Centerlines from segmentations", says why these libraries):
    minimal path (skimage.graph.MCP_Geometric, 26-connected, in mm): cheap along the medial axis, dear near the
    wall, impossible outside the mask.
 3. The ends: the given points (snapped to the mask within snapDistanceMm), or the two ends of the mask's longest
-   path: the voxel farthest (geodesically, in mm) from any voxel, then the voxel farthest from that one.
+   path: the voxel farthest (geodesically, in mm; on 2x2x2 blocks for large masks) from any voxel, then the
+   voxel farthest from that one.
 4. The voxel path is cut at each end where it leaves the last inscribed sphere toward the wall (the point that
    maximises arc length + 3 x radius), resampled every half voxel, smoothed (Gaussian, 1.5 voxels), and moved
    twice to the centroid of the mask's cross-section in its normal plane (trilinear mask values on a disk of the
@@ -45,6 +46,7 @@ BRANCH_COVER_SCALE = 2.0  # voxels within this x radius (+ 1 voxel) of a path ar
 BRANCH_MIN_RADII = 3.0  # default minimal branch length, in radii of the branch
 MAX_BRANCH_ATTEMPTS = 200
 EXTENSION_FIT_VOXELS = 4.0
+COARSE_ENDS_VOXELS = 2_000_000  # larger crops find their ends on 2x2x2 blocks
 _FULL_CONNECTIVITY = np.ones((3, 3, 3), dtype=bool)
 
 
@@ -150,6 +152,40 @@ def _fillHoles(piece: np.ndarray, name: str, warnings: list) -> np.ndarray:
         warnings.append(f"the mask of {name} has {loops} hole{'s' if loops > 1 else ''} through it (a loop): the "
                         "centerline goes around, on the side of the wider lumen")
     return filled
+
+
+def _ends(grid: _Grid, piece: np.ndarray, start, end) -> tuple:
+    """(start voxel, end voxel, geodesic distances from the start): the given voxels, else the ends of the longest
+    path (double sweep). The distances need only be rough: on voxels twice as large where the piece's box holds
+    more than COARSE_ENDS_VOXELS (a block is in the mask when any of its voxels is)."""
+    from skimage.graph import MCP_Geometric
+
+    factor = 2 if piece.size > COARSE_ENDS_VOXELS else 1
+    shape = -(-np.array(piece.shape) // factor)
+    coarse = np.zeros(shape * factor, dtype=bool)
+    coarse[:piece.shape[0], :piece.shape[1], :piece.shape[2]] = piece
+    coarse = coarse.reshape(shape[0], factor, shape[1], factor, shape[2], factor).any(axis=(1, 3, 5))
+    geodesic = MCP_Geometric(np.where(coarse, 1.0, np.inf), sampling=tuple(grid.spacing_KJI * factor))
+
+    def fine(coarseVoxel) -> tuple:  # the voxel of the piece nearest to the block's centre
+        low = np.array(coarseVoxel) * factor
+        block = np.argwhere(piece[low[0]:low[0] + factor, low[1]:low[1] + factor, low[2]:low[2] + factor]) + low
+        centre = low + (factor - 1) / 2.0
+        return tuple(int(v) for v in block[np.argmin(np.linalg.norm(block - centre, axis=1))])
+
+    def toCoarse(voxel) -> tuple:
+        return tuple(int(v) // factor for v in voxel)
+
+    if start is None:
+        seed = toCoarse(end) if end is not None else tuple(np.argwhere(coarse)[0])
+        start = fine(_farthest(geodesic.find_costs([seed])[0]))
+    rootCosts = geodesic.find_costs([toCoarse(start)])[0]
+    if end is None:
+        end = fine(_farthest(rootCosts))
+    if factor > 1:
+        rootCosts = rootCosts.repeat(factor, 0).repeat(factor, 1).repeat(factor, 2)[
+            :piece.shape[0], :piece.shape[1], :piece.shape[2]]
+    return start, end, rootCosts
 
 
 def _farthest(costs: np.ndarray) -> tuple:
@@ -348,14 +384,7 @@ def computeCenterline(mask_KJI: np.ndarray, ijkToRas: np.ndarray, start_RAS=None
     piece, pieceCount = _choosePiece(grid, [item[0] for item in given if item], name, warnings)
     piece = _fillHoles(piece, name, warnings)
     distance = ndimage.distance_transform_edt(piece, sampling=grid.spacing_KJI)
-    geodesic = MCP_Geometric(np.where(piece, 1.0, np.inf), sampling=tuple(grid.spacing_KJI))
-    if given[0] is not None:
-        start = given[0][0]
-    else:
-        seed = given[1][0] if given[1] is not None else tuple(np.argwhere(piece)[0])
-        start = _farthest(geodesic.find_costs([seed])[0])
-    rootCosts = geodesic.find_costs([start])[0]
-    end = given[1][0] if given[1] is not None else _farthest(rootCosts)
+    start, end, rootCosts = _ends(grid, piece, given[0] and given[0][0], given[1] and given[1][0])
     if start == end:
         raise CurvedSectionsError(f"the start and end points of the centerline of {name} fall on the same voxel")
     costs = np.full(piece.shape, np.inf)

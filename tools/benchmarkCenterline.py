@@ -1,0 +1,92 @@
+"""Benchmark of `curved-sections centerline` on a 512^3 mask (the issue's target: at most 5 s on 2 cores).
+
+The mask is an aorta-like tube (radius 15 voxels: ascending, arch, descending, about 900 voxels long) in a
+512^3 label image of 0.7 mm voxels, as a CT angiogram's TotalSegmentator aorta. Prints the time of the
+centerline computation from the array (CurvedSectionsLib.segmentation.Centerline.computeCenterline) and of the
+whole command (reading the compressed NIfTI file, the centerline, the curve file), each the best of --repeat runs.
+
+  python tools/benchmarkCenterline.py [--size 512] [--repeat 2] [--threads 2]
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(REPO, "CurvedSections"))
+
+
+def archAxis_KJI(size: int) -> np.ndarray:
+    """The axis (k, j, i) of an aorta-like arch scaled to a size^3 volume."""
+    scale = size / 512.0
+    turn = np.linspace(0, np.pi, 600)
+    ascending = np.column_stack([np.linspace(100, 420, 600), np.full(600, 180.0), np.linspace(250, 256, 600)])
+    arch = np.column_stack([420 + 60 * np.sin(turn), 245 - 65 * np.cos(turn), np.full(600, 256.0)])
+    descending = np.column_stack([np.linspace(420, 20, 800), np.full(800, 310.0), np.linspace(256, 262, 800)])
+    return np.vstack([ascending, arch, descending]) * scale
+
+
+def archMask(size: int, radiusVoxels: float) -> np.ndarray:
+    from scipy import ndimage
+
+    axis = archAxis_KJI(size)
+    low = np.maximum(np.floor(axis.min(axis=0) - radiusVoxels - 2).astype(int), 0)
+    high = np.minimum(np.ceil(axis.max(axis=0) + radiusVoxels + 3).astype(int), size)
+    notAxis = np.ones(tuple(high - low), dtype=bool)
+    notAxis[tuple(np.clip(np.rint(axis - low).astype(int), 0, high - low - 1).T)] = False
+    mask = np.zeros((size,) * 3, dtype=np.uint8)
+    mask[low[0]:high[0], low[1]:high[1], low[2]:high[2]] = ndimage.distance_transform_edt(notAxis) <= radiusVoxels
+    return mask
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", type=int, default=512)
+    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2, help="OMP/BLAS threads (the target is for 2 cores)")
+    arguments = parser.parse_args()
+    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[variable] = str(arguments.threads)
+
+    import SimpleITK as sitk
+
+    from CurvedSectionsLib.segmentation.Centerline import computeCenterline
+
+    size = arguments.size
+    spacingMm = 0.7
+    mask = archMask(size, 15 * size / 512)
+    ijkToRas = np.diag([spacingMm, spacingMm, spacingMm, 1.0])
+    print(f"mask: {size}^3 voxels of {spacingMm} mm, {int(mask.sum()):,} in the tube (radius {15 * size / 512:.0f} "
+          "voxels)")
+    computeCenterline(mask[:64, :64, :64] | 1, ijkToRas)  # imports and first calls outside the timing
+    best = np.inf
+    for _ in range(arguments.repeat):
+        started = time.perf_counter()
+        result = computeCenterline(mask, ijkToRas)
+        best = min(best, time.perf_counter() - started)
+    print(f"centerline from the array: {best:.2f} s (best of {arguments.repeat}); length {result.main.lengthMm:.0f} mm, "
+          f"median radius {np.median(result.main.radiiMm):.1f} mm (true {15 * size / 512 * spacingMm:.1f})")
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "aorta.nii.gz")
+        image = sitk.GetImageFromArray(mask)
+        image.SetSpacing((spacingMm,) * 3)
+        sitk.WriteImage(image, path, useCompression=True)
+        command = [sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "centerline", "--segmentation", path]
+        environment = dict(os.environ, PYTHONPATH=os.path.join(REPO, "CurvedSections"))
+        best = np.inf
+        for run in range(arguments.repeat):
+            out = os.path.join(folder, f"c{run}.mrk.json")
+            started = time.perf_counter()
+            subprocess.run(command + ["--out", out], check=True, env=environment, capture_output=True)
+            best = min(best, time.perf_counter() - started)
+        print(f"curved-sections centerline (a new process: imports, reading the .nii.gz, the curve file): "
+              f"{best:.2f} s (best of {arguments.repeat})")
+
+
+if __name__ == "__main__":
+    main()
