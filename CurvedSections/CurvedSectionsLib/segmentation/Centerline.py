@@ -11,12 +11,13 @@ The method (README, "Centerlines from segmentations", says why these libraries):
 3. The ends: the given points (snapped to the mask within snapDistanceMm), or the two ends of the mask's longest
    path: the voxel farthest (geodesically, in mm; on 2x2x2 blocks for large masks) from any voxel, then the
    voxel farthest from that one.
-4. The voxel path is cut at each end where it leaves the last inscribed sphere toward the wall (the point that
-   maximises arc length + 3 x radius), resampled every half voxel, smoothed (Gaussian, 1.5 voxels), and moved
-   twice to the centroid of the mask's cross-section in its normal plane (trilinear mask values on a disk of the
-   local radius + 2 voxels), smoothed again (1 voxel). Ends not given are then extended along the end tangent
-   to the mask's surface.
-5. The inscribed radius at each point: its distance to the nearest background voxel centre less half a voxel.
+4. The voxel path is cut at each end where it leaves the medial axis toward the wall, resampled every half
+   voxel, smoothed (Gaussian, 1.5 voxels), and each point is moved in its normal plane (within 1.5, then 0.5
+   voxel) to the centre of the largest sphere that holds no voxel outside the mask (vmtk's maximal inscribed
+   spheres, on the voxel centres: scipy.spatial.cKDTree), smoothed again (1 voxel). Ends not given are then
+   extended along the end tangent to the mask's surface. Where the image cuts the mask, the mask is taken to
+   go on: the centerline runs to the cut, its radius is that of the vessel.
+5. The inscribed radius at each point: its distance to the nearest voxel centre outside the mask.
 6. Branches (TEASAR-like, as kimimaro does): the voxels within 2 radii + 1 voxel of the paths found are
    covered; the uncovered voxel farthest from the main path's start is joined to the paths found by the same
    minimal path; it is a branch when it reaches beyond its parent's inscribed sphere by minBranchLengthMm
@@ -40,8 +41,8 @@ END_RADIUS_FACTOR = 3.0  # and where arc length + this x radius is largest
 END_RADIUS_FRACTION = 0.8  # a path's ends: where its radius reaches this fraction of the largest one near the end
 SAMPLE_STEP_VOXELS = 0.5
 SMOOTHING_VOXELS = 1.5
-RECENTRE_ITERATIONS = 2
-RECENTRE_DISK_SAMPLES = 21  # samples across the cross-section disk
+RIDGE_SEARCH_VOXELS = (1.5, 0.5)  # the points are moved onto the ridge within these radii, in turn
+RIDGE_SAMPLES = 13  # samples across the search disk
 BRANCH_COVER_SCALE = 2.0  # voxels within this x radius (+ 1 voxel) of a path are covered by it
 BRANCH_MIN_RADII = 3.0  # default minimal branch length, in radii of the branch
 MAX_BRANCH_ATTEMPTS = 200
@@ -84,6 +85,8 @@ class _Grid:
         low, high = boundingBox_KJI(mask_KJI)
         low, high = np.maximum(low - 1, 0), np.minimum(high + 2, mask_KJI.shape)
         self.offset_KJI = low - 1  # full index = crop index + offset (the crop is padded by one voxel)
+        # Which sides of the padded crop lie beyond the image: a mask cut there goes on, unseen.
+        self.beyondImage = [(low[axis] == 0, high[axis] == mask_KJI.shape[axis]) for axis in range(3)]
         self.mask = np.pad(mask_KJI[low[0]:high[0], low[1]:high[1], low[2]:high[2]].astype(bool), 1)
         self.ijkToRas = np.asarray(ijkToRas, dtype=float)
         self.spacing_KJI = np.linalg.norm(self.ijkToRas[:3, :3], axis=0)[::-1].copy()
@@ -224,23 +227,24 @@ def _normalFrames(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, np.cross(tangents, first)
 
 
-def _recentre(grid: _Grid, points: np.ndarray, maskValues: np.ndarray, distance: np.ndarray) -> np.ndarray:
-    """Each point moved to the centroid of the mask's cross-section in its normal plane (a disk of its radius + 2
-    voxels, trilinear mask values)."""
+def _ridgePoints(grid: _Grid, points: np.ndarray, boundary: spatial.cKDTree, maskValues: np.ndarray,
+                 radiusVoxels: float) -> np.ndarray:
+    """Each point moved, in its normal plane and within radiusVoxels, to the centre of the largest sphere that
+    holds no voxel centre outside the mask (vmtk's maximal inscribed spheres, on the voxels; sampled every
+    RIDGE_SAMPLES-th of the disk's diameter)."""
     if len(points) < 3:
         return points
     first, second = _normalFrames(points)
-    radii = grid.sample(distance, points) + 2 * grid.voxelMm
-    u = np.linspace(-1.0, 1.0, RECENTRE_DISK_SAMPLES)
+    u = np.linspace(-1.0, 1.0, RIDGE_SAMPLES)
     uu, vv = np.meshgrid(u, u)
     inside = uu ** 2 + vv ** 2 <= 1.0
-    uu, vv = uu[inside], vv[inside]
-    disk = (points[:, None, :] + radii[:, None, None] * (uu[None, :, None] * first[:, None, :]
-                                                         + vv[None, :, None] * second[:, None, :]))
-    weights = grid.sample(maskValues, disk.reshape(-1, 3)).reshape(disk.shape[:2])
-    total = weights.sum(axis=1)
-    centroids = np.einsum("nm,nmd->nd", weights, disk) / np.maximum(total, 1e-12)[:, None]
-    return np.where(total[:, None] > 0, centroids, points)
+    offsets = radiusVoxels * grid.voxelMm * np.stack([uu[inside], vv[inside]], axis=1)
+    disk = points[:, None, :] + offsets[None, :, :1] * first[:, None, :] + offsets[None, :, 1:] * second[:, None, :]
+    depth = boundary.query(disk.reshape(-1, 3))[0].reshape(disk.shape[:2])
+    depth = np.where(grid.sample(maskValues, disk.reshape(-1, 3)).reshape(depth.shape) >= 0.5, depth, -1.0)
+    best = np.argmax(depth, axis=1)
+    moved = disk[np.arange(len(points)), best]
+    return np.where((depth[np.arange(len(points)), best] > 0)[:, None], moved, points)
 
 
 def _endIndex(voxelPath_mm: np.ndarray, radii: np.ndarray) -> tuple[int, int]:
@@ -279,7 +283,7 @@ def _extend(grid: _Grid, points: np.ndarray, distance: np.ndarray, maskValues: n
     return np.concatenate([points, ahead[:count]])
 
 
-def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarray, maskValues: np.ndarray,
+def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarray, maskValues: np.ndarray, boundary,
                           trim=(True, True), extend=(True, True)) -> np.ndarray:
     """The refined centerline (local mm, every half voxel) of a voxel path (crop indices)."""
     path_mm = voxelPath * grid.spacing_KJI
@@ -289,8 +293,8 @@ def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarr
     if len(path_mm) < 2 or cumulativeArcLengthMm(path_mm)[-1] < stepMm:
         return path_mm[:1]
     points = _smooth(_resample(path_mm, stepMm), SMOOTHING_VOXELS * grid.voxelMm, stepMm)
-    for _ in range(RECENTRE_ITERATIONS):
-        points = _smooth(_recentre(grid, points, maskValues, distance), grid.voxelMm, stepMm)
+    for radiusVoxels in RIDGE_SEARCH_VOXELS:
+        points = _smooth(_ridgePoints(grid, points, boundary, maskValues, radiusVoxels), grid.voxelMm, stepMm)
     if extend[1]:
         points = _extend(grid, points, distance, maskValues, stepMm)
     if extend[0]:
@@ -298,10 +302,17 @@ def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarr
     return points
 
 
-def _inscribedRadiiMm(grid: _Grid, piece: np.ndarray, points_mm: np.ndarray) -> np.ndarray:
+def _boundaryTree(grid: _Grid, piece: np.ndarray) -> spatial.cKDTree:
+    """The centres (local mm) of the voxels outside the piece that touch it, in the image: where the image cuts the
+    mask, the mask is taken to go on (its radius and medial axis are those of what is seen)."""
     boundary = ndimage.binary_dilation(piece, _FULL_CONNECTIVITY) & ~piece
-    tree = spatial.cKDTree(np.argwhere(boundary) * grid.spacing_KJI)
-    return tree.query(points_mm)[0]
+    for axis, (lowSide, highSide) in enumerate(grid.beyondImage):
+        index = [slice(None)] * 3
+        for beyond, layer in ((lowSide, 0), (highSide, -1)):
+            if beyond:
+                index[axis] = layer
+                boundary[tuple(index)] = False
+    return spatial.cKDTree(np.argwhere(boundary) * grid.spacing_KJI)
 
 
 # --- Branches ------------------------------------------------------------------------------------------
@@ -393,20 +404,21 @@ def computeCenterline(mask_KJI: np.ndarray, ijkToRas: np.ndarray, start_RAS=None
     medial.find_costs([start], [end])
     mainPath = np.array(medial.traceback(end))
     maskValues = piece.astype(np.float32)
+    boundary = _boundaryTree(grid, piece)
     found = [(mainPath, None)]
     if branches:
         found += _findBranches(grid, piece, distance, medial, rootCosts, mainPath, minBranchLengthMm)
     results = []
     for index, (path, parent) in enumerate(found):
         ends = (given[0] is None, given[1] is None) if index == 0 else (False, True)
-        points_mm = _centerlineFromVoxels(grid, path, distance, maskValues, trim=(True, True) if index == 0
+        points_mm = _centerlineFromVoxels(grid, path, distance, maskValues, boundary, trim=(True, True) if index == 0
                                           else (False, True), extend=ends)
         if len(points_mm) < 2:
             if index == 0:
                 raise CurvedSectionsError(f"the centerline of {name} is shorter than a voxel: the mask is too "
                                           "small, or the points are too close")
             continue
-        results.append(CenterlineBranch(grid.toRas(points_mm), _inscribedRadiiMm(grid, piece, points_mm), parent))
+        results.append(CenterlineBranch(grid.toRas(points_mm), boundary.query(points_mm)[0], parent))
     if given[0] is None and given[1] is None and results[0].points_RAS[0, 2] < results[0].points_RAS[-1, 2]:
         results[0] = CenterlineBranch(results[0].points_RAS[::-1].copy(), results[0].radiiMm[::-1].copy())
     return CenterlineResult(results, warnings, pieceCount, time.perf_counter() - started)
