@@ -21,11 +21,15 @@ test: venv
 
 # Benchmarks print figures (no pass/fail). libigl is installed for the flattening comparison only.
 # tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK, and the
-# free-form update (tools/benchmarkFreeform.py).
+# free-form update (tools/benchmarkFreeform.py). tools/benchmarkCenterline.py: the centerline of a 512^3 mask.
 bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
+	$(BIN)/python tools/benchmarkCenterline.py
+	@echo "vmtk: our centerline of the real aorta mask beside vmtk's (creates .vmtk-venv, Python 3.12, once; skipped"
+	@echo "where it cannot):"
+	$(BIN)/python tools/compareVmtkCenterline.py
 	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
 	@echo "chromium and playwright-core; skipped otherwise):"
 	-$(BIN)/python -m pytest Testing/test_Web.py -q -s -p no:cacheprovider \

@@ -61,16 +61,17 @@ def main() -> None:
     spacingMm = 0.7
     mask = archMask(size, 15 * size / 512)
     ijkToRas = np.diag([spacingMm, spacingMm, spacingMm, 1.0])
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times grow with it)")
     print(f"mask: {size}^3 voxels of {spacingMm} mm, {int(mask.sum()):,} in the tube (radius {15 * size / 512:.0f} "
           "voxels)")
     computeCenterline(mask[:64, :64, :64] | 1, ijkToRas)  # imports and first calls outside the timing
-    best = np.inf
+    best = bestCpu = np.inf
     for _ in range(arguments.repeat):
-        started = time.perf_counter()
+        started, startedCpu = time.perf_counter(), time.process_time()
         result = computeCenterline(mask, ijkToRas)
-        best = min(best, time.perf_counter() - started)
-    print(f"centerline from the array: {best:.2f} s (best of {arguments.repeat}); length {result.main.lengthMm:.0f} mm, "
-          f"median radius {np.median(result.main.radiiMm):.1f} mm (true {15 * size / 512 * spacingMm:.1f})")
+        best, bestCpu = min(best, time.perf_counter() - started), min(bestCpu, time.process_time() - startedCpu)
+    print(f"centerline from the array: {best:.2f} s (best of {arguments.repeat}), {bestCpu:.2f} s of CPU; length "
+          f"{result.main.lengthMm:.0f} mm, median radius {np.median(result.main.radiiMm):.1f} mm (true {15 * size / 512 * spacingMm:.1f})")
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "aorta.nii.gz")
         image = sitk.GetImageFromArray(mask)

@@ -174,8 +174,8 @@ def main(argv: list) -> int:
     figures = compare(maskPath, python)
     lengthRatio = figures["oursLengthMm"] / figures["vmtkLengthMm"]
     print(f"vmtk comparison ({os.path.basename(maskPath)}): mean distance {figures['meanDistanceToVmtkMm']:.2f} mm "
-          f"(vmtk to ours {figures['meanDistanceFromVmtkMm']:.2f}, 95th percentile {figures['p95DistanceToVmtkMm']:.2f}, "
-          f"max {figures['maxDistanceToVmtkMm']:.2f}); length {figures['oursLengthMm']:.1f} mm, vmtk "
+          f"(vmtk to ours {figures['meanDistanceFromVmtkMm']:.2f}, 95th percentile "
+          f"{figures['p95DistanceToVmtkMm']:.2f}, max {figures['maxDistanceToVmtkMm']:.2f}); length {figures['oursLengthMm']:.1f} mm, vmtk "
           f"{figures['vmtkLengthMm']:.1f} mm ({100 * (lengthRatio - 1):+.1f}%); median radius "
           f"{figures['oursMedianRadiusMm']:.1f} mm, vmtk {figures['vmtkMedianRadiusMm']:.1f} mm")
     if "--json" in argv:

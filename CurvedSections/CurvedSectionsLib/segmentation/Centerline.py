@@ -14,7 +14,7 @@ The method (README, "Centerlines from segmentations", says why these libraries):
 4. The voxel path is cut at each end where it leaves the medial axis toward the wall, resampled every half
    voxel, smoothed (Gaussian, 1.5 voxels), and each point is moved in its normal plane (within 1.5, then 0.5
    voxel) to the centre of the largest sphere that holds no voxel outside the mask (vmtk's maximal inscribed
-   spheres, on the voxel centres: scipy.spatial.cKDTree), smoothed again (1 voxel). Ends not given are then
+   spheres, on the voxel centres), smoothed again (1 voxel). Ends not given are then
    extended along the end tangent to the mask's surface. Where the image cuts the mask, the mask is taken to
    go on: the centerline runs to the cut, its radius is that of the vessel.
 5. The inscribed radius at each point: its distance to the nearest voxel centre outside the mask.
@@ -227,7 +227,7 @@ def _normalFrames(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, np.cross(tangents, first)
 
 
-def _ridgePoints(grid: _Grid, points: np.ndarray, boundary: spatial.cKDTree, maskValues: np.ndarray,
+def _ridgePoints(grid: _Grid, points: np.ndarray, depth: _Depth, maskValues: np.ndarray,
                  radiusVoxels: float) -> np.ndarray:
     """Each point moved, in its normal plane and within radiusVoxels, to the centre of the largest sphere that
     holds no voxel centre outside the mask (vmtk's maximal inscribed spheres, on the voxels; sampled every
@@ -240,11 +240,11 @@ def _ridgePoints(grid: _Grid, points: np.ndarray, boundary: spatial.cKDTree, mas
     inside = uu ** 2 + vv ** 2 <= 1.0
     offsets = radiusVoxels * grid.voxelMm * np.stack([uu[inside], vv[inside]], axis=1)
     disk = points[:, None, :] + offsets[None, :, :1] * first[:, None, :] + offsets[None, :, 1:] * second[:, None, :]
-    depth = boundary.query(disk.reshape(-1, 3))[0].reshape(disk.shape[:2])
-    depth = np.where(grid.sample(maskValues, disk.reshape(-1, 3)).reshape(depth.shape) >= 0.5, depth, -1.0)
-    best = np.argmax(depth, axis=1)
+    depths = depth(disk.reshape(-1, 3)).reshape(disk.shape[:2])
+    depths = np.where(grid.sample(maskValues, disk.reshape(-1, 3)).reshape(depths.shape) >= 0.5, depths, -1.0)
+    best = np.argmax(depths, axis=1)
     moved = disk[np.arange(len(points)), best]
-    return np.where((depth[np.arange(len(points)), best] > 0)[:, None], moved, points)
+    return np.where((depths[np.arange(len(points)), best] > 0)[:, None], moved, points)
 
 
 def _endIndex(voxelPath_mm: np.ndarray, radii: np.ndarray) -> tuple[int, int]:
@@ -283,7 +283,7 @@ def _extend(grid: _Grid, points: np.ndarray, distance: np.ndarray, maskValues: n
     return np.concatenate([points, ahead[:count]])
 
 
-def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarray, maskValues: np.ndarray, boundary,
+def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarray, maskValues: np.ndarray, depth,
                           trim=(True, True), extend=(True, True)) -> np.ndarray:
     """The refined centerline (local mm, every half voxel) of a voxel path (crop indices)."""
     path_mm = voxelPath * grid.spacing_KJI
@@ -294,7 +294,7 @@ def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarr
         return path_mm[:1]
     points = _smooth(_resample(path_mm, stepMm), SMOOTHING_VOXELS * grid.voxelMm, stepMm)
     for radiusVoxels in RIDGE_SEARCH_VOXELS:
-        points = _smooth(_ridgePoints(grid, points, boundary, maskValues, radiusVoxels), grid.voxelMm, stepMm)
+        points = _smooth(_ridgePoints(grid, points, depth, maskValues, radiusVoxels), grid.voxelMm, stepMm)
     if extend[1]:
         points = _extend(grid, points, distance, maskValues, stepMm)
     if extend[0]:
@@ -302,17 +302,33 @@ def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarr
     return points
 
 
-def _boundaryTree(grid: _Grid, piece: np.ndarray) -> spatial.cKDTree:
-    """The centres (local mm) of the voxels outside the piece that touch it, in the image: where the image cuts the
-    mask, the mask is taken to go on (its radius and medial axis are those of what is seen)."""
-    boundary = ndimage.binary_dilation(piece, _FULL_CONNECTIVITY) & ~piece
-    for axis, (lowSide, highSide) in enumerate(grid.beyondImage):
-        index = [slice(None)] * 3
-        for beyond, layer in ((lowSide, 0), (highSide, -1)):
-            if beyond:
-                index[axis] = layer
-                boundary[tuple(index)] = False
-    return spatial.cKDTree(np.argwhere(boundary) * grid.spacing_KJI)
+class _Depth:
+    """The distance (mm) to the nearest voxel centre outside the mask, at any point: from the feature transform of
+    scipy.ndimage.distance_transform_edt (the nearest outside voxel of each voxel), the nearest of those of the 8
+    voxels around the point. Where the image cuts the mask, the mask is taken to go on (the crop's border layers
+    beyond the image repeat the mask's last ones): its radius and medial axis are those of what is seen."""
+
+    def __init__(self, grid: _Grid, piece: np.ndarray):
+        continued = piece.copy()
+        for axis, (lowSide, highSide) in enumerate(grid.beyondImage):
+            for beyond, layer, inner in ((lowSide, 0, 1), (highSide, -1, -2)):
+                if beyond:
+                    target, source = [slice(None)] * 3, [slice(None)] * 3
+                    target[axis], source[axis] = layer, inner
+                    continued[tuple(target)] = continued[tuple(source)]
+        self.grid = grid
+        self.voxels, self.features = ndimage.distance_transform_edt(continued, sampling=grid.spacing_KJI,
+                                                                    return_indices=True)
+
+    def __call__(self, points_mm: np.ndarray) -> np.ndarray:
+        shape = np.array(self.voxels.shape)
+        base = np.floor(points_mm / self.grid.spacing_KJI).astype(int)
+        best = np.full(len(points_mm), np.inf)
+        for corner in np.ndindex(2, 2, 2):
+            voxel = np.clip(base + corner, 0, shape - 1)
+            nearest = self.features[:, voxel[:, 0], voxel[:, 1], voxel[:, 2]].T * self.grid.spacing_KJI
+            best = np.minimum(best, np.linalg.norm(points_mm - nearest, axis=1))
+        return best
 
 
 # --- Branches ------------------------------------------------------------------------------------------
@@ -394,7 +410,8 @@ def computeCenterline(mask_KJI: np.ndarray, ijkToRas: np.ndarray, start_RAS=None
             logging.info("%s: the %s point moved %.1f mm onto the mask", name, what, moved)
     piece, pieceCount = _choosePiece(grid, [item[0] for item in given if item], name, warnings)
     piece = _fillHoles(piece, name, warnings)
-    distance = ndimage.distance_transform_edt(piece, sampling=grid.spacing_KJI)
+    depth = _Depth(grid, piece)
+    distance = depth.voxels
     start, end, rootCosts = _ends(grid, piece, given[0] and given[0][0], given[1] and given[1][0])
     if start == end:
         raise CurvedSectionsError(f"the start and end points of the centerline of {name} fall on the same voxel")
@@ -404,21 +421,20 @@ def computeCenterline(mask_KJI: np.ndarray, ijkToRas: np.ndarray, start_RAS=None
     medial.find_costs([start], [end])
     mainPath = np.array(medial.traceback(end))
     maskValues = piece.astype(np.float32)
-    boundary = _boundaryTree(grid, piece)
     found = [(mainPath, None)]
     if branches:
         found += _findBranches(grid, piece, distance, medial, rootCosts, mainPath, minBranchLengthMm)
     results = []
     for index, (path, parent) in enumerate(found):
         ends = (given[0] is None, given[1] is None) if index == 0 else (False, True)
-        points_mm = _centerlineFromVoxels(grid, path, distance, maskValues, boundary, trim=(True, True) if index == 0
+        points_mm = _centerlineFromVoxels(grid, path, distance, maskValues, depth, trim=(True, True) if index == 0
                                           else (False, True), extend=ends)
         if len(points_mm) < 2:
             if index == 0:
                 raise CurvedSectionsError(f"the centerline of {name} is shorter than a voxel: the mask is too "
                                           "small, or the points are too close")
             continue
-        results.append(CenterlineBranch(grid.toRas(points_mm), boundary.query(points_mm)[0], parent))
+        results.append(CenterlineBranch(grid.toRas(points_mm), depth(points_mm), parent))
     if given[0] is None and given[1] is None and results[0].points_RAS[0, 2] < results[0].points_RAS[-1, 2]:
         results[0] = CenterlineBranch(results[0].points_RAS[::-1].copy(), results[0].radiiMm[::-1].copy())
     return CenterlineResult(results, warnings, pieceCount, time.perf_counter() - started)
