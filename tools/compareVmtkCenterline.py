@@ -73,12 +73,21 @@ def _python312() -> str | None:
     return None
 
 
+def existingVmtkPython() -> str | None:
+    """The python of the vmtk environment (VMTK_VENV, default .vmtk-venv), where it exists and imports vmtk."""
+    python = os.path.join(os.environ.get("VMTK_VENV", os.path.join(REPO, ".vmtk-venv")), "bin", "python")
+    check = [python, "-c", "from vmtk import vmtkscripts"]
+    if os.path.exists(python) and subprocess.run(check, capture_output=True).returncode == 0:
+        return python
+    return None
+
+
 def vmtkPython() -> tuple[str | None, str]:
-    """(the vmtk environment's python, or None, and why not)."""
+    """(the vmtk environment's python, created where missing, or None, and why not)."""
     venv = os.environ.get("VMTK_VENV", os.path.join(REPO, ".vmtk-venv"))
     python = os.path.join(venv, "bin", "python")
     check = [python, "-c", "from vmtk import vmtkscripts"]
-    if os.path.exists(python) and subprocess.run(check, capture_output=True).returncode == 0:
+    if existingVmtkPython():
         return python, ""
     interpreter = _python312()
     if interpreter is None:
