@@ -282,7 +282,7 @@ def test_masks_are_read_from_nifti_nrrd_and_seg_nrrd_by_number_or_name(tmp_path)
     assert Masks.readLabelMask(segmentation, "copy").segment == Masks.Segment(5, 1, "copy")
     with pytest.raises(CurvedSectionsError, match=r"segment 'nothing' \(label 3\) is empty"):
         Masks.readLabelMask(segmentation, "nothing")
-    with pytest.raises(CurvedSectionsError, match=r"has no segment 'liver' \(its segments: segment 'aorta' \(label 1\)"):
+    with pytest.raises(CurvedSectionsError, match=r"no segment 'liver' \(its segments: segment 'aorta' \(label 1\)"):
         Masks.readLabelMask(segmentation, "liver")
     with pytest.raises(CurvedSectionsError, match="holds 4 segments"):
         Masks.readLabelMask(segmentation)
