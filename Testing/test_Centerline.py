@@ -452,3 +452,21 @@ def test_a_batch_manifest_takes_a_segmentation_column(tmp_path):
     assert rows["one"]["status"] == "ok" and rows["two"]["status"] == "ok"
     assert rows["three"]["status"] == "failed" and "has no label 9 (its labels: 1, 2)" in rows["three"]["error"]
     assert float(rows["one"]["curveLengthsMm"]) == pytest.approx(70 * 0.9, abs=2.0)
+
+
+def test_a_seg_nrrd_as_slicer_writes_it_with_layers_on_a_list_axis(tmp_path):
+    # Slicer writes overlapping segments as layers: a 4D NRRD whose first (fastest) axis is of kind "list".
+    data = np.zeros((6, 5, 4, 2), np.uint8)  # [k, j, i, layer]
+    data[..., 0] = 1
+    data[2, 3, 1, 1] = 3
+    header = ("NRRD0004\ntype: unsigned char\ndimension: 4\nspace: left-posterior-superior\nsizes: 2 4 5 6\n"
+              "space directions: none (1,0,0) (0,1,0) (0,0,2)\nkinds: list domain domain domain\nencoding: raw\n"
+              "space origin: (10,20,30)\nSegment0_Name:=aorta\nSegment0_LabelValue:=1\nSegment0_Layer:=0\n"
+              "Segment1_Name:=calcification\nSegment1_LabelValue:=3\nSegment1_Layer:=1\n\n")
+    path = tmp_path / "slicer.seg.nrrd"
+    path.write_bytes(header.encode() + data.tobytes())
+    calcification = Masks.readLabelMask(str(path), "calcification")
+    assert np.argwhere(calcification.array_KJI).tolist() == [[2, 3, 1]]
+    assert calcification.ijkToRas == pytest.approx(np.array([[-1, 0, 0, -10], [0, -1, 0, -20], [0, 0, 2, 30],
+                                                             [0, 0, 0, 1.0]]))
+    assert Masks.readLabelMask(str(path), "aorta").array_KJI.all()
