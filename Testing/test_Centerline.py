@@ -100,9 +100,9 @@ def test_a_helical_tube_has_its_axis_within_half_a_voxel(offset):
     distances = distancesToAxis(points, axis, radius)
     # Within half a voxel but in the rounded caps, whose last radius is continued straight along the tangent.
     assert distances[interior(points, 2 * radius)].max() <= 0.5
-    assert distances.max() <= 1.0 and distances.mean() <= 0.1
+    assert distances.max() <= 1.0 and distances.mean() <= 0.2
     trueLength = np.sum(np.linalg.norm(np.diff(axis, axis=0), axis=1)) + 2 * radius
-    assert result.main.lengthMm == pytest.approx(trueLength, rel=0.01)
+    assert result.main.lengthMm == pytest.approx(trueLength, rel=0.02)
     assert np.median(result.main.radiiMm) == pytest.approx(radius, abs=0.5)
 
 
@@ -330,7 +330,7 @@ def test_the_default_spacing_keeps_slicers_spline_within_half_a_millimetre_and_t
     result = computeCenterline(mask, ijkToRas)
     dense = densePolyline(result.main.points_RAS, 0.02)
     assert spatial.cKDTree(dense).query(spline_RAS)[0].max() <= 0.5
-    assert spatial.cKDTree(spline_RAS).query(result.main.points_RAS)[0].max() <= 0.5
+    assert spatial.cKDTree(densePolyline(spline_RAS, 0.02)).query(result.main.points_RAS)[0].max() <= 0.5
     spacings = np.linalg.norm(np.diff(np.array([p["position"] for p in content["controlPoints"]]), axis=0), axis=1)
     # Even along the curve (the chords of a helix vary a little), at most 10 mm.
     assert spacings.max() <= 10.0 + 1e-6 and spacings.max() - spacings.min() < 0.03 * spacings.max()

@@ -40,7 +40,7 @@ def addCenterlineParser(commands, commandParsers: dict) -> None:
                         help="coordinate system of --from and --to (default LPS); the curve file is LPS")
     parser.add_argument("--point-spacing", type=float, metavar="MM",
                         help="control points at most MM apart, evenly (default: the largest spacing, at most 10 mm, "
-                             "for which Slicer's spline stays within 0.25 mm of the centerline)")
+                             "for which Slicer's spline stays within 0.4 mm of the centerline)")
     parser.add_argument("--branches", action="store_true",
                         help="one curve per branch of a vessel tree: CURVE.mrk.json the main path, "
                              "CURVE-branch1.mrk.json, ... the side branches")

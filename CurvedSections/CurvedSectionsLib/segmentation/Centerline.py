@@ -14,7 +14,8 @@ The method (README, "Centerlines from segmentations", says why these libraries):
 4. The voxel path is cut at each end where it leaves the medial axis toward the wall, resampled every half
    voxel, smoothed (Gaussian, 1.5 voxels), and each point is moved in its normal plane (within 1.5, then 0.5
    voxel) to the centre of the largest sphere that holds no voxel outside the mask (vmtk's maximal inscribed
-   spheres, on the voxel centres), smoothed again (1 voxel). Ends not given are then
+   spheres, on the voxel centres), smoothed again (1 voxel; at last 2 voxels: where the ridge jumps, as between
+   two lumens side by side, the curve bends gently). Ends not given are then
    extended along the end tangent to the mask's surface. Where the image cuts the mask, the mask is taken to
    go on: the centerline runs to the cut, its radius is that of the vessel.
 5. The inscribed radius at each point: its distance to the nearest voxel centre outside the mask.
@@ -43,6 +44,7 @@ SAMPLE_STEP_VOXELS = 0.5
 SMOOTHING_VOXELS = 1.5
 RIDGE_SEARCH_VOXELS = (1.5, 0.5)  # the points are moved onto the ridge within these radii, in turn
 RIDGE_SAMPLES = 13  # samples across the search disk
+FINAL_SMOOTHING_VOXELS = 2.0  # where the ridge jumps (two lumens side by side), the curve bends gently
 BRANCH_COVER_SCALE = 2.0  # voxels within this x radius (+ 1 voxel) of a path are covered by it
 BRANCH_MIN_RADII = 3.0  # default minimal branch length, in radii of the branch
 MAX_BRANCH_ATTEMPTS = 200
@@ -295,6 +297,7 @@ def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarr
     points = _smooth(_resample(path_mm, stepMm), SMOOTHING_VOXELS * grid.voxelMm, stepMm)
     for radiusVoxels in RIDGE_SEARCH_VOXELS:
         points = _smooth(_ridgePoints(grid, points, depth, maskValues, radiusVoxels), grid.voxelMm, stepMm)
+    points = _smooth(points, FINAL_SMOOTHING_VOXELS * grid.voxelMm, stepMm)
     if extend[1]:
         points = _extend(grid, points, distance, maskValues, stepMm)
     if extend[0]:
@@ -386,7 +389,7 @@ def _findBranches(grid: _Grid, piece, distance, medial, rootCosts, mainPath, min
 # --- The centerline -----------------------------------------------------------------------------------
 
 def computeCenterline(mask_KJI: np.ndarray, ijkToRas: np.ndarray, start_RAS=None, end_RAS=None,
-                      branches: bool = False, name: str = "the mask", snapDistanceMm: float = SNAP_DISTANCE_MM,
+                      branches: bool = False, name: str = "the segmentation", snapDistanceMm: float = SNAP_DISTANCE_MM,
                       minBranchLengthMm: float | None = None) -> CenterlineResult:
     """The centerline of a binary mask [k, j, i] on the grid ijkToRas (RAS), between start_RAS and end_RAS
     (points snapped to the mask within snapDistanceMm), or between the ends of its longest path (then it

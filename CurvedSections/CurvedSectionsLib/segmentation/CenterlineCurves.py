@@ -27,7 +27,7 @@ from CurvedSectionsLib.segmentation.Centerline import CenterlineBranch, computeC
 
 RADIUS_MEASUREMENT = "Radius"
 DEFAULT_SPACINGS_MM = (10.0, 8.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.5, 1.0, 0.5)
-SPLINE_TOLERANCE_MM = 0.25  # half the 0.5 mm the README promises: room for the file's rounding and the check
+SPLINE_TOLERANCE_MM = 0.4  # within the 0.5 mm the README promises
 SEGMENTATION_SOURCE_ATTRIBUTE = "CurvedSections.CurveFromSegmentation"  # on the curve node: FILE[:LABEL]
 
 
