@@ -10,6 +10,7 @@ whole command (reading the compressed NIfTI file, the centerline, the curve file
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -79,14 +80,16 @@ def main() -> None:
         sitk.WriteImage(image, path, useCompression=True)
         command = [sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "centerline", "--segmentation", path]
         environment = dict(os.environ, PYTHONPATH=os.path.join(REPO, "CurvedSections"))
-        best = np.inf
+        best = bestCpu = np.inf
         for run in range(arguments.repeat):
             out = os.path.join(folder, f"c{run}.mrk.json")
-            started = time.perf_counter()
+            started, before = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
             subprocess.run(command + ["--out", out], check=True, env=environment, capture_output=True)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
             best = min(best, time.perf_counter() - started)
+            bestCpu = min(bestCpu, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
         print(f"curved-sections centerline (a new process: imports, reading the .nii.gz, the curve file): "
-              f"{best:.2f} s (best of {arguments.repeat})")
+              f"{best:.2f} s (best of {arguments.repeat}), {bestCpu:.2f} s of CPU")
 
 
 if __name__ == "__main__":

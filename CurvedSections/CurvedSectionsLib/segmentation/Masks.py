@@ -123,15 +123,23 @@ def readSegmentationFile(path: str) -> tuple[np.ndarray, np.ndarray, list[Segmen
 
 
 def _labelsPresent(layers: np.ndarray) -> list[tuple[int, int]]:
-    """(layer, value) of the non-zero values of each layer."""
+    """(layer, value) of the non-zero values of each layer (within the box of its non-zero voxels; counted, not
+    sorted, for 8- and 16-bit labels)."""
     present = []
     for layer, values in enumerate(layers):
-        present += [(layer, int(value)) for value in np.unique(values) if value != 0]
+        if not values.any():
+            continue
+        low, high = boundingBox_KJI(values)
+        values = values[low[0]:high[0] + 1, low[1]:high[1] + 1, low[2]:high[2] + 1]
+        if values.dtype in (np.uint8, np.uint16):
+            found = np.flatnonzero(np.bincount(values.reshape(-1)))
+        else:
+            found = np.unique(values)
+        present += [(layer, int(value)) for value in found if value != 0]
     return present
 
 
 def _chooseSegment(path: str, layers: np.ndarray, segments: list[Segment], label: str | int | None) -> Segment:
-    present = _labelsPresent(layers)
     if segments:
         available = ", ".join(segment.description() for segment in segments)
         if label is None:
@@ -151,6 +159,7 @@ def _chooseSegment(path: str, layers: np.ndarray, segments: list[Segment], label
                 raise CurvedSectionsError(f"segmentation {path}: label {text} is used by several segments "
                                           f"({', '.join(s.description() for s in byValue)}); choose one by name")
         raise CurvedSectionsError(f"segmentation {path} has no segment {text!r} (its segments: {available})")
+    present = _labelsPresent(layers)
     if not present:
         raise CurvedSectionsError(f"segmentation {path} is empty: it holds no labelled (non-zero) voxel")
     values = sorted({value for _, value in present})
