@@ -380,9 +380,12 @@ def _findBranches(grid: _Grid, piece, distance, medial, rootCosts, mainPath, min
             BRANCH_MIN_RADII * float(np.median(distance[tuple(path.T)])), 2 * grid.voxelMm)
         if protrusionMm < minimumMm or len(path) < 3:
             continue
-        owner[tuple(path[1:].T)] = len(paths)
+        # Later branches join it beyond its parent's inscribed sphere at the junction, not inside the parent.
+        outside = np.linalg.norm((path - junction) * grid.spacing_KJI, axis=1) > distance[junction]
+        beyond = path[int(np.argmax(outside)):] if outside.any() else path[-1:]
+        owner[tuple(beyond.T)] = len(paths)
         branches.append((path, int(owner[junction])))
-        paths.append(path[1:])
+        paths.append(beyond)
     return branches
 
 
