@@ -23,12 +23,17 @@ test: venv
 # tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK, and the
 # free-form update (tools/benchmarkFreeform.py); tools/benchmarkCrossSections.py: the straightened volume (61 x 61
 # planes along a 500 mm curve from a 512^3 volume) beside vtkImageReslice, vtkProbeFilter and vmtk's curved MPR
-# (vmtk from /work/vmtk-venv or VMTK_PYTHON, skipped where absent).
+# (vmtk from /work/vmtk-venv or VMTK_PYTHON, skipped where absent); tools/benchmarkCenterline.py: the centerline of
+# a 512^3 mask.
 bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
 	$(BIN)/python tools/benchmarkCrossSections.py
+	$(BIN)/python tools/benchmarkCenterline.py
+	@echo "vmtk: our centerline of the real aorta mask beside vmtk's (creates .vmtk-venv, Python 3.12, once; skipped"
+	@echo "where it cannot):"
+	$(BIN)/python tools/compareVmtkCenterline.py
 	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
 	@echo "chromium and playwright-core; skipped otherwise):"
 	-$(BIN)/python -m pytest Testing/test_Web.py -q -s -p no:cacheprovider \

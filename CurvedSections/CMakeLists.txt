@@ -18,6 +18,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Request.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
+  ${MODULE_NAME}Lib/cli/CenterlineCommand.py
   ${MODULE_NAME}Lib/cli/Cli.py
   ${MODULE_NAME}Lib/cli/CrossSectionsCommand.py
   ${MODULE_NAME}Lib/cli/CrossSectionsOptions.py
@@ -70,6 +71,10 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/sampling/RuledGridSampling.py
   ${MODULE_NAME}Lib/sampling/Sampling.py
   ${MODULE_NAME}Lib/sampling/VtkCubic.py
+  ${MODULE_NAME}Lib/segmentation/__init__.py
+  ${MODULE_NAME}Lib/segmentation/Centerline.py
+  ${MODULE_NAME}Lib/segmentation/CenterlineCurves.py
+  ${MODULE_NAME}Lib/segmentation/Masks.py
   ${MODULE_NAME}Lib/views/__init__.py
   ${MODULE_NAME}Lib/views/FlattenedViewLink.py
   ${MODULE_NAME}Lib/views/SectionInputs.py

@@ -48,10 +48,11 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "sampling.Interpolation", "sampling.VtkCubic", "sampling.PointSampling",
                       "sampling.RuledGridSampling", "sampling.Sampling", "Phantom", "mrml.MrmlAdapters",
                       "mrml.Measurement", "files.FileIO", "files.Outputs", "files.CrossSectionOutputs",
-                      "files.Inputs", "files.ProfilePlot", "files.SceneBundle", "Logic", "CrossSectionLogic",
+                      "files.Inputs", "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks",
+                      "segmentation.Centerline", "segmentation.CenterlineCurves", "Logic", "CrossSectionLogic",
                       "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
-                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options", "cli.Run",
-                      "cli.Batch", "cli.Cli", "cli.Demo"]
+                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
+                      "cli.Options", "cli.Run", "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

@@ -18,11 +18,12 @@ LAYER_RANKS = {
     "compute": 1,
     "geometry": 2,
     "sampling": 3,
-    "Phantom": 4, "mrml": 4, "segmentation": 4,
+    "Phantom": 4, "mrml": 4,
     "files": 5,
-    "Logic": 6, "CrossSectionLogic": 6,
-    "views": 7,
-    "cli": 8,
+    "segmentation": 6,
+    "Logic": 7, "CrossSectionLogic": 7,
+    "views": 8,
+    "cli": 9,
 }
 
 

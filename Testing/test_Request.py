@@ -53,7 +53,7 @@ def test_the_command_line_options_are_the_request_parameters(command):
     # one more output file, rotations.nrrd)
     others = set(byOption) - {spec.option for spec in specs} - {"help"}
     assert others == {"config", "volume", "curve", "series-uid", "curve-coordinates", "scene", "labelmap", "out",
-                      "overwrite"} | ({"rotations"} if command == "ruled" else set())
+                      "overwrite", "curve-from-segmentation"} | ({"rotations"} if command == "ruled" else set())
 
 
 def test_the_config_keys_and_manifest_columns_are_the_options(tmp_path):

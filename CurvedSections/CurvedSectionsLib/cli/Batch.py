@@ -40,7 +40,7 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import CrossSectionsCommand, Options, Run
+from CurvedSectionsLib.cli import CenterlineCommand, CrossSectionsCommand, Options, Run
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 SUMMARY_FILE = "summary.csv"
@@ -49,7 +49,10 @@ SUMMARY_COLUMNS = ("case", "type", "status", "error", "curveLengthsMm", "imageCo
 # cross-sections cases with lumen measures: the smallest and largest lumen area and where along the curve they are
 LUMEN_SUMMARY_COLUMNS = ("minAreaMm2", "minAreaArcLengthMm", "maxAreaMm2", "maxAreaArcLengthMm")
 SUMMARY_COLUMNS = SUMMARY_COLUMNS[:-2] + LUMEN_SUMMARY_COLUMNS + SUMMARY_COLUMNS[-2:]
-REQUIRED_COLUMNS = ("case", "type", "volume", "curves")
+REQUIRED_COLUMNS = ("case", "type", "volume", "curves")  # or, instead of curves, segmentation
+# The segmentation column: for ruled and freeform cases the curves' centerlines (--curve-from-segmentation), for
+# cross-sections cases the lumen's label map (its --segmentation).
+SEGMENTATION_COLUMN = "segmentation"
 STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, renamed to DIR/<case> when complete
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
                    "section type": "type", "section-type": "type", "curve": "curves"}
@@ -90,7 +93,8 @@ def readManifest(path: str) -> list[BatchCase]:
     if not numbered:
         raise CurvedSectionsError(f"manifest {path} is empty; it needs a header line and one case a row")
     header = [_columnName(name) for name in numbered[0][1]]
-    missing = [column for column in REQUIRED_COLUMNS if column not in header]
+    missing = [column for column in REQUIRED_COLUMNS if column not in header
+               and not (column == "curves" and SEGMENTATION_COLUMN in header)]
     if missing:
         raise CurvedSectionsError(f"manifest {path} has no column {', '.join(missing)} (its columns: "
                                   f"{', '.join(numbered[0][1])}); needed: {', '.join(REQUIRED_COLUMNS)}")
@@ -121,6 +125,8 @@ def readManifest(path: str) -> list[BatchCase]:
                                       f"{seen[caseId.lower()]}")
         seen[caseId.lower()] = number
         command = values.pop("type").lower()
+        if command != CrossSectionsCommand.COMMAND and SEGMENTATION_COLUMN in values:
+            values["curve-from-segmentation"] = values.pop(SEGMENTATION_COLUMN)
         cases.append(BatchCase(caseId, command, values, number))
     if not cases:
         raise CurvedSectionsError(f"manifest {path} lists no case")
@@ -131,12 +137,14 @@ def _missingInput(arguments: argparse.Namespace) -> str | None:
     """The first input file of a case that is not there, as the single commands would say it."""
     if not os.path.exists(arguments.volume):
         return f"volume file not found: {arguments.volume}"
-    for path in [arguments.curve] if isinstance(arguments.curve, str) else arguments.curve:
+    for path in [arguments.curve] if isinstance(arguments.curve, str) else arguments.curve or []:
         if not os.path.exists(path):
             return f"curve file not found: {path}"
         if os.path.isdir(path):
             return f"curve file {path} is a folder"
-    return CrossSectionsCommand.missingInput(arguments) if hasattr(arguments, "lumen_threshold") else None
+    if hasattr(arguments, "lumen_threshold"):
+        return CrossSectionsCommand.missingInput(arguments)
+    return CenterlineCommand.missingSegmentation(arguments)
 
 
 def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
@@ -154,8 +162,8 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
                 [case.command], list(layers) + [(source, case.options, manifestFolder, True)])
             if not arguments.volume:
                 raise CurvedSectionsError("no volume given")
-            if not arguments.curve:
-                raise CurvedSectionsError("no curves given")
+            if not CenterlineCommand.hasCurves(arguments):
+                raise CurvedSectionsError("no curves (or segmentation) given")
         except CurvedSectionsError as error:
             case.problem = str(error)
             continue

@@ -10,11 +10,14 @@
                         [--config FILE] [--dask-scheduler ADDRESS]
   curved-sections cross-sections --volume FILE --curve FILE [--spacing MM] [--size MM] [--step MM]
         [--interpolation nearest|linear|cubic] [--segmentation FILE[:LABEL] | --lumen-threshold HU] --out DIR
+  curved-sections centerline --segmentation FILE [--label N|NAME] [--from X,Y,Z] [--to X,Y,Z]
+                             [--coordinates LPS|RAS] [--point-spacing MM] [--branches] --out CURVE.mrk.json
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
   curved-sections web [--volume FILE] [--port N] [--host 127.0.0.1]   (needs the extra: pip install .[web])
 
 ruled and freeform also take [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS]
-[--format nrrd|nii.gz] [--scene] and the slab options. Their options, names, defaults and ranges come from
+[--format nrrd|nii.gz] [--scene] and the slab options, and --curve-from-segmentation FILE[:LABEL] instead of
+--curve (the curve is the centerline of that label: CenterlineCommand). Their options, names, defaults and ranges come from
 Request (the one description of a section request) through Options. Options come from the defaults, then the
 JSON --config file (keys: the long option names, e.g. "half-width"; relative paths are relative to the file),
 then the command line. A value out of its range, or a slab option without --slab-mode, is bad input.
@@ -35,7 +38,7 @@ import shutil
 import sys
 
 from CurvedSectionsLib import Request
-from CurvedSectionsLib.cli import CrossSectionsCommand, Options, Run
+from CurvedSectionsLib.cli import CenterlineCommand, CrossSectionsCommand, Options, Run
 from CurvedSectionsLib.cli.Options import (SECTION_COMMANDS, configLayer, optionKey, optionsFromMapping,  # noqa: F401
                                            optionValues, readConfigFile, resolveSectionArguments)
 from CurvedSectionsLib.cli.Run import (EXIT_BAD_INPUT, EXIT_CASES_FAILED, EXIT_INTERNAL_ERROR,  # noqa: F401
@@ -161,6 +164,8 @@ for _name in Request.SECTION_TYPES:
                        lambda parser, name=_name: Options.addCommandArguments(parser, name), _runSectionCommand)
 COMMANDS[CrossSectionsCommand.COMMAND] = (CrossSectionsCommand.HELP, CrossSectionsCommand.addArguments,
                                           lambda arguments: CrossSectionsCommand.run(arguments) and 0)
+COMMANDS[CenterlineCommand.COMMAND] = (CenterlineCommand.HELP, CenterlineCommand.addArguments,
+                                       lambda arguments: CenterlineCommand.runCenterline(arguments) and 0)
 COMMANDS.update({
     "batch": ("one section per row of a CSV manifest, cases in parallel", _addBatchArguments, runBatch),
     "demo": ("build the synthetic phantom and compute example sections", _addDemoArguments, runDemo),

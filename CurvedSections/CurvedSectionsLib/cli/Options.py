@@ -15,14 +15,14 @@ import math
 import os
 
 from CurvedSectionsLib import Request
-from CurvedSectionsLib.cli import CrossSectionsOptions
+from CurvedSectionsLib.cli import CenterlineCommand, CrossSectionsOptions
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 EXIT_BAD_INPUT = 2
 # The section types of Request, and cross-sections (its options are CrossSectionsOptions': it is checked by its own
 # parameters' validate, not by Request's).
 SECTION_COMMANDS = tuple(Request.SECTION_TYPES) + (CrossSectionsOptions.COMMAND,)
-PATH_OPTIONS = ("volume", "curve", "out", "segmentation")
+PATH_OPTIONS = ("volume", "curve", "out", "segmentation", "curve-from-segmentation")
 _OPTION_ALIASES = {"curves": "curve"}
 _TRUE_WORDS = ("true", "yes", "1", "on")
 _FALSE_WORDS = ("false", "no", "0", "off")
@@ -75,6 +75,7 @@ def addSectionArguments(parser: argparse.ArgumentParser, sectionTypeName: str) -
         parser.add_argument("--curve", action="append", metavar="FILE",
                             help=f"a boundary curve (.mrk.json, .fcsv or .csv); give {kind.minimumCurves} or more, "
                                  "in order")
+    CenterlineCommand.addCurveFromSegmentationArgument(parser, multiple=not kind.singleCurve)
     parser.add_argument("--series-uid", metavar="UID",
                         help="Series Instance UID of the DICOM series to read from the --volume folder "
                              "(default: the series with the most files)")
@@ -106,9 +107,13 @@ def addCommandArguments(parser: argparse.ArgumentParser, name: str) -> None:
 
 
 def requireArguments(arguments) -> None:
-    for dest, option in (("volume", "--volume"), ("curve", "--curve"), ("out", "--out")):
+    for dest, option in (("volume", "--volume"), ("out", "--out")):
         if not getattr(arguments, dest, None):
             raise CurvedSectionsError(f"{option} is required (on the command line or in the --config file)")
+    if not CenterlineCommand.hasCurves(arguments):
+        curveFromSegmentation = " (or --curve-from-segmentation)" if hasattr(arguments, "curve_from_segmentation") else ""
+        raise CurvedSectionsError(f"--curve{curveFromSegmentation} is required (on the command line or in the "
+                                  "--config file)")
 
 
 @functools.lru_cache(maxsize=None)
@@ -153,7 +158,7 @@ def _convertOption(action, key: str, value, source: str):
         if isinstance(value, str) and value.strip().lower() in _TRUE_WORDS + _FALSE_WORDS:
             return value.strip().lower() in _TRUE_WORDS
         raise CurvedSectionsError(f"{where} must be true or false, got {json.dumps(value)}")
-    if key == "curve":
+    if key in ("curve", "curve-from-segmentation"):
         items = value if isinstance(value, list) else value.split(";") if isinstance(value, str) else None
         if items is None or not all(isinstance(item, str) for item in items):
             raise CurvedSectionsError(f"{where} must be a file name or a list of them, got {json.dumps(value)}")

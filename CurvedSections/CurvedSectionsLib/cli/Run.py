@@ -4,7 +4,7 @@ commands (Cli) and the batch (Batch), which both import it (and not each other).
 from __future__ import annotations
 
 from CurvedSectionsLib import Request
-from CurvedSectionsLib.cli import CrossSectionsCommand, Options
+from CurvedSectionsLib.cli import CenterlineCommand, CrossSectionsCommand, Options
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 EXIT_BAD_INPUT = Options.EXIT_BAD_INPUT
@@ -38,18 +38,19 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
     Options.requireArguments(arguments)
     kind = Request.sectionType(command)
     writeFolder = writeFolder or arguments.out
-    curvePaths = [arguments.curve] if kind.singleCurve else list(arguments.curve)
     prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
                         overwrite=arguments.overwrite)  # fail before the work
     parameters = Options.sectionParameters(command, arguments)
     scene = createScene()
     volumeNode = Inputs.readVolume(scene, arguments.volume, labelmap=arguments.labelmap,
                                    seriesUid=arguments.series_uid)
-    curveNodes = [Inputs.readCurve(scene, path, arguments.curve_coordinates) for path in curvePaths]
-    Inputs.checkCurvesMeetVolume(volumeNode, curveNodes, [f"curve {path}" for path in curvePaths])
+    curveNodes, curveNames, segmentations = CenterlineCommand.readSectionCurves(scene, command, arguments, volumeNode)
+    Inputs.checkCurvesMeetVolume(volumeNode, curveNodes, curveNames)
     result = SectionLogic(scene).computeSection(command, volumeNode, curveNodes, parameters)
     inputs = ({"volume": arguments.volume, "curve": arguments.curve} if kind.singleCurve
-              else {"volume": arguments.volume, "curves": list(arguments.curve)})
+              else {"volume": arguments.volume, "curves": list(arguments.curve or [])})
+    if segmentations:
+        inputs["curveFromSegmentation"] = segmentations
     seriesUid = volumeNode.GetAttribute(Inputs.DICOM_SERIES_ATTRIBUTE)
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
