@@ -38,7 +38,7 @@ def good_inputs(tmp_path_factory):
                            ("volume.mha", False)):
         sitk.WriteImage(image, str(folder / name), useCompression=compress)
     sitk.WriteImage(sitk.GetImageFromArray(np.zeros((5, 6), np.int16)), str(folder / "flat.nrrd"))
-    sitk.WriteImage(sitk.GetImageFromArray(np.zeros((4, 5, 6, 3), np.float32), isVector=True), str(folder / "rgb.nrrd"))
+    sitk.WriteImage(sitk.GetImageFromArray(np.zeros((4, 5, 6, 2), np.float32), isVector=True), str(folder / "two.nrrd"))
     (folder / "curve.mrk.json").write_text(json.dumps(GOOD_CURVE))
     secondCurve = json.loads(json.dumps(GOOD_CURVE))  # 5 mm posterior: a free-form surface of 5 x 22 mm
     for point in secondCurve["markups"][0]["controlPoints"]:
@@ -95,7 +95,7 @@ BAD_VOLUMES = {
     "NRRD header with wrong sizes": (written("sizes.nrrd", "NRRD0004\ntype: short\ndimension: 3\nsizes: 10 10\n"
                                              "encoding: raw\n\n"), "parsed 2 values, but dimension is 3"),
     "2D image": (existing("flat.nrrd"), "has 2 dimensions"),
-    "vector image": (existing("rgb.nrrd"), "has 3 components"),
+    "2-component vector image": (existing("two.nrrd"), "has 2 components"),
     "a folder without DICOM files": (lambda folder, inputs: folder, "holds no DICOM series"),
 }
 

@@ -134,13 +134,17 @@ def _checkNiftiIsComplete(path: str, reader: sitk.ImageFileReader) -> None:
                                   f"{expectedBytes:,} its header announces")
 
 
-def checkScalar3dImage(what: str, dimension: int, components: int) -> None:
-    """Refuses images that are not 3D with one value per voxel, naming what was read."""
+VECTOR_COMPONENTS = (3, 4)  # as MrmlAdapters.VECTOR_COMPONENTS
+
+
+def checkScalar3dImage(what: str, dimension: int, components: int, labelmap: bool = False) -> None:
+    """Refuses images that are not 3D with one value per voxel (or 3 or 4: RGB, RGBA), naming what was read."""
     if dimension != 3:
         raise CurvedSectionsError(f"{what} has {dimension} dimensions; a 3D volume is needed")
-    if components != 1:
-        raise CurvedSectionsError(f"{what} has {components} components per pixel; only scalar volumes are "
-                                  "supported yet")
+    if components != 1 and (labelmap or components not in VECTOR_COMPONENTS):
+        raise CurvedSectionsError(f"{what} has {components} components per pixel; "
+                                  + ("a label map has one" if labelmap else
+                                     "scalar volumes and 3- or 4-component (RGB, RGBA) vector volumes are supported"))
 
 
 def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False):
@@ -152,7 +156,7 @@ def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False
     with _capturedNativeStderr() as nativeOutput:
         try:
             reader.ReadImageInformation()
-            checkScalar3dImage(f"volume {path}", reader.GetDimension(), reader.GetNumberOfComponents())
+            checkScalar3dImage(f"volume {path}", reader.GetDimension(), reader.GetNumberOfComponents(), labelmap)
             if path.lower().endswith((".nii", ".nii.gz")):
                 _checkNiftiIsComplete(path, reader)
             image = reader.Execute()

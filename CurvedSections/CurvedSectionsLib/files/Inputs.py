@@ -116,7 +116,7 @@ def readDicomSeries(scene, folder: str, labelmap: bool = False, seriesUid: str |
     if nativeOutput.text:
         logging.warning("reading DICOM series %s in %s: %s", uid, folder, nativeOutput.text)
     FileIO.checkScalar3dImage(f"DICOM series {uid} in {folder}", image.GetDimension(),
-                              image.GetNumberOfComponentsPerPixel())
+                              image.GetNumberOfComponentsPerPixel(), labelmap)
     name = os.path.basename(os.path.normpath(folder)) or "dicom"
     volumeNode = mrml.addVolumeFromArray(scene, sitk.GetArrayViewFromImage(image), FileIO.ijkToRasFromItk(image),
                                          name, labelmap)

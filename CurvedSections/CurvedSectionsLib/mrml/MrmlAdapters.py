@@ -527,13 +527,54 @@ def updateSurfaceModelNode(modelNode, points_RAS: np.ndarray, valid: np.ndarray,
 
 # --- Inputs made from arrays (phantoms, tests, the self-test) ------------------------------
 
+VECTOR_COMPONENTS = (3, 4)  # vector volumes taken: RGB and RGBA (colour), or any 3- or 4-component image
+
+
+def vtkCompatibleArray(array_KJI: np.ndarray, what: str = "volume") -> np.ndarray:
+    """array_KJI in a voxel type that VTK and the samplers take without a loss (the array itself where it is one).
+
+    64-bit integers (numpy's default, what SimpleITK gives for int64 and uint64 files) become the smallest of
+    int8 ... int32, uint8 ... uint32 that holds their range (the same values), else float64 (exact up to 2**53,
+    with a warning); booleans become uint8, non-native byte orders native ones.
+    """
+    array = np.asarray(array_KJI)
+    if array.dtype == bool:
+        return array.astype(np.uint8)
+    if array.dtype.kind not in "iuf" or (array.dtype.kind == "f" and array.dtype.itemsize not in (4, 8)):
+        if array.dtype.kind == "f":
+            return array.astype(np.float32 if array.dtype.itemsize < 4 else np.float64)
+        raise CurvedSectionsError(f"{what} has voxels of type {array.dtype}; numbers are needed")
+    if not array.dtype.isnative:
+        array = array.astype(array.dtype.newbyteorder("="))
+    if array.dtype.kind in "iu" and array.dtype.itemsize == 8:
+        low, high = (int(array.min()), int(array.max())) if array.size else (0, 0)
+        for candidate in (np.int8, np.uint8, np.int16, np.uint16, np.int32, np.uint32):
+            if np.iinfo(candidate).min <= low and high <= np.iinfo(candidate).max:
+                return array.astype(candidate)
+        if max(abs(low), abs(high)) > 2 ** 53:
+            logging.warning("%s has 64-bit integer voxels beyond 2**53 (%d to %d): they are read as float64, "
+                            "to the nearest representable value", what, low, high)
+        return array.astype(np.float64)
+    return array
+
+
 def addVolumeFromArray(scene, array_KJI: np.ndarray, ijkToRas: np.ndarray, name: str = "volume",
                        labelmap: bool = False):
-    """A new scalar (or label map) volume node holding array_KJI with the given geometry."""
-    volumeNode = addNode(scene, "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode", name)
+    """A new scalar (or label map) volume node holding array_KJI with the given geometry; a (k, j, i, 3 or 4)
+    array makes a vector (colour) volume node. Voxel types VTK cannot hold are converted (vtkCompatibleArray)."""
+    array_KJI = vtkCompatibleArray(array_KJI, f"volume {name}")
+    vector = array_KJI.ndim == 4
+    if vector and (labelmap or array_KJI.shape[3] not in VECTOR_COMPONENTS):
+        raise CurvedSectionsError(
+            f"volume {name} has {array_KJI.shape[3]} components per voxel; "
+            + ("a label map has one" if labelmap else "scalar volumes and 3- or 4-component (RGB, RGBA) vector "
+                                                      "volumes are supported"))
+    className = ("vtkMRMLVectorVolumeNode" if vector else
+                 "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode")
+    volumeNode = addNode(scene, className, name)
     updateVolumeNode(volumeNode, array_KJI, ijkToRas)
     volumeNode.CreateDefaultDisplayNodes()
-    if not labelmap:
+    if not labelmap and not vector:
         setGreyDisplay(volumeNode, *automaticWindowLevel(array_KJI))
     return volumeNode
 

@@ -1,0 +1,123 @@
+"""What a hostile user of the command line tries (issue 19): every voxel type SimpleITK reads, curves with
+repeated or very many control points, outputs written over inputs or over stale outputs, non-finite voxels,
+slabs too large for memory, twisted free-form surfaces, unhelpful messages. Each gives a correct result or one
+line and exit code 2, and leaves nothing behind.
+
+The volume is tiny (24 x 20 x 16 voxels of 1 mm) and the commands run in this process, so the file is fast.
+"""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import SimpleITK as sitk
+
+from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
+
+RAMP_SHAPE_KJI = (16, 20, 24)
+# A curve in LPS along x, inside the volume (LPS 0 to 23, 0 to 19, 0 to 15 mm)
+CURVE_LPS = np.array([[2.0, 8.0, 7.0], [8.0, 9.0, 7.5], [14.0, 11.0, 8.0], [20.0, 12.0, 8.0]])
+
+
+def rampArray():
+    """Voxel values 0 to 99 (i + 2 j + 3 k modulo 100): every integer type holds them."""
+    k, j, i = np.indices(RAMP_SHAPE_KJI)
+    return (i + 2 * j + 3 * k) % 100
+
+
+def writeVolume(path, array, isVector=False):
+    sitk.WriteImage(sitk.GetImageFromArray(array, isVector=isVector), str(path))
+    return path
+
+
+def writeCsvCurve(path, points_LPS):
+    path.write_text("x,y,z\n" + "\n".join(",".join(repr(float(value)) for value in point) for point in points_LPS) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("hostile")
+    writeVolume(folder / "ramp.nrrd", rampArray().astype(np.float64))
+    writeCsvCurve(folder / "curve.csv", CURVE_LPS)
+    return folder
+
+
+def ruled(volume, curve, out, *extra):
+    return main(["ruled", "--volume", str(volume), "--curve", str(curve), "--out", str(out), "--half-width", "4",
+                 "--interpolation", "nearest", *map(str, extra)])
+
+
+def flattened(out, name="flattened.nrrd"):
+    return sitk.GetArrayFromImage(sitk.ReadImage(str(out / name)))[0]
+
+
+def assertOneLineError(exitCode, captured, message):
+    assert exitCode == EXIT_BAD_INPUT, captured.err
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("curved-sections: error: ") and message in lines[0], captured.err
+    assert "Traceback" not in captured.err
+
+
+# --- Every voxel type SimpleITK reads --------------------------------------------------------
+
+SCALAR_TYPES = ("int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "float32", "float64")
+
+
+@pytest.fixture(scope="module")
+def reference_section(inputs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference") / "out"
+    assert ruled(inputs / "ramp.nrrd", inputs / "curve.csv", out) == 0
+    return flattened(out), sitk.GetArrayFromImage(sitk.ReadImage(str(out / "mask.nrrd")))[0].astype(bool)
+
+
+@pytest.mark.parametrize("labelmap", [False, True], ids=["volume", "label map"])
+@pytest.mark.parametrize("scalarType", SCALAR_TYPES)
+def test_every_scalar_type_gives_the_same_section_as_float64(scalarType, labelmap, inputs, reference_section,
+                                                             tmp_path, capfd):
+    if labelmap and scalarType.startswith("float"):
+        pytest.skip("label maps hold integers")
+    volume = writeVolume(tmp_path / f"{scalarType}.nrrd", rampArray().astype(scalarType))
+    assert sitk.ReadImage(str(volume)).GetPixelIDTypeAsString().replace(" ", "")  # SimpleITK reads it
+    capfd.readouterr()
+    assert ruled(volume, inputs / "curve.csv", tmp_path / "out", *(["--labelmap"] if labelmap else [])) == 0
+    captured = capfd.readouterr()
+    assert captured.err == ""  # no VTK or numpy warnings either
+    expected, inside = reference_section
+    image = flattened(tmp_path / "out")
+    np.testing.assert_array_equal(image[inside], expected[inside])
+    assert set(np.unique(image[inside])) <= set(range(100))
+
+
+@pytest.mark.parametrize("components", [3, 4])
+@pytest.mark.parametrize("scalarType", ["uint8", "int64", "float32"])
+def test_vector_volumes_of_3_or_4_components_give_one_section_a_component(components, scalarType, inputs,
+                                                                          reference_section, tmp_path, capfd):
+    ramp = rampArray()
+    array = np.stack([(ramp + 10 * c) % 100 for c in range(components)], axis=-1).astype(scalarType)
+    volume = writeVolume(tmp_path / "vector.nrrd", array, isVector=True)
+    capfd.readouterr()
+    assert ruled(volume, inputs / "curve.csv", tmp_path / "out") == 0
+    assert capfd.readouterr().err == ""
+    image = sitk.GetArrayFromImage(sitk.ReadImage(str(tmp_path / "out" / "flattened.nrrd")))[0]
+    expected, inside = reference_section
+    assert image.shape == expected.shape + (components,)
+    for c in range(components):
+        np.testing.assert_array_equal(image[..., c][inside], (expected[inside] + 10 * c) % 100)
+
+
+@pytest.mark.parametrize("components", [2, 5])
+def test_vector_volumes_of_other_component_counts_are_refused_in_one_line(components, inputs, tmp_path, capfd):
+    volume = writeVolume(tmp_path / "vector.nrrd", np.zeros(RAMP_SHAPE_KJI + (components,), np.float32), True)
+    capfd.readouterr()
+    assertOneLineError(ruled(volume, inputs / "curve.csv", tmp_path / "out"), capfd.readouterr(),
+                       f"has {components} components per pixel")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_vector_label_map_is_refused_in_one_line(inputs, tmp_path, capfd):
+    volume = writeVolume(tmp_path / "vector.nrrd", np.zeros(RAMP_SHAPE_KJI + (3,), np.uint8), True)
+    capfd.readouterr()
+    assertOneLineError(ruled(volume, inputs / "curve.csv", tmp_path / "out", "--labelmap"), capfd.readouterr(),
+                       "a label map has one")
