@@ -121,3 +121,88 @@ def test_a_vector_label_map_is_refused_in_one_line(inputs, tmp_path, capfd):
     capfd.readouterr()
     assertOneLineError(ruled(volume, inputs / "curve.csv", tmp_path / "out", "--labelmap"), capfd.readouterr(),
                        "a label map has one")
+
+
+# --- Curves: repeated points, very many points, several markups, byte-order marks ------------------------
+
+def markupsJson(points_LPS, extraMarkups=()):
+    return {"markups": [{"type": "Curve", "coordinateSystem": "LPS", "coordinateUnits": "mm",
+                         "controlPoints": [{"position": [float(value) for value in point]} for point in points_LPS]},
+                        *extraMarkups]}
+
+
+def writeJsonCurve(path, points_LPS, extraMarkups=(), prefix=""):
+    path.write_text(prefix + json.dumps(markupsJson(points_LPS, extraMarkups)), encoding="utf-8")
+    return path
+
+
+def report(out):
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def reference_report(inputs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference-report") / "out"
+    assert ruled(inputs / "ramp.nrrd", inputs / "curve.csv", out) == 0
+    return report(out), flattened(out)
+
+
+@pytest.mark.parametrize("fileType", ["csv", "mrk.json"])
+def test_repeated_control_points_are_merged_with_a_note_and_give_the_curve_without_repeats(
+        fileType, inputs, reference_report, tmp_path, capfd):
+    repeated = np.repeat(CURVE_LPS, 3, axis=0)
+    path = tmp_path / f"repeated.{fileType}"
+    writeCsvCurve(path, repeated) if fileType == "csv" else writeJsonCurve(path, repeated)
+    capfd.readouterr()
+    assert ruled(inputs / "ramp.nrrd", path, tmp_path / "out") == 0
+    expected, expectedImage = reference_report
+    written = report(tmp_path / "out")
+    assert written["curveLengthMm"] == pytest.approx(expected["curveLengthMm"], rel=1e-9)
+    np.testing.assert_array_equal(flattened(tmp_path / "out"), expectedImage)
+    assert any("repeats 8 control points in a row; the repeats are merged" in warning
+               for warning in written["warnings"]), written["warnings"]
+    assert expected["warnings"] == []
+
+
+def denseCurve_LPS(count):
+    """count points along a helix-like curve inside the ramp volume, and the curve's length."""
+    t = np.linspace(0.0, 1.0, count)
+    points = np.column_stack([3.0 + 17.0 * t, 10.0 + 3.0 * np.sin(2 * np.pi * t), 8.0 + 2.0 * np.cos(2 * np.pi * t)])
+    fine = np.linspace(0.0, 1.0, 2_000_001)
+    exact = np.column_stack([3.0 + 17.0 * fine, 10.0 + 3.0 * np.sin(2 * np.pi * fine),
+                             8.0 + 2.0 * np.cos(2 * np.pi * fine)])
+    return points, float(np.linalg.norm(np.diff(exact, axis=0), axis=1).sum())
+
+
+@pytest.mark.parametrize("count", [10_000, 100_000])
+@pytest.mark.parametrize("fileType", ["csv", "mrk.json"])
+def test_curves_of_ten_and_a_hundred_thousand_points_are_resampled_with_a_note(count, fileType, inputs, tmp_path):
+    points, lengthMm = denseCurve_LPS(count)
+    path = tmp_path / f"dense.{fileType}"
+    writeCsvCurve(path, points) if fileType == "csv" else writeJsonCurve(path, points)
+    assert ruled(inputs / "ramp.nrrd", path, tmp_path / "out") == 0
+    written = report(tmp_path / "out")
+    assert written["curveLengthMm"] == pytest.approx(lengthMm, rel=1e-3)
+    notes = [warning for warning in written["warnings"] if f"has {count} control points" in warning]
+    assert len(notes) == 1 and "resampled to 2000 points" in notes[0], written["warnings"]
+
+
+def test_a_second_curve_in_a_markups_file_is_named_as_not_read(inputs, reference_report, tmp_path):
+    other = markupsJson(CURVE_LPS + [0.0, 3.0, 0.0])["markups"][0]
+    path = writeJsonCurve(tmp_path / "two.mrk.json", CURVE_LPS, [other])
+    assert ruled(inputs / "ramp.nrrd", path, tmp_path / "out") == 0
+    written = report(tmp_path / "out")
+    assert written["curveLengthMm"] == pytest.approx(reference_report[0]["curveLengthMm"], rel=1e-9)
+    assert any("holds 2 markups (Curve, Curve); only the first, a Curve, is read" in warning
+               for warning in written["warnings"]), written["warnings"]
+
+
+def test_json_files_with_a_byte_order_mark_are_read_like_csv_files(inputs, reference_report, tmp_path):
+    curve = writeJsonCurve(tmp_path / "bom.mrk.json", CURVE_LPS, prefix="\ufeff")
+    config = tmp_path / "config.json"
+    config.write_text("\ufeff" + json.dumps({"half-width": 3}), encoding="utf-8")
+    assert main(["ruled", "--volume", str(inputs / "ramp.nrrd"), "--curve", str(curve), "--config", str(config),
+                 "--interpolation", "nearest", "--out", str(tmp_path / "out")]) == 0
+    written = report(tmp_path / "out")
+    assert written["parameters"]["halfWidthMm"] == 3.0
+    assert written["curveLengthMm"] == pytest.approx(reference_report[0]["curveLengthMm"], rel=1e-9)

@@ -179,14 +179,14 @@ def caseIsComplete(folder: str, fileNames) -> bool:
 class _CollectedWarnings(logging.Handler):
     """The library's warnings during a case (not those of other code in the process, e.g. a Dask worker's)."""
 
-    PACKAGE_FOLDER = os.path.dirname(os.path.abspath(__file__))
+    PACKAGE_FOLDER = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the library's, every layer
 
     def __init__(self):
         super().__init__(logging.WARNING)
         self.messages = []
 
     def emit(self, record):
-        if os.path.dirname(os.path.abspath(record.pathname)) == self.PACKAGE_FOLDER:
+        if os.path.abspath(record.pathname).startswith(self.PACKAGE_FOLDER + os.sep):
             self.messages.append(record.getMessage())
 
 

@@ -245,7 +245,7 @@ def readConfigFile(path: str) -> dict:
         raise CurvedSectionsError(f"config file not found: {path}" if not os.path.exists(path)
                                   else f"config file {path} is a folder")
     try:
-        with open(path, encoding="utf-8") as file:
+        with open(path, encoding="utf-8-sig") as file:  # a byte-order mark is allowed, as in CSV files
             content = json.load(file)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise CurvedSectionsError(f"config file {path} is not a JSON file: {error}") from None
@@ -296,12 +296,41 @@ def _requireArguments(arguments) -> None:
             raise CurvedSectionsError(f"{option} is required (on the command line or in the --config file)")
 
 
-def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
+class LibraryWarnings(logging.Handler):
+    """Collects the warnings the library logs meanwhile (used as a context manager): they go into report.json."""
+
+    LIBRARY_FOLDER = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages = []
+
+    def emit(self, record):
+        if os.path.abspath(record.pathname).startswith(self.LIBRARY_FOLDER + os.sep):
+            message = record.getMessage()
+            if message not in self.messages:
+                self.messages.append(message)
+
+    def __enter__(self):
+        logging.getLogger().addHandler(self)
+        return self
+
+    def __exit__(self, *exception):
+        logging.getLogger().removeHandler(self)
+
+
+def runSection(command: str, arguments, writeFolder: str | None = None, loggedWarnings: list | None = None) -> dict:
     """Reads the inputs, computes a ruled or free-form section and writes its folder; returns the report.
 
     arguments are resolved (resolveSectionArguments); the files go into writeFolder (default arguments.out).
-    Nothing is written on stdout: the batch runs many of these.
+    Nothing is written on stdout: the batch runs many of these. report["warnings"] holds the section's warnings
+    and those the library logged meanwhile (these are also appended to loggedWarnings, when given).
     """
+    with LibraryWarnings() as logged:
+        return _runSection(command, arguments, writeFolder, logged, loggedWarnings)
+
+
+def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, loggedWarnings) -> dict:
     from CurvedSectionsLib.files import Inputs
     from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
     from CurvedSectionsLib.mrml.MrmlAdapters import createScene
@@ -334,7 +363,12 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
     seriesUid = volumeNode.GetAttribute(Inputs.DICOM_SERIES_ATTRIBUTE)
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
-    extra = {"inputs": inputs, "options": optionValues(command, arguments), "configFile": arguments.config}
+    warnings = list(getattr(result, "warnings", []))
+    warnings += [message for message in logged.messages if message not in warnings]
+    if loggedWarnings is not None:
+        loggedWarnings += logged.messages
+    extra = {"inputs": inputs, "options": optionValues(command, arguments), "configFile": arguments.config,
+             "warnings": warnings}
     extraWriters = {}
     if arguments.scene:
         from CurvedSectionsLib.files import SceneBundle
@@ -345,8 +379,17 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
                               imageFormat=arguments.format, extraWriters=extraWriters)
 
 
+def _printWarnings(report: dict, logged: list) -> None:
+    """The report's warnings on stderr, but those the logging has printed already."""
+    for warning in report["warnings"]:
+        if warning not in logged:
+            sys.stderr.write(f"curved-sections: warning: {warning}\n")
+
+
 def runRuled(arguments) -> dict:
-    report = runSection("ruled", arguments)
+    logged = []
+    report = runSection("ruled", arguments, loggedWarnings=logged)
+    _printWarnings(report, logged)
     sys.stdout.write(f"ruled section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels, "
                      f"curve length {report['curveLengthMm']:.1f} mm -> {arguments.out}\n")
     return report
@@ -373,9 +416,9 @@ def _planeNormal_RAS(text):
 
 
 def runFreeform(arguments) -> dict:
-    report = runSection("freeform", arguments)
-    for warning in report["warnings"]:
-        sys.stderr.write(f"curved-sections: warning: {warning}\n")
+    logged = []
+    report = runSection("freeform", arguments, loggedWarnings=logged)
+    _printWarnings(report, logged)
     sys.stdout.write(f"free-form section: {report['curveCount']} curves, {report['surfaceAreaMm2']:.0f} mm2, "
                      f"flattened {report['imageSize'][0]} x {report['imageSize'][1]} pixels -> {arguments.out}\n")
     return report

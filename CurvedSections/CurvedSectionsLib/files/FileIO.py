@@ -24,7 +24,8 @@ import vtk
 from vtk.util import numpy_support
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray
+from CurvedSectionsLib.geometry.Curves import mergeCoincidentPoints, thinnedPoints
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
 
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0])
 
@@ -215,14 +216,59 @@ def _checkCurveItem(item: dict, path: str) -> None:
                                       f"{json.dumps(position)}")
 
 
+# Control points a curve read from a file keeps at most: more are thinned (thinnedPoints), with a warning.
+MAX_CURVE_CONTROL_POINTS = 2000
+
+
+def curveControlPoints(points: np.ndarray, what: str) -> np.ndarray:
+    """The control points a curve read from a file gets: consecutive repeats of a point merged and dense point
+    lists thinned to MAX_CURVE_CONTROL_POINTS (mergeCoincidentPoints, thinnedPoints), each with a warning."""
+    given = len(points)
+    points, merged = mergeCoincidentPoints(points)
+    if given >= 2 and len(points) < 2:
+        raise CurvedSectionsError(f"{what}: all points coincide (its {given} control points are one position), "
+                                  "the curve has zero length")
+    if merged:
+        logging.warning("%s repeats %d control point%s in a row; the repeats are merged (a curve through a point "
+                        "given twice doubles back on itself)", what, merged, "s" if merged != 1 else "")
+    count = len(points)
+    points, spacingMm, deviationMm = thinnedPoints(points, MAX_CURVE_CONTROL_POINTS)
+    if len(points) < count:
+        logging.warning("%s has %d control points; the curve is resampled to %d points %.3g mm apart (it moves by "
+                        "at most %.2g mm)", what, count, len(points), spacingMm, deviationMm)
+    return points
+
+
+def _readJson(path: str, what: str):
+    """A JSON file's content (a byte-order mark is allowed, as in CSV files)."""
+    try:
+        with open(path, encoding="utf-8-sig") as file:
+            return json.load(file)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CurvedSectionsError(f"{path} is not a {what}: {error}") from None
+
+
+def _hasByteOrderMark(path: str) -> bool:
+    with open(path, "rb") as file:
+        return file.read(3) == b"\xef\xbb\xbf"
+
+
+def _definedPositions(item: dict) -> np.ndarray:
+    return np.array([point["position"] for point in item["controlPoints"]
+                     if point.get("positionStatus", "defined") not in _POSITIONLESS_STATUSES], dtype=float).reshape(-1, 3)
+
+
 def readCurve(scene, path: str):
-    """Reads the first curve of a Slicer markups JSON file, honouring its coordinateSystem."""
+    """Reads the first curve of a Slicer markups JSON file, honouring its coordinateSystem.
+
+    Through Slicer's reader, unless the points need curveControlPoints's changes (repeats, too many) or the file
+    starts with a byte-order mark: then the curve is made from the points read here.
+    """
     _requireFile(path, "curve")
     try:
-        with open(path, encoding="utf-8") as file:
-            content = json.load(file)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CurvedSectionsError(f"curve file {path} is not a markups JSON file: {error}") from None
+        content = _readJson(path, "markups JSON file")
+    except CurvedSectionsError as error:
+        raise CurvedSectionsError(f"curve file {error}") from None
     markups = content.get("markups") if isinstance(content, dict) else None
     if not isinstance(markups, list) or not markups:
         raise CurvedSectionsError(f"curve file {path} holds no markups")
@@ -232,6 +278,17 @@ def readCurve(scene, path: str):
     if not isinstance(markups[0], dict) or markups[0].get("type") not in _CURVE_TYPES:
         raise CurvedSectionsError(f"curve file {path}: the first markups item is not a curve")
     _checkCurveItem(markups[0], path)
+    if len(markups) > 1:
+        logging.warning("curve file %s holds %d markups (%s); only the first, a %s, is read", path, len(markups),
+                        ", ".join(map(str, types)), markups[0]["type"])
+    positions = _definedPositions(markups[0])
+    if (_hasByteOrderMark(path) or len(positions) > MAX_CURVE_CONTROL_POINTS
+            or mergeCoincidentPoints(positions)[1]):
+        if markups[0].get("coordinateSystem", "LPS") == "LPS":
+            positions = positions * np.array([-1.0, -1.0, 1.0])
+        name = markups[0].get("name") or os.path.basename(path).split(".")[0] or "curve"
+        return addCurve(scene, curveControlPoints(positions, f"curve file {path}"), str(name),
+                        _CURVE_TYPES[markups[0]["type"]])
     storageNode = slicer.vtkMRMLMarkupsJsonStorageNode()
     scene.AddNode(storageNode)
     curveNode = storageNode.AddNewMarkupsNodeFromFile(path)

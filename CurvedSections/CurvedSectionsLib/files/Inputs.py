@@ -157,14 +157,14 @@ def readCurve(scene, path: str, coordinateSystem: str | None = None):
                                   "(.mrk.json), a Slicer fiducial CSV (.fcsv) or a CSV of x,y,z rows (.csv)")
     points_RAS = points * _LPS_TO_RAS if system == "LPS" else points
     name = os.path.basename(path).split(".")[0] or "curve"
-    return mrml.addCurve(scene, points_RAS, name)
+    return mrml.addCurve(scene, FileIO.curveControlPoints(points_RAS, f"curve file {path}"), name)
 
 
 def _readMarkupsCurve(scene, path: str, coordinateSystem: str | None):
     curveNode = FileIO.readCurve(scene, path)  # checks the file and reads it as its coordinateSystem says
     if coordinateSystem is None:
         return curveNode
-    with open(path, encoding="utf-8") as file:
+    with open(path, encoding="utf-8-sig") as file:
         stated = json.load(file)["markups"][0].get("coordinateSystem")
     if stated is not None and stated != coordinateSystem:
         scene.RemoveNode(curveNode.GetStorageNode())

@@ -55,3 +55,46 @@ def resampleByArcLengthMm(points, stepMm: float, curveName: str = "curve") -> tu
     arcLengthsMm = np.arange(count) * float(stepMm)
     samples = np.column_stack([np.interp(arcLengthsMm, lengths, points[:, axis]) for axis in range(3)])
     return samples, arcLengthsMm
+
+
+# Control points closer than this (relative to the coordinates' magnitude, at least 1 mm) are the same point.
+COINCIDENT_RELATIVE_TOLERANCE = 1e-9
+
+
+def mergeCoincidentPoints(points) -> tuple[np.ndarray, int]:
+    """(points without the consecutive repeats of a point, how many were dropped), as Slicer's curve display
+    shows them: a spline through a point given twice doubles back on itself (its tangent there is undefined).
+
+    Points count as coincident within COINCIDENT_RELATIVE_TOLERANCE of the largest coordinate (at least 1 mm).
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(points) < 2:
+        return points, 0
+    scale = max(1.0, float(np.abs(points).max())) if np.all(np.isfinite(points)) else 1.0
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    keep = np.concatenate(([True], ~(steps <= COINCIDENT_RELATIVE_TOLERANCE * scale)))
+    return points[keep], int(len(points) - keep.sum())
+
+
+def thinnedPoints(points, maxPoints: int) -> tuple[np.ndarray, float, float]:
+    """(at most maxPoints points along the polyline through points, equally spaced in arc length, first and last
+    kept; their spacing in mm; the largest distance of a given point from the polyline through the kept ones).
+
+    Points that are already few enough are returned as they are (spacing and distance 0). Centrelines exported by
+    other tools may have a point every few micrometres: a curve through the thinned points is the same curve, and
+    MRML adds control points one at a time (each addition costs time proportional to the points already there).
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(points) <= maxPoints:
+        return points, 0.0, 0.0
+    lengths = cumulativeArcLengthMm(points)
+    arcLengthsMm = np.linspace(0.0, lengths[-1], maxPoints)
+    thinned = np.column_stack([np.interp(arcLengthsMm, lengths, points[:, axis]) for axis in range(3)])
+    # Each given point's distance from the thinned polyline's segment over its own arc length (an upper bound).
+    segment = np.clip(np.searchsorted(arcLengthsMm, lengths, side="right") - 1, 0, maxPoints - 2)
+    start, end = thinned[segment], thinned[segment + 1]
+    direction = end - start
+    squared = np.einsum("ij,ij->i", direction, direction)
+    t = np.clip(np.einsum("ij,ij->i", points - start, direction) / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
+    distances = np.linalg.norm(points - (start + t[:, np.newaxis] * direction), axis=1)
+    return thinned, float(arcLengthsMm[1]), float(distances.max())

@@ -582,7 +582,18 @@ def addVolumeFromArray(scene, array_KJI: np.ndarray, ijkToRas: np.ndarray, name:
 def addCurve(scene, points_RAS: np.ndarray, name: str = "curve", className: str = "vtkMRMLMarkupsCurveNode"):
     """A new markups curve node through the given control points (RAS)."""
     curveNode = addNode(scene, className, name)
-    for point in np.asarray(points_RAS, dtype=float):
-        curveNode.AddControlPoint(vtk.vtkVector3d(*point))
+    setControlPoints(curveNode, points_RAS)
     curveNode.CreateDefaultDisplayNodes()
     return curveNode
+
+
+def setControlPoints(curveNode, points_World: np.ndarray) -> None:
+    """Sets the curve's control points to points_World (N, 3), in one call (one update of the curve).
+
+    MRML still adds the points one by one inside that call, each in time growing with the points already there
+    (8,000 points take 4 s, 100,000 ten minutes): callers thin dense point lists first (FileIO.curveControlPoints).
+    """
+    points = np.ascontiguousarray(np.asarray(points_World, dtype=float).reshape(-1, 3))
+    vtkPoints = vtk.vtkPoints()
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(points, deep=True))
+    curveNode.SetControlPointPositionsWorld(vtkPoints)
