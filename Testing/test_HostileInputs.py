@@ -21,7 +21,7 @@ CURVE_LPS = np.array([[2.0, 8.0, 7.0], [8.0, 9.0, 7.5], [14.0, 11.0, 8.0], [20.0
 
 
 def rampArray():
-    """Voxel values 0 to 99 (i + 2 j + 3 k modulo 100): every integer type holds them."""
+    """Voxel values 0 to 99 (i + 2 j + 3 k modulo 100): every type holds them."""
     k, j, i = np.indices(RAMP_SHAPE_KJI)
     return (i + 2 * j + 3 * k) % 100
 
@@ -32,7 +32,8 @@ def writeVolume(path, array, isVector=False):
 
 
 def writeCsvCurve(path, points_LPS):
-    path.write_text("x,y,z\n" + "\n".join(",".join(repr(float(value)) for value in point) for point in points_LPS) + "\n")
+    rows = (",".join(repr(float(value)) for value in point) for point in points_LPS)
+    path.write_text("x,y,z\n" + "\n".join(rows) + "\n")
     return path
 
 
@@ -206,3 +207,120 @@ def test_json_files_with_a_byte_order_mark_are_read_like_csv_files(inputs, refer
     written = report(tmp_path / "out")
     assert written["parameters"]["halfWidthMm"] == 3.0
     assert written["curveLengthMm"] == pytest.approx(reference_report[0]["curveLengthMm"], rel=1e-9)
+
+
+# --- --overwrite: never an input, never stale files ----------------------------------------------------------
+
+from CurvedSectionsLib.files.Outputs import SECTION_FILES, sectionFileNames  # noqa: E402
+
+
+def digest(path):
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def freeform(volume, out, *extra):
+    """A free-form section between the curve and the same curve 4 mm further along L... (S + 4 mm)."""
+    return main(["freeform", "--volume", str(volume), "--curve", str(out.parent / "lower.csv"), "--curve",
+                 str(out.parent / "upper.csv"), "--out", str(out), "--step", "1", *map(str, extra)])
+
+
+@pytest.mark.parametrize("name", ["flattened.nrrd", "report.json", "scene.mrb", "grid.nii.gz"])
+def test_overwrite_never_replaces_an_input_that_has_an_output_name(name, inputs, tmp_path, capfd):
+    out = tmp_path / "out"
+    out.mkdir()
+    volume = out / (name if name == "flattened.nrrd" else "volume.nrrd")
+    volume.write_bytes((inputs / "ramp.nrrd").read_bytes())
+    if name != "flattened.nrrd":  # the volume read from its own name, the same file under an output's name
+        os.link(volume, out / name)
+    before = {path.name: digest(path) for path in out.iterdir()}
+    capfd.readouterr()
+    assertOneLineError(ruled(volume, inputs / "curve.csv", out, "--overwrite"), capfd.readouterr(),
+                       f"holds the input {volume} as {name}, an output's name; inputs are never replaced")
+    assert {path.name: digest(path) for path in out.iterdir()} == before
+
+
+def test_overwrite_leaves_the_files_of_the_new_run_only_and_the_users_own_files(inputs, tmp_path):
+    writeCsvCurve(tmp_path / "lower.csv", CURVE_LPS)
+    writeCsvCurve(tmp_path / "upper.csv", CURVE_LPS + [0.0, 0.0, 4.0])
+    out = tmp_path / "out"
+    assert freeform(inputs / "ramp.nrrd", out, "--scene") == 0
+    assert sorted(os.listdir(out)) == sorted(sectionFileNames("freeform", "nrrd", True))
+    (out / "notes.txt").write_text("the user's own")
+    assert ruled(inputs / "ramp.nrrd", inputs / "curve.csv", out, "--overwrite", "--format", "nii.gz") == 0
+    assert sorted(os.listdir(out)) == sorted(sectionFileNames("ruled", "nii.gz") + ("notes.txt",))
+    assert report(out)["sectionType"] == "ruled"
+    assert ruled(inputs / "ramp.nrrd", inputs / "curve.csv", out, "--overwrite") == 0
+    assert sorted(os.listdir(out)) == sorted(SECTION_FILES + ("notes.txt",))
+    assert (out / "notes.txt").read_text() == "the user's own"
+
+
+def test_without_overwrite_the_files_of_another_kind_of_run_are_refused_too(inputs, tmp_path, capfd):
+    writeCsvCurve(tmp_path / "lower.csv", CURVE_LPS)
+    writeCsvCurve(tmp_path / "upper.csv", CURVE_LPS + [0.0, 0.0, 4.0])
+    out = tmp_path / "out"
+    assert freeform(inputs / "ramp.nrrd", out, "--format", "nii.gz") == 0
+    before = sorted(os.listdir(out))
+    capfd.readouterr()
+    assertOneLineError(ruled(inputs / "ramp.nrrd", inputs / "curve.csv", out), capfd.readouterr(),
+                       "report.json, flattened.nii.gz, mapping.nii.gz, mask.nii.gz, distortion-overlay.png, "
+                       "grid.nii.gz")
+    assert sorted(os.listdir(out)) == before
+
+
+# --- Batch: case ids, the batch's own files, inputs inside case folders ----------------------------------------
+
+def writeManifest(path, rows, header="case,type,volume,curves,half-width,interpolation"):
+    path.write_text(header + "\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def batch(manifest, out, *extra):
+    return main(["batch", "--manifest", str(manifest), "--out", str(out), "--jobs", "1", "--quiet", *map(str, extra)])
+
+
+@pytest.mark.parametrize("caseId, message", [
+    ("summary.csv", "is the name of a file the batch writes"),
+    ("SUMMARY.CSV", "is the name of a file the batch writes"),
+    ("..", "is not a folder name"),
+    ("../escaped", "is not a folder name"),
+    ("a/b", "is not a folder name"),
+    ("/tmp/absolute", "is not a folder name"),
+    (".hidden", "is not a folder name"),
+    ("back\\\\slash", "is not a folder name"),
+])
+def test_case_ids_that_collide_with_the_batchs_files_or_escape_its_folder_are_refused(
+        caseId, message, inputs, tmp_path, capfd):
+    row = f"ruled,{inputs / 'ramp.nrrd'},{inputs / 'curve.csv'},4,"
+    manifest = writeManifest(tmp_path / "manifest.csv", [f"ok,{row}", f"{caseId},{row}"])
+    capfd.readouterr()
+    assertOneLineError(batch(manifest, tmp_path / "out"), capfd.readouterr(), message)
+    assert not (tmp_path / "out").exists() and sorted(os.listdir(tmp_path)) == ["manifest.csv"]
+
+
+def test_a_manifest_that_is_the_batchs_summary_file_is_refused_and_kept(inputs, tmp_path, capfd):
+    out = tmp_path / "out"
+    out.mkdir()
+    manifest = writeManifest(out / "summary.csv", [f"a,ruled,{inputs / 'ramp.nrrd'},{inputs / 'curve.csv'},4,"])
+    before = manifest.read_text()
+    capfd.readouterr()
+    assertOneLineError(batch(manifest, out, "--overwrite"), capfd.readouterr(), "which the batch writes")
+    assert manifest.read_text() == before and os.listdir(out) == ["summary.csv"]
+
+
+def test_a_case_folder_holding_an_input_is_never_replaced(inputs, tmp_path, capfd):
+    out = tmp_path / "out"
+    (out / "a").mkdir(parents=True)
+    volume = out / "a" / "flattened.nrrd"
+    volume.write_bytes((inputs / "ramp.nrrd").read_bytes())
+    manifest = writeManifest(tmp_path / "manifest.csv", [f"a,ruled,{volume},{inputs / 'curve.csv'},4,",
+                                                         f"b,ruled,{volume},{inputs / 'curve.csv'},4,"])
+    before = digest(volume)
+    assert batch(manifest, out, "--overwrite") == 1
+    from CurvedSectionsLib.cli.Batch import readSummary
+
+    rows = {row["case"]: row for row in readSummary(out)}
+    assert rows["a"]["status"] == "failed" and f"holds the input {volume}" in rows["a"]["error"]
+    assert rows["b"]["status"] == "ok"
+    assert digest(volume) == before and os.listdir(out / "a") == ["flattened.nrrd"]

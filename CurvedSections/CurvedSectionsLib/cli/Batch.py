@@ -51,7 +51,8 @@ STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, rena
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
                    "section type": "type", "section-type": "type", "curve": "curves"}
 _BATCH_OPTIONS = ("out", "overwrite", "config")  # set for the whole batch, not per case
-_CASE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_CASE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")  # a folder name in DIR: no separator, no leading dot
+RESERVED_NAMES = (SUMMARY_FILE,)  # the batch's own files in DIR (compared without case: some file systems ignore it)
 _MAX_ATTEMPTS = 2  # a case whose worker process died is tried once more
 
 
@@ -111,6 +112,10 @@ def readManifest(path: str) -> list[BatchCase]:
         if not _CASE_ID.match(caseId):
             raise CurvedSectionsError(f"manifest {path}, line {number}: case id {caseId!r} is not a folder name "
                                       "(letters, digits, . _ -, not starting with . _ -)")
+        if caseId.lower() in RESERVED_NAMES:
+            raise CurvedSectionsError(f"manifest {path}, line {number}: case id {caseId!r} is the name of a file the "
+                                      f"batch writes into its output folder ({', '.join(RESERVED_NAMES)}); rename "
+                                      "the case")
         if caseId.lower() in seen:
             raise CurvedSectionsError(f"manifest {path}, line {number}: case {caseId} is already on line "
                                       f"{seen[caseId.lower()]}")
@@ -156,6 +161,33 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
         case.problem = _missingInput(arguments)
         values = vars(arguments)
         case.arguments = {dest: value for dest, value in values.items() if dest not in ("command", "debug", "verbose")}
+
+
+def caseInputs(case: BatchCase) -> list[str]:
+    """The files (and DICOM folders) a prepared case reads."""
+    if case.arguments is None:
+        return []
+    curves = case.arguments["curve"]
+    return [case.arguments["volume"], *([curves] if isinstance(curves, str) else curves)]
+
+
+def _inside(path: str, folder: str) -> bool:
+    path, folder = os.path.realpath(path), os.path.realpath(folder)
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
+
+
+def _refuseInputsAmongOutputs(outDir: str, inputPaths: list[str]) -> None:
+    """The batch replaces summary.csv: it must be no input (the manifest, the config, a case's file)."""
+    summaryPath = os.path.join(outDir, SUMMARY_FILE)
+    for path in inputPaths:
+        if os.path.exists(path) and os.path.exists(summaryPath) and os.path.samefile(path, summaryPath):
+            raise CurvedSectionsError(f"the input {path} is {summaryPath}, which the batch writes; inputs are never "
+                                      "replaced: choose another output folder")
+
+
+def _inputInCaseFolder(caseFolder: str, inputPaths: list[str]) -> str | None:
+    """The first input inside an existing case folder (which the case would replace as a whole), if any."""
+    return next((path for path in inputPaths if _inside(path, caseFolder)), None)
 
 
 def expectedFiles(case: BatchCase) -> tuple:
@@ -488,11 +520,21 @@ def runBatch(arguments) -> int:
     cases = readManifest(manifestPath)
     layers = [Cli.configLayer(arguments.config, strict=False)] if arguments.config else []
     prepareCases(cases, arguments.manifest, layers)
+    inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
+    inputPaths += [path for case in cases for path in caseInputs(case)]
+    _refuseInputsAmongOutputs(outDir, inputPaths)
     _prepareBatchFolder(outDir)
 
     outcomes, tasks = {}, []
     for case in cases:
         caseFolder = os.path.join(outDir, case.caseId)
+        if case.problem is None and os.path.lexists(caseFolder) and not os.path.isdir(caseFolder):
+            case.problem = f"{caseFolder} is a file, not a case folder; it is never replaced: rename the case"
+        if case.problem is None and os.path.exists(caseFolder):
+            inputPath = _inputInCaseFolder(caseFolder, inputPaths)
+            if inputPath is not None:
+                case.problem = (f"{caseFolder} holds the input {inputPath}; a case folder is replaced as a whole and "
+                                "inputs never are: move the input or rename the case")
         if case.problem is None and os.path.exists(caseFolder):
             if arguments.resume and caseIsComplete(caseFolder, expectedFiles(case)):
                 outcomes[case.caseId] = _skippedOutcome(case, caseFolder)

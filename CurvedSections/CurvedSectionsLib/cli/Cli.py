@@ -339,8 +339,9 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, l
     _requireArguments(arguments)
     writeFolder = writeFolder or arguments.out
     curvePaths = [arguments.curve] if command == "ruled" else list(arguments.curve)
+    inputPaths = [arguments.volume, *curvePaths] + ([arguments.config] if arguments.config else [])
     prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
-                        overwrite=arguments.overwrite)  # fail before the work
+                        overwrite=arguments.overwrite, inputs=inputPaths)  # fail before the work
     scene = createScene()
     volumeNode = Inputs.readVolume(scene, arguments.volume, labelmap=arguments.labelmap,
                                    seriesUid=arguments.series_uid)
@@ -376,7 +377,7 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, l
         SceneBundle.addParameterNode(scene, result, volumeNode, curveNodes)
         extraWriters[SCENE_FILE] = lambda path: SceneBundle.writeSceneBundle(scene, path)
     return writeSectionFolder(writeFolder, result, extra, overwrite=arguments.overwrite,
-                              imageFormat=arguments.format, extraWriters=extraWriters)
+                              imageFormat=arguments.format, extraWriters=extraWriters, inputs=inputPaths)
 
 
 def _printWarnings(report: dict, logged: list) -> None:

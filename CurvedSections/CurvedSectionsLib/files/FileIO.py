@@ -254,8 +254,9 @@ def _hasByteOrderMark(path: str) -> bool:
 
 
 def _definedPositions(item: dict) -> np.ndarray:
-    return np.array([point["position"] for point in item["controlPoints"]
-                     if point.get("positionStatus", "defined") not in _POSITIONLESS_STATUSES], dtype=float).reshape(-1, 3)
+    positions = [point["position"] for point in item["controlPoints"]
+                 if point.get("positionStatus", "defined") not in _POSITIONLESS_STATUSES]
+    return np.array(positions, dtype=float).reshape(-1, 3)
 
 
 def readCurve(scene, path: str):

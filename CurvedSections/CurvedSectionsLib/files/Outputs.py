@@ -47,18 +47,46 @@ def softwareVersions() -> dict:
     return versions
 
 
-def prepareOutputFolder(outDir: str, fileNames=SECTION_FILES, overwrite: bool = False) -> None:
-    """Creates outDir; refuses to replace existing outputs unless overwrite is set."""
+def _inputAt(path: str, inputs) -> str | None:
+    """The input (a path among inputs) that the file at path is, if any (the same file under any name or link)."""
+    if not os.path.exists(path):
+        return None
+    for inputPath in inputs:
+        try:
+            if os.path.exists(inputPath) and os.path.samefile(inputPath, path):
+                return inputPath
+        except OSError:
+            continue
+    return None
+
+
+def prepareOutputFolder(outDir: str, fileNames=SECTION_FILES, overwrite: bool = False, inputs=()) -> list:
+    """Creates outDir; refuses to replace existing outputs unless overwrite is set; returns the stale files.
+
+    For a section folder (fileNames among sectionFileNames'), the outputs of any former run count (a ruled
+    section's, a free-form one's, in either image format, scene.mrb): those this run does not write are stale,
+    and writeSectionFolder removes them with overwrite, so that the folder holds one run's files. A file that
+    is one of inputs (paths) is never replaced nor removed: the folder is refused.
+    """
     try:
         os.makedirs(outDir, exist_ok=True)
     except OSError as error:
         raise CurvedSectionsError(f"cannot create output folder {outDir}: {error.strerror}") from None
     if not os.access(outDir, os.W_OK):
         raise CurvedSectionsError(f"output folder {outDir} is not writable")
-    existing = [name for name in fileNames if os.path.exists(os.path.join(outDir, name))]
+    names = list(fileNames)
+    if set(names) <= set(ALL_SECTION_FILES):
+        names += [name for name in ALL_SECTION_FILES if name not in names]
+    existing = [name for name in names if os.path.lexists(os.path.join(outDir, name))]
+    for name in existing:
+        inputPath = _inputAt(os.path.join(outDir, name), inputs)
+        if inputPath is not None:
+            raise CurvedSectionsError(f"output folder {outDir} holds the input {inputPath} as {name}, an output's "
+                                      "name; inputs are never replaced: choose another output folder")
     if existing and not overwrite:
         raise CurvedSectionsError(f"output folder {outDir} already holds {', '.join(existing)}; "
                                   "use --overwrite to replace them or choose another folder")
+    return [name for name in existing if name not in fileNames]
 
 
 def _toLps(value):
@@ -82,15 +110,24 @@ def sectionReport(result, extra: dict | None = None) -> dict:
     return report
 
 
-def _writeFolder(outDir: str, writers: dict, overwrite: bool) -> None:
-    """Calls each writer(path) on a temporary name inside outDir, then moves all files in place."""
-    prepareOutputFolder(outDir, tuple(writers), overwrite)
+def _writeFolder(outDir: str, writers: dict, overwrite: bool, inputs=()) -> None:
+    """Calls each writer(path) on a temporary name inside outDir, then moves all files in place (report.json,
+    the last of writers, last) and removes the stale files of a former run (prepareOutputFolder)."""
+    stale = prepareOutputFolder(outDir, tuple(writers), overwrite, inputs)
     temporaryDir = tempfile.mkdtemp(prefix=".curved-sections-", dir=outDir)
     try:
         for name, writer in writers.items():
             writer(os.path.join(temporaryDir, name))
+        last = list(writers)[-1]
+        if os.path.exists(os.path.join(outDir, last)):
+            os.remove(os.path.join(outDir, last))  # a folder holding report.json holds one run's files, complete
         for name in writers:
-            os.replace(os.path.join(temporaryDir, name), os.path.join(outDir, name))
+            if name != last:
+                os.replace(os.path.join(temporaryDir, name), os.path.join(outDir, name))
+        for name in stale:
+            path = os.path.join(outDir, name)
+            shutil.rmtree(path) if os.path.isdir(path) and not os.path.islink(path) else os.remove(path)
+        os.replace(os.path.join(temporaryDir, last), os.path.join(outDir, last))
     finally:
         shutil.rmtree(temporaryDir, ignore_errors=True)
 
@@ -103,7 +140,7 @@ def _writeJson(content: dict):
 
 
 def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite: bool = False,
-                       imageFormat: str = "nrrd", extraWriters: dict | None = None) -> dict:
+                       imageFormat: str = "nrrd", extraWriters: dict | None = None, inputs=()) -> dict:
     """Writes the files of a ruled or free-form section into outDir; returns the report.
 
     Both: SECTION_FILES. Free-form sections add grid.nrrd (label map: 1 the lines C'_h, 2 the reference
@@ -112,7 +149,8 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
     distortion overlay shows it: Distortion.overlayPicture).
     imageFormat "nii.gz" writes the images as NIfTI instead (flattened.nii.gz, ...). extraWriters
     ({file name: writer(path)}, e.g. scene.mrb) are written with them; report.json is moved in place last,
-    so a folder that holds it holds every file.
+    so a folder that holds it holds every file. With overwrite, the files of a former run that this one does not
+    write go (prepareOutputFolder); a folder where one of inputs (paths) has an output's name is refused.
     """
     if imageFormat not in IMAGE_FORMATS:
         raise CurvedSectionsError(f"image format must be one of {', '.join(IMAGE_FORMATS)}; got {imageFormat!r}")
@@ -140,7 +178,7 @@ def writeSectionFolder(outDir: str, result, extra: dict | None = None, overwrite
     writers = {_imageFileName(name, imageFormat): writer for name, writer in writers.items()}
     writers.update(extraWriters or {})
     writers["report.json"] = writers.pop("report.json")
-    _writeFolder(outDir, writers, overwrite)
+    _writeFolder(outDir, writers, overwrite, inputs)
     return report
 
 
@@ -159,3 +197,8 @@ def sectionFileNames(sectionType: str = "ruled", imageFormat: str = "nrrd", scen
     names = FREEFORM_FILES if sectionType == "freeform" else SECTION_FILES
     names = tuple(_imageFileName(name, imageFormat) for name in names)
     return names + ((SCENE_FILE,) if scene else ())
+
+
+# Every file a section folder may hold: those of either section type, in either image format, with scene.mrb.
+ALL_SECTION_FILES = tuple(dict.fromkeys(name for sectionType in ("ruled", "freeform") for imageFormat in IMAGE_FORMATS
+                                        for name in sectionFileNames(sectionType, imageFormat, True)))
