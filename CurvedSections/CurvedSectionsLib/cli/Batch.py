@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import copy
 import csv
 import dataclasses
 import io
@@ -143,14 +144,21 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
     """Resolves each case's options (defaults, the layers, then the row) and checks that its files exist;
     what is wrong with a case goes into its problem, and the case will not run."""
     manifestFolder = os.path.dirname(os.path.abspath(manifestPath))
+    defaults = {}  # by command: Cli.resolveSectionArguments([command]), parsed once (15 ms each time)
     for case in cases:
         if case.command not in Cli.SECTION_COMMANDS:
             case.problem = f"type must be ruled or freeform, got {case.command or 'nothing'!r}"
             continue
         source = "manifest"
         try:
-            arguments = Cli.resolveSectionArguments(
-                [case.command], list(layers) + [(source, case.options, manifestFolder, True)])
+            if case.command not in defaults:
+                defaults[case.command] = Cli.resolveSectionArguments([case.command])
+            arguments = copy.copy(defaults[case.command])
+            for layerSource, mapping, baseFolder, strict in [*layers, (source, case.options, manifestFolder, True)]:
+                # as resolveSectionArguments does
+                for dest, value in Cli.optionsFromMapping(case.command, mapping, layerSource, baseFolder,
+                                                          strict).items():
+                    setattr(arguments, dest, value)
             if not arguments.volume:
                 raise CurvedSectionsError("no volume given")
             if not arguments.curve:
@@ -171,23 +179,34 @@ def caseInputs(case: BatchCase) -> list[str]:
     return [case.arguments["volume"], *([curves] if isinstance(curves, str) else curves)]
 
 
-def _inside(path: str, folder: str) -> bool:
-    path, folder = os.path.realpath(path), os.path.realpath(folder)
-    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
-
-
 def _refuseInputsAmongOutputs(outDir: str, inputPaths: list[str]) -> None:
     """The batch replaces summary.csv: it must be no input (the manifest, the config, a case's file)."""
     summaryPath = os.path.join(outDir, SUMMARY_FILE)
-    for path in inputPaths:
-        if os.path.exists(path) and os.path.exists(summaryPath) and os.path.samefile(path, summaryPath):
+    if not os.path.exists(summaryPath):
+        return
+    for path in dict.fromkeys(inputPaths):
+        if os.path.exists(path) and os.path.samefile(path, summaryPath):
             raise CurvedSectionsError(f"the input {path} is {summaryPath}, which the batch writes; inputs are never "
                                       "replaced: choose another output folder")
 
 
-def _inputInCaseFolder(caseFolder: str, inputPaths: list[str]) -> str | None:
-    """The first input inside an existing case folder (which the case would replace as a whole), if any."""
-    return next((path for path in inputPaths if _inside(path, caseFolder)), None)
+def _foldersHoldingInputs(inputPaths: list[str]) -> dict:
+    """{real path of a folder: an input it holds, at any depth} (the input itself included, for folders)."""
+    folders = {}
+    for path in dict.fromkeys(inputPaths):
+        folder = os.path.realpath(path)
+        while folder not in folders:
+            folders[folder] = path
+            parent = os.path.dirname(folder)
+            if parent == folder:
+                break
+            folder = parent
+    return folders
+
+
+def _inputInCaseFolder(caseFolder: str, foldersHoldingInputs: dict) -> str | None:
+    """An input inside an existing case folder (which the case would replace as a whole), if any."""
+    return foldersHoldingInputs.get(os.path.realpath(caseFolder))
 
 
 def expectedFiles(case: BatchCase) -> tuple:
@@ -407,11 +426,7 @@ def _prepareBatchFolder(outDir: str) -> None:
         os.rmdir(probe)
     except OSError as error:
         raise CurvedSectionsError(f"output folder {outDir} is not writable: {error.strerror}") from None
-    for name in os.listdir(outDir):  # what an interrupted run left: never under a final name
-        if name.startswith(STAGING_PREFIX) or (name.startswith(f".{SUMMARY_FILE}.")):
-            logging.info("removing %s, left by an interrupted run", name)
-            path = os.path.join(outDir, name)
-            shutil.rmtree(path, ignore_errors=True) if os.path.isdir(path) else os.remove(path)
+    _removeStagingFolders(outDir)  # what a killed run left
 
 
 def _skippedOutcome(case: BatchCase, caseFolder: str) -> dict:
@@ -464,17 +479,36 @@ def _completed(futures, tick, intervalSeconds: float = 1.0):
         tick()
 
 
+_WORKER_END_SECONDS = 1.0  # how long terminated workers are given to end before they are killed
+
+
 def _stopWorkers(executor) -> None:
     """Ends an executor's work now: a Dask executor cancels its tasks; the processes of a process pool are
-    terminated (a case cut short leaves only its hidden staging folder, removed by the next run)."""
+    terminated, and killed where they have not ended within _WORKER_END_SECONDS (a case cut short leaves its
+    hidden staging folder, which runBatch removes)."""
     if isinstance(executor, concurrent.futures.ProcessPoolExecutor):
         processes = list((getattr(executor, "_processes", None) or {}).values())
-        executor.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             if process.is_alive():
                 process.terminate()
+        deadline = time.monotonic() + _WORKER_END_SECONDS
+        for process in processes:
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
+                process.join(_WORKER_END_SECONDS)
+        executor.shutdown(wait=False)
     else:
         executor.shutdown(wait=False)
+
+
+def _removeStagingFolders(outDir: str) -> None:
+    """What an interrupted run left: never under a final name."""
+    for name in os.listdir(outDir):
+        if name.startswith(STAGING_PREFIX) or (name.startswith(f".{SUMMARY_FILE}.")):
+            logging.info("removing %s, left by an interrupted run", name)
+            path = os.path.join(outDir, name)
+            shutil.rmtree(path, ignore_errors=True) if os.path.isdir(path) else os.remove(path)
 
 
 def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: None) -> None:
@@ -503,9 +537,8 @@ def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: Non
                                "folder": os.path.join(task["outDir"], task["case"])}
                 record(outcome)
         except BaseException:  # Ctrl-C: cancel what has not started and end what runs
-            for future in futures:
-                future.cancel()
-            _stopWorkers(executor)
+            Cli.ignoreStopSignals()  # a second Ctrl-C changes nothing: the cleanup takes a second or two
+            _stopWorkers(executor)  # the pool then fails the futures left (cancelled first, it would raise on them)
             raise
         executor.shutdown(wait=True)
 
@@ -518,12 +551,16 @@ def runBatch(arguments) -> int:
     if jobs < 1:
         raise CurvedSectionsError(f"--jobs must be at least 1, got {jobs}")
     cases = readManifest(manifestPath)
+    if not arguments.quiet:
+        sys.stdout.write(f"{len(cases)} cases in {manifestPath}; checking their inputs\n")
+        sys.stdout.flush()
     layers = [Cli.configLayer(arguments.config, strict=False)] if arguments.config else []
     prepareCases(cases, arguments.manifest, layers)
     inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
     inputPaths += [path for case in cases for path in caseInputs(case)]
     _refuseInputsAmongOutputs(outDir, inputPaths)
     _prepareBatchFolder(outDir)
+    foldersHoldingInputs = _foldersHoldingInputs(inputPaths)
 
     outcomes, tasks = {}, []
     for case in cases:
@@ -531,7 +568,7 @@ def runBatch(arguments) -> int:
         if case.problem is None and os.path.lexists(caseFolder) and not os.path.isdir(caseFolder):
             case.problem = f"{caseFolder} is a file, not a case folder; it is never replaced: rename the case"
         if case.problem is None and os.path.exists(caseFolder):
-            inputPath = _inputInCaseFolder(caseFolder, inputPaths)
+            inputPath = _inputInCaseFolder(caseFolder, foldersHoldingInputs)
             if inputPath is not None:
                 case.problem = (f"{caseFolder} holds the input {inputPath}; a case folder is replaced as a whole and "
                                 "inputs never are: move the input or rename the case")
@@ -573,6 +610,8 @@ def runBatch(arguments) -> int:
         try:
             _runCases(tasks, executors, record, progress.tick)
         except KeyboardInterrupt:
+            Cli.ignoreStopSignals()
+            _removeStagingFolders(outDir)  # the workers have ended
             for task in tasks:
                 outcomes.setdefault(task["case"], {"case": task["case"], "type": task["command"],
                                                    "status": "interrupted", "folder": os.path.join(outDir, task["case"])})

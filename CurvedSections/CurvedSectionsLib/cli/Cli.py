@@ -24,12 +24,15 @@ start (bad manifest, output folder not writable).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
@@ -155,11 +158,16 @@ def _addBatchArguments(parser: argparse.ArgumentParser) -> None:
 
 # --- Options from the command line, a config file or a manifest row ------------------------------
 
+_optionActionsCache = {}  # by command: building the parser takes 15 ms, and a batch asks for each of its rows
+
+
 def _optionActions(command: str) -> dict:
-    """{long option name without dashes: argparse action} of a command."""
-    commandParser = buildParser().commandParsers[command]
-    return {action.option_strings[-1][2:]: action for action in commandParser._actions
-            if action.option_strings and action.dest != "help"}
+    """{long option name without dashes: argparse action} of a command (the same dict each time: not changed)."""
+    if command not in _optionActionsCache:
+        commandParser = buildParser().commandParsers[command]
+        _optionActionsCache[command] = {action.option_strings[-1][2:]: action for action in commandParser._actions
+                                        if action.option_strings and action.dest != "help"}
+    return _optionActionsCache[command]
 
 
 def optionKey(key) -> str:
@@ -467,7 +475,72 @@ def _removeFolderIfNothingWritten(outDir: str | None, existedBefore: bool) -> No
         shutil.rmtree(outDir, ignore_errors=True)
 
 
+class Interrupted(KeyboardInterrupt):
+    """A stop asked for by a signal: SIGINT (Ctrl-C), SIGTERM or SIGHUP; handled as Ctrl-C is (the run cleans up),
+    with exit code 128 + the signal's number."""
+
+    def __init__(self, signalNumber: int):
+        super().__init__(signal.Signals(signalNumber).name)
+        self.exitCode = 128 + signalNumber
+
+
+_STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+def ignoreStopSignals() -> None:
+    """Further SIGINT, SIGTERM and SIGHUP are ignored: the cleanup after the first runs to its end (no traceback)."""
+    if threading.current_thread() is threading.main_thread():
+        for signalNumber in _STOP_SIGNALS:
+            signal.signal(signalNumber, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _stopSignalsInterrupt():
+    """Meanwhile, the first SIGINT, SIGTERM or SIGHUP raises Interrupted and the next ones are ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signalNumber, frame):
+        ignoreStopSignals()
+        raise Interrupted(signalNumber)
+
+    previous = {signalNumber: signal.signal(signalNumber, handler) for signalNumber in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for signalNumber, handler in previous.items():
+            signal.signal(signalNumber, handler)
+
+
+def _exitAtOnce(code: int) -> None:
+    """Ends the process now, with code: after an interrupt, threads of the batch's process pool may wait at the
+    interpreter's exit for workers that were ended (a join that hung over 60 s)."""
+    if "multiprocessing" in sys.modules:
+        # The finalizers that close the pool's queues and unlink their semaphores (priority 0 and above), not those
+        # that join their feeder threads (below 0): the semaphores would be reported leaked, though not left behind.
+        from multiprocessing import util
+
+        with contextlib.suppress(Exception):
+            util._run_finalizers(0)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 def main(argv=None) -> int:
+    """The command line (argv: the arguments after the program's name; None: sys.argv's, the program itself,
+    which then ends at once after an interrupt, see _exitAtOnce)."""
+    isProgram = argv is None
+    with _stopSignalsInterrupt():
+        code = _main(argv)
+    if isProgram and code >= 128:
+        _exitAtOnce(code)
+    return code
+
+
+def _main(argv) -> int:
     argv = [str(argument) for argument in (sys.argv[1:] if argv is None else argv)]
     arguments = buildParser().parse_args(argv)
     level = logging.DEBUG if arguments.debug else logging.INFO if arguments.verbose else logging.WARNING
@@ -485,10 +558,12 @@ def main(argv=None) -> int:
             return runBatch(arguments)  # 0, or EXIT_CASES_FAILED when a case failed
         {"ruled": runRuled, "freeform": runFreeform, "demo": runDemo, "web": runWeb}[arguments.command](arguments)
         return 0
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
+        ignoreStopSignals()  # restored by main once the cleanup is done
         _removeFolderIfNothingWritten(outDir, outDirExisted)
-        sys.stderr.write("curved-sections: interrupted\n")
-        return EXIT_INTERRUPTED
+        stopped = f" ({interrupt})" if isinstance(interrupt, Interrupted) and str(interrupt) != "SIGINT" else ""
+        sys.stderr.write(f"curved-sections: interrupted{stopped}\n")
+        return getattr(interrupt, "exitCode", EXIT_INTERRUPTED)
     except CurvedSectionsError as error:
         _removeFolderIfNothingWritten(outDir, outDirExisted)
         if arguments.debug:

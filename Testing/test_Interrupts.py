@@ -1,0 +1,111 @@
+"""Runs stopped mid-way by a signal (issue 19): SIGINT or SIGTERM to the process alone, while a ruled, a free-form
+or a batch run is computing. Each ends within seconds with exit code 128 + the signal's number, leaves no file
+behind (a batch: its summary.csv only, saying which cases were interrupted) and no process running; a second
+signal during the cleanup changes nothing (no traceback).
+
+The commands run as separate processes on a small noise volume, with a slab of many samples so that a section
+takes several seconds: the signal is sent once the output folder exists.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import SimpleITK as sitk
+
+LIBRARY = Path(__file__).resolve().parents[1] / "CurvedSections"
+SLOW = ["--step", "0.1", "--slab-mode", "max", "--slab-thickness", "10", "--slab-samples", "40"]
+END_SECONDS = 10  # from the signal to the process's end, on a busy machine (it takes about a second)
+START_SECONDS = 120
+
+
+@pytest.fixture(scope="module")
+def slow_inputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("slow")
+    noise = np.random.default_rng(0).normal(size=(64, 64, 64)).astype(np.float32)
+    sitk.WriteImage(sitk.GetImageFromArray(noise), str(folder / "noise.nrrd"))
+    (folder / "lower.csv").write_text("x,y,z\n5,30,30\n20,34,32\n40,30,34\n58,28,30\n")
+    (folder / "upper.csv").write_text("x,y,z\n5,30,40\n20,34,42\n40,30,44\n58,28,40\n")
+    rows = "".join(f"case{index},ruled,noise.nrrd,lower.csv,25\n" for index in range(6))
+    (folder / "manifest.csv").write_text("case,type,volume,curves,half-width,step,slab-mode,slab-thickness,"
+                                         "slab-samples\n" + rows.replace(",25\n", ",25,0.1,max,10,40\n"))
+    return folder
+
+
+def command(kind, inputs, out):
+    program = [sys.executable, "-m", "CurvedSectionsLib.cli.Cli"]
+    if kind == "ruled":
+        return program + ["ruled", "--volume", str(inputs / "noise.nrrd"), "--curve", str(inputs / "lower.csv"),
+                          "--half-width", "25", "--out", str(out), *SLOW]
+    if kind == "freeform":
+        return program + ["freeform", "--volume", str(inputs / "noise.nrrd"), "--curve", str(inputs / "lower.csv"),
+                          "--curve", str(inputs / "upper.csv"), "--out", str(out), *SLOW]
+    return program + ["batch", "--manifest", str(inputs / "manifest.csv"), "--out", str(out), "--jobs", "2"]
+
+
+def children(pid):
+    """The process ids of pid's children (Linux /proc)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        found += [int(child) for child in (task / "children").read_text().split()]
+    return found
+
+
+def isRunning(pid):
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+def startedComputing(kind, out):
+    if kind == "batch":  # the workers are computing their first cases
+        return (out / "summary.csv").exists() and any(name.startswith(".") for name in os.listdir(out))
+    return out.exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("signalName", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("kind", ["ruled", "freeform", "batch"])
+def test_a_run_stopped_mid_way_by_a_signal_ends_at_once_and_leaves_nothing_behind(kind, signalName, slow_inputs,
+                                                                                  tmp_path):
+    out = tmp_path / "out"
+    environment = dict(os.environ, PYTHONPATH=str(LIBRARY))
+    process = subprocess.Popen(command(kind, slow_inputs, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env=environment)
+    try:
+        deadline = time.monotonic() + START_SECONDS
+        while not startedComputing(kind, out) and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.3)
+        workers = children(process.pid)
+        signalNumber = getattr(signal, signalName)
+        process.send_signal(signalNumber)
+        time.sleep(0.1)
+        if process.poll() is None:
+            process.send_signal(signalNumber)  # a second one, during the cleanup
+        stdout, stderr = process.communicate(timeout=END_SECONDS)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 128 + signalNumber, stderr
+    assert "Traceback" not in stderr and "Warning" not in stderr, stderr
+    assert stderr.splitlines()[-1].startswith("curved-sections: interrupted"), stderr
+    deadline = time.monotonic() + END_SECONDS
+    while any(isRunning(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(isRunning(pid) for pid in workers)
+    if kind == "batch":
+        assert os.listdir(out) == ["summary.csv"]
+        statuses = (out / "summary.csv").read_text()
+        assert "interrupted" in statuses
+    else:
+        assert not out.exists(), sorted(os.listdir(out))
