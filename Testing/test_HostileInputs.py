@@ -324,3 +324,56 @@ def test_a_case_folder_holding_an_input_is_never_replaced(inputs, tmp_path, capf
     assert rows["a"]["status"] == "failed" and f"holds the input {volume}" in rows["a"]["error"]
     assert rows["b"]["status"] == "ok"
     assert digest(volume) == before and os.listdir(out / "a") == ["flattened.nrrd"]
+
+
+# --- Non-finite voxels, slabs too large for memory -------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def non_finite_volume(inputs):
+    array = rampArray().astype(np.float32) + 5.0  # the smallest finite value: 5
+    array[5:9, 8:12, 5:10] = np.nan
+    array[10, 10, 12:15] = np.inf
+    array[3, 3, 3] = -np.inf
+    return writeVolume(inputs / "non-finite.nrrd", array)
+
+
+@pytest.mark.parametrize("kind", ["ruled", "freeform"])
+def test_non_finite_voxels_are_named_and_pixels_off_the_surface_get_the_smallest_finite_value(
+        kind, inputs, non_finite_volume, tmp_path, capfd):
+    import warnings
+
+    writeCsvCurve(tmp_path / "lower.csv", CURVE_LPS)
+    writeCsvCurve(tmp_path / "upper.csv", CURVE_LPS + [0.0, 0.0, 4.0])
+    out = tmp_path / "out"
+    capfd.readouterr()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if kind == "ruled":  # a rotated ruling: pixels off the surface
+            assert ruled(non_finite_volume, inputs / "curve.csv", out, "--rotation", 40, "--half-width", 12) == 0
+        else:
+            assert freeform(non_finite_volume, out) == 0
+    assert [str(warning.message) for warning in caught] == []  # numpy's RuntimeWarnings among them
+    assert "RuntimeWarning" not in capfd.readouterr().err
+    notes = [warning for warning in report(out)["warnings"] if "non-finite voxels" in warning]
+    assert len(notes) == 1 and "has 84 non-finite voxels (NaN or infinite) of 7,680" in notes[0]
+    assert "smallest finite value, 5" in notes[0]
+    image = flattened(out)
+    inside = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "mask.nrrd")))[0].astype(bool)
+    assert (~inside).any() and np.all(image[~inside] == 5.0)
+
+
+def test_a_slab_whose_samples_would_not_fit_in_memory_is_refused_before_it_is_sampled(inputs, tmp_path, capfd):
+    from CurvedSectionsLib.Logic import MAX_SLAB_BYTES
+
+    options = ["--half-width", 40, "--step", 0.5, "--slab-mode", "max", "--slab-thickness", 4]
+    assert ruled(inputs / "ramp.nrrd", inputs / "curve.csv", tmp_path / "small", *options, "--slab-samples", 3) == 0
+    columns, rows = report(tmp_path / "small")["imageSize"]
+    pixels = columns * rows
+    capfd.readouterr()
+    exitCode = ruled(inputs / "ramp.nrrd", inputs / "curve.csv", tmp_path / "out", *options, "--slab-samples", 100000)
+    needed = 2 * pixels * 100000 * (4 + 1)  # float32 values and a mask byte a sample, kept then stacked
+    most = MAX_SLAB_BYTES // (2 * pixels * 5)
+    assertOneLineError(exitCode, capfd.readouterr(), f"a slab of 100,000 samples across {pixels:,} pixels would need "
+                                                     f"{needed / 2 ** 30:,.1f} GB of memory, over the limit of 2 GB: "
+                                                     f"take at most {most:,} samples")
+    assert not (tmp_path / "out").exists()

@@ -99,6 +99,22 @@ def _refuseSectionsEntirelyOutside(inside: np.ndarray, volumeNode, curveNames) -
             f"volume; place {', '.join(curveNames)} on the volume (are they in its coordinate system?)")
 
 
+# Largest memory the samples across a slab may take (they are kept until reduced to one value a pixel)
+MAX_SLAB_BYTES = 2 << 30
+
+
+def _checkSlabMemory(pixelCount: int, sampleCount: int, bytesPerSample: int) -> None:
+    """Refuses a slab whose samples would need more than MAX_SLAB_BYTES, before any is taken: each sample's values
+    and inside mask, kept, then stacked (twice)."""
+    needed = 2 * pixelCount * sampleCount * (bytesPerSample + 1)
+    if needed > MAX_SLAB_BYTES:
+        most = max(1, MAX_SLAB_BYTES // (2 * max(pixelCount, 1) * (bytesPerSample + 1)))
+        raise CurvedSectionsError(
+            f"a slab of {sampleCount:,} samples across {pixelCount:,} pixels would need {needed / 2 ** 30:,.1f} GB of "
+            f"memory, over the limit of {MAX_SLAB_BYTES / 2 ** 30:.0f} GB: take at most {most:,} samples (slab sample "
+            "count) or a coarser step")
+
+
 def _needsGeneralSampling(parameters, volumeArray) -> bool:
     slab = parameters.slabMode != "none" and parameters.slabThicknessMm > 0
     return slab or volumeArray.ndim == 4
@@ -340,6 +356,20 @@ class SectionLogic:
         if scene is None:
             raise CurvedSectionsError("no MRML scene given")
         self.scene = scene
+        self._nonFiniteWarned = set()  # (volume node, its voxels' time) said to hold NaN or infinite voxels
+
+    def _warnAboutNonFiniteVoxels(self, volumeNode) -> None:
+        """Says once per volume state that it holds NaN or infinite voxels: pixels sampling them are NaN or
+        infinite (shown black or clipped in previews); pixels off the surface or outside the volume get the smallest
+        finite value (mrml.fillValue)."""
+        count = mrml.nonFiniteVoxelCount(volumeNode)
+        key = (volumeNode.GetID(), volumeNode.GetImageData().GetMTime())
+        if count and key not in self._nonFiniteWarned:
+            self._nonFiniteWarned.add(key)
+            total = volumeNode.GetImageData().GetNumberOfPoints()
+            logging.warning("volume %s has %s non-finite voxels (NaN or infinite) of %s: pixels that sample them are "
+                            "not finite either; pixels outside the volume get its smallest finite value, %g",
+                            mrml.nodeName(volumeNode), f"{count:,}", f"{total:,}", mrml.fillValue(volumeNode))
 
     def computeRuledSection(self, volumeNode, curveNode, parameters: RuledSectionParameters | None = None,
                             outputs: SectionOutputs | None = None, progress=None) -> RuledSectionResult:
@@ -358,6 +388,7 @@ class SectionLogic:
         outputs = dataclasses.replace(outputs) if outputs else SectionOutputs()
         volumeArray = mrml.scalarVolumeArray(volumeNode)
         self._checkOutputsAreNotInputs(outputs, volumeNode, curveNode)
+        self._warnAboutNonFiniteVoxels(volumeNode)
         curveName = f"curve {mrml.nodeName(curveNode)}"
         curvePoints = validatedPolyline(mrml.curvePoints_World(curveNode), curveName)
         curveLengthMm = float(cumulativeArcLengthMm(curvePoints)[-1])
@@ -413,6 +444,7 @@ class SectionLogic:
         if len(curveNodes) < 2:
             raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curveNodes)}")
         self._checkOutputsAreNotInputs(outputs, volumeNode, *curveNodes)
+        self._warnAboutNonFiniteVoxels(volumeNode)
         _report(progress, 0.0, "Computing the free-form surface")
         (surface, mesh), reused = self._freeformSurface(volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
@@ -675,6 +707,9 @@ class SectionLogic:
 
         def sampler(points_RAS, betweenSamples=None):
             if len(offsetsMm) > 1:
+                components = volumeArray.shape[-1] if vector else 1
+                _checkSlabMemory(int(np.prod(points_RAS.shape[:-1])), len(offsetsMm),
+                                 np.dtype(dtype).itemsize * components)
                 normals = np.nan_to_num(surfaceNormals(points_RAS))
             samples, insides = [], []
             for index, offset in enumerate(offsetsMm):

@@ -333,6 +333,7 @@ def previewPixels(image_JI: np.ndarray, window: float, level: float) -> np.ndarr
         return image[..., :3]
     low = level - window / 2.0
     grey = np.clip((np.asarray(image_JI, dtype=float) - low) / max(window, 1e-12) * 255.0, 0, 255)
+    grey[np.isnan(grey)] = 0.0  # pixels sampling NaN voxels: black (±inf ones are clipped)
     return np.rint(grey).astype(np.uint8)
 
 

@@ -204,8 +204,29 @@ def scalarVolumeArray(volumeNode) -> np.ndarray:
 
 
 def fillValue(volumeNode) -> float:
-    """The value given to pixels outside the volume: the volume's minimum."""
-    return float(volumeNode.GetImageData().GetScalarRange()[0])
+    """The value given to pixels outside the volume: the volume's smallest finite value (0 where it has none)."""
+    low = float(volumeNode.GetImageData().GetScalarRange()[0])
+    if np.isfinite(low):
+        return low
+    array = slicer.util.arrayFromVolume(volumeNode)  # -inf voxels (VTK's range skips NaN, not infinities)
+    finite = array[np.isfinite(array)]
+    return float(finite.min()) if finite.size else 0.0
+
+
+def nonFiniteVoxelCount(volumeNode) -> int:
+    """How many voxels of a volume are NaN or infinite (0 for integer volumes); remembered for its voxels' state
+    (a scan takes 0.1 s a 100 million voxels), so sections recomputed while the volume is unchanged pay nothing."""
+    imageData = volumeNode.GetImageData()
+    scalars = imageData.GetPointData().GetScalars() if imageData is not None else None
+    if scalars is None or scalars.GetDataType() not in (vtk.VTK_FLOAT, vtk.VTK_DOUBLE):
+        return 0
+    key = (scalars.GetMTime(), imageData.GetMTime(), scalars.GetNumberOfValues())
+    cached = getattr(scalars, "_curvedSectionsNonFinite", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    count = int(np.count_nonzero(~np.isfinite(numpy_support.vtk_to_numpy(scalars))))
+    scalars._curvedSectionsNonFinite = (key, count)
+    return count
 
 
 def windowLevel(volumeNode, array_KJI: np.ndarray | None = None) -> tuple[float, float]:
