@@ -377,3 +377,30 @@ def test_a_slab_whose_samples_would_not_fit_in_memory_is_refused_before_it_is_sa
                                                      f"{needed / 2 ** 30:,.1f} GB of memory, over the limit of 2 GB: "
                                                      f"take at most {most:,} samples")
     assert not (tmp_path / "out").exists()
+
+
+def test_resume_computes_again_the_cases_whose_options_or_input_files_changed(inputs, tmp_path, capfd):
+    from CurvedSectionsLib.cli.Batch import readSummary
+
+    for name in ("a", "b", "c"):
+        writeCsvCurve(tmp_path / f"{name}.csv", CURVE_LPS)
+    rows = [f"{name},ruled,{inputs / 'ramp.nrrd'},{name}.csv,4,nearest" for name in ("a", "b", "c")]
+    manifest = writeManifest(tmp_path / "manifest.csv", rows)
+    out = tmp_path / "out"
+    assert batch(manifest, out) == 0
+    first = {name: report(out / name) for name in ("a", "b", "c")}
+    writeManifest(manifest, [rows[0], rows[1].replace(",4,", ",3,"), rows[2]])  # b: another half-width
+    writeCsvCurve(tmp_path / "c.csv", CURVE_LPS + [0.0, 1.0, 0.0])  # c: another curve
+    capfd.readouterr()
+    assert batch(manifest, out, "--resume") == 0
+    errors = capfd.readouterr().err
+    assert "case b: changed since it was computed (half-width); computing it again" in errors
+    assert "case c: changed since it was computed (c.csv); computing it again" in errors
+    statuses = {row["case"]: row["status"] for row in readSummary(out)}
+    assert statuses == {"a": "skipped", "b": "ok", "c": "ok"}
+    assert report(out / "a") == first["a"]
+    assert report(out / "b")["parameters"]["halfWidthMm"] == 3.0
+    assert report(out / "c")["computedFrom"]["files"] != first["c"]["computedFrom"]["files"]
+    assert [name for name in os.listdir(out) if name.startswith(".")] == []
+    assert batch(manifest, out, "--resume") == 0  # now every case is as computed
+    assert {row["status"] for row in readSummary(out)} == {"skipped"}

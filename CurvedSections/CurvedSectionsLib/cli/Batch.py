@@ -215,6 +215,28 @@ def expectedFiles(case: BatchCase) -> tuple:
     return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"])
 
 
+def changesSinceComputed(case: BatchCase, folder: str) -> list[str]:
+    """What changed since the case in folder was computed (report.json's computedFrom): option names, input files;
+    everything ("its inputs and options") where the report does not say what it was computed from."""
+    try:
+        with open(os.path.join(folder, "report.json"), encoding="utf-8") as file:
+            recorded = json.load(file).get("computedFrom")
+    except (OSError, ValueError, AttributeError):
+        recorded = None
+    current = Cli.computedFrom(case.command, argparse.Namespace(**case.arguments))
+    if not isinstance(recorded, dict):
+        return ["its inputs and options (not recorded)"]
+    if recorded.get("command") != current["command"]:
+        return [f"type {recorded.get('command')} -> {current['command']}"]
+    before = recorded.get("options") if isinstance(recorded.get("options"), dict) else {}
+    changes = [key for key in sorted(set(before) | set(current["options"]))
+               if before.get(key) != current["options"].get(key)]
+    files = recorded.get("files") if isinstance(recorded.get("files"), dict) else {}
+    changes += [os.path.basename(path) for path in sorted(set(files) | set(current["files"]))
+                if files.get(path) != current["files"].get(path)]
+    return changes
+
+
 def caseIsComplete(folder: str, fileNames) -> bool:
     """A case folder holds a readable report.json and every file the case writes."""
     try:
@@ -573,10 +595,16 @@ def runBatch(arguments) -> int:
                 case.problem = (f"{caseFolder} holds the input {inputPath}; a case folder is replaced as a whole and "
                                 "inputs never are: move the input or rename the case")
         if case.problem is None and os.path.exists(caseFolder):
+            replace = arguments.overwrite
             if arguments.resume and caseIsComplete(caseFolder, expectedFiles(case)):
-                outcomes[case.caseId] = _skippedOutcome(case, caseFolder)
-                continue
-            if not arguments.overwrite:
+                changes = changesSinceComputed(case, caseFolder)
+                if not changes:
+                    outcomes[case.caseId] = _skippedOutcome(case, caseFolder)
+                    continue
+                sys.stderr.write(f"curved-sections: case {case.caseId}: changed since it was computed "
+                                 f"({', '.join(changes)}); computing it again\n")
+                replace = True
+            if not replace:
                 case.problem = (f"{caseFolder} holds incomplete or other outputs; use --overwrite to replace them"
                                 if arguments.resume else
                                 f"{caseFolder} already holds outputs; use --resume to skip complete cases or "
@@ -588,7 +616,7 @@ def runBatch(arguments) -> int:
                              f"{case.problem}\n")
             continue
         tasks.append({"case": case.caseId, "command": case.command, "arguments": case.arguments, "outDir": outDir,
-                      "overwrite": arguments.overwrite, "debug": arguments.debug})
+                      "overwrite": arguments.overwrite or os.path.exists(caseFolder), "debug": arguments.debug})
     cannotRun = sum(outcome["status"] == "failed" for outcome in outcomes.values())
     if cannotRun:
         sys.stderr.write(f"curved-sections: {cannotRun} of {len(cases)} cases cannot run (see above); "

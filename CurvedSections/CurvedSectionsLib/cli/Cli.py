@@ -298,6 +298,30 @@ def optionValues(command: str, arguments) -> dict:
             if key != "config"}
 
 
+_NOT_COMPUTED_FROM = ("out", "overwrite")  # options that do not change what a section is
+
+
+def _fileState(path: str) -> dict:
+    """A file's size and modification time (a folder's: those of its files, a DICOM series)."""
+    def state(filePath):
+        status = os.stat(filePath)
+        return [status.st_size, status.st_mtime_ns]
+    if os.path.isdir(path):
+        return {name: state(os.path.join(path, name)) for name in sorted(os.listdir(path))
+                if os.path.isfile(os.path.join(path, name))}
+    return {"": state(path)} if os.path.exists(path) else {}
+
+
+def computedFrom(command: str, arguments) -> dict:
+    """What a section is computed from, as report.json records it: its options (but where it is written) and its
+    input files' sizes and modification times. A batch run with --resume recomputes a case where it differs."""
+    options = {key: value for key, value in optionValues(command, arguments).items() if key not in _NOT_COMPUTED_FROM}
+    curves = [arguments.curve] if isinstance(arguments.curve, str) else list(arguments.curve or [])
+    paths = [arguments.volume, *curves] + ([arguments.config] if arguments.config else [])
+    files = {os.path.abspath(path): _fileState(path) for path in paths if path}
+    return json.loads(json.dumps({"command": command, "options": options, "files": files}))  # as read back
+
+
 def _requireArguments(arguments) -> None:
     for dest, option in (("volume", "--volume"), ("curve", "--curve"), ("out", "--out")):
         if not getattr(arguments, dest, None):
@@ -350,6 +374,7 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, l
     inputPaths = [arguments.volume, *curvePaths] + ([arguments.config] if arguments.config else [])
     prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
                         overwrite=arguments.overwrite, inputs=inputPaths)  # fail before the work
+    sourceState = computedFrom(command, arguments)  # before the files are read: a change meanwhile is seen later
     scene = createScene()
     volumeNode = Inputs.readVolume(scene, arguments.volume, labelmap=arguments.labelmap,
                                    seriesUid=arguments.series_uid)
@@ -377,7 +402,7 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, l
     if loggedWarnings is not None:
         loggedWarnings += logged.messages
     extra = {"inputs": inputs, "options": optionValues(command, arguments), "configFile": arguments.config,
-             "warnings": warnings}
+             "warnings": warnings, "computedFrom": sourceState}
     extraWriters = {}
     if arguments.scene:
         from CurvedSectionsLib.files import SceneBundle
