@@ -404,3 +404,80 @@ def test_resume_computes_again_the_cases_whose_options_or_input_files_changed(in
     assert [name for name in os.listdir(out) if name.startswith(".")] == []
     assert batch(manifest, out, "--resume") == 0  # now every case is as computed
     assert {row["status"] for row in readSummary(out)} == {"skipped"}
+
+
+# --- DICOM series: several in a folder, missing slices ------------------------------------------------------
+
+def rampDicom(folder, seriesUid, shift_KJI=(0, 0, 0)):
+    from test_InputFormats import writeDicomSeries
+
+    writeDicomSeries(folder, rampArray().astype(np.int16), np.diag([-1.0, -1.0, 1.0, 1.0]), seriesUid)
+
+
+def test_a_dicom_folder_of_two_series_names_the_one_it_did_not_read(inputs, reference_section, tmp_path):
+    from test_InputFormats import SERIES_UID, writeDicomSeries
+
+    rampDicom(tmp_path / "dicom", SERIES_UID)
+    writeDicomSeries(tmp_path / "dicom", np.zeros((3, 4, 4), np.int16), np.eye(4), SERIES_UID + "9")
+    assert ruled(tmp_path / "dicom", inputs / "curve.csv", tmp_path / "out") == 0
+    written = report(tmp_path / "out")
+    assert written["inputs"]["dicomSeriesInstanceUid"] == SERIES_UID
+    assert any(f"holds 2 series; reading the largest, {SERIES_UID} (16 files), not {SERIES_UID}9 (3 files)" in warning
+               for warning in written["warnings"]), written["warnings"]
+    expected, inside = reference_section
+    np.testing.assert_array_equal(flattened(tmp_path / "out")[inside], expected[inside])
+
+
+def test_a_dicom_series_with_missing_slices_is_refused_naming_the_gap(inputs, tmp_path, capfd):
+    from test_InputFormats import SERIES_UID
+
+    rampDicom(tmp_path / "dicom", SERIES_UID)
+    files = sorted(os.listdir(tmp_path / "dicom"))
+    for name in files[6:8]:  # slices 7 and 8 of 16
+        os.remove(tmp_path / "dicom" / name)
+    capfd.readouterr()
+    assertOneLineError(ruled(tmp_path / "dicom", inputs / "curve.csv", tmp_path / "out"), capfd.readouterr(),
+                       f"is not equally spaced: slices 6 and 7 ({files[5]}, {files[8]}) are 3 mm apart, the others "
+                       "1 mm; about 2 slices are missing; its geometry would be wrong")
+    assert not (tmp_path / "out").exists()
+
+
+# --- Messages that help: degenerate geometry, huge coordinates --------------------------------------------------
+
+def nrrdHeader(spaceDirections, origin="(0,0,0)"):
+    return (f"NRRD0004\ntype: float\ndimension: 3\nspace: left-posterior-superior\nsizes: 24 20 16\n"
+            f"space directions: {spaceDirections}\nkinds: domain domain domain\nendian: little\nencoding: raw\n"
+            f"space origin: {origin}\n\n").encode() + bytes(24 * 20 * 16 * 4)
+
+
+@pytest.mark.parametrize("header, message", [
+    (nrrdHeader("(1,0,0) (1,0,0) (0,0,1)"),
+     "has a degenerate direction matrix (1 1 0; 0 0 0; 0 0 1): its axes are not independent"),
+    (nrrdHeader("(1,0,0) (0,1,0) (0,0,1)", "(1e308,1e308,0)"),
+     "lies beyond 1,000,000 mm from the origin (origin 1e+308, 1e+308, 0 mm, spacing 1 x 1 x 1 mm)"),
+], ids=["collinear axes", "origin at 1e308"])
+def test_a_volume_of_impossible_geometry_is_refused_with_a_message_that_says_why(header, message, inputs, tmp_path,
+                                                                                 capfd):
+    (tmp_path / "volume.nrrd").write_bytes(header)
+    capfd.readouterr()
+    assertOneLineError(ruled(tmp_path / "volume.nrrd", inputs / "curve.csv", tmp_path / "out"), capfd.readouterr(),
+                       message)
+
+
+@pytest.mark.parametrize("fileType", ["csv", "mrk.json"])
+def test_curve_points_of_300_digit_coordinates_are_refused_in_a_short_line(fileType, inputs, tmp_path, capfd):
+    points = [[1e300, 0.0, 0.0], [2e300, 1.0, 1.0]]
+    path = tmp_path / f"far.{fileType}"
+    writeCsvCurve(path, points) if fileType == "csv" else writeJsonCurve(path, points)
+    capfd.readouterr()
+    captured = (ruled(inputs / "ramp.nrrd", path, tmp_path / "out"), capfd.readouterr())
+    assertOneLineError(*captured, "(1e+300, 0, 0) lies beyond 1,000,000 mm from the origin")
+    assert len(captured[1].err) < 300
+
+
+def test_a_curve_far_outside_the_volume_shows_both_extents_in_whole_millimetres(inputs, tmp_path, capfd):
+    path = writeCsvCurve(tmp_path / "far.csv", [[1e5, 0.0, 0.0], [2e5, 1.0, 1.0]])
+    capfd.readouterr()
+    assertOneLineError(ruled(inputs / "ramp.nrrd", path, tmp_path / "out"), capfd.readouterr(),
+                       "the curve spans [100000, 200000] x [0, 1] x [0, 1] mm, the volume [0, 24] x [0, 20] x [0, 16] "
+                       "mm (LPS)")

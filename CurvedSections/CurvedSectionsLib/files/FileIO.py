@@ -148,6 +148,40 @@ def checkScalar3dImage(what: str, dimension: int, components: int, labelmap: boo
                                      "scalar volumes and 3- or 4-component (RGB, RGBA) vector volumes are supported"))
 
 
+# Coordinates read from files beyond this (1 km) are refused: no image is that large, and products and
+# differences of such numbers overflow (and messages would show 300-digit numbers).
+MAX_COORDINATE_MM = 1e6
+
+
+def mmText(value: float) -> str:
+    """A length for messages: whole millimetres, or 3 significant digits for huge ones (never -0, never 300 digits)."""
+    if not (math.isfinite(value) and abs(value) < 1e6):
+        return f"{value:.3g}"
+    text = f"{value:.0f}"
+    return "0" if text == "-0" else text
+
+
+def checkVolumeGeometry(what: str, origin, spacing, direction, size) -> None:
+    """Refuses a volume whose header gives a geometry no image has: non-finite or non-positive spacing, a direction
+    matrix whose axes are not independent (ITK says only "Bad direction"), corners beyond MAX_COORDINATE_MM."""
+    origin, spacing = np.array(origin, dtype=float), np.array(spacing, dtype=float)
+    direction = np.array(direction, dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
+        raise CurvedSectionsError(f"{what} has voxel spacing {' x '.join(f'{value:.6g}' for value in spacing)} mm; "
+                                  "spacings must be finite and above 0")
+    if not np.all(np.isfinite(direction)) or abs(np.linalg.det(direction)) < 1e-6:
+        rows = "; ".join(" ".join(f"{value:.6g}" for value in row) for row in direction)
+        raise CurvedSectionsError(f"{what} has a degenerate direction matrix ({rows}): its axes are not independent "
+                                  "(its header's space directions are wrong)")
+    corners = np.array([[i, j, k] for i in (0, size[0] - 1) for j in (0, size[1] - 1) for k in (0, size[2] - 1)])
+    with np.errstate(over="ignore", invalid="ignore"):
+        points = origin + (corners * spacing) @ direction.T
+    if not np.all(np.isfinite(points)) or np.abs(points).max() > MAX_COORDINATE_MM:
+        raise CurvedSectionsError(f"{what} lies beyond {MAX_COORDINATE_MM:,.0f} mm from the origin (origin "
+                                  f"{', '.join(mmText(value) for value in origin)} mm, spacing "
+                                  f"{' x '.join(f'{value:.3g}' for value in spacing)} mm): is its header in millimetres?")
+
+
 def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False):
     """Reads any file SimpleITK reads into a new scalar (or label map) volume node."""
     _requireFile(path, "volume")
@@ -158,6 +192,8 @@ def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False
         try:
             reader.ReadImageInformation()
             checkScalar3dImage(f"volume {path}", reader.GetDimension(), reader.GetNumberOfComponents(), labelmap)
+            checkVolumeGeometry(f"volume {path}", reader.GetOrigin(), reader.GetSpacing(), reader.GetDirection(),
+                                reader.GetSize())
             if path.lower().endswith((".nii", ".nii.gz")):
                 _checkNiftiIsComplete(path, reader)
             image = reader.Execute()
@@ -214,6 +250,10 @@ def _checkCurveItem(item: dict, path: str) -> None:
         if not all(math.isfinite(value) for value in position):
             raise CurvedSectionsError(f"{where}: control point {number} has non-finite coordinates "
                                       f"{json.dumps(position)}")
+        if max(abs(value) for value in position) > MAX_COORDINATE_MM:
+            raise CurvedSectionsError(f"{where}: control point {number} at ({', '.join(map(mmText, position))}) lies "
+                                      f"beyond {MAX_COORDINATE_MM:,.0f} mm from the origin: are its coordinates in "
+                                      "millimetres?")
 
 
 # Control points a curve read from a file keeps at most: more are thinned (thinnedPoints), with a warning.

@@ -100,10 +100,12 @@ def readDicomSeries(scene, folder: str, labelmap: bool = False, seriesUid: str |
     else:
         uid, fileNames = max(series, key=lambda item: len(item[1]))  # the first of the largest
         if len(series) > 1:
-            logging.info("DICOM folder %s holds %d series; reading the largest, %s (%d files)", folder,
-                         len(series), uid, len(fileNames))
+            others = ", ".join(f"{otherUid} ({len(files)} files)" for otherUid, files in series if otherUid != uid)
+            logging.warning("DICOM folder %s holds %d series; reading the largest, %s (%d files), not %s (choose "
+                            "one with --series-uid)", folder, len(series), uid, len(fileNames), others)
     reader = sitk.ImageSeriesReader()
     reader.SetFileNames(list(fileNames))
+    reader.MetaDataDictionaryArrayUpdateOn()  # each slice's position, for _checkSliceSpacing
     failure = image = None
     with FileIO._capturedNativeStderr() as nativeOutput:
         try:
@@ -113,15 +115,46 @@ def readDicomSeries(scene, folder: str, labelmap: bool = False, seriesUid: str |
     if failure is not None:
         raise CurvedSectionsError(f"cannot read DICOM series {uid} in {folder}: "
                                   f"{FileIO._itkErrorDetail(failure)}") from None
+    _checkSliceSpacing(reader, fileNames, f"DICOM series {uid} in {folder}")
     if nativeOutput.text:
         logging.warning("reading DICOM series %s in %s: %s", uid, folder, nativeOutput.text)
     FileIO.checkScalar3dImage(f"DICOM series {uid} in {folder}", image.GetDimension(),
                               image.GetNumberOfComponentsPerPixel(), labelmap)
+    FileIO.checkVolumeGeometry(f"DICOM series {uid} in {folder}", image.GetOrigin(), image.GetSpacing(),
+                               image.GetDirection(), image.GetSize())
     name = os.path.basename(os.path.normpath(folder)) or "dicom"
     volumeNode = mrml.addVolumeFromArray(scene, sitk.GetArrayViewFromImage(image), FileIO.ijkToRasFromItk(image),
                                          name, labelmap)
     volumeNode.SetAttribute(DICOM_SERIES_ATTRIBUTE, uid)
     return volumeNode
+
+
+# Slices of a series further apart than the others by this fraction (and 0.01 mm) are a gap: ITK would average the
+# spacing, and every position past the gap would be wrong.
+SLICE_GAP_TOLERANCE = 0.1
+
+
+def _checkSliceSpacing(reader: sitk.ImageSeriesReader, fileNames, what: str) -> None:
+    """Refuses a series whose slices are not equally spaced (missing slices), naming the gap."""
+    try:
+        positions = np.array([[float(value) for value in reader.GetMetaData(index, "0020|0032").split("\\")]
+                              for index in range(len(fileNames))])
+        orientation = [float(value) for value in reader.GetMetaData(0, "0020|0037").split("\\")]
+    except (RuntimeError, ValueError, IndexError):
+        return  # no positions (not every series has them): ITK has placed the slices as it could
+    if len(positions) < 3 or positions.shape[1] != 3 or len(orientation) != 6:
+        return
+    normal = np.cross(orientation[:3], orientation[3:])
+    distances = positions @ normal
+    gaps = np.abs(np.diff(distances))
+    typical = float(np.median(gaps))
+    worst = int(np.argmax(np.abs(gaps - typical)))
+    if abs(gaps[worst] - typical) > SLICE_GAP_TOLERANCE * typical + 0.01:
+        missing = f"; about {round(gaps[worst] / typical) - 1} slices are missing" if gaps[worst] > typical > 0 else ""
+        raise CurvedSectionsError(
+            f"{what} is not equally spaced: slices {worst + 1} and {worst + 2} ({os.path.basename(fileNames[worst])}, "
+            f"{os.path.basename(fileNames[worst + 1])}) are {gaps[worst]:.3g} mm apart, the others {typical:.3g} mm"
+            f"{missing}; its geometry would be wrong")
 
 
 # --- Curves --------------------------------------------------------------------------------
@@ -197,6 +230,11 @@ def _parsePoint(fields: list[str], columns: tuple[int, int, int], path: str, lin
                                   f"{', '.join(fields[column].strip() for column in columns)} are not 3 numbers") from None
     if not all(math.isfinite(value) for value in point):
         raise CurvedSectionsError(f"curve file {path}, line {lineNumber}: non-finite coordinates {point}")
+    if max(abs(value) for value in point) > FileIO.MAX_COORDINATE_MM:
+        raise CurvedSectionsError(f"curve file {path}, line {lineNumber}: the point "
+                                  f"({', '.join(map(FileIO.mmText, point))}) lies beyond "
+                                  f"{FileIO.MAX_COORDINATE_MM:,.0f} mm from the origin: are its coordinates in "
+                                  "millimetres?")
     return point
 
 
@@ -290,7 +328,7 @@ def readCsvPoints(path: str, coordinateSystem: str | None = None) -> tuple[np.nd
 
 def _boundsText(points_LPS: np.ndarray) -> str:
     low, high = points_LPS.min(axis=0), points_LPS.max(axis=0)
-    return " x ".join(f"[{a:.0f}, {b:.0f}]" for a, b in zip(low, high))
+    return " x ".join(f"[{FileIO.mmText(a)}, {FileIO.mmText(b)}]" for a, b in zip(low, high))
 
 
 def checkCurvesMeetVolume(volumeNode, curveNodes, curveNames=None) -> None:
