@@ -481,3 +481,19 @@ def test_a_curve_far_outside_the_volume_shows_both_extents_in_whole_millimetres(
     assertOneLineError(ruled(inputs / "ramp.nrrd", path, tmp_path / "out"), capfd.readouterr(),
                        "the curve spans [100000, 200000] x [0, 1] x [0, 1] mm, the volume [0, 24] x [0, 20] x [0, 16] "
                        "mm (LPS)")
+
+
+def test_a_free_form_surface_twisted_by_no_orient_is_named_in_a_warning(inputs, tmp_path):
+    writeCsvCurve(tmp_path / "lower.csv", CURVE_LPS)
+    writeCsvCurve(tmp_path / "upper.csv", (CURVE_LPS + [0.0, 0.0, 4.0])[::-1])  # drawn the other way
+    assert freeform(inputs / "ramp.nrrd", tmp_path / "twisted", "--no-orient") == 0
+    twisted = report(tmp_path / "twisted")
+    notes = [warning for warning in twisted["warnings"] if "the surface is twisted" in warning]
+    assert len(notes) == 1 and notes[0].startswith("curve upper runs the other way from the curve before")
+    angular = twisted["distortion"]["angularDistortion"]["overall"]["max"]
+    assert f"angular distortion up to {angular:.3g}" in notes[0]
+    assert freeform(inputs / "ramp.nrrd", tmp_path / "oriented") == 0  # the same curves, oriented: no twist
+    oriented = report(tmp_path / "oriented")
+    assert [curve["reversed"] for curve in oriented["curves"]] == [False, True]
+    assert not any("twisted" in warning for warning in oriented["warnings"])
+    assert oriented["distortion"]["angularDistortion"]["overall"]["max"] < angular

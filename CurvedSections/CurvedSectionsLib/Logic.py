@@ -23,7 +23,8 @@ import numpy as np
 import slicer
 
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
-from CurvedSectionsLib.geometry.CoonsSurface import BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
+from CurvedSectionsLib.geometry.CoonsSurface import (BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2,
+                                                     orientCurves)
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
 from CurvedSectionsLib.geometry.Flattening import FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay
@@ -348,6 +349,22 @@ def _refuseRuledGridsFarOverTheLimit(curvePoints_RAS: np.ndarray, curveLengthMm:
         checkPixelCount(rows, columns, MAX_OUTPUT_PIXELS)
 
 
+def _twistWarnings(surface: CoonsSurface, parameters, summary: dict | None) -> list[str]:
+    """With orientCurves off, the curves that run the other way from the one before them (orientCurves would have
+    reversed them): the surface between them is twisted, its flattening distorted."""
+    if parameters.orientCurves:
+        return []
+    flags = orientCurves(surface.curves)[1]
+    names = [curve.name for curve, flipped in zip(surface.curves, flags) if flipped]
+    if not names:
+        return []
+    angular = ((summary or {}).get("angularDistortion") or {}).get("overall") or {}
+    measured = f" (angular distortion up to {angular['max']:.3g})" if angular.get("max") is not None else ""
+    return [f"{', '.join(names)} {'runs' if len(names) == 1 else 'run'} the other way from the curve before: kept so "
+            f"(curves not oriented), the surface is twisted{measured}; let the curves be oriented, or draw them the "
+            "same way"]
+
+
 class SectionLogic:
     """The headless logic: computes curved sections of volume nodes in the given scene (the Slicer module's
     CurvedSectionsLogic, in CurvedSectionsGui.ModuleLogic, wraps it for the application)."""
@@ -466,6 +483,7 @@ class SectionLogic:
             distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
         if not parameters.preview:
             summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
+        warnings = list(warnings) + _twistWarnings(surface, parameters, summary)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
                                        summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,

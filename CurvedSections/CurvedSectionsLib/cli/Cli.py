@@ -398,7 +398,7 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, l
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
     warnings = list(getattr(result, "warnings", []))
-    warnings += [message for message in logged.messages if message not in warnings]
+    warnings += [message for message in logged.messages if not any(warning in message for warning in warnings)]
     if loggedWarnings is not None:
         loggedWarnings += logged.messages
     extra = {"inputs": inputs, "options": optionValues(command, arguments), "configFile": arguments.config,
@@ -416,7 +416,7 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings, l
 def _printWarnings(report: dict, logged: list) -> None:
     """The report's warnings on stderr, but those the logging has printed already."""
     for warning in report["warnings"]:
-        if warning not in logged:
+        if not any(warning in message for message in logged):
             sys.stderr.write(f"curved-sections: warning: {warning}\n")
 
 
