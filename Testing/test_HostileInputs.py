@@ -497,3 +497,25 @@ def test_a_free_form_surface_twisted_by_no_orient_is_named_in_a_warning(inputs, 
     assert [curve["reversed"] for curve in oriented["curves"]] == [False, True]
     assert not any("twisted" in warning for warning in oriented["warnings"])
     assert oriented["distortion"]["angularDistortion"]["overall"]["max"] < angular
+
+
+def test_a_manifest_of_thousands_of_rows_is_prepared_with_the_parser_built_once_and_says_so_first(
+        inputs, tmp_path, capsys, monkeypatch):
+    from CurvedSectionsLib.cli import Batch, Cli
+
+    builds = []
+    buildParser = Cli.buildParser
+    monkeypatch.setattr(Cli, "buildParser", lambda: builds.append(1) or buildParser())
+    monkeypatch.setattr(Cli, "_optionActionsCache", {})
+    rows = [f"case{index},ruled,missing{index}.nrrd,{inputs / 'curve.csv'},{1 + index % 7},nearest"
+            for index in range(3000)]
+    manifest = writeManifest(tmp_path / "manifest.csv", rows)
+    cases = Batch.readManifest(str(manifest))
+    Batch.prepareCases(cases, str(manifest))
+    assert len(builds) <= 4  # the defaults (parsed, and what was given), the options of ruled and of freeform
+    assert [case.arguments["half_width"] for case in cases[:8]] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 1.0]
+    assert all(case.problem == f"volume file not found: {tmp_path / f'missing{index}.nrrd'}"
+               for index, case in enumerate(cases))
+    capsys.readouterr()
+    assert main(["batch", "--manifest", str(manifest), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 1
+    assert capsys.readouterr().out.splitlines()[0] == f"3000 cases in {manifest}; checking their inputs"
