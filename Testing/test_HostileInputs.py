@@ -6,6 +6,7 @@ line and exit code 2, and leaves nothing behind.
 The volume is tiny (24 x 20 x 16 voxels of 1 mm) and the commands run in this process, so the file is fast.
 """
 
+import hashlib
 import json
 import os
 
@@ -13,7 +14,9 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
+from CurvedSectionsLib.cli.Batch import readSummary
 from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
+from CurvedSectionsLib.files.Outputs import SECTION_FILES, sectionFileNames
 
 RAMP_SHAPE_KJI = (16, 20, 24)
 # A curve in LPS along x, inside the volume (LPS 0 to 23, 0 to 19, 0 to 15 mm)
@@ -211,12 +214,7 @@ def test_json_files_with_a_byte_order_mark_are_read_like_csv_files(inputs, refer
 
 # --- --overwrite: never an input, never stale files ----------------------------------------------------------
 
-from CurvedSectionsLib.files.Outputs import SECTION_FILES, sectionFileNames  # noqa: E402
-
-
 def digest(path):
-    import hashlib
-
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
@@ -318,8 +316,6 @@ def test_a_case_folder_holding_an_input_is_never_replaced(inputs, tmp_path, capf
                                                          f"b,ruled,{volume},{inputs / 'curve.csv'},4,"])
     before = digest(volume)
     assert batch(manifest, out, "--overwrite") == 1
-    from CurvedSectionsLib.cli.Batch import readSummary
-
     rows = {row["case"]: row for row in readSummary(out)}
     assert rows["a"]["status"] == "failed" and f"holds the input {volume}" in rows["a"]["error"]
     assert rows["b"]["status"] == "ok"
@@ -380,8 +376,6 @@ def test_a_slab_whose_samples_would_not_fit_in_memory_is_refused_before_it_is_sa
 
 
 def test_resume_computes_again_the_cases_whose_options_or_input_files_changed(inputs, tmp_path, capfd):
-    from CurvedSectionsLib.cli.Batch import readSummary
-
     for name in ("a", "b", "c"):
         writeCsvCurve(tmp_path / f"{name}.csv", CURVE_LPS)
     rows = [f"{name},ruled,{inputs / 'ramp.nrrd'},{name}.csv,4,nearest" for name in ("a", "b", "c")]
@@ -408,7 +402,7 @@ def test_resume_computes_again_the_cases_whose_options_or_input_files_changed(in
 
 # --- DICOM series: several in a folder, missing slices ------------------------------------------------------
 
-def rampDicom(folder, seriesUid, shift_KJI=(0, 0, 0)):
+def rampDicom(folder, seriesUid):
     from test_InputFormats import writeDicomSeries
 
     writeDicomSeries(folder, rampArray().astype(np.int16), np.diag([-1.0, -1.0, 1.0, 1.0]), seriesUid)

@@ -565,35 +565,24 @@ def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: Non
         executor.shutdown(wait=True)
 
 
-def runBatch(arguments) -> int:
-    """Runs the batch the command line describes; returns the exit code (0, or EXIT_CASES_FAILED)."""
-    manifestPath = os.path.abspath(arguments.manifest)
-    outDir = os.path.abspath(arguments.out)
-    jobs = arguments.jobs if arguments.jobs is not None else (os.cpu_count() or 1)
-    if jobs < 1:
-        raise CurvedSectionsError(f"--jobs must be at least 1, got {jobs}")
-    cases = readManifest(manifestPath)
-    if not arguments.quiet:
-        sys.stdout.write(f"{len(cases)} cases in {manifestPath}; checking their inputs\n")
-        sys.stdout.flush()
-    layers = [Cli.configLayer(arguments.config, strict=False)] if arguments.config else []
-    prepareCases(cases, arguments.manifest, layers)
-    inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
-    inputPaths += [path for case in cases for path in caseInputs(case)]
-    _refuseInputsAmongOutputs(outDir, inputPaths)
-    _prepareBatchFolder(outDir)
-    foldersHoldingInputs = _foldersHoldingInputs(inputPaths)
+def _caseFolderProblem(caseFolder: str, foldersHoldingInputs: dict) -> str | None:
+    """Why an existing case folder can never be replaced: it is a file, or it holds an input."""
+    if os.path.lexists(caseFolder) and not os.path.isdir(caseFolder):
+        return f"{caseFolder} is a file, not a case folder; it is never replaced: rename the case"
+    inputPath = _inputInCaseFolder(caseFolder, foldersHoldingInputs) if os.path.exists(caseFolder) else None
+    if inputPath is not None:
+        return (f"{caseFolder} holds the input {inputPath}; a case folder is replaced as a whole and inputs never "
+                "are: move the input or rename the case")
+    return None
 
+
+def _planCases(cases: list[BatchCase], outDir: str, arguments, foldersHoldingInputs: dict) -> tuple[dict, list]:
+    """(outcomes of the cases that will not run: skipped or failed, tasks of those that will), said on stderr."""
     outcomes, tasks = {}, []
     for case in cases:
         caseFolder = os.path.join(outDir, case.caseId)
-        if case.problem is None and os.path.lexists(caseFolder) and not os.path.isdir(caseFolder):
-            case.problem = f"{caseFolder} is a file, not a case folder; it is never replaced: rename the case"
-        if case.problem is None and os.path.exists(caseFolder):
-            inputPath = _inputInCaseFolder(caseFolder, foldersHoldingInputs)
-            if inputPath is not None:
-                case.problem = (f"{caseFolder} holds the input {inputPath}; a case folder is replaced as a whole and "
-                                "inputs never are: move the input or rename the case")
+        if case.problem is None:
+            case.problem = _caseFolderProblem(caseFolder, foldersHoldingInputs)
         if case.problem is None and os.path.exists(caseFolder):
             replace = arguments.overwrite
             if arguments.resume and caseIsComplete(caseFolder, expectedFiles(case)):
@@ -617,6 +606,28 @@ def runBatch(arguments) -> int:
             continue
         tasks.append({"case": case.caseId, "command": case.command, "arguments": case.arguments, "outDir": outDir,
                       "overwrite": arguments.overwrite or os.path.exists(caseFolder), "debug": arguments.debug})
+    return outcomes, tasks
+
+
+def runBatch(arguments) -> int:
+    """Runs the batch the command line describes; returns the exit code (0, or EXIT_CASES_FAILED)."""
+    manifestPath = os.path.abspath(arguments.manifest)
+    outDir = os.path.abspath(arguments.out)
+    jobs = arguments.jobs if arguments.jobs is not None else (os.cpu_count() or 1)
+    if jobs < 1:
+        raise CurvedSectionsError(f"--jobs must be at least 1, got {jobs}")
+    cases = readManifest(manifestPath)
+    if not arguments.quiet:
+        sys.stdout.write(f"{len(cases)} cases in {manifestPath}; checking their inputs\n")
+        sys.stdout.flush()
+    layers = [Cli.configLayer(arguments.config, strict=False)] if arguments.config else []
+    prepareCases(cases, arguments.manifest, layers)
+    inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
+    inputPaths += [path for case in cases for path in caseInputs(case)]
+    _refuseInputsAmongOutputs(outDir, inputPaths)
+    _prepareBatchFolder(outDir)
+
+    outcomes, tasks = _planCases(cases, outDir, arguments, _foldersHoldingInputs(inputPaths))
     cannotRun = sum(outcome["status"] == "failed" for outcome in outcomes.values())
     if cannotRun:
         sys.stderr.write(f"curved-sections: {cannotRun} of {len(cases)} cases cannot run (see above); "
