@@ -34,6 +34,10 @@ def slow_inputs(tmp_path_factory):
     rows = "".join(f"case{index},ruled,noise.nrrd,lower.csv,25\n" for index in range(6))
     (folder / "manifest.csv").write_text("case,type,volume,curves,half-width,step,slab-mode,slab-thickness,"
                                          "slab-samples\n" + rows.replace(",25\n", ",25,0.1,max,10,40\n"))
+    # Ten thousand quick cases: the pool holds thousands of pending futures when the signal comes (the batch
+    # hung at its exit in 2 of 5 runs, waiting for the pool's threads).
+    (folder / "many.csv").write_text("case,type,volume,curves,half-width,step\n" + "".join(
+        f"case{index},ruled,noise.nrrd,lower.csv,5,1\n" for index in range(10000)))
     return folder
 
 
@@ -45,7 +49,8 @@ def command(kind, inputs, out):
     if kind == "freeform":
         return program + ["freeform", "--volume", str(inputs / "noise.nrrd"), "--curve", str(inputs / "lower.csv"),
                           "--curve", str(inputs / "upper.csv"), "--out", str(out), *SLOW]
-    return program + ["batch", "--manifest", str(inputs / "manifest.csv"), "--out", str(out), "--jobs", "2"]
+    manifest = "many.csv" if kind == "batch of 10,000" else "manifest.csv"
+    return program + ["batch", "--manifest", str(inputs / manifest), "--out", str(out), "--jobs", "2"]
 
 
 def children(pid):
@@ -65,14 +70,14 @@ def isRunning(pid):
 
 
 def startedComputing(kind, out):
-    if kind == "batch":  # the workers are computing their first cases
+    if kind.startswith("batch"):  # the workers are computing their first cases
         return (out / "summary.csv").exists() and any(name.startswith(".") for name in os.listdir(out))
     return out.exists()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("signalName", ["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("kind", ["ruled", "freeform", "batch"])
+@pytest.mark.parametrize("kind", ["ruled", "freeform", "batch", "batch of 10,000"])
 def test_a_run_stopped_mid_way_by_a_signal_ends_at_once_and_leaves_nothing_behind(kind, signalName, slow_inputs,
                                                                                   tmp_path):
     out = tmp_path / "out"
@@ -103,8 +108,10 @@ def test_a_run_stopped_mid_way_by_a_signal_ends_at_once_and_leaves_nothing_behin
     while any(isRunning(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(isRunning(pid) for pid in workers)
-    if kind == "batch":
-        assert os.listdir(out) == ["summary.csv"]
+    if kind.startswith("batch"):
+        assert [name for name in os.listdir(out) if not name.startswith("case")] == ["summary.csv"]
+        for name in os.listdir(out):  # complete case folders only
+            assert name == "summary.csv" or "report.json" in os.listdir(out / name)
         statuses = (out / "summary.csv").read_text()
         assert "interrupted" in statuses
     else:
