@@ -10,13 +10,20 @@ set(MODULE_NAME CurvedSections)
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
+  ${MODULE_NAME}Lib/AutoUpdate.py
+  ${MODULE_NAME}Lib/CrossSectionLogic.py
   ${MODULE_NAME}Lib/Errors.py
   ${MODULE_NAME}Lib/Logic.py
   ${MODULE_NAME}Lib/Phantom.py
+  ${MODULE_NAME}Lib/Request.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
   ${MODULE_NAME}Lib/cli/Cli.py
+  ${MODULE_NAME}Lib/cli/CrossSectionsCommand.py
+  ${MODULE_NAME}Lib/cli/CrossSectionsOptions.py
   ${MODULE_NAME}Lib/cli/Demo.py
+  ${MODULE_NAME}Lib/cli/Options.py
+  ${MODULE_NAME}Lib/cli/Run.py
   ${MODULE_NAME}Lib/compute/__init__.py
   ${MODULE_NAME}Lib/compute/Backend.py
   ${MODULE_NAME}Lib/compute/DistortionKernels.py
@@ -25,27 +32,47 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/compute/SurfaceKernels.py
   ${MODULE_NAME}Lib/compute/Threads.py
   ${MODULE_NAME}Lib/files/__init__.py
+  ${MODULE_NAME}Lib/files/CrossSectionOutputs.py
   ${MODULE_NAME}Lib/files/FileIO.py
   ${MODULE_NAME}Lib/files/Inputs.py
   ${MODULE_NAME}Lib/files/Outputs.py
+  ${MODULE_NAME}Lib/files/ProfilePlot.py
   ${MODULE_NAME}Lib/files/SceneBundle.py
   ${MODULE_NAME}Lib/geometry/__init__.py
   ${MODULE_NAME}Lib/geometry/CoonsSurface.py
+  ${MODULE_NAME}Lib/geometry/CrossSections.py
   ${MODULE_NAME}Lib/geometry/Curves.py
   ${MODULE_NAME}Lib/geometry/Distortion.py
-  ${MODULE_NAME}Lib/geometry/Flattening.py
+  ${MODULE_NAME}Lib/geometry/Lumen.py
   ${MODULE_NAME}Lib/geometry/Mapping.py
   ${MODULE_NAME}Lib/geometry/RuledSurface.py
+  ${MODULE_NAME}Lib/geometry/flattening/__init__.py
+  ${MODULE_NAME}Lib/geometry/flattening/Blocks.py
+  ${MODULE_NAME}Lib/geometry/flattening/Compiled.py
+  ${MODULE_NAME}Lib/geometry/flattening/CutPoints.py
+  ${MODULE_NAME}Lib/geometry/flattening/CutSearch.py
+  ${MODULE_NAME}Lib/geometry/flattening/Flatten.py
+  ${MODULE_NAME}Lib/geometry/flattening/FoldedCuts.py
+  ${MODULE_NAME}Lib/geometry/flattening/Lines.py
+  ${MODULE_NAME}Lib/geometry/flattening/PlaneCuts.py
+  ${MODULE_NAME}Lib/geometry/flattening/Raster.py
+  ${MODULE_NAME}Lib/geometry/flattening/ReferenceCurve.py
   ${MODULE_NAME}Lib/mrml/__init__.py
   ${MODULE_NAME}Lib/mrml/Measurement.py
   ${MODULE_NAME}Lib/mrml/MrmlAdapters.py
   ${MODULE_NAME}Lib/sampling/__init__.py
   ${MODULE_NAME}Lib/sampling/Sampling.py
   ${MODULE_NAME}Lib/views/__init__.py
+  ${MODULE_NAME}Lib/views/FlattenedViewLink.py
+  ${MODULE_NAME}Lib/views/SectionInputs.py
   ${MODULE_NAME}Lib/views/WidgetSupport.py
   ${MODULE_NAME}Gui/__init__.py
   ${MODULE_NAME}Gui/Parameters.py
   ${MODULE_NAME}Gui/ModuleLogic.py
+  ${MODULE_NAME}Gui/CurveList.py
+  ${MODULE_NAME}Gui/Computing.py
+  ${MODULE_NAME}Gui/FlattenedView.py
+  ${MODULE_NAME}Gui/MeasurementPanel.py
   ${MODULE_NAME}Gui/Widget.py
   ${MODULE_NAME}Gui/SelfTest.py
   )

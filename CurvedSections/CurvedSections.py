@@ -5,7 +5,8 @@ CurvedSectionsLib (usable without Slicer) computes the sections (Logic), measure
 what the widget does with MRML nodes (WidgetSupport: layout, parameters, clicks in the flattened view,
 display helpers, when auto-update recomputes), tested without Slicer. CurvedSectionsGui holds what needs the
 Slicer application: the parameter node (Parameters), the module logic handing it to the library
-(ModuleLogic), the panel (Widget: qt wiring, timers, dialogs) and the self-test (SelfTest). This file holds
+(ModuleLogic), the panel (Widget, with its parts CurveList, Computing, FlattenedView and MeasurementPanel: qt
+wiring, timers, dialogs) and the self-test (SelfTest). This file holds
 the module description and puts in its namespace the names Slicer looks up there: CurvedSectionsWidget
 (whose Reload reloads both packages first), CurvedSectionsLogic and CurvedSectionsTest.
 """
@@ -34,14 +35,23 @@ HOMEPAGE = "https://github.com/curved-sections/SlicerCurvedSections"
 # button of developer mode: the library first, then the user interface, which imports it; Slicer then reads
 # this file again. Testing/test_SlicerModuleFiles.py checks both orders and that every file is listed.
 LIBRARY_PACKAGE = "CurvedSectionsLib"
-LIBRARY_SUBMODULES = ["Errors", "compute.Backend", "compute.SamplingKernels", "compute.FlatteningKernels",
-                      "compute.DistortionKernels", "compute.SurfaceKernels", "compute.Threads",
-                      "sampling.Sampling", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
-                      "geometry.CoonsSurface", "geometry.Flattening", "geometry.Distortion", "Phantom",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Inputs", "files.Outputs",
-                      "files.SceneBundle", "Logic", "views.WidgetSupport", "cli.Cli", "cli.Batch", "cli.Demo"]
+LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "compute.SamplingKernels",
+                      "compute.FlatteningKernels", "compute.DistortionKernels", "compute.SurfaceKernels",
+                      "compute.Threads", "geometry.Curves", "geometry.Mapping", "geometry.RuledSurface",
+                      "geometry.CoonsSurface", "geometry.Distortion", "geometry.CrossSections", "geometry.Lumen",
+                      "geometry.flattening.Compiled", "geometry.flattening.Blocks",
+                      "geometry.flattening.ReferenceCurve", "geometry.flattening.CutSearch",
+                      "geometry.flattening.Lines", "geometry.flattening.FoldedCuts",
+                      "geometry.flattening.PlaneCuts", "geometry.flattening.CutPoints",
+                      "geometry.flattening.Raster", "geometry.flattening.Flatten", "sampling.Sampling", "Phantom",
+                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Outputs",
+                      "files.CrossSectionOutputs", "files.Inputs", "files.ProfilePlot", "files.SceneBundle",
+                      "Logic", "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink",
+                      "views.SectionInputs", "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options",
+                      "cli.Run", "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
-GUI_SUBMODULES = ["Parameters", "ModuleLogic", "Widget", "SelfTest"]
+GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
+                  "Widget", "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]
@@ -57,7 +67,8 @@ class CurvedSections(ScriptedLoadableModule):
         ScriptedLoadableModule.__init__(self, parent)
         self.parent.title = _("Curved Sections")
         self.parent.categories = [translate("qSlicerAbstractCoreModule", "Utilities")]
-        self.parent.dependencies = []
+        # The panel places curves with the Markups module's widgets and jumps the slice views with its logic.
+        self.parent.dependencies = ["Markups"]
         self.parent.contributors = ["CurvedSections developers"]
         self.parent.helpText = _("""
 <p>Cuts a volume with a curved surface and unrolls the surface into a flat image, on which distances are
@@ -85,7 +96,9 @@ is released.</li>
 distortion (angular distortion, area ratio or length ratio across the lines), where the reference curve and
 plane orientation put it.</li>
 <li>Click in view F: the slice views jump to that point in the patient (Shift + move works too). Moving the
-crosshair in the slice views marks the point on view F when it is on the section.</li>
+crosshair in the slice views marks the point on view F when it is on the section. While another module is
+shown, view F moves nothing and nothing recomputes; back in this module, inputs changed meanwhile (points
+moved in the Markups module) are recomputed with Auto-update on.</li>
 <li><b>Measure</b>: select or create a point list, line or curve and place it on view F: points show their 3D
 coordinates, lines and curves their length in the image and along the surface.</li>
 </ol>

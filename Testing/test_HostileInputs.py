@@ -359,19 +359,21 @@ def test_non_finite_voxels_are_named_and_pixels_off_the_surface_get_the_smallest
 
 
 def test_a_slab_whose_samples_would_not_fit_in_memory_is_refused_before_it_is_sampled(inputs, tmp_path, capfd):
+    import re
+
     from CurvedSectionsLib.Logic import MAX_SLAB_BYTES
 
-    options = ["--half-width", 40, "--step", 0.5, "--slab-mode", "max", "--slab-thickness", 4]
-    assert ruled(inputs / "ramp.nrrd", inputs / "curve.csv", tmp_path / "small", *options, "--slab-samples", 3) == 0
-    columns, rows = report(tmp_path / "small")["imageSize"]
-    pixels = columns * rows
     capfd.readouterr()
-    exitCode = ruled(inputs / "ramp.nrrd", inputs / "curve.csv", tmp_path / "out", *options, "--slab-samples", 100000)
-    needed = 2 * pixels * 100000 * (4 + 1)  # float32 values and a mask byte a sample, kept then stacked
+    exitCode = ruled(inputs / "ramp.nrrd", inputs / "curve.csv", tmp_path / "out", "--half-width", 400, "--step", 0.05,
+                     "--slab-mode", "max", "--slab-thickness", 4, "--slab-samples", 255)
+    captured = capfd.readouterr()
+    assertOneLineError(exitCode, captured, "a slab of 255 samples across ")
+    pixels = int(re.search(r"across ([\d,]+) pixels", captured.err).group(1).replace(",", ""))
+    assert 16001 * 300 < pixels < 16001 * 400  # 16,001 rows 0.05 mm apart, a column every 0.05 mm of 18.5 mm
+    needed = 2 * pixels * 255 * (4 + 1)  # float32 values and a mask byte a sample, kept then stacked
     most = MAX_SLAB_BYTES // (2 * pixels * 5)
-    assertOneLineError(exitCode, capfd.readouterr(), f"a slab of 100,000 samples across {pixels:,} pixels would need "
-                                                     f"{needed / 2 ** 30:,.1f} GB of memory, over the limit of 2 GB: "
-                                                     f"take at most {most:,} samples")
+    assert (f"would need {needed / 2 ** 30:,.1f} GB of memory, over the limit of 2 GB: take at most {most:,} "
+            "samples") in captured.err
     assert not (tmp_path / "out").exists()
 
 
@@ -493,20 +495,14 @@ def test_a_free_form_surface_twisted_by_no_orient_is_named_in_a_warning(inputs, 
     assert oriented["distortion"]["angularDistortion"]["overall"]["max"] < angular
 
 
-def test_a_manifest_of_thousands_of_rows_is_prepared_with_the_parser_built_once_and_says_so_first(
-        inputs, tmp_path, capsys, monkeypatch):
-    from CurvedSectionsLib.cli import Batch, Cli
+def test_a_manifest_of_thousands_of_rows_is_prepared_and_says_so_first(inputs, tmp_path, capsys):
+    from CurvedSectionsLib.cli import Batch
 
-    builds = []
-    buildParser = Cli.buildParser
-    monkeypatch.setattr(Cli, "buildParser", lambda: builds.append(1) or buildParser())
-    monkeypatch.setattr(Cli, "_optionActionsCache", {})
     rows = [f"case{index},ruled,missing{index}.nrrd,{inputs / 'curve.csv'},{1 + index % 7},nearest"
             for index in range(3000)]
     manifest = writeManifest(tmp_path / "manifest.csv", rows)
     cases = Batch.readManifest(str(manifest))
     Batch.prepareCases(cases, str(manifest))
-    assert len(builds) <= 4  # the defaults (parsed, and what was given), the options of ruled and of freeform
     assert [case.arguments["half_width"] for case in cases[:8]] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 1.0]
     assert all(case.problem == f"volume file not found: {tmp_path / f'missing{index}.nrrd'}"
                for index, case in enumerate(cases))

@@ -19,7 +19,7 @@ from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, OVERLAY_UNCOVERED
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import SectionLogic, RuledSectionParameters
-from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, addCurve, addNode, ijkToRasMatrix, nodesByClass
 from CurvedSectionsLib.Phantom import aortaTreeBoundaryCurves_RAS
 
 
@@ -91,7 +91,7 @@ def test_the_layout_shows_the_3d_view_the_patient_slice_views_and_the_flattened_
     layoutNode = layoutLogic.GetLayoutNode()
     layoutId = WidgetSupport.registerLayout(layoutNode)
     layoutNode.SetViewArrangement(layoutId)
-    views = {node.GetLayoutName(): node for node in scene.GetNodesByClass("vtkMRMLAbstractViewNode")}
+    views = {node.GetLayoutName(): node for node in nodesByClass(scene, "vtkMRMLAbstractViewNode")}
     assert {"1", "Red", "Yellow", "Green", WidgetSupport.FLATTENED_VIEW_NAME} <= set(views)
     assert views["1"].IsA("vtkMRMLViewNode")
     flattened = views[WidgetSupport.FLATTENED_VIEW_NAME]
@@ -130,6 +130,18 @@ def test_ruled_parameters_are_the_parameter_node_values(a_scene):
     assert WidgetSupport.ruledSectionParameters(p) == RuledSectionParameters(
         rotationDeg=30.0, halfWidthMm=12.5, stepMm=0.5, interpolation="cubic", slabMode="max", slabThicknessMm=4.0,
         slabSampleCount=5)
+
+
+def test_the_parameters_and_curves_follow_the_section_type_of_the_parameter_node(a_scene, an_aorta_curve_node):
+    p = aParameterNode(a_scene, stepMm=0.5, halfWidthMm=12.5, gridSpacingMm=5.0, inputCurve=an_aorta_curve_node)
+    assert WidgetSupport.sectionParameters(p) == RuledSectionParameters(halfWidthMm=12.5, stepMm=0.5,
+                                                                         slabThicknessMm=5.0)
+    assert WidgetSupport.sectionCurves(p) == [an_aorta_curve_node]
+    p.sectionType = SectionType.freeform
+    parameters = WidgetSupport.sectionParameters(p, a_scene, preview=True)
+    assert type(parameters).__name__ == "FreeformSectionParameters" and parameters.preview
+    assert parameters.stepMm == 0.5 and parameters.gridSpacingMm == 5.0 and parameters.planeNormal_RAS is None
+    assert WidgetSupport.sectionCurves(p) == list(p.inputCurves)
 
 
 def test_the_plane_normal_comes_from_the_markups_plane_or_the_slice_view_or_is_automatic(a_scene):
@@ -447,6 +459,78 @@ def test_patient_nodes_are_hidden_in_the_flattened_view_and_flattened_markups_sh
     assert drawn.GetDisplayNode().GetViewNodeIDs() == (a_flattened_view.GetID(),)
 
 
+def test_a_view_added_later_shows_the_nodes_hidden_in_the_flattened_view_only(
+        a_scene, an_aorta_curve_node, a_flattened_view):
+    red = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    follower = WidgetSupport.NewViewFollower(a_scene)
+    try:
+        WidgetSupport.hideInView(an_aorta_curve_node, a_flattened_view.GetID())
+        surface = addNode(a_scene, "vtkMRMLModelNode", "surface")
+        surface.CreateDefaultDisplayNodes()
+        WidgetSupport.hideInView(surface, a_flattened_view.GetID())
+        drawn = addNode(a_scene, "vtkMRMLMarkupsLineNode", "drawn")
+        WidgetSupport.showOnlyInView(drawn, a_flattened_view.GetID())
+        chosen = addNode(a_scene, "vtkMRMLMarkupsCurveNode", "shown in red only")
+        chosen.CreateDefaultDisplayNodes()
+        chosen.GetDisplayNode().SetViewNodeIDs([red.GetID()])
+        WidgetSupport.hideInView(chosen, a_flattened_view.GetID())
+        # A layout with more views: a 3D view and a slice view created after the node was hidden.
+        threeD = a_scene.AddNewNodeByClass("vtkMRMLViewNode")
+        compare = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
+        for node in (an_aorta_curve_node, surface):
+            assert set(node.GetDisplayNode().GetViewNodeIDs()) == {red.GetID(), threeD.GetID(), compare.GetID()}
+        assert drawn.GetDisplayNode().GetViewNodeIDs() == (a_flattened_view.GetID(),)  # F only, still
+        assert chosen.GetDisplayNode().GetViewNodeIDs() == (red.GetID(),)  # the user's choice, kept
+        # Hidden in a second view: neither is shown there, and later views still show it.
+        WidgetSupport.hideInView(an_aorta_curve_node, compare.GetID())
+        later = a_scene.AddNewNodeByClass("vtkMRMLSliceNode")
+        assert set(an_aorta_curve_node.GetDisplayNode().GetViewNodeIDs()) == {red.GetID(), threeD.GetID(),
+                                                                              later.GetID()}
+    finally:
+        follower.stop()
+    afterStop = a_scene.AddNewNodeByClass("vtkMRMLViewNode")
+    assert afterStop.GetID() not in an_aorta_curve_node.GetDisplayNode().GetViewNodeIDs()
+
+
+def test_the_views_hidden_in_are_saved_with_the_display_node(a_scene, an_aorta_curve_node, a_flattened_view):
+    a_scene.AddNewNodeByClass("vtkMRMLViewNode")
+    WidgetSupport.hideInView(an_aorta_curve_node, a_flattened_view.GetID())
+    displayNode = an_aorta_curve_node.GetDisplayNode()
+    assert WidgetSupport.hiddenViews(displayNode) == {a_flattened_view.GetID()}
+    # In a scene loaded later, a view added then shows it too (the attribute travels with the scene).
+    WidgetSupport.showInNewView(a_scene, a_scene.AddNewNodeByClass("vtkMRMLSliceNode"))
+    assert len(displayNode.GetViewNodeIDs()) == 2
+
+
+class CollectionRecordingScene(slicer.vtkMRMLScene):
+    """A real scene that keeps the collections GetNodesByClass hands out, to check who releases them."""
+
+    def __init__(self):
+        super().__init__()
+        self.collections = []
+
+    def GetNodesByClass(self, className):
+        collection = super().GetNodesByClass(className)
+        self.collections.append(collection)
+        return collection
+
+
+def test_the_collections_of_nodes_by_class_are_released(a_small_phantom):
+    scene = CollectionRecordingScene()
+    flattened = scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    flattened.SetLayoutName("NotNamedById")
+    scene.AddNewNodeByClass("vtkMRMLViewNode")
+    curve = addCurve(scene, a_small_phantom.aortaControlPoints_RAS, "Aorta")
+    assert nodesByClass(scene, "vtkMRMLSliceNode") == [flattened]
+    assert WidgetSupport.sliceNodeByName(scene, "NotNamedById") is flattened
+    assert len(WidgetSupport.viewNodeIds(scene)) == 2
+    WidgetSupport.hideInView(curve, flattened.GetID())
+    WidgetSupport.showInNewView(scene, scene.AddNewNodeByClass("vtkMRMLViewNode"))
+    assert len(scene.collections) >= 6
+    # Only the test's own reference is left: the collection goes with it (not leaked, as it was).
+    assert [collection.GetReferenceCount() for collection in scene.collections] == [1] * len(scene.collections)
+
+
 def test_the_input_volume_fills_only_patient_views_that_show_nothing(a_scene, a_phantom_volume_node):
     composites = {}
     for name in ("Red", "Yellow"):
@@ -459,82 +543,3 @@ def test_the_input_volume_fills_only_patient_views_that_show_nothing(a_scene, a_
     WidgetSupport.showVolumeInEmptyViews(a_scene, a_phantom_volume_node)
     assert composites["Red"].GetBackgroundVolumeID() == a_phantom_volume_node.GetID()
     assert composites["Yellow"].GetBackgroundVolumeID() == other.GetID()
-
-
-# --- Auto-update ---------------------------------------------------------------------------
-
-
-def test_every_change_restarts_the_timer_while_sections_are_fast():
-    policy = WidgetSupport.AutoUpdatePolicy()
-    assert policy.delayMs == 150
-    policy.finished(0.05)
-    policy.dragStarted("curve")
-    assert policy.inputChanged() and policy.pending
-    policy.started()
-    assert not policy.pending
-
-
-def test_a_long_burst_of_changes_is_computed_meanwhile_as_a_dragged_slider_needs():
-    """A debounce for short bursts (a value typed), a throttle once a burst has lasted maxWaitMs (a slider held
-    and moved): the running timer is then left to fire, and the next burst starts after the section."""
-    now = [0.0]
-    policy = WidgetSupport.AutoUpdatePolicy(delayMs=150, maxWaitMs=300, clock=lambda: now[0])
-    policy.finished(0.04)
-    restarts = []
-    for step in range(20):  # a change every 20 ms for 0.4 s
-        now[0] = 0.02 * step
-        restarts.append(policy.inputChanged(timerActive=step > 0))
-    assert all(restarts[:15]) and not any(restarts[15:])  # restarted until 0.3 s into the burst, then left running
-    policy.started()
-    policy.finished(0.04)
-    now[0] = 0.5
-    assert policy.inputChanged(timerActive=False)  # the next change starts a new burst
-    now[0] = 0.6
-    assert policy.inputChanged(timerActive=True)  # 0.1 s into it: restarted again
-    # slow sections keep waiting for the end of the burst
-    policy.started()
-    policy.finished(2.0)
-    for step in range(20):
-        now[0] = 1.0 + 0.02 * step
-        assert policy.inputChanged(timerActive=step > 0)
-
-
-def test_slow_sections_wait_for_the_end_of_the_drag():
-    policy = WidgetSupport.AutoUpdatePolicy(slowSeconds=0.5)
-    policy.finished(2.0)
-    policy.dragStarted("curve A")
-    policy.dragStarted("curve B")
-    assert not policy.inputChanged() and policy.pending
-    assert not policy.dragEnded("curve A")  # curve B is still dragged
-    assert policy.dragEnded("curve B")
-    assert policy.inputChanged()  # no drag: at once
-
-
-def test_while_a_point_is_dragged_a_running_timer_keeps_running_and_sections_are_previews():
-    """A throttle, not a debounce, while dragging: the section follows the mouse at most delayMs behind it."""
-    policy = WidgetSupport.AutoUpdatePolicy()
-    policy.finished(0.05)
-    assert not policy.preview and policy.inputChanged(timerActive=True)  # no drag: every change restarts it
-    assert policy.timerDelayMs == 150
-    policy.dragStarted("curve")
-    assert policy.preview and policy.timerDelayMs == 50
-    assert policy.inputChanged(timerActive=False)  # the first change of the drag starts the timer
-    assert not policy.inputChanged(timerActive=True) and policy.pending  # the next ones leave it running
-    policy.started(preview=policy.preview)
-    policy.finished(0.05)
-    assert policy.previewShown and not policy.pending
-    assert policy.dragEnded("curve")  # no change since, but the outputs hold a preview: the full section follows
-    assert not policy.preview
-    policy.started(preview=policy.preview)
-    assert not policy.previewShown
-    policy.dragStarted("curve")
-    assert not policy.dragEnded("curve")  # nothing changed, no preview shown: nothing to compute
-
-
-def test_a_drag_without_changes_computes_nothing_and_cancel_drops_a_pending_update():
-    policy = WidgetSupport.AutoUpdatePolicy()
-    policy.dragStarted(1)
-    assert not policy.dragEnded(1)
-    policy.inputChanged()
-    policy.cancel()
-    assert not policy.pending

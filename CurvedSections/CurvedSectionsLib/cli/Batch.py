@@ -1,13 +1,13 @@
 """`curved-sections batch`: one section per row of a CSV manifest, each case in its own folder.
 
 The manifest has a header line and one case a row. Columns: ``case`` (the case id, also its folder name:
-letters, digits, ``.``, ``_``, ``-``), ``type`` (ruled or freeform), ``volume`` (file or DICOM folder),
+letters, digits, ``.``, ``_``, ``-``), ``type`` (ruled, freeform or cross-sections), ``volume`` (file or DICOM folder),
 ``curves`` (curve files separated by ``;``, in order), and optionally any option of the single commands
 under its long name (``half-width``, ``step``, ``interpolation``, ``series-uid``, ``curve-coordinates``,
 ``format``, ``scene``, ...). Empty cells are not set; relative paths are relative to the manifest's folder.
 Options come from the defaults, then the batch's --config file, then the row.
 
-Each case runs the code of the single commands (Cli.runSection) in a worker process into a hidden
+Each case runs the code of the single commands (Run.runSection) in a worker process into a hidden
 staging folder in DIR, which is renamed to DIR/<case>/ once every file is written: a case folder is
 there complete or not at all, whatever happens to the run. DIR/summary.csv (rewritten, atomically,
 after every case) gives each case's status (ok, skipped, failed, pending, interrupted), curve lengths,
@@ -18,14 +18,13 @@ Cases run through a concurrent.futures executor: a ProcessPoolExecutor of --jobs
 need CurvedSections installed and the files under the same paths; run them with one thread each,
 ``dask worker ADDRESS --nthreads 1``). Both run the same function, runCase, on the same tasks.
 A case that fails is recorded and the others go on; a worker process that dies is replaced and its case
-tried once more. Exit code: 0 when no case failed, 1 (Cli.EXIT_CASES_FAILED) when one or more did.
+tried once more. Exit code: 0 when no case failed, 1 (Run.EXIT_CASES_FAILED) when one or more did.
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import copy
 import csv
 import dataclasses
 import io
@@ -41,12 +40,15 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import Cli
+from CurvedSectionsLib.cli import CrossSectionsCommand, Options, Run
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 SUMMARY_FILE = "summary.csv"
 SUMMARY_COLUMNS = ("case", "type", "status", "error", "curveLengthsMm", "imageColumns", "imageRows",
                    "sectionSeconds", "caseSeconds", "warnings", "folder")
+# cross-sections cases with lumen measures: the smallest and largest lumen area and where along the curve they are
+LUMEN_SUMMARY_COLUMNS = ("minAreaMm2", "minAreaArcLengthMm", "maxAreaMm2", "maxAreaArcLengthMm")
+SUMMARY_COLUMNS = SUMMARY_COLUMNS[:-2] + LUMEN_SUMMARY_COLUMNS + SUMMARY_COLUMNS[-2:]
 REQUIRED_COLUMNS = ("case", "type", "volume", "curves")
 STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, renamed to DIR/<case> when complete
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
@@ -93,17 +95,19 @@ def readManifest(path: str) -> list[BatchCase]:
     if missing:
         raise CurvedSectionsError(f"manifest {path} has no column {', '.join(missing)} (its columns: "
                                   f"{', '.join(numbered[0][1])}); needed: {', '.join(REQUIRED_COLUMNS)}")
-    duplicated = sorted({name for name in header if header.count(name) > 1 and name})
+    keys = [name if name in REQUIRED_COLUMNS else Options.optionKey(name) for name in header]  # half_width: half-width
+    duplicated = sorted({name for name, key in zip(header, keys) if keys.count(key) > 1 and name})
     if duplicated:
         raise CurvedSectionsError(f"manifest {path} has the column {', '.join(duplicated)} twice")
-    known = set(Cli._optionActions("ruled")) | set(Cli._optionActions("freeform"))
+    known = set().union(*(Options.optionActions(command) for command in Options.SECTION_COMMANDS))
     for name in header:
         if name in ("case", "type", "curves") or not name:
             continue
-        if Cli.optionKey(name) in _BATCH_OPTIONS:
+        if Options.optionKey(name) in _BATCH_OPTIONS:
             raise CurvedSectionsError(f"manifest {path}: column {name} is set for the whole batch, not per case")
-        if Cli.optionKey(name) not in known:
-            raise CurvedSectionsError(f"manifest {path}: column {name} is no option of ruled or freeform")
+        if Options.optionKey(name) not in known:
+            raise CurvedSectionsError(f"manifest {path}: column {name} is no option of "
+                                      f"{', '.join(Options.SECTION_COMMANDS[:-1])} or {Options.SECTION_COMMANDS[-1]}")
     cases, seen = [], {}
     for number, row in numbered[1:]:
         if len(row) > len(header) and any(cell.strip() for cell in row[len(header):]):
@@ -137,28 +141,22 @@ def _missingInput(arguments: argparse.Namespace) -> str | None:
             return f"curve file not found: {path}"
         if os.path.isdir(path):
             return f"curve file {path} is a folder"
-    return None
+    return CrossSectionsCommand.missingInput(arguments) if hasattr(arguments, "lumen_threshold") else None
 
 
 def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
     """Resolves each case's options (defaults, the layers, then the row) and checks that its files exist;
     what is wrong with a case goes into its problem, and the case will not run."""
     manifestFolder = os.path.dirname(os.path.abspath(manifestPath))
-    defaults = {}  # by command: Cli.resolveSectionArguments([command]), parsed once (15 ms each time)
     for case in cases:
-        if case.command not in Cli.SECTION_COMMANDS:
-            case.problem = f"type must be ruled or freeform, got {case.command or 'nothing'!r}"
+        if case.command not in Options.SECTION_COMMANDS:
+            case.problem = (f"type must be one of {', '.join(Options.SECTION_COMMANDS)}, "
+                            f"got {case.command or 'nothing'!r}")
             continue
         source = "manifest"
         try:
-            if case.command not in defaults:
-                defaults[case.command] = Cli.resolveSectionArguments([case.command])
-            arguments = copy.copy(defaults[case.command])
-            for layerSource, mapping, baseFolder, strict in [*layers, (source, case.options, manifestFolder, True)]:
-                # as resolveSectionArguments does
-                for dest, value in Cli.optionsFromMapping(case.command, mapping, layerSource, baseFolder,
-                                                          strict).items():
-                    setattr(arguments, dest, value)
+            arguments = Options.resolveSectionArguments(
+                [case.command], list(layers) + [(source, case.options, manifestFolder, True)])
             if not arguments.volume:
                 raise CurvedSectionsError("no volume given")
             if not arguments.curve:
@@ -173,10 +171,7 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
 
 def caseInputs(case: BatchCase) -> list[str]:
     """The files (and DICOM folders) a prepared case reads."""
-    if case.arguments is None:
-        return []
-    curves = case.arguments["curve"]
-    return [case.arguments["volume"], *([curves] if isinstance(curves, str) else curves)]
+    return [] if case.arguments is None else Run.inputPaths(argparse.Namespace(**case.arguments))
 
 
 def _refuseInputsAmongOutputs(outDir: str, inputPaths: list[str]) -> None:
@@ -212,7 +207,10 @@ def _inputInCaseFolder(caseFolder: str, foldersHoldingInputs: dict) -> str | Non
 def expectedFiles(case: BatchCase) -> tuple:
     from CurvedSectionsLib.files.Outputs import sectionFileNames
 
-    return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"])
+    if case.command == CrossSectionsCommand.COMMAND:
+        return CrossSectionsCommand.fileNames(argparse.Namespace(**case.arguments))
+    rotations = ("rotations.nrrd",) if case.arguments.get("rotations") is not None else ()
+    return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"]) + rotations
 
 
 def changesSinceComputed(case: BatchCase, folder: str) -> list[str]:
@@ -223,8 +221,10 @@ def changesSinceComputed(case: BatchCase, folder: str) -> list[str]:
             recorded = json.load(file).get("computedFrom")
     except (OSError, ValueError, AttributeError):
         recorded = None
-    current = Cli.computedFrom(case.command, argparse.Namespace(**case.arguments))
+    current = Run.computedFrom(case.command, argparse.Namespace(**case.arguments))
     if not isinstance(recorded, dict):
+        if case.command == CrossSectionsCommand.COMMAND:
+            return []  # its report does not record it: complete is as far as can be told
         return ["its inputs and options (not recorded)"]
     if recorded.get("command") != current["command"]:
         return [f"type {recorded.get('command')} -> {current['command']}"]
@@ -266,9 +266,12 @@ class _CollectedWarnings(logging.Handler):
 def _reportFields(report: dict) -> dict:
     lengths = ([curve["lengthMm"] for curve in report["curves"]] if "curves" in report
                else [report["curveLengthMm"]])
-    columns, rows = report["imageSize"]
-    return {"curveLengthsMm": ";".join(f"{length:.2f}" for length in lengths), "imageColumns": columns,
-            "imageRows": rows, "sectionSeconds": round(float(report["seconds"]), 3)}
+    columns, rows = report["imageSize"][:2]
+    fields = {"curveLengthsMm": ";".join(f"{length:.2f}" for length in lengths), "imageColumns": columns,
+              "imageRows": rows, "sectionSeconds": round(float(report["seconds"]), 3)}
+    lumen = report.get("lumen") or {}
+    fields.update({name: round(float(lumen[name]), 3) for name in LUMEN_SUMMARY_COLUMNS if name in lumen})
+    return fields
 
 
 def _moveInPlace(stagingFolder: str, caseFolder: str, overwrite: bool) -> None:
@@ -296,13 +299,13 @@ def runCase(task: dict) -> dict:
     collected = _CollectedWarnings()
     logging.getLogger().addHandler(collected)
     if not task.get("debug"):
-        Cli._quietVtk()
+        Run.quietVtk()
     stagingFolder = os.path.join(task["outDir"], f"{STAGING_PREFIX}{task['case']}-{uuid.uuid4().hex[:12]}")
     try:
         os.mkdir(stagingFolder)
         arguments = argparse.Namespace(**task["arguments"])
         arguments.out, arguments.overwrite = caseFolder, False
-        report = Cli.runSection(task["command"], arguments, writeFolder=stagingFolder)
+        report = Run.runSection(task["command"], arguments, writeFolder=stagingFolder)
         _moveInPlace(stagingFolder, caseFolder, task["overwrite"])
         outcome.update(status="ok", **_reportFields(report))
         collected.messages += [warning for warning in report.get("warnings", [])  # unless already logged
@@ -559,7 +562,7 @@ def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: Non
                                "folder": os.path.join(task["outDir"], task["case"])}
                 record(outcome)
         except BaseException:  # Ctrl-C: cancel what has not started and end what runs
-            Cli.ignoreStopSignals()  # a second Ctrl-C changes nothing: the cleanup takes a second or two
+            Run.ignoreStopSignals()  # a second Ctrl-C changes nothing: the cleanup takes a second or two
             _stopWorkers(executor)  # the pool then fails the futures left (cancelled first, it would raise on them)
             raise
         executor.shutdown(wait=True)
@@ -620,7 +623,7 @@ def runBatch(arguments) -> int:
     if not arguments.quiet:
         sys.stdout.write(f"{len(cases)} cases in {manifestPath}; checking their inputs\n")
         sys.stdout.flush()
-    layers = [Cli.configLayer(arguments.config, strict=False)] if arguments.config else []
+    layers = [Options.configLayer(arguments.config, strict=False)] if arguments.config else []
     prepareCases(cases, arguments.manifest, layers)
     inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
     inputPaths += [path for case in cases for path in caseInputs(case)]
@@ -649,7 +652,7 @@ def runBatch(arguments) -> int:
         try:
             _runCases(tasks, executors, record, progress.tick)
         except KeyboardInterrupt:
-            Cli.ignoreStopSignals()
+            Run.ignoreStopSignals()
             _removeStagingFolders(outDir)  # the workers have ended
             for task in tasks:
                 outcomes.setdefault(task["case"], {"case": task["case"], "type": task["command"],
@@ -666,4 +669,4 @@ def runBatch(arguments) -> int:
                    f"in {_duration(time.monotonic() - started)}"
                    + (f" (failed: {', '.join(failedCases)})" if failedCases else "")
                    + f"; summary: {os.path.join(outDir, SUMMARY_FILE)}")
-    return Cli.EXIT_CASES_FAILED if failedCases else 0
+    return Run.EXIT_CASES_FAILED if failedCases else 0
