@@ -18,6 +18,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Request.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
+  ${MODULE_NAME}Lib/cli/CaseFolders.py
   ${MODULE_NAME}Lib/cli/Cli.py
   ${MODULE_NAME}Lib/cli/CrossSectionsCommand.py
   ${MODULE_NAME}Lib/cli/CrossSectionsOptions.py
@@ -59,6 +60,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/geometry/flattening/ReferenceCurve.py
   ${MODULE_NAME}Lib/mrml/__init__.py
   ${MODULE_NAME}Lib/mrml/Measurement.py
+  ${MODULE_NAME}Lib/mrml/VoxelTypes.py
   ${MODULE_NAME}Lib/mrml/MrmlAdapters.py
   ${MODULE_NAME}Lib/sampling/__init__.py
   ${MODULE_NAME}Lib/sampling/Sampling.py

@@ -44,11 +44,11 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "geometry.flattening.Lines", "geometry.flattening.FoldedCuts",
                       "geometry.flattening.PlaneCuts", "geometry.flattening.CutPoints",
                       "geometry.flattening.Raster", "geometry.flattening.Flatten", "sampling.Sampling", "Phantom",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Outputs",
+                      "mrml.VoxelTypes", "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Outputs",
                       "files.CrossSectionOutputs", "files.Inputs", "files.ProfilePlot", "files.SceneBundle",
                       "Logic", "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink",
                       "views.SectionInputs", "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options",
-                      "cli.Run", "cli.Batch", "cli.Cli", "cli.Demo"]
+                      "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

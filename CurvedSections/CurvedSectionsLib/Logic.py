@@ -23,6 +23,7 @@ import numpy as np
 import slicer
 
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
+from CurvedSectionsLib.mrml import VoxelTypes
 from CurvedSectionsLib.geometry.CoonsSurface import (BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2,
                                                      orientCurves)
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
@@ -311,7 +312,7 @@ class SectionLogic:
         """Says once per volume state that it holds NaN or infinite voxels: pixels sampling them are NaN or
         infinite (shown black or clipped in previews); pixels off the surface or outside the volume get the smallest
         finite value (mrml.fillValue)."""
-        count = mrml.nonFiniteVoxelCount(volumeNode)
+        count = VoxelTypes.nonFiniteVoxelCount(volumeNode)
         key = (volumeNode.GetID(), volumeNode.GetImageData().GetMTime())
         if count and key not in self._nonFiniteWarned:
             self._nonFiniteWarned.add(key)

@@ -40,17 +40,17 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import CrossSectionsCommand, Options, Run
+from CurvedSectionsLib.cli import CaseFolders, CrossSectionsCommand, Options, Run
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
-SUMMARY_FILE = "summary.csv"
+SUMMARY_FILE = CaseFolders.SUMMARY_FILE
 SUMMARY_COLUMNS = ("case", "type", "status", "error", "curveLengthsMm", "imageColumns", "imageRows",
                    "sectionSeconds", "caseSeconds", "warnings", "folder")
 # cross-sections cases with lumen measures: the smallest and largest lumen area and where along the curve they are
 LUMEN_SUMMARY_COLUMNS = ("minAreaMm2", "minAreaArcLengthMm", "maxAreaMm2", "maxAreaArcLengthMm")
 SUMMARY_COLUMNS = SUMMARY_COLUMNS[:-2] + LUMEN_SUMMARY_COLUMNS + SUMMARY_COLUMNS[-2:]
 REQUIRED_COLUMNS = ("case", "type", "volume", "curves")
-STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, renamed to DIR/<case> when complete
+STAGING_PREFIX = CaseFolders.STAGING_PREFIX  # hidden staging folders in DIR, renamed to DIR/<case> when complete
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
                    "section type": "type", "section-type": "type", "curve": "curves"}
 _BATCH_OPTIONS = ("out", "overwrite", "config")  # set for the whole batch, not per case
@@ -169,41 +169,6 @@ def prepareCases(cases: list[BatchCase], manifestPath: str, layers=()) -> None:
         case.arguments = {dest: value for dest, value in values.items() if dest not in ("command", "debug", "verbose")}
 
 
-def caseInputs(case: BatchCase) -> list[str]:
-    """The files (and DICOM folders) a prepared case reads."""
-    return [] if case.arguments is None else Run.inputPaths(argparse.Namespace(**case.arguments))
-
-
-def _refuseInputsAmongOutputs(outDir: str, inputPaths: list[str]) -> None:
-    """The batch replaces summary.csv: it must be no input (the manifest, the config, a case's file)."""
-    summaryPath = os.path.join(outDir, SUMMARY_FILE)
-    if not os.path.exists(summaryPath):
-        return
-    for path in dict.fromkeys(inputPaths):
-        if os.path.exists(path) and os.path.samefile(path, summaryPath):
-            raise CurvedSectionsError(f"the input {path} is {summaryPath}, which the batch writes; inputs are never "
-                                      "replaced: choose another output folder")
-
-
-def _foldersHoldingInputs(inputPaths: list[str]) -> dict:
-    """{real path of a folder: an input it holds, at any depth} (the input itself included, for folders)."""
-    folders = {}
-    for path in dict.fromkeys(inputPaths):
-        folder = os.path.realpath(path)
-        while folder not in folders:
-            folders[folder] = path
-            parent = os.path.dirname(folder)
-            if parent == folder:
-                break
-            folder = parent
-    return folders
-
-
-def _inputInCaseFolder(caseFolder: str, foldersHoldingInputs: dict) -> str | None:
-    """An input inside an existing case folder (which the case would replace as a whole), if any."""
-    return foldersHoldingInputs.get(os.path.realpath(caseFolder))
-
-
 def expectedFiles(case: BatchCase) -> tuple:
     from CurvedSectionsLib.files.Outputs import sectionFileNames
 
@@ -211,40 +176,6 @@ def expectedFiles(case: BatchCase) -> tuple:
         return CrossSectionsCommand.fileNames(argparse.Namespace(**case.arguments))
     rotations = ("rotations.nrrd",) if case.arguments.get("rotations") is not None else ()
     return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"]) + rotations
-
-
-def changesSinceComputed(case: BatchCase, folder: str) -> list[str]:
-    """What changed since the case in folder was computed (report.json's computedFrom): option names, input files;
-    everything ("its inputs and options") where the report does not say what it was computed from."""
-    try:
-        with open(os.path.join(folder, "report.json"), encoding="utf-8") as file:
-            recorded = json.load(file).get("computedFrom")
-    except (OSError, ValueError, AttributeError):
-        recorded = None
-    current = Run.computedFrom(case.command, argparse.Namespace(**case.arguments))
-    if not isinstance(recorded, dict):
-        if case.command == CrossSectionsCommand.COMMAND:
-            return []  # its report does not record it: complete is as far as can be told
-        return ["its inputs and options (not recorded)"]
-    if recorded.get("command") != current["command"]:
-        return [f"type {recorded.get('command')} -> {current['command']}"]
-    before = recorded.get("options") if isinstance(recorded.get("options"), dict) else {}
-    changes = [key for key in sorted(set(before) | set(current["options"]))
-               if before.get(key) != current["options"].get(key)]
-    files = recorded.get("files") if isinstance(recorded.get("files"), dict) else {}
-    changes += [os.path.basename(path) for path in sorted(set(files) | set(current["files"]))
-                if files.get(path) != current["files"].get(path)]
-    return changes
-
-
-def caseIsComplete(folder: str, fileNames) -> bool:
-    """A case folder holds a readable report.json and every file the case writes."""
-    try:
-        with open(os.path.join(folder, "report.json"), encoding="utf-8") as file:
-            json.load(file)
-    except (OSError, ValueError):
-        return False
-    return all(os.path.isfile(os.path.join(folder, name)) for name in fileNames)
 
 
 # --- One case, in a worker ------------------------------------------------------------------------
@@ -274,19 +205,6 @@ def _reportFields(report: dict) -> dict:
     return fields
 
 
-def _moveInPlace(stagingFolder: str, caseFolder: str, overwrite: bool) -> None:
-    """Renames the complete staging folder to the case folder (replacing it only with overwrite)."""
-    if os.path.exists(caseFolder):
-        if not overwrite:
-            raise CurvedSectionsError(f"{caseFolder} already exists; use --overwrite to replace it")
-        oldFolder = stagingFolder + "-old"
-        os.rename(caseFolder, oldFolder)
-        os.rename(stagingFolder, caseFolder)
-        shutil.rmtree(oldFolder, ignore_errors=True)
-    else:
-        os.rename(stagingFolder, caseFolder)
-
-
 def runCase(task: dict) -> dict:
     """Computes one case into DIR/<case>/ (through a staging folder); returns its summary row.
 
@@ -306,7 +224,7 @@ def runCase(task: dict) -> dict:
         arguments = argparse.Namespace(**task["arguments"])
         arguments.out, arguments.overwrite = caseFolder, False
         report = Run.runSection(task["command"], arguments, writeFolder=stagingFolder)
-        _moveInPlace(stagingFolder, caseFolder, task["overwrite"])
+        CaseFolders.moveInPlace(stagingFolder, caseFolder, task["overwrite"])
         outcome.update(status="ok", **_reportFields(report))
         collected.messages += [warning for warning in report.get("warnings", [])  # unless already logged
                                if not any(warning in message for message in collected.messages)]
@@ -451,7 +369,7 @@ def _prepareBatchFolder(outDir: str) -> None:
         os.rmdir(probe)
     except OSError as error:
         raise CurvedSectionsError(f"output folder {outDir} is not writable: {error.strerror}") from None
-    _removeStagingFolders(outDir)  # what a killed run left
+    CaseFolders.removeStagingFolders(outDir)  # what a killed run left
 
 
 def _skippedOutcome(case: BatchCase, caseFolder: str) -> dict:
@@ -527,15 +445,6 @@ def _stopWorkers(executor) -> None:
         executor.shutdown(wait=False)
 
 
-def _removeStagingFolders(outDir: str) -> None:
-    """What an interrupted run left: never under a final name."""
-    for name in os.listdir(outDir):
-        if name.startswith(STAGING_PREFIX) or (name.startswith(f".{SUMMARY_FILE}.")):
-            logging.info("removing %s, left by an interrupted run", name)
-            path = os.path.join(outDir, name)
-            shutil.rmtree(path, ignore_errors=True) if os.path.isdir(path) else os.remove(path)
-
-
 def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: None) -> None:
     """Runs the tasks, calling record(outcome) as each finishes; retries a case whose worker died."""
     attempts = {task["case"]: 0 for task in tasks}
@@ -568,28 +477,17 @@ def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: Non
         executor.shutdown(wait=True)
 
 
-def _caseFolderProblem(caseFolder: str, foldersHoldingInputs: dict) -> str | None:
-    """Why an existing case folder can never be replaced: it is a file, or it holds an input."""
-    if os.path.lexists(caseFolder) and not os.path.isdir(caseFolder):
-        return f"{caseFolder} is a file, not a case folder; it is never replaced: rename the case"
-    inputPath = _inputInCaseFolder(caseFolder, foldersHoldingInputs) if os.path.exists(caseFolder) else None
-    if inputPath is not None:
-        return (f"{caseFolder} holds the input {inputPath}; a case folder is replaced as a whole and inputs never "
-                "are: move the input or rename the case")
-    return None
-
-
 def _planCases(cases: list[BatchCase], outDir: str, arguments, foldersHoldingInputs: dict) -> tuple[dict, list]:
     """(outcomes of the cases that will not run: skipped or failed, tasks of those that will), said on stderr."""
     outcomes, tasks = {}, []
     for case in cases:
         caseFolder = os.path.join(outDir, case.caseId)
         if case.problem is None:
-            case.problem = _caseFolderProblem(caseFolder, foldersHoldingInputs)
+            case.problem = CaseFolders.caseFolderProblem(caseFolder, foldersHoldingInputs)
         if case.problem is None and os.path.exists(caseFolder):
             replace = arguments.overwrite
-            if arguments.resume and caseIsComplete(caseFolder, expectedFiles(case)):
-                changes = changesSinceComputed(case, caseFolder)
+            if arguments.resume and CaseFolders.caseIsComplete(caseFolder, expectedFiles(case)):
+                changes = CaseFolders.changesSinceComputed(case, caseFolder)
                 if not changes:
                     outcomes[case.caseId] = _skippedOutcome(case, caseFolder)
                     continue
@@ -626,11 +524,11 @@ def runBatch(arguments) -> int:
     layers = [Options.configLayer(arguments.config, strict=False)] if arguments.config else []
     prepareCases(cases, arguments.manifest, layers)
     inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
-    inputPaths += [path for case in cases for path in caseInputs(case)]
-    _refuseInputsAmongOutputs(outDir, inputPaths)
+    inputPaths += [path for case in cases for path in CaseFolders.caseInputs(case)]
+    CaseFolders.refuseInputsAmongOutputs(outDir, inputPaths)
     _prepareBatchFolder(outDir)
 
-    outcomes, tasks = _planCases(cases, outDir, arguments, _foldersHoldingInputs(inputPaths))
+    outcomes, tasks = _planCases(cases, outDir, arguments, CaseFolders.foldersHoldingInputs(inputPaths))
     cannotRun = sum(outcome["status"] == "failed" for outcome in outcomes.values())
     if cannotRun:
         sys.stderr.write(f"curved-sections: {cannotRun} of {len(cases)} cases cannot run (see above); "
@@ -653,7 +551,7 @@ def runBatch(arguments) -> int:
             _runCases(tasks, executors, record, progress.tick)
         except KeyboardInterrupt:
             Run.ignoreStopSignals()
-            _removeStagingFolders(outDir)  # the workers have ended
+            CaseFolders.removeStagingFolders(outDir)  # the workers have ended
             for task in tasks:
                 outcomes.setdefault(task["case"], {"case": task["case"], "type": task["command"],
                                                    "status": "interrupted", "folder": os.path.join(outDir, task["case"])})

@@ -26,6 +26,7 @@ from vtk.util import numpy_support
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Curves import mergeCoincidentPoints, thinnedPoints
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
+from CurvedSectionsLib.mrml.VoxelTypes import VECTOR_COMPONENTS
 
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0])
 
@@ -135,7 +136,6 @@ def _checkNiftiIsComplete(path: str, reader: sitk.ImageFileReader) -> None:
                                   f"{expectedBytes:,} its header announces")
 
 
-VECTOR_COMPONENTS = (3, 4)  # as MrmlAdapters.VECTOR_COMPONENTS
 
 
 def checkScalar3dImage(what: str, dimension: int, components: int, labelmap: bool = False) -> None:
