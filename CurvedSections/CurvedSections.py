@@ -46,13 +46,13 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "geometry.flattening.PlaneCuts", "geometry.flattening.CutPoints",
                       "geometry.flattening.Raster", "geometry.flattening.Flatten", "sampling.CompiledPlan",
                       "sampling.Interpolation", "sampling.VtkCubic", "sampling.PointSampling",
-                      "sampling.RuledGridSampling", "sampling.Sampling", "Phantom", "mrml.MrmlAdapters",
-                      "mrml.Measurement", "files.FileIO", "files.Outputs", "files.CrossSectionOutputs",
-                      "files.Inputs", "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks",
-                      "segmentation.Centerline", "segmentation.CenterlineCurves", "Logic", "CrossSectionLogic",
-                      "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
+                      "sampling.RuledGridSampling", "sampling.Sampling", "Phantom", "mrml.VoxelTypes",
+                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Outputs",
+                      "files.CrossSectionOutputs", "files.Inputs", "files.ProfilePlot", "files.SceneBundle",
+                      "segmentation.Masks", "segmentation.Centerline", "segmentation.CenterlineCurves", "Logic",
+                      "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
                       "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
-                      "cli.Options", "cli.Run", "cli.Batch", "cli.Cli", "cli.Demo"]
+                      "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

@@ -23,7 +23,9 @@ import numpy as np
 import slicer
 
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
-from CurvedSectionsLib.geometry.CoonsSurface import BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2
+from CurvedSectionsLib.mrml import VoxelTypes
+from CurvedSectionsLib.geometry.CoonsSurface import (BoundaryCurveCache, CoonsGrid, CoonsSurface, foldWarnings, gridAreaMm2,
+                                                     orientCurves)
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm, validatedPolyline
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, distortionMaps, distortionSummary
 from CurvedSectionsLib.geometry.flattening.Flatten import (
@@ -101,6 +103,22 @@ def _refuseSectionsEntirelyOutside(inside: np.ndarray, volumeNode, curveNames) -
         raise CurvedSectionsError(
             f"the section lies entirely outside the volume {mrml.nodeName(volumeNode)}: no pixel of it samples the "
             f"volume; place {', '.join(curveNames)} on the volume (are they in its coordinate system?)")
+
+
+# Largest memory the samples across a slab may take (they are kept until reduced to one value a pixel)
+MAX_SLAB_BYTES = 2 << 30
+
+
+def _checkSlabMemory(pixelCount: int, sampleCount: int, bytesPerSample: int) -> None:
+    """Refuses a slab whose samples would need more than MAX_SLAB_BYTES, before any is taken: each sample's values
+    and inside mask, kept, then stacked (twice)."""
+    needed = 2 * pixelCount * sampleCount * (bytesPerSample + 1)
+    if needed > MAX_SLAB_BYTES:
+        most = max(1, MAX_SLAB_BYTES // (2 * max(pixelCount, 1) * (bytesPerSample + 1)))
+        raise CurvedSectionsError(
+            f"a slab of {sampleCount:,} samples across {pixelCount:,} pixels would need {needed / 2 ** 30:,.1f} GB of "
+            f"memory, over the limit of {MAX_SLAB_BYTES / 2 ** 30:.0f} GB: take at most {most:,} samples (slab sample "
+            "count) or a coarser step")
 
 
 def _needsGeneralSampling(parameters, volumeArray) -> bool:
@@ -264,6 +282,22 @@ def _refuseRuledGridsFarOverTheLimit(curvePoints_RAS: np.ndarray, curveLengthMm:
         checkPixelCount(rows, columns, MAX_OUTPUT_PIXELS)
 
 
+def _twistWarnings(surface: CoonsSurface, parameters, summary: dict | None) -> list[str]:
+    """With orientCurves off, the curves that run the other way from the one before them (orientCurves would have
+    reversed them): the surface between them is twisted, its flattening distorted."""
+    if parameters.orientCurves:
+        return []
+    flags = orientCurves(surface.curves)[1]
+    names = [curve.name for curve, flipped in zip(surface.curves, flags) if flipped]
+    if not names:
+        return []
+    angular = ((summary or {}).get("angularDistortion") or {}).get("overall") or {}
+    measured = f" (angular distortion up to {angular['max']:.3g})" if angular.get("max") is not None else ""
+    return [f"{', '.join(names)} {'runs' if len(names) == 1 else 'run'} the other way from the curve before: kept so "
+            f"(curves not oriented), the surface is twisted{measured}; let the curves be oriented, or draw them the "
+            "same way"]
+
+
 class SectionLogic:
     """The headless logic: computes curved sections of volume nodes in the given scene (the Slicer module's
     CurvedSectionsLogic, in CurvedSectionsGui.ModuleLogic, wraps it for the application)."""
@@ -272,6 +306,20 @@ class SectionLogic:
         if scene is None:
             raise CurvedSectionsError("no MRML scene given")
         self.scene = scene
+        self._nonFiniteWarned = set()  # (volume node, its voxels' time) said to hold NaN or infinite voxels
+
+    def _warnAboutNonFiniteVoxels(self, volumeNode) -> None:
+        """Says once per volume state that it holds NaN or infinite voxels: pixels sampling them are NaN or
+        infinite (shown black or clipped in previews); pixels off the surface or outside the volume get the smallest
+        finite value (mrml.fillValue)."""
+        count = VoxelTypes.nonFiniteVoxelCount(volumeNode)
+        key = (volumeNode.GetID(), volumeNode.GetImageData().GetMTime())
+        if count and key not in self._nonFiniteWarned:
+            self._nonFiniteWarned.add(key)
+            total = volumeNode.GetImageData().GetNumberOfPoints()
+            logging.warning("volume %s has %s non-finite voxels (NaN or infinite) of %s: pixels that sample them are "
+                            "not finite either; pixels outside the volume get its smallest finite value, %g",
+                            mrml.nodeName(volumeNode), f"{count:,}", f"{total:,}", mrml.fillValue(volumeNode))
 
     def computeSection(self, sectionTypeName: str, volumeNode, curveNodes, parameters=None,
                        outputs: SectionOutputs | None = None, progress=None):
@@ -305,6 +353,7 @@ class SectionLogic:
         outputs = dataclasses.replace(outputs) if outputs else SectionOutputs()
         volumeArray = mrml.scalarVolumeArray(volumeNode)
         self._checkOutputsAreNotInputs(outputs, volumeNode, curveNode)
+        self._warnAboutNonFiniteVoxels(volumeNode)
         curveName = f"curve {mrml.nodeName(curveNode)}"
         curvePoints = validatedPolyline(mrml.curvePoints_World(curveNode), curveName)
         curveLengthMm = float(cumulativeArcLengthMm(curvePoints)[-1])
@@ -360,6 +409,7 @@ class SectionLogic:
         if len(curveNodes) < 2:
             raise CurvedSectionsError(f"a free-form surface needs at least 2 boundary curves, got {len(curveNodes)}")
         self._checkOutputsAreNotInputs(outputs, volumeNode, *curveNodes)
+        self._warnAboutNonFiniteVoxels(volumeNode)
         _report(progress, 0.0, "Computing the free-form surface")
         (surface, mesh), reused = self._freeformSurface(volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
@@ -367,7 +417,11 @@ class SectionLogic:
             flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
                                         maxPixels=MAX_FREEFORM_PIXELS, lineSamplesPerPixel=(
                                             PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None))
-        except BaseException:
+        except BaseException as error:
+            if isinstance(error, KeyboardInterrupt):  # an interrupt stays one: the mesh's error may follow from it
+                with contextlib.suppress(Exception):
+                    mesh()  # no thread left
+                raise
             mesh()  # the mesh's own error first (as when it was computed before the flattening), and no thread left
             raise
         grid, texture, interpolation, warnings = mesh()
@@ -381,6 +435,7 @@ class SectionLogic:
             distortion = distortionMaps(flattening.mapping_RAS, flattening.covered, flattening.stepMm)
         if not parameters.preview:
             summary = distortionSummary(distortion, distanceToReferenceMm(flattening), parameters.bandMm)
+        warnings = list(warnings) + _twistWarnings(surface, parameters, summary)
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
                                        summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,
@@ -622,6 +677,9 @@ class SectionLogic:
 
         def sampler(points_RAS, betweenSamples=None):
             if len(offsetsMm) > 1:
+                components = volumeArray.shape[-1] if vector else 1
+                _checkSlabMemory(int(np.prod(points_RAS.shape[:-1])), len(offsetsMm),
+                                 np.dtype(dtype).itemsize * components)
                 normals = np.nan_to_num(surfaceNormals(points_RAS))
             samples, insides = [], []
             for index, offset in enumerate(offsetsMm):

@@ -40,10 +40,10 @@ import time
 import traceback
 import uuid
 
-from CurvedSectionsLib.cli import CenterlineCommand, CrossSectionsCommand, Options, Run
+from CurvedSectionsLib.cli import CaseFolders, CenterlineCommand, CrossSectionsCommand, Options, Run
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
-SUMMARY_FILE = "summary.csv"
+SUMMARY_FILE = CaseFolders.SUMMARY_FILE
 SUMMARY_COLUMNS = ("case", "type", "status", "error", "curveLengthsMm", "imageColumns", "imageRows",
                    "sectionSeconds", "caseSeconds", "warnings", "folder")
 # cross-sections cases with lumen measures: the smallest and largest lumen area and where along the curve they are
@@ -53,11 +53,12 @@ REQUIRED_COLUMNS = ("case", "type", "volume", "curves")  # or, instead of curves
 # The segmentation column: for ruled and freeform cases the curves' centerlines (--curve-from-segmentation), for
 # cross-sections cases the lumen's label map (its --segmentation).
 SEGMENTATION_COLUMN = "segmentation"
-STAGING_PREFIX = ".curved-sections-case-"  # hidden staging folders in DIR, renamed to DIR/<case> when complete
+STAGING_PREFIX = CaseFolders.STAGING_PREFIX  # hidden staging folders in DIR, renamed to DIR/<case> when complete
 _COLUMN_ALIASES = {"case id": "case", "case-id": "case", "caseid": "case", "id": "case", "section": "type",
                    "section type": "type", "section-type": "type", "curve": "curves"}
 _BATCH_OPTIONS = ("out", "overwrite", "config")  # set for the whole batch, not per case
-_CASE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_CASE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")  # a folder name in DIR: no separator, no leading dot
+RESERVED_NAMES = (SUMMARY_FILE,)  # the batch's own files in DIR (compared without case: some file systems ignore it)
 _MAX_ATTEMPTS = 2  # a case whose worker process died is tried once more
 
 
@@ -120,6 +121,10 @@ def readManifest(path: str) -> list[BatchCase]:
         if not _CASE_ID.match(caseId):
             raise CurvedSectionsError(f"manifest {path}, line {number}: case id {caseId!r} is not a folder name "
                                       "(letters, digits, . _ -, not starting with . _ -)")
+        if caseId.lower() in RESERVED_NAMES:
+            raise CurvedSectionsError(f"manifest {path}, line {number}: case id {caseId!r} is the name of a file the "
+                                      f"batch writes into its output folder ({', '.join(RESERVED_NAMES)}); rename "
+                                      "the case")
         if caseId.lower() in seen:
             raise CurvedSectionsError(f"manifest {path}, line {number}: case {caseId} is already on line "
                                       f"{seen[caseId.lower()]}")
@@ -181,29 +186,19 @@ def expectedFiles(case: BatchCase) -> tuple:
     return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"]) + rotations
 
 
-def caseIsComplete(folder: str, fileNames) -> bool:
-    """A case folder holds a readable report.json and every file the case writes."""
-    try:
-        with open(os.path.join(folder, "report.json"), encoding="utf-8") as file:
-            json.load(file)
-    except (OSError, ValueError):
-        return False
-    return all(os.path.isfile(os.path.join(folder, name)) for name in fileNames)
-
-
 # --- One case, in a worker ------------------------------------------------------------------------
 
 class _CollectedWarnings(logging.Handler):
     """The library's warnings during a case (not those of other code in the process, e.g. a Dask worker's)."""
 
-    PACKAGE_FOLDER = os.path.dirname(os.path.abspath(__file__))
+    PACKAGE_FOLDER = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the library's, every layer
 
     def __init__(self):
         super().__init__(logging.WARNING)
         self.messages = []
 
     def emit(self, record):
-        if os.path.dirname(os.path.abspath(record.pathname)) == self.PACKAGE_FOLDER:
+        if os.path.abspath(record.pathname).startswith(self.PACKAGE_FOLDER + os.sep):
             self.messages.append(record.getMessage())
 
 
@@ -216,19 +211,6 @@ def _reportFields(report: dict) -> dict:
     lumen = report.get("lumen") or {}
     fields.update({name: round(float(lumen[name]), 3) for name in LUMEN_SUMMARY_COLUMNS if name in lumen})
     return fields
-
-
-def _moveInPlace(stagingFolder: str, caseFolder: str, overwrite: bool) -> None:
-    """Renames the complete staging folder to the case folder (replacing it only with overwrite)."""
-    if os.path.exists(caseFolder):
-        if not overwrite:
-            raise CurvedSectionsError(f"{caseFolder} already exists; use --overwrite to replace it")
-        oldFolder = stagingFolder + "-old"
-        os.rename(caseFolder, oldFolder)
-        os.rename(stagingFolder, caseFolder)
-        shutil.rmtree(oldFolder, ignore_errors=True)
-    else:
-        os.rename(stagingFolder, caseFolder)
 
 
 def runCase(task: dict) -> dict:
@@ -250,7 +232,7 @@ def runCase(task: dict) -> dict:
         arguments = argparse.Namespace(**task["arguments"])
         arguments.out, arguments.overwrite = caseFolder, False
         report = Run.runSection(task["command"], arguments, writeFolder=stagingFolder)
-        _moveInPlace(stagingFolder, caseFolder, task["overwrite"])
+        CaseFolders.moveInPlace(stagingFolder, caseFolder, task["overwrite"])
         outcome.update(status="ok", **_reportFields(report))
         collected.messages += [warning for warning in report.get("warnings", [])  # unless already logged
                                if not any(warning in message for message in collected.messages)]
@@ -395,11 +377,7 @@ def _prepareBatchFolder(outDir: str) -> None:
         os.rmdir(probe)
     except OSError as error:
         raise CurvedSectionsError(f"output folder {outDir} is not writable: {error.strerror}") from None
-    for name in os.listdir(outDir):  # what an interrupted run left: never under a final name
-        if name.startswith(STAGING_PREFIX) or (name.startswith(f".{SUMMARY_FILE}.")):
-            logging.info("removing %s, left by an interrupted run", name)
-            path = os.path.join(outDir, name)
-            shutil.rmtree(path, ignore_errors=True) if os.path.isdir(path) else os.remove(path)
+    CaseFolders.removeStagingFolders(outDir)  # what a killed run left
 
 
 def _skippedOutcome(case: BatchCase, caseFolder: str) -> dict:
@@ -452,15 +430,25 @@ def _completed(futures, tick, intervalSeconds: float = 1.0):
         tick()
 
 
+_WORKER_END_SECONDS = 1.0  # how long terminated workers are given to end before they are killed
+
+
 def _stopWorkers(executor) -> None:
     """Ends an executor's work now: a Dask executor cancels its tasks; the processes of a process pool are
-    terminated (a case cut short leaves only its hidden staging folder, removed by the next run)."""
+    terminated, and killed where they have not ended within _WORKER_END_SECONDS (a case cut short leaves its
+    hidden staging folder, which runBatch removes)."""
     if isinstance(executor, concurrent.futures.ProcessPoolExecutor):
         processes = list((getattr(executor, "_processes", None) or {}).values())
-        executor.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             if process.is_alive():
                 process.terminate()
+        deadline = time.monotonic() + _WORKER_END_SECONDS
+        for process in processes:
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
+                process.join(_WORKER_END_SECONDS)
+        executor.shutdown(wait=False)
     else:
         executor.shutdown(wait=False)
 
@@ -491,33 +479,30 @@ def _runCases(tasks: list[dict], executors: _Executors, record, tick=lambda: Non
                                "folder": os.path.join(task["outDir"], task["case"])}
                 record(outcome)
         except BaseException:  # Ctrl-C: cancel what has not started and end what runs
-            for future in futures:
-                future.cancel()
-            _stopWorkers(executor)
+            Run.ignoreStopSignals()  # a second Ctrl-C changes nothing: the cleanup takes a second or two
+            _stopWorkers(executor)  # the pool then fails the futures left (cancelled first, it would raise on them)
             raise
         executor.shutdown(wait=True)
 
 
-def runBatch(arguments) -> int:
-    """Runs the batch the command line describes; returns the exit code (0, or EXIT_CASES_FAILED)."""
-    manifestPath = os.path.abspath(arguments.manifest)
-    outDir = os.path.abspath(arguments.out)
-    jobs = arguments.jobs if arguments.jobs is not None else (os.cpu_count() or 1)
-    if jobs < 1:
-        raise CurvedSectionsError(f"--jobs must be at least 1, got {jobs}")
-    cases = readManifest(manifestPath)
-    layers = [Options.configLayer(arguments.config, strict=False)] if arguments.config else []
-    prepareCases(cases, arguments.manifest, layers)
-    _prepareBatchFolder(outDir)
-
+def _planCases(cases: list[BatchCase], outDir: str, arguments, foldersHoldingInputs: dict) -> tuple[dict, list]:
+    """(outcomes of the cases that will not run: skipped or failed, tasks of those that will), said on stderr."""
     outcomes, tasks = {}, []
     for case in cases:
         caseFolder = os.path.join(outDir, case.caseId)
+        if case.problem is None:
+            case.problem = CaseFolders.caseFolderProblem(caseFolder, foldersHoldingInputs)
         if case.problem is None and os.path.exists(caseFolder):
-            if arguments.resume and caseIsComplete(caseFolder, expectedFiles(case)):
-                outcomes[case.caseId] = _skippedOutcome(case, caseFolder)
-                continue
-            if not arguments.overwrite:
+            replace = arguments.overwrite
+            if arguments.resume and CaseFolders.caseIsComplete(caseFolder, expectedFiles(case)):
+                changes = CaseFolders.changesSinceComputed(case, caseFolder)
+                if not changes:
+                    outcomes[case.caseId] = _skippedOutcome(case, caseFolder)
+                    continue
+                sys.stderr.write(f"curved-sections: case {case.caseId}: changed since it was computed "
+                                 f"({', '.join(changes)}); computing it again\n")
+                replace = True
+            if not replace:
                 case.problem = (f"{caseFolder} holds incomplete or other outputs; use --overwrite to replace them"
                                 if arguments.resume else
                                 f"{caseFolder} already holds outputs; use --resume to skip complete cases or "
@@ -529,7 +514,29 @@ def runBatch(arguments) -> int:
                              f"{case.problem}\n")
             continue
         tasks.append({"case": case.caseId, "command": case.command, "arguments": case.arguments, "outDir": outDir,
-                      "overwrite": arguments.overwrite, "debug": arguments.debug})
+                      "overwrite": arguments.overwrite or os.path.exists(caseFolder), "debug": arguments.debug})
+    return outcomes, tasks
+
+
+def runBatch(arguments) -> int:
+    """Runs the batch the command line describes; returns the exit code (0, or EXIT_CASES_FAILED)."""
+    manifestPath = os.path.abspath(arguments.manifest)
+    outDir = os.path.abspath(arguments.out)
+    jobs = arguments.jobs if arguments.jobs is not None else (os.cpu_count() or 1)
+    if jobs < 1:
+        raise CurvedSectionsError(f"--jobs must be at least 1, got {jobs}")
+    cases = readManifest(manifestPath)
+    if not arguments.quiet:
+        sys.stdout.write(f"{len(cases)} cases in {manifestPath}; checking their inputs\n")
+        sys.stdout.flush()
+    layers = [Options.configLayer(arguments.config, strict=False)] if arguments.config else []
+    prepareCases(cases, arguments.manifest, layers)
+    inputPaths = [manifestPath] + ([arguments.config] if arguments.config else [])
+    inputPaths += [path for case in cases for path in CaseFolders.caseInputs(case)]
+    CaseFolders.refuseInputsAmongOutputs(outDir, inputPaths)
+    _prepareBatchFolder(outDir)
+
+    outcomes, tasks = _planCases(cases, outDir, arguments, CaseFolders.foldersHoldingInputs(inputPaths))
     cannotRun = sum(outcome["status"] == "failed" for outcome in outcomes.values())
     if cannotRun:
         sys.stderr.write(f"curved-sections: {cannotRun} of {len(cases)} cases cannot run (see above); "
@@ -551,6 +558,8 @@ def runBatch(arguments) -> int:
         try:
             _runCases(tasks, executors, record, progress.tick)
         except KeyboardInterrupt:
+            Run.ignoreStopSignals()
+            CaseFolders.removeStagingFolders(outDir)  # the workers have ended
             for task in tasks:
                 outcomes.setdefault(task["case"], {"case": task["case"], "type": task["command"],
                                                    "status": "interrupted", "folder": os.path.join(outDir, task["case"])})

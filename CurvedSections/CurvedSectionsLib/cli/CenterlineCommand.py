@@ -124,13 +124,13 @@ def runCenterline(arguments) -> dict:
 
 # --- The section commands --------------------------------------------------------------------------
 
-def _segmentationSpecs(arguments) -> list:
+def segmentationSpecs(arguments) -> list:
     value = getattr(arguments, "curve_from_segmentation", None)
     return [] if not value else [value] if isinstance(value, str) else list(value)
 
 
 def hasCurves(arguments) -> bool:
-    return bool(getattr(arguments, "curve", None)) or bool(_segmentationSpecs(arguments))
+    return bool(getattr(arguments, "curve", None)) or bool(segmentationSpecs(arguments))
 
 
 def readSectionCurves(scene, command: str, arguments, volumeNode) -> tuple[list, list, list]:
@@ -138,7 +138,7 @@ def readSectionCurves(scene, command: str, arguments, volumeNode) -> tuple[list,
     command: its --curve files, or the centerlines of its --curve-from-segmentation labels."""
     from CurvedSectionsLib.files import Inputs
 
-    specs = _segmentationSpecs(arguments)
+    specs = segmentationSpecs(arguments)
     if not specs:
         curvePaths = [arguments.curve] if isinstance(arguments.curve, str) else list(arguments.curve)
         return ([Inputs.readCurve(scene, path, arguments.curve_coordinates) for path in curvePaths],
@@ -164,7 +164,7 @@ def missingSegmentation(arguments) -> str | None:
     """The first --curve-from-segmentation file that is not there (batch: before the cases run)."""
     from CurvedSectionsLib.segmentation.Masks import parseSegmentationSpec
 
-    for spec in _segmentationSpecs(arguments):
+    for spec in segmentationSpecs(arguments):
         path = parseSegmentationSpec(spec)[0]
         if not os.path.exists(path):
             return f"segmentation file not found: {path}"

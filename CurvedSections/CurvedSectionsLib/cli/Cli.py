@@ -97,17 +97,26 @@ def checkNumericOptions(arguments) -> None:
             setattr(arguments, dest, Request.checkValue(spec, getattr(arguments, dest), f"--{spec.option}"))
 
 
+def _printWarnings(report: dict, logged: list) -> None:
+    """The report's warnings on stderr, but those the logging has printed already."""
+    for warning in report.get("warnings", []):
+        if not any(warning in message for message in logged):
+            sys.stderr.write(f"curved-sections: warning: {warning}\n")
+
+
 def runRuled(arguments) -> dict:
-    report = runSection("ruled", arguments)
+    logged = []
+    report = runSection("ruled", arguments, loggedWarnings=logged)
+    _printWarnings(report, logged)
     sys.stdout.write(f"ruled section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels, "
                      f"curve length {report['curveLengthMm']:.1f} mm -> {arguments.out}\n")
     return report
 
 
 def runFreeform(arguments) -> dict:
-    report = runSection("freeform", arguments)
-    for warning in report["warnings"]:
-        sys.stderr.write(f"curved-sections: warning: {warning}\n")
+    logged = []
+    report = runSection("freeform", arguments, loggedWarnings=logged)
+    _printWarnings(report, logged)
     sys.stdout.write(f"free-form section: {report['curveCount']} curves, {report['surfaceAreaMm2']:.0f} mm2, "
                      f"flattened {report['imageSize'][0]} x {report['imageSize'][1]} pixels -> {arguments.out}\n")
     return report
@@ -151,9 +160,9 @@ def _runSectionCommand(arguments) -> int:
     if runner is not None:
         runner(arguments)
         return 0
-    report = runSection(arguments.command, arguments)
-    for warning in report.get("warnings", []):
-        sys.stderr.write(f"curved-sections: warning: {warning}\n")
+    logged = []
+    report = runSection(arguments.command, arguments, loggedWarnings=logged)
+    _printWarnings(report, logged)
     sys.stdout.write(f"{arguments.command} section: {report['imageSize'][0]} x {report['imageSize'][1]} pixels "
                      f"-> {arguments.out}\n")
     return 0
@@ -193,7 +202,27 @@ def _removeFolderIfNothingWritten(outDir: str | None, existedBefore: bool) -> No
         shutil.rmtree(outDir, ignore_errors=True)
 
 
+def _interrupted(interrupt: KeyboardInterrupt, outDir: str | None, outDirExisted: bool) -> int:
+    """Cleans up after an interrupt and returns its exit code (130, or 128 + the signal)."""
+    Run.ignoreStopSignals()  # restored by main once the cleanup is done
+    _removeFolderIfNothingWritten(outDir, outDirExisted)
+    stopped = f" ({interrupt})" if isinstance(interrupt, Run.Interrupted) and str(interrupt) != "SIGINT" else ""
+    sys.stderr.write(f"curved-sections: interrupted{stopped}\n")
+    return getattr(interrupt, "exitCode", EXIT_INTERRUPTED)
+
+
 def main(argv=None) -> int:
+    """The command line (argv: the arguments after the program's name; None: sys.argv's, the program itself,
+    which then ends at once after an interrupt, see Run.exitAtOnce)."""
+    isProgram = argv is None
+    with Run.stopSignalsInterrupt():
+        code = _main(argv)
+    if isProgram and code >= 128:
+        Run.exitAtOnce(code)
+    return code
+
+
+def _main(argv) -> int:
     argv = [str(argument) for argument in (sys.argv[1:] if argv is None else argv)]
     arguments = buildParser().parse_args(argv)
     level = logging.DEBUG if arguments.debug else logging.INFO if arguments.verbose else logging.WARNING
@@ -209,10 +238,8 @@ def main(argv=None) -> int:
             outDirExisted = outDir is not None and os.path.exists(outDir)
         checkNumericOptions(arguments)
         return COMMANDS[arguments.command][2](arguments) or 0  # batch: 0, or EXIT_CASES_FAILED when a case failed
-    except KeyboardInterrupt:
-        _removeFolderIfNothingWritten(outDir, outDirExisted)
-        sys.stderr.write("curved-sections: interrupted\n")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as interrupt:
+        return _interrupted(interrupt, outDir, outDirExisted)
     except CurvedSectionsError as error:
         _removeFolderIfNothingWritten(outDir, outDirExisted)
         if arguments.debug:
@@ -220,6 +247,8 @@ def main(argv=None) -> int:
         sys.stderr.write(f"curved-sections: error: {error}\n")
         return EXIT_BAD_INPUT
     except Exception as error:  # one readable line, not a traceback, for pipeline logs
+        if Run.stopSignalReceived() is not None:  # the consequence of an interrupt inside a library
+            return _interrupted(Run.Interrupted(Run.stopSignalReceived()), outDir, outDirExisted)
         _removeFolderIfNothingWritten(outDir, outDirExisted)
         if arguments.debug:
             raise

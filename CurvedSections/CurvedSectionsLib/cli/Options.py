@@ -232,7 +232,7 @@ def readConfigFile(path: str) -> dict:
         raise CurvedSectionsError(f"config file not found: {path}" if not os.path.exists(path)
                                   else f"config file {path} is a folder")
     try:
-        with open(path, encoding="utf-8") as file:
+        with open(path, encoding="utf-8-sig") as file:  # a byte-order mark is allowed, as in CSV files
             content = json.load(file)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise CurvedSectionsError(f"config file {path} is not a JSON file: {error}") from None

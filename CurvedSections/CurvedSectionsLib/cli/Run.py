@@ -3,6 +3,14 @@ commands (Cli) and the batch (Batch), which both import it (and not each other).
 
 from __future__ import annotations
 
+import contextlib
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+
 from CurvedSectionsLib import Request
 from CurvedSectionsLib.cli import CenterlineCommand, CrossSectionsCommand, Options
 from CurvedSectionsLib.Errors import CurvedSectionsError
@@ -21,13 +29,174 @@ def quietVtk() -> None:
     vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
 
 
-def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
+# --- Signals: SIGINT, SIGTERM and SIGHUP stop a run as Ctrl-C does ------------------------------------------
+
+class Interrupted(KeyboardInterrupt):
+    """A stop asked for by a signal: SIGINT (Ctrl-C), SIGTERM or SIGHUP; handled as Ctrl-C is (the run cleans up),
+    with exit code 128 + the signal's number."""
+
+    def __init__(self, signalNumber: int):
+        super().__init__(signal.Signals(signalNumber).name)
+        self.exitCode = 128 + signalNumber
+
+
+_received = []  # the stop signals received while stopSignalsInterrupt was in force
+
+
+def stopSignalReceived() -> int | None:
+    """The number of the stop signal received during the run, if any: an error that follows it is its consequence
+    (an interrupt inside a library can leave it in a state where the next call fails)."""
+    return _received[-1] if _received else None
+
+
+_STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+_COMPILER_FOLDERS = (f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
+_RETRY_SECONDS = 0.05
+
+
+def _insideCompiler(frame) -> bool:
+    """The signal came while numba compiles or loads a kernel (its Python frames on the stack, or llvmlite's
+    callbacks): an exception raised there is lost in a ctypes callback or leaves numba's type registry broken."""
+    while frame is not None:
+        if any(folder in frame.f_code.co_filename for folder in _COMPILER_FOLDERS):
+            return hasattr(signal, "setitimer")
+        frame = frame.f_back
+    return False
+
+
+def ignoreStopSignals() -> None:
+    """Further SIGINT, SIGTERM and SIGHUP are ignored: the cleanup after the first runs to its end (no traceback)."""
+    if threading.current_thread() is threading.main_thread():
+        for signalNumber in _STOP_SIGNALS:
+            signal.signal(signalNumber, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def stopSignalsInterrupt():
+    """Meanwhile, the first SIGINT, SIGTERM or SIGHUP raises Interrupted and the next ones are ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signalNumber, frame):
+        ignoreStopSignals()
+        _received.append(signalNumber)
+        if _insideCompiler(frame):  # raised there, it would be swallowed or break numba's registries: a bit later
+            signal.signal(signal.SIGALRM, retry)
+            signal.setitimer(signal.ITIMER_REAL, _RETRY_SECONDS)
+            return
+        raise Interrupted(signalNumber)
+
+    def retry(alarmNumber, frame):
+        handler(_received[-1], frame)
+
+    saved = list(_STOP_SIGNALS) + ([signal.SIGALRM] if hasattr(signal, "SIGALRM") else [])
+    previous = {signalNumber: signal.getsignal(signalNumber) for signalNumber in saved}
+    for signalNumber in _STOP_SIGNALS:
+        signal.signal(signalNumber, handler)
+    _received.clear()
+    try:
+        yield
+    finally:
+        if hasattr(signal, "setitimer"):
+            signal.setitimer(signal.ITIMER_REAL, 0)
+        for signalNumber, previousHandler in previous.items():
+            signal.signal(signalNumber, previousHandler)
+
+
+def exitAtOnce(code: int) -> None:
+    """Ends the process now, with code: after an interrupt, threads of the batch's process pool may wait at the
+    interpreter's exit for workers that were ended (a join that hung over 60 s)."""
+    if "multiprocessing" in sys.modules:
+        # The finalizers that close the pool's queues and unlink their semaphores (priority 0 and above), not those
+        # that join their feeder threads (below 0): the semaphores would be reported leaked, though not left behind.
+        from multiprocessing import util
+
+        with contextlib.suppress(Exception):
+            util._run_finalizers(0)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
+# --- A section run -------------------------------------------------------------------------------------------
+
+class LibraryWarnings(logging.Handler):
+    """Collects the warnings the library logs meanwhile (used as a context manager): they go into report.json."""
+
+    LIBRARY_FOLDER = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages = []
+
+    def emit(self, record):
+        if os.path.abspath(record.pathname).startswith(self.LIBRARY_FOLDER + os.sep):
+            message = record.getMessage()
+            if message not in self.messages:
+                self.messages.append(message)
+
+    def __enter__(self):
+        logging.getLogger().addHandler(self)
+        return self
+
+    def __exit__(self, *exception):
+        logging.getLogger().removeHandler(self)
+
+
+_NOT_COMPUTED_FROM = ("out", "overwrite")  # options that do not change what a section is
+
+
+def _fileState(path: str) -> dict:
+    """A file's size and modification time (a folder's: those of its files, a DICOM series)."""
+    def state(filePath):
+        status = os.stat(filePath)
+        return [status.st_size, status.st_mtime_ns]
+    if os.path.isdir(path):
+        return {name: state(os.path.join(path, name)) for name in sorted(os.listdir(path))
+                if os.path.isfile(os.path.join(path, name))}
+    return {"": state(path)} if os.path.exists(path) else {}
+
+
+def inputPaths(arguments) -> list[str]:
+    """The files (and DICOM folders) a section command reads: its volume, curves and config file."""
+    curves = getattr(arguments, "curve", None)
+    curves = curves if isinstance(curves, list) else [curves]
+    segmentations = [spec if os.path.exists(spec) else spec.rpartition(":")[0]  # FILE[:LABEL]
+                     for spec in CenterlineCommand.segmentationSpecs(arguments)]
+    paths = [getattr(arguments, "volume", None), *curves, *segmentations, getattr(arguments, "segmentation", None),
+             getattr(arguments, "config", None)]
+    return [path for path in paths if isinstance(path, str) and path]
+
+
+def computedFrom(command: str, arguments) -> dict:
+    """What a section is computed from, as report.json records it: its options (but where it is written) and its
+    input files' sizes and modification times. A batch run with --resume recomputes a case where it differs."""
+    options = {key: value for key, value in Options.optionValues(command, arguments).items()
+               if key not in _NOT_COMPUTED_FROM}
+    files = {os.path.abspath(path): _fileState(path) for path in inputPaths(arguments)}
+    return json.loads(json.dumps({"command": command, "options": options, "files": files}))  # as read back
+
+
+def runSection(command: str, arguments, writeFolder: str | None = None, loggedWarnings: list | None = None) -> dict:
     """Reads the inputs, computes a section of type command (Request.SECTION_TYPES) and writes its folder;
     returns the report.
 
     arguments are resolved (Options.resolveSectionArguments); the files go into writeFolder (default
-    arguments.out). Nothing is written on stdout: the batch runs many of these.
+    arguments.out). Nothing is written on stdout: the batch runs many of these. report["warnings"] holds the
+    section's warnings and those the library logged meanwhile (these are also appended to loggedWarnings).
     """
+    with LibraryWarnings() as logged:
+        report = _runSection(command, arguments, writeFolder, logged)
+    if loggedWarnings is not None:
+        loggedWarnings += logged.messages
+    return report
+
+
+def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings) -> dict:
     from CurvedSectionsLib.files import Inputs
     from CurvedSectionsLib.Logic import SectionLogic
     from CurvedSectionsLib.mrml.MrmlAdapters import createScene
@@ -38,9 +207,11 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
     Options.requireArguments(arguments)
     kind = Request.sectionType(command)
     writeFolder = writeFolder or arguments.out
+    sources = inputPaths(arguments)
     prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
-                        overwrite=arguments.overwrite)  # fail before the work
+                        overwrite=arguments.overwrite, inputs=sources)  # fail before the work
     parameters = Options.sectionParameters(command, arguments)
+    sourceState = computedFrom(command, arguments)  # before the files are read: a change meanwhile is seen later
     scene = createScene()
     volumeNode = Inputs.readVolume(scene, arguments.volume, labelmap=arguments.labelmap,
                                    seriesUid=arguments.series_uid)
@@ -54,7 +225,10 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
     seriesUid = volumeNode.GetAttribute(Inputs.DICOM_SERIES_ATTRIBUTE)
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
-    extra = {"inputs": inputs, "options": Options.optionValues(command, arguments), "configFile": arguments.config}
+    warnings = list(getattr(result, "warnings", []))
+    warnings += [message for message in logged.messages if not any(warning in message for warning in warnings)]
+    extra = {"inputs": inputs, "options": Options.optionValues(command, arguments), "configFile": arguments.config,
+             "warnings": warnings, "computedFrom": sourceState}
     extraWriters = {}
     if command == "ruled" and getattr(arguments, "rotations", None) is not None:  # rotations.nrrd
         CrossSectionsCommand.addRotationSeries(scene, volumeNode, curveNodes[0], parameters, arguments.rotations, extra,
@@ -65,4 +239,4 @@ def runSection(command: str, arguments, writeFolder: str | None = None) -> dict:
         SceneBundle.addParameterNode(scene, result, volumeNode, curveNodes)
         extraWriters[SCENE_FILE] = lambda path: SceneBundle.writeSceneBundle(scene, path)
     return writeSectionFolder(writeFolder, result, extra, overwrite=arguments.overwrite,
-                              imageFormat=arguments.format, extraWriters=extraWriters)
+                              imageFormat=arguments.format, extraWriters=extraWriters, inputs=sources)

@@ -24,7 +24,9 @@ import vtk
 from vtk.util import numpy_support
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray
+from CurvedSectionsLib.geometry.Curves import mergeCoincidentPoints, thinnedPoints
+from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray
+from CurvedSectionsLib.mrml.VoxelTypes import VECTOR_COMPONENTS
 
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0])
 
@@ -134,13 +136,50 @@ def _checkNiftiIsComplete(path: str, reader: sitk.ImageFileReader) -> None:
                                   f"{expectedBytes:,} its header announces")
 
 
-def checkScalar3dImage(what: str, dimension: int, components: int) -> None:
-    """Refuses images that are not 3D with one value per voxel, naming what was read."""
+
+
+def checkScalar3dImage(what: str, dimension: int, components: int, labelmap: bool = False) -> None:
+    """Refuses images that are not 3D with one value per voxel (or 3 or 4: RGB, RGBA), naming what was read."""
     if dimension != 3:
         raise CurvedSectionsError(f"{what} has {dimension} dimensions; a 3D volume is needed")
-    if components != 1:
-        raise CurvedSectionsError(f"{what} has {components} components per pixel; only scalar volumes are "
-                                  "supported yet")
+    if components != 1 and (labelmap or components not in VECTOR_COMPONENTS):
+        raise CurvedSectionsError(f"{what} has {components} components per pixel; "
+                                  + ("a label map has one" if labelmap else
+                                     "scalar volumes and 3- or 4-component (RGB, RGBA) vector volumes are supported"))
+
+
+# Coordinates read from files beyond this (1 km) are refused: no image is that large, and products and
+# differences of such numbers overflow (and messages would show 300-digit numbers).
+MAX_COORDINATE_MM = 1e6
+
+
+def mmText(value: float) -> str:
+    """A length for messages: whole millimetres, or 3 significant digits for huge ones (never -0, never 300 digits)."""
+    if not (math.isfinite(value) and abs(value) < 1e6):
+        return f"{value:.3g}"
+    text = f"{value:.0f}"
+    return "0" if text == "-0" else text
+
+
+def checkVolumeGeometry(what: str, origin, spacing, direction, size) -> None:
+    """Refuses a volume whose header gives a geometry no image has: non-finite or non-positive spacing, a direction
+    matrix whose axes are not independent (ITK says only "Bad direction"), corners beyond MAX_COORDINATE_MM."""
+    origin, spacing = np.array(origin, dtype=float), np.array(spacing, dtype=float)
+    direction = np.array(direction, dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
+        raise CurvedSectionsError(f"{what} has voxel spacing {' x '.join(f'{value:.6g}' for value in spacing)} mm; "
+                                  "spacings must be finite and above 0")
+    if not np.all(np.isfinite(direction)) or abs(np.linalg.det(direction)) < 1e-6:
+        rows = "; ".join(" ".join(f"{value:.6g}" for value in row) for row in direction)
+        raise CurvedSectionsError(f"{what} has a degenerate direction matrix ({rows}): its axes are not independent "
+                                  "(its header's space directions are wrong)")
+    corners = np.array([[i, j, k] for i in (0, size[0] - 1) for j in (0, size[1] - 1) for k in (0, size[2] - 1)])
+    with np.errstate(over="ignore", invalid="ignore"):
+        points = origin + (corners * spacing) @ direction.T
+    if not np.all(np.isfinite(points)) or np.abs(points).max() > MAX_COORDINATE_MM:
+        raise CurvedSectionsError(f"{what} lies beyond {MAX_COORDINATE_MM:,.0f} mm from the origin (origin "
+                                  f"{', '.join(mmText(value) for value in origin)} mm, spacing "
+                                  f"{' x '.join(f'{value:.3g}' for value in spacing)} mm): is its header in millimetres?")
 
 
 def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False):
@@ -152,7 +191,9 @@ def readVolume(scene, path: str, name: str | None = None, labelmap: bool = False
     with _capturedNativeStderr() as nativeOutput:
         try:
             reader.ReadImageInformation()
-            checkScalar3dImage(f"volume {path}", reader.GetDimension(), reader.GetNumberOfComponents())
+            checkScalar3dImage(f"volume {path}", reader.GetDimension(), reader.GetNumberOfComponents(), labelmap)
+            checkVolumeGeometry(f"volume {path}", reader.GetOrigin(), reader.GetSpacing(), reader.GetDirection(),
+                                reader.GetSize())
             if path.lower().endswith((".nii", ".nii.gz")):
                 _checkNiftiIsComplete(path, reader)
             image = reader.Execute()
@@ -209,16 +250,66 @@ def _checkCurveItem(item: dict, path: str) -> None:
         if not all(math.isfinite(value) for value in position):
             raise CurvedSectionsError(f"{where}: control point {number} has non-finite coordinates "
                                       f"{json.dumps(position)}")
+        if max(abs(value) for value in position) > MAX_COORDINATE_MM:
+            raise CurvedSectionsError(f"{where}: control point {number} at ({', '.join(map(mmText, position))}) lies "
+                                      f"beyond {MAX_COORDINATE_MM:,.0f} mm from the origin: are its coordinates in "
+                                      "millimetres?")
+
+
+# Control points a curve read from a file keeps at most: more are thinned (thinnedPoints), with a warning.
+MAX_CURVE_CONTROL_POINTS = 2000
+
+
+def curveControlPoints(points: np.ndarray, what: str) -> np.ndarray:
+    """The control points a curve read from a file gets: consecutive repeats of a point merged and dense point
+    lists thinned to MAX_CURVE_CONTROL_POINTS (mergeCoincidentPoints, thinnedPoints), each with a warning."""
+    given = len(points)
+    points, merged = mergeCoincidentPoints(points)
+    if given >= 2 and len(points) < 2:
+        raise CurvedSectionsError(f"{what}: all points coincide (its {given} control points are one position), "
+                                  "the curve has zero length")
+    if merged:
+        logging.warning("%s repeats %d control point%s in a row; the repeats are merged (a curve through a point "
+                        "given twice doubles back on itself)", what, merged, "s" if merged != 1 else "")
+    count = len(points)
+    points, spacingMm, deviationMm = thinnedPoints(points, MAX_CURVE_CONTROL_POINTS)
+    if len(points) < count:
+        logging.warning("%s has %d control points; the curve is resampled to %d points %.3g mm apart (it moves by "
+                        "at most %.2g mm)", what, count, len(points), spacingMm, deviationMm)
+    return points
+
+
+def _readJson(path: str, what: str):
+    """A JSON file's content (a byte-order mark is allowed, as in CSV files)."""
+    try:
+        with open(path, encoding="utf-8-sig") as file:
+            return json.load(file)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CurvedSectionsError(f"{path} is not a {what}: {error}") from None
+
+
+def _hasByteOrderMark(path: str) -> bool:
+    with open(path, "rb") as file:
+        return file.read(3) == b"\xef\xbb\xbf"
+
+
+def _definedPositions(item: dict) -> np.ndarray:
+    positions = [point["position"] for point in item["controlPoints"]
+                 if point.get("positionStatus", "defined") not in _POSITIONLESS_STATUSES]
+    return np.array(positions, dtype=float).reshape(-1, 3)
 
 
 def readCurve(scene, path: str):
-    """Reads the first curve of a Slicer markups JSON file, honouring its coordinateSystem."""
+    """Reads the first curve of a Slicer markups JSON file, honouring its coordinateSystem.
+
+    Through Slicer's reader, unless the points need curveControlPoints's changes (repeats, too many) or the file
+    starts with a byte-order mark: then the curve is made from the points read here.
+    """
     _requireFile(path, "curve")
     try:
-        with open(path, encoding="utf-8") as file:
-            content = json.load(file)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CurvedSectionsError(f"curve file {path} is not a markups JSON file: {error}") from None
+        content = _readJson(path, "markups JSON file")
+    except CurvedSectionsError as error:
+        raise CurvedSectionsError(f"curve file {error}") from None
     markups = content.get("markups") if isinstance(content, dict) else None
     if not isinstance(markups, list) or not markups:
         raise CurvedSectionsError(f"curve file {path} holds no markups")
@@ -228,6 +319,17 @@ def readCurve(scene, path: str):
     if not isinstance(markups[0], dict) or markups[0].get("type") not in _CURVE_TYPES:
         raise CurvedSectionsError(f"curve file {path}: the first markups item is not a curve")
     _checkCurveItem(markups[0], path)
+    if len(markups) > 1:
+        logging.warning("curve file %s holds %d markups (%s); only the first, a %s, is read", path, len(markups),
+                        ", ".join(map(str, types)), markups[0]["type"])
+    positions = _definedPositions(markups[0])
+    if (_hasByteOrderMark(path) or len(positions) > MAX_CURVE_CONTROL_POINTS
+            or mergeCoincidentPoints(positions)[1]):
+        if markups[0].get("coordinateSystem", "LPS") == "LPS":
+            positions = positions * np.array([-1.0, -1.0, 1.0])
+        name = markups[0].get("name") or os.path.basename(path).split(".")[0] or "curve"
+        return addCurve(scene, curveControlPoints(positions, f"curve file {path}"), str(name),
+                        _CURVE_TYPES[markups[0]["type"]])
     storageNode = slicer.vtkMRMLMarkupsJsonStorageNode()
     scene.AddNode(storageNode)
     curveNode = storageNode.AddNewMarkupsNodeFromFile(path)
@@ -271,6 +373,7 @@ def previewPixels(image_JI: np.ndarray, window: float, level: float) -> np.ndarr
         return image[..., :3]
     low = level - window / 2.0
     grey = np.clip((np.asarray(image_JI, dtype=float) - low) / max(window, 1e-12) * 255.0, 0, 255)
+    grey[np.isnan(grey)] = 0.0  # pixels sampling NaN voxels: black (±inf ones are clipped)
     return np.rint(grey).astype(np.uint8)
 
 

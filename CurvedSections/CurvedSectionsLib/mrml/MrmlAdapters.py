@@ -16,6 +16,7 @@ import vtk
 from vtk.util import numpy_support
 
 from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.mrml import VoxelTypes
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.sampling.Sampling import applyHomogeneous
 
@@ -204,8 +205,13 @@ def scalarVolumeArray(volumeNode) -> np.ndarray:
 
 
 def fillValue(volumeNode) -> float:
-    """The value given to pixels outside the volume: the volume's minimum."""
-    return float(volumeNode.GetImageData().GetScalarRange()[0])
+    """The value given to pixels outside the volume: the volume's smallest finite value (0 where it has none)."""
+    low = float(volumeNode.GetImageData().GetScalarRange()[0])
+    if np.isfinite(low):
+        return low
+    array = slicer.util.arrayFromVolume(volumeNode)  # -inf voxels (VTK's range skips NaN, not infinities)
+    finite = array[np.isfinite(array)]
+    return float(finite.min()) if finite.size else 0.0
 
 
 def windowLevel(volumeNode, array_KJI: np.ndarray | None = None) -> tuple[float, float]:
@@ -540,11 +546,21 @@ def updateSurfaceModelNode(modelNode, points_RAS: np.ndarray, valid: np.ndarray,
 
 def addVolumeFromArray(scene, array_KJI: np.ndarray, ijkToRas: np.ndarray, name: str = "volume",
                        labelmap: bool = False):
-    """A new scalar (or label map) volume node holding array_KJI with the given geometry."""
-    volumeNode = addNode(scene, "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode", name)
+    """A new scalar (or label map) volume node holding array_KJI with the given geometry; a (k, j, i, 3 or 4)
+    array makes a vector (colour) volume node. Voxel types VTK cannot hold are converted (vtkCompatibleArray)."""
+    array_KJI = VoxelTypes.vtkCompatibleArray(array_KJI, f"volume {name}")
+    vector = array_KJI.ndim == 4
+    if vector and (labelmap or array_KJI.shape[3] not in VoxelTypes.VECTOR_COMPONENTS):
+        raise CurvedSectionsError(
+            f"volume {name} has {array_KJI.shape[3]} components per voxel; "
+            + ("a label map has one" if labelmap else "scalar volumes and 3- or 4-component (RGB, RGBA) vector "
+                                                      "volumes are supported"))
+    className = ("vtkMRMLVectorVolumeNode" if vector else
+                 "vtkMRMLLabelMapVolumeNode" if labelmap else "vtkMRMLScalarVolumeNode")
+    volumeNode = addNode(scene, className, name)
     updateVolumeNode(volumeNode, array_KJI, ijkToRas)
     volumeNode.CreateDefaultDisplayNodes()
-    if not labelmap:
+    if not labelmap and not vector:
         setGreyDisplay(volumeNode, *automaticWindowLevel(array_KJI))
     return volumeNode
 
@@ -552,7 +568,18 @@ def addVolumeFromArray(scene, array_KJI: np.ndarray, ijkToRas: np.ndarray, name:
 def addCurve(scene, points_RAS: np.ndarray, name: str = "curve", className: str = "vtkMRMLMarkupsCurveNode"):
     """A new markups curve node through the given control points (RAS)."""
     curveNode = addNode(scene, className, name)
-    for point in np.asarray(points_RAS, dtype=float):
-        curveNode.AddControlPoint(vtk.vtkVector3d(*point))
+    setControlPoints(curveNode, points_RAS)
     curveNode.CreateDefaultDisplayNodes()
     return curveNode
+
+
+def setControlPoints(curveNode, points_World: np.ndarray) -> None:
+    """Sets the curve's control points to points_World (N, 3), in one call (one update of the curve).
+
+    MRML still adds the points one by one inside that call, each in time growing with the points already there
+    (8,000 points take 4 s, 100,000 ten minutes): callers thin dense point lists first (FileIO.curveControlPoints).
+    """
+    points = np.ascontiguousarray(np.asarray(points_World, dtype=float).reshape(-1, 3))
+    vtkPoints = vtk.vtkPoints()
+    vtkPoints.SetData(numpy_support.numpy_to_vtk(points, deep=True))
+    curveNode.SetControlPointPositionsWorld(vtkPoints)
