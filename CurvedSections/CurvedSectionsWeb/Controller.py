@@ -13,18 +13,14 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import io
 import logging
 import math
-import os
-import tempfile
+import re
 import time
-import zipfile
 
 import numpy as np
 import slicer
 
-from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.views import WidgetSupport
@@ -32,7 +28,8 @@ from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Logic import (SLAB_MODES, SectionLogic, FreeformSectionParameters, RuledSectionParameters,
                      SectionOutputs)
-from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, writeSectionFolder
+from CurvedSectionsLib.files.Outputs import RAS_TO_LPS
+from CurvedSectionsWeb import Saving
 
 SECTION_TYPES = ("ruled", "freeform")
 INTERPOLATIONS = ("nearest", "linear", "cubic")
@@ -90,15 +87,24 @@ class WebParameters:
 
 _PARAMETER_LABELS = {"rotationDeg": "rotation", "halfWidthMm": "half-width", "stepMm": "step",
                      "slabThicknessMm": "slab thickness", "referenceU": "reference curve u0"}
+# What the page calls the other fields, in messages (never the internal names).
+_FIELD_LABELS = {**_PARAMETER_LABELS, "sectionType": "section type", "interpolation": "interpolation",
+                 "slabMode": "slab", "planeOrientation": "distances kept along planes",
+                 "planeNormal_RAS": "plane normal", "orientCurves": "orient curves", "slabSampleCount": "slab samples",
+                 "bandMm": "distortion band", "gridSpacingMm": "grid spacing", "preview": "preview",
+                 "previewDistortion": "preview distortion"}
 _CHOICES = {"sectionType": SECTION_TYPES, "interpolation": INTERPOLATIONS, "slabMode": SLAB_MODES,
             "planeOrientation": tuple(PLANE_ORIENTATIONS)}
+
+_INTERNAL_NAME = re.compile(r"\b(" + "|".join(sorted(_FIELD_LABELS, key=len, reverse=True)) + r")\b")
 
 
 def parseParameter(name: str, value):
     """A value from the page (numbers may come as text) checked and converted; raises CurvedSectionsError."""
     if name in _CHOICES:
         if value not in _CHOICES[name]:
-            raise CurvedSectionsError(f"{name} must be one of {', '.join(_CHOICES[name])}; got {value!r}")
+            raise CurvedSectionsError(f"{_FIELD_LABELS[name]} must be one of {', '.join(_CHOICES[name])}; "
+                                      f"got {value!r}")
         return value
     if name == "orientCurves":
         return bool(value)
@@ -121,6 +127,25 @@ def parseParameter(name: str, value):
     if not math.isfinite(number):
         raise CurvedSectionsError(f"{_PARAMETER_LABELS[name]} must be a number; got {value!r}")
     return number
+
+
+def readableMessage(text: str) -> str:
+    """A library message as the page says it: internal field names (stepMm) become the page's labels (step)."""
+    return _INTERNAL_NAME.sub(lambda match: _FIELD_LABELS[match.group(0)], text)
+
+
+def parameterApplies(name: str, values: dict) -> bool:
+    """The parameter counts with these (page) values: the page shows its field. Choices always count."""
+    sectionType = values.get("sectionType")
+    if name in ("rotationDeg", "halfWidthMm"):
+        return sectionType == "ruled"
+    if name in ("referenceU", "planeOrientation"):
+        return sectionType == "freeform"
+    if name == "planeNormal_RAS":
+        return sectionType == "freeform" and values.get("planeOrientation") == "custom"
+    if name == "slabThicknessMm":
+        return values.get("slabMode") != "none"
+    return True
 
 
 def _defaultSchedule(delaySeconds: float, callback):
@@ -300,7 +325,8 @@ class SectionController:
     def stopPlacing(self) -> None:
         interactionNode = self._interactionNode()
         if interactionNode is not None:
-            interactionNode.SetCurrentInteractionMode(slicer.vtkMRMLInteractionNode.ViewTransform)
+            # a left drag sets the window/level (Slicer's widget); control points are still dragged
+            interactionNode.SetCurrentInteractionMode(slicer.vtkMRMLInteractionNode.AdjustWindowLevel)
         self._notify()
 
     def isPlacing(self) -> bool:
@@ -311,20 +337,22 @@ class SectionController:
     # --- Parameters ----------------------------------------------------------------------
 
     def setParameters(self, **values) -> None:
-        """Sets parameters from the page; a bad value leaves that parameter as it was and says why."""
+        """Sets parameters from the page; a bad value leaves that parameter as it was and says why. A bad value
+        of a field the page does not show (a custom normal once the orientation is automatic) blocks nothing."""
         problems, changed = [], False
         for name, value in values.items():
             try:
                 parsed = parseParameter(name, value)
             except CurvedSectionsError as error:
-                problems.append(str(error))
+                if parameterApplies(name, {**dataclasses.asdict(self.parameters), **values}):
+                    problems.append(str(error))
                 continue
             if parsed != getattr(self.parameters, name):
                 setattr(self.parameters, name, parsed)
                 changed = True
         if problems:
             self._parameterProblems = True
-            self.message = Message(ERROR, "; ".join(problems))
+            self.message = Message(ERROR, readableMessage("; ".join(problems)))
             self._notify()
         elif changed or self._parameterProblems:
             self._parameterProblems = False  # the message of the bad value goes with the next update
@@ -365,7 +393,7 @@ class SectionController:
             result = self._compute(sectionType)
         except CurvedSectionsError as error:
             self._current[sectionType] = False
-            self.message = Message(WARNING, self._withStaleNote(str(error), sectionType))
+            self.message = Message(WARNING, self._withStaleNote(readableMessage(str(error)), sectionType))
         except Exception as error:  # shown in the page too, not only in the server's log
             logging.exception("CurvedSections web: computing the %s section failed", sectionType)
             self._current[sectionType] = False
@@ -514,21 +542,9 @@ class SectionController:
         if not self.isCurrent():
             raise CurvedSectionsError("the section shown is not up to date with the curves: fix the problem shown "
                                       "first")
-        curveFiles = [f"curve-{index + 1}.mrk.json" for index in range(len(self._curvesOf(sectionType)))]
-        extra = {"inputs": {"volume": mrml.nodeName(self.volumeNode),
-                            "curves": [{"name": mrml.nodeName(node), "file": fileName}
-                                       for node, fileName in zip(self._curvesOf(sectionType), curveFiles)]},
-                 "webApp": {"parameters": dataclasses.asdict(self.parameters)}}
-        with tempfile.TemporaryDirectory(prefix="curved-sections-web-") as temporaryDir:
-            folder = os.path.join(temporaryDir, "section")
-            writeSectionFolder(folder, result, extra)
-            for node, fileName in zip(self._curvesOf(sectionType), curveFiles):
-                FileIO.writeCurve(os.path.join(folder, fileName), node)
-            buffer = io.BytesIO()
-            with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-                for fileName in sorted(os.listdir(folder)):
-                    archive.write(os.path.join(folder, fileName), f"curved-section/{fileName}")
-        return f"curved-section-{sectionType}.zip", buffer.getvalue()
+        curveNodes = self._curvesOf(sectionType)
+        return f"curved-section-{sectionType}.zip", Saving.sectionZip(result, self.volumeNode, curveNodes,
+                                                                      self.parameters)
 
     def _curvesOf(self, sectionType: str) -> list:
         if sectionType == "ruled":
