@@ -13,7 +13,6 @@ They are skipped, saying what is missing, without chromium, node, playwright-cor
 from __future__ import annotations
 
 import importlib.util
-import io
 import json
 import os
 import queue
@@ -28,321 +27,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import slicer
 
-from CurvedSectionsLib.cli import Cli
 from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib import Phantom
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS
-from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters
-from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, addVolumeFromArray, createScene
-from CurvedSectionsWeb.Controller import (INTERACTIVE_FREEFORM_STEP_MM, SectionController, WebParameters,
-                                              parseParameter)
+from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, createScene
+from test_WebController import headlessFreeform, headlessRuled  # Testing/ is on the path (pytest's rootdir)
 
 REPO = Path(__file__).resolve().parents[1]
 WEB_TEST_DIR = REPO / "Testing" / "web"
 ARTIFACTS_DIR = REPO / "Testing" / "artifacts" / "web"
 CHROMIUM = os.environ.get("CURVED_SECTIONS_CHROMIUM", "/usr/bin/chromium")
 SERVER_START_SECONDS = 90
-BROWSER_RUN_SECONDS = 110
+BROWSER_RUN_SECONDS = 170
 # The phantom aorta's centres on the axial view's default slice (S 11 mm): ascending (15, 25), descending
 # (-20, -30); the curves of e2e.js cross both.
 TISSUE_HU, LUMEN_HU = Phantom.tissueHu, Phantom.lumenHu
-
-
-# ---------------------------------------------------------------------------------------------
-# The controller, headless: no trame, no browser
-
-
-class ImmediateSchedule:
-    """A scheduler for the controller that runs nothing until run() (the test decides when time passes)."""
-
-    def __init__(self):
-        self.pending = []
-
-    def __call__(self, delaySeconds, callback):
-        handle = _Handle(callback)
-        self.pending.append(handle)
-        return handle
-
-    def run(self):
-        pending, self.pending = self.pending, []
-        for handle in pending:
-            if not handle.cancelled:
-                handle.callback()
-
-
-class _Handle:
-    def __init__(self, callback):
-        self.callback, self.cancelled = callback, False
-
-    def cancel(self):
-        self.cancelled = True
-
-
-@pytest.fixture
-def a_controller(a_scene, a_phantom_volume_node):
-    schedule = ImmediateSchedule()
-    controller = SectionController(a_scene, a_phantom_volume_node, schedule=schedule)
-    controller.schedule = schedule
-    return controller
-
-
-def axialCurve(heightMm, shift=(0.0, 0.0)):
-    points = [[32, 44], [15, 25], [-20, -30], [-40, -45]]
-    return [[r + shift[0], a + shift[1], heightMm] for r, a in points]
-
-
-def test_the_controller_says_what_to_do_before_there_is_a_curve(a_controller):
-    a_controller.update()
-    assert a_controller.message.level == "warning"
-    assert "New curve" in a_controller.message.text
-    assert a_controller.status()["section"] is None
-
-
-def test_a_curve_with_points_gives_a_ruled_section_through_the_library(a_controller, a_small_phantom):
-    a_controller.addCurve(axialCurve(11.0))
-    a_controller.schedule.run()
-    status = a_controller.status()
-    assert status["message"]["level"] == "success"
-    expected = headlessRuled(a_small_phantom, {"controlPoints_RAS": axialCurve(11.0)})
-    assert status["section"]["imageSize"] == [expected.image.shape[1], expected.image.shape[0]]
-    assert status["section"]["upToDate"]
-    assert status["section"]["surfaceModel"]["numberOfPoints"] > 0
-
-
-def test_too_few_points_and_a_single_free_form_curve_give_messages(a_controller):
-    curve = a_controller.addCurve([[15, 25, 11]])
-    a_controller.schedule.run()
-    assert a_controller.message.level == "warning" and "at least 2 control points" in a_controller.message.text
-    curve.AddControlPoint(-20, -30, 11)
-    a_controller.schedule.run()
-    assert a_controller.message.level == "success"
-    a_controller.setParameters(sectionType="freeform")
-    a_controller.schedule.run()
-    assert "at least 2 curves" in a_controller.message.text
-    assert a_controller.status()["section"] is None  # no free-form output yet: the page shows the message
-
-
-def test_a_curve_outside_the_volume_gives_a_message_not_a_blank_image(a_controller):
-    a_controller.addCurve([[500, 500, 500], [520, 510, 500], [540, 500, 500]])
-    a_controller.schedule.run()
-    assert a_controller.message.level == "warning"
-    assert "entirely outside the volume" in a_controller.message.text
-
-
-def test_changes_are_coalesced_into_one_update(a_controller):
-    curve = a_controller.addCurve(axialCurve(11.0))
-    for step in range(5):
-        curve.SetNthControlPointPosition(1, 15 + step, 25, 11)
-    assert len(a_controller.schedule.pending) == 1
-    a_controller.schedule.run()
-    assert a_controller.computeCount == 1
-    assert a_controller.status()["curves"][0]["controlPoints_RAS"][1] == [19.0, 25.0, 11.0]
-
-
-def test_a_bad_parameter_is_refused_with_a_message_and_the_last_good_value_kept(a_controller):
-    a_controller.addCurve(axialCurve(11.0))
-    a_controller.schedule.run()
-    a_controller.setParameters(halfWidthMm="wide")
-    assert a_controller.message.level == "error" and "half-width" in a_controller.message.text
-    assert a_controller.parameters.halfWidthMm == 40.0
-    assert not a_controller.schedule.pending
-    a_controller.setParameters(halfWidthMm="40")  # back to a good value: the message goes with the update
-    a_controller.schedule.run()
-    assert a_controller.message.level == "success"
-    a_controller.setParameters(stepMm=0)  # a number the library refuses
-    a_controller.schedule.run()
-    assert a_controller.message.level == "warning" and "step" in a_controller.message.text
-    assert not a_controller.status()["section"]["upToDate"]
-
-
-@pytest.mark.parametrize("name, value, expected", [
-    ("stepMm", "0.5", 0.5), ("rotationDeg", 30, 30.0), ("planeNormal_RAS", "0, 0, 1", (0.0, 0.0, 1.0)),
-    ("sectionType", "freeform", "freeform"), ("planeOrientation", "A", "A")])
-def test_page_values_are_parsed(name, value, expected):
-    assert parseParameter(name, value) == expected
-
-
-@pytest.mark.parametrize("name, value", [("stepMm", ""), ("sectionType", "planar"), ("planeNormal_RAS", "0,0"),
-                                         ("planeNormal_RAS", "0 0 0"), ("referenceU", "nan")])
-def test_bad_page_values_are_refused(name, value):
-    with pytest.raises(CurvedSectionsError):
-        parseParameter(name, value)
-
-
-def test_plane_orientations_become_library_plane_normals():
-    parameters = WebParameters(planeOrientation="S")
-    assert parameters.freeformParameters().planeNormal_RAS == (0.0, 0.0, 1.0)
-    parameters.planeOrientation, parameters.planeNormal_RAS = "custom", (1.0, 1.0, 0.0)
-    assert parameters.freeformParameters().planeNormal_RAS == (1.0, 1.0, 0.0)
-    assert WebParameters().freeformParameters().planeNormal_RAS is None
-
-
-def test_free_form_sections_follow_the_curve_order_and_deletions(a_controller, a_small_phantom):
-    first = a_controller.addCurve(axialCurve(11.0))
-    second = a_controller.addCurve(axialCurve(27.0))
-    third = a_controller.addCurve(axialCurve(19.0, (1.0, -1.0)))
-    a_controller.setParameters(sectionType="freeform")
-    a_controller.moveCurve(third.GetID(), -1)
-    a_controller.schedule.run()
-    assert [c["id"] for c in a_controller.status()["curves"]] == [first.GetID(), third.GetID(), second.GetID()]
-    assert a_controller.message.level == "success", a_controller.message.text
-    expected = headlessFreeform(a_small_phantom, [{"controlPoints_RAS": axialCurve(z, shift), "name": f"c{z}"}
-                                                  for z, shift in ((11.0, (0, 0)), (19.0, (1.0, -1.0)),
-                                                                   (27.0, (0, 0)))])
-    assert a_controller.status()["section"]["imageSize"] == [expected.image.shape[1], expected.image.shape[0]]
-    a_controller.deleteCurve(third.GetID())
-    a_controller.schedule.run()
-    assert len(a_controller.status()["curves"]) == 2 and a_controller.status()["section"]["upToDate"]
-    assert a_controller.activeCurveNode is second  # the next one down the list
-    assert a_controller.scene.GetNodeByID(third.GetID()) is None
-
-
-def test_dragging_previews_free_form_sections_at_a_coarser_step_then_computes_the_full_one(a_controller):
-    a_controller.addCurve(axialCurve(11.0))
-    second = a_controller.addCurve(axialCurve(27.0))
-    a_controller.setParameters(sectionType="freeform")
-    a_controller.schedule.run()
-    fullSize = a_controller.status()["section"]["imageSize"]
-    second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent)
-    second.SetNthControlPointPosition(1, 17, 25, 27)
-    a_controller.schedule.run()
-    status = a_controller.status()
-    assert status["dragging"] and status["section"]["preview"] and not status["section"]["upToDate"]
-    assert status["section"]["summary"]["spacingMm"] == [INTERACTIVE_FREEFORM_STEP_MM] * 2
-    assert status["section"]["imageSize"][1] < fullSize[1]
-    assert a_controller._results["freeform"].parameters.preview  # the library's preview flattening too
-    second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent)
-    a_controller.schedule.run()
-    status = a_controller.status()
-    assert not status["dragging"] and status["section"]["upToDate"]
-    assert status["section"]["summary"]["spacingMm"] == [1.0, 1.0]
-    assert not a_controller._results["freeform"].parameters.preview
-    assert a_controller._results["freeform"].distortion is not None  # the full section's map
-    # with the page's distortion overlay shown, the previews carry the distortion map too
-    a_controller.distortionOverlayShown = True
-    second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent)
-    second.SetNthControlPointPosition(1, 17, 26, 27)
-    a_controller.schedule.run()
-    preview = a_controller._results["freeform"]
-    assert preview.parameters.preview and preview.parameters.previewDistortion
-    assert preview.distortion is not None and preview.distortion.shape[:2] == preview.image.shape
-    assert preview.distortionSummary is None
-    second.InvokeEvent(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent)
-    a_controller.schedule.run()
-
-
-def addPatientSliceNodes(scene):
-    slicer.vtkMRMLSliceNode.AddDefaultSliceOrientationPresets(scene, True)
-    nodes = {}
-    for name, orientation, group in (("Red", "Axial", 0), ("Green", "Coronal", 0), ("Yellow", "Sagittal", 0),
-                                     ("Flattened", "Axial", 1)):
-        node = scene.CreateNodeByClass("vtkMRMLSliceNode")
-        node.SetName(name)
-        node.SetLayoutName(name)
-        node.SetSingletonTag(name)
-        node.SetViewGroup(group)
-        scene.AddNode(node)
-        node.SetOrientation(orientation)
-        nodes[name] = node
-    return nodes
-
-
-def planeDistanceMm(sliceNode, point):
-    matrix = sliceNode.GetSliceToRAS()
-    origin = np.array([matrix.GetElement(row, 3) for row in range(3)])
-    normal = np.array([matrix.GetElement(row, 2) for row in range(3)])
-    return abs(float(normal @ (np.asarray(point) - origin)))
-
-
-def test_a_flattened_pixel_moves_the_patient_slice_views_to_its_3d_point(a_controller, a_scene):
-    sliceNodes = addPatientSliceNodes(a_scene)
-    a_controller.addCurve(axialCurve(11.0))
-    a_controller.schedule.run()
-    mapping = a_controller.currentResult().mapping_RAS
-    point = a_controller.jumpToFlattenedPixel(30.0, 56.0)
-    np.testing.assert_allclose(point, Mapping.pixelToPoint(mapping, np.array([30.0, 56.0])), atol=1e-9)
-    for name in ("Red", "Green", "Yellow"):
-        assert planeDistanceMm(sliceNodes[name], point) < 1e-6, name
-    assert planeDistanceMm(sliceNodes["Flattened"], [0, 0, 0]) < 1e-6  # its own group: left where it was
-    assert "slice views show it" in a_controller.message.text
-    with pytest.raises(CurvedSectionsError, match="off the surface"):
-        a_controller.jumpToFlattenedPixel(-5.0, 56.0)
-
-
-def test_the_outputs_zip_holds_what_the_command_line_writes_and_the_curves(a_controller):
-    with pytest.raises(CurvedSectionsError, match="no section"):
-        a_controller.outputsZip()
-    a_controller.addCurve(axialCurve(11.0))
-    a_controller.schedule.run()
-    name, data = a_controller.outputsZip()
-    assert name == "curved-section-ruled.zip"
-    with zipfile.ZipFile(io.BytesIO(data)) as archive:
-        names = {Path(entry).name for entry in archive.namelist()}
-        report = json.loads(archive.read("curved-section/report.json"))
-    assert {"flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json",
-            "curve-1.mrk.json"} <= names
-    assert report["imageSize"] == a_controller.status()["section"]["imageSize"]
-    assert report["inputs"]["curves"][0]["name"] == "Curve 1"
-
-
-def test_the_web_command_says_what_to_install_when_the_extra_is_missing(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "trame_slicer", None)  # import trame_slicer raises ImportError
-    assert Cli.main(["web", "--port", "0"]) == Cli.EXIT_BAD_INPUT
-    error = capsys.readouterr().err.strip()
-    assert len(error.splitlines()) == 1
-    assert "optional extra 'web'" in error and "make web" in error
-
-
-def test_the_web_command_takes_volume_port_and_host():
-    arguments = Cli.buildParser().parse_args(["web", "--volume", "ct.nrrd", "--port", "0", "--host", "0.0.0.0"])
-    assert (arguments.volume, arguments.port, arguments.host) == ("ct.nrrd", 0, "0.0.0.0")
-    defaults = Cli.buildParser().parse_args(["web"])
-    assert (defaults.volume, defaults.port, defaults.host) == (None, 8080, "127.0.0.1")
-
-
-@pytest.mark.parametrize("content, message", [(None, "volume file not found"),
-                                              (b"not a volume", "not in a volume format")])
-def test_the_web_command_refuses_a_bad_volume_in_one_line(tmp_path, content, message):
-    if importlib.util.find_spec("trame_slicer") is None:
-        pytest.skip("needs the web extra (make web-install)")
-    path = tmp_path / "volume.nrrd"
-    if content is not None:
-        path.write_bytes(content)
-    run = subprocess.run([sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "web", "--volume", str(path), "--port", "0"],
-                         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, cwd=REPO)
-    assert run.returncode == Cli.EXIT_BAD_INPUT
-    lines = [line for line in run.stderr.splitlines() if line.startswith("curved-sections:")]
-    assert len(lines) == 1 and message in lines[0] and "Traceback" not in run.stderr
-    assert "CurvedSections web:" not in run.stdout  # no server was started
-
-
-def test_the_library_and_the_command_line_work_without_trame():
-    """Every library module imports with trame blocked, and a section runs through the CLI."""
-    blocker = (
-        "import importlib.abc, pkgutil, sys\n"
-        "class Block(importlib.abc.MetaPathFinder):\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.split('.')[0] in ('trame', 'trame_slicer', 'trame_server', 'trame_client', 'wslink'):\n"
-        "            raise ImportError(f'blocked: {name}')\n"
-        "sys.meta_path.insert(0, Block())\n"
-        "import CurvedSectionsLib\n"
-        "for module in pkgutil.walk_packages(CurvedSectionsLib.__path__, 'CurvedSectionsLib.'):\n"
-        "    __import__(module.name)\n"
-        "import CurvedSectionsWeb.Controller\n"  # the controller is MRML only, too
-        "from CurvedSectionsLib.cli.Cli import main\n"
-        "sys.exit(main(['web']))\n")
-    run = subprocess.run([sys.executable, "-c", blocker], capture_output=True, text=True, timeout=120,
-                         stdin=subprocess.DEVNULL)
-    assert run.returncode == Cli.EXIT_BAD_INPUT, run.stderr
-    assert "optional extra 'web'" in run.stderr and "Traceback" not in run.stderr
-    moduleDir = REPO / "CurvedSections"
-    moduleFiles = [moduleDir / "CurvedSections.py", *sorted((moduleDir / "CurvedSectionsGui").glob("*.py"))]
-    for path in moduleFiles:  # the Slicer module: its file and its user interface package
-        moduleText = path.read_text(encoding="utf-8")
-        assert "CurvedSectionsWeb" not in moduleText and "trame" not in moduleText, path.name
 
 
 # ---------------------------------------------------------------------------------------------
@@ -366,6 +66,20 @@ def _readLines(stream, lines: queue.Queue) -> None:
     for line in iter(stream.readline, ""):
         lines.put(line)
     stream.close()
+
+
+UPLOAD_OFFSET_HU = 100
+
+
+def writeUploads(folder: Path):
+    """The files the browser test uploads: the phantom 100 HU brighter (NRRD) and its lumen as a label map."""
+    from CurvedSectionsLib.files import FileIO
+
+    phantom = Phantom.makePhantom(spacingMm=2.0)
+    volumePath, labelsPath = folder / "uploaded-ct.nrrd", folder / "lumen-labels.nrrd"
+    FileIO.writeImage(str(volumePath), (phantom.array_KJI + UPLOAD_OFFSET_HU).astype(np.int16), phantom.ijkToRas)
+    FileIO.writeImage(str(labelsPath), (phantom.array_KJI >= LUMEN_HU - 50).astype(np.uint8), phantom.ijkToRas)
+    return volumePath, labelsPath
 
 
 @pytest.fixture(scope="module")
@@ -397,8 +111,10 @@ def browser_run():
             pytest.fail(f"the web server did not announce its address within {SERVER_START_SECONDS} s: "
                         f"{(ARTIFACTS_DIR / 'server-stderr.log').read_text()[-2000:]}")
         serverSeconds = time.monotonic() - started
+        uploads = writeUploads(ARTIFACTS_DIR)
         run = subprocess.run(["node", str(WEB_TEST_DIR / "e2e.js"), "--url", url, "--artifacts", str(ARTIFACTS_DIR),
-                              "--chromium", CHROMIUM, "--timeout-ms", str(1000 * (BROWSER_RUN_SECONDS - 10))],
+                              "--chromium", CHROMIUM, "--timeout-ms", str(1000 * (BROWSER_RUN_SECONDS - 10)),
+                              "--upload-volume", str(uploads[0]), "--upload-segmentation", str(uploads[1])],
                              cwd=WEB_TEST_DIR, capture_output=True, text=True, timeout=BROWSER_RUN_SECONDS,
                              stdin=subprocess.DEVNULL)
         (ARTIFACTS_DIR / "e2e-stdout.log").write_text(run.stdout + run.stderr, encoding="utf-8")
@@ -427,21 +143,6 @@ def browser_run():
 @pytest.fixture(scope="module")
 def phantom():
     return Phantom.makePhantom(spacingMm=2.0)  # what the server loads without --volume
-
-
-def headlessRuled(phantom, curveStatus):
-    scene = createScene()
-    volume = addVolumeFromArray(scene, phantom.array_KJI, phantom.ijkToRas, "Phantom")
-    curve = addCurve(scene, np.array(curveStatus["controlPoints_RAS"]))
-    return SectionLogic(scene).computeRuledSection(volume, curve, RuledSectionParameters())
-
-
-def headlessFreeform(phantom, curveStatuses):
-    scene = createScene()
-    volume = addVolumeFromArray(scene, phantom.array_KJI, phantom.ijkToRas, "Phantom")
-    curves = [addCurve(scene, np.array(curve["controlPoints_RAS"]), curve.get("name", "curve"))
-              for curve in curveStatuses]
-    return SectionLogic(scene).computeFreeformSection(volume, curves, FreeformSectionParameters())
 
 
 def readPng(path: Path) -> np.ndarray:
@@ -679,5 +380,188 @@ def test_save_downloads_the_outputs_of_the_section_shown(browser_run):
     assert [curve["name"] for curve in report["inputs"]["curves"]] == [curve["name"] for curve in final["curves"]]
 
 
-def test_the_browser_run_stays_under_two_minutes(browser_run):
-    assert browser_run["record"]["totalSeconds"] < 120
+def test_the_browser_run_stays_under_three_minutes(browser_run):
+    assert browser_run["record"]["totalSeconds"] < 180
+
+
+def test_a_wrong_custom_normal_then_automatic_clears_the_error_and_updates_again(browser_run):
+    step = browser_run["steps"]["plane-normal-error"]
+    assert step["refused"]["level"] == "error" and "plane normal" in step["refused"]["text"]
+    assert step["refusedShown"]["text"] == step["refused"]["text"]
+    assert step["cleared"]["level"] == "success" and step["clearedShown"]["level"] == "success"
+    assert step["parameters"]["planeOrientation"] == "auto"
+
+
+def test_window_level_follows_a_left_drag_presets_and_auto_on_every_view(browser_run, phantom):
+    from trame_slicer.core import VolumeWindowLevel
+
+    from CurvedSectionsWeb.WindowLevel import PRESETS
+
+    step = browser_run["steps"]["window-level"]
+    before, dragged = step["before"], step["dragged"]
+    # Slicer's widget: the window grows by the scalar range over the view's smaller side per pixel right,
+    # the level by as much per pixel up (the drag went 40 px right, 20 px up).
+    latencies = {tag: sorted(move["latency"][tag] for move in step["moves"] if move["latency"][tag] is not None)
+                 for tag in ("Red", "Flattened", "ThreeD", "Green")}
+    sys.stdout.write(f"\nwindow/level drag: mouse move to the view's image with the new W/L in the page, ms: "
+                     f"{latencies}; to the server's W/L set, ms: "
+                     f"{[round(move['serverMs']) for move in step['moves']]}\n")
+    low, high = before["scalarRange"]
+    gain = (high - low) / min(step["redWindowSize"])
+    assert abs(dragged["window"] - (before["window"] + 40 * gain)) < 2 * gain, (before, dragged)
+    assert abs(dragged["level"] - (before["level"] + 20 * gain)) < 2 * gain, (before, dragged)
+    presets = [preset["windowLevel"] for preset in step["presets"].values()]
+    for windowLevel in (dragged, step["auto"], step["fromFlattened"], *presets):
+        for flattened in windowLevel["flattened"].values():  # the flattened images
+            np.testing.assert_allclose(flattened, [windowLevel["window"], windowLevel["level"]], atol=1e-6)
+        for scalarRange in windowLevel["surfaceScalarRange"].values():  # the surfaces' texture in 3D
+            np.testing.assert_allclose(scalarRange, [windowLevel["level"] - windowLevel["window"] / 2,
+                                                     windowLevel["level"] + windowLevel["window"] / 2], atol=1e-6)
+    for key, (_, window, level) in PRESETS.items():
+        shown = step["presets"][key]
+        assert (shown["windowLevel"]["window"], shown["windowLevel"]["level"]) == (window, level)
+        assert shown["text"] == f"W {window:.0f} / L {level:.0f} HU"
+    scene = createScene()
+    volume = addVolumeFromArray(scene, phantom.array_KJI, phantom.ijkToRas, "Phantom")
+    autoLow, autoHigh = VolumeWindowLevel.get_volume_auto_min_max_range(volume)
+    assert abs(step["auto"]["window"] - (autoHigh - autoLow)) < 1e-6
+    assert abs(step["auto"]["level"] - (autoHigh + autoLow) / 2) < 1e-6
+    # the drag on the flattened view: 30 px right, the gain of that view's size and the flattened image's range
+    flattenedLow, flattenedHigh = step["auto"]["flattenedScalarRange"]["freeform"]
+    flattenedGain = (flattenedHigh - flattenedLow) / min(step["flattenedWindowSize"])
+    # (the first 10 px move of the three may only start the drag: Slicer's click-and-drag)
+    moves = (step["fromFlattened"]["window"] - step["auto"]["window"]) / (10 * flattenedGain)
+    assert round(moves) in (2, 3) and abs(moves - round(moves)) < 0.3, moves
+    assert abs(step["fromFlattened"]["level"] - step["auto"]["level"]) < 2 * flattenedGain  # no move up or down
+    assert all(len(values) == len(step["moves"]) for values in latencies.values()), latencies
+    # about 100 ms on an idle machine; the bound leaves room for shared cores (speed targets: tools/)
+    assert latencies["Red"][len(latencies["Red"]) // 2] < 1000
+
+
+def test_values_under_the_mouse_and_at_a_click_with_their_unit_and_3d_point(browser_run, phantom):
+    step = browser_run["steps"]["probe"]
+    lumen = np.array(step["lumen"], float)
+    ijk = np.rint(np.linalg.inv(phantom.ijkToRas) @ np.append(step["onRed"]["point_RAS"], 1.0))[:3].astype(int)
+    expected = float(phantom.array_KJI[ijk[2], ijk[1], ijk[0]])
+    assert np.linalg.norm(np.array(step["onRed"]["point_RAS"]) - lumen) < 1.0
+    assert step["onRed"]["value"] == expected and abs(expected - LUMEN_HU) < 60
+    assert step["redText"].startswith(f"{expected:.0f} HU at R ")
+    assert step["clicked"]["value"] == expected and f"{expected:.0f} HU" in step["clickText"]
+    flattened = step["onFlattened"]
+    status = step["status"]
+    expectedSection = headlessFreeform(phantom, status["curves"])
+    i, j = step["pixel"]
+    assert flattened["pixel_IJ"] == [i, j]
+    assert abs(flattened["value"] - float(expectedSection.image[j, i])) < 1e-3
+    aimedAt = Mapping.pixelToPoint(expectedSection.mapping_RAS, np.array([i, j], float))
+    assert np.linalg.norm(np.array(flattened["point_RAS"]) - aimedAt) < 1.5
+    np.testing.assert_allclose(flattened["point_LPS"], np.array(flattened["point_RAS"]) * [-1, -1, 1], atol=1e-9)
+    lps = flattened["point_LPS"]
+    assert f"LPS {lps[0]:.1f}, {lps[1]:.1f}, {lps[2]:.1f} mm" in step["flattenedText"]
+    assert "HU at pixel" in step["flattenedText"] and "RAS " in step["flattenedText"]
+
+
+def test_slice_views_show_orientation_letters_their_position_and_a_ruler(browser_run):
+    step = browser_run["steps"]["overlays"]
+    status, shown = step["status"], step["shown"]
+    # Slicer's radiological convention: the patient's right on the left of the axial and coronal views
+    assert shown["Red"] | {"position": None} == {"left": "R", "right": "L", "top": "A", "bottom": "P", "position": None}
+    assert (shown["Green"]["left"], shown["Green"]["top"], shown["Green"]["bottom"]) == ("R", "S", "I")
+    assert (shown["Yellow"]["top"], shown["Yellow"]["bottom"]) == ("S", "I")
+    assert {shown["Yellow"]["left"], shown["Yellow"]["right"]} == {"A", "P"}
+    for tag, axis in (("Red", "S"), ("Green", "A"), ("Yellow", "R")):
+        view = status["views"][tag]
+        normal = np.array(view["planeNormal_RAS"])
+        offset = float(np.dot(normal, view["planeOrigin_RAS"])) * np.sign(normal[np.argmax(np.abs(normal))])
+        assert shown[tag]["position"] == f"{axis} {offset:.1f} mm"
+    assert all(rulerType == 1 for rulerType in status["windowLevel"]["rulerTypes"].values())
+
+
+def test_the_flattened_view_title_leaves_the_image_clear_and_the_free_form_ruler_says_where_it_holds(browser_run):
+    step = browser_run["steps"]["overlays"]
+    status = step["status"]
+    columns, rows = status["section"]["flattenedVolume"]["dimensions"][:2]
+    corners = np.array([[i, j] for i in (-0.5, columns - 0.5) for j in (-0.5, rows - 0.5)])
+    screen = screenPositionsOfPixels(status, corners)
+    titleBottom = step["titleBox"]["y"] + step["titleBox"]["height"] - step["flattenedBox"]["y"]
+    assert screen[:, 1].min() > titleBottom, (screen, step["titleBox"])
+    assert "true mm along the columns" in step["notes"]["cs-ruler-note"]
+    assert step["notes"]["cs-ruler-note-ruled"] is None
+
+
+def test_a_deleted_curve_comes_back_with_undo(browser_run):
+    step = browser_run["steps"]["undo-delete"]
+    assert [c["name"] for c in step["deleted"]] == ["Curve 1", "Curve 2"]
+    assert "Curve 3 deleted" in step["deletedText"]
+    assert [c["name"] for c in step["restored"]] == [c["name"] for c in step["before"]]
+    for before, restored in zip(step["before"], step["restored"]):
+        np.testing.assert_allclose(restored["controlPoints_RAS"], before["controlPoints_RAS"], atol=1e-9)
+        assert restored["color"] == before["color"]
+    assert step["restoredSection"]
+
+
+def test_a_long_computation_shows_the_busy_indicator_and_keeps_the_clicks(browser_run):
+    step = browser_run["steps"]["busy"]
+    sys.stdout.write(f"\nbusy: a 0.1 mm free-form section with a 10 mm MIP slab computed in "
+                     f"{step['lastComputeSeconds']:.2f} s\n")
+    assert step["lastComputeSeconds"] > 0.5  # long enough for the indicator
+    assert step["seen"] and step["busyGone"]
+    assert step["windowAfter"] == 1000  # the Bone preset clicked while the server computed
+
+
+def test_the_rotation_slider_shows_its_value_and_home_goes_back_to_no_rotation(browser_run):
+    step = browser_run["steps"]["rotation"]
+    assert step["turned"] == 3 and step["turnedLabel"] == "Rotation 3°"
+    assert step["home"] == 0 and step["homeLabel"] == "Rotation 0°"
+
+
+def test_the_page_fits_1366_by_768_with_the_save_button_in_sight(browser_run):
+    step = browser_run["steps"]["layout-1366"]
+    save = step["save"]
+    assert save is not None and save["y"] >= 0 and save["y"] + save["height"] <= 768 and step["saveEnabled"]
+    assert step["scrollHeight"] <= 768
+    for tag, box in step["boxes"].items():
+        assert box["width"] > 150 and box["height"] > 150 and box["x"] + box["width"] <= 1366 + 1, (tag, box)
+        assert box["y"] + box["height"] <= 768 + 1, (tag, box)
+
+
+def test_a_wheel_step_renders_only_the_views_it_changes(browser_run):
+    step = browser_run["steps"]["wheel"]
+    sys.stdout.write(f"\nwheel: 5 steps on the axial view settle in {step['settledMs']} ms; "
+                     f"renders {step['rendered']}; "
+                     f"images {step['imagesPerView']}\n")
+    assert step["after"] != step["before"]
+    # The axial view and the 3D view (its plane moves) render at each step; the others at most once (the
+    # mouse's way into the axial view), where each of them rendered at every step before.
+    assert step["rendered"]["Red"] >= 1 and step["rendered"]["ThreeD"] >= 1
+    assert all(step["rendered"][tag] <= 1 for tag in ("Green", "Yellow", "Flattened")), step["rendered"]
+
+
+def test_a_volume_and_a_segmentation_uploaded_from_the_page_replace_the_volume_and_show(browser_run, phantom):
+    step = browser_run["steps"]["upload"]
+    loaded = step["loaded"]
+    assert loaded["volume"]["name"] == "uploaded-ct" and loaded["volume"]["dimensions"] == step["before"]["dimensions"]
+    assert "volume: uploaded-ct" in step["volumeText"] and "segmentation: lumen-labels" in step["volumeText"]
+    assert all(view["backgroundVolumeId"] == loaded["volume"]["id"] for tag, view in loaded["views"].items()
+               if tag in ("Red", "Green", "Yellow"))
+    assert loaded["section"]["upToDate"]  # the section recomputed on the new volume
+    ijk = np.rint(np.linalg.inv(phantom.ijkToRas) @ np.append(step["probe"]["point_RAS"], 1.0))[:3].astype(int)
+    assert step["probe"]["value"] == float(phantom.array_KJI[ijk[2], ijk[1], ijk[0]]) + UPLOAD_OFFSET_HU
+    segmented = step["segmented"]
+    assert all(segmented["views"][tag]["labelVolumeId"] for tag in ("Red", "Green", "Yellow"))
+    # the lumen is coloured on the axial view, the tissue around it grey
+    picture = readPng(ARTIFACTS_DIR / "14-upload-segmentation-Red.png")
+    view = segmented["views"]["Red"]
+    xyToRas = np.array(view["xyToRas"])
+    height = view["dimensions"][1]
+
+    def screen(point):
+        xy, *_ = np.linalg.lstsq(xyToRas[:3, :2], np.asarray(point) - xyToRas[:3, 3], rcond=None)
+        return int(round(xy[0])), int(round(height - 1 - xy[1]))
+    lumenColumn, lumenRow = screen(step["lumen"])
+    tissueColumn, tissueRow = screen([step["lumen"][0] + 15.0, step["lumen"][1], step["lumen"][2]])
+    saturation = lambda pixel: float(pixel.max() - pixel.min())  # noqa: E731
+    assert saturation(picture[lumenRow, lumenColumn]) > 40, picture[lumenRow, lumenColumn]
+    assert saturation(picture[tissueRow, tissueColumn]) < 10, picture[tissueRow, tissueColumn]
+
+

@@ -12,19 +12,21 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from slicer import vtkMRMLInteractionNode
+import slicer
 from trame.app import TrameApp
 from trame_slicer import module as trameSlicerModule
 from trame_slicer.core import LayoutManager, SlicerApp
 from trame_slicer.rca_view import register_rca_factories
 from vtkmodules.vtkCommonCore import vtkCommand
 
+from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsWeb import Page
+from CurvedSectionsWeb import Overlays, Page, Probe, WindowLevel
 from CurvedSectionsWeb.Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
-from CurvedSectionsWeb.Controller import WARNING, Message, SectionController
+from CurvedSectionsWeb.UploadControls import UploadControls
+from CurvedSectionsWeb.Controller import WARNING, Message, SectionController, _defaultSchedule
 
 LAYOUT_ID = "CurvedSections"
 # A press and release closer than this (pixels) on the flattened view is a click, not a drag.
@@ -33,6 +35,8 @@ SLICE_PLANE_OPACITY_3D = 0.5
 RENDER_MULTISAMPLES = 0
 # The flattened view is fitted to its image again when the image leaves it or fills less than this of it.
 FLATTENED_MIN_FILL = 0.5
+# The flattened view's title and notes take this band at its top: the fitted image stays clear of it.
+FLATTENED_TITLE_BAND_PIXELS = 40
 
 # Page state (trame) that maps one to one onto WebParameters fields.
 PARAMETER_STATE = {"cs_sectionType": "sectionType", "cs_rotationDeg": "rotationDeg", "cs_halfWidthMm": "halfWidthMm",
@@ -62,7 +66,11 @@ class CurvedSectionsWebApp(TrameApp):
         self.layoutManager.set_layout(LAYOUT_ID)
 
         self.volumeNode = loadVolume(scene)
-        self.controller = SectionController(scene, self.volumeNode)
+        self.controller = SectionController(scene, self.volumeNode, schedule=self._scheduleShowingBusy)
+        self.windowLevelLink = WindowLevel.WindowLevelLink(
+            self.volumeNode, lambda: list(self.controller._outputs.values()))
+        self.windowLevelControls = WindowLevel.WindowLevelControls(self.server, self.windowLevelLink,
+                                                                   Probe.valueUnit(self.volumeNode))
         self.sliceViews = {tag: viewManager.get_view(tag) for tag in PATIENT_SLICE_VIEWS}
         self.threeDView = viewManager.get_view(THREED_VIEW)
         self.flattenedView = viewManager.get_view(FLATTENED_VIEW)
@@ -72,11 +80,32 @@ class CurvedSectionsWebApp(TrameApp):
         self._setUpViews()
 
         self._initializeState()
+        self.overlays = Overlays.ViewOverlays(self)
+        self.uploadControls = UploadControls(self)
         self.ui = Page.buildPage(self)
         self._bindActions()
         self.controller.listeners.append(self._onControllerUpdated)
         self.server.controller.on_server_bind.add(self._addHttpRoutes)
         self.controller.requestUpdate()
+
+    def _scheduleShowingBusy(self, delaySeconds: float, callback):
+        """The controller's scheduler, telling the page it is busy (cs_busy) from the change to the end of the
+        computation: the state goes out while the update waits its delay, before the computation holds the server.
+        The page shows its indicator only once that lasts over half a second (Page.BUSY_AFTER_SECONDS); the
+        page's events meanwhile wait in the connection and are handled, in order, after the computation."""
+        self._setBusy(True)
+
+        def run():
+            try:
+                callback()
+            finally:
+                self._setBusy(False)
+        return _defaultSchedule(delaySeconds, run)
+
+    def _setBusy(self, busy: bool) -> None:
+        if self.state.cs_busy != busy:
+            with self.state:
+                self.state.cs_busy = busy
 
     # --- Views ---------------------------------------------------------------------------
 
@@ -85,8 +114,10 @@ class CurvedSectionsWebApp(TrameApp):
         volumeId = self.volumeNode.GetID()
         # trame-slicer asks for 8 samples per pixel; rendered in software (no GPU on a server, Mesa), that
         # makes every frame several times slower, and the frames are what the page waits for.
+        self.renderCounts = {}
         for view in list(self.sliceViews.values()) + [self.threeDView, self.flattenedView]:
             view.render_window().SetMultiSamples(RENDER_MULTISAMPLES)
+            self._countRenders(view.get_singleton_tag(), view)
         for view in self.sliceViews.values():
             view.set_background_volume_id(volumeId)
             view.set_visible_in_3d(True)
@@ -94,10 +125,15 @@ class CurvedSectionsWebApp(TrameApp):
             sliceModel = view._logic.GetSliceModelNode()
             if sliceModel is not None and sliceModel.GetDisplayNode() is not None:
                 sliceModel.GetDisplayNode().SetOpacity(SLICE_PLANE_OPACITY_3D)
+                # Only in 3D: shown in the other slice views too (as a line), each wheel step re-rendered them all.
+                sliceModel.GetDisplayNode().SetVisibility2D(False)
+                sliceModel.GetDisplayNode().SetViewNodeIDs([self.threeDView.get_view_node_id()])
+        self._renderOnlyChangedSliceViews()
         self.flattenedView.set_background_volume_id(None)
         # Placement never lands on the flattened image: its view has an interaction node of its own.
         flattenedInteraction = scene.AddNewNodeByClass("vtkMRMLInteractionNode", "Flattened view interaction")
-        flattenedInteraction.SetCurrentInteractionMode(vtkMRMLInteractionNode.ViewTransform)
+        WindowLevel.adjustWindowLevelOnLeftDrag(flattenedInteraction)
+        WindowLevel.adjustWindowLevelOnLeftDrag(scene.GetNodeByID("vtkMRMLInteractionNodeSingleton"))
         self.flattenedView.get_view_node().SetInteractionNodeID(flattenedInteraction.GetID())
         interactor = self.flattenedView.interactor()
         interactor.AddObserver(vtkCommand.LeftButtonPressEvent, self._onFlattenedPress, 10.0)
@@ -115,6 +151,38 @@ class CurvedSectionsWebApp(TrameApp):
         camera.OrthogonalizeViewUp()
         self.threeDView.reset_camera()
         self.threeDView.schedule_render()
+
+    def _renderOnlyChangedSliceViews(self) -> None:
+        """A slice view moving (a wheel step) re-renders it and the 3D view only. Slicer's model displayable
+        manager of every other slice view asks for a render whenever any model changes, the moved view's plane
+        model ("Red Volume Slice") too, though that model is shown in 3D only: those requests are dropped."""
+        movingPlane = [False]
+
+        def setMoving(value):
+            def observer(*_):
+                movingPlane[0] = value
+            return observer
+        events = (slicer.vtkMRMLModelNode.PolyDataModifiedEvent, slicer.vtkMRMLDisplayableNode.TransformModifiedEvent,
+                  slicer.vtkMRMLDisplayableNode.DisplayModifiedEvent)
+        for view in self.sliceViews.values():
+            sliceModel = view._logic.GetSliceModelNode()
+            for event in events if sliceModel is not None else ():
+                sliceModel.AddObserver(event, setMoving(True), 100.0)
+                sliceModel.AddObserver(event, setMoving(False), -100.0)
+        for view in list(self.sliceViews.values()) + [self.flattenedView]:
+            group = view._displayable_manager_group
+            group.RemoveObservers(vtkCommand.UpdateEvent)
+            group.AddObserver(vtkCommand.UpdateEvent,
+                              lambda *_, scheduled=view.schedule_render: None if movingPlane[0] else scheduled())
+
+    def _countRenders(self, tag: str, view) -> None:
+        """renderCounts[tag]: the frames the view rendered (the status reports them: a test checks which views a
+        change re-renders)."""
+        self.renderCounts[tag] = 0
+
+        def counted(*_):
+            self.renderCounts[tag] += 1
+        view.render_window().AddObserver(vtkCommand.EndEvent, counted)
 
     def _onFlattenedPress(self, interactor, _event) -> None:
         self._pressPosition = interactor.GetEventPosition()
@@ -149,10 +217,12 @@ class CurvedSectionsWebApp(TrameApp):
                       if shown[0] is not None else None)
         # As the Slicer widget shows it: background the image, label layer the grid, foreground the distortion
         # overlay, the view in its plane.
+        self.windowLevelLink.lockOverlay(distortion)
         WidgetSupport.showInFlattenedView(self.flattenedView.get_view_node(), flattened if shown[0] else None,
                                           overlay if showGrid else None, foregroundVolumeNode=distortion)
         if shown[0] is not None and (shown[0] != self._flattenedShown[0] or not self._imageFitsView(flattened)):
             self.flattenedView.fit_view_to_content()  # only then: the image stays put while a point is dragged
+            self._keepTitleBandFree(flattened)
         if shown[0] is not None and self._threeDFitPending and not self.controller.updatePending:
             self._fitThreeDViewTo(outputs.surfaceModelNode)
         self._flattenedShown = shown
@@ -160,18 +230,35 @@ class CurvedSectionsWebApp(TrameApp):
 
     def _imageFitsView(self, flattenedNode) -> bool:
         """The whole image is in the flattened view and fills at least FLATTENED_MIN_FILL of it along one axis."""
+        width, height = self.flattenedView.get_view_node().GetDimensions()[:2]
+        low, high = self._imageBoundsXY(flattenedNode)
+        inside = low[0] >= -1 and low[1] >= -1 and high[0] <= width + 1 and high[1] <= height + 1
+        fill = max((high[0] - low[0]) / max(width, 1), (high[1] - low[1]) / max(height, 1))
+        return bool(inside and fill >= FLATTENED_MIN_FILL)
+
+    def _imageBoundsXY(self, flattenedNode):
+        """(low, high) display corners (x, y) of the flattened image in its view."""
         sliceNode = self.flattenedView.get_view_node()
-        width, height = sliceNode.GetDimensions()[:2]
         xyToRas = np.array([[sliceNode.GetXYToRAS().GetElement(row, column) for column in range(4)]
                             for row in range(4)])
         columns, rows = flattenedNode.GetImageData().GetDimensions()[:2]
         corners_IJK = np.array([[i, j, 0.0, 1.0] for i in (-0.5, columns - 0.5) for j in (-0.5, rows - 0.5)])
-        corners_RAS = corners_IJK @ mrml.ijkToRasMatrix(flattenedNode).T
-        corners_XY = (np.linalg.inv(xyToRas) @ corners_RAS.T).T[:, :2]
-        low, high = corners_XY.min(axis=0), corners_XY.max(axis=0)
-        inside = low[0] >= -1 and low[1] >= -1 and high[0] <= width + 1 and high[1] <= height + 1
-        fill = max((high[0] - low[0]) / max(width, 1), (high[1] - low[1]) / max(height, 1))
-        return bool(inside and fill >= FLATTENED_MIN_FILL)
+        corners_XY = (np.linalg.inv(xyToRas) @ (corners_IJK @ mrml.ijkToRasMatrix(flattenedNode).T).T).T[:, :2]
+        return corners_XY.min(axis=0), corners_XY.max(axis=0)
+
+    def _keepTitleBandFree(self, flattenedNode) -> None:
+        """The fitted image leaves FLATTENED_TITLE_BAND_PIXELS free at the top (and bottom) of the view: the view's
+        title and notes never cover it."""
+        sliceNode = self.flattenedView.get_view_node()
+        height = sliceNode.GetDimensions()[1]
+        low, high = self._imageBoundsXY(flattenedNode)
+        imageHeight = high[1] - low[1]
+        free = height - 2 * FLATTENED_TITLE_BAND_PIXELS
+        if imageHeight <= free or free <= 0:
+            return
+        factor = imageHeight / free
+        fieldOfView = sliceNode.GetFieldOfView()
+        sliceNode.SetFieldOfView(fieldOfView[0] * factor, fieldOfView[1] * factor, fieldOfView[2])
 
     def _fitThreeDViewTo(self, modelNode) -> None:
         """When placing ends (the curve is done): the 3D camera frames the surface."""
@@ -195,7 +282,14 @@ class CurvedSectionsWebApp(TrameApp):
             value = getattr(parameters, field)
             state[stateName] = ", ".join(f"{v:g}" for v in value) if field == "planeNormal_RAS" else value
         state.cs_showGrid = False
+        state.cs_busy = False
+        state.cs_segmentationName = None
         state.cs_distortionOverlay = "none"
+        titles = {"angularDistortion": "angular distortion", "areaRatio": "area ratio",
+                  "lengthRatioAcrossLines": "length ratio across the lines"}
+        state.cs_distortionLegend = {
+            measure: {"low": f"{low:g}", "high": f"{high:g}", "title": titles.get(measure, measure)}
+            for measure, (low, high) in Distortion.OVERLAY_RANGES.items()}
         state.cs_volumeName = self.volumeNode.GetName()
         self._writeControllerState()
 
@@ -205,6 +299,7 @@ class CurvedSectionsWebApp(TrameApp):
         status = controller.status()
         state.cs_curves = status["curves"]
         state.cs_activeCurveId = status["activeCurveId"]
+        state.cs_deletedCurveName = status["deletedCurveName"]
         state.cs_placing = status["placing"]
         state.cs_messageLevel = status["message"]["level"]
         state.cs_messageText = status["message"]["text"]
@@ -213,6 +308,10 @@ class CurvedSectionsWebApp(TrameApp):
         state.cs_sectionCurrent = bool(section and section["upToDate"])
         state.cs_canSave = state.cs_sectionCurrent
         state.cs_computeCount = status["computeCount"]
+        result = controller.currentResult()
+        parameters = getattr(result, "parameters", None)
+        state.cs_gridSpacingMm = getattr(parameters, "gridSpacingMm", None)
+        state.cs_sectionShownType = section["type"] if section else None
         if section is None:
             state.cs_info = ""
         else:
@@ -227,6 +326,7 @@ class CurvedSectionsWebApp(TrameApp):
             state.cs_info = ", ".join(parts)
 
     def _onControllerUpdated(self, _controller) -> None:
+        self.windowLevelLink.attachOutputs()
         with self.state:
             self._writeControllerState()
         self._showFlattened()
@@ -249,6 +349,7 @@ class CurvedSectionsWebApp(TrameApp):
             "cs_selectCurve": controller.selectCurve,
             "cs_moveCurve": controller.moveCurve,
             "cs_deleteCurve": controller.deleteCurve,
+            "cs_undoDeleteCurve": controller.undoDeleteCurve,
         }
         for name, action in triggers.items():
             self.server.trigger(name)(self._reportingErrors(action))
@@ -303,10 +404,32 @@ class CurvedSectionsWebApp(TrameApp):
     def status(self) -> dict:
         status = self.controller.status()
         status["views"] = self.viewsStatus()
+        status["windowLevel"] = self._windowLevelStatus()
+        status["renderCounts"] = dict(self.renderCounts)
+        status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
+        status["overlays"] = self.state.cs_overlays
         status["interactionModes"] = {
             "patient": self.slicerApp.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton").GetCurrentInteractionMode(),
             "flattened": self.flattenedView.get_view_node().GetInteractionNode().GetCurrentInteractionMode()}
         return status
+
+    def _windowLevelStatus(self) -> dict:
+        window, level = self.windowLevelLink.windowLevel()
+        flattened, surfaces, flattenedRanges = {}, {}, {}
+        for sectionType, outputs in self.controller._outputs.items():
+            node = outputs.flattenedVolumeNode
+            if node is not None and node.GetDisplayNode() is not None:
+                flattened[sectionType] = [node.GetDisplayNode().GetWindow(), node.GetDisplayNode().GetLevel()]
+                flattenedRanges[sectionType] = list(node.GetImageData().GetScalarRange())
+            surface = outputs.surfaceModelNode
+            if surface is not None and surface.GetDisplayNode() is not None:
+                surfaces[sectionType] = list(surface.GetDisplayNode().GetScalarRange())
+        return {"window": window, "level": level, "text": self.state.cs_wlText, "flattened": flattened,
+                "changedEpochSeconds": self.windowLevelLink.lastChangeEpochSeconds,
+                "surfaceScalarRange": surfaces, "scalarRange": list(self.windowLevelLink.scalarRange()),
+                "flattenedScalarRange": flattenedRanges,
+                "rulerTypes": {tag: view.get_view_node().GetRulerType() for tag, view in
+                               list(self.sliceViews.items()) + [(FLATTENED_VIEW, self.flattenedView)]}}
 
     def _addHttpRoutes(self, wslinkServer) -> None:
         import json

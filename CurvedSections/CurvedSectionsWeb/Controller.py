@@ -30,17 +30,14 @@ from CurvedSectionsLib.Logic import (SLAB_MODES, SectionLogic, FreeformSectionPa
                      SectionOutputs)
 from CurvedSectionsLib.files.Outputs import RAS_TO_LPS
 from CurvedSectionsWeb import Saving
+from CurvedSectionsWeb.Curves import CURVE_COLORS, CURVE_TUBE_DIAMETER_MM, CurveListMixin  # noqa: F401
 
 SECTION_TYPES = ("ruled", "freeform")
 INTERPOLATIONS = ("nearest", "linear", "cubic")
 # Plane orientations offered for free-form flattening: the planes' normal, RAS; "auto" lets the library
 # take the main axis of the reference curve, "custom" takes WebParameters.planeNormal_RAS.
 PLANE_ORIENTATIONS = {"auto": None, "R": (1.0, 0.0, 0.0), "A": (0.0, 1.0, 0.0), "S": (0.0, 0.0, 1.0), "custom": None}
-# Colours of the curves, in the order they are made (RGB 0..1).
-CURVE_COLORS = ((1.0, 0.55, 0.0), (0.15, 0.8, 1.0), (1.0, 0.3, 0.65), (0.55, 1.0, 0.2), (1.0, 0.9, 0.2),
-                (0.7, 0.5, 1.0))
 UPDATE_DELAY_SECONDS = 0.03
-CURVE_TUBE_DIAMETER_MM = 1.5
 # While a control point is dragged, free-form sections are previews (FreeformSectionParameters.preview) at this
 # step at least; the full section follows when the drag ends.
 INTERACTIVE_FREEFORM_STEP_MM = 2.0
@@ -162,7 +159,7 @@ def _nodeInfo(node) -> dict | None:
     return None if node is None else {"id": node.GetID(), "name": node.GetName()}
 
 
-class SectionController:
+class SectionController(CurveListMixin):
     """Curves, parameters and outputs of one web session's section, recomputed live."""
 
     def __init__(self, scene, volumeNode, schedule=None, delaySeconds: float = UPDATE_DELAY_SECONDS,
@@ -218,121 +215,6 @@ class SectionController:
             displayNode = node.GetNthDisplayNode(index)
             if displayNode is not None:
                 displayNode.SetViewNodeIDs(self.patientViewNodeIds)
-
-    # --- Curves --------------------------------------------------------------------------
-
-    def addCurve(self, points_RAS=None, name: str | None = None):
-        """A new, empty (or given) boundary curve at the end of the list; it becomes the active one."""
-        self._curveCount += 1
-        curveNode = mrml.addNode(self.scene, "vtkMRMLMarkupsCurveNode", name or f"Curve {self._curveCount}")
-        if points_RAS is not None:
-            for point in np.asarray(points_RAS, dtype=float).reshape(-1, 3):
-                curveNode.AddControlPoint(*point)
-        curveNode.CreateDefaultDisplayNodes()
-        color = CURVE_COLORS[(self._curveCount - 1) % len(CURVE_COLORS)]
-        displayNode = curveNode.GetDisplayNode()
-        displayNode.SetSelectedColor(*color)
-        displayNode.SetColor(*color)
-        WidgetSupport.showCurveAsTube(curveNode, CURVE_TUBE_DIAMETER_MM)
-        self._restrictToPatientViews(curveNode)
-        events = (slicer.vtkMRMLMarkupsNode.PointAddedEvent, slicer.vtkMRMLMarkupsNode.PointRemovedEvent,
-                  slicer.vtkMRMLMarkupsNode.PointModifiedEvent, slicer.vtkMRMLMarkupsNode.PointPositionDefinedEvent,
-                  slicer.vtkMRMLMarkupsNode.PointPositionUndefinedEvent)
-        self._observations[curveNode.GetID()] = [curveNode.AddObserver(event, self._onCurveChanged)
-                                                 for event in events] + [
-            curveNode.AddObserver(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent, self._onDragStarted),
-            curveNode.AddObserver(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent, self._onDragEnded)]
-        self.curveNodes.append(curveNode)
-        self.activeCurveNode = curveNode
-        self.requestUpdate()
-        return curveNode
-
-    def curveNode(self, curveId: str):
-        for node in self.curveNodes:
-            if node.GetID() == curveId:
-                return node
-        raise CurvedSectionsError(f"no curve {curveId!r} in the list")
-
-    def selectCurve(self, curveId: str) -> None:
-        node = self.curveNode(curveId)
-        if node is self.activeCurveNode:
-            return
-        placing = self.isPlacing()
-        self.activeCurveNode = node
-        if placing:
-            self.startPlacing()
-        self.requestUpdate()  # a ruled section follows the active curve
-
-    def deleteCurve(self, curveId: str) -> None:
-        node = self.curveNode(curveId)
-        if node is self.activeCurveNode and self.isPlacing():
-            self.stopPlacing()
-        for tag in self._observations.pop(curveId, []):
-            node.RemoveObserver(tag)
-        self._draggedCurveIds.discard(curveId)
-        index = self.curveNodes.index(node)
-        self.curveNodes.remove(node)
-        if node is self.activeCurveNode:
-            self.activeCurveNode = self.curveNodes[min(index, len(self.curveNodes) - 1)] if self.curveNodes else None
-        self.scene.RemoveNode(node)
-        self.requestUpdate()
-
-    def moveCurve(self, curveId: str, offset: int) -> None:
-        """Moves a curve up (offset -1) or down (+1) the list: the order of a free-form surface's curves."""
-        node = self.curveNode(curveId)
-        index = self.curveNodes.index(node)
-        target = min(max(index + int(offset), 0), len(self.curveNodes) - 1)
-        if target == index:
-            return
-        self.curveNodes.insert(target, self.curveNodes.pop(index))
-        self.requestUpdate()
-
-    def _onCurveChanged(self, caller, event) -> None:
-        self.requestUpdate()
-
-    def _onDragStarted(self, caller, event) -> None:
-        self._draggedCurveIds.add(caller.GetID())
-
-    def _onDragEnded(self, caller, event) -> None:
-        self._draggedCurveIds.discard(caller.GetID())
-        self.requestUpdate()  # at full quality
-
-    @property
-    def dragging(self) -> bool:
-        return bool(self._draggedCurveIds)
-
-    # --- Placing points ------------------------------------------------------------------
-
-    def _interactionNode(self):
-        return self.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton")
-
-    def startPlacing(self, curveId: str | None = None) -> None:
-        """Clicks on the slice views add control points to the active (or given) curve until stopPlacing."""
-        if curveId is not None:
-            self.activeCurveNode = self.curveNode(curveId)
-        if self.activeCurveNode is None:
-            self.addCurve()
-        selectionNode = self.scene.GetNodeByID("vtkMRMLSelectionNodeSingleton")
-        interactionNode = self._interactionNode()
-        if selectionNode is None or interactionNode is None:
-            raise CurvedSectionsError("the scene has no selection or interaction node: cannot place points")
-        selectionNode.SetReferenceActivePlaceNodeClassName("vtkMRMLMarkupsCurveNode")
-        selectionNode.SetActivePlaceNodeID(self.activeCurveNode.GetID())
-        interactionNode.SetPlaceModePersistence(1)
-        interactionNode.SetCurrentInteractionMode(slicer.vtkMRMLInteractionNode.Place)
-        self._notify()
-
-    def stopPlacing(self) -> None:
-        interactionNode = self._interactionNode()
-        if interactionNode is not None:
-            # a left drag sets the window/level (Slicer's widget); control points are still dragged
-            interactionNode.SetCurrentInteractionMode(slicer.vtkMRMLInteractionNode.AdjustWindowLevel)
-        self._notify()
-
-    def isPlacing(self) -> bool:
-        interactionNode = self._interactionNode()
-        return interactionNode is not None and \
-            interactionNode.GetCurrentInteractionMode() == slicer.vtkMRMLInteractionNode.Place
 
     # --- Parameters ----------------------------------------------------------------------
 
@@ -600,6 +482,7 @@ class SectionController:
             "parameters": jsonSafe(dataclasses.asdict(self.parameters)),
             "curves": self.curveList(),
             "activeCurveId": self.activeCurveNode.GetID() if self.activeCurveNode is not None else None,
+            "deletedCurveName": self.deletedCurve.name if getattr(self, "deletedCurve", None) else None,
             "placing": self.isPlacing(),
             "message": dataclasses.asdict(self.message),
             "section": section,

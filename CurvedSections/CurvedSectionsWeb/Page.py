@@ -12,20 +12,30 @@ from trame.widgets import vuetify3 as v3
 from trame_slicer.app.ui import create_vertical_slice_view_gutter_ui, create_vertical_view_gutter_ui
 from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, ViewProps, ViewType
 
+from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.views import WidgetSupport
 
 PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
 THREED_VIEW = "ThreeD"
 FLATTENED_VIEW = "Flattened"
-PANEL_WIDTH_PIXELS = 360
+PANEL_WIDTH_PIXELS = 340
+# The busy indicator shows once a computation has lasted this long.
+BUSY_AFTER_SECONDS = 0.5
 
 _CSS = """
 html { overflow-y: hidden; }
+@keyframes cs-appear { to { opacity: 1; } }
+.cs-busy { position: fixed; top: 8px; left: 50%; z-index: 3000; opacity: 0; pointer-events: none;
+  animation: cs-appear 0.1s linear BUSY_AFTERs forwards; }
 .cs-panel .v-input { margin-bottom: 2px; }
 .cs-flattened-empty { position: absolute; inset: 0; display: flex; align-items: center; justify-content: center;
   text-align: center; padding: 24px; color: #bbb; pointer-events: none; font-size: 0.9rem; }
 .cs-view-title { position: absolute; top: 4px; right: 8px; color: #ddd; font-size: 0.75rem; pointer-events: none; }
-"""
+.cs-overlay { position: absolute; color: #ffd54f; font-size: 0.8rem; font-weight: 600; pointer-events: none;
+  text-shadow: 0 0 3px #000; }
+.cs-overlay-text { position: absolute; color: #eee; font-size: 0.72rem; pointer-events: none; text-shadow: 0 0 3px #000;
+  background: rgba(0, 0, 0, 0.45); padding: 0 4px; border-radius: 3px; }
+""".replace("BUSY_AFTER", f"{BUSY_AFTER_SECONDS:g}")
 
 _PLANE_ITEMS = [{"title": "automatic (main axis of u0 curve)", "value": "auto"},
                 {"title": "R-L (normal along R)", "value": "R"}, {"title": "A-P (normal along A)", "value": "A"},
@@ -56,18 +66,64 @@ def _viewAnchor(tag: str, title: str) -> None:
     html.Div(title, classes="cs-view-title")
 
 
+def _orientationOverlay(tag: str) -> None:
+    """Orientation letters at the edges of a patient slice view and its position (Overlays.sliceOverlay)."""
+    with html.Div(v_if=f"cs_overlays && cs_overlays.{tag}", style="display: contents"):
+        for edge, style in (("left", "left: 44px; top: 50%"), ("right", "right: 8px; top: 50%"),
+                            ("top", "top: 4px; left: 50%"), ("bottom", "bottom: 30px; left: 50%")):
+            html.Div(f"{{{{ cs_overlays.{tag}.{edge} }}}}", classes="cs-overlay", style=style,
+                     id=f"cs-orientation-{tag}-{edge}")
+        html.Div(f"{{{{ cs_overlays.{tag}.position }}}}", classes="cs-overlay-text", style="top: 22px; right: 8px",
+                 id=f"cs-position-{tag}")
+
+
+def _probeOverlay(tag: str) -> None:
+    """The value under the mouse (Overlays: cs_probe) at the top left of the view, beside the gutter."""
+    html.Div("{{ cs_probe.text }}", v_if=f"cs_probe && cs_probe.view === '{tag}'", classes="cs-overlay-text",
+             style="top: 40px; left: 44px; max-width: 75%", id=f"cs-probe-{tag}")
+
+
 def sliceViewGutter(server, viewId, view) -> None:
     """trame-slicer's gutter (reset, show in 3D, slice slider) on patient views; reset only on the flattened one."""
     tag = view.get_singleton_tag()
     if tag != FLATTENED_VIEW:
         create_vertical_slice_view_gutter_ui(server, viewId, view)
         _viewAnchor(tag, {"Red": "axial", "Green": "coronal", "Yellow": "sagittal"}.get(tag, tag))
+        _orientationOverlay(tag)
+        _probeOverlay(tag)
         return
     create_vertical_view_gutter_ui(server, viewId, view)
     html.Div("{{ cs_messageText }}", v_if="!cs_hasFlattened", classes="cs-flattened-empty", id="cs-flattened-empty")
     html.Div("not up to date", v_if="cs_hasFlattened && !cs_sectionCurrent", classes="cs-view-title",
              style="top: 22px; color: #ffb74d")
     _viewAnchor(tag, "flattened image (click: show the point in the slice views)")
+    _flattenedNotes()
+
+
+def _legendGradient() -> str:
+    """The distortion overlay's colours (Distortion.overlayColourTable) as a CSS gradient, low end left."""
+    stops = ", ".join("rgb({:.0f}, {:.0f}, {:.0f})".format(*(255 * c for c in colour))
+                      for colour in Distortion.OVERLAY_COLOUR_STOPS)
+    return f"linear-gradient(to right, {stops})"
+
+
+def _flattenedNotes() -> None:
+    """At the flattened view's bottom left: the ruler's validity on a free-form image, the grid's spacing,
+    the distortion overlay's colour legend."""
+    with html.Div(v_if="cs_hasFlattened", classes="cs-overlay-text d-flex flex-column ga-1",
+                  style="bottom: 4px; left: 44px; max-width: 60%; background: rgba(0, 0, 0, 0.55)"):
+        html.Div("{{ cs_probe.text }}", v_if="cs_probe && cs_probe.view === 'Flattened'", id="cs-probe-Flattened")
+        html.Div("ruler: true mm along the columns (the kept planes) and along the u0 row only",
+                 v_if="cs_sectionShownType === 'freeform'", id="cs-ruler-note")
+        html.Div("ruler: true mm in both directions", v_if="cs_sectionShownType === 'ruled'", id="cs-ruler-note-ruled")
+        html.Div("grid: lines every {{ cs_gridSpacingMm }} mm along u0, rows every {{ cs_gridSpacingMm }} mm",
+                 v_if="cs_showGrid && cs_gridSpacingMm && cs_sectionShownType === 'freeform'", id="cs-grid-label")
+        with html.Div(v_if="cs_distortionOverlay !== 'none'", id="cs-distortion-legend",
+                      classes="d-flex align-center ga-1"):
+            html.Span("{{ cs_distortionLegend[cs_distortionOverlay].low }}", id="cs-legend-low")
+            html.Div(style=f"width: 110px; height: 10px; background: {_legendGradient()}; opacity: 0.85")
+            html.Span("{{ cs_distortionLegend[cs_distortionOverlay].high }}", id="cs-legend-high")
+            html.Span("{{ cs_distortionLegend[cs_distortionOverlay].title }}")
 
 
 def threeDViewGutter(server, viewId, view) -> None:
@@ -90,6 +146,10 @@ def _curveList() -> None:
                 click="trigger('cs_stopPlacing')")
     html.Div("{{ cs_placing ? 'Click on a slice view to add points to the selected curve; drag points to move them.'"
              " : 'Drag a curve\\'s points on the slice views to move them.' }}", classes="text-caption text-grey")
+    with html.Div(v_if="cs_deletedCurveName", classes="d-flex align-center ga-2 text-caption", id="cs-deleted-curve"):
+        html.Span("{{ cs_deletedCurveName }} deleted")
+        v3.VBtn("Undo", id="cs-undo-delete", size="x-small", variant="tonal", prepend_icon="mdi-undo",
+                click="trigger('cs_undoDeleteCurve')")
     with v3.VList(density="compact", id="cs-curve-list", classes="py-0", bg_color="transparent"):
         with v3.VListItem(v_for="curve in cs_curves", key="curve.id", classes="cs-curve px-1",
                           active=("curve.active",), click="trigger('cs_selectCurve', [curve.id])",
@@ -108,13 +168,19 @@ def _curveList() -> None:
                         raw_attrs=["@click.stop=\"trigger('cs_deleteCurve', [curve.id])\""])
 
 
-def _panel() -> None:
+def _panel(app) -> None:
     with html.Div(classes="cs-panel pa-3 d-flex flex-column ga-2"):
         html.Div("CurvedSections", classes="text-h6")
-        html.Div("volume: {{ cs_volumeName }}", classes="text-caption text-grey", id="cs-volume-name")
+        html.Div("volume: {{ cs_volumeName }}{{ cs_segmentationName ? ', segmentation: ' + cs_segmentationName : '' }}",
+                 classes="text-caption text-grey", id="cs-volume-name")
+        app.uploadControls.buildUi()
         v3.VAlert(id="cs-message", type=("cs_messageLevel",), text=("cs_messageText",), density="compact",
                   variant="tonal", raw_attrs=[':data-level="cs_messageLevel"'])
         html.Div("{{ cs_info }}", id="cs-info", classes="text-caption")
+        html.Div("{{ cs_clickProbe ? 'clicked (' + cs_clickProbe.view + '): ' + cs_clickProbe.text : '' }}",
+                 id="cs-click-probe", classes="text-caption")
+
+        app.windowLevelControls.buildUi()
 
         html.Div("Section", classes="text-subtitle-2 mt-1")
         with v3.VBtnToggle(v_model=("cs_sectionType",), mandatory=True, density="compact", color="primary",
@@ -129,8 +195,10 @@ def _panel() -> None:
 
         html.Div("Parameters", classes="text-subtitle-2 mt-1")
         with html.Div(v_if="cs_sectionType === 'ruled'", classes="d-flex flex-column ga-2"):
-            v3.VSlider(label="Rotation", v_model=("cs_rotationDeg",), min=-180, max=180, step=1, thumb_label=True,
-                       hide_details=True, density="compact", id="cs-rotation")
+            # Its number and unit in the label; Home goes back to no rotation (0°), End stays the slider's maximum.
+            v3.VSlider(label=("'Rotation ' + Number(cs_rotationDeg).toFixed(0) + '°'",), v_model=("cs_rotationDeg",),
+                       min=-180, max=180, step=1, thumb_label=True, hide_details=True, density="compact",
+                       id="cs-rotation", raw_attrs=['@keydown.home.prevent.stop="cs_rotationDeg = 0"'])
             _numberField("Half-width (mm)", "cs_halfWidthMm", "cs-half-width")
         with html.Div(v_else=True, classes="d-flex flex-column ga-2"):
             v3.VSlider(label="Reference u0", v_model=("cs_referenceU",), min=0, max=1, step=0.05, thumb_label=True,
@@ -156,7 +224,11 @@ def _panel() -> None:
             _numberField("Thickness (mm)", "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
                          disabled=("cs_slabMode === 'none'",))
 
-        v3.VBtn("Save outputs", id="cs-save", prepend_icon="mdi-download", color="success", classes="mt-2",
+
+def _saveButton() -> None:
+    """At the foot of the side panel, always in sight (the panel above it scrolls)."""
+    with html.Div(classes="pa-3 pt-1"):
+        v3.VBtn("Save outputs", id="cs-save", prepend_icon="mdi-download", color="success", block=True,
                 disabled=("!cs_canSave",),
                 click="utils.download('curved-section-' + cs_sectionType + '.zip', trigger('cs_download'), "
                       "'application/zip')")
@@ -169,8 +241,12 @@ def buildPage(app):
     with VAppLayout(app.server, full_height=True) as layout:
         layout.root.theme = "dark"
         client.Style(_CSS)
+        with html.Div(v_if="cs_busy", classes="cs-busy", id="cs-busy"):
+            v3.VChip("computing…", prepend_icon="mdi-timer-sand", color="warning", variant="elevated", size="small")
         with v3.VNavigationDrawer(permanent=True, width=PANEL_WIDTH_PIXELS, location="left", id="cs-side-panel"):
-            _panel()
+            _panel(app)
+            with v3.Template(v_slot_append=True):
+                _saveButton()
         with v3.VMain(style="height: 100vh"):
             with html.Div(style="height: 100%; display: flex; flex-direction: column"):
                 app.layoutManager.initialize_layout_grid(layout)

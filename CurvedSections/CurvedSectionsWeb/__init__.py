@@ -6,6 +6,11 @@ Measurement calls the Slicer module uses. The trame dependencies are the optiona
 extension never imports this package.
 
   Controller   curves, parameters and live recomputation on MRML nodes (no trame: unit-testable)
+  Curves       the controller's curve list: add, select, reorder, delete and undo, placing points
+  Saving       the outputs zip of the page's Save, curve files named after the curves
+  Probe        values under the mouse: the volume's value and unit, a flattened pixel's 3D point (MRML only)
+  WindowLevel  one window/level for the slice views, flattened images and 3D texture; presets, auto, slider
+  Overlays     orientation letters, slice positions, rulers, the probe's state for the page
   Page         the page: views layout and side panel (trame, vuetify)
   App          the trame application: Slicer views, state bindings, flattened-view clicks, downloads
   Server       `curved-sections web`: loads the volume, starts the server, serves the status JSON

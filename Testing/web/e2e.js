@@ -24,6 +24,8 @@ const baseUrl = option('url');
 const artifacts = option('artifacts', path.join(__dirname, '..', 'artifacts', 'web'));
 const chromiumPath = option('chromium', '/usr/bin/chromium');
 const timeoutMs = Number(option('timeout-ms', '100000'));
+const uploadVolume = option('upload-volume', null);
+const uploadSegmentation = option('upload-segmentation', null);
 if (!baseUrl) {
   console.error('usage: node e2e.js --url URL --artifacts DIR');
   process.exit(2);
@@ -350,7 +352,8 @@ async function run() {
     await page.fill('#cs-step', '0');
     const status = await waitForStatus((s) => !s.updatePending && s.message.text.includes('step'),
                                        'a message for step 0');
-    await sleep(300);
+    await page.waitForFunction((text) => document.querySelector('#cs-message').innerText.trim() === text,
+                               status.message.text, { timeout: 5000 }).catch(() => null);
     const shown = await messageShown();
     await screenshot('06-bad-step-page.png');
     await page.fill('#cs-step', '1');
@@ -367,6 +370,289 @@ async function run() {
   });
 
   result.finalStatus = await getStatus();
+
+  await step('plane-normal-error', async () => {
+    // A wrong custom normal, then back to automatic: the error goes and the section updates again.
+    const before = await getStatus();
+    await page.locator('.v-select:has(#cs-plane-orientation) .v-field').click();
+    await page.getByRole('option', { name: /custom normal/ }).click();
+    await page.fill('#cs-plane-normal', 'abc');
+    const refused = await waitForStatus((s) => s.message.level === 'error' && s.message.text.includes('normal'),
+                                        'the bad normal refused');
+    await page.waitForFunction(() => document.querySelector('#cs-message').dataset.level === 'error',
+                               null, { timeout: 5000 }).catch(() => null);
+    const refusedShown = await messageShown();
+    await page.locator('.v-select:has(#cs-plane-orientation) .v-field').click();
+    await page.getByRole('option', { name: /automatic/ }).click();
+    const cleared = await waitForStatus((s) => settled(s) && s.message.level !== 'error' &&
+                                        s.computeCount > refused.computeCount, 'the section updated again');
+    await page.waitForFunction(() => document.querySelector('#cs-message').dataset.level !== 'error',
+                               null, { timeout: 5000 }).catch(() => null);
+    return { before: before.message, refused: refused.message, refusedShown, cleared: cleared.message,
+             clearedShown: await messageShown(), parameters: cleared.parameters };
+  });
+
+  await step('window-level', async () => {
+    const before = await getStatus();
+    // A left drag on an empty part of the axial view (away from the curves): window left-right, level up-down.
+    const start = await rasToClient(before, 'Red', [-60, 60, before.views.Red.sliceOffsetMm]);
+    const images = {};
+    await page.evaluate(() => {
+      window.csImages = {};
+      for (const tag of ['Red', 'Green', 'Yellow', 'ThreeD', 'Flattened']) {
+        const image = document.querySelector(`.cs-view-anchor[data-view="${tag}"]`).parentElement
+          .querySelector('img.image-display-area');
+        window.csImages[tag] = [];
+        new MutationObserver(() => window.csImages[tag].push(Date.now()))
+          .observe(image, { attributes: true, attributeFilter: ['src'] });
+      }
+    });
+    await page.mouse.move(start[0], start[1]);
+    await sleep(200);
+    await page.mouse.down();
+    await sleep(200);
+    const moves = [];
+    for (let k = 1; k <= 3; k++) {
+      const previous = await getStatus();
+      await sleep(150);
+      const movedAt = Date.now();
+      await page.mouse.move(start[0] + (40 * k) / 3, start[1] - (20 * k) / 3);
+      // from the mouse move to each view's first image after the server set the new window/level
+      const changedBefore = previous.windowLevel.changedEpochSeconds || 0;
+      const status = await waitForStatus((s) => s.windowLevel.changedEpochSeconds > changedBefore,
+                                         `the window/level of move ${k}`, 5000);
+      const changedMs = 1000 * status.windowLevel.changedEpochSeconds;
+      const latency = {};
+      for (const tag of ['Red', 'Flattened', 'ThreeD', 'Green']) {
+        const handle = await page.waitForFunction(([t, after]) => window.csImages[t].find((time) => time >= after),
+                                                  [tag, changedMs], { timeout: 5000 }).catch(() => null);
+        latency[tag] = handle ? (await handle.jsonValue()) - movedAt : null;
+      }
+      moves.push({ latency, serverMs: changedMs - movedAt, window: status.windowLevel.window });
+    }
+    await page.mouse.up();
+    const dragged = await getStatus();
+    await screenshot('08-window-level-page.png');
+    const wlText = async () => page.locator('#cs-wl-text').innerText();
+    const afterDragText = await wlText();
+    const presets = {};
+    for (const key of ['ctAngio', 'bone', 'softTissue', 'lung']) {
+      await page.click(`#cs-wl-${key}`);
+      const status = await waitForStatus((s) => s.windowLevel.window !== (presets.last || dragged).windowLevel.window,
+                                         `the ${key} preset`);
+      await page.waitForFunction((text) => document.querySelector('#cs-wl-text').innerText.trim() === text,
+                                 status.windowLevel.text, { timeout: 5000 }).catch(() => null);
+      presets[key] = { windowLevel: status.windowLevel, text: await wlText() };
+      presets.last = status;
+    }
+    await page.click('#cs-wl-auto');
+    const auto = await waitForStatus((s) => s.windowLevel.window !== presets.last.windowLevel.window, 'automatic W/L');
+    delete presets.last;
+    // A left drag on the flattened view sets the same window/level.
+    const flattenedBox = await viewBox('Flattened');
+    const fx = flattenedBox.x + flattenedBox.width / 2, fy = flattenedBox.y + flattenedBox.height / 2;
+    await page.mouse.move(fx, fy);
+    await sleep(150);
+    await page.mouse.down();
+    await sleep(150);
+    for (let k = 1; k <= 3; k++) {
+      await page.mouse.move(fx + 10 * k, fy);
+      await sleep(150);
+    }
+    await page.mouse.up();
+    const fromFlattened = await waitForStatus((s) => s.windowLevel.window !== auto.windowLevel.window,
+                                              'W/L from the flattened view');
+    await sleep(500);
+    await screenshot('09-window-level-flattened.png', 'Flattened');
+    return { before: before.windowLevel, dragStart: start, moves, dragged: dragged.windowLevel, afterDragText,
+             presets, auto: auto.windowLevel, fromFlattened: fromFlattened.windowLevel,
+             flattenedWindowSize: fromFlattened.views.Flattened.renderWindowSize,
+             redWindowSize: dragged.views.Red.renderWindowSize };
+  });
+
+  await step('probe', async () => {
+    const status = await getStatus();
+    const height = status.views.Red.sliceOffsetMm;
+    const lumen = [15, 25, height];
+    await page.mouse.move(...(await rasToClient(status, 'Red', lumen)));
+    const onRed = await waitForStatus((s) => s.probe && s.probe.view === 'Red', 'a value under the mouse on Red');
+    await page.waitForSelector('#cs-probe-Red');
+    const redText = await page.locator('#cs-probe-Red').innerText();
+    const dimensions = status.section.flattenedVolume.dimensions;
+    const pixel = [Math.round((dimensions[0] - 1) / 2), Math.round((dimensions[1] - 1) / 2)];
+    const flattenedClient = await rasToClient(status, 'Flattened', flattenedPixelToRas(status, pixel[0], pixel[1]));
+    await page.mouse.move(...flattenedClient);
+    const onFlattened = await waitForStatus((s) => s.probe && s.probe.view === 'Flattened',
+                                            'a value under the mouse on the flattened view');
+    await page.waitForSelector('#cs-probe-Flattened');
+    const flattenedText = await page.locator('#cs-probe-Flattened').innerText();
+    await sleep(200);
+    await screenshot('10-probe-flattened.png', 'Flattened');
+    await clickAt(await rasToClient(status, 'Red', lumen));
+    const clicked = await waitForStatus((s) => s.clickProbe && s.clickProbe.view === 'Red', 'a value at a click');
+    return { lumen, onRed: onRed.probe, redText, pixel, onFlattened: onFlattened.probe, flattenedText,
+             clicked: clicked.clickProbe, clickText: await page.locator('#cs-click-probe').innerText(),
+             status: onFlattened };
+  });
+
+  await step('wheel', async () => {
+    // Five wheel steps on the axial view: which views render, and how long until the page settles.
+    const before = await getStatus();
+    const box = await viewBox('Red');
+    await page.mouse.move(box.x + box.width * 0.8, box.y + box.height * 0.8);
+    await sleep(300);
+    const counts = (await getStatus()).renderCounts;
+    await page.evaluate(() => { window.csAnyImage = []; for (const tag of Object.keys(window.csImages)) {
+      const image = document.querySelector(`.cs-view-anchor[data-view="${tag}"]`).parentElement
+        .querySelector('img.image-display-area');
+      new MutationObserver(() => window.csAnyImage.push([tag, Date.now()]))
+        .observe(image, { attributes: true, attributeFilter: ['src'] }); } });
+    const wheelStarted = Date.now();
+    for (let k = 0; k < 5; k++) {
+      await page.mouse.wheel(0, 100);
+      await sleep(60);
+    }
+    // settled: no new image for 600 ms
+    while (Date.now() - wheelStarted < 15000) {
+      await sleep(100);
+      const images = await page.evaluate(() => window.csAnyImage);
+      if (Date.now() - (images.length ? images[images.length - 1][1] : wheelStarted) >= 600) break;
+    }
+    const images = await page.evaluate(() => window.csAnyImage);
+    const after = await getStatus();
+    const rendered = {};
+    for (const tag of Object.keys(counts)) rendered[tag] = after.renderCounts[tag] - counts[tag];
+    const settledMs = images.length ? images[images.length - 1][1] - wheelStarted : null;
+    const imagesPerView = {};
+    for (const [tag] of images) imagesPerView[tag] = (imagesPerView[tag] || 0) + 1;
+    return { before: before.views.Red.sliceOffsetMm, after: after.views.Red.sliceOffsetMm, rendered, settledMs,
+             imagesPerView };
+  });
+
+  await step('overlays', async () => {
+    let status = await getStatus();
+    // the page's overlays as the server last set them (the page may be a moment behind)
+    await page.waitForFunction((overlays) => ['Red', 'Green', 'Yellow'].every((tag) => {
+      const element = document.querySelector(`#cs-position-${tag}`);
+      return element && element.innerText.trim() === overlays[tag].position;
+    }), status.overlays, { timeout: 5000 }).catch(() => null);
+    status = await getStatus();
+    const shown = {};
+    for (const tag of ['Red', 'Green', 'Yellow']) {
+      shown[tag] = {};
+      for (const edge of ['left', 'right', 'top', 'bottom']) {
+        shown[tag][edge] = await page.locator(`#cs-orientation-${tag}-${edge}`).innerText();
+      }
+      shown[tag].position = await page.locator(`#cs-position-${tag}`).innerText();
+    }
+    const titleBox = await page.evaluate(() => {
+      const anchor = document.querySelector('.cs-view-anchor[data-view="Flattened"]');
+      const title = anchor.parentElement.querySelector('.cs-view-title');
+      const box = title.getBoundingClientRect();
+      return { x: box.x, y: box.y, width: box.width, height: box.height };
+    });
+    const flattenedBox = await viewBox('Flattened');
+    const notes = {};
+    for (const id of ['cs-ruler-note', 'cs-ruler-note-ruled', 'cs-grid-label', 'cs-distortion-legend']) {
+      notes[id] = await page.locator(`#${id}`).count() ? await page.locator(`#${id}`).innerText() : null;
+    }
+    await screenshot('11-overlays-flattened.png', 'Flattened');
+    await screenshot('11-overlays-Red.png', 'Red');
+    await screenshot('11-overlays-page.png');
+    return { status, shown, titleBox, flattenedBox, notes };
+  });
+
+  await step('undo-delete', async () => {
+    const before = await getStatus();
+    await page.locator('.cs-curve').nth(1).locator('.cs-curve-delete').click();
+    const deleted = await waitForStatus((s) => s.curves.length === 2 && !s.updatePending, 'a curve deleted');
+    await page.waitForSelector('#cs-undo-delete');
+    const deletedText = await page.locator('#cs-deleted-curve').innerText();
+    await page.click('#cs-undo-delete');
+    const restored = await waitForStatus((s) => s.curves.length === 3 && settled(s), 'the curve back');
+    return { before: before.curves, deleted: deleted.curves, deletedText, restored: restored.curves,
+             restoredSection: restored.section.upToDate };
+  });
+
+  await step('busy', async () => {
+    // A free-form section at a fine step takes over half a second here: the page says it is busy, and a click
+    // made meanwhile (a window/level preset) is done after it, not lost.
+    const before = await getStatus();
+    await page.locator('.v-select:has(#cs-slab-mode) .v-field').click();
+    await page.getByRole('option', { name: /maximum/ }).click();
+    await page.fill('#cs-slab-thickness', '10');
+    await waitForStatus((s) => settled(s) && s.parameters.slabThicknessMm === 10, 'a 10 mm MIP slab', 30000);
+    await page.fill('#cs-step', '0.1');
+    const seen = await page.waitForFunction(() => {
+      const busy = document.querySelector('#cs-busy');
+      return busy && Number(getComputedStyle(busy).opacity) > 0.5;
+    }, null, { timeout: 15000, polling: 50 }).then(() => true).catch(() => false);
+    await screenshot('12-busy-page.png');
+    await page.click('#cs-wl-bone');
+    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.1, 'the fine section', 60000);
+    const afterClick = await waitForStatus((s) => s.windowLevel.window === 1000, 'the click made while busy', 10000)
+      .catch(() => null);
+    await page.waitForSelector('#cs-busy', { state: 'detached', timeout: 10000 }).catch(() => null);
+    const busyGone = (await page.locator('#cs-busy').count()) === 0;
+    await page.fill('#cs-step', '1');
+    await page.locator('.v-select:has(#cs-slab-mode) .v-field').click();
+    await page.getByRole('option', { name: /no slab/ }).click();
+    await waitForStatus((s) => settled(s) && s.parameters.stepMm === 1 && s.parameters.slabMode === 'none',
+                        'step 1 and no slab again', 30000);
+    return { seen, busyGone, lastComputeSeconds: done.lastComputeSeconds,
+             windowAfter: afterClick ? afterClick.windowLevel.window : null, beforeWindow: before.windowLevel.window };
+  });
+
+  await step('rotation', async () => {
+    await page.click('#cs-type-ruled');
+    await waitForStatus((s) => s.sectionType === 'ruled' && settled(s), 'the ruled section again');
+    const thumb = page.locator('.v-slider:has(#cs-rotation) .v-slider-thumb');
+    await thumb.focus();
+    for (let k = 0; k < 3; k++) await page.keyboard.press('ArrowRight');
+    const turned = await waitForStatus((s) => s.parameters.rotationDeg === 3 && settled(s), 'rotation 3°');
+    const label = async () => page.locator('.v-input:has(#cs-rotation) .v-label').first().innerText();
+    await page.waitForFunction(() => document.querySelector('.v-input:has(#cs-rotation) .v-label')
+      .innerText.includes('3°'), null, { timeout: 5000 }).catch(() => null);
+    const turnedLabel = await label();
+    await page.keyboard.press('Home');
+    const home = await waitForStatus((s) => s.parameters.rotationDeg !== 3 && !s.updatePending, 'Home pressed');
+    await page.waitForFunction(() => document.querySelector('.v-input:has(#cs-rotation) .v-label')
+      .innerText.includes(' 0°'), null, { timeout: 5000 }).catch(() => null);
+    return { turned: turned.parameters.rotationDeg, turnedLabel, home: home.parameters.rotationDeg,
+             homeLabel: await label() };
+  });
+
+  await step('layout-1366', async () => {
+    await page.setViewportSize({ width: 1366, height: 768 });
+    await waitForStatus((s) => s.views.Red.renderWindowSize[0] < 400, 'the views resized', 10000).catch(() => null);
+    await sleep(800);
+    const save = await page.locator('#cs-save').boundingBox();
+    const boxes = {};
+    for (const tag of ['Red', 'Green', 'Yellow', 'ThreeD', 'Flattened']) boxes[tag] = await viewBox(tag);
+    const scrollHeight = await page.evaluate(() => document.documentElement.scrollHeight);
+    await screenshot('13-layout-1366x768.png');
+    return { save, boxes, scrollHeight, saveEnabled: await page.locator('#cs-save').isEnabled() };
+  });
+
+  if (uploadVolume && uploadSegmentation) {
+    await step('upload', async () => {
+      await page.setViewportSize({ width: 1600, height: 1000 });
+      const before = await getStatus();
+      await page.setInputFiles('#cs-upload-volume input[type=file]', uploadVolume);
+      const loaded = await waitForStatus((s) => s.volume.id !== before.volume.id && settled(s), 'the uploaded volume',
+                                         30000);
+      await sleep(500);
+      const lumen = [15, 25, loaded.views.Red.sliceOffsetMm];
+      await page.mouse.move(...(await rasToClient(loaded, 'Red', lumen)));
+      const probed = await waitForStatus((s) => s.probe && s.probe.view === 'Red', 'a value on the new volume');
+      await page.setInputFiles('#cs-upload-segmentation input[type=file]', uploadSegmentation);
+      const segmented = await waitForStatus((s) => s.views.Red.labelVolumeId, 'the uploaded segmentation', 30000);
+      await sleep(1200);
+      await screenshot('14-upload-segmentation-Red.png', 'Red');
+      return { before: before.volume, loaded, probe: probed.probe, segmented, lumen,
+               volumeText: await page.locator('#cs-volume-name').innerText() };
+    });
+  }
   result.ok = true;
 }
 
