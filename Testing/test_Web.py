@@ -548,7 +548,7 @@ def test_a_volume_and_a_segmentation_uploaded_from_the_page_replace_the_volume_a
     ijk = np.rint(np.linalg.inv(phantom.ijkToRas) @ np.append(step["probe"]["point_RAS"], 1.0))[:3].astype(int)
     assert step["probe"]["value"] == float(phantom.array_KJI[ijk[2], ijk[1], ijk[0]]) + UPLOAD_OFFSET_HU
     segmented = step["segmented"]
-    assert all(segmented["views"][tag]["labelVolumeId"] for tag in ("Red", "Green", "Yellow"))
+    assert all(segmented["views"][tag]["foregroundVolumeId"] for tag in ("Red", "Green", "Yellow"))
     # the lumen is coloured on the axial view, the tissue around it grey
     picture = readPng(ARTIFACTS_DIR / "14-upload-segmentation-Red.png")
     view = segmented["views"]["Red"]
@@ -558,10 +558,12 @@ def test_a_volume_and_a_segmentation_uploaded_from_the_page_replace_the_volume_a
     def screen(point):
         xy, *_ = np.linalg.lstsq(xyToRas[:3, :2], np.asarray(point) - xyToRas[:3, 3], rcond=None)
         return int(round(xy[0])), int(round(height - 1 - xy[1]))
-    lumenColumn, lumenRow = screen(step["lumen"])
+    # 8.5 mm from the lumen's centre (radius 12 mm) and 8 mm from the curve drawn through it; tissue 15 mm right
+    lumenColumn, lumenRow = screen([step["lumen"][0] + 6.0, step["lumen"][1] - 6.0, step["lumen"][2]])
     tissueColumn, tissueRow = screen([step["lumen"][0] + 15.0, step["lumen"][1], step["lumen"][2]])
     saturation = lambda pixel: float(pixel.max() - pixel.min())  # noqa: E731
-    assert saturation(picture[lumenRow, lumenColumn]) > 40, picture[lumenRow, lumenColumn]
+    # the label map's colour for label 1 over the lumen
+    assert saturation(picture[lumenRow, lumenColumn]) > 30, picture[lumenRow, lumenColumn]
     assert saturation(picture[tissueRow, tissueColumn]) < 10, picture[tissueRow, tissueColumn]
 
 

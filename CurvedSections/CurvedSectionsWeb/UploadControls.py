@@ -1,6 +1,6 @@
 """The page's upload buttons (trame-slicer's LoadVolumeButton: files sent in chunks) and what the app does with
 what arrives: a new volume replaces the one shown (the curves stay; the section is recomputed on it), a
-segmentation is shown as the label layer of the patient slice views.
+segmentation is shown over the patient slice views (their foreground layer, in the label colours).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsWeb import Probe, Upload
 from CurvedSectionsWeb.Controller import SUCCESS, WARNING, Message
 
-SEGMENTATION_OPACITY = 0.5
+SEGMENTATION_OPACITY = 0.6
 
 
 class UploadControls:
@@ -83,10 +83,10 @@ class UploadControls:
         if self.segmentationNode is not None and self.segmentationNode is not labelmapNode:
             app.slicerApp.scene.RemoveNode(self.segmentationNode)
         self.segmentationNode = labelmapNode
+        # As the slice views' foreground, in the label map's colours (their label layer stays blank in the page)
         for view in app.sliceViews.values():
-            compositeNode = view._logic.GetSliceCompositeNode()
-            compositeNode.SetLabelVolumeID(labelmapNode.GetID())
-            compositeNode.SetLabelOpacity(SEGMENTATION_OPACITY)
+            view.set_foreground_volume_id(labelmapNode.GetID())
+            view.set_foreground_opacity(SEGMENTATION_OPACITY)
         with app.state:
             app.state.cs_segmentationName = labelmapNode.GetName()
         app.controller.message = Message(SUCCESS, f"segmentation {labelmapNode.GetName()} shown on the slice views")

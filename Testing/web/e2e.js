@@ -646,7 +646,7 @@ async function run() {
       await page.mouse.move(...(await rasToClient(loaded, 'Red', lumen)));
       const probed = await waitForStatus((s) => s.probe && s.probe.view === 'Red', 'a value on the new volume');
       await page.setInputFiles('#cs-upload-segmentation input[type=file]', uploadSegmentation);
-      const segmented = await waitForStatus((s) => s.views.Red.labelVolumeId, 'the uploaded segmentation', 30000);
+      const segmented = await waitForStatus((s) => s.views.Red.foregroundVolumeId, 'the uploaded segmentation', 30000);
       await sleep(1200);
       await screenshot('14-upload-segmentation-Red.png', 'Red');
       return { before: before.volume, loaded, probe: probed.probe, segmented, lumen,
