@@ -487,6 +487,12 @@ def test_the_flattened_view_title_leaves_the_image_clear_and_the_free_form_ruler
     assert screen[:, 1].min() > titleBottom, (screen, step["titleBox"])
     assert "true mm along the columns" in step["notes"]["cs-ruler-note"]
     assert step["notes"]["cs-ruler-note-ruled"] is None
+    from CurvedSectionsLib.geometry.Distortion import OVERLAY_RANGES
+
+    assert step["notes"]["cs-grid-label"] == "grid: a line every 10 mm along the u0 curve, and the u0 curve"
+    low, high = OVERLAY_RANGES["angularDistortion"]
+    assert (step["notes"]["cs-legend-low"], step["notes"]["cs-legend-high"]) == (f"{low:g}", f"{high:g}")
+    assert "angular distortion" in step["notes"]["cs-distortion-legend"]
 
 
 def test_a_deleted_curve_comes_back_with_undo(browser_run):

@@ -111,12 +111,12 @@ def _flattenedNotes() -> None:
     """At the flattened view's bottom left: the ruler's validity on a free-form image, the grid's spacing,
     the distortion overlay's colour legend."""
     with html.Div(v_if="cs_hasFlattened", classes="cs-overlay-text d-flex flex-column ga-1",
-                  style="bottom: 4px; left: 44px; max-width: 60%; background: rgba(0, 0, 0, 0.55)"):
+                  style="bottom: 30px; left: 44px; max-width: 60%; background: rgba(0, 0, 0, 0.55)"):
         html.Div("{{ cs_probe.text }}", v_if="cs_probe && cs_probe.view === 'Flattened'", id="cs-probe-Flattened")
         html.Div("ruler: true mm along the columns (the kept planes) and along the u0 row only",
                  v_if="cs_sectionShownType === 'freeform'", id="cs-ruler-note")
         html.Div("ruler: true mm in both directions", v_if="cs_sectionShownType === 'ruled'", id="cs-ruler-note-ruled")
-        html.Div("grid: lines every {{ cs_gridSpacingMm }} mm along u0, rows every {{ cs_gridSpacingMm }} mm",
+        html.Div("grid: a line every {{ cs_gridSpacingMm }} mm along the u0 curve, and the u0 curve",
                  v_if="cs_showGrid && cs_gridSpacingMm && cs_sectionShownType === 'freeform'", id="cs-grid-label")
         with html.Div(v_if="cs_distortionOverlay !== 'none'", id="cs-distortion-legend",
                       classes="d-flex align-center ga-1"):

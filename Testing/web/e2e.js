@@ -558,6 +558,24 @@ async function run() {
     }
     await screenshot('11-overlays-flattened.png', 'Flattened');
     await screenshot('11-overlays-Red.png', 'Red');
+    // the grid and the distortion overlay: the grid's spacing and the overlay's colour legend
+    await page.click('#cs-show-grid');
+    await page.locator('.v-select:has(#cs-distortion-overlay) .v-field').click();
+    await page.getByRole('option', { name: /angular distortion/ }).click();
+    await waitForStatus((s) => s.views.Flattened.foregroundVolumeId && s.views.Flattened.labelVolumeId,
+                        'the grid and the overlay shown', 10000);
+    await page.waitForSelector('#cs-distortion-legend');
+    await page.waitForSelector('#cs-grid-label');
+    await sleep(800);
+    for (const id of ['cs-grid-label', 'cs-distortion-legend', 'cs-legend-low', 'cs-legend-high']) {
+      notes[id] = await page.locator(`#${id}`).innerText();
+    }
+    await screenshot('11-overlays-grid-legend-flattened.png', 'Flattened');
+    await page.click('#cs-show-grid');
+    await page.locator('.v-select:has(#cs-distortion-overlay) .v-field').click();
+    await page.getByRole('option', { name: /no distortion overlay/ }).click();
+    await waitForStatus((s) => !s.views.Flattened.foregroundVolumeId && !s.views.Flattened.labelVolumeId,
+                        'the grid and the overlay gone', 10000);
     await screenshot('11-overlays-page.png');
     return { status, shown, titleBox, flattenedBox, notes };
   });
