@@ -573,3 +573,11 @@ def test_a_volume_and_a_segmentation_uploaded_from_the_page_replace_the_volume_a
     assert saturation(picture[tissueRow, tissueColumn]) < 10, picture[tissueRow, tissueColumn]
 
 
+
+
+def test_a_second_tab_is_read_only_until_it_takes_control(browser_run):
+    step = browser_run["steps"]["second-tab"]
+    assert step["firstVeiled"] == 0  # the first tab controls the session
+    assert step["curvesAfterClick"] == step["curvesBefore"]  # the second tab's click changed nothing
+    assert step["secondVeiledAfterTaking"] == 0  # after Take control: the second tab controls, the first is veiled
+    assert step["firstVeiledAtEnd"] == 0 and step["ownerAtEnd"]  # the second closed: the first controls again

@@ -25,6 +25,7 @@ from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsWeb import Overlays, Page, Probe, WindowLevel
 from CurvedSectionsWeb.Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
+from CurvedSectionsWeb.Tabs import TabOwnership
 from CurvedSectionsWeb.UploadControls import UploadControls
 from CurvedSectionsWeb.Controller import WARNING, Message, SectionController, _defaultSchedule
 
@@ -82,6 +83,7 @@ class CurvedSectionsWebApp(TrameApp):
         self._initializeState()
         self.overlays = Overlays.ViewOverlays(self)
         self.uploadControls = UploadControls(self)
+        self.tabOwnership = TabOwnership(self)
         self.ui = Page.buildPage(self)
         self._bindActions()
         self.controller.listeners.append(self._onControllerUpdated)
@@ -408,6 +410,7 @@ class CurvedSectionsWebApp(TrameApp):
         status["renderCounts"] = dict(self.renderCounts)
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
+        status["ownerTab"] = self.state.cs_ownerTab
         status["interactionModes"] = {
             "patient": self.slicerApp.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton").GetCurrentInteractionMode(),
             "flattened": self.flattenedView.get_view_node().GetInteractionNode().GetCurrentInteractionMode()}

@@ -24,6 +24,8 @@ BUSY_AFTER_SECONDS = 0.5
 
 _CSS = """
 html { overflow-y: hidden; }
+.cs-read-only { position: fixed; inset: 0; z-index: 2800; background: rgba(0, 0, 0, 0.35); display: flex;
+  align-items: flex-start; justify-content: center; padding-top: 30vh; }
 @keyframes cs-appear { to { opacity: 1; } }
 .cs-busy { position: fixed; top: 8px; left: 50%; z-index: 3000; opacity: 0; pointer-events: none;
   animation: cs-appear 0.1s linear BUSY_AFTERs forwards; }
@@ -111,7 +113,7 @@ def _flattenedNotes() -> None:
     """At the flattened view's bottom left: the ruler's validity on a free-form image, the grid's spacing,
     the distortion overlay's colour legend."""
     with html.Div(v_if="cs_hasFlattened", classes="cs-overlay-text d-flex flex-column ga-1",
-                  style="bottom: 30px; left: 44px; max-width: 60%; background: rgba(0, 0, 0, 0.55)"):
+                  style="bottom: 4px; left: 44px; max-width: 60%; background: rgba(0, 0, 0, 0.55)"):
         html.Div("{{ cs_probe.text }}", v_if="cs_probe && cs_probe.view === 'Flattened'", id="cs-probe-Flattened")
         html.Div("ruler: true mm along the columns (the kept planes) and along the u0 row only",
                  v_if="cs_sectionShownType === 'freeform'", id="cs-ruler-note")
@@ -236,11 +238,27 @@ def _saveButton() -> None:
                  "writes them", classes="text-caption text-grey")
 
 
+def _readOnlyVeil(app) -> None:
+    """Tabs.TabOwnership: the tab's id and claim when the page mounts, and the veil of a tab that does not control
+    the session."""
+    app.tabOwnership.triggers = client.ClientTriggers(
+        ref="cs_tabs", mounted="cs_tabId = Math.random().toString(36).slice(2); trigger('cs_claimTab', [cs_tabId])",
+        claim="trigger('cs_claimTab', [cs_tabId])")
+    with html.Div(v_if="cs_ownerTab && cs_tabId && cs_tabId !== cs_ownerTab", classes="cs-read-only",
+                  id="cs-read-only"):
+        with v3.VCard(max_width=460, classes="pa-4"):
+            html.Div("Read-only: another tab controls this session (the server holds one scene). This tab shows "
+                     "what it does.", classes="mb-3")
+            v3.VBtn("Take control", id="cs-take-control", color="primary",
+                    click="trigger('cs_claimTab', [cs_tabId, true])")
+
+
 def buildPage(app):
     """The whole page for a CurvedSectionsWebApp; returns the trame layout."""
     with VAppLayout(app.server, full_height=True) as layout:
         layout.root.theme = "dark"
         client.Style(_CSS)
+        _readOnlyVeil(app)
         with html.Div(v_if="cs_busy", classes="cs-busy", id="cs-busy"):
             v3.VChip("computing…", prepend_icon="mdi-timer-sand", color="warning", variant="elevated", size="small")
         with v3.VNavigationDrawer(permanent=True, width=PANEL_WIDTH_PIXELS, location="left", id="cs-side-panel"):

@@ -11,6 +11,9 @@ extension never imports this package.
   Probe        values under the mouse: the volume's value and unit, a flattened pixel's 3D point (MRML only)
   WindowLevel  one window/level for the slice views, flattened images and 3D texture; presets, auto, slider
   Overlays     orientation letters, slice positions, rulers, the probe's state for the page
+  Upload       volumes, zipped DICOM and segmentations read from uploaded files (MRML only); UploadControls the
+               page's upload buttons and the volume swap
+  Tabs         one controlling tab; the others read-only until they take control
   Page         the page: views layout and side panel (trame, vuetify)
   App          the trame application: Slicer views, state bindings, flattened-view clicks, downloads
   Server       `curved-sections web`: loads the volume, starts the server, serves the status JSON

@@ -671,6 +671,29 @@ async function run() {
                volumeText: await page.locator('#cs-volume-name').innerText() };
     });
   }
+  await step('second-tab', async () => {
+    // A second tab of the same session is read-only until it takes control; closing it gives control back.
+    const before = await getStatus();
+    const second = await browserContext.newPage();
+    await second.goto(baseUrl);
+    await second.waitForSelector('#cs-read-only', { timeout: 20000 });
+    const firstVeiled = await page.locator('#cs-read-only').count();
+    await second.click('#cs-new-curve', { force: true, timeout: 5000 }).catch(() => null);
+    await sleep(1000);
+    const afterClick = await getStatus();
+    await second.click('#cs-take-control');
+    await page.waitForSelector('#cs-read-only', { timeout: 10000 });
+    const secondVeiledAfterTaking = await second.locator('#cs-read-only').count();
+    await screenshot('15-first-tab-read-only.png');
+    await second.close({ runBeforeUnload: true });
+    await page.waitForSelector('#cs-read-only', { state: 'detached', timeout: 15000 }).catch(() => null);
+    const owned = await waitForStatus((s) => s.ownerTab, 'the first tab in control again', 10000).catch(() => null);
+    await sleep(300);
+    const firstVeiledAtEnd = await page.locator('#cs-read-only').count();
+    return { curvesBefore: before.curves.length, curvesAfterClick: afterClick.curves.length, firstVeiled,
+             secondVeiledAfterTaking, firstVeiledAtEnd, ownerAtEnd: owned ? owned.ownerTab : null };
+  });
+
   result.ok = true;
 }
 
