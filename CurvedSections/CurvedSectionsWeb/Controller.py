@@ -13,18 +13,14 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import io
 import logging
 import math
-import os
-import tempfile
+import re
 import time
-import zipfile
 
 import numpy as np
 import slicer
 
-from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib.mrml import Measurement
 from CurvedSectionsLib.views import WidgetSupport
@@ -33,7 +29,9 @@ from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib import Request
 from CurvedSectionsLib.AutoUpdate import AutoUpdatePolicy
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters, RuledSectionParameters, SectionOutputs
-from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, writeSectionFolder
+from CurvedSectionsLib.files.Outputs import RAS_TO_LPS
+from CurvedSectionsWeb import Saving
+from CurvedSectionsWeb.Curves import CURVE_COLORS, CURVE_TUBE_DIAMETER_MM, CurveListMixin  # noqa: F401
 
 SECTION_TYPES = tuple(Request.SECTION_TYPES)
 INTERPOLATIONS = Request.INTERPOLATION_MODES
@@ -42,14 +40,10 @@ SLAB_MODES = Request.SLAB_MODES
 # "automatic" lets the library take the main axis of the reference curve, "custom" takes
 # WebParameters.planeNormal_RAS. "auto", the page's former word for automatic, is still read.
 PLANE_ORIENTATIONS = {name: Request.PLANE_AXIS_NORMALS_RAS.get(name) for name in Request.WEB_PLANE_ORIENTATIONS}
-# Colours of the curves, in the order they are made (RGB 0..1).
-CURVE_COLORS = ((1.0, 0.55, 0.0), (0.15, 0.8, 1.0), (1.0, 0.3, 0.65), (0.55, 1.0, 0.2), (1.0, 0.9, 0.2),
-                (0.7, 0.5, 1.0))
 # The auto-update policy (AutoUpdate.AutoUpdatePolicy, the module's): the first change starts a timer of this
 # delay, later changes ride along (maxWaitMs 0), so that a drag recomputes at most once per delay plus computing
 # time; the page always follows a drag (its previews are coarse): no section is too slow for that.
 UPDATE_DELAY_SECONDS = 0.03
-CURVE_TUBE_DIAMETER_MM = 1.5
 # While a control point is dragged, free-form sections are previews (FreeformSectionParameters.preview) at this
 # step at least; the full section follows when the drag ends.
 INTERACTIVE_FREEFORM_STEP_MM = 2.0
@@ -97,8 +91,14 @@ class WebParameters:
 # The page's controls of Request parameters (their labels name them in messages), and the choices offered.
 _NUMBER_PARAMETERS = tuple(spec.name for spec in Request.PARAMETERS
                            if spec.webControl and spec.choices is None and spec.kind in (int, float))
+# What the page calls the fields in messages (never the internal names): Request's labels, and the others.
+_FIELD_LABELS = {**{spec.name: spec.label.lower() for spec in Request.PARAMETERS},
+                 "sectionType": "section type", "planeOrientation": "distances kept along planes",
+                 "planeNormal_RAS": "plane normal", "preview": "preview", "previewDistortion": "preview distortion"}
 _CHOICES = {"sectionType": SECTION_TYPES, "interpolation": INTERPOLATIONS, "slabMode": SLAB_MODES,
             "planeOrientation": tuple(PLANE_ORIENTATIONS)}
+
+_INTERNAL_NAME = re.compile(r"\b(" + "|".join(sorted(_FIELD_LABELS, key=len, reverse=True)) + r")\b")
 
 
 def parseParameter(name: str, value):
@@ -133,6 +133,25 @@ def parseParameter(name: str, value):
     return Request.checkValue(name, number)
 
 
+def readableMessage(text: str) -> str:
+    """A library message as the page says it: internal field names (stepMm) become the page's labels (step)."""
+    return _INTERNAL_NAME.sub(lambda match: _FIELD_LABELS[match.group(0)], text)
+
+
+def parameterApplies(name: str, values: dict) -> bool:
+    """The parameter counts with these (page) values: the page shows its field. Choices always count."""
+    sectionType = values.get("sectionType")
+    if name in ("rotationDeg", "halfWidthMm"):
+        return sectionType == "ruled"
+    if name in ("referenceU", "planeOrientation"):
+        return sectionType == "freeform"
+    if name == "planeNormal_RAS":
+        return sectionType == "freeform" and values.get("planeOrientation") == "custom"
+    if name == "slabThicknessMm":
+        return values.get("slabMode") != "none"
+    return True
+
+
 def _defaultSchedule(delaySeconds: float, callback):
     """callback after delaySeconds on the running asyncio loop (trame's), or at once without one."""
     try:
@@ -147,7 +166,7 @@ def _nodeInfo(node) -> dict | None:
     return None if node is None else {"id": node.GetID(), "name": node.GetName()}
 
 
-class SectionController:
+class SectionController(CurveListMixin):
     """Curves, parameters and outputs of one web session's section, recomputed live."""
 
     def __init__(self, scene, volumeNode, schedule=None, delaySeconds: float = UPDATE_DELAY_SECONDS,
@@ -207,137 +226,25 @@ class SectionController:
             if displayNode is not None:
                 displayNode.SetViewNodeIDs(self.patientViewNodeIds)
 
-    # --- Curves --------------------------------------------------------------------------
-
-    def addCurve(self, points_RAS=None, name: str | None = None):
-        """A new, empty (or given) boundary curve at the end of the list; it becomes the active one."""
-        self._curveCount += 1
-        curveNode = mrml.addNode(self.scene, "vtkMRMLMarkupsCurveNode", name or f"Curve {self._curveCount}")
-        if points_RAS is not None:
-            for point in np.asarray(points_RAS, dtype=float).reshape(-1, 3):
-                curveNode.AddControlPoint(*point)
-        curveNode.CreateDefaultDisplayNodes()
-        color = CURVE_COLORS[(self._curveCount - 1) % len(CURVE_COLORS)]
-        displayNode = curveNode.GetDisplayNode()
-        displayNode.SetSelectedColor(*color)
-        displayNode.SetColor(*color)
-        WidgetSupport.showCurveAsTube(curveNode, CURVE_TUBE_DIAMETER_MM)
-        self._restrictToPatientViews(curveNode)
-        events = (slicer.vtkMRMLMarkupsNode.PointAddedEvent, slicer.vtkMRMLMarkupsNode.PointRemovedEvent,
-                  slicer.vtkMRMLMarkupsNode.PointModifiedEvent, slicer.vtkMRMLMarkupsNode.PointPositionDefinedEvent,
-                  slicer.vtkMRMLMarkupsNode.PointPositionUndefinedEvent)
-        self._observations[curveNode.GetID()] = [curveNode.AddObserver(event, self._onCurveChanged)
-                                                 for event in events] + [
-            curveNode.AddObserver(slicer.vtkMRMLMarkupsNode.PointStartInteractionEvent, self._onDragStarted),
-            curveNode.AddObserver(slicer.vtkMRMLMarkupsNode.PointEndInteractionEvent, self._onDragEnded)]
-        self.curveNodes.append(curveNode)
-        self.activeCurveNode = curveNode
-        self.requestUpdate()
-        return curveNode
-
-    def curveNode(self, curveId: str):
-        for node in self.curveNodes:
-            if node.GetID() == curveId:
-                return node
-        raise CurvedSectionsError(f"no curve {curveId!r} in the list")
-
-    def selectCurve(self, curveId: str) -> None:
-        node = self.curveNode(curveId)
-        if node is self.activeCurveNode:
-            return
-        placing = self.isPlacing()
-        self.activeCurveNode = node
-        if placing:
-            self.startPlacing()
-        self.requestUpdate()  # a ruled section follows the active curve
-
-    def deleteCurve(self, curveId: str) -> None:
-        node = self.curveNode(curveId)
-        if node is self.activeCurveNode and self.isPlacing():
-            self.stopPlacing()
-        for tag in self._observations.pop(curveId, []):
-            node.RemoveObserver(tag)
-        self.autoUpdatePolicy.dragEnded(curveId)
-        index = self.curveNodes.index(node)
-        self.curveNodes.remove(node)
-        if node is self.activeCurveNode:
-            self.activeCurveNode = self.curveNodes[min(index, len(self.curveNodes) - 1)] if self.curveNodes else None
-        self.scene.RemoveNode(node)
-        self.requestUpdate()
-
-    def moveCurve(self, curveId: str, offset: int) -> None:
-        """Moves a curve up (offset -1) or down (+1) the list: the order of a free-form surface's curves."""
-        node = self.curveNode(curveId)
-        index = self.curveNodes.index(node)
-        target = min(max(index + int(offset), 0), len(self.curveNodes) - 1)
-        if target == index:
-            return
-        self.curveNodes.insert(target, self.curveNodes.pop(index))
-        self.requestUpdate()
-
-    def _onCurveChanged(self, caller, event) -> None:
-        self.requestUpdate()
-
-    def _onDragStarted(self, caller, event) -> None:
-        self.autoUpdatePolicy.dragStarted(caller.GetID())
-
-    def _onDragEnded(self, caller, event) -> None:
-        if self.autoUpdatePolicy.dragEnded(caller.GetID()):
-            self._startTimer()  # at full quality
-
-    @property
-    def dragging(self) -> bool:
-        return self.autoUpdatePolicy.dragging
-
-    # --- Placing points ------------------------------------------------------------------
-
-    def _interactionNode(self):
-        return self.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton")
-
-    def startPlacing(self, curveId: str | None = None) -> None:
-        """Clicks on the slice views add control points to the active (or given) curve until stopPlacing."""
-        if curveId is not None:
-            self.activeCurveNode = self.curveNode(curveId)
-        if self.activeCurveNode is None:
-            self.addCurve()
-        selectionNode = self.scene.GetNodeByID("vtkMRMLSelectionNodeSingleton")
-        interactionNode = self._interactionNode()
-        if selectionNode is None or interactionNode is None:
-            raise CurvedSectionsError("the scene has no selection or interaction node: cannot place points")
-        selectionNode.SetReferenceActivePlaceNodeClassName("vtkMRMLMarkupsCurveNode")
-        selectionNode.SetActivePlaceNodeID(self.activeCurveNode.GetID())
-        interactionNode.SetPlaceModePersistence(1)
-        interactionNode.SetCurrentInteractionMode(slicer.vtkMRMLInteractionNode.Place)
-        self._notify()
-
-    def stopPlacing(self) -> None:
-        interactionNode = self._interactionNode()
-        if interactionNode is not None:
-            interactionNode.SetCurrentInteractionMode(slicer.vtkMRMLInteractionNode.ViewTransform)
-        self._notify()
-
-    def isPlacing(self) -> bool:
-        interactionNode = self._interactionNode()
-        return interactionNode is not None and \
-            interactionNode.GetCurrentInteractionMode() == slicer.vtkMRMLInteractionNode.Place
-
     # --- Parameters ----------------------------------------------------------------------
 
     def setParameters(self, **values) -> None:
-        """Sets parameters from the page; a bad value leaves that parameter as it was and says why."""
+        """Sets parameters from the page; a bad value leaves that parameter as it was and says why. A bad value
+        of a field the page does not show (a custom normal once the orientation is automatic) blocks nothing."""
         problems, changed = [], False
         for name, value in values.items():
             try:
                 parsed = parseParameter(name, value)
             except CurvedSectionsError as error:
-                problems.append(str(error))
+                if parameterApplies(name, {**dataclasses.asdict(self.parameters), **values}):
+                    problems.append(str(error))
                 continue
             if parsed != getattr(self.parameters, name):
                 setattr(self.parameters, name, parsed)
                 changed = True
         if problems:
             self._parameterProblems = True
-            self.message = Message(ERROR, "; ".join(problems))
+            self.message = Message(ERROR, readableMessage("; ".join(problems)))
             # told from the event loop, as updates are: the page's state changes inside its own change callback
             # (where setParameters is called) do not reach the browser
             self._schedule(0.0, self._notify)
@@ -387,7 +294,7 @@ class SectionController:
             result = self._compute(sectionType)
         except CurvedSectionsError as error:
             self._current[sectionType] = False
-            self.message = Message(WARNING, self._withStaleNote(str(error), sectionType))
+            self.message = Message(WARNING, self._withStaleNote(readableMessage(str(error)), sectionType))
         except Exception as error:  # shown in the page too, not only in the server's log
             logging.exception("CurvedSections web: computing the %s section failed", sectionType)
             self._current[sectionType] = False
@@ -398,8 +305,11 @@ class SectionController:
             self._outputs[sectionType] = result.outputs
             self._current[sectionType] = not self._preview[sectionType]
             self._configureOutputDisplays(result.outputs)
-            self.message = self._resultMessage(result)
-            if self._preview[sectionType]:
+            if self._parameterProblems and self.message.level == ERROR:
+                pass  # a field still holds a bad value: its message stays until it is corrected
+            else:
+                self.message = self._resultMessage(result)
+            if self._preview[sectionType] and self.message.level != ERROR:
                 self.message = Message(INFO, f"{self.message.text} (a {result.parameters.stepMm:g} mm preview while "
                                              "a point is dragged)")
             self.computeCount += 1
@@ -538,21 +448,9 @@ class SectionController:
         if not self.isCurrent():
             raise CurvedSectionsError("the section shown is not up to date with the curves: fix the problem shown "
                                       "first")
-        curveFiles = [f"curve-{index + 1}.mrk.json" for index in range(len(self._curvesOf(sectionType)))]
-        extra = {"inputs": {"volume": mrml.nodeName(self.volumeNode),
-                            "curves": [{"name": mrml.nodeName(node), "file": fileName}
-                                       for node, fileName in zip(self._curvesOf(sectionType), curveFiles)]},
-                 "webApp": {"parameters": dataclasses.asdict(self.parameters)}}
-        with tempfile.TemporaryDirectory(prefix="curved-sections-web-") as temporaryDir:
-            folder = os.path.join(temporaryDir, "section")
-            writeSectionFolder(folder, result, extra)
-            for node, fileName in zip(self._curvesOf(sectionType), curveFiles):
-                FileIO.writeCurve(os.path.join(folder, fileName), node)
-            buffer = io.BytesIO()
-            with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-                for fileName in sorted(os.listdir(folder)):
-                    archive.write(os.path.join(folder, fileName), f"curved-section/{fileName}")
-        return f"curved-section-{sectionType}.zip", buffer.getvalue()
+        curveNodes = self._curvesOf(sectionType)
+        return f"curved-section-{sectionType}.zip", Saving.sectionZip(result, self.volumeNode, curveNodes,
+                                                                      self.parameters)
 
     def _curvesOf(self, sectionType: str) -> list:
         if Request.sectionType(sectionType).singleCurve:  # the active curve
@@ -608,6 +506,7 @@ class SectionController:
             "parameters": jsonSafe(dataclasses.asdict(self.parameters)),
             "curves": self.curveList(),
             "activeCurveId": self.activeCurveNode.GetID() if self.activeCurveNode is not None else None,
+            "deletedCurveName": self.deletedCurve.name if getattr(self, "deletedCurve", None) else None,
             "placing": self.isPlacing(),
             "message": dataclasses.asdict(self.message),
             "section": section,
