@@ -16,6 +16,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/Logic.py
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/Request.py
+  ${MODULE_NAME}Lib/Warmup.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py
   ${MODULE_NAME}Lib/cli/Cli.py

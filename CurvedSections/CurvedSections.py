@@ -49,7 +49,7 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "sampling.RuledGridSampling", "sampling.Sampling", "Phantom", "mrml.MrmlAdapters",
                       "mrml.Measurement", "files.FileIO", "files.Outputs", "files.CrossSectionOutputs",
                       "files.Inputs", "files.ProfilePlot", "files.SceneBundle", "Logic", "CrossSectionLogic",
-                      "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
+                      "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs", "Warmup",
                       "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.Options", "cli.Run",
                       "cli.Batch", "cli.Cli", "cli.Demo"]
 GUI_PACKAGE = "CurvedSectionsGui"

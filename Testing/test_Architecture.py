@@ -21,7 +21,7 @@ LAYER_RANKS = {
     "Phantom": 4, "mrml": 4, "segmentation": 4,
     "files": 5,
     "Logic": 6, "CrossSectionLogic": 6,
-    "views": 7,
+    "views": 7, "Warmup": 7,
     "cli": 8,
 }
 

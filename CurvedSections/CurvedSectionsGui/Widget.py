@@ -3,6 +3,7 @@ list (CurveList), computing and auto-update (Computing), the flattened view F an
 views (FlattenedView), measuring on F (MeasurementPanel). What they do with MRML nodes is in
 CurvedSectionsLib.views (tested without Slicer); sections are computed by the module logic."""
 
+import os
 from typing import Optional
 
 import qt
@@ -13,6 +14,7 @@ from slicer.i18n import tr as _
 from slicer.ScriptedLoadableModule import ScriptedLoadableModuleWidget
 from slicer.util import VTKObservationMixin
 
+from CurvedSectionsLib import Warmup
 from CurvedSectionsLib.views import SectionInputs, WidgetSupport
 from CurvedSectionsLib.views.FlattenedViewLink import FlattenedViewLink
 
@@ -67,6 +69,8 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         uiWidget.setMRMLScene(slicer.mrmlScene)
 
         self.logic = CurvedSectionsLogic()
+        # The kernels compile (or load from Slicer's cache folder) in the background; numpy serves meanwhile.
+        Warmup.warmUpInBackground(cacheDir=os.path.join(slicer.app.cachePath, "CurvedSections", "numba"))
 
         self._autoUpdateTimer = self._singleShotTimer(self.autoUpdatePolicy.delayMs, self.onAutoUpdateTimeout)
         self._crosshairTimer = self._singleShotTimer(CROSSHAIR_FOLLOW_DELAY_MS, self._updateCursorFromCrosshair)

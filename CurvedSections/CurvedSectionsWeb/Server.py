@@ -62,6 +62,9 @@ def runServer(volumePath: str | None = None, port: int = 8080, host: str = "127.
 
     if quiet:
         _quietVtk()
+    from CurvedSectionsLib.Warmup import warmUpInBackground
+
+    warmUpInBackground()  # the kernels compile (or load from their cache) in a thread; numpy serves meanwhile
     app = CurvedSectionsWebApp(volumeLoader(volumePath))
     server = app.server
 

@@ -12,6 +12,7 @@
         [--interpolation nearest|linear|cubic] [--segmentation FILE[:LABEL] | --lumen-threshold HU] --out DIR
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
   curved-sections web [--volume FILE] [--port N] [--host 127.0.0.1]   (needs the extra: pip install .[web])
+  curved-sections warmup   (compiles the kernels into their cache, CurvedSectionsLib/Warmup; make venv runs it)
 
 ruled and freeform also take [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS]
 [--format nrrd|nii.gz] [--scene] and the slab options. Their options, names, defaults and ranges come from
@@ -122,6 +123,12 @@ def runDemo(arguments) -> None:
     demo(arguments.out, spacingMm=arguments.spacing, overwrite=arguments.overwrite)
 
 
+def runWarmup(arguments) -> None:
+    from CurvedSectionsLib import Warmup
+
+    sys.stdout.write(Warmup.describe(Warmup.warmUp()) + "\n")
+
+
 def runWeb(arguments) -> None:
     try:
         import trame_slicer  # noqa: F401  (the optional extra; the rest of the CLI never needs it)
@@ -165,6 +172,8 @@ COMMANDS.update({
     "batch": ("one section per row of a CSV manifest, cases in parallel", _addBatchArguments, runBatch),
     "demo": ("build the synthetic phantom and compute example sections", _addDemoArguments, runDemo),
     "web": ("serve the interactive sections in the browser (extra: web)", _addWebArguments, runWeb),
+    "warmup": ("compile the kernels into their cache before the first section (make venv runs it)",
+               lambda parser: None, runWarmup),
 })
 
 

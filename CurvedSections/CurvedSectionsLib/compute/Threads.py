@@ -46,8 +46,10 @@ def pool() -> ThreadPoolExecutor:
 # to the sampling threads, a preview's mesh texture (66,000 points) waited for them while the flattening's threads
 # held the 2 cores: 7.5 ms median beside the flattening against 2.6 ms in the mesh thread itself, for no less CPU
 # time in all, its tiles in the queue ahead of any the main thread hands the sampling threads meanwhile. A sampling
-# thread waiting for its own pool could also deadlock it.
-SIDE_THREAD_PREFIXES = ("CurvedSectionsMesh", "CurvedSectionsSampling")
+# thread waiting for its own pool could also deadlock it. The kernels' background warm-up (Backend.WARM_UP_THREAD_NAME)
+# is one too: its tiny sections stay in its thread, the one thread where kernels() gives the kernels meanwhile, and
+# leave the pool to the sections the user asks for.
+SIDE_THREAD_PREFIXES = ("CurvedSectionsMesh", "CurvedSectionsSampling", "CurvedSectionsWarmUp")
 
 
 def onSideThread() -> bool:
