@@ -23,12 +23,14 @@ test: venv
 # tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK, and the
 # free-form update (tools/benchmarkFreeform.py); tools/benchmarkCrossSections.py: the straightened volume (61 x 61
 # planes along a 500 mm curve from a 512^3 volume) beside vtkImageReslice, vtkProbeFilter and vmtk's curved MPR
-# (vmtk from /work/vmtk-venv or VMTK_PYTHON, skipped where absent).
+# (vmtk from /work/vmtk-venv or VMTK_PYTHON, skipped where absent); tools/benchmarkFirstUse.py: the first ruled and
+# free-form sections of a new process after the set-up's warm-up, and the main thread beside a background warm-up.
 bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
 	$(BIN)/python tools/benchmarkCrossSections.py
+	$(BIN)/python tools/benchmarkFirstUse.py
 	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
 	@echo "chromium and playwright-core; skipped otherwise):"
 	-$(BIN)/python -m pytest Testing/test_Web.py -q -s -p no:cacheprovider \

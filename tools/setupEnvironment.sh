@@ -35,4 +35,14 @@ if ! "$VENV/bin/python" -c "import vtk" >/dev/null 2>&1; then
   fi
   "$VENV/bin/python" -c "import vtk" || { echo "error: VTK still does not import" >&2; exit 1; }
 fi
+
+# The compiled kernels (numba): compiled once here into their per-user cache (CurvedSectionsLib/Warmup.py,
+# README "First use"), so that the first sections of a new process load them instead of waiting for the compiler.
+# Never fails the set-up: without numba, or where the warm-up fails, the kernels compile on first use or numpy serves.
+if "$VENV/bin/python" -c "import numba" >/dev/null 2>&1; then
+  echo "Compiling the kernels into their cache (once; about a minute on 2 cores) ..."
+  "$VENV/bin/curved-sections" warmup || echo "warning: the kernels' warm-up failed; they compile on their first use" >&2
+else
+  echo "numba is not installed: no kernels to compile, the numpy paths are used."
+fi
 echo "Environment ready in $VENV (Python $version)."
