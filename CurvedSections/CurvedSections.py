@@ -105,6 +105,9 @@ moved in the Markups module) are recomputed with Auto-update on.</li>
 <li><b>Measure</b>: select or create a point list, line or curve and place it on view F: points show their 3D
 coordinates, lines and curves their length in the image and along the surface.</li>
 </ol>
+<p>Where numba is installed, the module compiles its fast kernels in the background when its panel opens (cached
+in Slicer's cache folder, CurvedSections/numba, so later sessions load them in seconds); sections computed
+meanwhile use numpy, a little slower, and the views never wait for the compiler.</p>
 """)
         self.parent.helpText += _('See the <a href="{url}">module documentation</a>.').format(url=HOMEPAGE)
         self.parent.acknowledgementText = _("""
