@@ -52,7 +52,7 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "segmentation.Masks", "segmentation.Centerline", "segmentation.CenterlineCurves", "Logic",
                       "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
                       "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
-                      "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo"]
+                      "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]
@@ -106,6 +106,9 @@ moved in the Markups module) are recomputed with Auto-update on.</li>
 <li><b>Measure</b>: select or create a point list, line or curve and place it on view F: points show their 3D
 coordinates, lines and curves their length in the image and along the surface.</li>
 </ol>
+<p>Where numba is installed, the module compiles its fast kernels in the background when its panel opens (cached
+in Slicer's cache folder, CurvedSections/numba, so later sessions load them in seconds); sections computed
+meanwhile use numpy, a little slower, and the views never wait for the compiler.</p>
 """)
         self.parent.helpText += _('See the <a href="{url}">module documentation</a>.').format(url=HOMEPAGE)
         self.parent.acknowledgementText = _("""

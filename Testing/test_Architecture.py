@@ -22,7 +22,7 @@ LAYER_RANKS = {
     "files": 5,
     "segmentation": 6,
     "Logic": 7, "CrossSectionLogic": 7,
-    "views": 8,
+    "views": 8, "Warmup": 8,
     "cli": 9,
 }
 

@@ -14,6 +14,7 @@
                              [--coordinates LPS|RAS] [--point-spacing MM] [--branches] --out CURVE.mrk.json
   curved-sections demo --out DIR [--spacing MM] [--overwrite]
   curved-sections web [--volume FILE] [--port N] [--host 127.0.0.1]   (needs the extra: pip install .[web])
+  curved-sections warmup   (compiles the kernels into their cache, CurvedSectionsLib/Warmup; make venv runs it)
 
 ruled and freeform also take [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS]
 [--format nrrd|nii.gz] [--scene] and the slab options, and --curve-from-segmentation FILE[:LABEL] instead of
@@ -134,6 +135,12 @@ def runDemo(arguments) -> None:
     demo(arguments.out, spacingMm=arguments.spacing, overwrite=arguments.overwrite)
 
 
+def runWarmup(arguments) -> None:
+    from CurvedSectionsLib import Warmup
+
+    sys.stdout.write(Warmup.describe(Warmup.warmUp()) + "\n")
+
+
 def runWeb(arguments) -> None:
     try:
         import trame_slicer  # noqa: F401  (the optional extra; the rest of the CLI never needs it)
@@ -179,6 +186,8 @@ COMMANDS.update({
     "batch": ("one section per row of a CSV manifest, cases in parallel", _addBatchArguments, runBatch),
     "demo": ("build the synthetic phantom and compute example sections", _addDemoArguments, runDemo),
     "web": ("serve the interactive sections in the browser (extra: web)", _addWebArguments, runWeb),
+    "warmup": ("compile the kernels into their cache before the first section (make venv runs it)",
+               lambda parser: None, runWarmup),
 })
 
 
