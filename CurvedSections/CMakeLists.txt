@@ -52,11 +52,13 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/geometry/flattening/__init__.py
   ${MODULE_NAME}Lib/geometry/flattening/Blocks.py
   ${MODULE_NAME}Lib/geometry/flattening/Compiled.py
+  ${MODULE_NAME}Lib/geometry/flattening/Coverage.py
   ${MODULE_NAME}Lib/geometry/flattening/CutPoints.py
   ${MODULE_NAME}Lib/geometry/flattening/CutSearch.py
   ${MODULE_NAME}Lib/geometry/flattening/Flatten.py
   ${MODULE_NAME}Lib/geometry/flattening/FoldedCuts.py
   ${MODULE_NAME}Lib/geometry/flattening/Lines.py
+  ${MODULE_NAME}Lib/geometry/flattening/Orientation.py
   ${MODULE_NAME}Lib/geometry/flattening/PlaneCuts.py
   ${MODULE_NAME}Lib/geometry/flattening/Raster.py
   ${MODULE_NAME}Lib/geometry/flattening/ReferenceCurve.py

@@ -324,8 +324,10 @@ def test_dragging_a_control_point_reuses_the_other_curves_and_gives_the_section_
     for step, preview in ((1, True), (2, True), (3, False)):  # as while a point is dragged, then its release
         dragged.SetNthControlPointPosition(1, *(start + [0.0, 1.5 * step, 0.5 * step]))
         parameters = FreeformSectionParameters(stepMm=1.0, preview=preview)
+        freshLogic = SectionLogic(a_scene)  # told the automatic orientation chosen before the drag (issue 20)
+        freshLogic._orientationChoices = dict(logic._orientationChoices)
         result = logic.computeFreeformSection(a_phantom_volume_node, curves, parameters, previous.outputs)
-        fresh = SectionLogic(a_scene).computeFreeformSection(a_phantom_volume_node, curves, parameters)
+        fresh = freshLogic.computeFreeformSection(a_phantom_volume_node, curves, parameters)
         assert not result.surfaceReused and result.surface.reversedFlags == [False, True, False, True]
         for index, (curve, earlier) in enumerate(zip(result.surface.curves, previous.surface.curves)):
             assert (curve is earlier) == (index != 2)  # the dragged curve made anew, the others reused

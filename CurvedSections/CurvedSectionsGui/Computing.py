@@ -220,9 +220,9 @@ class ComputingMixin:
         step = summary["spacingMm"][0]
         if summary["sectionType"] == "freeform":
             text = _("Free-form section through {count} curves: {columns} x {rows} pixels of {step:g} mm, "
-                     "surface {area:.0f} mm², {seconds:.2f} s.").format(
+                     "surface {area:.0f} mm², coverage {coverage:.0%}, {seconds:.2f} s.").format(
                 count=summary["curveCount"], columns=columns, rows=rows, step=step, area=summary["surfaceAreaMm2"],
-                seconds=result.seconds)
+                coverage=summary["coverage"], seconds=result.seconds)
             angular = ((summary["distortion"] or {}).get("angularDistortion") or {}).get("band")  # None in a preview
             if angular:
                 text += " " + _("Angular distortion near the reference curve: mean {mean:.3f}, max {max:.3f}.").format(

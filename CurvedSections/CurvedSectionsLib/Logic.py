@@ -29,6 +29,8 @@ from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, distort
 from CurvedSectionsLib.geometry.flattening.Flatten import (
     FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay,
 )
+from CurvedSectionsLib.geometry.flattening import Coverage
+from CurvedSectionsLib.geometry.flattening.Orientation import flattenOriented
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.geometry.Mapping import surfaceNormals
 from CurvedSectionsLib.geometry.RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
@@ -185,6 +187,9 @@ class FreeformSectionResult:
     warnings: list
     surfaceReused: bool  # the surface came from the cache: only the flattening was recomputed
     seconds: float
+    coverage: float = float("nan")  # the surface area the covered pixels stand for / the surface's (Coverage)
+    leftOut: list = dataclasses.field(default_factory=list)  # Coverage.leftOut: which patches, which side
+    planeNormalChoice: str = ""  # which normal was used and why (Orientation)
 
     @property
     def mapping_RAS(self) -> np.ndarray:
@@ -213,6 +218,9 @@ class FreeformSectionResult:
             "imageSize": [columns, rows],
             "spacingMm": [flattening.stepMm, flattening.stepMm],
             "planeNormal_RAS": flattening.planeNormal_RAS.tolist(),
+            "planeNormalChoice": self.planeNormalChoice,
+            "coverage": self.coverage,
+            "leftOut": self.leftOut,
             "referenceCurveLengthMm": float(np.linalg.norm(np.diff(flattening.reference.points_RAS, axis=0),
                                                            axis=1).sum()),
             "rowsAlongIncreasingU": flattening.rowsAlongIncreasingU,
@@ -364,13 +372,12 @@ class SectionLogic:
         (surface, mesh), reused = self._freeformSurface(volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
         try:
-            flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-                                        maxPixels=MAX_FREEFORM_PIXELS, lineSamplesPerPixel=(
-                                            PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None))
+            flattening, choiceText = self._orientedFlattening(surface, curveNodes, parameters, reused)
         except BaseException:
             mesh()  # the mesh's own error first (as when it was computed before the flattening), and no thread left
             raise
         grid, texture, interpolation, warnings = mesh()
+        coverage, leftOut, warnings = self._coverage(flattening, surface, grid, warnings, parameters.preview)
         _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
@@ -384,12 +391,40 @@ class SectionLogic:
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
                                        summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,
-                                       parameters, window, level, warnings, reused, 0.0)
+                                       parameters, window, level, warnings, reused, 0.0, coverage, leftOut,
+                                       choiceText)
         _report(progress, 0.95, "Writing the output nodes")  # the last point at which a cancel changes nothing
         self._writeFreeformOutputs(result, volumeNode, mrml.nodeName(curveNodes[0]))
         result.seconds = time.perf_counter() - startTime
         _reportDone(progress)
         return result
+
+    def _orientedFlattening(self, surface, curveNodes, parameters, reused):
+        """(flattening, planeNormalChoice): the automatic choice remembered per curve set, kept without evaluating
+        during a drag and while the curves, u0 and step are unchanged (Orientation.flattenOriented)."""
+        memory = self.__dict__.setdefault("_orientationChoices", {})
+        curvesKey = tuple(mrml.nodeName(node) if node.GetID() is None else node.GetID() for node in curveNodes)
+        remembered = memory.get(curvesKey)
+        same = remembered is not None and reused and remembered[2] == (parameters.referenceU, parameters.stepMm)
+        flattening, text, kind = flattenOriented(
+            surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
+            remembered[:2] if remembered else None, keep=parameters.preview or same, maxPixels=MAX_FREEFORM_PIXELS,
+            lineSamplesPerPixel=PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None)
+        if kind is not None:
+            memory[curvesKey] = (kind, text, (parameters.referenceU, parameters.stepMm))
+        return flattening, text
+
+    @staticmethod
+    def _coverage(flattening, surface, grid, warnings, preview):
+        """(coverage, left-out parts, warnings with the low-coverage one): the surface's area from the mesh grid."""
+        value = Coverage.coverage(flattening, gridAreaMm2(grid.points_RAS))
+        leftOut = Coverage.leftOut(flattening, surface)
+        warning = Coverage.coverageWarning(value, leftOut)
+        if warning is None:
+            return value, leftOut, warnings
+        if not preview:
+            logging.warning("Free-form section: %s", warning)
+        return value, leftOut, [*warnings, warning]
 
     def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters, progress=None):
         """((surface, mesh), reused): the Coons surface, and mesh() giving its mesh grid, texture, interpolation

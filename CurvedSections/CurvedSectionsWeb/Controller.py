@@ -440,6 +440,8 @@ class SectionController:
         total = int(result.insideMask.size)
         columns, rows = result.image.shape[1], result.image.shape[0]
         text = f"{result.sectionType} section: {columns} x {rows} pixels in {result.seconds * 1000:.0f} ms"
+        if hasattr(result, "coverage"):  # free-form: the share of the surface shown (a warning below 90%)
+            text += f", coverage {result.coverage:.0%}"
         warnings = list(getattr(result, "warnings", []))
         if inside < 0.5 * total and result.sectionType == "ruled":
             warnings.append(f"{100.0 * (total - inside) / total:.0f}% of the image lies outside the volume")
