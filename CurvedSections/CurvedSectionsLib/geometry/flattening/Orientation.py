@@ -12,9 +12,10 @@ ends of the boundary curves and the image shows a fraction of it (28% on a rib c
 Each is kept only where it keeps the paper's properties (flattenSurface refuses otherwise): every plane cuts the
 surface across C_u0 (ReferenceCurve.checkPlanesCutAcross) and the lines stay away from tangent to C'_u0
 (Lines.checkLinesCrossReference, MINIMUM_LINE_SINE). Among those, the one of largest coverage on a coarse
-flattening (COARSE_FACTOR times the step, one iso-curve a pixel): deterministic, the earliest of those within TIE_MARGIN of the best.
-A previous choice (its kind, the normal made again from the changed curves) is kept unless another covers more
-by STABILITY_MARGIN. Numpy only, no MRML.
+flattening (COARSE_FACTOR times the step, one iso-curve a pixel), deterministic. The incumbent, a previous choice
+(its kind, the normal made again from the changed curves) or else the earliest candidate in the order above (the
+former default first, so that sections it flattened well stay as they were), is kept unless another covers more
+by STABILITY_MARGIN, or reaches GOOD_COVERAGE where it does not. Numpy only, no MRML.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from CurvedSectionsLib.geometry.flattening.ReferenceCurve import mainAxis
 
 COARSE_FACTOR = 4
 STABILITY_MARGIN = 0.05
-TIE_MARGIN = 0.01  # candidates within it of the best count as ties: the earliest taken (the former default first)
+GOOD_COVERAGE = 0.95
 COARSE_MAX_PIXELS = 250_000
 SLICE_TOLERANCE_MM = 1e-3
 KIND_LABELS = {"main axis": "the main axis of C_u0", "end-to-end": "the end-to-end direction of C_u0",
@@ -109,10 +110,12 @@ def chooseNormal(surface, u0: float, stepMm: float, previousKind: str | None = N
         raise CurvedSectionsError("no automatic plane orientation cuts the surface across the reference curve "
                                   "with lines away from tangent to it. Give a plane normal or another reference "
                                   "curve position")
-    best = next(kind for kind in coverages  # the earliest candidate of those tied with the best
-                if coverages[kind] is not None and coverages[kind] >= coverages[ranked[0]] - TIE_MARGIN)
-    if previousKind in ranked and coverages[best] <= coverages[previousKind] + STABILITY_MARGIN:
-        best = previousKind
+    # the incumbent (the previous kind, else the earliest candidate: the former default first) kept where it is
+    # within STABILITY_MARGIN of the best, and at least GOOD_COVERAGE where the best reaches it
+    top = coverages[ranked[0]]
+    threshold = top - STABILITY_MARGIN if top < GOOD_COVERAGE else max(top - STABILITY_MARGIN, GOOD_COVERAGE)
+    incumbents = [previousKind] if previousKind in ranked else [kind for kind in coverages if kind in ranked]
+    best = next((kind for kind in incumbents if coverages[kind] >= threshold), ranked[0])
     ranked = (best, *[kind for kind in ranked if kind != best])
     return OrientationChoice(best, candidates[best], coverages[best], coverages, ranked)
 
