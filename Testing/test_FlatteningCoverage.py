@@ -160,3 +160,37 @@ def test_demo_aorta_tree_coverage_is_kept_and_its_left_out_part_named(a_small_ph
     assert Coverage.coverage(flattened, area) >= former - 1e-9 and former > 0.8
     parts = Coverage.leftOut(flattened, surface)
     assert parts[0]["between"] == [surface.curves[0].name, surface.curves[1].name]
+
+
+def test_low_coverage_is_a_warning_on_stderr_in_the_report_and_in_the_batch_summary(a_small_phantom, tmp_path,
+                                                                                   capsys):
+    import json
+
+    from CurvedSectionsLib.cli.Batch import readSummary
+    from CurvedSectionsLib.cli.Cli import main
+    from CurvedSectionsLib.files import FileIO
+    from CurvedSectionsLib.mrml.MrmlAdapters import createScene
+
+    FileIO.writeImage(str(tmp_path / "phantom.nii.gz"), a_small_phantom.array_KJI, a_small_phantom.ijkToRas)
+    scene = createScene()
+    names = []
+    for index, points in enumerate(ribCurves()):
+        names.append(f"rib{index}.mrk.json")
+        FileIO.writeCurve(str(tmp_path / names[-1]), addCurve(scene, points, f"rib{index}"))
+    tilted = "-0.35,-0.06,0.94"  # LPS: the main axis the rib cage had (issue 20), RAS (0.35, 0.06, 0.94)
+    curveArguments = [item for name in names for item in ("--curve", tmp_path / name)]
+    assert main(["freeform", "--volume", str(tmp_path / "phantom.nii.gz"), *map(str, curveArguments), "--step", "2",
+                 f"--plane-normal={tilted}", "--out", str(tmp_path / "tilted")]) == 0
+    assert "shows only" in capsys.readouterr().err
+    report = json.loads((tmp_path / "tilted" / "report.json").read_text())
+    assert report["coverage"] < 0.9 and report["planeNormalChoice"].startswith("given")
+    assert any("shows only" in warning for warning in report["warnings"]) and report["leftOut"]
+    assert {"between", "side", "fraction"} == set(report["leftOut"][0])
+    (tmp_path / "manifest.csv").write_text("case,type,volume,curves,step,plane-normal\n"
+                                           f"default,freeform,phantom.nii.gz,{';'.join(names)},2,\n"
+                                           f'tilted,freeform,phantom.nii.gz,{";".join(names)},2,"{tilted}"\n')
+    assert main(["batch", "--manifest", str(tmp_path / "manifest.csv"), "--out", str(tmp_path / "batch")]) == 0
+    rows = {row["case"]: row for row in readSummary(tmp_path / "batch")}
+    assert "shows only" in rows["tilted"]["warnings"] and "shows only" not in rows["default"]["warnings"]
+    default = json.loads((tmp_path / "batch" / "default" / "report.json").read_text())
+    assert default["coverage"] > 0.95 and default["planeNormalChoice"].startswith("automatic:")
