@@ -142,3 +142,26 @@ def test_free_form_surface_across_the_real_aorta_lies_inside_the_mask(ct_scene):
     assert rowsOfReference.size and values[rowsOfReference, 0].min() < 1.02
     # measured: 1.010 at M_0, median 1.37, 95th percentile 1.59
     assert np.median(values[shown]) > 1.05 and np.percentile(values[shown], 95) > 1.2
+
+
+def test_free_form_section_of_the_real_ct_reports_its_coverage_at_least_the_former_default(ct_scene):
+    from CurvedSectionsLib.geometry.CoonsMesh import gridAreaMm2
+    from CurvedSectionsLib.geometry.flattening import Coverage
+    from CurvedSectionsLib.geometry.flattening.Flatten import flattenSurface
+    from CurvedSectionsLib.Logic import FreeformSectionParameters
+
+    scene, ct, aorta = ct_scene
+    mask = slicer.util.arrayFromVolume(aorta) > 0
+    trueLumen = slicer.util.arrayFromVolume(scene.trueLumenNode) > 0
+    ijkToRas = ijkToRasMatrix(aorta)
+    curves = [addCurve(scene, applyHomogeneous(ijkToRas, acrossMaskCurve_IJK(mask[k], k, trueLumen[k])), f"cov{k}")
+              for k in (6, 22, 38, 54, 70)]
+    result = SectionLogic(scene).computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
+    summary = result.summary()
+    former = flattenSurface(result.surface, 0.5, None, 1.0)  # the former default: C_u0's main axis
+    formerCoverage = Coverage.coverage(former, gridAreaMm2(result.grid.points_RAS))
+    assert summary["coverage"] == pytest.approx(result.coverage) and summary["coverage"] >= formerCoverage - 1e-9
+    assert summary["coverage"] > 0.5 and summary["planeNormalChoice"].startswith("automatic:")
+    assert (summary["coverage"] < Coverage.LOW_COVERAGE) == any("shows only" in w for w in summary["warnings"])
+    print(f"real CT coverage {summary['coverage']:.3f} (former default {formerCoverage:.3f}): "
+          f"{summary['planeNormalChoice']}")
