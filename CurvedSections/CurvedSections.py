@@ -82,7 +82,9 @@ true millimetres on the surface and every pixel maps back to its 3D point.</p>
 panoramic view), with parallel rulings turned by the rotation; its flattening keeps all distances.</li>
 <li><b>Free-form</b>: a surface through several curves taken in order (for example one along the aortic arch
 and others across its branches). Its flattening keeps distances along the reference curve (position u0)
-and along planes of the chosen orientation (the image columns); the distortion map shows the rest.</li>
+and along planes of the chosen orientation (the image columns); the distortion map shows the rest. The
+automatic orientation takes the planes that show the most of the surface; the status line gives the coverage
+(the share of the surface's area the image shows) and warns below 90%.</li>
 </ul>
 <ol>
 <li>Select the input volume and the section type.</li>

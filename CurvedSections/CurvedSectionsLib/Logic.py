@@ -377,7 +377,8 @@ class SectionLogic:
             mesh()  # the mesh's own error first (as when it was computed before the flattening), and no thread left
             raise
         grid, texture, interpolation, warnings = mesh()
-        coverage, leftOut, warnings = self._coverage(flattening, surface, grid, warnings, parameters.preview)
+        coverage, leftOut, warnings = Coverage.reported(flattening, surface, gridAreaMm2(grid.points_RAS), warnings,
+                                                        parameters.preview)
         _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
@@ -401,30 +402,18 @@ class SectionLogic:
 
     def _orientedFlattening(self, surface, curveNodes, parameters, reused):
         """(flattening, planeNormalChoice): the automatic choice remembered per curve set, kept without evaluating
-        during a drag and while the curves, u0 and step are unchanged (Orientation.flattenOriented)."""
+        during a drag and while the curves are unchanged (u0 or the step changed: the same kind of normal made for
+        them; Orientation.flattenOriented)."""
         memory = self.__dict__.setdefault("_orientationChoices", {})
         curvesKey = tuple(mrml.nodeName(node) if node.GetID() is None else node.GetID() for node in curveNodes)
         remembered = memory.get(curvesKey)
-        same = remembered is not None and reused and remembered[2] == (parameters.referenceU, parameters.stepMm)
         flattening, text, kind = flattenOriented(
             surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-            remembered[:2] if remembered else None, keep=parameters.preview or same, maxPixels=MAX_FREEFORM_PIXELS,
+            remembered, keep=parameters.preview or reused, maxPixels=MAX_FREEFORM_PIXELS,
             lineSamplesPerPixel=PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None)
         if kind is not None:
-            memory[curvesKey] = (kind, text, (parameters.referenceU, parameters.stepMm))
+            memory[curvesKey] = (kind, text)
         return flattening, text
-
-    @staticmethod
-    def _coverage(flattening, surface, grid, warnings, preview):
-        """(coverage, left-out parts, warnings with the low-coverage one): the surface's area from the mesh grid."""
-        value = Coverage.coverage(flattening, gridAreaMm2(grid.points_RAS))
-        leftOut = Coverage.leftOut(flattening, surface)
-        warning = Coverage.coverageWarning(value, leftOut)
-        if warning is None:
-            return value, leftOut, warnings
-        if not preview:
-            logging.warning("Free-form section: %s", warning)
-        return value, leftOut, [*warnings, warning]
 
     def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters, progress=None):
         """((surface, mesh), reused): the Coons surface, and mesh() giving its mesh grid, texture, interpolation

@@ -25,8 +25,9 @@ SLAB_MODES = ("none", "max", "min", "mean")  # none: a thin section; the others 
 SLAB_MODE_LABELS = {"none": "none (thin section)", "max": "maximum (MIP)", "min": "minimum (MinIP)", "mean": "mean"}
 CURVE_COORDINATE_SYSTEMS = ("LPS", "RAS")
 # How a free-form flattening orients the planes along which it keeps distances. automatic: the library takes
-# the main axis of the reference curve; R, A, S: the normal along that axis; custom: a normal typed in (web
-# page); planeNode, sliceView: the normal of a markups plane or of a slice view (Slicer module).
+# the candidate normal that shows the most surface (geometry/flattening/Orientation); R, A, S: the normal along
+# that axis; custom: a normal typed in (web page); planeNode, sliceView: the normal of a markups plane or of a
+# slice view (Slicer module).
 PLANE_ORIENTATIONS = ("automatic", "R", "A", "S", "custom", "planeNode", "sliceView")
 PLANE_ORIENTATION_ALIASES = {"auto": "automatic"}  # what the web page saved before "automatic"
 PLANE_AXIS_NORMALS_RAS = {"R": (1.0, 0.0, 0.0), "A": (0.0, 1.0, 0.0), "S": (0.0, 0.0, 1.0)}

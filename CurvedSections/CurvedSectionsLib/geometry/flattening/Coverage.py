@@ -18,10 +18,20 @@ Numpy only, no MRML.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 LOW_COVERAGE = 0.90  # below it, a warning
 LEFT_OUT_REPORTED = 0.005  # parts leaving out less than this fraction of the surface are not listed
+
+
+def _crossNorm(a, b) -> np.ndarray:
+    """|a x b| over the last axis (np.cross's arithmetic, without its copies and moves of axes)."""
+    x = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    y = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    z = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return np.sqrt(x * x + y * y + z * z)
 
 
 def _differences(mapping: np.ndarray, axis: int) -> np.ndarray:
@@ -46,7 +56,7 @@ def _differences(mapping: np.ndarray, axis: int) -> np.ndarray:
 def pixelAreasMm2(mapping: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
     """(rows, columns): each covered pixel's area on the surface, |dP/dx x dP/dy| step^2; 0 where uncovered."""
     alongX, alongY = _differences(mapping, 1), _differences(mapping, 0)
-    area = np.linalg.norm(np.cross(alongX, alongY), axis=-1)
+    area = _crossNorm(alongX, alongY)
     noX, noY = ~np.isfinite(alongX[..., 0]), ~np.isfinite(alongY[..., 0])
     area = np.where(noX & ~noY, np.linalg.norm(np.nan_to_num(alongY), axis=-1) * stepMm, area)
     area = np.where(noY & ~noX, np.linalg.norm(np.nan_to_num(alongX), axis=-1) * stepMm, area)
@@ -58,7 +68,7 @@ def coveredAreaMm2(flattened) -> float:
     return float(pixelAreasMm2(flattened.mapping_RAS, flattened.covered, flattened.stepMm).sum())
 
 
-def surfaceAreaMm2(surface, uCount: int = 65, tCount: int = 129) -> float:
+def surfaceAreaMm2(surface, uCount: int = 33, tCount: int = 65) -> float:
     """The surface's area on a (u, t) grid of uCount x tCount points (every patch boundary on it)."""
     points, _ = _parameterGrid(surface, np.linspace(0.0, 1.0, uCount), tCount)
     return float(_cellAreas(points).sum())
@@ -78,7 +88,7 @@ def _parameterGrid(surface, u, tCount: int):
 
 def _cellAreas(points: np.ndarray) -> np.ndarray:
     a, b, c, d = points[:-1, :-1], points[:-1, 1:], points[1:, 1:], points[1:, :-1]
-    return 0.5 * (np.linalg.norm(np.cross(b - a, c - a), axis=-1) + np.linalg.norm(np.cross(c - a, d - a), axis=-1))
+    return 0.5 * (_crossNorm(b - a, c - a) + _crossNorm(c - a, d - a))
 
 
 def _coveredT(flattened, rows, points, t) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +107,7 @@ def _coveredT(flattened, rows, points, t) -> tuple[np.ndarray, np.ndarray]:
 
 
 # Long: one pass over the grid's cells, each sorted into its patch and side; split, it would pass them around.
-def leftOut(flattened, surface, rowCount: int = 41, tCount: int = 161) -> list[dict]:
+def leftOut(flattened, surface, rowCount: int = 33, tCount: int = 129) -> list[dict]:
     """The parts of the surface the flattening leaves out, largest first: [{"between": [curve, curve],
     "side": "toward u=0" | "toward u=1" | "toward t start" | "toward t end", "fraction": of the surface's
     area}], those over LEFT_OUT_REPORTED."""
@@ -146,3 +156,16 @@ def coverageWarning(value: float, parts: list[dict]) -> str | None:
     if parts:
         text += f" (left out: {describeLeftOut(parts)})"
     return text + "; choose another plane orientation or reference curve position"
+
+
+def reported(flattened, surface, surfaceArea: float, warnings: list, preview: bool = False):
+    """(coverage, left-out parts, warnings and the low-coverage one, logged unless a preview): what a section's
+    result reports. A preview leaves the left-out parts (3 to 10 ms) to the full section."""
+    value = coverage(flattened, surfaceArea)
+    parts = [] if preview else leftOut(flattened, surface)
+    warning = coverageWarning(value, parts)
+    if warning is None:
+        return value, parts, warnings
+    if not preview:  # not at every step of a drag
+        logging.warning("Free-form section: %s", warning)
+    return value, parts, [*warnings, warning]

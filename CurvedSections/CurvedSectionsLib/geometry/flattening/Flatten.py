@@ -5,8 +5,8 @@ Pure numpy (numba kernels where installed), no MRML.
 A Coons surface is not developable. Instead of spreading the distortion everywhere, the user picks
 where it must be small and along which orientation distances are kept exactly:
 1. the reference curve C_u0 = {u = u0}, sampled at points M_j along its arc length (ReferenceCurve);
-2. a plane orientation: the normal n of a family of parallel planes (given, or orthogonal to the main
-   axis of C_u0) (ReferenceCurve);
+2. a plane orientation: the normal n of a family of parallel planes (given, or the main axis of C_u0 here;
+   Orientation.flattenOriented chooses among candidates by coverage) (ReferenceCurve);
 3. C_u0 is flattened keeping the distances between consecutive M_j and the turning angle in the
    tangent plane at each M_j (its discrete geodesic curvature): C'_u0, turned so that it runs along x
    (ReferenceCurve, Lines);
