@@ -156,7 +156,8 @@ def test_free_form_section_of_the_real_ct_reports_its_coverage_at_least_the_form
     ijkToRas = ijkToRasMatrix(aorta)
     curves = [addCurve(scene, applyHomogeneous(ijkToRas, acrossMaskCurve_IJK(mask[k], k, trueLumen[k])), f"cov{k}")
               for k in (6, 22, 38, 54, 70)]
-    result = SectionLogic(scene).computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
+    logic = SectionLogic(scene)
+    result = logic.computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0))
     summary = result.summary()
     former = flattenSurface(result.surface, 0.5, None, 1.0)  # the former default: C_u0's main axis
     formerCoverage = Coverage.coverage(former, gridAreaMm2(result.grid.points_RAS))
@@ -165,3 +166,12 @@ def test_free_form_section_of_the_real_ct_reports_its_coverage_at_least_the_form
     assert (summary["coverage"] < Coverage.LOW_COVERAGE) == any("shows only" in w for w in summary["warnings"])
     print(f"real CT coverage {summary['coverage']:.3f} (former default {formerCoverage:.3f}): "
           f"{summary['planeNormalChoice']}")
+    # A control point dragged 15 mm (a preview, then the full section on release) keeps the orientation's kind
+    position = np.array(curves[2].GetNthControlPointPosition(0))
+    curves[2].SetNthControlPointPosition(0, *(position + [15.0, 0.0, 0.0]))
+    kind = logic._orientationChoices[tuple(node.GetID() for node in curves)][0]
+    for preview in (True, False):
+        moved = logic.computeFreeformSection(ct, curves, FreeformSectionParameters(stepMm=1.0, preview=preview))
+        assert logic._orientationChoices[tuple(node.GetID() for node in curves)][0] == kind
+        assert moved.flattening.planeNormal_RAS @ result.flattening.planeNormal_RAS > 0.99
+        assert moved.coverage > summary["coverage"] - 0.1
