@@ -63,8 +63,9 @@ def _oriented(normal, along) -> np.ndarray:
     return -normal if normal @ along < 0 else normal
 
 
-def candidateNormals(surface, u0: float) -> dict:
-    """{kind: unit normal}, in KIND_LABELS' order, those that exist for these curves."""
+def candidateNormals(surface, u0: float, only: str | None = None) -> dict:
+    """{kind: unit normal}, in KIND_LABELS' order, those that exist for these curves (only: that kind's alone, the
+    boundary curves' samples not looked at for C_u0's two)."""
     reference = surface.isoCurves([u0]).evaluate(0, np.linspace(0.0, surface.knotsMm[-1], 129))
     along = reference[-1] - reference[0]
     candidates = {"main axis": mainAxis(reference)}
@@ -72,6 +73,8 @@ def candidateNormals(surface, u0: float) -> dict:
         candidates["end-to-end"] = _oriented(along, along)
     else:
         along = candidates["main axis"]
+    if only in ("main axis", "end-to-end"):
+        return candidates
     curvePoints = [curve.measureSamples(101) for curve in surface.curves]
     normals = []
     for points in curvePoints:
@@ -123,7 +126,7 @@ def chooseNormal(surface, u0: float, stepMm: float, previousKind: str | None = N
 def sameKindNormal(surface, u0: float, kind: str):
     """The normal of kind for these curves (the previous choice kept during a drag, not evaluated); None where
     the kind does not exist for them."""
-    return candidateNormals(surface, u0).get(kind)
+    return candidateNormals(surface, u0, only=kind).get(kind)
 
 
 def flattenOriented(surface, u0: float, normal_RAS, stepMm: float, remembered=None, keep: bool = False, **options):
