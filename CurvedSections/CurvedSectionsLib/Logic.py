@@ -30,7 +30,7 @@ from CurvedSectionsLib.geometry.flattening.Flatten import (
     FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay,
 )
 from CurvedSectionsLib.geometry.flattening import Coverage
-from CurvedSectionsLib.geometry.flattening.Orientation import flattenOriented
+from CurvedSectionsLib.geometry.flattening.Orientation import flattenRemembered
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.geometry.Mapping import surfaceNormals
 from CurvedSectionsLib.geometry.RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
@@ -372,7 +372,11 @@ class SectionLogic:
         (surface, mesh), reused = self._freeformSurface(volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
         try:
-            flattening, choiceText = self._orientedFlattening(surface, curveNodes, parameters, reused)
+            curvesKey = tuple(mrml.nodeName(node) if node.GetID() is None else node.GetID() for node in curveNodes)
+            flattening, choiceText = flattenRemembered(  # the automatic orientation remembered per curve set
+                self.__dict__.setdefault("_orientationChoices", {}), curvesKey, surface, parameters, reused,
+                maxPixels=MAX_FREEFORM_PIXELS,
+                lineSamplesPerPixel=PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None)
         except BaseException:
             mesh()  # the mesh's own error first (as when it was computed before the flattening), and no thread left
             raise
@@ -399,21 +403,6 @@ class SectionLogic:
         result.seconds = time.perf_counter() - startTime
         _reportDone(progress)
         return result
-
-    def _orientedFlattening(self, surface, curveNodes, parameters, reused):
-        """(flattening, planeNormalChoice): the automatic choice remembered per curve set, kept without evaluating
-        during a drag and while the curves are unchanged (u0 or the step changed: the same kind of normal made for
-        them; Orientation.flattenOriented)."""
-        memory = self.__dict__.setdefault("_orientationChoices", {})
-        curvesKey = tuple(mrml.nodeName(node) if node.GetID() is None else node.GetID() for node in curveNodes)
-        remembered = memory.get(curvesKey)
-        flattening, text, kind = flattenOriented(
-            surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-            remembered, keep=parameters.preview or reused, maxPixels=MAX_FREEFORM_PIXELS,
-            lineSamplesPerPixel=PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None)
-        if kind is not None:
-            memory[curvesKey] = (kind, text)
-        return flattening, text
 
     def _freeformSurface(self, volumeNode, volumeArray, curveNodes, parameters, progress=None):
         """((surface, mesh), reused): the Coons surface, and mesh() giving its mesh grid, texture, interpolation

@@ -155,3 +155,15 @@ def flattenOriented(surface, u0: float, normal_RAS, stepMm: float, remembered=No
         text = choice.describe() if kind == choice.kind else (
             dataclasses.replace(choice, kind=kind, coverage=choice.coverages[kind]).describe())
         return flattened, text, kind
+
+
+def flattenRemembered(memory: dict, key, surface, parameters, reused: bool, **options):
+    """(flattening, planeNormalChoice) for a section's parameters (referenceU, planeNormal_RAS, stepMm, preview):
+    the automatic choice remembered in memory[key] (the curve set), kept without evaluating during a drag and
+    while the curves are unchanged (reused; u0 or the step changed: the same kind of normal made for them)."""
+    flattened, text, kind = flattenOriented(surface, parameters.referenceU, parameters.planeNormal_RAS,
+                                            parameters.stepMm, memory.get(key), keep=parameters.preview or reused,
+                                            **options)
+    if kind is not None:
+        memory[key] = (kind, text)
+    return flattened, text
