@@ -44,15 +44,16 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "geometry.flattening.ReferenceCurve", "geometry.flattening.CutSearch",
                       "geometry.flattening.Lines", "geometry.flattening.FoldedCuts",
                       "geometry.flattening.PlaneCuts", "geometry.flattening.CutPoints",
-                      "geometry.flattening.Raster", "geometry.flattening.Flatten", "sampling.CompiledPlan",
-                      "sampling.Interpolation", "sampling.VtkCubic", "sampling.PointSampling",
-                      "sampling.RuledGridSampling", "sampling.Sampling", "Phantom", "mrml.VoxelTypes",
-                      "mrml.MrmlAdapters", "mrml.Measurement", "files.FileIO", "files.Outputs",
-                      "files.CrossSectionOutputs", "files.Inputs", "files.ProfilePlot", "files.SceneBundle",
-                      "segmentation.Masks", "segmentation.Centerline", "segmentation.CenterlineCurves", "Logic",
-                      "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
-                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
-                      "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
+                      "geometry.flattening.Raster", "geometry.flattening.Flatten", "geometry.flattening.Coverage",
+                      "geometry.flattening.Orientation", "sampling.CompiledPlan", "sampling.Interpolation",
+                      "sampling.VtkCubic", "sampling.PointSampling", "sampling.RuledGridSampling",
+                      "sampling.Sampling", "Phantom", "mrml.VoxelTypes", "mrml.MrmlAdapters", "mrml.Measurement",
+                      "files.FileIO", "files.Outputs", "files.CrossSectionOutputs", "files.Inputs",
+                      "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks", "segmentation.Centerline",
+                      "segmentation.CenterlineCurves", "Logic", "CrossSectionLogic", "views.WidgetSupport",
+                      "views.FlattenedViewLink", "views.SectionInputs", "cli.CrossSectionsOptions",
+                      "cli.CrossSectionsCommand", "cli.CenterlineCommand", "cli.Options", "cli.Run",
+                      "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]
@@ -82,7 +83,9 @@ true millimetres on the surface and every pixel maps back to its 3D point.</p>
 panoramic view), with parallel rulings turned by the rotation; its flattening keeps all distances.</li>
 <li><b>Free-form</b>: a surface through several curves taken in order (for example one along the aortic arch
 and others across its branches). Its flattening keeps distances along the reference curve (position u0)
-and along planes of the chosen orientation (the image columns); the distortion map shows the rest.</li>
+and along planes of the chosen orientation (the image columns); the distortion map shows the rest. The
+automatic orientation takes the planes that show the most of the surface; the status line gives the coverage
+(the share of the surface's area the image shows) and warns below 90%.</li>
 </ul>
 <ol>
 <li>Select the input volume and the section type.</li>

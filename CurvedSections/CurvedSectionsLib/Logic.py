@@ -31,6 +31,8 @@ from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS, distort
 from CurvedSectionsLib.geometry.flattening.Flatten import (
     FlattenedSurface, distanceToReferenceMm, flattenSurface, gridOverlay,
 )
+from CurvedSectionsLib.geometry.flattening import Coverage
+from CurvedSectionsLib.geometry.flattening.Orientation import flattenRemembered
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.geometry.Mapping import surfaceNormals
 from CurvedSectionsLib.geometry.RuledSurface import (RuledSurfaceCache, RuledSurfaceGrid, checkPixelCount, pcaFrame, ruledGridShape, ruledSurfaceGrid,
@@ -203,6 +205,9 @@ class FreeformSectionResult:
     warnings: list
     surfaceReused: bool  # the surface came from the cache: only the flattening was recomputed
     seconds: float
+    coverage: float = float("nan")  # the surface area the covered pixels stand for / the surface's (Coverage)
+    leftOut: list = dataclasses.field(default_factory=list)  # Coverage.leftOut: which patches, which side
+    planeNormalChoice: str = ""  # which normal was used and why (Orientation)
 
     @property
     def mapping_RAS(self) -> np.ndarray:
@@ -231,6 +236,9 @@ class FreeformSectionResult:
             "imageSize": [columns, rows],
             "spacingMm": [flattening.stepMm, flattening.stepMm],
             "planeNormal_RAS": flattening.planeNormal_RAS.tolist(),
+            "planeNormalChoice": self.planeNormalChoice,
+            "coverage": self.coverage,
+            "leftOut": self.leftOut,
             "referenceCurveLengthMm": float(np.linalg.norm(np.diff(flattening.reference.points_RAS, axis=0),
                                                            axis=1).sum()),
             "rowsAlongIncreasingU": flattening.rowsAlongIncreasingU,
@@ -414,9 +422,11 @@ class SectionLogic:
         (surface, mesh), reused = self._freeformSurface(volumeNode, volumeArray, curveNodes, parameters, progress)
         _report(progress, 0.1, "Flattening: plane cuts and raster")
         try:
-            flattening = flattenSurface(surface, parameters.referenceU, parameters.planeNormal_RAS, parameters.stepMm,
-                                        maxPixels=MAX_FREEFORM_PIXELS, lineSamplesPerPixel=(
-                                            PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None))
+            curvesKey = tuple(mrml.nodeName(node) if node.GetID() is None else node.GetID() for node in curveNodes)
+            flattening, choiceText = flattenRemembered(  # the automatic orientation remembered per curve set
+                self.__dict__.setdefault("_orientationChoices", {}), curvesKey, surface, parameters, reused,
+                maxPixels=MAX_FREEFORM_PIXELS,
+                lineSamplesPerPixel=PREVIEW_LINE_SAMPLES_PER_PIXEL if parameters.preview else None)
         except BaseException as error:
             if isinstance(error, KeyboardInterrupt):  # an interrupt stays one: the mesh's error may follow from it
                 with contextlib.suppress(Exception):
@@ -425,6 +435,8 @@ class SectionLogic:
             mesh()  # the mesh's own error first (as when it was computed before the flattening), and no thread left
             raise
         grid, texture, interpolation, warnings = mesh()
+        coverage, leftOut, warnings = Coverage.reported(flattening, surface, gridAreaMm2(grid.points_RAS), warnings,
+                                                        parameters.preview)
         _report(progress, 0.8, "Sampling the volume")
         image, inside, _ = self._sampleVolume(volumeNode, volumeArray, flattening.mapping_RAS, interpolation,
                                               parameters, _slabProgress(progress, 0.8, 0.85, "Sampling the volume"))
@@ -439,7 +451,8 @@ class SectionLogic:
         window, level = mrml.windowLevel(volumeNode, volumeArray)
         result = FreeformSectionResult(outputs, surface, grid, texture, flattening, image, inside, distortion,
                                        summary, gridOverlay(flattening, parameters.gridSpacingMm), interpolation,
-                                       parameters, window, level, warnings, reused, 0.0)
+                                       parameters, window, level, warnings, reused, 0.0, coverage, leftOut,
+                                       choiceText)
         _report(progress, 0.95, "Writing the output nodes")  # the last point at which a cancel changes nothing
         self._writeFreeformOutputs(result, volumeNode, mrml.nodeName(curveNodes[0]))
         result.seconds = time.perf_counter() - startTime
