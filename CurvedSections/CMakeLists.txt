@@ -14,8 +14,10 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/CrossSectionLogic.py
   ${MODULE_NAME}Lib/Errors.py
   ${MODULE_NAME}Lib/Logic.py
+  ${MODULE_NAME}Lib/OutputNodes.py
   ${MODULE_NAME}Lib/Phantom.py
   ${MODULE_NAME}Lib/Request.py
+  ${MODULE_NAME}Lib/SectionResults.py
   ${MODULE_NAME}Lib/Warmup.py
   ${MODULE_NAME}Lib/cli/__init__.py
   ${MODULE_NAME}Lib/cli/Batch.py

@@ -50,10 +50,10 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "sampling.Sampling", "Phantom", "mrml.VoxelTypes", "mrml.MrmlAdapters", "mrml.Measurement",
                       "files.FileIO", "files.Outputs", "files.CrossSectionOutputs", "files.Inputs",
                       "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks", "segmentation.Centerline",
-                      "segmentation.CenterlineCurves", "Logic", "CrossSectionLogic", "views.WidgetSupport",
-                      "views.FlattenedViewLink", "views.SectionInputs", "cli.CrossSectionsOptions",
-                      "cli.CrossSectionsCommand", "cli.CenterlineCommand", "cli.Options", "cli.Run",
-                      "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
+                      "segmentation.CenterlineCurves", "SectionResults", "OutputNodes", "Logic",
+                      "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
+                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
+                      "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

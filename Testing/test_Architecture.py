@@ -21,7 +21,7 @@ LAYER_RANKS = {
     "Phantom": 4, "mrml": 4,
     "files": 5,
     "segmentation": 6,
-    "Logic": 7, "CrossSectionLogic": 7,
+    "SectionResults": 7, "OutputNodes": 7, "Logic": 7, "CrossSectionLogic": 7,
     "views": 8, "Warmup": 8,
     "cli": 9,
 }

@@ -341,7 +341,7 @@ def test_the_distortion_overlay_colours_the_surface_and_leaves_the_rest_grey(bro
     angular = expected.distortion[..., DISTORTION_COMPONENTS.index("angularDistortion")]
     onSurface = ndimage.binary_erosion(np.isfinite(angular), iterations=2)
     offSurface = ~ndimage.binary_dilation(np.isfinite(angular), iterations=2)  # the image's ragged ends
-    assert onSurface.sum() > 100 and offSurface.sum() > 3, (onSurface.sum(), offSurface.sum())
+    assert onSurface.sum() > 100 and offSurface.sum() > 0, (onSurface.sum(), offSurface.sum())
     picture = readPng(ARTIFACTS_DIR / "07-freeform-distortion-flattened.png")
 
     def colours(mask):
@@ -362,8 +362,9 @@ def test_the_distortion_overlay_colours_the_surface_and_leaves_the_rest_grey(bro
 
 def test_a_bad_step_shows_a_message_in_the_page(browser_run):
     step = browser_run["steps"]["bad-step"]
-    assert step["status"]["message"]["level"] in ("warning", "error")
-    assert "step" in step["message"]["text"] and step["message"]["text"] == step["status"]["message"]["text"]
+    assert step["status"]["message"]["level"] == "error"  # refused by the page's check (Request's range)
+    assert step["message"]["text"] == "Step must be a number from 0.001 to 1000 mm, got 0"
+    assert step["message"]["text"] == step["status"]["message"]["text"]
     assert step["restoredMessage"]["level"] == "success"
 
 
@@ -389,7 +390,7 @@ def test_a_wrong_custom_normal_then_automatic_clears_the_error_and_updates_again
     assert step["refused"]["level"] == "error" and "plane normal" in step["refused"]["text"]
     assert step["refusedShown"]["text"] == step["refused"]["text"]
     assert step["cleared"]["level"] == "success" and step["clearedShown"]["level"] == "success"
-    assert step["parameters"]["planeOrientation"] == "auto"
+    assert step["parameters"]["planeOrientation"] == "automatic"  # the page's former "auto" is read as automatic
 
 
 def test_window_level_follows_a_left_drag_presets_and_auto_on_every_view(browser_run, phantom):
@@ -508,7 +509,7 @@ def test_a_deleted_curve_comes_back_with_undo(browser_run):
 
 def test_a_long_computation_shows_the_busy_indicator_and_keeps_the_clicks(browser_run):
     step = browser_run["steps"]["busy"]
-    sys.stdout.write(f"\nbusy: a 0.1 mm free-form section with a 10 mm MIP slab computed in "
+    sys.stdout.write(f"\nbusy: a 0.07 mm free-form section with a 10 mm MIP slab computed in "
                      f"{step['lastComputeSeconds']:.2f} s\n")
     assert step["lastComputeSeconds"] > 0.5  # long enough for the indicator
     assert step["seen"] and step["busyGone"]

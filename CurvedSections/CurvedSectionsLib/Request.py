@@ -33,7 +33,7 @@ PLANE_ORIENTATION_ALIASES = {"auto": "automatic"}  # what the web page saved bef
 PLANE_AXIS_NORMALS_RAS = {"R": (1.0, 0.0, 0.0), "A": (0.0, 1.0, 0.0), "S": (0.0, 0.0, 1.0)}
 MODULE_PLANE_ORIENTATIONS = ("automatic", "planeNode", "sliceView")
 WEB_PLANE_ORIENTATIONS = ("automatic", "R", "A", "S", "custom")
-PLANE_ORIENTATION_LABELS = {"automatic": "automatic (main axis of the reference curve)",
+PLANE_ORIENTATION_LABELS = {"automatic": "automatic (the planes that show the most surface)",
                             "R": "R-L (normal along R)", "A": "A-P (normal along A)", "S": "S-I (normal along S)",
                             "custom": "custom normal", "planeNode": "normal of a markups plane",
                             "sliceView": "normal of a slice view"}

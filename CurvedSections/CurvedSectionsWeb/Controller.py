@@ -37,7 +37,7 @@ SECTION_TYPES = tuple(Request.SECTION_TYPES)
 INTERPOLATIONS = Request.INTERPOLATION_MODES
 SLAB_MODES = Request.SLAB_MODES
 # Plane orientations offered for free-form flattening (Request.WEB_PLANE_ORIENTATIONS): the planes' normal, RAS;
-# "automatic" lets the library take the main axis of the reference curve, "custom" takes
+# "automatic" lets the library choose (the planes that show the most surface), "custom" takes
 # WebParameters.planeNormal_RAS. "auto", the page's former word for automatic, is still read.
 PLANE_ORIENTATIONS = {name: Request.PLANE_AXIS_NORMALS_RAS.get(name) for name in Request.WEB_PLANE_ORIENTATIONS}
 # The auto-update policy (AutoUpdate.AutoUpdatePolicy, the module's): the first change starts a timer of this

@@ -210,7 +210,7 @@ def _panel(app) -> None:
             # Its number and unit in the label; Home goes back to no rotation (0°), End stays the slider's maximum.
             v3.VSlider(label=("'Rotation ' + Number(cs_rotationDeg).toFixed(0) + '°'",), v_model=("cs_rotationDeg",),
                        **_sliderRange("rotationDeg"), step=1, thumb_label=True, hide_details=True, density="compact",
-                       id="cs-rotation", raw_attrs=['@keydown.home.prevent.stop="cs_rotationDeg = 0"'])
+                       id="cs-rotation", raw_attrs=['@keydown.home.capture.prevent.stop="cs_rotationDeg = 0"'])
             _numberField(_label("halfWidthMm"), "cs_halfWidthMm", "cs-half-width")
         with html.Div(v_else=True, classes="d-flex flex-column ga-2"):
             v3.VSlider(label=_label("referenceU"), v_model=("cs_referenceU",), **_sliderRange("referenceU"), step=0.05,

@@ -600,21 +600,21 @@ async function run() {
     await page.getByRole('option', { name: /maximum/ }).click();
     await page.fill('#cs-slab-thickness', '10');
     await waitForStatus((s) => settled(s) && s.parameters.slabThicknessMm === 10, 'a 10 mm MIP slab', 30000);
-    await page.fill('#cs-step', '0.1');
+    await page.fill('#cs-step', '0.07');
     const seen = await page.waitForFunction(() => {
       const busy = document.querySelector('#cs-busy');
       return busy && Number(getComputedStyle(busy).opacity) > 0.5;
     }, null, { timeout: 15000, polling: 50 }).then(() => true).catch(() => false);
     await screenshot('12-busy-page.png');
     await page.click('#cs-wl-bone');
-    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.1, 'the fine section', 60000);
+    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.07, 'the fine section', 60000);
     const afterClick = await waitForStatus((s) => s.windowLevel.window === 1000, 'the click made while busy', 10000)
       .catch(() => null);
     await page.waitForSelector('#cs-busy', { state: 'detached', timeout: 10000 }).catch(() => null);
     const busyGone = (await page.locator('#cs-busy').count()) === 0;
     await page.fill('#cs-step', '1');
     await page.locator('.v-select:has(#cs-slab-mode) .v-field').click();
-    await page.getByRole('option', { name: /no slab/ }).click();
+    await page.getByRole('option', { name: /thin section/ }).click();
     await waitForStatus((s) => settled(s) && s.parameters.stepMm === 1 && s.parameters.slabMode === 'none',
                         'step 1 and no slab again', 30000);
     return { seen, busyGone, lastComputeSeconds: done.lastComputeSeconds,
