@@ -21,7 +21,7 @@ from CurvedSectionsLib import __version__
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.geometry.Distortion import overlayPicture
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.Request import IMAGE_FORMATS  # noqa: F401 (one description of the choices)
+from CurvedSectionsLib.Request import IMAGE_FORMATS, SECTION_TYPES  # one description of the choices
 
 SECTION_FILES = ("flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json")
 
@@ -200,5 +200,5 @@ def sectionFileNames(sectionType: str = "ruled", imageFormat: str = "nrrd", scen
 
 
 # Every file a section folder may hold: those of either section type, in either image format, with scene.mrb.
-ALL_SECTION_FILES = tuple(dict.fromkeys(name for sectionType in ("ruled", "freeform") for imageFormat in IMAGE_FORMATS
+ALL_SECTION_FILES = tuple(dict.fromkeys(name for sectionType in SECTION_TYPES for imageFormat in IMAGE_FORMATS
                                         for name in sectionFileNames(sectionType, imageFormat, True)))
