@@ -23,18 +23,18 @@ test: venv
 # tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK, and the
 # free-form update (tools/benchmarkFreeform.py); tools/benchmarkCrossSections.py: the straightened volume (61 x 61
 # planes along a 500 mm curve from a 512^3 volume) beside vtkImageReslice, vtkProbeFilter and vmtk's curved MPR
-# (vmtk from /work/vmtk-venv or VMTK_PYTHON, skipped where absent); tools/benchmarkCenterline.py: the centerline of
+# (vmtk from .vmtk-venv, made by tools/compareVmtkCenterline.py, or VMTK_PYTHON; skipped where absent); tools/benchmarkCenterline.py: the centerline of
 # a 512^3 mask; tools/benchmarkFirstUse.py: the first ruled and free-form sections of a new process after the
 # set-up's warm-up, and the main thread beside a background warm-up.
 bench: venv
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
-	$(BIN)/python tools/benchmarkCrossSections.py
 	$(BIN)/python tools/benchmarkCenterline.py
 	@echo "vmtk: our centerline of the real aorta mask beside vmtk's (creates .vmtk-venv, Python 3.12, once; skipped"
 	@echo "where it cannot):"
 	$(BIN)/python tools/compareVmtkCenterline.py
+	$(BIN)/python tools/benchmarkCrossSections.py
 	$(BIN)/python tools/benchmarkFirstUse.py
 	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
 	@echo "chromium and playwright-core; skipped otherwise):"

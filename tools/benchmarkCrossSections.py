@@ -8,7 +8,7 @@ radius), then times, in the same run, the same straightened volume of 61 x 61 pl
 - vtkImageReslice, one Update a plane, on the same planes (centres and axes from our frames);
 - vtkProbeFilter on the same 1.86 million points;
 - vmtk's vtkvmtkCurvedMPRImageFilter (vmtk 1.5.2) on the same centre points, where a Python with vmtk is found
-  (/work/vmtk-venv, or VMTK_PYTHON): it runs in that interpreter, on the same volume handed over as a .npy file;
+  (.vmtk-venv in the checkout as tools/compareVmtkCenterline.py makes it, VMTK_VENV, or VMTK_PYTHON): it runs in that interpreter, on the same volume handed over as a .npy file;
   skipped otherwise.
 Each figure: the median (min) of --repeats runs; cost per output voxel in ns, and our full update's time as a ratio to
 each (below 1: ours is faster).
@@ -36,7 +36,10 @@ from CurvedSectionsLib.geometry import CrossSections
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.sampling.Sampling import sampleArrayWorld
 
-VMTK_PYTHONS = (os.environ.get("VMTK_PYTHON", ""), "/work/vmtk-venv/bin/python")
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# vmtk's own Python 3.12 environment, as tools/compareVmtkCenterline.py makes it (VMTK_VENV, default .vmtk-venv)
+VMTK_PYTHONS = (os.environ.get("VMTK_PYTHON", ""),
+                os.path.join(os.environ.get("VMTK_VENV", os.path.join(REPO, ".vmtk-venv")), "bin", "python"))
 
 # Run in vmtk's interpreter: reads the volume (.npy, [k, j, i], 1 mm voxels at the origin) and the centre points, makes
 # the centreline's Frenet tangents and parallel transport normals with vmtk's own filters, then times the curved MPR.
@@ -227,7 +230,7 @@ def main() -> None:
                  timed(lambda: probeFilter(image, points), max(1, arguments.repeats // 2))))
     python = vmtkPython()
     if python is None:
-        print("vmtk: skipped (no Python with vmtk: /work/vmtk-venv, or set VMTK_PYTHON)")
+        print("vmtk: skipped (no Python with vmtk: .vmtk-venv, VMTK_VENV or VMTK_PYTHON)")
     else:
         vmtkResult, problem = runVmtk(python, array, frames.centers, pixels, stepMm, arguments.repeats)
         if problem:
