@@ -189,6 +189,19 @@ def checkValue(name, value, label: str | None = None):
     return int(number) if spec.kind is int else number
 
 
+def parseTriple(text, label: str, notAllZero: bool = False) -> list[float]:
+    """An X,Y,Z option value (a point or a direction) as three finite numbers; raises CurvedSectionsError naming
+    the option (label) otherwise, or where notAllZero and all three are 0."""
+    try:
+        values = [float(value) for value in str(text).split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(value) for value in values) or (notAllZero and not any(values)):
+        raise CurvedSectionsError(f"{label} takes three finite numbers X,Y,Z{', not all 0' if notAllZero else ''}; "
+                                  f"got {text!r}")
+    return values
+
+
 def checkPlaneNormal(normal, label: str = "plane normal"):
     """None, or three finite numbers not all 0 as a tuple (scaled where their size would overflow a norm)."""
     if normal is None:

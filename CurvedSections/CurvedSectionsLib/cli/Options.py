@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import math
 import os
 
 from CurvedSectionsLib import Request
@@ -304,13 +303,7 @@ def planeNormal_RAS(text, label: str = "--plane-normal"):
     """--plane-normal X,Y,Z (LPS, as files are) as an RAS vector, or None."""
     if text is None:
         return None
-    try:
-        values = [float(value) for value in str(text).split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(value) for value in values) or not any(values):
-        raise CurvedSectionsError(f"{label} takes three finite numbers X,Y,Z, not all 0; got {text!r}")
-    x, y, z = Request.checkPlaneNormal(values, label)
+    x, y, z = Request.checkPlaneNormal(Request.parseTriple(text, label, notAllZero=True), label)
     return (-x, -y, z)
 
 

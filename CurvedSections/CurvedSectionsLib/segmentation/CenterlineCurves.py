@@ -18,6 +18,7 @@ import slicer
 import vtk
 from scipy import spatial
 
+from CurvedSectionsLib import Request
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.geometry.Curves import cumulativeArcLengthMm, resampleByArcLengthMm
@@ -100,13 +101,7 @@ def parsePoint(text: str | None, option: str, coordinateSystem: str = "LPS"):
     """An X,Y,Z option value as an RAS point (the value in coordinateSystem), or None."""
     if text is None:
         return None
-    try:
-        values = [float(value) for value in str(text).split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(np.isfinite(values)):
-        raise CurvedSectionsError(f"{option} takes three finite numbers X,Y,Z; got {text!r}")
-    point = np.array(values)
+    point = np.array(Request.parseTriple(text, option))
     return point * Masks.LPS_TO_RAS if coordinateSystem == "LPS" else point
 
 
