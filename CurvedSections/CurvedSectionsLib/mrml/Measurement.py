@@ -103,19 +103,30 @@ def mapMarkupsToPatient(scene, flattenedVolumeNode, markupsNode, name: str | Non
         return _mapStackMarkupsToPatient(scene, flattenedVolumeNode, markupsNode, name)
     mapping = flattenedMapping(flattenedVolumeNode)
     pixels = _markupsPixels(flattenedVolumeNode, markupsNode)
+    if _isPath(markupsNode):
+        return _patientMarkups(scene, markupsNode, name, Mapping.pathOnSurface(mapping, pixels))
+    return _patientMarkups(scene, markupsNode, name, Mapping.pixelToPoint(mapping, pixels),
+                           "lies on a pixel with no 3D point (off the surface)")
+
+
+def _isPath(markupsNode) -> bool:
+    return markupsNode.IsA("vtkMRMLMarkupsCurveNode") or markupsNode.IsA("vtkMRMLMarkupsLineNode")
+
+
+def _patientMarkups(scene, markupsNode, name: str | None, points, offWhere: str | None = None):
+    """The patient copy of markupsNode: a linear curve through a line's or curve's dense path points (every half
+    pixel or voxel), else the same markups at the control points' 3D points (offWhere: what a point with none
+    does)."""
     name = name or f"{mrml.nodeName(markupsNode)} in patient"
-    if markupsNode.IsA("vtkMRMLMarkupsCurveNode") or markupsNode.IsA("vtkMRMLMarkupsLineNode"):
-        points = Mapping.pathOnSurface(mapping, pixels)
+    if _isPath(markupsNode):
         className = "vtkMRMLMarkupsClosedCurveNode" if markupsNode.IsA("vtkMRMLMarkupsClosedCurveNode") \
             else "vtkMRMLMarkupsCurveNode"
         output = mrml.addCurve(scene, points[::Mapping.PATH_SAMPLES_PER_PIXEL // 2 or 1], name, className)
         output.SetCurveTypeToLinear()
         return output
-    points = Mapping.pixelToPoint(mapping, pixels)
     missing = np.flatnonzero(~np.all(np.isfinite(points), axis=1))
     if len(missing):
-        raise CurvedSectionsError(f"control point {int(missing[0]) + 1} of {mrml.nodeName(markupsNode)} lies on a "
-                                  "pixel with no 3D point (off the surface)")
+        raise CurvedSectionsError(f"control point {int(missing[0]) + 1} of {mrml.nodeName(markupsNode)} {offWhere}")
     output = mrml.addNode(scene, markupsNode.GetClassName(), name)
     for index, point in enumerate(points):
         output.AddControlPoint(vtk.vtkVector3d(*point), markupsNode.GetNthControlPointLabel(index))
@@ -128,31 +139,18 @@ def _mapStackMarkupsToPatient(scene, straightenedVolumeNode, markupsNode, name: 
     lines and curves followed every 1/10 voxel."""
     mapping = mappingStack(straightenedVolumeNode)
     _markupsPixels(straightenedVolumeNode, markupsNode)  # the same checks of the markups as on flattened images
-    isPath = markupsNode.IsA("vtkMRMLMarkupsCurveNode") or markupsNode.IsA("vtkMRMLMarkupsLineNode")
+    isPath = _isPath(markupsNode)
     world = (np.array(markupsNode.GetCurvePointsWorld().GetData(), dtype=float).reshape(-1, 3) if isPath
              else mrml.controlPoints_World(markupsNode))
     voxels = mrml.worldToIjkPoints(straightenedVolumeNode, world)
-    name = name or f"{mrml.nodeName(markupsNode)} in patient"
     if isPath:
         path = CrossSections.denseVoxelPath(voxels, Mapping.PATH_SAMPLES_PER_PIXEL)
         points = CrossSections.voxelToPoint(mapping, path)
         if not np.all(np.isfinite(points)):
             raise CurvedSectionsError(f"{mrml.nodeName(markupsNode)} leaves the straightened volume")
-        className = "vtkMRMLMarkupsClosedCurveNode" if markupsNode.IsA("vtkMRMLMarkupsClosedCurveNode") \
-            else "vtkMRMLMarkupsCurveNode"
-        output = mrml.addCurve(scene, points[::Mapping.PATH_SAMPLES_PER_PIXEL // 2 or 1], name, className)
-        output.SetCurveTypeToLinear()
-        return output
-    points = CrossSections.voxelToPoint(mapping, voxels)
-    missing = np.flatnonzero(~np.all(np.isfinite(points), axis=1))
-    if len(missing):
-        raise CurvedSectionsError(f"control point {int(missing[0]) + 1} of {mrml.nodeName(markupsNode)} lies outside "
-                                  "the straightened volume")
-    output = mrml.addNode(scene, markupsNode.GetClassName(), name)
-    for index, point in enumerate(points):
-        output.AddControlPoint(vtk.vtkVector3d(*point), markupsNode.GetNthControlPointLabel(index))
-    output.CreateDefaultDisplayNodes()
-    return output
+        return _patientMarkups(scene, markupsNode, name, points)
+    return _patientMarkups(scene, markupsNode, name, CrossSections.voxelToPoint(mapping, voxels),
+                           "lies outside the straightened volume")
 
 
 def measureOnFlattened(flattenedVolumeNode, markupsNode) -> dict:
