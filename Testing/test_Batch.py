@@ -186,6 +186,53 @@ def test_an_interrupted_batch_leaves_no_partial_outputs_under_final_names_and_re
     assert [name for name in os.listdir(out) if name.startswith(".")] == []  # what the kill left is gone
 
 
+def test_resume_computes_again_the_cross_sections_cases_whose_inputs_changed_and_skips_the_others(
+        batch_inputs, a_small_phantom, tmp_path, capsys):
+    """A cross-sections case records what it was computed from (its curve, its segmentation FILE:LABEL) as the
+    section types do: --resume skips it while they are as they were and computes it again when one changed."""
+    for name in ("same", "curve", "labels"):
+        (tmp_path / f"{name}.mrk.json").write_text((batch_inputs / "aorta.mrk.json").read_text())
+    segmentation = tmp_path / "lumen.nii.gz"
+    lumen = (a_small_phantom.array_KJI > 150).astype(np.uint8) * 2
+    FileIO.writeImage(str(segmentation), lumen, a_small_phantom.ijkToRas)
+    manifest = tmp_path / "cases.csv"
+    volume = batch_inputs / "phantom.nii.gz"
+    manifest.write_text("case,type,volume,curves,size,step,spacing,lumen-threshold,segmentation\n"
+                        f"same,cross-sections,{volume},same.mrk.json,30,2,20,150,\n"
+                        f"curve,cross-sections,{volume},curve.mrk.json,30,2,20,150,\n"
+                        f"labels,cross-sections,{volume},labels.mrk.json,30,2,20,,{segmentation}:2\n")
+    out = tmp_path / "out"
+    assert main(["batch", "--manifest", str(manifest), "--out", str(out), "--jobs", "1", "--quiet"]) == 0
+    first = {case: json.loads((out / case / "report.json").read_text()) for case in ("same", "curve", "labels")}
+    assert first["same"]["computedFrom"]["command"] == "cross-sections"
+    assert sorted(first["labels"]["computedFrom"]["files"]) == sorted(
+        str(path) for path in (volume, tmp_path / "labels.mrk.json", segmentation))
+    assert first["curve"]["curveLengthMm"] == pytest.approx(AORTA_LENGTH_MM, abs=0.01)
+    capsys.readouterr()
+
+    assert main(["batch", "--manifest", str(manifest), "--out", str(out), "--jobs", "1", "--quiet", "--resume"]) == 0
+    assert {row["case"]: row["status"] for row in readSummary(out)} == {
+        "same": "skipped", "curve": "skipped", "labels": "skipped"}
+    curve = json.loads((tmp_path / "curve.mrk.json").read_text())
+    del curve["markups"][0]["controlPoints"][-1]  # a shorter curve
+    (tmp_path / "curve.mrk.json").write_text(json.dumps(curve))
+    FileIO.writeImage(str(segmentation), lumen, a_small_phantom.ijkToRas)  # written again: another time stamp
+    stamp = segmentation.stat().st_mtime_ns + 10 ** 9
+    os.utime(segmentation, ns=(stamp, stamp))
+    capsys.readouterr()
+    assert main(["batch", "--manifest", str(manifest), "--out", str(out), "--jobs", "1", "--quiet", "--resume"]) == 0
+    errors = capsys.readouterr().err
+    assert "case curve: changed since it was computed (curve.mrk.json); computing it again" in errors
+    assert "case labels: changed since it was computed (lumen.nii.gz); computing it again" in errors
+    assert "case same" not in errors
+    assert {row["case"]: row["status"] for row in readSummary(out)} == {
+        "same": "skipped", "curve": "ok", "labels": "ok"}
+    assert json.loads((out / "same" / "report.json").read_text()) == first["same"]
+    assert json.loads((out / "curve" / "report.json").read_text())["curveLengthMm"] < AORTA_LENGTH_MM - 10
+    assert main(["batch", "--manifest", str(manifest), "--out", str(out), "--jobs", "1", "--quiet", "--resume"]) == 0
+    assert {row["status"] for row in readSummary(out)} == {"skipped"}
+
+
 def comparableReport(path):
     report = json.loads(path.read_text())
     for key in ("seconds", "softwareVersions", "options", "surfaceReused"):

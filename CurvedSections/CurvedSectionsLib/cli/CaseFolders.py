@@ -9,7 +9,7 @@ import logging
 import os
 import shutil
 
-from CurvedSectionsLib.cli import CrossSectionsCommand, Run
+from CurvedSectionsLib.cli import Run
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 SUMMARY_FILE = "summary.csv"
@@ -61,8 +61,6 @@ def changesSinceComputed(case, folder: str) -> list[str]:
         recorded = None
     current = Run.computedFrom(case.command, argparse.Namespace(**case.arguments))
     if not isinstance(recorded, dict):
-        if case.command == CrossSectionsCommand.COMMAND:
-            return []  # its report does not record it: complete is as far as can be told
         return ["its inputs and options (not recorded)"]
     if recorded.get("command") != current["command"]:
         return [f"type {recorded.get('command')} -> {current['command']}"]

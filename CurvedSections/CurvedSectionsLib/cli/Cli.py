@@ -175,11 +175,17 @@ def _runSectionCommand(arguments) -> int:
     return 0
 
 
+def _runCrossSectionsCommand(arguments) -> int:
+    """cross-sections: its report records what it is computed from, as a section command's does."""
+    CrossSectionsCommand.run(arguments, Run.computedFrom(CrossSectionsCommand.COMMAND, arguments))
+    return 0
+
+
 for _name in Request.SECTION_TYPES:
     COMMANDS[_name] = (Options.sectionCommandHelp(_name),
                        lambda parser, name=_name: Options.addCommandArguments(parser, name), _runSectionCommand)
 COMMANDS[CrossSectionsCommand.COMMAND] = (CrossSectionsCommand.HELP, CrossSectionsCommand.addArguments,
-                                          lambda arguments: CrossSectionsCommand.run(arguments) and 0)
+                                          _runCrossSectionsCommand)
 COMMANDS[CenterlineCommand.COMMAND] = (CenterlineCommand.HELP, CenterlineCommand.addArguments,
                                        lambda arguments: CenterlineCommand.runCenterline(arguments) and 0)
 COMMANDS.update({

@@ -48,8 +48,12 @@ def missingInput(arguments) -> str | None:
     return None
 
 
-def runCrossSections(arguments, writeFolder: str | None = None) -> dict:
-    """Reads the inputs, computes the cross-sections and writes their folder; returns the report (nothing on stdout)."""
+def runCrossSections(arguments, writeFolder: str | None = None, sourceState: dict | None = None) -> dict:
+    """Reads the inputs, computes the cross-sections and writes their folder; returns the report (nothing on stdout).
+
+    sourceState (Run.computedFrom, taken before the files are read) goes into report.json as computedFrom: what a
+    batch run with --resume compares to know whether the case must be computed again.
+    """
     from CurvedSectionsLib.cli import Options
     from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic, CrossSectionParameters
     from CurvedSectionsLib.files import Inputs
@@ -82,6 +86,8 @@ def runCrossSections(arguments, writeFolder: str | None = None) -> dict:
     if seriesUid:
         inputs["dicomSeriesInstanceUid"] = seriesUid
     extra = {"inputs": inputs, "options": Options.optionValues(COMMAND, arguments), "configFile": arguments.config}
+    if sourceState is not None:
+        extra["computedFrom"] = sourceState
     return writeCrossSectionFolder(writeFolder, result, extra, overwrite=arguments.overwrite,
                                    volumeName=_displayName(arguments.volume), curveName=_displayName(arguments.curve))
 
@@ -94,8 +100,8 @@ def _displayName(path: str) -> str:
     return name
 
 
-def run(arguments) -> dict:
-    report = runCrossSections(arguments)
+def run(arguments, sourceState: dict | None = None) -> dict:
+    report = runCrossSections(arguments, sourceState=sourceState)
     columns, rows, planes = report["imageSize"]
     line = (f"cross-sections: {planes} planes of {columns} x {rows} pixels along {report['curveLengthMm']:.1f} mm")
     lumen = report.get("lumen") or {}

@@ -167,7 +167,10 @@ def inputPaths(arguments) -> list[str]:
     curves = curves if isinstance(curves, list) else [curves]
     segmentations = [spec if os.path.exists(spec) else spec.rpartition(":")[0]  # FILE[:LABEL]
                      for spec in CenterlineCommand.segmentationSpecs(arguments)]
-    paths = [getattr(arguments, "volume", None), *curves, *segmentations, getattr(arguments, "segmentation", None),
+    lumenSegmentation = getattr(arguments, "segmentation", None)  # cross-sections: FILE[:LABEL]
+    if isinstance(lumenSegmentation, str) and lumenSegmentation and not os.path.exists(lumenSegmentation):
+        lumenSegmentation = CrossSectionsCommand.splitSegmentation(lumenSegmentation)[0]
+    paths = [getattr(arguments, "volume", None), *curves, *segmentations, lumenSegmentation,
              getattr(arguments, "config", None)]
     return [path for path in paths if isinstance(path, str) and path]
 
@@ -202,8 +205,8 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings) -
     from CurvedSectionsLib.mrml.MrmlAdapters import createScene
     from CurvedSectionsLib.files.Outputs import SCENE_FILE, prepareOutputFolder, sectionFileNames, writeSectionFolder
 
-    if command == CrossSectionsCommand.COMMAND:
-        return CrossSectionsCommand.runCrossSections(arguments, writeFolder)
+    if command == CrossSectionsCommand.COMMAND:  # what it is computed from: before the files are read
+        return CrossSectionsCommand.runCrossSections(arguments, writeFolder, computedFrom(command, arguments))
     Options.requireArguments(arguments)
     kind = Request.sectionType(command)
     writeFolder = writeFolder or arguments.out
