@@ -1,7 +1,8 @@
-"""Renders Screenshots/1.png (the extension catalog's screenshot) offscreen from a demo output folder.
+"""Renders the catalog screenshot's view offscreen from a demo output folder (the phantom). Screenshots/1.png itself
+is made from the real CT by tools/makeFigures.py, with the README's figures.
 
     .venv/bin/curved-sections demo --out /tmp/demo-shot --spacing 2
-    .venv/bin/python tools/makeScreenshot.py /tmp/demo-shot Screenshots/1.png
+    .venv/bin/python tools/makeScreenshot.py /tmp/demo-shot /tmp/demo-shot/screenshot.png
 
 Left: the ruled section along the phantom aorta in 3D, textured with the sampled intensities (grey),
 with the aorta curve as a tube and the vertebrae for context. Right: the same section flattened.
