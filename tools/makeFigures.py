@@ -92,12 +92,12 @@ def resampled(points: np.ndarray, count: int = 400) -> np.ndarray:
     return np.stack([np.interp(along, distances, points[:, axis]) for axis in range(3)], axis=1)
 
 
-TRUNK_HEIGHTS_MM, BRANCH_HEIGHTS_MM = (670.0, 700.0, 725.0), (748.0, 758.0)  # S of the tree's curves (this CT)
+TRUNK_HEIGHTS_MM, BRANCH_HEIGHTS_MM = (670.0, 700.0, 725.0), (745.0, 753.0, 761.0)  # S of the tree's curves (this CT)
 TREE_CURVES = len(TRUNK_HEIGHTS_MM) + len(BRANCH_HEIGHTS_MM)
 
 
 def treeBoundaryCurves_LPS(aorta_LPS, branches_LPS, trunkHeightsMm=TRUNK_HEIGHTS_MM,
-                           branchHeightsMm=BRANCH_HEIGHTS_MM, halfWidthMm=28.0, overhangMm=12.0) -> list:
+                           branchHeightsMm=BRANCH_HEIGHTS_MM, halfWidthMm=28.0, overhangMm=14.0) -> list:
     """Boundary curves of a free-form section through the ascending aorta and its two branches (the paper's
     figure 8 turned to this anatomy: the branches leave the ascending aorta side by side, right and left): curves
     from the patient's right to the left, stacked upward: across the ascending aorta at the trunk heights (S, mm),
@@ -485,8 +485,8 @@ def treeFigure(paths: dict, outPath: Path, height: int = 640) -> None:
     colourBar(canvas, x + 2 * flat.shape[1] + 50, 86, flat.shape[0], OVERLAY_RANGES["angularDistortion"])
     summary = report["distortion"]["angularDistortion"]
     y = 86 + flat.shape[0] + 34
-    canvas.text("the aortic root at the bottom; up top the brachiocephalic trunk (left) and the left common carotid "
-                "artery (right)", x, y, 14)
+    canvas.text("the ascending aorta runs upward; at the top the brachiocephalic trunk (left) and the left common "
+                "carotid artery (right)", x, y, 14)
     canvas.text(f"coverage {report['coverage']:.0%}; angular distortion: mean {summary['overall']['mean']:.2f}, "
                 f"95th percentile {summary['overall']['p95']:.2f}", x, y + 20, 14)
     canvas.text(CREDIT, x, y + 44, 14, (0.75, 0.75, 0.8))
