@@ -593,6 +593,8 @@ if __name__ == "__main__":
     work.mkdir(parents=True, exist_ok=True)
     try:
         makeFigures(arguments.data, arguments.out, work, arguments.reuse and arguments.work is not None)
+    except FileNotFoundError as error:
+        sys.exit(f"makeFigures: {error}")
     finally:
         if arguments.work is None:
             shutil.rmtree(work, ignore_errors=True)
