@@ -83,6 +83,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/segmentation/CenterlineCurves.py
   ${MODULE_NAME}Lib/segmentation/Masks.py
   ${MODULE_NAME}Lib/views/__init__.py
+  ${MODULE_NAME}Lib/views/CrossSectionViews.py
   ${MODULE_NAME}Lib/views/FlattenedViewLink.py
   ${MODULE_NAME}Lib/views/SectionInputs.py
   ${MODULE_NAME}Lib/views/WidgetSupport.py

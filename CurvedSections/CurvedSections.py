@@ -52,8 +52,9 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks", "segmentation.Centerline",
                       "segmentation.CenterlineCurves", "SectionResults", "OutputNodes", "Logic",
                       "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
-                      "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
-                      "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
+                      "views.CrossSectionViews", "cli.CrossSectionsOptions", "cli.CrossSectionsCommand",
+                      "cli.CenterlineCommand", "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli",
+                      "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
                   "Widget", "SelfTest"]

@@ -19,6 +19,9 @@ import logging
 import time
 
 import numpy as np
+import slicer
+import vtk
+from vtk.util import numpy_support
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry import CrossSections
@@ -155,9 +158,10 @@ class CrossSectionLogic(SectionLogic):
 
     def computeCrossSections(self, volumeNode, curveNode, parameters: CrossSectionParameters | None = None,
                              segmentationNode=None, outputs: CrossSectionOutputs | None = None,
-                             progress=None) -> CrossSectionResult:
+                             progress=None, segmentId: str | None = None) -> CrossSectionResult:
         """Planes perpendicular to curveNode through volumeNode (see the module notes); updates or creates the output
-        nodes. segmentationNode: a label map volume whose segmentationLabel (or non-zero labels) is the lumen."""
+        nodes. segmentationNode: a label map volume whose segmentationLabel (or non-zero labels) is the lumen, or a
+        vtkMRMLSegmentationNode whose segment segmentId is (read as a binary labelmap; nothing added to the scene)."""
         startTime = time.perf_counter()
         parameters = dataclasses.replace(parameters) if parameters else CrossSectionParameters()
         parameters.validate()
@@ -184,7 +188,11 @@ class CrossSectionLogic(SectionLogic):
         lumen = lumenSource = None
         if segmentationNode is not None or parameters.lumenThresholdHu is not None:
             _report(progress, 0.6, "Measuring the lumen")
-            if segmentationNode is not None:
+            if segmentationNode is not None and segmentationNode.IsA("vtkMRMLSegmentationNode"):
+                field = self._segmentIndicator(segmentationNode, segmentId, points_RAS)
+                threshold = SEGMENTATION_THRESHOLD
+                lumenSource = {"segmentation": mrml.nodeName(segmentationNode), "segment": segmentId}
+            elif segmentationNode is not None:
                 field = self._segmentationIndicator(segmentationNode, parameters.segmentationLabel, points_RAS)
                 threshold = SEGMENTATION_THRESHOLD
                 lumenSource = {"segmentation": mrml.nodeName(segmentationNode), "label": parameters.segmentationLabel}
@@ -220,6 +228,34 @@ class CrossSectionLogic(SectionLogic):
             values, _ = sampleArrayWorld(indicator, points_RAS, mrml.worldToIjkMatrix(segmentationNode), "linear", 0.0)
         else:
             values, _ = sampleArray(indicator, mrml.worldToIjkPoints(segmentationNode, points_RAS), "linear", 0.0)
+        return values
+
+    @staticmethod
+    def _segmentIndicator(segmentationNode, segmentId, points_RAS) -> np.ndarray:
+        """The indicator of one segment of a segmentation node sampled linearly at the points: its binary labelmap
+        (vtkSlicerSegmentationsModuleLogic.GetSegmentBinaryLabelmapRepresentation, the parent transform applied),
+        where a shared labelmap layer holds the segment's voxels under its label value."""
+        segmentation = segmentationNode.GetSegmentation()
+        segment = segmentation.GetSegment(segmentId) if segmentId else None
+        if segment is None:
+            raise CurvedSectionsError(f"segmentation {mrml.nodeName(segmentationNode)} has no segment {segmentId!r}")
+        image = slicer.vtkOrientedImageData()
+        if not slicer.vtkSlicerSegmentationsModuleLogic.GetSegmentBinaryLabelmapRepresentation(
+                segmentationNode, segmentId, image, True) or image.GetPointData().GetScalars() is None:
+            raise CurvedSectionsError(f"segment {segment.GetName()} of {mrml.nodeName(segmentationNode)} has no "
+                                      "binary labelmap")
+        dimensions = image.GetDimensions()
+        labels = numpy_support.vtk_to_numpy(image.GetPointData().GetScalars()).reshape(dimensions[::-1])
+        indicator = labels == segment.GetLabelValue()
+        if not indicator.any():
+            raise CurvedSectionsError(f"segment {segment.GetName()} of {mrml.nodeName(segmentationNode)} is empty")
+        imageToWorld = vtk.vtkMatrix4x4()
+        image.GetImageToWorldMatrix(imageToWorld)
+        extent = image.GetExtent()  # voxel (0, 0, 0) of the array is the extent's first corner
+        ijkToRas = mrml.matrixToNumpy(imageToWorld) @ np.array(
+            [[1, 0, 0, extent[0]], [0, 1, 0, extent[2]], [0, 0, 1, extent[4]], [0, 0, 0, 1]], dtype=float)
+        values, _ = sampleArrayWorld(np.ascontiguousarray(indicator.view(np.uint8)), points_RAS,
+                                     np.linalg.inv(ijkToRas), "linear", 0.0)
         return values
 
     def _writeCrossSectionOutputs(self, result: CrossSectionResult, volumeNode, curveNode) -> None:

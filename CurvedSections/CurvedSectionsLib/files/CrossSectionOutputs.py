@@ -11,6 +11,8 @@ from __future__ import annotations
 import csv
 import math
 
+import numpy as np
+
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, _writeFolder, _writeJson, sectionReport
@@ -31,23 +33,33 @@ def _number(value: float) -> str:
     return "" if not math.isfinite(value) else f"{value:.6g}"
 
 
-def crossSectionRows(result) -> list[dict]:
-    """The rows of cross-sections.csv: index, arc length, centre and tangent in LPS, and the lumen measures."""
+def crossSectionColumnNames(withLumen: bool) -> tuple:
+    """The columns of cross-sections.csv (and of the module's table node), in order."""
+    return CSV_COLUMNS + (LUMEN_COLUMNS if withLumen else ())
+
+
+def crossSectionColumns(result) -> dict:
+    """{column: values (planes,)} of cross-sections.csv: index, arc length, centre and tangent in LPS, and the
+    lumen measures (NaN where a plane has no lumen). The one source of the CSV's rows and of the table node."""
     frames = result.frames
     centers, tangents = frames.centers * RAS_TO_LPS, frames.tangents * RAS_TO_LPS
-    lumen = result.lumen.columns() if result.lumen is not None else {}
-    rows = []
-    for index in range(frames.count):
-        row = {"index": index, "arcLengthMm": _number(float(frames.arcLengthsMm[index]))}
-        row.update({f"center{axis}": _number(float(centers[index, n])) for n, axis in enumerate("LPS")})
-        row.update({f"tangent{axis}": _number(float(tangents[index, n])) for n, axis in enumerate("LPS")})
-        row.update({name: _number(float(values[index])) for name, values in lumen.items()})
-        rows.append(row)
-    return rows
+    columns = {"index": np.arange(frames.count), "arcLengthMm": np.asarray(frames.arcLengthsMm, dtype=float)}
+    columns.update({f"center{axis}": centers[:, n] for n, axis in enumerate("LPS")})
+    columns.update({f"tangent{axis}": tangents[:, n] for n, axis in enumerate("LPS")})
+    if result.lumen is not None:
+        columns.update({name: np.asarray(values, dtype=float) for name, values in result.lumen.columns().items()})
+    return columns
+
+
+def crossSectionRows(result) -> list[dict]:
+    """The rows of cross-sections.csv (crossSectionColumns as text)."""
+    columns = crossSectionColumns(result)
+    return [{name: (int(values[index]) if name == "index" else _number(float(values[index])))
+             for name, values in columns.items()} for index in range(result.frames.count)]
 
 
 def writeCrossSectionCsv(path: str, result) -> None:
-    columns = CSV_COLUMNS + (LUMEN_COLUMNS if result.lumen is not None else ())
+    columns = crossSectionColumnNames(result.lumen is not None)
     with open(path, "w", encoding="utf-8", newline="") as file:
         writer = csv.DictWriter(file, columns, lineterminator="\n")
         writer.writeheader()

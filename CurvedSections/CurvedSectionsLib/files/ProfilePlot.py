@@ -15,7 +15,7 @@ from vtk.util import numpy_support
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
 PLOT_SIZE = (1000, 600)
-_SERIES = (  # (column, label, colour, right axis)
+SERIES = (  # (column, label, colour, right axis)
     ("lumenAreaMm2", "area (mm2)", (31, 119, 180), False),
     ("minDiameterMm", "min diameter (mm)", (44, 160, 44), True),
     ("equivalentDiameterMm", "equivalent diameter (mm)", (255, 127, 14), True),
@@ -36,11 +36,11 @@ def _column(name: str, values) -> vtk.vtkFloatArray:
 
 
 def profilePicture(arcLengthsMm, columns: dict, title: str) -> np.ndarray:
-    """(rows, columns, 3) uint8: the chart of the lumen columns (see _SERIES) against arc length; row 0 at the
+    """(rows, columns, 3) uint8: the chart of the lumen columns (see SERIES) against arc length; row 0 at the
     bottom, as FileIO.writePng takes it."""
     table = vtk.vtkTable()
     table.AddColumn(_column("arcLengthMm", arcLengthsMm))
-    for name, *_ in _SERIES:
+    for name, *_ in SERIES:
         table.AddColumn(_column(name, columns[name]))
     view = vtk.vtkContextView()
     window = _renderWindow()
@@ -55,7 +55,7 @@ def profilePicture(arcLengthsMm, columns: dict, title: str) -> np.ndarray:
     chart.SetShowLegend(True)
     chart.GetLegend().SetHorizontalAlignment(vtk.vtkChartLegend.RIGHT)
     chart.GetLegend().SetVerticalAlignment(vtk.vtkChartLegend.TOP)
-    for index, (name, label, colour, rightAxis) in enumerate(_SERIES, start=1):
+    for index, (name, label, colour, rightAxis) in enumerate(SERIES, start=1):
         line = chart.AddPlot(vtk.vtkChart.LINE)
         line.SetInputData(table, 0, index)
         line.SetLabel(label)
@@ -67,7 +67,7 @@ def profilePicture(arcLengthsMm, columns: dict, title: str) -> np.ndarray:
     chart.GetAxis(vtk.vtkAxis.LEFT).SetTitle("lumen area (mm2)")
     chart.GetAxis(vtk.vtkAxis.RIGHT).SetTitle("diameter (mm)")
     for axis in (vtk.vtkAxis.LEFT, vtk.vtkAxis.RIGHT):
-        values = np.concatenate([np.asarray(columns[name], float) for name, *_, right in _SERIES
+        values = np.concatenate([np.asarray(columns[name], float) for name, *_, right in SERIES
                                  if right == (axis == vtk.vtkAxis.RIGHT)])
         values = values[np.isfinite(values)]
         chart.GetAxis(axis).SetBehavior(vtk.vtkAxis.FIXED)

@@ -1,0 +1,239 @@
+"""What the Slicer module shows of cross-sections (views/CrossSectionViews.py), on real MRML: the table node holds
+cross-sections.csv's columns and values, the profile's series plot its lumen columns against arc length, the
+current-plane node sits on the curve across it, the straightened volume's voxels map to 3D and back, the layout has
+its views, a segmentation node's segment is a lumen source, and the rotational series plays slice by slice."""
+
+import csv
+
+import numpy as np
+import pytest
+import slicer
+
+from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic, CrossSectionParameters
+from CurvedSectionsLib.Errors import CurvedSectionsError
+from CurvedSectionsLib.files.CrossSectionOutputs import CSV_COLUMNS, crossSectionColumnNames, writeCrossSectionCsv
+from CurvedSectionsLib.files.Outputs import RAS_TO_LPS
+from CurvedSectionsLib.geometry.CrossSections import voxelToPoint
+from CurvedSectionsLib.geometry.Lumen import LUMEN_COLUMNS
+from CurvedSectionsLib.Logic import RuledSectionParameters
+from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, ijkToRasMatrix, nodesByClass
+from CurvedSectionsLib.views import CrossSectionViews as views
+
+from test_CrossSections import TUBE_RADIUS_MM, oblique_tube, sceneWith  # noqa: F401 (a fixture)
+
+PARAMETERS = CrossSectionParameters(sizeMm=24, stepMm=0.5, spacingMm=2.0, lumenThresholdHu=200)
+
+
+@pytest.fixture(scope="module")
+def tube_views(oblique_tube):
+    scene, volume, labels, curve = sceneWith(oblique_tube)
+    result = CrossSectionLogic(scene).computeCrossSections(volume, curve, PARAMETERS)
+    straightened = result.outputs.straightenedVolumeNode
+    nodes = views.updateCrossSectionViewNodes(scene, result, straightened, "centreline")
+    return scene, volume, labels, curve, result, nodes
+
+
+def tableColumns(tableNode) -> dict:
+    table = tableNode.GetTable()
+    return {table.GetColumnName(n): np.array([table.GetColumn(n).GetValue(row) for row in range(table.GetNumberOfRows())])
+            for n in range(table.GetNumberOfColumns())}
+
+
+def test_the_table_node_holds_the_csv_columns_and_values(tube_views, tmp_path):
+    scene, _, _, _, result, nodes = tube_views
+    columns = tableColumns(nodes.tableNode)
+    assert tuple(columns) == CSV_COLUMNS + LUMEN_COLUMNS == crossSectionColumnNames(True)
+    path = tmp_path / "cross-sections.csv"
+    writeCrossSectionCsv(str(path), result)
+    with open(path, encoding="utf-8") as file:
+        rows = list(csv.DictReader(file))
+    assert len(rows) == result.frames.count == len(columns["index"])
+    for name, values in columns.items():
+        fromCsv = np.array([float(row[name]) if row[name] else np.nan for row in rows])
+        np.testing.assert_allclose(values, fromCsv, rtol=1e-5, atol=1e-5, err_msg=name)
+    np.testing.assert_array_equal(columns["index"], np.arange(result.frames.count))
+    np.testing.assert_allclose(columns["arcLengthMm"], result.frames.arcLengthsMm)
+    np.testing.assert_allclose(np.column_stack([columns[f"center{a}"] for a in "LPS"]),
+                               result.frames.centers * RAS_TO_LPS)
+    np.testing.assert_allclose(columns["lumenAreaMm2"], np.pi * TUBE_RADIUS_MM ** 2, rtol=0.01)
+    assert nodes.tableNode.GetColumnUnitLabel("lumenAreaMm2") == "mm2"
+
+
+def test_the_profile_plots_each_lumen_column_against_the_arc_length(tube_views):
+    _, _, _, _, _, nodes = tube_views
+    chart = nodes.chartNode
+    assert chart.GetNumberOfPlotSeriesNodes() == len(LUMEN_COLUMNS) == len(nodes.seriesNodes)
+    plotted = set()
+    for index in range(chart.GetNumberOfPlotSeriesNodes()):
+        series = chart.GetNthPlotSeriesNode(index)
+        assert series.GetTableNode() is nodes.tableNode
+        assert series.GetXColumnName() == "arcLengthMm"
+        assert series.GetPlotType() == slicer.vtkMRMLPlotSeriesNode.PlotTypeScatter
+        plotted.add(series.GetYColumnName())
+    assert plotted == set(LUMEN_COLUMNS)
+
+
+def test_the_current_plane_is_on_the_curve_across_it_and_the_slice_view_follows(tube_views):
+    scene, _, _, curve, result, nodes = tube_views
+    straightened = result.outputs.straightenedVolumeNode
+    sliceNode = scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    sliceNode.SetLayoutName("X")
+    sliceNode.SetOrientation("Axial")
+    frames = result.frames
+    for index in (0, 7, frames.count - 1):
+        plane = views.setCurrentPlane(straightened, index, sliceNode)
+        assert plane.arcLengthMm == pytest.approx(frames.arcLengthsMm[index])
+        center, normal = np.zeros(3), np.zeros(3)
+        nodes.planeNode.GetCenterWorld(center)
+        nodes.planeNode.GetNormalWorld(normal)
+        np.testing.assert_allclose(center, frames.centers[index], atol=1e-6)
+        np.testing.assert_allclose(normal, frames.tangents[index], atol=1e-6)
+        # The curve point at that arc length: the curve is the straight oblique line of the tube.
+        start = frames.centers[0]
+        assert np.linalg.norm(center - start) == pytest.approx(frames.arcLengthsMm[index] - frames.arcLengthsMm[0],
+                                                              abs=1e-6)
+        # The slice view is at slice index of the straightened volume: S = -index x spacing.
+        assert sliceNode.GetSliceToRAS().GetElement(2, 3) == pytest.approx(-index * PARAMETERS.spacingMm)
+    with pytest.raises(CurvedSectionsError, match="not one of the"):
+        views.setCurrentPlane(straightened, frames.count)
+
+
+def test_the_straightened_voxels_map_to_3d_and_back(tube_views):
+    _, _, _, _, result, _ = tube_views
+    straightened = result.outputs.straightenedVolumeNode
+    mapping = slicer.util.arrayFromVolume(straightened.GetNodeReference(MAPPING_REFERENCE_ROLE))
+    ijkToRas = ijkToRasMatrix(straightened)
+    rng = np.random.default_rng(3)
+    shape = np.array(mapping.shape[:3][::-1]) - 1
+    voxels = rng.uniform(0, 1, (50, 3)) * shape
+    points = voxelToPoint(mapping, voxels)
+    # Back: the plane whose centre and normal put the point on it, and the offsets along its axes.
+    for voxel, point in zip(voxels, points):
+        k = int(round(voxel[2]))
+        if abs(voxel[2] - k) > 1e-9:
+            voxel = np.array([voxel[0], voxel[1], float(k)])
+            point = voxelToPoint(mapping, voxel)
+        plane = views.currentPlane(straightened, k)
+        offset = point - plane.center_RAS
+        assert offset @ plane.normal_RAS == pytest.approx(0.0, abs=1e-6)
+        axisV = np.cross(plane.normal_RAS, plane.axisU_RAS)
+        centre = 0.5 * (np.array(mapping.shape[1:3][::-1]) - 1)
+        back = centre + np.array([offset @ plane.axisU_RAS, offset @ axisV]) / PARAMETERS.stepMm
+        np.testing.assert_allclose(back, voxel[:2], atol=1e-6)
+        # And the straightened frame: the voxel's point in the volume's own frame.
+        assert (ijkToRas @ np.append(voxel, 1))[2] == pytest.approx(-k * PARAMETERS.spacingMm)
+
+
+def test_a_click_on_the_profile_selects_the_plane_of_that_row():
+    assert views.planeIndexOfSelection([12], 30) == 12
+    assert views.planeIndexOfSelection([40, 3], 30) == 3
+    assert views.planeIndexOfSelection([], 30) is None
+
+
+def test_updating_again_reuses_the_nodes_and_without_lumen_the_profile_goes(oblique_tube):
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    logic = CrossSectionLogic(scene)
+    result = logic.computeCrossSections(volume, curve, PARAMETERS)
+    nodes = views.updateCrossSectionViewNodes(scene, result, result.outputs.straightenedVolumeNode, "centreline")
+    again = logic.computeCrossSections(volume, curve, PARAMETERS, outputs=result.outputs)
+    before = scene.GetNumberOfNodes()
+    nodesAgain = views.updateCrossSectionViewNodes(scene, again, again.outputs.straightenedVolumeNode, "centreline")
+    assert scene.GetNumberOfNodes() == before
+    assert nodesAgain.tableNode is nodes.tableNode and nodesAgain.planeNode is nodes.planeNode
+    assert nodesAgain.chartNode is nodes.chartNode
+    assert [n.GetID() for n in nodesAgain.seriesNodes] == [n.GetID() for n in nodes.seriesNodes]
+    withoutLumen = logic.computeCrossSections(volume, curve, CrossSectionParameters(sizeMm=24, stepMm=0.5, spacingMm=2.0),
+                                              outputs=result.outputs)
+    plain = views.updateCrossSectionViewNodes(scene, withoutLumen, withoutLumen.outputs.straightenedVolumeNode, "c")
+    assert plain.chartNode is None and not plain.seriesNodes
+    assert not nodesByClass(scene, "vtkMRMLPlotSeriesNode") and not nodesByClass(scene, "vtkMRMLPlotChartNode")
+    assert tuple(tableColumns(plain.tableNode)) == CSV_COLUMNS and plain.tableNode is nodes.tableNode
+
+
+def test_a_node_of_another_role_is_never_overwritten_and_a_failure_leaves_the_scene_as_it_was(oblique_tube):
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    result = CrossSectionLogic(scene).computeCrossSections(volume, curve, PARAMETERS)
+    straightened = result.outputs.straightenedVolumeNode
+    someTable = scene.AddNewNodeByClass("vtkMRMLTableNode", "my table")
+    straightened.SetNodeReferenceID(views.TABLE_REFERENCE_ROLE, someTable.GetID())
+    before = scene.GetNumberOfNodes()
+    with pytest.raises(CurvedSectionsError, match="my table is not the table"):
+        views.updateCrossSectionViewNodes(scene, result, straightened, "centreline")
+    assert scene.GetNumberOfNodes() == before and someTable.GetTable().GetNumberOfColumns() == 0
+
+
+def test_a_segment_of_a_segmentation_node_is_a_lumen_source_and_adds_no_node(oblique_tube):
+    scene, volume, labels, curve = sceneWith(oblique_tube)
+    segmentation = scene.AddNewNodeByClass("vtkMRMLSegmentationNode", "segmentation")
+    assert slicer.vtkSlicerSegmentationsModuleLogic.ImportLabelmapToSegmentationNode(labels, segmentation)
+    segmentId = segmentation.GetSegmentation().GetNthSegmentID(0)
+    before = {scene.GetNthNode(n).GetID() for n in range(scene.GetNumberOfNodes())}
+    parameters = CrossSectionParameters(sizeMm=24, stepMm=0.5, spacingMm=2.0)
+    result = CrossSectionLogic(scene).computeCrossSections(volume, curve, parameters, segmentationNode=segmentation,
+                                                           segmentId=segmentId)
+    added = {scene.GetNthNode(n).GetClassName() for n in range(scene.GetNumberOfNodes())
+             if scene.GetNthNode(n).GetID() not in before}
+    # The straightened volume, its mapping and its display: no label map or colour table of an export.
+    assert added == {"vtkMRMLScalarVolumeNode", "vtkMRMLVectorVolumeNode", "vtkMRMLScalarVolumeDisplayNode"}
+    assert scene.GetNumberOfNodes() == len(before) + 3
+    np.testing.assert_allclose(result.lumen.areaMm2, np.pi * TUBE_RADIUS_MM ** 2, rtol=0.03)
+    assert result.lumenSource == {"segmentation": "segmentation", "segment": segmentId}
+    with pytest.raises(CurvedSectionsError, match="has no segment"):
+        CrossSectionLogic(scene).computeCrossSections(volume, curve, parameters, segmentationNode=segmentation,
+                                                      segmentId="nothing")
+
+
+def test_the_cross_section_layout_has_the_3d_view_the_straightened_views_and_the_plot_view():
+    scene = slicer.vtkMRMLScene()
+    layoutNode = scene.AddNewNodeByClass("vtkMRMLLayoutNode")
+    layoutId = views.registerCrossSectionLayout(layoutNode)
+    description = layoutNode.GetLayoutDescription(layoutId)
+    for tag in (views.CROSS_SECTION_VIEW_NAME, views.ALONG_VIEW_NAME, views.PLOT_VIEW_NAME):
+        assert f'singletontag="{tag}"' in description
+    assert 'class="vtkMRMLPlotViewNode"' in description and 'class="vtkMRMLViewNode"' in description
+    assert views.registerCrossSectionLayout(layoutNode) == layoutId
+    layoutNode.AddLayoutDescription(layoutId + 5, "<layout type=\"horizontal\"></layout>")
+    assert views.registerCrossSectionLayout(layoutNode, layoutId + 5) == layoutId + 6
+
+
+def test_the_profile_stays_in_its_plot_view(tube_views):
+    scene, _, _, _, _, nodes = tube_views
+    viewNode = scene.AddNewNodeByClass("vtkMRMLPlotViewNode")
+    views.showProfileInPlotView(viewNode, nodes.chartNode)
+    assert viewNode.GetPlotChartNode() is nodes.chartNode and not viewNode.GetDoPropagatePlotChartSelection()
+
+
+def test_the_rotational_series_plays_slice_by_slice_in_the_flattened_view(oblique_tube):
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    series = CrossSectionLogic(scene).computeRotationSeries(
+        volume, curve, RuledSectionParameters(halfWidthMm=8.0, stepMm=1.0), 6)
+    node = views.updateRotationSeriesNode(scene, series, None, "centreline")
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(node), series.image)
+    assert views.rotationsDeg(node) == pytest.approx([0, 30, 60, 90, 120, 150])
+    sliceNode = scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    sliceNode.SetLayoutName("F")
+    composite = scene.AddNewNodeByClass("vtkMRMLSliceCompositeNode")
+    composite.SetLayoutName("F")
+    for index in range(8):
+        angle = views.showRotation(sliceNode, node, index)
+        assert angle == pytest.approx(30.0 * (index % 6))
+        assert sliceNode.GetSliceToRAS().GetElement(2, 3) == pytest.approx(-(index % 6) * series.stepMm)
+    assert composite.GetBackgroundVolumeID() == node.GetID()
+    assert views.updateRotationSeriesNode(scene, series, node) is node
+    with pytest.raises(CurvedSectionsError, match="not a rotational series"):
+        views.updateRotationSeriesNode(scene, series, volume)
+
+
+def test_the_straightened_volume_is_shown_across_and_along(tube_views):
+    scene, _, _, _, result, _ = tube_views
+    straightened = result.outputs.straightenedVolumeNode
+    across, along = (scene.AddNewNodeByClass("vtkMRMLSliceNode") for _ in range(2))
+    for node, name in ((across, "X2"), (along, "L2")):
+        node.SetLayoutName(name)
+        scene.AddNewNodeByClass("vtkMRMLSliceCompositeNode").SetLayoutName(name)
+    views.showStraightenedVolume(across, straightened, along, index=3)
+    for node in (across, along):
+        assert slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(node).GetBackgroundVolumeID() == straightened.GetID()
+    assert across.GetSliceToRAS().GetElement(2, 3) == pytest.approx(-3 * PARAMETERS.spacingMm)
+    # Along: the coronal plane through the curve (A = 0 in the straightened frame).
+    assert along.GetSliceToRAS().GetElement(1, 3) == pytest.approx(0.0, abs=1e-9)
