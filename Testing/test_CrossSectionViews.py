@@ -237,3 +237,49 @@ def test_the_straightened_volume_is_shown_across_and_along(tube_views):
     assert across.GetSliceToRAS().GetElement(2, 3) == pytest.approx(-3 * PARAMETERS.spacingMm)
     # Along: the coronal plane through the curve (A = 0 in the straightened frame).
     assert along.GetSliceToRAS().GetElement(1, 3) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_computing_with_the_views_reuses_the_nodes_and_a_failure_removes_the_ones_it_made(oblique_tube):
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    logic = CrossSectionLogic(scene)
+    result, nodes = views.computeCrossSectionsWithViews(logic, volume, curve, PARAMETERS)
+    straightened = result.outputs.straightenedVolumeNode
+    made = scene.GetNumberOfNodes()
+    again, nodesAgain = views.computeCrossSectionsWithViews(logic, volume, curve, PARAMETERS, None, straightened)
+    assert again.outputs.straightenedVolumeNode is straightened and scene.GetNumberOfNodes() == made
+    assert nodesAgain.tableNode is nodes.tableNode
+    # The view nodes failing after the computation: the straightened volume and mapping it made go too.
+    scene2, volume2, _, curve2 = sceneWith(oblique_tube)
+    logic2 = CrossSectionLogic(scene2)
+    ids = {scene2.GetNthNode(n).GetID() for n in range(scene2.GetNumberOfNodes())}
+    original = views.updateCrossSectionViewNodes
+
+    def failing(*arguments, **keywords):
+        raise CurvedSectionsError("the view nodes failed")
+
+    views.updateCrossSectionViewNodes = failing
+    try:
+        with pytest.raises(CurvedSectionsError, match="the view nodes failed"):
+            views.computeCrossSectionsWithViews(logic2, volume2, curve2, PARAMETERS)
+    finally:
+        views.updateCrossSectionViewNodes = original
+    assert {scene2.GetNthNode(n).GetID() for n in range(scene2.GetNumberOfNodes())} == ids
+
+
+def test_a_rotational_series_reports_its_progress_and_can_be_cancelled(oblique_tube):
+    from CurvedSectionsLib.Errors import SectionCancelled
+
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    stages = []
+    CrossSectionLogic(scene).computeRotationSeries(volume, curve, RuledSectionParameters(halfWidthMm=6.0, stepMm=1.0),
+                                                   3, lambda fraction, stage: stages.append((fraction, stage)))
+    assert [fraction for fraction, _ in stages] == pytest.approx([0, 1 / 3, 2 / 3, 1])
+    count = scene.GetNumberOfNodes()
+
+    def cancel(fraction, stage):
+        if fraction > 0.5:
+            raise SectionCancelled(stage)
+
+    with pytest.raises(SectionCancelled):
+        CrossSectionLogic(scene).computeRotationSeries(volume, curve, RuledSectionParameters(halfWidthMm=6.0), 3, cancel)
+    assert scene.GetNumberOfNodes() == count

@@ -1,8 +1,9 @@
 """Computing the section in the module panel (a mixin of CurvedSectionsWidget: it uses the panel's ui,
 parameter node and helpers): the inputs observed for auto-update, the auto-update timer, Apply, the progress
-dialog with its Cancel button, and the messages of the status label."""
+dialog with its Cancel button (Busy: shown during any computation over 0.5 s), and the messages of the status
+label. No input event is lost: a change made or an Apply clicked during a computation computes once more after it,
+also when it failed."""
 
-import contextlib
 import logging
 import time
 import traceback
@@ -16,10 +17,12 @@ from slicer.i18n import tr as _
 from CurvedSectionsLib.Errors import CurvedSectionsError, SectionCancelled
 from CurvedSectionsLib.views import SectionInputs, WidgetSupport
 
+from .Busy import BUSY_SECONDS, BusyIndicator
 from .Parameters import SectionType
 
-# Computations that took longer than this show a progress dialog (with a Cancel button) the next time.
-LONG_COMPUTATION_SECONDS = 1.0
+# Computations that took longer than this show a progress dialog (with a Cancel button) from the start the next
+# time; the others show it once they have lasted as long (Busy).
+LONG_COMPUTATION_SECONDS = BUSY_SECONDS
 
 
 class ComputingMixin:
@@ -134,7 +137,8 @@ class ComputingMixin:
         A computation expected to be long shows a progress dialog whose Cancel button stops it between two
         stages, the scene as it was (the status label then says so; it is not an error).
         """
-        if self._computing:  # the progress dialog lets Qt process events while computing
+        if self._computing:  # Qt handles events between the stages of a computation shown as busy
+            self._queuedApply = self._queuedApply or not interactive  # an Apply meanwhile: computed after this one
             return False
         p = self._parameterNode
         reason = self._missingInputReason()
@@ -151,24 +155,12 @@ class ComputingMixin:
         expectLong = self.autoUpdatePolicy.lastSeconds > LONG_COMPUTATION_SECONDS or (freeform and not interactive)
         message = (_("Computing the free-form section through {count} curves...").format(count=len(self._sectionCurves()))
                    if freeform else _("Computing the ruled section..."))
-        progressDialog = None
-        progressCallback = None
         cancelled = False
         startTime = time.perf_counter()
         self._computing = True
         try:
-            if expectLong:
-                progressDialog = slicer.util.createProgressDialog(windowTitle=_("Curved Sections"), labelText=message,
-                                                                  maximum=100)
-                progressDialog.setCancelButtonText(_("Cancel"))
-                progressDialog.setWindowModality(qt.Qt.WindowModal)  # the panel waits; the dialog takes the click
-                progressCallback = self._progressCallback(progressDialog, message)
-                slicer.app.processEvents()
-            else:
-                slicer.util.showStatusMessage(message, 2000)
-            # No wait cursor over the Cancel button of the dialog.
-            with contextlib.nullcontext() if progressDialog is not None else slicer.util.WaitCursor():
-                result = self.logic.computeSection(p, progressCallback, preview=preview)
+            with BusyIndicator(message, expectLong, self._progressCallback) as busy:
+                result = self.logic.computeSection(p, busy.progress, preview=preview)
         except SectionCancelled:
             cancelled = True
             self._autoUpdateTimer.stop()
@@ -190,14 +182,20 @@ class ComputingMixin:
             seconds = time.perf_counter() - startTime
             # A cancelled computation would have taken longer: the next one shows the dialog again.
             self.autoUpdatePolicy.finished(max(seconds, self.autoUpdatePolicy.lastSeconds) if cancelled else seconds)
-            if progressDialog is not None:
-                progressDialog.close()
+            self._computeWhatCameMeanwhile(cancelled)
         self.computationCount += 1
         self._showResult(result)
         self._showStatus(self._resultSummary(result))
-        if self.autoUpdatePolicy.pending:  # changed while computing
-            self._startAutoUpdateTimer()
         return True
+
+    def _computeWhatCameMeanwhile(self, cancelled: bool) -> None:
+        """After a computation (also one that failed): an Apply clicked meanwhile computes again, and so does a change
+        made meanwhile (auto-update's pending change); Cancel drops the changes but not an Apply clicked after it."""
+        if self._queuedApply:
+            self._queuedApply = False
+            qt.QTimer.singleShot(0, self.onApplyButton)
+        elif self.autoUpdatePolicy.pending and not cancelled and self._canAutoUpdate():
+            self._startAutoUpdateTimer()
 
     @staticmethod
     def _progressCallback(progressDialog, message: str):

@@ -272,11 +272,12 @@ class CrossSectionLogic(SectionLogic):
             self._showLikeInput(straightened, volumeNode, result.window, result.level)
 
     def computeRotationSeries(self, volumeNode, curveNode, parameters: RuledSectionParameters | None = None,
-                              count: int = 12) -> RotationSeries:
+                              count: int = 12, progress=None) -> RotationSeries:
         """count ruled sections with rotations parameters.rotationDeg + 180 k / count, k = 0 .. count - 1, one per
         slice, all the same size: each section's rows placed so that the curve's first point is on the same row
         (row 0 is firstRowOffsetMm along each ruling), its columns from column 0; pixels off a section or outside
-        the volume get the volume's minimum. The scene is left as it was."""
+        the volume get the volume's minimum. The scene is left as it was. progress(fraction, stage): called before
+        each section (it may raise SectionCancelled)."""
         if not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_ROTATIONS:
             raise CurvedSectionsError(f"the number of rotations must be an integer from 1 to {MAX_ROTATIONS}, "
                                       f"got {count!r}")
@@ -285,7 +286,8 @@ class CrossSectionLogic(SectionLogic):
         outputs = SectionOutputs()
         sections = []
         try:
-            for rotationDeg in rotationsDeg:
+            for index, rotationDeg in enumerate(rotationsDeg):
+                _report(progress, index / count, f"Rotation {rotationDeg:g} degrees ({index + 1} of {count})")
                 result = self.computeRuledSection(volumeNode, curveNode,
                                                   dataclasses.replace(parameters, rotationDeg=float(rotationDeg)),
                                                   outputs)
@@ -314,4 +316,5 @@ class CrossSectionLogic(SectionLogic):
             insideMask[index, start:start + image.shape[0], :image.shape[1]] = inside
         window, level = mrml.windowLevel(volumeNode)
         stepMm = float(parameters.stepMm)
+        _reportDone(progress)
         return RotationSeries(canvas, insideMask, rotationsDeg, stepMm, -top * stepMm, window, level)

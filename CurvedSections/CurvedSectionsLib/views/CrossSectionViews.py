@@ -26,6 +26,7 @@ import slicer
 import vtk
 from vtk.util import numpy_support
 
+from CurvedSectionsLib.CrossSectionLogic import CrossSectionOutputs
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.files.CrossSectionOutputs import crossSectionColumns
 from CurvedSectionsLib.files.ProfilePlot import SERIES as PROFILE_SERIES
@@ -159,6 +160,29 @@ def updateCrossSectionViewNodes(scene, result, straightenedVolumeNode, baseName:
     nodes = CrossSectionViewNodes(table, chart if series else None, plane, series)
     setCurrentPlane(straightenedVolumeNode, 0)
     return nodes
+
+
+def computeCrossSectionsWithViews(logic, volumeNode, curveNode, parameters, segmentationNode=None,
+                                  straightenedVolumeNode=None, progress=None, segmentId=None):
+    """CrossSectionLogic.computeCrossSections into straightenedVolumeNode (None: new nodes) and its table, profile and
+    current plane (updateCrossSectionViewNodes); returns (result, view nodes). A failure removes the nodes it made."""
+    mappingNode = (straightenedVolumeNode.GetNodeReference(mrml.MAPPING_REFERENCE_ROLE)
+                   if straightenedVolumeNode is not None else None)
+    outputs = CrossSectionOutputs(straightenedVolumeNode, mappingNode)
+    result = logic.computeCrossSections(volumeNode, curveNode, parameters, segmentationNode, outputs, progress,
+                                        segmentId=segmentId)
+    try:
+        nodes = updateCrossSectionViewNodes(logic.scene, result, result.outputs.straightenedVolumeNode,
+                                            mrml.nodeName(curveNode))
+    except Exception:
+        for made, given in ((result.outputs.straightenedVolumeNode, straightenedVolumeNode),
+                            (result.outputs.mappingVolumeNode, mappingNode)):
+            if made is not None and made is not given:
+                displays = [made.GetNthDisplayNode(index) for index in range(made.GetNumberOfDisplayNodes())]
+                for node in [display for display in displays if display is not None] + [made]:
+                    logic.scene.RemoveNode(node)
+        raise
+    return result, nodes
 
 
 def planeCount(straightenedVolumeNode) -> int:
