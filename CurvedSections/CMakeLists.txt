@@ -91,9 +91,11 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Gui/Parameters.py
   ${MODULE_NAME}Gui/ModuleLogic.py
   ${MODULE_NAME}Gui/CurveList.py
+  ${MODULE_NAME}Gui/Busy.py
   ${MODULE_NAME}Gui/Computing.py
   ${MODULE_NAME}Gui/FlattenedView.py
   ${MODULE_NAME}Gui/MeasurementPanel.py
+  ${MODULE_NAME}Gui/CrossSectionsPanel.py
   ${MODULE_NAME}Gui/Widget.py
   ${MODULE_NAME}Gui/SelfTest.py
   )

@@ -56,8 +56,8 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "cli.CenterlineCommand", "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli",
                       "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
-GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
-                  "Widget", "SelfTest"]
+GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Busy", "Computing", "FlattenedView",
+                  "MeasurementPanel", "CrossSectionsPanel", "Widget", "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]

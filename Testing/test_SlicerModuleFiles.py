@@ -62,7 +62,11 @@ MAX_SCREENSHOT_BYTES = 300 * 1024
 # Parameters that do not change the section (display settings and the outputs themselves); every other
 # parameter must be in WidgetSupport.COMPUTE_PARAMETER_NAMES, so that changing it auto-updates.
 DISPLAY_PARAMETERS = {"autoUpdate", "tubeDiameterMm", "showGridOverlay", "distortionOverlay"}
-OUTPUT_PARAMETERS = {"outputSurfaceModel", "outputFlattenedVolume", "outputGridOverlay", "outputDistortionMap"}
+OUTPUT_PARAMETERS = {"outputSurfaceModel", "outputFlattenedVolume", "outputGridOverlay", "outputDistortionMap",
+                     "outputStraightenedVolume", "outputRotationSeries"}
+# Parameters of the cross-sections and rotational series, computed by their own buttons (no auto-update).
+ON_DEMAND_PARAMETERS = {"crossSectionSpacingMm", "crossSectionSizeMm", "crossSectionStepMm", "lumenSource",
+                        "lumenSegmentation", "lumenSegmentId", "lumenThresholdHu", "rotationCount"}
 
 # Widget classes that slicer.parameterNodeWrapper can bind to each kind of parameter
 # (its connectors compare the exact widget type).
@@ -144,6 +148,21 @@ def moduleConstant(name, path=MODULE_SOURCE):
         if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
             return ast.literal_eval(node.value)
     raise AssertionError(f"{name} is not assigned at the top of {path.name}")
+
+
+def codeBoundWidgets():
+    """{parameter: (widget name, class)} of the widgets the panel builds in code and binds by SlicerParameterName
+    (CODE_BOUND_WIDGETS of a user interface file, e.g. CrossSectionsPanel.py), with the file that builds them."""
+    bound = {}
+    for path in guiFiles():
+        try:
+            constant = moduleConstant("CODE_BOUND_WIDGETS", path)
+        except AssertionError:
+            continue
+        for parameter, (widgetName, className) in constant.items():
+            assert parameter not in bound, f"parameter {parameter!r} is bound to two widgets built in code"
+            bound[parameter] = (widgetName, className, path)
+    return bound
 
 
 def moduleClasses(path=MODULE_SOURCE):
@@ -385,15 +404,27 @@ def test_every_slicer_parameter_name_in_the_ui_is_a_field_of_the_parameter_node(
 
 def test_every_parameter_node_field_has_a_widget_bound_to_it():
     boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE", PARAMETERS_SOURCE)
-    unbound = set(parameterNodeFields()) - set(boundWidgets()) - set(boundInCode)
+    inCode = codeBoundWidgets()
+    assert not set(inCode) & set(boundWidgets()), "parameters bound in the .ui and in code"
+    unbound = set(parameterNodeFields()) - set(boundWidgets()) - set(boundInCode) - set(inCode)
     assert not unbound, f"{PARAMETER_NODE_CLASS} fields without a widget in {UI_FILE.name}: {sorted(unbound)}"
 
 
 def test_parameters_bound_in_code_are_lists_with_a_list_widget_the_code_fills():
     fields, widgets, used = parameterNodeFields(), uiWidgets(), uiAttributesUsedByModule()
     boundInCode = moduleConstant("PARAMETERS_BOUND_IN_CODE", PARAMETERS_SOURCE)
-    assert boundInCode == {"inputCurves": "freeformCurvesListWidget"}
+    assert boundInCode == {"inputCurves": "freeformCurvesListWidget", "lumenSegmentation": "lumenSegmentSelector",
+                           "lumenSegmentId": "lumenSegmentSelector"}
+    # The segment of the lumen: a segment selector built in code, which writes both fields.
+    panel = (GUI_DIR / "CrossSectionsPanel.py").read_text(encoding="utf-8")
+    assert "w.lumenSegmentSelector = slicer.qMRMLSegmentSelectorWidget()" in panel
+    assert "p.lumenSegmentation = selector.currentNode()" in panel and "p.lumenSegmentId = selector.currentSegmentID()" \
+        in panel
+    assert ast.unparse(fields["lumenSegmentation"]) == "vtkMRMLSegmentationNode"
+    assert parameterKind(fields["lumenSegmentId"]) == "str"
     for parameter, widgetName in boundInCode.items():
+        if widgetName == "lumenSegmentSelector":
+            continue
         assert parameterKind(fields[parameter]) == "list"
         assert ast.unparse(fields[parameter]) == "list[vtkMRMLMarkupsCurveNode]"
         assert widgets[widgetName].get("class") == "QListWidget"
@@ -402,6 +433,23 @@ def test_parameters_bound_in_code_are_lists_with_a_list_widget_the_code_fills():
     for button in ("addFreeformCurveButton", "removeFreeformCurveButton", "moveFreeformCurveUpButton",
                    "moveFreeformCurveDownButton", "newFreeformCurveButton", "newRuledCurveButton"):
         assert widgets[button].get("class") == "QPushButton" and button in used
+
+
+def test_each_widget_built_in_code_is_bound_and_of_a_class_the_parameter_node_wrapper_can_connect():
+    fields = parameterNodeFields()
+    bound = codeBoundWidgets()
+    assert {"crossSectionSpacingMm", "lumenSource", "rotationCount", "outputStraightenedVolume"} <= set(bound)
+    for parameter, (widgetName, className, path) in bound.items():
+        kind = parameterKind(fields[parameter])
+        assert className in WIDGETS_FOR_KIND[kind], f"{widgetName} ({className}) cannot be bound to {parameter}"
+        source = path.read_text(encoding="utf-8")
+        assert f"w.{widgetName} = " in source, f"{path.name} does not build {widgetName}"
+        constructor = {"qMRMLNodeComboBox": "self._outputSelector(", "QDoubleSpinBox": "self._spinBox("}.get(
+            className, f"qt.{className}()")
+        assert f"w.{widgetName} = {constructor}" in source, f"{widgetName} is not made as a {className}"
+    assert 'getattr(w, name).setProperty("SlicerParameterName", parameter)' in source
+    assert "return types.SimpleNamespace(**vars(self.ui), **vars(self.crossSectionsUi))" in WIDGET_SOURCE.read_text(
+        encoding="utf-8")
 
 
 def test_each_bound_widget_is_of_a_class_the_parameter_node_wrapper_can_connect():
@@ -449,7 +497,7 @@ def test_enum_parameters_label_every_member_and_default_to_a_member():
     fields, defaults, enums = parameterNodeFields(), parameterNodeDefaults(), enumClasses()
     enumFields = {name: ast.unparse(annotation) for name, annotation in fields.items()
                   if parameterKind(annotation) == "enum"}
-    assert set(enumFields) == {"sectionType", "slabMode", "planeOrientation", "distortionOverlay"}
+    assert set(enumFields) == {"sectionType", "slabMode", "planeOrientation", "distortionOverlay", "lumenSource"}
     for parameter, enumName in enumFields.items():
         classDef = enums[enumName]
         members = enumMembers(classDef)
@@ -469,9 +517,9 @@ def test_every_parameter_either_recomputes_the_section_or_is_a_display_setting_o
     fields = set(parameterNodeFields())
     compute = set(WidgetSupport.COMPUTE_PARAMETER_NAMES)
     assert compute <= fields, f"COMPUTE_PARAMETER_NAMES that are not parameters: {sorted(compute - fields)}"
-    assert compute | DISPLAY_PARAMETERS | OUTPUT_PARAMETERS == fields, (
-        f"parameters neither recomputing nor display nor output: {sorted(fields - compute - DISPLAY_PARAMETERS - OUTPUT_PARAMETERS)}")
-    assert not compute & (DISPLAY_PARAMETERS | OUTPUT_PARAMETERS)
+    others = DISPLAY_PARAMETERS | OUTPUT_PARAMETERS | ON_DEMAND_PARAMETERS
+    assert compute | others == fields, f"parameters neither recomputing nor display nor output: {sorted(fields - compute - others)}"
+    assert not compute & others
 
 
 def test_every_mrml_widget_receives_the_scene_from_the_top_level_widget():

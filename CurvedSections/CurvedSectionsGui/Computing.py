@@ -138,7 +138,8 @@ class ComputingMixin:
         stages, the scene as it was (the status label then says so; it is not an error).
         """
         if self._computing:  # Qt handles events between the stages of a computation shown as busy
-            self._queuedApply = self._queuedApply or not interactive  # an Apply meanwhile: computed after this one
+            if not interactive:  # an Apply meanwhile: computed after this one
+                self._queueAfterComputing(self.onApplyButton)
             return False
         p = self._parameterNode
         reason = self._missingInputReason()
@@ -188,13 +189,19 @@ class ComputingMixin:
         self._showStatus(self._resultSummary(result))
         return True
 
+    def _queueAfterComputing(self, action) -> None:
+        """A click (Apply, Compute) during a computation: action() runs when it ends, once."""
+        if action not in self._queuedActions:
+            self._queuedActions.append(action)
+
     def _computeWhatCameMeanwhile(self, cancelled: bool) -> None:
-        """After a computation (also one that failed): an Apply clicked meanwhile computes again, and so does a change
-        made meanwhile (auto-update's pending change); Cancel drops the changes but not an Apply clicked after it."""
-        if self._queuedApply:
-            self._queuedApply = False
-            qt.QTimer.singleShot(0, self.onApplyButton)
-        elif self.autoUpdatePolicy.pending and not cancelled and self._canAutoUpdate():
+        """After a computation (also one that failed): the clicks queued meanwhile run, and a change made meanwhile
+        (auto-update's pending change) recomputes; Cancel drops the changes but not a click queued after it."""
+        queued, self._queuedActions = self._queuedActions, []
+        for action in queued:
+            qt.QTimer.singleShot(0, action)
+        if self.onApplyButton not in queued and self.autoUpdatePolicy.pending and not cancelled \
+                and self._canAutoUpdate():
             self._startAutoUpdateTimer()
 
     @staticmethod

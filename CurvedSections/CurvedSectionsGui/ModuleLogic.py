@@ -3,13 +3,14 @@
 import slicer
 from slicer.ScriptedLoadableModule import ScriptedLoadableModuleLogic
 
-from CurvedSectionsLib.views import WidgetSupport
+from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic, CrossSectionParameters
+from CurvedSectionsLib.views import CrossSectionViews, WidgetSupport
 from CurvedSectionsLib.Logic import SectionLogic
 from CurvedSectionsLib.Logic import RuledSectionParameters, SectionOutputs
 # The library makes the flattened volume reference its mapping volume under this role.
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE
 
-from .Parameters import CurvedSectionsParameterNode
+from .Parameters import CurvedSectionsParameterNode, LumenSource
 
 
 def registerLayout() -> None:
@@ -38,10 +39,47 @@ class CurvedSectionsLogic(ScriptedLoadableModuleLogic):
         return CurvedSectionsParameterNode(super().getParameterNode())
 
     def sectionLogic(self, scene=None) -> SectionLogic:
+        """The library's logic of the scene: a CrossSectionLogic, the SectionLogic with cross-sections."""
         scene = scene or slicer.mrmlScene
         if self._sectionLogic is None or self._sectionLogic.scene is not scene:
-            self._sectionLogic = SectionLogic(scene)
+            self._sectionLogic = CrossSectionLogic(scene)
         return self._sectionLogic
+
+    @staticmethod
+    def crossSectionParameters(parameterNode) -> CrossSectionParameters:
+        p = parameterNode
+        threshold = p.lumenThresholdHu if p.lumenSource == LumenSource.threshold else None
+        return CrossSectionParameters(spacingMm=p.crossSectionSpacingMm or None, sizeMm=p.crossSectionSizeMm,
+                                      stepMm=p.crossSectionStepMm, interpolation=p.interpolation,
+                                      lumenThresholdHu=threshold)
+
+    def computeCrossSections(self, parameterNode, progress=None):
+        """Cross-sections along the parameter node's curve into its straightened volume (made the first time), with
+        the table, lumen profile and current plane (CrossSectionViews); returns (result, view nodes)."""
+        p = parameterNode
+        segment = p.lumenSource == LumenSource.segment
+        result, nodes = CrossSectionViews.computeCrossSectionsWithViews(
+            self.sectionLogic(), p.inputVolume, p.inputCurve, self.crossSectionParameters(p),
+            p.lumenSegmentation if segment else None, p.outputStraightenedVolume, progress,
+            segmentId=p.lumenSegmentId if segment else None)
+        p.outputStraightenedVolume = result.outputs.straightenedVolumeNode
+        return result, nodes
+
+    def computeRotationSeries(self, parameterNode, progress=None):
+        """The rotational series (rotationCount ruled sections over 180 degrees from rotationDeg) of the parameter
+        node's curve, into its rotation series volume (made the first time); returns (series, volume node)."""
+        p = parameterNode
+        series = self.sectionLogic().computeRotationSeries(
+            p.inputVolume, p.inputCurve, WidgetSupport.ruledSectionParameters(p), int(p.rotationCount), progress)
+        node = CrossSectionViews.updateRotationSeriesNode(slicer.mrmlScene, series, p.outputRotationSeries,
+                                                          p.inputCurve.GetName())
+        p.outputRotationSeries = node
+        return series, node
+
+    @staticmethod
+    def registerCrossSectionLayout() -> int:
+        """Registers the cross-sections layout (3D view, straightened volume across and along, lumen profile)."""
+        return CrossSectionViews.registerCrossSectionLayout(slicer.app.layoutManager().layoutLogic().GetLayoutNode())
 
     def computeSection(self, parameterNode, progress=None, preview: bool = False):
         """The section the parameter node describes; its output nodes are reused (created when empty)

@@ -13,6 +13,7 @@ from slicer import (
     vtkMRMLMarkupsPlaneNode,
     vtkMRMLModelNode,
     vtkMRMLScalarVolumeNode,
+    vtkMRMLSegmentationNode,
     vtkMRMLVectorVolumeNode,
 )
 from slicer.i18n import tr as _
@@ -20,7 +21,8 @@ from slicer.parameterNodeWrapper import Choice, WithinRange, parameterNodeWrappe
 
 # Parameters the widget code keeps in step with a widget (parameterNodeWrapper has no connector for a
 # list of nodes): parameter name -> widget name.
-PARAMETERS_BOUND_IN_CODE = {"inputCurves": "freeformCurvesListWidget"}
+PARAMETERS_BOUND_IN_CODE = {"inputCurves": "freeformCurvesListWidget", "lumenSegmentation": "lumenSegmentSelector",
+                            "lumenSegmentId": "lumenSegmentSelector"}
 
 
 #
@@ -74,6 +76,19 @@ class DistortionOverlay(enum.Enum):
                 DistortionOverlay.lengthRatioAcrossLines: _("Length ratio across the lines (blue 0.5, red 1.5)")}[self]
 
 
+class LumenSource(enum.Enum):
+    """Where the cross-sections' lumen measures come from (CrossSectionParameters): none, a segment of a
+    segmentation, or the region at or above an intensity threshold."""
+
+    none = "none"
+    segment = "segment"
+    threshold = "threshold"
+
+    def label(self):
+        return {LumenSource.none: _("None (no lumen measures)"), LumenSource.segment: _("Segment of a segmentation"),
+                LumenSource.threshold: _("Intensity threshold")}[self]
+
+
 #
 # CurvedSectionsParameterNode
 #
@@ -105,6 +120,12 @@ class CurvedSectionsParameterNode:
         none); while it is shown, the previews computed during a drag update the distortion map too.
     outputSurfaceModel, outputFlattenedVolume, outputGridOverlay, outputDistortionMap - the outputs, created
         by the first Apply and updated in place after.
+    crossSectionSpacingMm, crossSectionSizeMm, crossSectionStepMm - cross-sections along inputCurve
+        (`curved-sections cross-sections` --spacing, --size, --step; a spacing of 0 is the step: the straightened
+        volume).
+    lumenSource, lumenSegmentation, lumenSegmentId, lumenThresholdHu - the cross-sections' lumen measures.
+    rotationCount - ruled: sections of the rotational series (`ruled --rotations N`), over 180 degrees.
+    outputStraightenedVolume, outputRotationSeries - the cross-sections' and the rotational series' volumes.
     """
 
     inputVolume: vtkMRMLScalarVolumeNode
@@ -132,3 +153,13 @@ class CurvedSectionsParameterNode:
     outputFlattenedVolume: vtkMRMLScalarVolumeNode
     outputGridOverlay: vtkMRMLLabelMapVolumeNode
     outputDistortionMap: vtkMRMLVectorVolumeNode
+    crossSectionSpacingMm: Annotated[float, WithinRange(0.0, 50.0)] = 0.0
+    crossSectionSizeMm: Annotated[float, WithinRange(1.0, 500.0)] = 60.0
+    crossSectionStepMm: Annotated[float, WithinRange(0.05, 20.0)] = 1.0
+    lumenSource: LumenSource = LumenSource.none
+    lumenSegmentation: vtkMRMLSegmentationNode
+    lumenSegmentId: str = ""
+    lumenThresholdHu: Annotated[float, WithinRange(-1024.0, 3071.0)] = 200.0
+    rotationCount: Annotated[int, WithinRange(2, 360)] = 12
+    outputStraightenedVolume: vtkMRMLScalarVolumeNode
+    outputRotationSeries: vtkMRMLScalarVolumeNode

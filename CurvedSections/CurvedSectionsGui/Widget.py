@@ -4,6 +4,7 @@ views (FlattenedView), measuring on F (MeasurementPanel). What they do with MRML
 CurvedSectionsLib.views (tested without Slicer); sections are computed by the module logic."""
 
 import os
+import types
 from typing import Optional
 
 import qt
@@ -19,6 +20,7 @@ from CurvedSectionsLib.views import SectionInputs, WidgetSupport
 from CurvedSectionsLib.views.FlattenedViewLink import FlattenedViewLink
 
 from .Computing import ComputingMixin
+from .CrossSectionsPanel import CrossSectionsPanelMixin
 from .CurveList import CurveListMixin
 from .FlattenedView import CROSSHAIR_FOLLOW_DELAY_MS, FlattenedViewMixin
 from .MeasurementPanel import MeasurementPanelMixin
@@ -30,7 +32,7 @@ MEASUREMENT_DELAY_MS = 50
 
 
 class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, CurveListMixin, ComputingMixin,
-                           FlattenedViewMixin, MeasurementPanelMixin):
+                           FlattenedViewMixin, MeasurementPanelMixin, CrossSectionsPanelMixin):
     """The module panel. The module file subclasses it under the same name (for its Reload), where Slicer
     looks the class up; ScriptedLoadableModuleWidget takes the module name from the class name."""
 
@@ -49,6 +51,9 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         self._newViewFollower = None
         self._cursorMarkerNode = None
         self._computing = False
+        self._queuedActions = []  # clicks (Apply, Compute) during a computation: run when it ends
+        self._connectedPlotView = None  # the plot view whose clicks choose the cross-section
+        self._updatingCrossSectionsPanel = False
         self._lastComputeKey = None
         self._lastInputSignature = None  # what the last section was computed from (SectionInputs.inputSignature)
         self._lastPlaneNormal = None
@@ -82,6 +87,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
             placeWidget.placeButton().show()
             placeWidget.deleteButton().show()
         self._connectButtons()
+        self._setupCrossSectionsPanel(uiWidget)  # built in code, below the .ui's sections
 
         self.addObserver(slicer.mrmlScene, slicer.mrmlScene.StartCloseEvent, self.onSceneStartClose)
         self.addObserver(slicer.mrmlScene, slicer.mrmlScene.EndCloseEvent, self.onSceneEndClose)
@@ -125,6 +131,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
     def cleanup(self) -> None:
         for timer in (self._autoUpdateTimer, self._crosshairTimer, self._measurementTimer):
             timer.stop()
+        self._stopPlaying()
         layoutManager = slicer.app.layoutManager()
         if layoutManager is not None:
             layoutManager.disconnect("layoutChanged(int)", self.onLayoutChanged)
@@ -145,11 +152,13 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         # changed meanwhile. The parameter node stays connected to the panel's widgets.
         self._autoUpdateTimer.stop()
         self.autoUpdatePolicy.cancel()
+        self._stopPlaying()
         self._observeInputs([])
         self._stopFlattenedViewLink()
         self._observeParameterNode(False)
 
     def onSceneStartClose(self, caller, event) -> None:
+        self._stopPlaying()
         self.setParameterNode(None)
         self._observeMeasurement(None)
         self._cursorMarkerNode = None
@@ -186,13 +195,18 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         self._parameterNode = inputParameterNode
         if self._parameterNode:
             # Each bound widget of the .ui carries a "SlicerParameterName" dynamic property.
-            self._parameterNodeGuiTag = self._parameterNode.connectGui(self.ui)
+            self._parameterNodeGuiTag = self._parameterNode.connectGui(self._parameterWidgets())
             self._observeParameterNode(True)
             # Outputs loaded with a scene are taken as up to date: nothing recomputes until an input changes.
             self._lastComputeKey = WidgetSupport.computeKey(self._parameterNode)
             self._lastPlaneNormal = self._currentPlaneNormal()
             self._lastInputSignature = self._inputSignature()
         self._onParameterNodeModified()
+
+    def _parameterWidgets(self):
+        """The widgets connectGui binds: the .ui's and those built in code (crossSectionsUi), by their
+        SlicerParameterName."""
+        return types.SimpleNamespace(**vars(self.ui), **vars(self.crossSectionsUi))
 
     def _observeParameterNode(self, observe: bool) -> None:
         """(Stops) observing the parameter node's changes, at most once."""
@@ -228,6 +242,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         if WidgetSupport.computeKey(p) != self._lastComputeKey:
             self._inputChanged()
         self._updateFlattenedViewLayers()
+        self._updateCrossSectionsPanel()
 
     def _updateGuiFromParameterNode(self) -> None:
         p = self._parameterNode

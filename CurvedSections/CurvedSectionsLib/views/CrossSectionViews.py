@@ -144,7 +144,11 @@ def updateCrossSectionViewNodes(scene, result, straightenedVolumeNode, baseName:
             chart.SetTitle(f"Lumen profile along {baseName}")
             chart.SetXAxisTitle("arc length (mm)")
             chart.SetYAxisTitle("area (mm2), diameters (mm)")
-        plane = plane or make("vtkMRMLMarkupsPlaneNode", "current plane", "current plane")
+        if plane is None:
+            plane = make("vtkMRMLMarkupsPlaneNode", "current plane", "current plane")
+            plane.CreateDefaultDisplayNodes()
+            if plane.GetDisplayNode() is not None:
+                plane.GetDisplayNode().SetHandlesInteractive(False)  # it follows the chosen plane, not the mouse
         plane.SetLocked(True)
         plane.SetSizeWorld(result.parameters.sizeMm, result.parameters.sizeMm)
         straightenedVolumeNode.SetNodeReferenceID(TABLE_REFERENCE_ROLE, table.GetID())

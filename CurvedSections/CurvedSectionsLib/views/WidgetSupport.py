@@ -353,11 +353,6 @@ def sectionParameters(parameterNode, scene=None, preview: bool = False):
     return _parametersOf(parameterNode, parametersClass, scene, preview)
 
 
-def ruledSectionParameters(parameterNode) -> RuledSectionParameters:
-    """The ruled section's parameters of the parameter node, whatever its section type (rotational series)."""
-    return _parametersOf(parameterNode, RuledSectionParameters)
-
-
 def _parametersOf(parameterNode, parametersClass, scene=None, preview: bool = False):
     p = parameterNode
     fields = {field.name for field in dataclasses.fields(parametersClass)}
