@@ -97,6 +97,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Gui/MeasurementPanel.py
   ${MODULE_NAME}Gui/CrossSectionsPanel.py
   ${MODULE_NAME}Gui/Widget.py
+  ${MODULE_NAME}Gui/SelfTestCrossSections.py
   ${MODULE_NAME}Gui/SelfTest.py
   )
 

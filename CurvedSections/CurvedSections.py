@@ -57,7 +57,7 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Busy", "Computing", "FlattenedView",
-                  "MeasurementPanel", "CrossSectionsPanel", "Widget", "SelfTest"]
+                  "MeasurementPanel", "CrossSectionsPanel", "Widget", "SelfTestCrossSections", "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]

@@ -233,3 +233,61 @@ def test_the_panel_and_the_views_library_keep_to_the_size_rule():
         assert not long, f"functions of {path.name} over {MAX_FUNCTION_LINES} lines: {long}"
     widget = panelClasses()["Widget.py"]
     assert widget.end_lineno - widget.lineno < MAX_FILE_LINES // 2, "the panel's parts belong in its mixins"
+
+
+# --- The Cross-sections section (CrossSectionsPanel.py) and the busy indication (Busy.py, issue 21) -----------------
+
+def finallyCalls(function):
+    """Dotted names of the calls in the finally blocks of a function."""
+    found = []
+    for node in ast.walk(function):
+        if isinstance(node, ast.Try):
+            found += [ast.unparse(call.func) for statement in node.finalbody for call in ast.walk(statement)
+                      if isinstance(call, ast.Call)]
+    return found
+
+
+def test_the_cross_sections_section_is_built_in_code_before_the_parameter_node_is_connected():
+    setup = calls(panelMethods()["setup"])
+    assert setup.count("self._setupCrossSectionsPanel") == 1
+    assert setup.index("self._setupCrossSectionsPanel") < setup.index("self.initializeParameterNode")
+    assert "crossSections" not in (MODULE_DIR / "Resources" / "UI" / "CurvedSections.ui").read_text(encoding="utf-8")
+    # Its widgets are bound by the one connectGui, with those of the .ui.
+    assert "self._parameterWidgets" in calls(panelMethods()["setParameterNode"])
+    assert "self._updateCrossSectionsPanel" in calls(panelMethods()["_onParameterNodeModified"])
+
+
+def test_playing_stops_when_the_panel_is_left_closed_or_its_scene_closes():
+    methods = panelMethods()
+    for name in ("exit", "cleanup", "onSceneStartClose"):
+        assert "self._stopPlaying" in calls(methods[name]), name
+    assert "self._playTimer.stop" in calls(methods["_stopPlaying"])
+
+
+def test_clicks_on_the_profile_come_from_the_plot_views_signal_connected_once():
+    connect = ast.unparse(panelMethods()["_connectProfilePlot"])
+    signature = "'dataSelected(vtkStringArray*, vtkCollection*)'"  # qMRMLPlotView.h (Slicer 5.10)
+    assert f"plotView.connect({signature}, self.onProfilePointSelected)" in connect
+    assert f"self._connectedPlotView.disconnect({signature}, self.onProfilePointSelected)" in connect
+    assert "if self._connectedPlotView is not plotView:" in connect
+    assert "CrossSectionViews.planeIndexOfSelection" in calls(panelMethods()["onProfilePointSelected"])
+
+
+def test_the_module_is_shown_busy_from_half_a_second_and_a_click_during_a_computation_is_kept():
+    busy = tree(GUI_DIR / "Busy.py")
+    constants = {target.id: ast.literal_eval(node.value) for node in busy.body if isinstance(node, ast.Assign)
+                 for target in node.targets if isinstance(target, ast.Name)}
+    assert constants["BUSY_SECONDS"] == 0.5
+    source = (GUI_DIR / "Busy.py").read_text(encoding="utf-8")
+    assert "dialog.setWindowModality(qt.Qt.NonModal)" in source  # a modal dialog would swallow the clicks
+    assert "if self.dialog is None and self.elapsedSeconds >= self.busySeconds:" in source
+    assert "LONG_COMPUTATION_SECONDS = BUSY_SECONDS" in (GUI_DIR / "Computing.py").read_text(encoding="utf-8")
+    methods = panelMethods()
+    for name in ("computeSection", "_runBusy"):
+        method = methods[name]
+        guard = next(node for node in ast.walk(method) if isinstance(node, ast.If)
+                     and ast.unparse(node.test) == "self._computing")
+        assert "self._queueAfterComputing" in [ast.unparse(c.func) for c in ast.walk(guard) if isinstance(c, ast.Call)]
+        assert "self._computeWhatCameMeanwhile" in finallyCalls(method), name
+        assert "BusyIndicator" in calls(method), name
+    assert "qt.QTimer.singleShot" in calls(methods["_computeWhatCameMeanwhile"])

@@ -690,13 +690,23 @@ def test_the_self_test_runs_every_test_method_it_defines():
     testClass = moduleClasses(SELF_TEST_SOURCE)["CurvedSectionsTest"]
     assert any(ast.unparse(base) == "ScriptedLoadableModuleTest" for base in testClass.bases)
     defined = {s.name for s in testClass.body if isinstance(s, ast.FunctionDef) and s.name.startswith("test_")}
+    # and those of its mixins of test cases (SelfTest*.py beside it)
+    mixins = {ast.unparse(base) for base in testClass.bases} - {"ScriptedLoadableModuleTest"}
+    for path in sorted(GUI_DIR.glob("SelfTest?*.py")):
+        for name, classDef in moduleClasses(path).items():
+            if name in mixins:
+                mixins.discard(name)
+                defined |= {s.name for s in classDef.body if isinstance(s, ast.FunctionDef) and s.name.startswith("test_")}
+    assert not mixins, f"test case mixins not found beside {SELF_TEST_SOURCE.name}: {sorted(mixins)}"
     runTest = next(s for s in testClass.body if isinstance(s, ast.FunctionDef) and s.name == "runTest")
     called = {node.attr for node in ast.walk(runTest) if isinstance(node, ast.Attribute) and node.attr.startswith("test_")}
     assert defined == called, f"test methods runTest does not run: {sorted(defined - called)}"
     for name in ("test_WidgetAppliesAndReusesItsOutputs", "test_WidgetAutoUpdatesOnceAfterABurstOfPointMoves",
                  "test_WidgetComputesAFreeformSectionThroughThreeOrderedCurves",
                  "test_ClickInTheFlattenedViewJumpsTheSliceViewsToIts3DPoint",
-                 "test_CancelInTheProgressDialogLeavesTheSceneAsItWas"):
+                 "test_CancelInTheProgressDialogLeavesTheSceneAsItWas",
+                 "test_CrossSectionsOfTheAortaShowTheStraightenedVolumeThePlaneAndTheProfile",
+                 "test_ChangesAndClicksDuringAComputationAreComputedAfterIt"):
         assert name in defined
 
 

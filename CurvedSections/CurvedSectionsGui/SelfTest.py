@@ -19,6 +19,7 @@ from CurvedSectionsLib.Errors import CurvedSectionsError
 from .ModuleLogic import CurvedSectionsLogic
 from .Parameters import SectionType
 from .Computing import LONG_COMPUTATION_SECONDS
+from .SelfTestCrossSections import CrossSectionsSelfTestMixin
 
 
 #
@@ -26,7 +27,7 @@ from .Computing import LONG_COMPUTATION_SECONDS
 #
 
 
-class CurvedSectionsTest(ScriptedLoadableModuleTest):
+class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin):
     """Runs the logic and drives the widget on the library's synthetic phantom (no network access)."""
 
     _phantomCache = None  # built once, it takes a few seconds
@@ -50,7 +51,11 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
                      self.test_WidgetMadeWithoutAParentIsSetUp,
                      self.test_LeavingTheModuleStopsViewFAndComingBackRecomputesEditsMadeMeanwhile,
                      self.test_ViewsOfAnotherLayoutShowTheCurveHiddenInViewF,
-                     self.test_PreselectionSkipsTheModulesOwnNodes):
+                     self.test_PreselectionSkipsTheModulesOwnNodes,
+                     self.test_CrossSectionsOfTheAortaShowTheStraightenedVolumeThePlaneAndTheProfile,
+                     self.test_TheRotationalSeriesPlaysInViewF,
+                     self.test_AComputationThatTurnsOutLongShowsTheProgressDialog,
+                     self.test_ChangesAndClicksDuringAComputationAreComputedAfterIt):
             self.setUp()
             test()
 
