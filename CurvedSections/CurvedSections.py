@@ -109,7 +109,14 @@ shown, view F moves nothing and nothing recomputes; back in this module, inputs 
 moved in the Markups module) are recomputed with Auto-update on.</li>
 <li><b>Measure</b>: select or create a point list, line or curve and place it on view F: points show their 3D
 coordinates, lines and curves their length in the image and along the surface.</li>
+<li><b>Cross-sections and rotational series</b>: planes across the ruled section's curve (spacing, size, step;
+the lumen from a segment or an intensity threshold). <b>Compute cross-sections</b> shows the current plane in
+3D, the straightened volume across (view X) and along the curve (view L) and the lumen profile in a plot view;
+the <b>Plane</b> slider, or a click on the profile, chooses the plane. <b>Compute rotations</b> makes N ruled
+sections over 180 degrees; <b>Play</b> shows them one after the other in view F.</li>
 </ol>
+<p>Computations that take over half a second show a progress dialog with Cancel; clicks and changes made
+meanwhile are not lost: they are computed when the computation ends.</p>
 <p>Where numba is installed, the module compiles its fast kernels in the background when its panel opens (cached
 in Slicer's cache folder, CurvedSections/numba, so later sessions load them in seconds); sections computed
 meanwhile use numpy, a little slower, and the views never wait for the compiler.</p>

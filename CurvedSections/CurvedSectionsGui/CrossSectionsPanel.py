@@ -256,8 +256,7 @@ class CrossSectionsPanelMixin:
             return
         series, _node = computed
         self._updateCrossSectionsPanel()
-        self.crossSectionsUi.rotationSliderWidget.value = 0
-        self.onRotationChanged(0)
+        self._showRotationsInViewF()
         self._showCrossSectionsStatus(_("Rotational series: {count} ruled sections over 180 degrees.").format(
             count=len(series.rotationsDeg)))
 
@@ -288,6 +287,7 @@ class CrossSectionsPanelMixin:
             for node in [nodes.planeNode] + self._sectionCurves():
                 if node is not None:  # patient-space nodes have no place in the straightened frame
                     WidgetSupport.hideInView(node, sliceWidget.mrmlSliceNode().GetID())
+        self._hideInFlattenedView([nodes.planeNode])
         CrossSectionViews.setCurrentPlane(straightened, index, across.mrmlSliceNode())  # after the fit
         self._connectProfilePlot(layoutManager, nodes.chartNode)
         self.onPlaneChanged(index)
@@ -344,12 +344,19 @@ class CrossSectionsPanelMixin:
         angle = CrossSectionViews.showRotation(sliceNode, node, int(round(value)))
         self.crossSectionsUi.rotationLabel.text = _("Rotation {angle:.1f} degrees").format(angle=angle)
 
+    def _showRotationsInViewF(self) -> None:
+        """The module's layout, its view F showing the current rotation of the series, fitted."""
+        self.showLayout()
+        self.onRotationChanged(self.crossSectionsUi.rotationSliderWidget.value)
+        self.fitFlattenedView()
+
     def onPlayRotations(self, playing: bool) -> None:
         w = self.crossSectionsUi
         w.playRotationsButton.text = _("Stop") if playing else _("Play")
         if playing and self._rotationCountShown() > 0:
-            if self._flattenedSliceNode() is None:
-                self.showLayout()  # view F shows the series
+            layoutManager = slicer.app.layoutManager()
+            if layoutManager is not None and layoutManager.layout != self.logic.registerLayout():
+                self._showRotationsInViewF()
             self._playTimer.start()
         else:
             self._playTimer.stop()

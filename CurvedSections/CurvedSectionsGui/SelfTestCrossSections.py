@@ -3,6 +3,7 @@ whose helpers they use): cross-sections of the phantom's aorta in the panel, a c
 series played in view F, the progress dialog of a computation that turns out long, and the clicks made during a
 computation."""
 
+import qt
 import vtk
 
 import slicer
@@ -99,7 +100,7 @@ class CrossSectionsSelfTestMixin:
         with BusyIndicator("Computing", False, factory, clock=lambda: clock[0]) as busy:
             busy.progress(0.1, "first")
             self.assertIsNone(busy.dialog)  # 0 s: the wait cursor only
-            self.assertIsNotNone(slicer.app.overrideCursor())
+            self.assertIsNotNone(qt.QApplication.overrideCursor())
             clock[0] = 0.6
             busy.progress(0.5, "second")
             self.assertIsNotNone(busy.dialog)  # past 0.5 s: the dialog, with its Cancel button
