@@ -284,7 +284,7 @@ class CrossSectionsPanelMixin:
         CrossSectionViews.showStraightenedVolume(across.mrmlSliceNode(), straightened, along.mrmlSliceNode(), index)
         for sliceWidget in (across, along):
             sliceWidget.sliceLogic().FitSliceToAll()
-            for node in [nodes.planeNode] + self._sectionCurves():
+            for node in [nodes.planeNode, p.outputSurfaceModel] + self._sectionCurves():
                 if node is not None:  # patient-space nodes have no place in the straightened frame
                     WidgetSupport.hideInView(node, sliceWidget.mrmlSliceNode().GetID())
         self._hideInFlattenedView([nodes.planeNode])
