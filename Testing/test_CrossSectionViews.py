@@ -19,7 +19,7 @@ from CurvedSectionsLib.Logic import RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import MAPPING_REFERENCE_ROLE, ijkToRasMatrix, nodesByClass
 from CurvedSectionsLib.views import CrossSectionViews as views
 
-from test_CrossSections import TUBE_RADIUS_MM, oblique_tube, sceneWith  # noqa: F401 (a fixture)
+from test_CrossSections import TUBE_RADIUS_MM, helix_tube, oblique_tube, sceneWith  # noqa: F401 (fixtures)
 
 PARAMETERS = CrossSectionParameters(sizeMm=24, stepMm=0.5, spacingMm=2.0, lumenThresholdHu=200)
 
@@ -96,6 +96,32 @@ def test_the_current_plane_is_on_the_curve_across_it_and_the_slice_view_follows(
         assert sliceNode.GetSliceToRAS().GetElement(2, 3) == pytest.approx(-index * PARAMETERS.spacingMm)
     with pytest.raises(CurvedSectionsError, match="not one of the"):
         views.setCurrentPlane(straightened, frames.count)
+
+
+def test_on_a_helix_the_plane_is_at_the_curve_point_of_its_arc_length_across_the_curve(helix_tube):
+    scene, volume, _, curve = sceneWith(helix_tube)
+    result, nodes = views.computeCrossSectionsWithViews(CrossSectionLogic(scene), volume, curve, CrossSectionParameters(
+        sizeMm=16, stepMm=0.5, spacingMm=5.0))
+    straightened = result.outputs.straightenedVolumeNode
+    table = nodes.tableNode.GetTable()
+    for index in range(0, result.frames.count, 4):
+        plane = views.setCurrentPlane(straightened, index)
+        arcLength = table.GetColumnByName("arcLengthMm").GetValue(index)
+        assert plane.arcLengthMm == arcLength
+        onCurve = np.zeros(3)
+        curve.GetPositionAlongCurveWorld(onCurve, 0, arcLength)
+        center, normal = np.zeros(3), np.zeros(3)
+        nodes.planeNode.GetCenterWorld(center)
+        nodes.planeNode.GetNormalWorld(normal)
+        np.testing.assert_allclose(center, onCurve, atol=0.05)
+        tangent = np.array([table.GetColumnByName(f"tangent{axis}").GetValue(index) for axis in "LPS"]) * RAS_TO_LPS
+        np.testing.assert_allclose(normal, tangent, atol=1e-6)
+        # and across the curve: the curve's neighbours 1 mm on either side are on either side of the plane
+        before, after = np.zeros(3), np.zeros(3)
+        curve.GetPositionAlongCurveWorld(before, 0, max(arcLength - 1.0, 0.0))
+        curve.GetPositionAlongCurveWorld(after, 0, arcLength + 1.0)
+        if arcLength >= 1.0:
+            assert (before - center) @ normal < 0 < (after - center) @ normal
 
 
 def test_the_straightened_voxels_map_to_3d_and_back(tube_views):
