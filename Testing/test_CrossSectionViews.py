@@ -309,3 +309,22 @@ def test_a_rotational_series_reports_its_progress_and_can_be_cancelled(oblique_t
     with pytest.raises(SectionCancelled):
         CrossSectionLogic(scene).computeRotationSeries(volume, curve, RuledSectionParameters(halfWidthMm=6.0), 3, cancel)
     assert scene.GetNumberOfNodes() == count
+
+
+def test_scrolling_view_x_reads_back_the_plane_it_shows(tube_views):
+    scene, _, _, _, result, _ = tube_views
+    straightened = result.outputs.straightenedVolumeNode
+    sliceNode = scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    sliceNode.SetLayoutName("X3")
+    scene.AddNewNodeByClass("vtkMRMLSliceCompositeNode").SetLayoutName("X3")
+    views.showStraightenedVolume(sliceNode, straightened)
+    for index in (0, 4, result.frames.count - 1):
+        views.setCurrentPlane(straightened, index, sliceNode)
+        assert views.planeIndexOfSlice(straightened, sliceNode) == index
+    sliceNode.JumpSliceByOffsetting(0.0, 0.0, -(4 + 0.4) * PARAMETERS.spacingMm)  # scrolled between two planes
+    assert views.planeIndexOfSlice(straightened, sliceNode) == 4
+    sliceNode.JumpSliceByOffsetting(0.0, 0.0, 10.0)  # above the first plane
+    assert views.planeIndexOfSlice(straightened, sliceNode) is None
+    assert sliceNode.SetOrientationToCoronal()
+    assert abs(sliceNode.GetSliceToRAS().GetElement(1, 2)) == pytest.approx(1.0)
+    assert views.planeIndexOfSlice(straightened, sliceNode) is None  # along the curve: no one plane

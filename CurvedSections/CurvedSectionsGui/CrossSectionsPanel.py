@@ -10,6 +10,7 @@ import types
 
 import ctk
 import qt
+import vtk
 
 import slicer
 from slicer.i18n import tr as _
@@ -291,6 +292,21 @@ class CrossSectionsPanelMixin:
         CrossSectionViews.setCurrentPlane(straightened, index, across.mrmlSliceNode())  # after the fit
         self._connectProfilePlot(layoutManager, nodes.chartNode)
         self.onPlaneChanged(index)
+        self._observeStraightenedView(across.mrmlSliceNode())
+
+    def _observeStraightenedView(self, sliceNode) -> None:
+        """View X scrolled (mouse wheel, arrow keys) moves the plane in 3D and the slider with it."""
+        self.removeObservers(self._onStraightenedViewModified)
+        if sliceNode is not None:
+            self.addObserver(sliceNode, vtk.vtkCommand.ModifiedEvent, self._onStraightenedViewModified)
+
+    def _onStraightenedViewModified(self, caller, event) -> None:
+        p = self._parameterNode
+        straightened = p.outputStraightenedVolume if p is not None else None
+        slider = self.crossSectionsUi.planeSliderWidget
+        index = CrossSectionViews.planeIndexOfSlice(straightened, caller) if straightened is not None else None
+        if index is not None and index != int(round(slider.value)):
+            slider.value = index  # onPlaneChanged: the plane in 3D (view X is there already)
 
     def _connectProfilePlot(self, layoutManager, chartNode) -> None:
         for viewIndex in range(layoutManager.plotViewCount):
@@ -370,6 +386,8 @@ class CrossSectionsPanelMixin:
         slider.value = (int(slider.value) + 1) % count  # shows it (onRotationChanged)
 
     def _stopPlaying(self) -> None:
+        """Stops playing the rotational series and following view X (exit, cleanup, scene close)."""
+        self._observeStraightenedView(None)
         if getattr(self, "_playTimer", None) is not None:
             self._playTimer.stop()
             self.crossSectionsUi.playRotationsButton.checked = False

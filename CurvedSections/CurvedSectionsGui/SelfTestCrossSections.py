@@ -59,6 +59,11 @@ class CrossSectionsSelfTestMixin:
         self.assertEqual(int(widget.crossSectionsUi.planeSliderWidget.value), 9)
         nodes.planeNode.GetCenterWorld(center)
         np.testing.assert_allclose(center, CrossSectionViews.currentPlane(straightened, 9).center_RAS, atol=1e-6)
+        # View X scrolled to plane 7: the slider and the plane in 3D follow.
+        across.mrmlSliceNode().JumpSliceByOffsetting(0.0, 0.0, -7 * 2.0)
+        self.assertEqual(int(widget.crossSectionsUi.planeSliderWidget.value), 7)
+        nodes.planeNode.GetCenterWorld(center)
+        np.testing.assert_allclose(center, CrossSectionViews.currentPlane(straightened, 7).center_RAS, atol=1e-6)
         # Computed again: the same nodes.
         count = slicer.mrmlScene.GetNumberOfNodes()
         widget.crossSectionsUi.computeCrossSectionsButton.click()

@@ -242,6 +242,22 @@ def setCurrentPlane(straightenedVolumeNode, index: int, sliceNode=None) -> Curre
     return plane
 
 
+def planeIndexOfSlice(straightenedVolumeNode, sliceNode) -> int | None:
+    """The plane a slice view shows of a straightened volume (scrolled in view X): the nearest slice k to the slice
+    view's plane, or None where the view does not show its planes (turned) or is beyond them."""
+    count = planeCount(straightenedVolumeNode)
+    if count == 0:
+        return None
+    sliceToRas = mrml.matrixToNumpy(sliceNode.GetSliceToRAS())
+    rasToIjk = np.linalg.inv(mrml.ijkToRasMatrix(straightenedVolumeNode))
+    normal_IJK = rasToIjk[:3, :3] @ sliceToRas[:3, 2]
+    if np.linalg.norm(normal_IJK[:2]) > 1e-6 * np.linalg.norm(normal_IJK):
+        return None
+    k = (rasToIjk @ np.append(sliceToRas[:3, 3], 1.0))[2]
+    index = int(round(k))
+    return index if 0 <= index < count and abs(k - index) <= 0.5 + 1e-9 else None
+
+
 def planeIndexOfSelection(pointIds, count: int) -> int | None:
     """The plane of a click on the profile: a plot point's id is its table row, which is its plane."""
     ids = [int(value) for value in pointIds if 0 <= int(value) < count]
