@@ -172,6 +172,7 @@ def test_updating_again_reuses_the_nodes_and_without_lumen_the_profile_goes(obli
                                               outputs=result.outputs)
     plain = views.updateCrossSectionViewNodes(scene, withoutLumen, withoutLumen.outputs.straightenedVolumeNode, "c")
     assert plain.chartNode is None and not plain.seriesNodes
+    assert views.crossSectionViewNodes(withoutLumen.outputs.straightenedVolumeNode).chartNode is None
     assert not nodesByClass(scene, "vtkMRMLPlotSeriesNode") and not nodesByClass(scene, "vtkMRMLPlotChartNode")
     assert tuple(tableColumns(plain.tableNode)) == CSV_COLUMNS and plain.tableNode is nodes.tableNode
 
