@@ -33,7 +33,8 @@ class CrossSectionsSelfTestMixin:
         self.assertIsNotNone(straightened, widget.crossSectionsUi.crossSectionsStatusLabel.text)
         nodes = CrossSectionViews.crossSectionViewNodes(straightened)
         table = nodes.tableNode.GetTable()
-        areas = np.array([table.GetColumnByName("lumenAreaMm2").GetValue(row) for row in range(table.GetNumberOfRows())])
+        column = table.GetColumnByName("lumenAreaMm2")
+        areas = np.array([column.GetValue(row) for row in range(table.GetNumberOfRows())])
         radius = self._getPhantom().aortaRadiusMm
         self.assertAlmostEqual(float(np.nanmedian(areas)) / (np.pi * radius ** 2), 1.0, delta=0.1)
         self.assertEqual(nodes.chartNode.GetNumberOfPlotSeriesNodes(), 4)
