@@ -244,9 +244,9 @@ class CrossSectionsPanelMixin:
             planes=result.frames.count, pixels=result.pixels, length=result.frames.curveLengthMm,
             seconds=result.seconds)
         if summary and "minAreaMm2" in summary:
-            text += " " + _("Lumen area {low:.1f} mm² at {lowAt:.1f} mm to {high:.1f} mm² at {highAt:.1f} mm."
-                            ).format(low=summary["minAreaMm2"], lowAt=summary["minAreaArcLengthMm"], high=summary["maxAreaMm2"],
-                highAt=summary["maxAreaArcLengthMm"])
+            lumen = _("Lumen area {low:.1f} mm² at {lowAt:.1f} mm to {high:.1f} mm² at {highAt:.1f} mm.")
+            text += " " + lumen.format(low=summary["minAreaMm2"], lowAt=summary["minAreaArcLengthMm"],
+                                       high=summary["maxAreaMm2"], highAt=summary["maxAreaArcLengthMm"])
         self._showCrossSectionsStatus(text)
 
     def onComputeRotations(self) -> None:
