@@ -83,6 +83,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/segmentation/CenterlineCurves.py
   ${MODULE_NAME}Lib/segmentation/Masks.py
   ${MODULE_NAME}Lib/views/__init__.py
+  ${MODULE_NAME}Lib/views/CrossSectionViews.py
   ${MODULE_NAME}Lib/views/FlattenedViewLink.py
   ${MODULE_NAME}Lib/views/SectionInputs.py
   ${MODULE_NAME}Lib/views/WidgetSupport.py
@@ -90,10 +91,13 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Gui/Parameters.py
   ${MODULE_NAME}Gui/ModuleLogic.py
   ${MODULE_NAME}Gui/CurveList.py
+  ${MODULE_NAME}Gui/Busy.py
   ${MODULE_NAME}Gui/Computing.py
   ${MODULE_NAME}Gui/FlattenedView.py
   ${MODULE_NAME}Gui/MeasurementPanel.py
+  ${MODULE_NAME}Gui/CrossSectionsPanel.py
   ${MODULE_NAME}Gui/Widget.py
+  ${MODULE_NAME}Gui/SelfTestCrossSections.py
   ${MODULE_NAME}Gui/SelfTest.py
   )
 
