@@ -20,12 +20,15 @@ TUBE_CENTRE_RAS = np.array([3.0, -2.0, 0.0])  # the axis passes here
 TUBE_DIRECTION_RAS = np.array([0.2, 0.1, 1.0]) / np.linalg.norm([0.2, 0.1, 1.0])
 TUBE_HU, BACKGROUND_HU = 400.0, 0.0
 TUBE_THRESHOLD_HU = 0.5 * (TUBE_HU + BACKGROUND_HU)
+MARKER_OFFSET_MM, MARKER_RADIUS_MM = 12.0, 3.0
+BACKGROUND_HU_PER_MM = 3.0
 
 
 def tubeArrays(spacingMm: float = 1.0, size=(40, 40, 70)):
     """(volume HU [k, j, i], label map, ijkToRas): a straight tube along TUBE_DIRECTION_RAS through TUBE_CENTRE_RAS,
     its wall a linear ramp one voxel wide centred on TUBE_RADIUS_MM (the threshold halfway is the radius), and its
-    voxels within the radius as label 1."""
+    voxels within the radius as label 1; a ball of MARKER_RADIUS_MM beside it (in the volume only), 20 mm up the
+    axis; a background of BACKGROUND_HU_PER_MM across the axis."""
     columns, rows, slices = size
     origin = TUBE_CENTRE_RAS - spacingMm * (np.array([columns, rows, slices]) - 1) / 2.0
     ijkToRas = np.diag([spacingMm, spacingMm, spacingMm, 1.0])
@@ -36,7 +39,13 @@ def tubeArrays(spacingMm: float = 1.0, size=(40, 40, 70)):
     along = offsets @ TUBE_DIRECTION_RAS
     distance = np.linalg.norm(offsets - along[..., None] * TUBE_DIRECTION_RAS, axis=-1)
     ramp = np.clip(0.5 - (distance - TUBE_RADIUS_MM) / spacingMm, 0.0, 1.0)
-    volume = (BACKGROUND_HU + (TUBE_HU - BACKGROUND_HU) * ramp).astype(np.int16)
+    # a bright ball beside the tube, not in the label map: ruled sections at different rotations differ
+    ball = np.linalg.norm(offsets - (20.0 * TUBE_DIRECTION_RAS + [MARKER_OFFSET_MM, 0.0, 0.0]), axis=-1)
+    ramp = np.maximum(ramp, np.clip(0.5 - (ball - MARKER_RADIUS_MM) / spacingMm, 0.0, 1.0))
+    # and the background brighter to one side: the tube's sections at different rotations differ in grey
+    side = np.cross(TUBE_DIRECTION_RAS, [0.0, 1.0, 0.0])
+    background = BACKGROUND_HU + BACKGROUND_HU_PER_MM * (offsets @ (side / np.linalg.norm(side)))
+    volume = (background + (TUBE_HU - background) * ramp).astype(np.int16)
     labels = (distance <= TUBE_RADIUS_MM).astype(np.uint8)
     return volume, labels, ijkToRas
 

@@ -24,6 +24,7 @@ from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsWeb import Overlays, Page, Probe, WindowLevel
+from CurvedSectionsWeb.CrossSectionPanel import CrossSectionPanel
 from CurvedSectionsWeb.Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
 from CurvedSectionsWeb.Tabs import TabOwnership
 from CurvedSectionsWeb.UploadControls import UploadControls
@@ -84,6 +85,7 @@ class CurvedSectionsWebApp(TrameApp):
         self.overlays = Overlays.ViewOverlays(self)
         self.uploadControls = UploadControls(self)
         self.tabOwnership = TabOwnership(self)
+        self.crossSectionPanel = CrossSectionPanel(self)  # cross-sections, rotational series, curve from segmentation
         self.ui = Page.buildPage(self)
         self._bindActions()
         self.controller.listeners.append(self._onControllerUpdated)
@@ -411,6 +413,7 @@ class CurvedSectionsWebApp(TrameApp):
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
         status["ownerTab"] = self.state.cs_ownerTab
+        status["tools"] = self.crossSectionPanel.status()
         status["interactionModes"] = {
             "patient": self.slicerApp.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton").GetCurrentInteractionMode(),
             "flattened": self.flattenedView.get_view_node().GetInteractionNode().GetCurrentInteractionMode()}

@@ -235,8 +235,8 @@ class CrossSectionBrowser:
             values = np.concatenate([columns[name] for name, _, axis in _SERIES if axis == side])
             values = values[np.isfinite(values)]
             tops[side] = float(values.max()) * 1.1 if len(values) and values.max() > 0 else 1.0
-        parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{PLOT_WIDTH}" height="{PLOT_HEIGHT}" '
-                 f'viewBox="0 0 {PLOT_WIDTH} {PLOT_HEIGHT}" style="background:#1e1e1e;font:10px sans-serif">',
+        parts = [f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {PLOT_WIDTH} {PLOT_HEIGHT}" '
+                 'style="display:block;width:100%;height:auto;background:#1e1e1e;font:10px sans-serif">',
                  f'<rect x="{left}" y="{top}" width="{right - left}" height="{bottom - top}" fill="none" '
                  'stroke="#666"/>']
         for name, colour, side in _SERIES:

@@ -236,6 +236,7 @@ def _panel(app) -> None:
                        hide_details=True, variant="outlined", id="cs-slab-mode", style="flex: 1")
             _numberField(_label("slabThicknessMm"), "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
                          disabled=("cs_slabMode === 'none'",))
+        app.crossSectionPanel.buildUi()  # CrossSectionPanel: curve from segmentation, cross-sections, rotations
 
 
 def _saveButton() -> None:

@@ -1,0 +1,149 @@
+"""The page's tools in a real browser (CurvedSectionsWeb/CrossSectionPanel.py): curve from segmentation,
+cross-sections with the lumen profile, the rotational series. The server shows a straight tilted tube of known
+radius (test_WebCrossSectionsController.tubeArrays); Testing/web/e2eCrossSections.js drives the page, and what
+the server then holds (GET /curved-sections/status) and shows (screenshots, in Testing/artifacts/web-cross-sections)
+is checked against the tube. Skipped as test_Web.py is, without chromium, node, playwright-core or trame-slicer.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_Web import CHROMIUM, WEB_TEST_DIR, _readLines, missingBrowserPrerequisites, readPng
+from test_WebCrossSectionsController import TUBE_DIRECTION_RAS, TUBE_RADIUS_MM, distancesToTubeAxis, tubeArrays
+
+REPO = Path(__file__).resolve().parents[1]
+ARTIFACTS_DIR = REPO / "Testing" / "artifacts" / "web-cross-sections"
+SERVER_START_SECONDS = 90
+BROWSER_RUN_SECONDS = 90
+
+
+def _startServer(volumePath: Path, log):
+    server = subprocess.Popen([sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "web", "--port", "0", "--host",
+                               "127.0.0.1", "--volume", str(volumePath)], cwd=REPO, stdout=subprocess.PIPE,
+                              stderr=log, stdin=subprocess.DEVNULL, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=_readLines, args=(server.stdout, lines), daemon=True).start()
+    deadline = time.monotonic() + SERVER_START_SECONDS
+    while time.monotonic() < deadline and server.poll() is None:
+        try:
+            match = re.search(r"CurvedSections web: (http://\S+/)", lines.get(timeout=0.5))
+        except queue.Empty:
+            continue
+        if match:
+            return server, match.group(1)
+    return server, None
+
+
+@pytest.fixture(scope="module")
+def tools_run():
+    """The tube served, e2eCrossSections.js run against it; yields its steps by name."""
+    missing = missingBrowserPrerequisites()
+    if missing:
+        pytest.skip("browser tests need " + ", ".join(missing) + "; .ci/run installs them")
+    from CurvedSectionsLib.files import FileIO
+
+    shutil.rmtree(ARTIFACTS_DIR, ignore_errors=True)
+    ARTIFACTS_DIR.mkdir(parents=True)
+    volume, labels, ijkToRas = tubeArrays()
+    volumePath, labelsPath = ARTIFACTS_DIR / "tube.nrrd", ARTIFACTS_DIR / "tube-labels.nrrd"
+    FileIO.writeImage(str(volumePath), volume, ijkToRas)
+    FileIO.writeImage(str(labelsPath), labels, ijkToRas)
+    log = open(ARTIFACTS_DIR / "server-stderr.log", "w", encoding="utf-8")
+    server, url = _startServer(volumePath, log)
+    try:
+        if url is None:
+            log.flush()
+            pytest.fail(f"the web server did not start: {(ARTIFACTS_DIR / 'server-stderr.log').read_text()[-2000:]}")
+        run = subprocess.run(["node", str(WEB_TEST_DIR / "e2eCrossSections.js"), "--url", url, "--artifacts",
+                              str(ARTIFACTS_DIR), "--chromium", CHROMIUM, "--segmentation", str(labelsPath),
+                              "--timeout-ms", str(1000 * (BROWSER_RUN_SECONDS - 10))], cwd=WEB_TEST_DIR,
+                             capture_output=True, text=True, timeout=BROWSER_RUN_SECONDS, stdin=subprocess.DEVNULL)
+        (ARTIFACTS_DIR / "e2e-stdout.log").write_text(run.stdout + run.stderr, encoding="utf-8")
+        resultPath = ARTIFACTS_DIR / "e2e-cross-sections-result.json"
+        if not resultPath.exists():
+            pytest.fail(f"e2eCrossSections.js wrote no result (exit {run.returncode}): {run.stderr[-2000:]}")
+        record = json.loads(resultPath.read_text(encoding="utf-8"))
+        if not record.get("ok"):
+            pytest.fail(f"the browser run failed: {record.get('error')} (screenshots in {ARTIFACTS_DIR})")
+        sys.stdout.write(f"\ntools browser run: {record['seconds']:.1f} s\n")
+        yield {step["name"]: step for step in record["steps"]} | {"record": record}
+    finally:
+        server.terminate()
+        try:
+            server.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait(timeout=15)
+        log.close()
+
+
+def test_the_curve_from_the_uploaded_tube_segmentation_lies_on_its_axis_and_its_creation_undoes(tools_run):
+    step = tools_run["curve-from-segmentation"]
+    curve = step["created"]["curves"][0]
+    points = np.array(curve["controlPoints_RAS"])
+    assert curve["name"] == "tube-labels-1-centerline" and "tube-labels-1-centerline created" in step["createdText"]
+    assert distancesToTubeAxis(points).max() < 0.5
+    assert np.ptp(points @ TUBE_DIRECTION_RAS) > 50.0
+    assert step["created"]["section"]["type"] == "ruled" and step["created"]["section"]["upToDate"]
+    assert step["message"]["level"] == "success" and "control points along the centerline" in step["message"]["text"]
+    assert step["undone"] == 0  # Undo removed it ...
+    assert step["redone"]["curves"][0]["controlPoints_RAS"] == curve["controlPoints_RAS"]  # ... and it came back
+    assert tools_run["record"]["consoleErrors"] == []
+
+
+def test_the_cross_section_shows_the_tubes_lumen_area_and_moves_by_slider_and_plot(tools_run):
+    step = tools_run["cross-sections"]
+    slid = step["slid"]["tools"]["crossSections"]
+    area = np.pi * TUBE_RADIUS_MM ** 2
+    assert slid["measures"]["lumenAreaMm2"] == pytest.approx(area, rel=0.05)
+    shown = float(re.search(r"area ([\d.]+) mm²", step["measuresText"]).group(1))
+    assert shown == pytest.approx(slid["measures"]["lumenAreaMm2"], abs=0.06)  # the page shows the server's number
+    assert "equivalent Ø" in step["measuresText"] and "Position 10.0 mm" in step["sliderLabel"]
+    assert "plane 6 of" in step["infoText"]  # planes every 2 mm: 10 mm is the sixth
+    assert distancesToTubeAxis([slid["planeCenter_RAS"]])[0] < 0.5
+    assert abs(np.dot(slid["planeNormal_RAS"], TUBE_DIRECTION_RAS)) > 0.99
+    assert slid["planeShownIn3d"]
+    # the click at 3/4 of the plot's width: the arc length the plot's axis puts there
+    clicked = step["clicked"]["tools"]["crossSections"]
+    fraction = (0.75 * 300 - 38) / (300 - 38 - 34)
+    assert clicked["arcLengthMm"] == pytest.approx(fraction * clicked["curveLengthMm"], abs=0.6)
+    profile = np.array(clicked["profile"]["lumenAreaMm2"], float)
+    assert np.nanmedian(profile) == pytest.approx(area, rel=0.05)
+    # the plane's picture: the bright tube in the middle, outlined, dark around
+    picture = readPng(ARTIFACTS_DIR / "xs-02-plane.png")
+    rows, columns = picture.shape[:2]
+    assert picture[rows // 2, columns // 2].mean() > 200 and picture[5, 5].mean() < 30
+    outline = (picture[..., 0] > 200) & (picture[..., 2] < 120)
+    assert outline.sum() > 50
+    plot = readPng(ARTIFACTS_DIR / "xs-03-profile.png")
+    blue = (plot[..., 2] > 180) & (plot[..., 0] < 140)
+    assert blue.sum() > 50 and plot.std() > 10
+
+
+def test_the_rotational_series_plays_changing_angles_and_keeps_the_page_responsive(tools_run):
+    step = tools_run["rotations"]
+    angles = [entry["angleDeg"] for entry in step["seen"]]
+    assert len(angles) >= 4 and len(set(angles)) == len(angles)
+    assert set(angles) <= {30.0 * k for k in range(6)}  # 6 rotations over 180° from the user's 0°
+    # the page says the angle shown (a frame behind the server at most), and it changes
+    shownAngles = [float(match.group(1)) for entry in step["seen"]
+                   for match in [re.search(r"rotation (-?[\d.]+)° \(\d of 6\)", entry["text"])] if match]
+    assert len(set(shownAngles)) >= 2 and set(shownAngles) <= {30.0 * k for k in range(6)}, step["seen"]
+    first, second = (readPng(ARTIFACTS_DIR / shot["name"]) for shot in step["shots"])
+    assert first.std() > 10 and second.std() > 10
+    assert np.abs(first - second).mean() > 0.5  # the flattened view changed with the rotation
+    assert step["inputWhilePlaying"]["tools"]["rotation"]["playing"]
+    stopped = step["stopped"]
+    assert not stopped["tools"]["rotation"]["playing"] and stopped["parameters"]["rotationDeg"] == 0.0
