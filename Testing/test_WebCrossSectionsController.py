@@ -168,9 +168,11 @@ def test_the_rotational_series_steps_through_180_degrees_and_gives_the_users_rot
     userRotation = [30.0]
     frames = []
     schedule = ImmediateSchedule()
-    player = RotationPlayer(controller, lambda: userRotation[0], schedule,
-                            onFrame=lambda p: frames.append((p.angleDeg, controller.currentResult().parameters.rotationDeg,
-                                                             controller.computeCount)))
+
+    def onFrame(player):
+        result = controller.currentResult()
+        frames.append((player.angleDeg, result.parameters.rotationDeg if result else None, controller.computeCount))
+    player = RotationPlayer(controller, lambda: userRotation[0], schedule, onFrame=onFrame)
     player.start(4, 0.1)
     for _ in range(5):
         schedule.run()  # the event loop calls the next frame
@@ -184,7 +186,11 @@ def test_the_rotational_series_steps_through_180_degrees_and_gives_the_users_rot
     assert not player.playing and all(handle.cancelled for handle in schedule.pending)
     controller.schedule.run()
     assert controller.currentResult().parameters.rotationDeg == 150.0
+    player.start(4, 0.1)  # switching to free-form while it plays stops it, and says so
     controller.parameters.sectionType = "freeform"
+    told = len(frames)
+    schedule.run()
+    assert not player.playing and len(frames) == told + 1 and controller.parameters.rotationDeg == 150.0
     with pytest.raises(CurvedSectionsError, match="Ruled"):
         player.start(4)
     controller.parameters.sectionType = "ruled"

@@ -334,7 +334,7 @@ class RotationPlayer:
             return
         controller = self.controller
         if controller.parameters.sectionType != "ruled" or controller.activeCurveNode is None:
-            self.stop()
+            self._stopAndTell()
             return
         self.index = (self.index + 1) % self.count
         controller.parameters.rotationDeg = self.angleDeg
@@ -342,13 +342,18 @@ class RotationPlayer:
             controller.update()
         except Exception:  # a frame that fails stops the series, the page stays usable
             logging.exception("CurvedSections web: a frame of the rotational series failed")
-            self.stop()
+            self._stopAndTell()
             return
         self.framesShown += 1
         if self.onFrame is not None:
             self.onFrame(self)
         if self.playing:
             self._handle = self.schedule(self.frameSeconds, self.step)
+
+    def _stopAndTell(self) -> None:
+        self.stop()
+        if self.onFrame is not None:
+            self.onFrame(self)
 
     def stop(self, restore: bool = True) -> None:
         """Stops playing; the section goes back to the user's rotation."""
