@@ -115,6 +115,11 @@ def test_the_cross_section_shows_the_tubes_lumen_area_and_moves_by_slider_and_pl
     assert distancesToTubeAxis([slid["planeCenter_RAS"]])[0] < 0.5
     assert abs(np.dot(slid["planeNormal_RAS"], TUBE_DIRECTION_RAS)) > 0.99
     assert slid["planeShownIn3d"]
+    # by a threshold halfway between the tube and the background: the ramp's middle is the radius
+    thresholded = step["thresholded"]["tools"]["crossSections"]
+    assert thresholded["arcLengthMm"] == 10.0
+    assert thresholded["measures"]["lumenAreaMm2"] == pytest.approx(area, rel=0.02)
+    assert f"area {thresholded['measures']['lumenAreaMm2']:.1f} mm²" in step["thresholdMeasuresText"]
     # the click at 3/4 of the plot's width: the arc length the plot's axis puts there
     clicked = step["clicked"]["tools"]["crossSections"]
     fraction = (0.75 * 300 - 38) / (300 - 38 - 34)
@@ -128,8 +133,11 @@ def test_the_cross_section_shows_the_tubes_lumen_area_and_moves_by_slider_and_pl
     outline = (picture[..., 0] > 200) & (picture[..., 2] < 120)
     assert outline.sum() > 50
     plot = readPng(ARTIFACTS_DIR / "xs-03-profile.png")
-    blue = (plot[..., 2] > 180) & (plot[..., 0] < 140)
-    assert blue.sum() > 50 and plot.std() > 10
+    rows = plot.shape[0]
+    blue = (plot[..., 2] > 180) & (plot[..., 0] < 140)  # the area, in the upper panel
+    assert blue[: rows // 2].sum() > 50 and blue[rows // 2:].sum() == 0
+    red = (plot[..., 0] > 180) & (plot[..., 2] < 140)  # the diameters (the max drawn last), in the lower one
+    assert red[rows // 2:].sum() > 50 and red[: rows // 2].sum() == 0
 
 
 def test_the_rotational_series_plays_changing_angles_and_keeps_the_page_responsive(tools_run):

@@ -54,6 +54,7 @@ class CrossSectionPanel:
         self._initializeState()
         self._bind()
         controller.listeners.append(self._onControllerUpdated)
+        app.windowLevelLink.listeners.append(self._onWindowLevel)  # the plane's picture at the page's W/L
 
     # --- State ---------------------------------------------------------------------------
 
@@ -139,15 +140,25 @@ class CrossSectionPanel:
         self._showCrossSection()
 
     def createCurveFromSegmentation(self) -> None:
+        """The centerline takes a second or more: the page shows it is busy (the state goes out first, the
+        computation follows on the event loop)."""
         node = self.app.uploadControls.segmentationNode
+        if node is None:
+            raise CurvedSectionsError("no segmentation loaded: open one first (the layers button)")
         if self.browser.segmentationNode is not node:
             self.segmentationChanged()
+        self.app._setBusy(True)
+
+        def run():
+            try:
+                self._reporting(lambda: self._createCurve(node))
+            finally:
+                self.app._setBusy(False)
+        _defaultSchedule(0.05, run)
+
+    def _createCurve(self, node) -> None:
         app = self.app
-        app._setBusy(True)
-        try:
-            curve = self.segmentationCurve.createCurve(node, app.state.cs_segLabel)
-        finally:
-            app._setBusy(False)
+        curve = self.segmentationCurve.createCurve(node, app.state.cs_segLabel)
         result = self.segmentationCurve.lastResult
         text = (f"{curve.GetName()}: {curve.GetNumberOfControlPoints()} control points along the centerline "
                 f"({result.main.lengthMm:.0f} mm) of {mrml.nodeName(node)}; drag them to edit it")
@@ -187,6 +198,12 @@ class CrossSectionPanel:
             logging.exception("CurvedSections web: the cross-sections failed")
             self.browser.result, self.browser.error = None, f"internal error: {type(error).__name__}: {error}"
         self._writePlaneState()
+
+    def _onWindowLevel(self, *_) -> None:
+        if self.crossSectionsOpen and self.browser.result is not None:
+            window, level = self.app.windowLevelLink.windowLevel()
+            with self.app.state:
+                self.app.state.cs_xsImage = self.browser.planePictureUrl(window, level)
 
     def plotClicked(self, fraction) -> None:
         if self.browser.result is None:
@@ -328,8 +345,8 @@ class CrossSectionPanel:
         html.Div(v_html=("cs_xsPlot",), v_if="cs_xsPlot", id="cs-xs-plot", style="cursor: crosshair",
                  click="trigger('cs_xsPlotClick', [($event.clientX - $event.currentTarget.getBoundingClientRect()"
                        ".left) / $event.currentTarget.getBoundingClientRect().width])")
-        html.Div("lumen profile: area (blue, left axis mm²), min / equivalent / max Ø (green / orange / red, right "
-                 "axis mm); click: that plane", v_if="cs_xsPlot", classes="text-caption text-grey")
+        html.Div("lumen profile: area (blue, mm²) above, min / equivalent / max Ø (green / orange / red, mm) "
+                 "below; click: that plane", v_if="cs_xsPlot", classes="text-caption text-grey")
 
     @staticmethod
     def _rotationsUi(html, v3) -> None:

@@ -30,11 +30,12 @@ LUMEN_SOURCES = ("none", "segmentation", "threshold")
 DEFAULT_SIZE_MM = 40.0
 DEFAULT_PIXEL_MM = 0.5
 DEFAULT_SPACING_MM = 2.0
-PLOT_WIDTH, PLOT_HEIGHT = 300, 160
-PLOT_MARGINS = {"left": 38, "right": 34, "top": 10, "bottom": 24}
+PLOT_WIDTH, PLOT_HEIGHT = 300, 180
+PLOT_MARGINS = {"left": 38, "right": 34, "top": 10, "bottom": 24}  # the profile's panels inside these
+PLOT_PANEL_GAP = 10
 OUTLINE_RGB = (255, 213, 79)
-_SERIES = (("lumenAreaMm2", "#64b5f6", "left"), ("minDiameterMm", "#81c784", "right"),
-           ("equivalentDiameterMm", "#ffb74d", "right"), ("maxDiameterMm", "#e57373", "right"))
+_SERIES = (("lumenAreaMm2", "#64b5f6", "area"), ("minDiameterMm", "#81c784", "diameters"),
+           ("equivalentDiameterMm", "#ffb74d", "diameters"), ("maxDiameterMm", "#e57373", "diameters"))
 MAX_ROTATIONS = 72
 DEFAULT_FRAME_SECONDS = 0.3
 
@@ -82,6 +83,32 @@ def planePicture(image: np.ndarray, region: np.ndarray | None, window: float, le
         inner[1:-1, 1:-1] &= region[:-2, 1:-1] & region[2:, 1:-1] & region[1:-1, :-2] & region[1:-1, 2:]
         rgb[region & ~inner] = OUTLINE_RGB
     return rgb[::-1]
+
+
+def _panelSvg(fractions, columns: dict, series, box, unit: str) -> list[str]:
+    """SVG elements of one panel of the profile: its frame, its series as polylines (broken where a plane has no
+    lumen) from 0 to 1.1 times their largest value, that value and the unit on the left axis."""
+    left, right, top, bottom = box
+    values = np.concatenate([columns[name] for name, _ in series])
+    values = values[np.isfinite(values)]
+    highest = float(values.max()) * 1.1 if len(values) and values.max() > 0 else 1.0
+    parts = [f'<rect x="{left}" y="{top:.1f}" width="{right - left}" height="{bottom - top:.1f}" fill="none" '
+             'stroke="#666"/>']
+    for name, colour in series:
+        runs, current = [], []
+        for fraction, value in zip(fractions, columns[name]):
+            if np.isfinite(value):
+                current.append(f"{left + (right - left) * fraction:.1f},{bottom - (bottom - top) * value / highest:.1f}")
+            elif current:
+                runs.append(current)
+                current = []
+        runs.append(current)
+        parts += [f'<polyline class="cs-profile-{name}" points="{" ".join(run)}" fill="none" stroke="{colour}" '
+                  'stroke-width="1.5"/>' for run in runs if run]
+    parts += [f'<text x="{left - 3}" y="{top + 8:.1f}" fill="#ccc" text-anchor="end">{highest:.{0 if highest > 30 else 1}f}'
+              '</text>', f'<text x="{left - 3}" y="{bottom:.1f}" fill="#ccc" text-anchor="end">0</text>',
+              f'<text x="{right + 3}" y="{0.5 * (top + bottom) + 3:.1f}" fill="#ccc">{unit}</text>']
+    return parts
 
 
 class CrossSectionBrowser:
@@ -220,48 +247,25 @@ class CrossSectionBrowser:
     # --- The lumen profile ---------------------------------------------------------------
 
     def profileSvg(self) -> str:
-        """The lumen profile: area (left axis, mm²) and the three diameters (right axis, mm) against arc length,
-        the plane shown as a vertical line. Empty without a lumen."""
+        """The lumen profile against arc length: the area (mm², upper panel) and the three diameters (mm, lower
+        panel), each from 0, the plane shown as a vertical line. Empty without a lumen."""
         result = self.result
         if result is None or result.lumen is None:
             return ""
-        lengths = result.frames.arcLengthsMm
-        columns = result.lumen.columns()
         left, right = PLOT_MARGINS["left"], PLOT_WIDTH - PLOT_MARGINS["right"]
         top, bottom = PLOT_MARGINS["top"], PLOT_HEIGHT - PLOT_MARGINS["bottom"]
+        middle = 0.5 * (top + bottom)
         total = max(self.curveLengthMm, 1e-6)
-        tops = {}
-        for side in ("left", "right"):
-            values = np.concatenate([columns[name] for name, _, axis in _SERIES if axis == side])
-            values = values[np.isfinite(values)]
-            tops[side] = float(values.max()) * 1.1 if len(values) and values.max() > 0 else 1.0
         parts = [f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {PLOT_WIDTH} {PLOT_HEIGHT}" '
-                 'style="display:block;width:100%;height:auto;background:#1e1e1e;font:10px sans-serif">',
-                 f'<rect x="{left}" y="{top}" width="{right - left}" height="{bottom - top}" fill="none" '
-                 'stroke="#666"/>']
-        for name, colour, side in _SERIES:
-            values = columns[name]
-            runs, current = [], []
-            for length, value in zip(lengths, values):
-                if np.isfinite(value):
-                    x = left + (right - left) * length / total
-                    y = bottom - (bottom - top) * value / tops[side]
-                    current.append(f"{x:.1f},{y:.1f}")
-                elif current:
-                    runs.append(current)
-                    current = []
-            runs.append(current)
-            for run in runs:
-                if run:
-                    parts.append(f'<polyline class="cs-profile-{name}" points="{" ".join(run)}" fill="none" '
-                                 f'stroke="{colour}" stroke-width="1.5"/>')
+                 'style="display:block;width:100%;height:auto;background:#1e1e1e;font:10px sans-serif">']
+        for panel, (panelTop, panelBottom), unit in (("area", (top, middle - PLOT_PANEL_GAP / 2), "mm²"),
+                                                     ("diameters", (middle + PLOT_PANEL_GAP / 2, bottom), "mm")):
+            series = [(name, colour) for name, colour, which in _SERIES if which == panel]
+            parts += _panelSvg(result.frames.arcLengthsMm / total, result.lumen.columns(), series,
+                               (left, right, panelTop, panelBottom), unit)
         x = left + (right - left) * self.arcLengthMm / total
         parts += [f'<line class="cs-profile-plane" x1="{x:.1f}" y1="{top}" x2="{x:.1f}" y2="{bottom}" '
                   'stroke="#fff" stroke-dasharray="3,2"/>',
-                  f'<text x="{left - 3}" y="{top + 8}" fill="#64b5f6" text-anchor="end">{tops["left"]:.0f}</text>',
-                  f'<text x="{left - 3}" y="{bottom}" fill="#64b5f6" text-anchor="end">0</text>',
-                  f'<text x="{right + 3}" y="{top + 8}" fill="#ccc">{tops["right"]:.1f}</text>',
-                  f'<text x="{right + 3}" y="{bottom}" fill="#ccc">0</text>',
                   f'<text x="{left}" y="{PLOT_HEIGHT - 8}" fill="#ccc">0</text>',
                   f'<text x="{right}" y="{PLOT_HEIGHT - 8}" fill="#ccc" text-anchor="end">{total:.0f} mm</text>',
                   f'<text x="{(left + right) / 2:.0f}" y="{PLOT_HEIGHT - 8}" fill="#ccc" text-anchor="middle">'
@@ -273,6 +277,7 @@ class CrossSectionBrowser:
         return {"settings": dataclasses.asdict(self.settings), "error": self.error, "computeCount": self.computeCount,
                 "arcLengthMm": self.arcLengthMm, "planeIndex": self.planeIndex(), "curveLengthMm": self.curveLengthMm,
                 "planeCount": 0 if result is None else int(result.frames.count),
+                "seconds": None if result is None else float(result.seconds),
                 "planeCenter_RAS": None if result is None else result.frames.centers[self.planeIndex()].tolist(),
                 "planeNormal_RAS": None if result is None else result.frames.tangents[self.planeIndex()].tolist(),
                 "measures": self.planeMeasures(),

@@ -154,6 +154,16 @@ async function run() {
     const infoText = await text('#cs-xs-info');
     const sliderLabel = await text('.v-input:has(#cs-xs-position) .v-label');
     await page.locator('#cs-xs-image').screenshot({ path: path.join(artifacts, 'xs-02-plane.png') });
+    // the lumen by a threshold halfway between the tube and the background
+    await choose('cs-xs-source', 'a threshold');
+    await page.fill('#cs-xs-threshold', '200');
+    await page.locator('#cs-xs-threshold').press('Tab');
+    const thresholded = await waitForStatus((s) => s.tools.crossSections.settings.lumenSource === 'threshold' &&
+                                            s.tools.crossSections.settings.thresholdHu === 200 &&
+                                            s.tools.crossSections.measures, 'the lumen measured by a threshold');
+    await page.waitForFunction(() => (document.querySelector('#cs-xs-measures') || {}).innerText, null,
+                               { timeout: 5000 });
+    const thresholdMeasuresText = await text('#cs-xs-measures');
     await clickPlotAt(0.75);
     const clicked = await waitForStatus((s) => Math.abs(s.tools.crossSections.arcLengthMm - 10) > 1,
                                         'the plane moved by a click on the plot');
@@ -161,7 +171,8 @@ async function run() {
     await page.locator('#cs-xs-plot').screenshot({ path: path.join(artifacts, 'xs-03-profile.png') });
     await screenshotView('xs-04-plane-in-3d.png', 'ThreeD');
     const plotBox = await page.locator('#cs-xs-plot').boundingBox();
-    return { measured, slid, measuresText, infoText, clicked, plotBox, sliderLabel };
+    return { measured, slid, measuresText, infoText, clicked, plotBox, sliderLabel, thresholded,
+             thresholdMeasuresText };
   });
 
   await step('rotations', async () => {
