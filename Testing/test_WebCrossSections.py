@@ -123,7 +123,8 @@ def test_the_cross_section_shows_the_tubes_lumen_area_and_moves_by_slider_and_pl
     # the click at 3/4 of the plot's width: the arc length the plot's axis puts there
     clicked = step["clicked"]["tools"]["crossSections"]
     fraction = (0.75 * 300 - 38) / (300 - 38 - 34)
-    assert clicked["arcLengthMm"] == pytest.approx(fraction * clicked["curveLengthMm"], abs=0.6)
+    assert clicked["arcLengthMm"] == pytest.approx(fraction * clicked["curveLengthMm"], abs=1.01)  # nearest plane
+    assert clicked["arcLengthMm"] % 2.0 == pytest.approx(0.0, abs=1e-9)
     profile = np.array(clicked["profile"]["lumenAreaMm2"], float)
     assert np.nanmedian(profile) == pytest.approx(area, rel=0.05)
     # the plane's picture: the bright tube in the middle, outlined, dark around
@@ -149,6 +150,7 @@ def test_the_rotational_series_plays_changing_angles_and_keeps_the_page_responsi
     shownAngles = [float(match.group(1)) for entry in step["seen"]
                    for match in [re.search(r"rotation (-?[\d.]+)° \(\d of 6\)", entry["text"])] if match]
     assert len(set(shownAngles)) >= 2 and set(shownAngles) <= {30.0 * k for k in range(6)}, step["seen"]
+    assert any(re.search(r"rotation [\d.]+° \(\d of 6\)", entry["textOnView"]) for entry in step["seen"])
     first, second = (readPng(ARTIFACTS_DIR / shot["name"]) for shot in step["shots"])
     assert first.std() > 10 and second.std() > 10
     assert np.abs(first - second).mean() > 0.5  # the flattened view changed with the rotation

@@ -133,8 +133,10 @@ def test_the_cross_section_of_a_tube_measures_its_area_and_diameters(tube_contro
     svg = browser.profileSvg()
     assert svg.startswith("<svg") and svg.count("<polyline") == 4 and 'class="cs-profile-plane"' in svg
     # a click on the plot's middle: the plane halfway along the curve
-    browser.setArcLengthFraction(0.5 * (38 + 300 - 34) / 300)
-    assert browser.arcLengthMm == pytest.approx(25.0, abs=1e-6)
+    browser.setArcLengthFraction(0.5 * (38 + 300 - 34) / 300)  # 25 mm: the plane at 24 mm (the first nearest)
+    assert browser.arcLengthMm == 24.0 and browser.planeIndex() == 12
+    browser.setArcLength(999.0)  # beyond the curve: its last plane
+    assert browser.arcLengthMm == browser.lastPlaneMm == 2.0 * (status["planeCount"] - 1)
     assert browser.planePictureUrl().startswith("data:image/png;base64,")
 
 

@@ -1,10 +1,12 @@
-"""The page's tools below the parameters, as expansion panels of the side panel: Curve from segmentation, Cross-sections
-(the plane at a chosen arc length along the active curve, its lumen measures, the lumen profile plot; the plane
-shown in 3D) and Rotational series (Play / Stop through N rotations over 180 degrees, in the flattened view).
+"""The page's tools below the parameters, as expansion panels of the side panel: Curve from segmentation,
+Cross-sections (the plane at a chosen arc length along the active curve, its lumen measures, the lumen profile plot;
+the plane shown in 3D) and Rotational series (Play / Stop through N rotations over 180 degrees, in the flattened
+view).
 
 The computing is CrossSectionView's and SegmentationCurveAction's (no trame); this file holds the page's state and
 controls. Hooks into the app: CurvedSectionsWebApp builds a CrossSectionPanel before the page, Page._panel calls its
-buildUi(), App.status() adds its status() under "tools".
+buildUi(), Page.sliceViewGutter its flattenedViewNote() (the angle playing), App.status() adds its status() under
+"tools". It listens to the controller's updates and to the window/level link.
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ class CrossSectionPanel:
         state.cs_segCreatedName = None
         state.cs_xsArcLengthMm = 0.0
         state.cs_xsLengthMm = 0.0
+        state.cs_xsPlaneSpacingMm = 1.0
         state.cs_xsImage = None
         state.cs_xsPlot = ""
         state.cs_xsMeasures = ""
@@ -99,7 +102,7 @@ class CrossSectionPanel:
         def onArcLength(cs_xsArcLengthMm, **_):
             if self.browser.result is not None and abs(float(cs_xsArcLengthMm) - self.browser.arcLengthMm) > 1e-9:
                 self.browser.setArcLength(float(cs_xsArcLengthMm))
-                self._writePlaneState(refreshArcLength=False)
+                self._writePlaneState(refreshArcLength=abs(float(cs_xsArcLengthMm) - self.browser.arcLengthMm) > 1e-6)
 
         @state.change("cs_segmentationName")
         def onSegmentation(**_):
@@ -217,7 +220,8 @@ class CrossSectionPanel:
         result = browser.result
         with state:
             state.cs_xsError = browser.error or ""
-            state.cs_xsLengthMm = round(browser.curveLengthMm, 2)
+            state.cs_xsLengthMm = round(browser.lastPlaneMm, 3)
+            state.cs_xsPlaneSpacingMm = result.frames.spacingMm if result is not None else 1.0
             if refreshArcLength:
                 state.cs_xsArcLengthMm = round(browser.arcLengthMm, 2)
             state.cs_xsImage = browser.planePictureUrl(window, level) if result is not None else None
@@ -286,6 +290,14 @@ class CrossSectionPanel:
 
     # --- The page ------------------------------------------------------------------------
 
+    @staticmethod
+    def flattenedViewNote() -> None:
+        """In the flattened view (Page.sliceViewGutter): the rotation shown while the series plays."""
+        from trame.widgets import html
+
+        html.Div("{{ cs_rotText }}", v_if="cs_rotPlaying && cs_rotText", classes="cs-overlay-text",
+                 style="top: 22px; right: 8px", id="cs-rot-angle-Flattened")
+
     def buildUi(self) -> None:
         from trame.widgets import html
         from trame.widgets import vuetify3 as v3
@@ -335,7 +347,8 @@ class CrossSectionPanel:
                 v3.VTextField(label=label, v_model=(stateName,), type="number", density="compact", hide_details=True,
                               variant="outlined", id=elementId, style="flex: 1")
         v3.VSlider(label=("'Position ' + Number(cs_xsArcLengthMm).toFixed(1) + ' mm'",), v_model=("cs_xsArcLengthMm",),
-                   min=0, max=("cs_xsLengthMm",), step=0.5, hide_details=True, density="compact", id="cs-xs-position",
+                   min=0, max=("cs_xsLengthMm",), step=("cs_xsPlaneSpacingMm",), hide_details=True, density="compact",
+                   id="cs-xs-position",
                    disabled=("!cs_xsImage",), classes="mt-2")
         html.Div("{{ cs_xsError }}", v_if="cs_xsError", classes="text-caption text-warning", id="cs-xs-error")
         html.Img(src=("cs_xsImage",), v_if="cs_xsImage", id="cs-xs-image",

@@ -98,15 +98,17 @@ def _panelSvg(fractions, columns: dict, series, box, unit: str) -> list[str]:
         runs, current = [], []
         for fraction, value in zip(fractions, columns[name]):
             if np.isfinite(value):
-                current.append(f"{left + (right - left) * fraction:.1f},{bottom - (bottom - top) * value / highest:.1f}")
+                x, y = left + (right - left) * fraction, bottom - (bottom - top) * value / highest
+                current.append(f"{x:.1f},{y:.1f}")
             elif current:
                 runs.append(current)
                 current = []
         runs.append(current)
         parts += [f'<polyline class="cs-profile-{name}" points="{" ".join(run)}" fill="none" stroke="{colour}" '
                   'stroke-width="1.5"/>' for run in runs if run]
-    parts += [f'<text x="{left - 3}" y="{top + 8:.1f}" fill="#ccc" text-anchor="end">{highest:.{0 if highest > 30 else 1}f}'
-              '</text>', f'<text x="{left - 3}" y="{bottom:.1f}" fill="#ccc" text-anchor="end">0</text>',
+    digits = 0 if highest > 30 else 1
+    parts += [f'<text x="{left - 3}" y="{top + 8:.1f}" fill="#ccc" text-anchor="end">{highest:.{digits}f}</text>',
+              f'<text x="{left - 3}" y="{bottom:.1f}" fill="#ccc" text-anchor="end">0</text>',
               f'<text x="{right + 3}" y="{0.5 * (top + bottom) + 3:.1f}" fill="#ccc">{unit}</text>']
     return parts
 
@@ -134,7 +136,7 @@ class CrossSectionBrowser:
         volume = self.controller.volumeNode
         segmentation = self.segmentationNode if self.settings.lumenSource == "segmentation" else None
         return (curve.GetID() if curve is not None else None, None if points is None else points.tobytes(),
-                volume.GetID(), volume.GetMTime() if volume.GetImageData() is None else volume.GetImageData().GetMTime(),
+                volume.GetID(), (volume.GetImageData() or volume).GetMTime(),
                 None if segmentation is None else segmentation.GetID(), self.controller.parameters.interpolation,
                 dataclasses.astuple(self.settings))
 
@@ -193,17 +195,22 @@ class CrossSectionBrowser:
     # --- The plane shown -----------------------------------------------------------------
 
     @property
+    def lastPlaneMm(self) -> float:
+        """The arc length of the last plane (the slider's end)."""
+        return float(self.result.frames.arcLengthsMm[-1]) if self.result is not None else 0.0
+
+    @property
     def curveLengthMm(self) -> float:
         return float(self.result.frames.curveLengthMm) if self.result is not None else 0.0
 
     def setArcLength(self, arcLengthMm) -> int | None:
-        """The plane nearest arcLengthMm (clamped to the planes); returns its index."""
+        """Shows the plane nearest arcLengthMm: arcLengthMm becomes the plane's; returns its index."""
         self.arcLengthMm = float(arcLengthMm)
         if self.result is None:
             return None
-        lengths = self.result.frames.arcLengthsMm
-        self.arcLengthMm = float(np.clip(self.arcLengthMm, lengths[0], lengths[-1]))
-        return self.planeIndex()
+        index = self.planeIndex()
+        self.arcLengthMm = float(self.result.frames.arcLengthsMm[index])
+        return index
 
     def setArcLengthFraction(self, fraction: float) -> int | None:
         """A click on the profile plot at this fraction of its width (0 left edge, 1 right edge)."""

@@ -15,6 +15,7 @@ from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, Vi
 from CurvedSectionsLib import Request
 from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.views import WidgetSupport
+from CurvedSectionsWeb.CrossSectionPanel import CrossSectionPanel
 
 PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
 THREED_VIEW = "ThreeD"
@@ -110,6 +111,7 @@ def sliceViewGutter(server, viewId, view) -> None:
              style="top: 22px; color: #ffb74d")
     _viewAnchor(tag, "flattened image (click: show the point in the slice views)")
     _flattenedNotes()
+    CrossSectionPanel.flattenedViewNote()  # the rotational series' angle
 
 
 def _legendGradient() -> str:

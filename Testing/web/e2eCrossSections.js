@@ -145,7 +145,7 @@ async function run() {
                                { timeout: 5000 });
     const thumb = page.locator('.v-slider:has(#cs-xs-position) .v-slider-thumb');
     await thumb.focus();
-    for (let k = 0; k < 20; k++) await page.keyboard.press('ArrowRight'); // 20 steps of 0.5 mm
+    for (let k = 0; k < 5; k++) await page.keyboard.press('ArrowRight'); // 5 planes of 2 mm
     const slid = await waitForStatus((s) => Math.abs(s.tools.crossSections.arcLengthMm - 10) < 1e-6,
                                      'the slider at 10 mm');
     await page.waitForFunction(() => document.querySelector('#cs-xs-info').innerText.includes('at 10.0 mm'), null,
@@ -189,8 +189,9 @@ async function run() {
     while (Date.now() < deadline && (seen.length < 4 || shots.length < 2)) {
       const status = await getStatus();
       const shown = await text('#cs-rot-angle').catch(() => '');
+      const shownOnView = await text('#cs-rot-angle-Flattened').catch(() => '');
       if (status.tools.rotation.playing && !seen.some((entry) => entry.angleDeg === status.tools.rotation.angleDeg)) {
-        seen.push({ angleDeg: status.tools.rotation.angleDeg, text: shown,
+        seen.push({ angleDeg: status.tools.rotation.angleDeg, text: shown, textOnView: shownOnView,
                     sectionRotationDeg: status.section.summary.parameters
                       ? status.section.summary.parameters.rotationDeg : null });
         if (shots.length < 2 && seen.length >= 2) {
