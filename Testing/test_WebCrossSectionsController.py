@@ -109,9 +109,11 @@ def test_the_cross_section_of_a_tube_measures_its_area_and_diameters(tube_contro
     controller.addCurve(axisPoints(-25.0, 25.0))
     browser = CrossSectionBrowser(controller)
     browser.segmentationNode = controller.labelmapNode
-    browser.settingsChanged(lumenSource=source, thresholdHu=TUBE_THRESHOLD_HU, segmentationLabel=1)
-    assert browser.refresh() and browser.error is None
-    assert not browser.refresh()  # nothing changed: not computed again
+    browser.settingsChanged(lumenSource=source, thresholdHu=TUBE_THRESHOLD_HU, segmentationLabel=1, pixelMm=0.5,
+                            sizeMm=40.0)
+    assert browser.needsRefresh() and browser.refresh() and browser.error is None
+    assert not browser.needsRefresh() and not browser.refresh()  # nothing changed: not computed again
+    assert browser.result.pixels == 81
     assert browser.curveLengthMm == pytest.approx(50.0, abs=0.1)
     browser.setArcLength(20.0)
     assert browser.arcLengthMm == pytest.approx(20.0)

@@ -53,6 +53,7 @@ class CrossSectionPanel:
         self.player = RotationPlayer(controller, lambda: float(app.state.cs_rotationDeg or 0.0), _defaultSchedule,
                                      onFrame=lambda _player: self._writeRotationState())
         self._planeNode = None
+        self._refreshPending = False
         self._initializeState()
         self._bind()
         controller.listeners.append(self._onControllerUpdated)
@@ -192,14 +193,27 @@ class CrossSectionPanel:
             self._showCrossSection()
 
     def _showCrossSection(self) -> None:
+        """The planes of the active curve while the panel is open. Computing them takes up to a second or two on
+        an aorta: the page is told it is busy first, the computation follows on the event loop."""
         if not self.crossSectionsOpen:
             self._showPlaneIn3d(None)
             return
+        if not self.browser.needsRefresh():
+            self._writePlaneState()
+        elif not self._refreshPending:
+            self._refreshPending = True
+            self.app._setBusy(True)
+            _defaultSchedule(0.05, self._refreshNow)
+
+    def _refreshNow(self) -> None:
+        self._refreshPending = False
         try:
             self.browser.refresh()
         except Exception as error:  # said in the panel, not only in the log
             logging.exception("CurvedSections web: the cross-sections failed")
             self.browser.result, self.browser.error = None, f"internal error: {type(error).__name__}: {error}"
+        finally:
+            self.app._setBusy(False)
         self._writePlaneState()
 
     def _onWindowLevel(self, *_) -> None:

@@ -27,8 +27,8 @@ from CurvedSectionsLib.geometry.Lumen import LUMEN_COLUMNS
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 
 LUMEN_SOURCES = ("none", "segmentation", "threshold")
-DEFAULT_SIZE_MM = 40.0
-DEFAULT_PIXEL_MM = 0.5
+DEFAULT_SIZE_MM = 60.0  # an aorta's planes inside it (the library's default)
+DEFAULT_PIXEL_MM = 1.0  # the real aorta's median lumen area as at 0.5 mm, in under a third of the time
 DEFAULT_SPACING_MM = 2.0
 PLOT_WIDTH, PLOT_HEIGHT = 300, 180
 PLOT_MARGINS = {"left": 38, "right": 34, "top": 10, "bottom": 24}  # the profile's panels inside these
@@ -147,6 +147,10 @@ class CrossSectionBrowser:
                                       interpolation=self.controller.parameters.interpolation,
                                       lumenThresholdHu=settings.thresholdHu if settings.lumenSource == "threshold"
                                       else None, segmentationLabel=label)
+
+    def needsRefresh(self) -> bool:
+        """An input changed since the last computation."""
+        return self._inputsSignature() != self._signature
 
     def refresh(self, force: bool = False) -> bool:
         """Computes the cross-sections again where an input changed; True when it did. A problem is kept in error."""
