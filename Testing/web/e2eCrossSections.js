@@ -154,6 +154,7 @@ async function run() {
     const infoText = await text('#cs-xs-info');
     const sliderLabel = await text('.v-input:has(#cs-xs-position) .v-label');
     await page.locator('#cs-xs-image').screenshot({ path: path.join(artifacts, 'xs-02-plane.png') });
+    await page.screenshot({ path: path.join(artifacts, 'xs-02-page.png') });
     // the lumen by a threshold halfway between the tube and the background
     await choose('cs-xs-source', 'a threshold');
     await page.fill('#cs-xs-threshold', '200');
