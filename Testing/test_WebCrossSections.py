@@ -151,6 +151,7 @@ def test_the_rotational_series_plays_changing_angles_and_keeps_the_page_responsi
                    for match in [re.search(r"rotation (-?[\d.]+)° \(\d of 6\)", entry["text"])] if match]
     assert len(set(shownAngles)) >= 2 and set(shownAngles) <= {30.0 * k for k in range(6)}, step["seen"]
     assert any(re.search(r"rotation [\d.]+° \(\d of 6\)", entry["textOnView"]) for entry in step["seen"])
+    assert step["shots"][1]["angleDeg"] != step["shots"][0]["angleAfterDeg"]
     first, second = (readPng(ARTIFACTS_DIR / shot["name"]) for shot in step["shots"])
     assert first.std() > 10 and second.std() > 10
     assert np.abs(first - second).mean() > 0.5  # the flattened view changed with the rotation

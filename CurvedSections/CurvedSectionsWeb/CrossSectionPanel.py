@@ -310,7 +310,7 @@ class CrossSectionPanel:
         from trame.widgets import html
 
         html.Div("{{ cs_rotText }}", v_if="cs_rotPlaying && cs_rotText", classes="cs-overlay-text",
-                 style="top: 22px; right: 8px", id="cs-rot-angle-Flattened")
+                 style="top: 40px; right: 8px", id="cs-rot-angle-Flattened")
 
     def buildUi(self) -> None:
         from trame.widgets import html

@@ -67,6 +67,24 @@ async function viewBox(tag) {
   }, tag);
 }
 
+async function flattenedSrc() {
+  return page.evaluate(() => {
+    const anchor = document.querySelector('.cs-view-anchor[data-view="Flattened"]');
+    const image = anchor.parentElement.querySelector('img.image-display-area');
+    return image ? image.src : null;
+  });
+}
+
+async function waitForNewImage(tag, previousSrc, waitMs = 3000) {
+  const deadline = Date.now() + waitMs;
+  while (Date.now() < deadline) {
+    const src = await flattenedSrc();
+    if (src && src !== previousSrc) return src;
+    await sleep(30);
+  }
+  throw new Error(`the ${tag} view's image did not change within ${waitMs} ms`);
+}
+
 async function screenshotView(name, tag) {
   const box = await viewBox(tag);
   await page.screenshot({ path: path.join(artifacts, name), clip: box });
@@ -186,6 +204,7 @@ async function run() {
     await page.click('#cs-rot-play');
     const seen = [];
     const shots = [];
+    let lastSrc = await flattenedSrc();
     const deadline = Date.now() + 4000;
     while (Date.now() < deadline && (seen.length < 4 || shots.length < 2)) {
       const status = await getStatus();
@@ -195,10 +214,16 @@ async function run() {
         seen.push({ angleDeg: status.tools.rotation.angleDeg, text: shown, textOnView: shownOnView,
                     sectionRotationDeg: status.section.summary.parameters
                       ? status.section.summary.parameters.rotationDeg : null });
-        if (shots.length < 2 && seen.length >= 2) {
+        if (shots.length < 2 && seen.length >= 2 &&
+            (shots.length === 0 || status.tools.rotation.angleDeg !== shots[0].angleAfterDeg)) {
+          // the frame the view streams once the server has rendered this angle (the stream lags the status)
+          await waitForNewImage('Flattened', lastSrc).catch(() => null);
+          await sleep(100);
+          lastSrc = await flattenedSrc();
           const name = `xs-05-rotation-${shots.length + 1}.png`;
           await screenshotView(name, 'Flattened');
-          shots.push({ name, angleDeg: status.tools.rotation.angleDeg });
+          const after = await getStatus();
+          shots.push({ name, angleDeg: status.tools.rotation.angleDeg, angleAfterDeg: after.tools.rotation.angleDeg });
         }
       }
       await sleep(60);
