@@ -15,6 +15,7 @@ from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, Vi
 from CurvedSectionsLib import Request
 from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.views import WidgetSupport
+from CurvedSectionsWeb.CrossSectionPanel import CrossSectionPanel
 
 PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
 THREED_VIEW = "ThreeD"
@@ -110,6 +111,7 @@ def sliceViewGutter(server, viewId, view) -> None:
              style="top: 22px; color: #ffb74d")
     _viewAnchor(tag, "flattened image (click: show the point in the slice views)")
     _flattenedNotes()
+    CrossSectionPanel.flattenedViewNote()  # the rotational series' angle
 
 
 def _legendGradient() -> str:
@@ -236,6 +238,7 @@ def _panel(app) -> None:
                        hide_details=True, variant="outlined", id="cs-slab-mode", style="flex: 1")
             _numberField(_label("slabThicknessMm"), "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
                          disabled=("cs_slabMode === 'none'",))
+        app.crossSectionPanel.buildUi()  # CrossSectionPanel: curve from segmentation, cross-sections, rotations
 
 
 def _saveButton() -> None:
