@@ -23,10 +23,10 @@ EXIT_INTERRUPTED = 130  # Ctrl-C, as shells report SIGINT
 
 def quietVtk() -> None:
     """MRML reports problems through VTK's logger; the CLI reports them itself, in one line."""
-    import vtk
+    from vtkmodules.vtkCommonCore import vtkLogger, vtkObject  # not `import vtk`: it loads every VTK module (0.9 s)
 
-    vtk.vtkObject.GlobalWarningDisplayOff()
-    vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
+    vtkObject.GlobalWarningDisplayOff()
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
 
 
 # --- Signals: SIGINT, SIGTERM and SIGHUP stop a run as Ctrl-C does ------------------------------------------

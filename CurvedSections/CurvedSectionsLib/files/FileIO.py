@@ -20,8 +20,8 @@ import zlib
 import numpy as np
 import slicer
 import SimpleITK as sitk
-import vtk
-from vtk.util import numpy_support
+from vtkmodules import vtkCommonDataModel, vtkIOImage
+from vtkmodules.util import numpy_support
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Curves import mergeCoincidentPoints, thinnedPoints
@@ -386,11 +386,11 @@ def writePng(path: str, pixels_JI: np.ndarray) -> None:
     """A uint8 picture (rows, columns) grey or (rows, columns, 3) RGB; row j = 0 at the bottom, as in the
     slice view."""
     pixels = np.ascontiguousarray(pixels_JI, dtype=np.uint8)
-    vtkImage = vtk.vtkImageData()
+    vtkImage = vtkCommonDataModel.vtkImageData()
     vtkImage.SetDimensions(pixels.shape[1], pixels.shape[0], 1)
     components = pixels.shape[2] if pixels.ndim == 3 else 1
     vtkImage.GetPointData().SetScalars(numpy_support.numpy_to_vtk(pixels.reshape(-1, components), deep=True))
-    writer = vtk.vtkPNGWriter()
+    writer = vtkIOImage.vtkPNGWriter()
     writer.SetFileName(path)
     writer.SetInputData(vtkImage)
     writer.Write()

@@ -12,8 +12,9 @@ import threading
 
 import numpy as np
 import slicer
-import vtk
-from vtk.util import numpy_support
+# The VTK modules used, not `import vtk`: that loads every VTK module, 0.9 s of each command's start.
+from vtkmodules import vtkCommonCore, vtkCommonDataModel, vtkCommonMath, vtkCommonTransforms
+from vtkmodules.util import numpy_support
 
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.mrml import VoxelTypes
@@ -79,8 +80,8 @@ def matrixToNumpy(vtkMatrix) -> np.ndarray:
     return np.array(vtkMatrix.GetData(), dtype=float).reshape(4, 4)  # its 16 elements row by row, in one call
 
 
-def numpyToMatrix(array: np.ndarray) -> vtk.vtkMatrix4x4:
-    matrix = vtk.vtkMatrix4x4()
+def numpyToMatrix(array: np.ndarray) -> vtkCommonMath.vtkMatrix4x4:
+    matrix = vtkCommonMath.vtkMatrix4x4()
     matrix.DeepCopy(np.asarray(array, dtype=float).reshape(16).tolist())  # row by row, in one call
     return matrix
 
@@ -98,7 +99,7 @@ def sharedVtkArray(array: np.ndarray):
         if isinstance(array, np.ndarray) and array.dtype.kind in "iuf" and array.dtype.isnative:
             _VTK_ARRAY_TYPES.setdefault(array.dtype, numpy_support.get_vtk_array_type(array.dtype))
         return numpy_support.numpy_to_vtk(array, deep=False)
-    vtkArray = vtk.vtkDataArray.CreateDataArray(vtkType)
+    vtkArray = vtkCommonCore.vtkDataArray.CreateDataArray(vtkType)
     vtkArray.SetNumberOfComponents(array.shape[1] if array.ndim == 2 else 1)
     vtkArray.SetVoidArray(array.reshape(-1), array.size, 1)  # 1: VTK never frees the memory
     vtkArray._numpy_reference = array  # as numpy_to_vtk keeps it
@@ -107,7 +108,7 @@ def sharedVtkArray(array: np.ndarray):
 
 def worldToIjkMatrix(volumeNode) -> np.ndarray:
     """4x4 from world RAS to the volume's continuous (i, j, k), including a linear parent transform."""
-    rasToIjk = vtk.vtkMatrix4x4()
+    rasToIjk = vtkCommonMath.vtkMatrix4x4()
     volumeNode.GetRASToIJKMatrix(rasToIjk)
     worldToLocal = np.eye(4)
     transformNode = volumeNode.GetParentTransformNode()
@@ -116,7 +117,7 @@ def worldToIjkMatrix(volumeNode) -> np.ndarray:
             raise CurvedSectionsError(
                 f"volume {nodeName(volumeNode)} is under the non-linear transform {nodeName(transformNode)}, "
                 "which no matrix represents: use worldToIjkPoints")
-        fromWorld = vtk.vtkMatrix4x4()
+        fromWorld = vtkCommonMath.vtkMatrix4x4()
         transformNode.GetMatrixTransformFromWorld(fromWorld)
         worldToLocal = matrixToNumpy(fromWorld)
     return matrixToNumpy(rasToIjk) @ worldToLocal
@@ -134,7 +135,7 @@ def worldToIjkPoints(volumeNode, points_RAS: np.ndarray) -> np.ndarray:
     transformNode = volumeNode.GetParentTransformNode()
     if transformNode is None or transformNode.IsTransformToWorldLinear():
         return applyHomogeneous(worldToIjkMatrix(volumeNode), points_RAS)
-    rasToIjk = vtk.vtkMatrix4x4()
+    rasToIjk = vtkCommonMath.vtkMatrix4x4()
     volumeNode.GetRASToIJKMatrix(rasToIjk)
     return applyHomogeneous(matrixToNumpy(rasToIjk), transformPointsFromWorld(transformNode, points_RAS))
 
@@ -146,16 +147,16 @@ _TRANSFORM_CHUNK_POINTS = 1 << 20
 def transformPointsFromWorld(transformNode, points_RAS: np.ndarray) -> np.ndarray:
     """World RAS points (..., 3) mapped into the local frame of nodes under transformNode (NaN kept)."""
     points_RAS = np.asarray(points_RAS, dtype=float)
-    fromWorld = vtk.vtkGeneralTransform()
+    fromWorld = vtkCommonTransforms.vtkGeneralTransform()
     transformNode.GetTransformFromWorld(fromWorld)
     flat = points_RAS.reshape(-1, 3)
     local = np.full(flat.shape, np.nan)
     finite = np.flatnonzero(np.all(np.isfinite(flat), axis=1))
     for start in range(0, len(finite), _TRANSFORM_CHUNK_POINTS):
         indices = finite[start:start + _TRANSFORM_CHUNK_POINTS]
-        inputPoints = vtk.vtkPoints()
+        inputPoints = vtkCommonCore.vtkPoints()
         inputPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(flat[indices]), deep=True))
-        outputPoints = vtk.vtkPoints()
+        outputPoints = vtkCommonCore.vtkPoints()
         outputPoints.SetDataTypeToDouble()
         fromWorld.TransformPoints(inputPoints, outputPoints)
         if outputPoints.GetNumberOfPoints() != len(indices):
@@ -166,7 +167,7 @@ def transformPointsFromWorld(transformNode, points_RAS: np.ndarray) -> np.ndarra
 
 
 def ijkToRasMatrix(volumeNode) -> np.ndarray:
-    matrix = vtk.vtkMatrix4x4()
+    matrix = vtkCommonMath.vtkMatrix4x4()
     volumeNode.GetIJKToRASMatrix(matrix)
     return matrixToNumpy(matrix)
 
@@ -295,7 +296,7 @@ def updateVolumeNodeSharingArray(volumeNode, array_KJI: np.ndarray, ijkToRas: np
     scalars.SetName(IMAGE_SCALARS_NAME)
     imageData = volumeNode.GetImageData()
     if imageData is None:
-        imageData = vtk.vtkImageData()
+        imageData = vtkCommonDataModel.vtkImageData()
         volumeNode.SetAndObserveImageData(imageData)
     imageData.SetDimensions(array.shape[2], array.shape[1], array.shape[0])
     imageData.GetPointData().SetScalars(scalars)
@@ -393,17 +394,17 @@ def _triangleOffsets(triangles: int) -> np.ndarray:
     return _triangleOffsetsArray[:triangles + 1]
 
 
-def _triangleCells(connectivity: np.ndarray) -> vtk.vtkCellArray:
+def _triangleCells(connectivity: np.ndarray) -> vtkCommonDataModel.vtkCellArray:
     """A vtkCellArray of triangles sharing the memory of connectivity ((triangles x 3) int32 values)."""
     connectivity = connectivity.reshape(-1)
     offsets = _triangleOffsets(connectivity.size // 3)
-    cells = vtk.vtkCellArray()
+    cells = vtkCommonDataModel.vtkCellArray()
     if not cells.SetData(sharedVtkArray(offsets), sharedVtkArray(connectivity)):
         raise CurvedSectionsError("could not build the surface mesh cells")
     return cells
 
 
-def _gridTriangles(rows: int, columns: int) -> tuple[np.ndarray, vtk.vtkCellArray]:
+def _gridTriangles(rows: int, columns: int) -> tuple[np.ndarray, vtkCommonDataModel.vtkCellArray]:
     """(connectivity (quads, 6), cells of all quads) of a full grid: two triangles per quad (a, b, c),
     (a, c, d) with a = (j, i), b = (j, i + 1), c = (j + 1, i + 1), d = (j + 1, i), quads row by row."""
     key = (rows, columns)
@@ -441,7 +442,7 @@ def _maskedTriangleConnectivity(valid: np.ndarray) -> np.ndarray:
     return records[quadValid].view(np.int32).reshape(-1, 6)
 
 
-def _maskedGridCells(valid: np.ndarray) -> vtk.vtkCellArray:
+def _maskedGridCells(valid: np.ndarray) -> vtkCommonDataModel.vtkCellArray:
     """The cells of the valid quads of a grid (_maskedTriangleConnectivity), reused while the mask stays the same."""
     for index, (mask, cells) in enumerate(_maskedTrianglesCache):
         if mask.shape == valid.shape and np.array_equal(mask, valid):
@@ -456,7 +457,7 @@ def _maskedGridCells(valid: np.ndarray) -> vtk.vtkCellArray:
     return cells
 
 
-def gridCells(valid: np.ndarray) -> vtk.vtkCellArray:
+def gridCells(valid: np.ndarray) -> vtkCommonDataModel.vtkCellArray:
     """The triangles of gridPolyData's mesh of a (rows, columns) grid: two per quad whose four corners are valid.
 
     Shared between meshes, never changed: the full grid's by shape, a partly valid grid's while its mask stays the
@@ -468,7 +469,7 @@ def gridCells(valid: np.ndarray) -> vtk.vtkCellArray:
         return _gridTriangles(rows, columns)[1] if valid.all() else _maskedGridCells(valid)
 
 
-def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray, copy: bool = True) -> vtk.vtkPolyData:
+def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray, copy: bool = True) -> vtkCommonDataModel.vtkPolyData:
     """A triangle mesh of a (rows, columns, 3) grid of points: two triangles per quad of valid points.
 
     With copy False the mesh's points and scalars use the memory of points_RAS and scalars where
@@ -476,10 +477,10 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
     """
     rows, columns = points_RAS.shape[:2]
     cells = gridCells(valid)
-    vtkPoints = vtk.vtkPoints()
+    vtkPoints = vtkCommonCore.vtkPoints()
     flatPoints = np.ascontiguousarray(points_RAS.reshape(-1, 3), dtype=np.float64)
     vtkPoints.SetData(numpy_support.numpy_to_vtk(flatPoints, deep=True) if copy else sharedVtkArray(flatPoints))
-    polyData = vtk.vtkPolyData()
+    polyData = vtkCommonDataModel.vtkPolyData()
     polyData.SetPoints(vtkPoints)
     polyData.SetPolys(cells)
     rows, columns = points_RAS.shape[:2]
@@ -497,16 +498,16 @@ def gridPolyData(points_RAS: np.ndarray, valid: np.ndarray, scalars: np.ndarray,
 def updatePolylinesModelNode(modelNode, polylines_RAS: list) -> None:
     """A model made of polylines (e.g. boundary and side curves), each an (N, 3) array."""
     points = np.concatenate(polylines_RAS)
-    lines = vtk.vtkCellArray()
+    lines = vtkCommonDataModel.vtkCellArray()
     start = 0
     for polyline in polylines_RAS:
         lines.InsertNextCell(len(polyline))
         for index in range(start, start + len(polyline)):
             lines.InsertCellPoint(index)
         start += len(polyline)
-    vtkPoints = vtk.vtkPoints()
+    vtkPoints = vtkCommonCore.vtkPoints()
     vtkPoints.SetData(numpy_support.numpy_to_vtk(np.ascontiguousarray(points, dtype=np.float64), deep=True))
-    polyData = vtk.vtkPolyData()
+    polyData = vtkCommonDataModel.vtkPolyData()
     polyData.SetPoints(vtkPoints)
     polyData.SetLines(lines)
     modelNode.SetAndObservePolyData(polyData)
@@ -580,6 +581,6 @@ def setControlPoints(curveNode, points_World: np.ndarray) -> None:
     (8,000 points take 4 s, 100,000 ten minutes): callers thin dense point lists first (FileIO.curveControlPoints).
     """
     points = np.ascontiguousarray(np.asarray(points_World, dtype=float).reshape(-1, 3))
-    vtkPoints = vtk.vtkPoints()
+    vtkPoints = vtkCommonCore.vtkPoints()
     vtkPoints.SetData(numpy_support.numpy_to_vtk(points, deep=True))
     curveNode.SetControlPointPositionsWorld(vtkPoints)

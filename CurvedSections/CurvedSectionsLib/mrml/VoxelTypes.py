@@ -8,8 +8,8 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-import vtk
-from vtk.util import numpy_support
+from vtkmodules import vtkCommonCore
+from vtkmodules.util import numpy_support
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
 
@@ -21,7 +21,7 @@ def nonFiniteVoxelCount(volumeNode) -> int:
     (a scan takes 0.1 s a 100 million voxels), so sections recomputed while the volume is unchanged pay nothing."""
     imageData = volumeNode.GetImageData()
     scalars = imageData.GetPointData().GetScalars() if imageData is not None else None
-    if scalars is None or scalars.GetDataType() not in (vtk.VTK_FLOAT, vtk.VTK_DOUBLE):
+    if scalars is None or scalars.GetDataType() not in (vtkCommonCore.VTK_FLOAT, vtkCommonCore.VTK_DOUBLE):
         return 0
     key = (scalars.GetMTime(), imageData.GetMTime(), scalars.GetNumberOfValues())
     cached = getattr(scalars, "_curvedSectionsNonFinite", None)

@@ -15,7 +15,7 @@ import tempfile
 
 import numpy as np
 import slicer
-import vtk
+from vtkmodules import vtkCommonCore, vtkCommonDataModel
 from scipy import spatial
 
 from CurvedSectionsLib import Request
@@ -57,7 +57,7 @@ def _setControlPoints(curveNode, points_RAS: np.ndarray) -> None:
     wasModifying = curveNode.StartModify()
     curveNode.RemoveAllControlPoints()
     for point in points_RAS:
-        curveNode.AddControlPoint(vtk.vtkVector3d(*point))
+        curveNode.AddControlPoint(vtkCommonDataModel.vtkVector3d(*point))
     curveNode.EndModify(wasModifying)
 
 
@@ -71,7 +71,7 @@ def _setRadiusMeasurement(curveNode, radiiMm: np.ndarray) -> None:
         measurement.SetDescription("inscribed radius of the segmentation at each control point")
         curveNode.AddMeasurement(measurement)
         measurement = curveNode.GetMeasurement(RADIUS_MEASUREMENT)
-    values = vtk.vtkDoubleArray()
+    values = vtkCommonCore.vtkDoubleArray()
     values.SetName(RADIUS_MEASUREMENT)
     for radius in radiiMm:
         values.InsertNextValue(float(radius))
