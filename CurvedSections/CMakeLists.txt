@@ -82,6 +82,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/segmentation/Centerline.py
   ${MODULE_NAME}Lib/segmentation/CenterlineCurves.py
   ${MODULE_NAME}Lib/segmentation/Masks.py
+  ${MODULE_NAME}Lib/segmentation/SegmentationCurves.py
   ${MODULE_NAME}Lib/views/__init__.py
   ${MODULE_NAME}Lib/views/FlattenedViewLink.py
   ${MODULE_NAME}Lib/views/SectionInputs.py

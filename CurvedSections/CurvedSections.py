@@ -50,7 +50,8 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "sampling.Sampling", "Phantom", "mrml.VoxelTypes", "mrml.MrmlAdapters", "mrml.Measurement",
                       "files.FileIO", "files.Outputs", "files.CrossSectionOutputs", "files.Inputs",
                       "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks", "segmentation.Centerline",
-                      "segmentation.CenterlineCurves", "SectionResults", "OutputNodes", "Logic",
+                      "segmentation.CenterlineCurves", "segmentation.SegmentationCurves", "SectionResults",
+                      "OutputNodes", "Logic",
                       "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
                       "cli.CrossSectionsOptions", "cli.CrossSectionsCommand", "cli.CenterlineCommand",
                       "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]

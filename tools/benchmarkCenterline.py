@@ -3,7 +3,8 @@
 The mask is an aorta-like tube (radius 15 voxels: ascending, arch, descending, about 900 voxels long) in a
 512^3 label image of 0.7 mm voxels, as a CT angiogram's TotalSegmentator aorta. Prints the time of the
 centerline computation from the array (CurvedSectionsLib.segmentation.Centerline.computeCenterline) and of the
-whole command (reading the compressed NIfTI file, the centerline, the curve file), each the best of --repeat runs.
+whole command (a new process: its imports, reading the compressed NIfTI file, the centerline, the curve file),
+each the best of --repeat runs, beside the target (TARGET_SECONDS). Wall times grow with the machine's load.
 
   python tools/benchmarkCenterline.py [--size 512] [--repeat 2] [--threads 2]
 """
@@ -20,6 +21,7 @@ import numpy as np
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(REPO, "CurvedSections"))
+TARGET_SECONDS = 5.0  # issue 22: the whole command on a 512^3 mask, on 2 cores
 
 
 def archAxis_KJI(size: int) -> np.ndarray:
@@ -88,8 +90,10 @@ def main() -> None:
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             best = min(best, time.perf_counter() - started)
             bestCpu = min(bestCpu, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+        verdict = "within" if best <= TARGET_SECONDS else "OVER"
         print(f"curved-sections centerline (a new process: imports, reading the .nii.gz, the curve file): "
-              f"{best:.2f} s (best of {arguments.repeat}), {bestCpu:.2f} s of CPU")
+              f"{best:.2f} s (best of {arguments.repeat}), {bestCpu:.2f} s of CPU; target {TARGET_SECONDS:g} s on 2 "
+              f"cores: {verdict}")
 
 
 if __name__ == "__main__":
