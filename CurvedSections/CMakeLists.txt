@@ -94,6 +94,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Gui/Computing.py
   ${MODULE_NAME}Gui/FlattenedView.py
   ${MODULE_NAME}Gui/MeasurementPanel.py
+  ${MODULE_NAME}Gui/SegmentationCurvePanel.py
   ${MODULE_NAME}Gui/Widget.py
   ${MODULE_NAME}Gui/SelfTest.py
   )

@@ -57,7 +57,7 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli", "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Computing", "FlattenedView", "MeasurementPanel",
-                  "Widget", "SelfTest"]
+                  "SegmentationCurvePanel", "Widget", "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]
@@ -93,6 +93,11 @@ automatic orientation takes the planes that show the most of the surface; the st
 <li>Ruled: select a curve. Free-form: add curves to the list in order (Add, Up, Down, Remove).
 <b>New curve</b> creates a curve and starts placing its points: click in the slice or 3D views,
 right-click to stop.</li>
+<li>Or <b>Curve from segmentation</b> (below Inputs): choose a segmentation and a segment (a vessel, an airway)
+and click <b>Create curve</b>: a curve along its centerline, with the inscribed radius as its Radius
+measurement, becomes the ruled section's curve (or the last free-form curve), an ordinary curve to edit.
+<b>Branches</b> adds a curve per side branch; <b>Undo</b> removes the curves it made and restores the selection.
+With SlicerVMTK installed, <b>Use SlicerVMTK</b> takes its Extract Centerline instead.</li>
 <li>Click <b>Apply</b>. The layout shows the slice views, the 3D view with the textured surface and the
 curves as tubes, and the flattened image (view F).</li>
 <li>With <b>Auto-update</b> on, moving, adding or removing a control point or changing a parameter updates

@@ -17,7 +17,8 @@ GUI_DIR = MODULE_DIR / "CurvedSectionsGui"
 VIEWS_DIR = MODULE_DIR / "CurvedSectionsLib" / "views"
 WIDGET_SOURCE = GUI_DIR / "Widget.py"
 SELF_TEST_SOURCE = GUI_DIR / "SelfTest.py"
-PANEL_FILES = ["Widget.py", "CurveList.py", "Computing.py", "FlattenedView.py", "MeasurementPanel.py"]
+PANEL_FILES = ["Widget.py", "CurveList.py", "Computing.py", "FlattenedView.py", "MeasurementPanel.py",
+               "SegmentationCurvePanel.py"]
 PANEL_CLASS = "CurvedSectionsWidget"
 # Issue 18's size rule: no file over about 600 lines, no function over about 80 (unless its top says why).
 MAX_FILE_LINES = 600

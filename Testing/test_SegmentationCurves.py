@@ -4,7 +4,6 @@ the Radius measurement, bad input leaving the scene as it was, the input segment
 
 import numpy as np
 import pytest
-import slicer
 from vtkmodules import vtkFiltersCore, vtkFiltersSources
 from vtkmodules.util import numpy_support
 
@@ -14,21 +13,10 @@ from CurvedSectionsLib.segmentation import CenterlineCurves, Masks, Segmentation
 from test_Centerline import distancesToAxis, helixAxis_KJI, interior, obliqueIjkToRas, toKji, tubeMask
 
 
-def orientedImage(mask_KJI, ijkToRas, labelValue=1):
-    image = slicer.vtkOrientedImageData()
-    image.SetDimensions(*mask_KJI.shape[::-1])
-    image.AllocateScalars(3, 1)  # VTK_UNSIGNED_CHAR
-    values = np.ascontiguousarray(mask_KJI.astype(np.uint8) * labelValue).reshape(-1)
-    image.GetPointData().GetScalars().DeepCopy(numpy_support.numpy_to_vtk(values))
-    image.SetImageToWorldMatrix(mrml.numpyToMatrix(ijkToRas))
-    return image
-
-
 def segmentationWith(scene, masks, ijkToRas, name="vessels"):
     """A segmentation node whose segments (name -> mask [k, j, i]) are binary labelmaps on ijkToRas."""
     node = scene.AddNewNodeByClass("vtkMRMLSegmentationNode", name)
-    ids = {segmentName: node.AddSegmentFromBinaryLabelmapRepresentation(orientedImage(mask, ijkToRas), segmentName,
-                                                                        [1.0, 0.0, 0.0])
+    ids = {segmentName: SegmentationCurves.addSegmentFromMask(node, mask, ijkToRas, segmentName)
            for segmentName, mask in masks.items()}
     return node, ids
 

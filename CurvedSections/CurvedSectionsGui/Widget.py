@@ -1,7 +1,8 @@
 """The module panel: qt wiring, timers and the parameter node. Its parts are mixins, one module each: the curve
 list (CurveList), computing and auto-update (Computing), the flattened view F and its link with the patient
-views (FlattenedView), measuring on F (MeasurementPanel). What they do with MRML nodes is in
-CurvedSectionsLib.views (tested without Slicer); sections are computed by the module logic."""
+views (FlattenedView), measuring on F (MeasurementPanel), curves from segmentations (SegmentationCurvePanel).
+What they do with MRML nodes is in CurvedSectionsLib.views and CurvedSectionsLib.segmentation (tested without
+Slicer); sections are computed by the module logic."""
 
 import os
 from typing import Optional
@@ -22,6 +23,7 @@ from .Computing import ComputingMixin
 from .CurveList import CurveListMixin
 from .FlattenedView import CROSSHAIR_FOLLOW_DELAY_MS, FlattenedViewMixin
 from .MeasurementPanel import MeasurementPanelMixin
+from .SegmentationCurvePanel import SegmentationCurvePanelMixin
 from .ModuleLogic import CurvedSectionsLogic
 from .Parameters import CurvedSectionsParameterNode, PlaneOrientation, SectionType, SlabMode
 
@@ -30,7 +32,7 @@ MEASUREMENT_DELAY_MS = 50
 
 
 class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, CurveListMixin, ComputingMixin,
-                           FlattenedViewMixin, MeasurementPanelMixin):
+                           FlattenedViewMixin, MeasurementPanelMixin, SegmentationCurvePanelMixin):
     """The module panel. The module file subclasses it under the same name (for its Reload), where Slicer
     looks the class up; ScriptedLoadableModuleWidget takes the module name from the class name."""
 
@@ -65,6 +67,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         uiWidget = slicer.util.loadUI(self.resourcePath("UI/CurvedSections.ui"))
         self.layout.addWidget(uiWidget)
         self.ui = slicer.util.childWidgetVariables(uiWidget)
+        self.setupSegmentationCurvePanel(uiWidget)  # built in code, after Inputs
         # The .ui connects mrmlSceneChanged(vtkMRMLScene*) to setMRMLScene of every MRML widget.
         uiWidget.setMRMLScene(slicer.mrmlScene)
 
@@ -156,6 +159,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         self._lastImageShape = None
         self._lastLayersKey = None  # node IDs are handed out again in the next scene
         self._lastInputSignature = None
+        self._segmentationCurveUndo = None  # its nodes went with the scene
 
     def onSceneEndClose(self, caller, event) -> None:
         if self._isShown():

@@ -9,6 +9,7 @@ Widget       the module panel: qt wiring, timers, the parameter node; its parts 
   Computing         auto-update and computing (progress dialog, Cancel, messages)
   FlattenedView     the layout, view F's layers, the link between F and the patient views
   MeasurementPanel  measuring markups placed on view F
+  SegmentationCurvePanel  Curve from segmentation (the library's centerline, or SlicerVMTK's), Undo
 SelfTest     the Slicer self-test (ScriptedLoadableModuleTest) on the library's phantom
 
 The module file CurvedSections.py puts CurvedSectionsWidget, CurvedSectionsLogic and CurvedSectionsTest in

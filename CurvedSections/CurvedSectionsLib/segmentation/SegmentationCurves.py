@@ -116,6 +116,22 @@ def segmentMask(segmentationNode, segmentId: str, referenceVolumeNode=None) -> t
     return mask_KJI, ijkToRas
 
 
+def addSegmentFromMask(segmentationNode, mask_KJI: np.ndarray, ijkToRas: np.ndarray, name: str,
+                       color=(0.9, 0.3, 0.3)) -> str:
+    """Adds a mask [k, j, i] on the grid ijkToRas (RAS) to a segmentation node as a binary labelmap segment;
+    returns its ID (a label array's label shown as a segment, e.g. by the web page or a test)."""
+    mask_KJI = np.asarray(mask_KJI)
+    if mask_KJI.ndim != 3:
+        raise CurvedSectionsError(f"a 3D mask is needed, got {mask_KJI.ndim} dimensions")
+    image = slicer.vtkOrientedImageData()
+    image.SetDimensions(*mask_KJI.shape[::-1])
+    image.AllocateScalars(3, 1)  # VTK_UNSIGNED_CHAR
+    values = numpy_support.numpy_to_vtk(np.ascontiguousarray(mask_KJI != 0, dtype=np.uint8).reshape(-1), deep=True)
+    image.GetPointData().GetScalars().DeepCopy(values)
+    image.SetImageToWorldMatrix(mrml.numpyToMatrix(np.asarray(ijkToRas, dtype=float)))
+    return segmentationNode.AddSegmentFromBinaryLabelmapRepresentation(image, name, list(color))
+
+
 def _removeNodes(scene, nodes) -> None:
     """Removes nodes and their display and storage nodes."""
     for node in nodes:
