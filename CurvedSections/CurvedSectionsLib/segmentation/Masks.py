@@ -88,6 +88,13 @@ def _segmentsFromHeader(reader: sitk.ImageFileReader) -> list[Segment]:
 
 def readSegmentationFile(path: str) -> tuple[np.ndarray, np.ndarray, list[Segment]]:
     """(labels [layer, k, j, i] (integers), IJK-to-RAS matrix, the named segments (empty for plain files))."""
+    image, layers, ijkToRas, segments = _readSegmentationImage(path)
+    return layers.copy(), ijkToRas, segments  # a copy: the view's memory goes with the image
+
+
+def _readSegmentationImage(path: str) -> tuple:
+    """(image, labels [layer, k, j, i], IJK-to-RAS matrix, the named segments): the labels a view of the image's
+    memory (not copied: 0.1 s for a 512^3 mask), valid while the image is kept."""
     FileIO._requireFile(path, "segmentation")
     reader = sitk.ImageFileReader()
     reader.SetFileName(path)
@@ -111,7 +118,7 @@ def readSegmentationFile(path: str) -> tuple[np.ndarray, np.ndarray, list[Segmen
         segments = _segmentsFromHeader(reader)
     except CurvedSectionsError as error:
         raise CurvedSectionsError(f"segmentation {path}: {error}") from None
-    array = sitk.GetArrayFromImage(image)  # [k, j, i] or [k, j, i, layer] (a copy: the image goes)
+    array = sitk.GetArrayViewFromImage(image)  # [k, j, i] or [k, j, i, layer]
     array = array[np.newaxis] if array.ndim == 3 else np.moveaxis(array, -1, 0)
     if np.issubdtype(array.dtype, np.floating):
         finite = np.isfinite(array)
@@ -119,7 +126,7 @@ def readSegmentationFile(path: str) -> tuple[np.ndarray, np.ndarray, list[Segmen
             raise CurvedSectionsError(f"segmentation {path} is not a label image: it holds non-integer values "
                                       "(a probability map? threshold it first)")
         array = array.astype(np.int64)
-    return array, FileIO.ijkToRasFromItk(image), segments
+    return image, array, FileIO.ijkToRasFromItk(image), segments
 
 
 def _labelsPresent(layers: np.ndarray) -> list[tuple[int, int]]:
@@ -181,16 +188,25 @@ def _chooseSegment(path: str, layers: np.ndarray, segments: list[Segment], label
 def readLabelMask(path: str, label: str | int | None = None) -> LabelMask:
     """The mask of one label of a segmentation file (see the module's docstring); refuses an empty one."""
     path = os.fspath(path)
-    layers, ijkToRas, segments = readSegmentationFile(path)
+    image, layers, ijkToRas, segments = _readSegmentationImage(path)  # layers: a view, valid while image is
     segment = _chooseSegment(path, layers, segments, label)
     if not 0 <= segment.layer < len(layers):
         raise CurvedSectionsError(f"segmentation {path}: segment {segment.description()} is in layer "
                                   f"{segment.layer}, but the file has {len(layers)}")
-    array = layers[segment.layer] == segment.labelValue
+    values = layers[segment.layer]
+    # The label is compared within the box of the layer's labelled voxels only; the rest of the (zeroed, so
+    # untouched) mask stays unwritten: a 512^3 mask in a tenth of the time of a whole comparison.
+    array = np.zeros(values.shape, dtype=bool)
+    if values.any():
+        low, high = boundingBox_KJI(values)
+        box = tuple(slice(first, last + 1) for first, last in zip(low, high))
+        array[box] = values[box] == segment.labelValue
+    del image, layers, values
     mask = LabelMask(array, ijkToRas, segment, path)
-    if not array.any():
+    count = int(np.count_nonzero(array))
+    if not count:
         raise CurvedSectionsError(f"{mask.description} is empty: it holds no voxel")
-    logging.info("%s: %d voxels", mask.description, int(array.sum()))
+    logging.info("%s: %d voxels", mask.description, count)
     return mask
 
 
