@@ -305,6 +305,20 @@ def _centerlineFromVoxels(grid: _Grid, voxelPath: np.ndarray, distance: np.ndarr
     return points
 
 
+def _distancesInside(inside: np.ndarray, features: np.ndarray, spacing_KJI: np.ndarray) -> np.ndarray:
+    """The distance (mm) of each voxel to its feature (its nearest outside voxel), as distance_transform_edt
+    computes it (the same operations, so the same numbers), but for the inside voxels only (outside: 0): a 512^3
+    aorta's box is mostly outside."""
+    voxels = np.nonzero(inside)
+    offsets = (features[(slice(None),) + voxels] - np.stack(voxels)).astype(np.float64)
+    for axis in range(3):
+        offsets[axis] *= spacing_KJI[axis]
+    np.multiply(offsets, offsets, offsets)
+    distances = np.zeros(inside.shape)
+    distances[voxels] = np.sqrt(np.add.reduce(offsets, axis=0))
+    return distances
+
+
 class _Depth:
     """The distance (mm) to the nearest voxel centre outside the mask, at any point: from the feature transform of
     scipy.ndimage.distance_transform_edt (the nearest outside voxel of each voxel), the nearest of those of the 8
@@ -320,16 +334,19 @@ class _Depth:
                     target[axis], source[axis] = layer, inner
                     continued[tuple(target)] = continued[tuple(source)]
         self.grid = grid
-        self.voxels, self.features = ndimage.distance_transform_edt(continued, sampling=grid.spacing_KJI,
-                                                                    return_indices=True)
+        self.features = ndimage.distance_transform_edt(continued, sampling=grid.spacing_KJI, return_distances=False,
+                                                       return_indices=True)
+        self.voxels = _distancesInside(continued, self.features, grid.spacing_KJI)
 
     def __call__(self, points_mm: np.ndarray) -> np.ndarray:
         shape = np.array(self.voxels.shape)
         base = np.floor(points_mm / self.grid.spacing_KJI).astype(int)
         best = np.full(len(points_mm), np.inf)
+        flatFeatures = self.features.reshape(3, -1)  # taken by flat index: faster than indexing by three arrays
         for corner in np.ndindex(2, 2, 2):
             voxel = np.clip(base + corner, 0, shape - 1)
-            nearest = self.features[:, voxel[:, 0], voxel[:, 1], voxel[:, 2]].T * self.grid.spacing_KJI
+            index = np.ravel_multi_index(voxel.T, tuple(shape))
+            nearest = np.stack([flatFeatures[axis].take(index) for axis in range(3)], axis=1) * self.grid.spacing_KJI
             best = np.minimum(best, np.linalg.norm(points_mm - nearest, axis=1))
         return best
 
