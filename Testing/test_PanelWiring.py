@@ -1,8 +1,9 @@
 """The module panel's wiring, read from its source (it needs the Slicer application, so it cannot run here).
 
-The panel (CurvedSectionsGui: Widget.py and its mixins CurveList, Computing, FlattenedView, MeasurementPanel)
-is parsed with `ast`; what it does with MRML nodes is tested on real MRML in test_WidgetSupport.py,
-test_FlattenedViewLink.py and test_SectionInputs.py, and the panel itself runs in the Slicer self-test
+The panel (CurvedSectionsGui: Widget.py and its mixins CurveList, Computing, FlattenedView, MeasurementPanel,
+SegmentationCurvePanel) is parsed with `ast`; what it does with MRML nodes is tested on real MRML in
+test_WidgetSupport.py, test_FlattenedViewLink.py, test_SectionInputs.py and test_SegmentationCurves.py, and the
+panel itself runs in the Slicer self-test
 (CurvedSectionsGui/SelfTest.py). Checked here: the constructor works without a parent, exit() stops what
 enter() starts, the parameter node is connected once, the inputs are compared on enter(), the crosshair's
 frame and the preselection come from the headless library, collections are released, and the size rules.
@@ -233,3 +234,43 @@ def test_the_panel_and_the_views_library_keep_to_the_size_rule():
         assert not long, f"functions of {path.name} over {MAX_FUNCTION_LINES} lines: {long}"
     widget = panelClasses()["Widget.py"]
     assert widget.end_lineno - widget.lineno < MAX_FILE_LINES // 2, "the panel's parts belong in its mixins"
+
+
+# Verified against SlicerVMTK's ExtractCenterline/ExtractCenterline.py (ExtractCenterlineLogic).
+VMTK_LOGIC_METHODS = {"polyDataFromNode", "preprocess", "extractNetwork", "getEndPoints", "extractCenterline",
+                      "createCurveTreeFromCenterline"}
+
+
+def test_curve_from_segmentation_is_a_section_after_inputs_whose_undo_removes_what_it_added():
+    methods = panelMethods()
+    setup = calls(methods["setup"])
+    assert setup.index("slicer.util.childWidgetVariables") < setup.index("self.setupSegmentationCurvePanel")
+    build = ast.unparse(methods["setupSegmentationCurvePanel"])
+    assert "layout.insertWidget(layout.indexOf(self.ui.inputsCollapsibleButton) + 1, section)" in build
+    assert "slicer.qMRMLSegmentSelectorWidget" in calls(methods["setupSegmentationCurvePanel"])
+    source = (GUI_DIR / "SegmentationCurvePanel.py").read_text(encoding="utf-8")
+    assert "UI/" not in source, "the section is built in code, not in the .ui"
+    # Undo: the nodes added since the scene was looked at before, and the selection they replaced.
+    create = ast.unparse(methods["createCurveFromSegment"])
+    assert "self._segmentationCurveUndo = (created, selection)" in create
+    assert "selection = (p.inputCurve, list(p.inputCurves))" in create
+    undo = methods["onUndoCurveFromSegmentation"]
+    assert "scene.RemoveNode" in calls(undo) and "scene.IsNodePresent(node)" in ast.unparse(undo)
+    assigned = {ast.unparse(target) for node in ast.walk(undo) if isinstance(node, ast.Assign)
+                for target in node.targets}
+    assert {"p.inputCurve", "p.inputCurves"} <= assigned
+    assert "self._segmentationCurveUndo = None" in ast.unparse(methods["onSceneStartClose"])
+    # A failure removes what was added (SlicerVMTK's nodes too).
+    handlers = [node for node in ast.walk(methods["createCurveFromSegment"]) if isinstance(node, ast.ExceptHandler)]
+    assert any("scene.RemoveNode" in ast.unparse(handler) for handler in handlers)
+
+
+def test_curve_from_segmentation_imports_the_centerline_only_when_used_and_calls_only_slicervmtks_logic():
+    panel = tree(GUI_DIR / "SegmentationCurvePanel.py")
+    topLevel = {ast.unparse(node) for node in panel.body if isinstance(node, (ast.Import, ast.ImportFrom))}
+    assert not any("segmentation" in statement for statement in topLevel), "scipy and scikit-image load with it"
+    vmtk = panelMethods()["_vmtkCurves"]
+    used = {node.func.attr for node in ast.walk(vmtk) if isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute) and ast.unparse(node.func.value) == "logic"}
+    assert used and used <= VMTK_LOGIC_METHODS, sorted(used - VMTK_LOGIC_METHODS)
+    assert 'VMTK_MODULE = "ExtractCenterline"' in (GUI_DIR / "SegmentationCurvePanel.py").read_text(encoding="utf-8")

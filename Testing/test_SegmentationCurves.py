@@ -28,7 +28,8 @@ def sceneState(scene):
 def segmentationState(node):
     segmentation = node.GetSegmentation()
     state = [segmentation.GetSourceRepresentationName(), segmentation.GetNumberOfSegments(),
-             segmentation.ContainsRepresentation("Closed surface"), segmentation.ContainsRepresentation("Binary labelmap")]
+             segmentation.ContainsRepresentation("Closed surface"),
+             segmentation.ContainsRepresentation("Binary labelmap")]
     for index in range(segmentation.GetNumberOfSegments()):
         segment = segmentation.GetNthSegment(index)
         state.append(segment.GetName())
