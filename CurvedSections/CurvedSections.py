@@ -74,7 +74,7 @@ class CurvedSections(ScriptedLoadableModule):
         self.parent.title = _("Curved Sections")
         self.parent.categories = [translate("qSlicerAbstractCoreModule", "Utilities")]
         # The panel places curves with the Markups module's widgets and jumps the slice views with its logic.
-        self.parent.dependencies = ["Markups"]
+        self.parent.dependencies = ["Markups", "Segmentations"]
         self.parent.contributors = ["CurvedSections developers"]
         self.parent.helpText = _("""
 <p>Cuts a volume with a curved surface and unrolls the surface into a flat image, on which distances are

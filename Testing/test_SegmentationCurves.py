@@ -80,12 +80,14 @@ def test_a_tube_segment_gives_a_curve_within_half_a_voxel_of_its_axis_and_its_ra
     assert segmentationState(node) == before, "the input segmentation was modified"
 
 
-def test_a_segment_chosen_by_name_on_a_reference_volumes_grid_gives_the_same_axis():
+def test_a_segment_chosen_by_name_sharing_its_labelmap_on_a_reference_volumes_grid_gives_the_same_axis():
     scene = mrml.createScene()
     axis, radius = np.array([[5.0, 16.2, 18.4], [50.0, 19.0, 17.2]]), 3.6
     segmentGrid = obliqueIjkToRas((0.5, 0.5, 0.5), angleDeg=0.0, origin=(0.0, 0.0, 0.0))
     mask = tubeMask(axis, radius, (58, 36, 36))
     node, _ = segmentationWith(scene, {"Aorta": mask, "other": np.roll(mask, 12, axis=2)}, segmentGrid)
+    node.GetSegmentation().CollapseBinaryLabelmaps(False)  # one labelmap, the segments told by their label values
+    assert node.GetSegmentation().GetNumberOfLayers() == 1
     volume = mrml.addVolumeFromArray(scene, np.zeros((40, 30, 30), np.int16),
                                      obliqueIjkToRas((0.7, 0.6, 0.8), angleDeg=15.0, origin=(-2.0, -1.5, 1.0)), "ct")
     curve, = SegmentationCurves.curveFromSegment(node, "aorta", referenceVolumeNode=volume, name="Main")
