@@ -60,9 +60,10 @@ class SegmentationCurvePanelMixin:
         useVmtk = qt.QCheckBox(_("Use SlicerVMTK"))
         useVmtk.toolTip = _("Compute the centerline with SlicerVMTK's Extract Centerline (from the segment's "
                             "surface) instead of this module's own method.")
-        vmtkAvailable = self._vmtkAvailable()
-        useVmtk.visible = vmtkAvailable
         form.addRow(useVmtk)
+        vmtkAvailable = self._vmtkAvailable()
+        if not vmtkAvailable:
+            useVmtk.hide()  # after addRow: a widget without a parent would show as a window of its own
         buttons = qt.QWidget()
         row = qt.QHBoxLayout(buttons)
         row.setContentsMargins(0, 0, 0, 0)
