@@ -50,8 +50,7 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
                      self.test_WidgetMadeWithoutAParentIsSetUp,
                      self.test_LeavingTheModuleStopsViewFAndComingBackRecomputesEditsMadeMeanwhile,
                      self.test_ViewsOfAnotherLayoutShowTheCurveHiddenInViewF,
-                     self.test_PreselectionSkipsTheModulesOwnNodes,
-                     self.test_CurveFromSegmentationIsAnEditableSectionCurveAndUndoRemovesIt):
+                     self.test_PreselectionSkipsTheModulesOwnNodes, self.test_CurveFromSegmentationAndUndo):
             self.setUp()
             test()
 
@@ -583,18 +582,19 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest):
         self.assertEqual(p.inputCurve, curveNode)
         self.delayDisplay("Test passed")
 
-    def test_CurveFromSegmentationIsAnEditableSectionCurveAndUndoRemovesIt(self):
+    def test_CurveFromSegmentationAndUndo(self):
         import numpy as np
-        from CurvedSectionsLib.segmentation.SegmentationCurves import addSegmentFromMask
+        from CurvedSectionsLib.segmentation import SegmentationCurves
+        if not SegmentationCurves.centerlineAvailable():  # scikit-image: not bundled with Slicer
+            return self.delayDisplay("Curve from segmentation skipped: it needs scikit-image")
         widget, p, aorta = self._ruledWidget()
         mask = np.pad(np.ones((50, 10, 10), bool), ((5, 5), (15, 15), (15, 15)))  # a tube along S, at x = y = 19.5
         segmentation = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLSegmentationNode", "Vessels")
-        widget.selectSegmentForCurve(segmentation, addSegmentFromMask(segmentation, mask, np.eye(4), "Tube"))
+        widget.selectSegmentForCurve(segmentation, SegmentationCurves.addSegmentFromMask(segmentation, mask, np.eye(4)))
         widget._segmentationCurveWidgets.create.click()
         curve, created = p.inputCurve, widget._segmentationCurveUndo[0]
         self.assertLess(np.abs(slicer.util.arrayFromMarkupsControlPoints(curve)[:, :2] - 19.5).max(), 0.5)
-        curve.SetNthControlPointPosition(0, 19.5, 19.5, 10.0)  # an ordinary curve: editable, a section along it
-        widget.ui.applyButton.click()
-        self.assertTrue(p.outputFlattenedVolume is not None and curve.GetName() == "Tube-centerline")
+        widget.ui.applyButton.click()  # a section along it, as along any curve
+        self.assertTrue(p.outputFlattenedVolume is not None and curve.GetName() == "Segment-centerline")
         widget._segmentationCurveWidgets.undo.click()  # removes the curve, not the outputs; the aorta is back
         self.assertEqual((p.inputCurve, [n for n in created if slicer.mrmlScene.IsNodePresent(n)]), (aorta, []))

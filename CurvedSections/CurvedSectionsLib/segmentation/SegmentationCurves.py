@@ -11,6 +11,7 @@ the scene is left as it was. Every function takes its scene or nodes (no slicer.
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 
 import numpy as np
@@ -116,7 +117,12 @@ def segmentMask(segmentationNode, segmentId: str, referenceVolumeNode=None) -> t
     return mask_KJI, ijkToRas
 
 
-def addSegmentFromMask(segmentationNode, mask_KJI: np.ndarray, ijkToRas: np.ndarray, name: str,
+def centerlineAvailable() -> bool:
+    """Whether the centerline can be computed here: it needs scikit-image (Slicer does not bundle it)."""
+    return importlib.util.find_spec("skimage") is not None
+
+
+def addSegmentFromMask(segmentationNode, mask_KJI: np.ndarray, ijkToRas: np.ndarray, name: str = "Segment",
                        color=(0.9, 0.3, 0.3)) -> str:
     """Adds a mask [k, j, i] on the grid ijkToRas (RAS) to a segmentation node as a binary labelmap segment;
     returns its ID (a label array's label shown as a segment, e.g. by the web page or a test)."""
