@@ -470,3 +470,24 @@ def test_a_seg_nrrd_as_slicer_writes_it_with_layers_on_a_list_axis(tmp_path):
     assert calcification.ijkToRas == pytest.approx(np.array([[-1, 0, 0, -10], [0, -1, 0, -20], [0, 0, 2, 30],
                                                              [0, 0, 0, 1.0]]))
     assert Masks.readLabelMask(str(path), "aorta").array_KJI.all()
+
+
+def test_the_centerline_command_loads_only_the_vtk_modules_it_uses(tmp_path):
+    """`import vtk` loads every VTK module (0.9 s of the command's 4 s on a 512^3 mask): the library imports the
+    ones it uses from vtkmodules (the speed itself is tools/benchmarkCenterline.py's)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    mask = tubeMask(np.array([[3.0, 8.0, 8.0], [30.0, 8.0, 8.0]]), 3.0, (34, 16, 16)).astype(np.uint8)
+    path = writeLabels(tmp_path / "tube.nii.gz", mask)
+    script = ("import sys; from CurvedSectionsLib.cli.Cli import main; "
+              f"code = main(['centerline', '--segmentation', {path!r}, '--out', {str(tmp_path / 'c.mrk.json')!r}]); "
+              "print(code, 'vtk' in sys.modules, len([m for m in sys.modules if m.startswith('vtkmodules.vtk')]))")
+    folder = str(Path(__file__).resolve().parents[1] / "CurvedSections")
+    environment = dict(os.environ, PYTHONPATH=os.pathsep.join([folder, os.environ.get("PYTHONPATH", "")]))
+    output = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=environment,
+                            check=True).stdout.split()
+    code, fullVtk, vtkModules = output[-3:]
+    assert code == "0" and fullVtk == "False" and int(vtkModules) < 80  # `import vtk`: over 150
