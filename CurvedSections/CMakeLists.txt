@@ -82,6 +82,7 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/segmentation/Centerline.py
   ${MODULE_NAME}Lib/segmentation/CenterlineCurves.py
   ${MODULE_NAME}Lib/segmentation/Masks.py
+  ${MODULE_NAME}Lib/segmentation/SegmentationCurves.py
   ${MODULE_NAME}Lib/views/__init__.py
   ${MODULE_NAME}Lib/views/CrossSectionViews.py
   ${MODULE_NAME}Lib/views/FlattenedViewLink.py
@@ -96,8 +97,10 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Gui/FlattenedView.py
   ${MODULE_NAME}Gui/MeasurementPanel.py
   ${MODULE_NAME}Gui/CrossSectionsPanel.py
+  ${MODULE_NAME}Gui/SegmentationCurvePanel.py
   ${MODULE_NAME}Gui/Widget.py
   ${MODULE_NAME}Gui/SelfTestCrossSections.py
+  ${MODULE_NAME}Gui/SelfTestSegmentationCurves.py
   ${MODULE_NAME}Gui/SelfTest.py
   )
 

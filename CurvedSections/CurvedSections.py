@@ -50,14 +50,16 @@ LIBRARY_SUBMODULES = ["Errors", "Request", "AutoUpdate", "compute.Backend", "com
                       "sampling.Sampling", "Phantom", "mrml.VoxelTypes", "mrml.MrmlAdapters", "mrml.Measurement",
                       "files.FileIO", "files.Outputs", "files.CrossSectionOutputs", "files.Inputs",
                       "files.ProfilePlot", "files.SceneBundle", "segmentation.Masks", "segmentation.Centerline",
-                      "segmentation.CenterlineCurves", "SectionResults", "OutputNodes", "Logic",
+                      "segmentation.CenterlineCurves", "segmentation.SegmentationCurves", "SectionResults",
+                      "OutputNodes", "Logic",
                       "CrossSectionLogic", "views.WidgetSupport", "views.FlattenedViewLink", "views.SectionInputs",
                       "views.CrossSectionViews", "cli.CrossSectionsOptions", "cli.CrossSectionsCommand",
                       "cli.CenterlineCommand", "cli.Options", "cli.Run", "cli.CaseFolders", "cli.Batch", "cli.Cli",
                       "cli.Demo", "Warmup"]
 GUI_PACKAGE = "CurvedSectionsGui"
 GUI_SUBMODULES = ["Parameters", "ModuleLogic", "CurveList", "Busy", "Computing", "FlattenedView",
-                  "MeasurementPanel", "CrossSectionsPanel", "Widget", "SelfTestCrossSections", "SelfTest"]
+                  "MeasurementPanel", "CrossSectionsPanel", "SegmentationCurvePanel", "Widget",
+                  "SelfTestCrossSections", "SelfTestSegmentationCurves", "SelfTest"]
 
 __all__ = ["CurvedSections", "CurvedSectionsWidget", "CurvedSectionsLogic", "CurvedSectionsTest",
            "CurvedSectionsParameterNode", "SectionType", "SlabMode", "PlaneOrientation", "registerLayout"]
@@ -74,7 +76,7 @@ class CurvedSections(ScriptedLoadableModule):
         self.parent.title = _("Curved Sections")
         self.parent.categories = [translate("qSlicerAbstractCoreModule", "Utilities")]
         # The panel places curves with the Markups module's widgets and jumps the slice views with its logic.
-        self.parent.dependencies = ["Markups"]
+        self.parent.dependencies = ["Markups", "Segmentations"]
         self.parent.contributors = ["CurvedSections developers"]
         self.parent.helpText = _("""
 <p>Cuts a volume with a curved surface and unrolls the surface into a flat image, on which distances are
@@ -93,6 +95,11 @@ automatic orientation takes the planes that show the most of the surface; the st
 <li>Ruled: select a curve. Free-form: add curves to the list in order (Add, Up, Down, Remove).
 <b>New curve</b> creates a curve and starts placing its points: click in the slice or 3D views,
 right-click to stop.</li>
+<li>Or <b>Curve from segmentation</b> (below Inputs): choose a segmentation and a segment (a vessel, an airway)
+and click <b>Create curve</b>: a curve along its centerline, with the inscribed radius as its Radius
+measurement, becomes the ruled section's curve (or the last free-form curve), an ordinary curve to edit.
+<b>Branches</b> adds a curve per side branch; <b>Undo</b> removes the curves it made and restores the selection.
+With SlicerVMTK installed, <b>Use SlicerVMTK</b> takes its Extract Centerline instead.</li>
 <li>Click <b>Apply</b>. The layout shows the slice views, the 3D view with the textured surface and the
 curves as tubes, and the flattened image (view F).</li>
 <li>With <b>Auto-update</b> on, moving, adding or removing a control point or changing a parameter updates

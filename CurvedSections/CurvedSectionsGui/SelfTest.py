@@ -20,6 +20,7 @@ from .ModuleLogic import CurvedSectionsLogic
 from .Parameters import SectionType
 from .Computing import LONG_COMPUTATION_SECONDS
 from .SelfTestCrossSections import CrossSectionsSelfTestMixin
+from .SelfTestSegmentationCurves import SegmentationCurvesSelfTestMixin
 
 
 #
@@ -27,7 +28,7 @@ from .SelfTestCrossSections import CrossSectionsSelfTestMixin
 #
 
 
-class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin):
+class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin, SegmentationCurvesSelfTestMixin):
     """Runs the logic and drives the widget on the library's synthetic phantom (no network access)."""
 
     _phantomCache = None  # built once, it takes a few seconds
@@ -55,7 +56,8 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin)
                      self.test_CrossSectionsOfTheAortaShowTheStraightenedVolumeThePlaneAndTheProfile,
                      self.test_TheRotationalSeriesPlaysInViewF,
                      self.test_AComputationThatTurnsOutLongShowsTheProgressDialog,
-                     self.test_ChangesAndClicksDuringAComputationAreComputedAfterIt):
+                     self.test_ChangesAndClicksDuringAComputationAreComputedAfterIt,
+                     self.test_CurveFromSegmentationAndUndo):
             self.setUp()
             test()
 

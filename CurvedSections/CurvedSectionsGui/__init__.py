@@ -9,7 +9,11 @@ Widget       the module panel: qt wiring, timers, the parameter node; its parts 
   Computing         auto-update and computing (progress dialog, Cancel, messages)
   FlattenedView     the layout, view F's layers, the link between F and the patient views
   MeasurementPanel  measuring markups placed on view F
-SelfTest     the Slicer self-test (ScriptedLoadableModuleTest) on the library's phantom
+  SegmentationCurvePanel  Curve from segmentation (the library's centerline, or SlicerVMTK's), Undo
+  CrossSectionsPanel  cross-sections (straightened volume, table, lumen profile plot) and the rotational series
+Busy         the busy indication (wait cursor, progress dialog from 0.5 s)
+SelfTest     the Slicer self-test (ScriptedLoadableModuleTest) on the library's phantom; its cases of the
+             Cross-sections and Curve from segmentation sections in SelfTestCrossSections, SelfTestSegmentationCurves
 
 The module file CurvedSections.py puts CurvedSectionsWidget, CurvedSectionsLogic and CurvedSectionsTest in
 its namespace, where Slicer looks them up, and reloads these modules (in the order above, after the
