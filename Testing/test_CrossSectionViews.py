@@ -251,6 +251,78 @@ def test_the_rotational_series_plays_slice_by_slice_in_the_flattened_view(obliqu
         views.updateRotationSeriesNode(scene, series, volume)
 
 
+def test_a_point_of_view_f_showing_rotation_k_maps_to_that_rotations_own_section_and_back(helix_tube):
+    """Every pixel of view F maps back to its 3D point: while F shows rotation k of a series, a click there maps
+    through rotation k's mapping (not the flattened section's), the same point as a ruled section computed on its own
+    at that rotation; a patient point on it comes back to the same place in F."""
+    import dataclasses
+
+    from CurvedSectionsLib.views.WidgetSupport import displayToWorld, flattenedPointToPatient, worldToDisplay
+
+    scene, volume, _, curve = sceneWith(helix_tube)
+    parameters = RuledSectionParameters(rotationDeg=10.0, halfWidthMm=8.0, stepMm=1.0)
+    logic = CrossSectionLogic(scene)
+    flattened = logic.computeRuledSection(volume, curve, parameters).outputs.flattenedVolumeNode  # rotation 10
+    series = logic.computeRotationSeries(volume, curve, parameters, 4)
+    node = views.updateRotationSeriesNode(scene, series, None, "helix")
+    mappingNode = node.GetNodeReference(MAPPING_REFERENCE_ROLE)
+    assert mappingNode.IsA("vtkMRMLVectorVolumeNode") and mappingNode.GetHideFromEditors()
+    sliceNode = scene.AddNewNodeByClass("vtkMRMLSliceNode")
+    sliceNode.SetLayoutName("F4")
+    scene.AddNewNodeByClass("vtkMRMLSliceCompositeNode").SetLayoutName("F4")
+    assert views.sectionShownInView(sliceNode, flattened, node) is flattened  # before the series is played
+    # The references: each rotation's ruled section computed on its own, in a scene of its own.
+    otherScene, otherVolume, _, otherCurve = sceneWith(helix_tube)
+    rng = np.random.default_rng(23)
+    for index, rotationDeg in enumerate(series.rotationsDeg):
+        assert views.showRotation(sliceNode, node, index) == pytest.approx(rotationDeg)
+        assert views.sectionShownInView(sliceNode, flattened, node) is node
+        reference = CrossSectionLogic(otherScene).computeRuledSection(
+            otherVolume, otherCurve, dataclasses.replace(parameters, rotationDeg=float(rotationDeg)))
+        referenceNode = reference.outputs.flattenedVolumeNode
+        rows, columns = reference.image.shape
+        differences = []
+        for i, j in rng.uniform([0, 0], [columns - 1, rows - 1], size=(200, 2)):
+            x, y, _ = (ijkToRasMatrix(referenceNode) @ np.array([i, j, 0.0, 1.0]))[:3]
+            expected = flattenedPointToPatient(referenceNode, (x, y, 0.0)).point_RAS
+            if expected is None:
+                continue  # off that rotation's section
+            clicked = displayToWorld(sliceNode, *worldToDisplay(sliceNode, (x, y, 0.0)))  # a click in F there
+            assert clicked[2] == pytest.approx(-index * series.stepMm)  # on rotation k's slice
+            assert views.rotationIndexAt(node, clicked) == index
+            pick = views.sectionPointToPatient(node, clicked)
+            np.testing.assert_allclose(pick.point_RAS, expected, atol=1e-4)
+            np.testing.assert_allclose(views.patientPointToSectionWorld(node, expected, 0.5, sliceNode), clicked,
+                                       atol=1e-3)
+            onFlattened = flattenedPointToPatient(flattened, clicked).point_RAS
+            if onFlattened is not None:
+                differences.append(np.linalg.norm(onFlattened - expected))
+        assert len(differences) > 20
+        if index == 0:  # rotation 0 is the flattened section's own rotation
+            assert max(differences) < 1e-4
+        else:  # what the flattened section's mapping would have said: elsewhere in the patient
+            assert max(differences) > 3.0
+    # A rotational series is not one flattened image: its first rotation's mapping is never taken for all.
+    with pytest.raises(CurvedSectionsError, match="rotational series"):
+        flattenedPointToPatient(node, (0.0, 0.0, 0.0))
+
+
+def test_a_rotational_series_made_again_keeps_its_mapping_node_and_a_failure_leaves_nothing(oblique_tube):
+    scene, volume, _, curve = sceneWith(oblique_tube)
+    series = CrossSectionLogic(scene).computeRotationSeries(volume, curve, RuledSectionParameters(halfWidthMm=6.0), 3)
+    node = views.updateRotationSeriesNode(scene, series, None, "centreline")
+    mappingNode = node.GetNodeReference(MAPPING_REFERENCE_ROLE)
+    np.testing.assert_array_equal(slicer.util.arrayFromVolume(mappingNode), series.mapping_RAS)
+    count = scene.GetNumberOfNodes()
+    assert views.updateRotationSeriesNode(scene, series, node) is node
+    assert scene.GetNumberOfNodes() == count and node.GetNodeReference(MAPPING_REFERENCE_ROLE) is mappingNode
+    import dataclasses
+
+    with pytest.raises(CurvedSectionsError, match="no mapping"):
+        views.updateRotationSeriesNode(scene, dataclasses.replace(series, mapping_RAS=None), None, "centreline")
+    assert scene.GetNumberOfNodes() == count
+
+
 def test_the_straightened_volume_is_shown_across_and_along(tube_views):
     scene, _, _, _, result, _ = tube_views
     straightened = result.outputs.straightenedVolumeNode

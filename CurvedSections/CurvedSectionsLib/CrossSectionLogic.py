@@ -8,7 +8,8 @@ an output node is touched, inputs are only read, a failure leaves the scene as i
   lumen area and diameters of the region at each plane's centre (geometry/Lumen.py). Output nodes: the straightened
   volume (section type "cross-sections") with its mapping (the RAS point of every voxel) under the mapping role, so
   that Measurement maps its voxels and markups back to the patient and exports its grid transform.
-- computeRotationSeries: N ruled sections with rotations spread over 180 degrees, one per slice of one volume.
+- computeRotationSeries: N ruled sections with rotations spread over 180 degrees, one per slice of one volume, with
+  the mapping of each (the RAS point of every pixel of every rotation).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ CROSS_SECTIONS_TYPE = "cross-sections"
 # The threshold on a segmentation's indicator sampled linearly: where marching cubes puts the mask's surface
 SEGMENTATION_THRESHOLD = 0.5
 MAX_ROTATIONS = 360
-MAX_ROTATION_SERIES_PIXELS = 64 * 1024 * 1024
+# Pixels of a rotational series, all rotations: with its mapping (three float32 a pixel) about 16 bytes a pixel.
+MAX_ROTATION_SERIES_PIXELS = 32 * 1024 * 1024
 
 
 @dataclasses.dataclass
@@ -147,6 +149,9 @@ class RotationSeries:
     firstRowOffsetMm: float  # coordinate along each ruling of the canvas's row 0, from the curve's first point
     window: float
     level: float
+    # (rotations, rows, columns, 3) float32: the world RAS point each pixel of each rotation was sampled from (NaN
+    # off that rotation's section), the contract of every flattened image: each pixel maps back to its 3D point.
+    mapping_RAS: np.ndarray | None = None
 
     @property
     def imageIjkToRas(self) -> np.ndarray:
@@ -293,7 +298,8 @@ class CrossSectionLogic(SectionLogic):
                                                   outputs)
                 outputs = result.outputs
                 firstRow = int(round(result.grid.firstRowOffsetMm / result.grid.stepMm))
-                sections.append((result.image, result.insideMask, firstRow))
+                sections.append((result.image, result.insideMask, firstRow,
+                                 np.asarray(result.mapping_RAS, dtype=np.float32)))  # a copy: the cache may reuse it
         finally:
             for field in dataclasses.fields(outputs):
                 node = getattr(outputs, field.name)
@@ -301,20 +307,22 @@ class CrossSectionLogic(SectionLogic):
                     displayNodes = [node.GetNthDisplayNode(index) for index in range(node.GetNumberOfDisplayNodes())]
                     for display in [node] + [display for display in displayNodes if display is not None]:
                         self.scene.RemoveNode(display)
-        top = max(-firstRow for _, _, firstRow in sections)  # canvas rows below the curve's first point
-        rows = top + max(image.shape[0] + firstRow for image, _, firstRow in sections)
-        columns = max(image.shape[1] for image, _, _ in sections)
+        top = max(-firstRow for _, _, firstRow, _ in sections)  # canvas rows below the curve's first point
+        rows = top + max(image.shape[0] + firstRow for image, _, firstRow, _ in sections)
+        columns = max(image.shape[1] for image, _, _, _ in sections)
         if count * rows * columns > MAX_ROTATION_SERIES_PIXELS:
             raise CurvedSectionsError(f"the rotational series would be {count} x {columns} x {rows} pixels, over the "
                                       f"limit of {MAX_ROTATION_SERIES_PIXELS:,}; use fewer rotations or a larger step")
         first = sections[0][0]
         canvas = np.full((count, rows, columns), mrml.fillValue(volumeNode), dtype=first.dtype)
         insideMask = np.zeros((count, rows, columns), bool)
-        for index, (image, inside, firstRow) in enumerate(sections):
+        mapping = np.full((count, rows, columns, 3), np.nan, dtype=np.float32)
+        for index, (image, inside, firstRow, points) in enumerate(sections):
             start = top + firstRow
             canvas[index, start:start + image.shape[0], :image.shape[1]] = image
             insideMask[index, start:start + image.shape[0], :image.shape[1]] = inside
+            mapping[index, start:start + image.shape[0], :image.shape[1]] = points
         window, level = mrml.windowLevel(volumeNode)
         stepMm = float(parameters.stepMm)
         _reportDone(progress)
-        return RotationSeries(canvas, insideMask, rotationsDeg, stepMm, -top * stepMm, window, level)
+        return RotationSeries(canvas, insideMask, rotationsDeg, stepMm, -top * stepMm, window, level, mapping)

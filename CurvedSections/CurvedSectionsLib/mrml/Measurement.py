@@ -58,7 +58,12 @@ def flattenedMapping(flattenedVolumeNode) -> np.ndarray:
     if mappingNode is None or mappingNode.GetImageData() is None:
         raise CurvedSectionsError(f"{mrml.nodeName(flattenedVolumeNode)} is not a flattened section: it has no "
                                   "mapping to the patient")
-    return slicer.util.arrayFromVolume(mappingNode)[0].astype(float)
+    mapping = slicer.util.arrayFromVolume(mappingNode)
+    if len(mapping) != 1:  # a rotational series: its first rotation alone would be taken for every one
+        raise CurvedSectionsError(f"{mrml.nodeName(flattenedVolumeNode)} holds {len(mapping)} sections (a rotational "
+                                  "series), not one flattened image: map a point of one rotation with "
+                                  "CrossSectionViews.sectionPointToPatient")
+    return mapping[0].astype(float)
 
 
 def _stepMm(flattenedVolumeNode) -> float:

@@ -9,8 +9,9 @@ qt, no slicer.app: tested on slicer-core's MRML).
   straightened volume goes to slice k.
 - The layout of cross-sections: the 3D view, the straightened volume across (view X) and along the curve (view L),
   and a plot view of the profile.
-- Rotational series: one volume node (a ruled section per slice, the rotations in an attribute) and the flattened
-  view stepped through its slices.
+- Rotational series: one volume node (a ruled section per slice, the rotations in an attribute, the mapping of every
+  rotation under the mapping role) and the flattened view stepped through its slices; a point of view F maps to the
+  patient through the mapping of the rotation shown (sectionPointToPatient), and back (patientPointToSectionWorld).
 
 The nodes are found again from the straightened volume by node references; new ones are removed if anything fails,
 and nodes of other roles are never reused.
@@ -30,9 +31,11 @@ from CurvedSectionsLib.CrossSectionLogic import CrossSectionOutputs
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.files.CrossSectionOutputs import crossSectionColumns
 from CurvedSectionsLib.files.ProfilePlot import SERIES as PROFILE_SERIES
+from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib.geometry.CrossSections import voxelToPoint
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
-from CurvedSectionsLib.views.WidgetSupport import _sliceView, showInFlattenedView
+from CurvedSectionsLib.views.WidgetSupport import (FlattenedPick, _sliceView, flattenedPointToPatient,
+                                                   patientPointToFlattenedWorld, showInFlattenedView)
 
 TABLE_REFERENCE_ROLE = "CurvedSectionsCrossSectionTable"
 CHART_REFERENCE_ROLE = "CurvedSectionsLumenProfile"
@@ -320,20 +323,38 @@ def registerCrossSectionLayout(layoutNode, firstLayoutId: int = CROSS_SECTION_LA
 
 def updateRotationSeriesNode(scene, series, volumeNode=None, baseName: str = "curve"):
     """A scalar volume node of a rotational series (CrossSectionLogic.computeRotationSeries): one ruled section per
-    slice in the flattened frame, the rotations in ROTATIONS_ATTRIBUTE; volumeNode (a rotational series made here)
-    is updated, else a new node made."""
+    slice in the flattened frame, the rotations in ROTATIONS_ATTRIBUTE, and its mapping (the RAS point of every pixel
+    of every rotation) as a vector volume under the mapping role; volumeNode (a rotational series made here) and its
+    mapping are updated, else new nodes made (and removed again if anything fails)."""
     if volumeNode is not None and (not volumeNode.IsA("vtkMRMLScalarVolumeNode") or volumeNode.IsA(
             "vtkMRMLLabelMapVolumeNode") or volumeNode.GetAttribute(ROTATIONS_ATTRIBUTE) is None):
         raise CurvedSectionsError(f"{mrml.nodeName(volumeNode)} is not a rotational series; it is never overwritten")
+    if series.mapping_RAS is None or series.mapping_RAS.shape != series.image.shape + (3,):
+        raise CurvedSectionsError("the rotational series has no mapping to the patient")
     rotations = json.dumps([float(value) for value in series.rotationsDeg])
-    node = volumeNode or mrml.addNode(scene, "vtkMRMLScalarVolumeNode", f"{baseName} rotations")
+    mappingNode = volumeNode.GetNodeReference(mrml.MAPPING_REFERENCE_ROLE) if volumeNode is not None else None
+    if mappingNode is not None and not mappingNode.IsA("vtkMRMLVectorVolumeNode"):
+        mappingNode = None  # not one made here: a new one
+    created = []
     try:
+        node = volumeNode
+        if node is None:
+            node = mrml.addNode(scene, "vtkMRMLScalarVolumeNode", f"{baseName} rotations")
+            created.append(node)
+        if mappingNode is None:
+            mappingNode = mrml.addNode(scene, "vtkMRMLVectorVolumeNode", f"{baseName} rotations mapping")
+            created.append(mappingNode)
+        mappingNode.SetHideFromEditors(True)
+        mrml.updateVolumeNodeSharingArray(mappingNode, np.ascontiguousarray(series.mapping_RAS), series.imageIjkToRas)
         node.SetAttribute(ROTATIONS_ATTRIBUTE, rotations)
         mrml.updateVolumeNodeSharingArray(node, np.ascontiguousarray(series.image), series.imageIjkToRas)
         mrml.setGreyDisplay(node, series.window, series.level)
+        node.SetNodeReferenceID(mrml.MAPPING_REFERENCE_ROLE, mappingNode.GetID())
     except Exception:
-        if volumeNode is None:
-            scene.RemoveNode(node)
+        for made in created:
+            displays = [made.GetNthDisplayNode(index) for index in range(made.GetNumberOfDisplayNodes())]
+            for display in [display for display in displays if display is not None] + [made]:
+                scene.RemoveNode(display)
         raise
     return node
 
@@ -358,3 +379,64 @@ def showRotation(sliceNode, rotationSeriesNode, index: int) -> float:
     point = (mrml.ijkToRasMatrix(rotationSeriesNode) @ voxel)[:3]
     sliceNode.JumpSliceByOffsetting(*point.tolist())
     return rotations[index]
+
+
+def isRotationSeries(volumeNode) -> bool:
+    return volumeNode is not None and bool(volumeNode.GetAttribute(ROTATIONS_ATTRIBUTE))
+
+
+def rotationIndexAt(rotationSeriesNode, point_World) -> int:
+    """The rotation (slice k) a point of the series' frame lies in: the slice view showing rotation k cuts the
+    series' frame at slice k, so a click or the crosshair there is at k (rounded to the nearest slice, clamped)."""
+    count = len(rotationsDeg(rotationSeriesNode))
+    k = mrml.worldToIjkPoints(rotationSeriesNode, np.asarray(point_World, dtype=float).reshape(1, 3))[0, 2]
+    return int(min(max(int(round(k)), 0), count - 1))
+
+
+def rotationMapping(rotationSeriesNode, index: int) -> np.ndarray:
+    """(rows, columns, 3) world RAS point of every pixel of rotation index of a series (NaN off its section)."""
+    mappingNode = rotationSeriesNode.GetNodeReference(mrml.MAPPING_REFERENCE_ROLE)
+    if mappingNode is None or mappingNode.GetImageData() is None:
+        raise CurvedSectionsError(f"{mrml.nodeName(rotationSeriesNode)} has no mapping to the patient; compute the "
+                                  "rotations again")
+    mapping = slicer.util.arrayFromVolume(mappingNode)
+    if mapping.ndim != 4 or mapping.shape[0] != len(rotationsDeg(rotationSeriesNode)) or not 0 <= index < len(mapping):
+        raise CurvedSectionsError(f"the mapping of {mrml.nodeName(rotationSeriesNode)} does not match its rotations")
+    return mapping[index].astype(float)
+
+
+def sectionShownInView(sliceNode, flattenedVolumeNode, rotationSeriesNode=None):
+    """The section volume whose image a slice view (view F) shows: the rotational series while it is the view's
+    background (played there), else the flattened volume."""
+    compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(sliceNode) if sliceNode is not None else None
+    if (rotationSeriesNode is not None and compositeNode is not None
+            and compositeNode.GetBackgroundVolumeID() == rotationSeriesNode.GetID()):
+        return rotationSeriesNode
+    return flattenedVolumeNode
+
+
+def sectionPointToPatient(sectionVolumeNode, point_World) -> FlattenedPick:
+    """The patient point of a point of view F (in its section volume's frame): through the mapping of the rotation
+    it lies in for a rotational series (rotationIndexAt), else through the flattened volume's mapping."""
+    if not isRotationSeries(sectionVolumeNode):
+        return flattenedPointToPatient(sectionVolumeNode, point_World)
+    index = rotationIndexAt(sectionVolumeNode, point_World)
+    ijk = mrml.worldToIjkPoints(sectionVolumeNode, np.asarray(point_World, dtype=float).reshape(1, 3))[0]
+    point = Mapping.pixelToPoint(rotationMapping(sectionVolumeNode, index), ijk[:2])
+    onSection = bool(np.all(np.isfinite(point)))
+    return FlattenedPick((float(ijk[0]), float(ijk[1])), point if onSection else None)
+
+
+def patientPointToSectionWorld(sectionVolumeNode, point_RAS, toleranceMm: float, sliceNode=None):
+    """Where a patient point is in view F (its section volume's frame), or None farther than toleranceMm from the
+    section: for a rotational series, on the rotation the slice view shows (rotation 0 without one)."""
+    if not isRotationSeries(sectionVolumeNode):
+        return patientPointToFlattenedWorld(sectionVolumeNode, point_RAS, toleranceMm)
+    index = 0
+    if sliceNode is not None:
+        index = rotationIndexAt(sectionVolumeNode, mrml.matrixToNumpy(sliceNode.GetSliceToRAS())[:3, 3])
+    try:
+        i, j, _distanceMm = Mapping.pointToPixel(rotationMapping(sectionVolumeNode, index), point_RAS, toleranceMm)
+    except CurvedSectionsError:
+        return None
+    return (mrml.ijkToRasMatrix(sectionVolumeNode) @ np.array([i, j, float(index), 1.0]))[:3]
