@@ -268,9 +268,32 @@ def test_clicks_on_the_profile_come_from_the_plot_views_signal_connected_once():
     connect = ast.unparse(panelMethods()["_connectProfilePlot"])
     signature = "'dataSelected(vtkStringArray*, vtkCollection*)'"  # qMRMLPlotView.h (Slicer 5.10)
     assert f"plotView.connect({signature}, self.onProfilePointSelected)" in connect
-    assert f"self._connectedPlotView.disconnect({signature}, self.onProfilePointSelected)" in connect
     assert "if self._connectedPlotView is not plotView:" in connect
+    assert "self._disconnectProfilePlot" in calls(panelMethods()["_connectProfilePlot"])
+    disconnect = ast.unparse(panelMethods()["_disconnectProfilePlot"])
+    assert f"self._connectedPlotView.disconnect({signature}, self.onProfilePointSelected)" in disconnect
+    assert "self._disconnectProfilePlot" in calls(panelMethods()["cleanup"])  # a reloaded panel gets no click
     assert "CrossSectionViews.planeIndexOfSelection" in calls(panelMethods()["onProfilePointSelected"])
+
+
+def test_view_x_follows_the_plane_slider_again_when_the_panel_is_shown_again():
+    methods = panelMethods()
+    assert "self._observeStraightenedView" in calls(methods["_stopPlaying"])  # exit() stops following view X
+    assert "self._followStraightenedView" in calls(methods["enter"])
+    follow = calls(methods["_followStraightenedView"])
+    assert "self._observeStraightenedView" in follow and "self._onStraightenedViewModified" in follow
+    assert "CrossSectionViews.planeCount" in follow  # only while the straightened volume is there
+
+
+def test_a_point_of_view_f_maps_through_the_section_f_shows():
+    """While view F plays the rotational series, its clicks and the crosshair go through the rotation's mapping."""
+    methods = panelMethods()
+    assert "CrossSectionViews.sectionShownInView" in calls(methods["_sectionShownInViewF"])
+    assert "CrossSectionViews.sectionPointToPatient" in calls(methods["jumpToFlattenedPoint"])
+    assert "CrossSectionViews.patientPointToSectionWorld" in calls(methods["_updateCursorFromCrosshair"])
+    for name in ("jumpToFlattenedPoint", "_updateCursorFromCrosshair"):
+        assert "WidgetSupport.flattenedPointToPatient" not in calls(methods[name]), name
+        assert "WidgetSupport.patientPointToFlattenedWorld" not in calls(methods[name]), name
 
 
 def test_the_module_is_shown_busy_from_half_a_second_and_a_click_during_a_computation_is_kept():

@@ -300,6 +300,19 @@ class CrossSectionsPanelMixin:
         if sliceNode is not None:
             self.addObserver(sliceNode, vtk.vtkCommand.ModifiedEvent, self._onStraightenedViewModified)
 
+    def _followStraightenedView(self) -> None:
+        """On enter(): view X, if it still shows the straightened volume, moves the plane and the slider again (as
+        after Compute cross-sections); where it was scrolled meanwhile is the plane now."""
+        p = self._parameterNode
+        straightened = p.outputStraightenedVolume if p is not None else None
+        sliceNode = WidgetSupport.sliceNodeByName(slicer.mrmlScene, CrossSectionViews.CROSS_SECTION_VIEW_NAME)
+        compositeNode = slicer.vtkMRMLSliceLogic.GetSliceCompositeNode(sliceNode) if sliceNode is not None else None
+        if (straightened is None or compositeNode is None or CrossSectionViews.planeCount(straightened) == 0
+                or compositeNode.GetBackgroundVolumeID() != straightened.GetID()):
+            return
+        self._observeStraightenedView(sliceNode)
+        self._onStraightenedViewModified(sliceNode, vtk.vtkCommand.ModifiedEvent)
+
     def _onStraightenedViewModified(self, caller, event) -> None:
         p = self._parameterNode
         straightened = p.outputStraightenedVolume if p is not None else None
@@ -317,11 +330,16 @@ class CrossSectionsPanelMixin:
             CrossSectionViews.showProfileInPlotView(viewNode, chartNode)
             plotView = plotWidget.plotView()
             if self._connectedPlotView is not plotView:
-                if self._connectedPlotView is not None:
-                    self._connectedPlotView.disconnect("dataSelected(vtkStringArray*, vtkCollection*)",
-                                                       self.onProfilePointSelected)
+                self._disconnectProfilePlot()
                 plotView.connect("dataSelected(vtkStringArray*, vtkCollection*)", self.onProfilePointSelected)
                 self._connectedPlotView = plotView
+
+    def _disconnectProfilePlot(self) -> None:
+        """cleanup(): the plot view's clicks no longer reach this panel."""
+        if self._connectedPlotView is not None:
+            self._connectedPlotView.disconnect("dataSelected(vtkStringArray*, vtkCollection*)",
+                                               self.onProfilePointSelected)
+            self._connectedPlotView = None
 
     def onProfilePointSelected(self, plotSeriesIds, selectionCollection) -> None:
         """A click on the profile: the plane of the point's table row (qMRMLPlotView's dataSelected gives the

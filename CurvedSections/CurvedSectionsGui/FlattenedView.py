@@ -6,7 +6,9 @@ The link (CurvedSectionsLib.views.FlattenedViewLink, tested without Slicer) obse
 crosshair while the panel is shown only: _startFlattenedViewLink on enter() (and when F's view appears),
 _stopFlattenedViewLink on exit(). A click in F jumps the patient views to its 3D point; the crosshair moved
 elsewhere is marked on F, the crosshair set in F (Shift + move) jumps the patient views too: the link decides
-which when the crosshair changes, from where the change came.
+which when the crosshair changes, from where the change came. While F plays the rotational series, a point of F
+maps through the mapping of the rotation shown (CrossSectionViews.sectionPointToPatient), not the flattened
+section's.
 """
 
 import vtk
@@ -15,7 +17,7 @@ import slicer
 from slicer.i18n import tr as _
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsLib.views import WidgetSupport
+from CurvedSectionsLib.views import CrossSectionViews, WidgetSupport
 
 from .Parameters import SectionType
 
@@ -128,15 +130,24 @@ class FlattenedViewMixin:
     def _onFlattenedViewClick(self, point_World) -> None:
         self.jumpToFlattenedPoint(point_World)
 
+    def _sectionShownInViewF(self):
+        """The section volume view F shows: the rotational series while it is played there, else the flattened
+        volume (None without either). Its mapping is the one a point of F goes through."""
+        p = self._parameterNode
+        if p is None:
+            return None
+        return CrossSectionViews.sectionShownInView(self._flattenedSliceNode(), p.outputFlattenedVolume,
+                                                    p.outputRotationSeries)
+
     def jumpToFlattenedPoint(self, point_World):
         """Moves the crosshair and the patient slice views to the 3D point of a point of view F (given in
-        the flattened volume's frame); returns that 3D point, or None off the section."""
-        p = self._parameterNode
-        flattened = p.outputFlattenedVolume if p else None
-        if flattened is None:
+        the frame of the section volume F shows: the flattened volume, or the rotation of the series shown);
+        returns that 3D point, or None off the section."""
+        section = self._sectionShownInViewF()
+        if section is None:
             return None
         try:
-            pick = WidgetSupport.flattenedPointToPatient(flattened, point_World)
+            pick = CrossSectionViews.sectionPointToPatient(section, point_World)
         except CurvedSectionsError as error:
             self._showStatus(str(error), error=True)
             return None
@@ -151,8 +162,11 @@ class FlattenedViewMixin:
             if crosshairNode is not None:
                 crosshairNode.SetCrosshairRAS(x, y, z)
             slicer.modules.markups.logic().JumpSlicesToLocation(x, y, z, True, WidgetSupport.PATIENT_VIEW_GROUP)
-        self.ui.cursorLabel.text = _("Pixel ({i:.1f}, {j:.1f}) is at R {x:.1f}, A {y:.1f}, S {z:.1f} mm.").format(
-            i=i, j=j, x=x, y=y, z=z)
+        text = _("Pixel ({i:.1f}, {j:.1f}) is at R {x:.1f}, A {y:.1f}, S {z:.1f} mm.").format(i=i, j=j, x=x, y=y, z=z)
+        if CrossSectionViews.isRotationSeries(section):
+            rotation = CrossSectionViews.rotationsDeg(section)[CrossSectionViews.rotationIndexAt(section, point_World)]
+            text += " " + _("(rotation {angle:.1f} degrees)").format(angle=rotation)
+        self.ui.cursorLabel.text = text
         return pick.point_RAS
 
     def _onCrosshairMoved(self, point, inFlattenedFrame: bool) -> None:
@@ -163,15 +177,16 @@ class FlattenedViewMixin:
     def _updateCursorFromCrosshair(self) -> None:
         """The crosshair set in view F (Shift + move) jumps the patient views; set elsewhere, it is marked on F."""
         pending, self._pendingCrosshair = self._pendingCrosshair, None
-        p = self._parameterNode
-        if pending is None or p is None or p.outputFlattenedVolume is None or self._flattenedSliceNode() is None:
+        sliceNode = self._flattenedSliceNode()
+        section = self._sectionShownInViewF()
+        if pending is None or section is None or sliceNode is None:
             return
         point, inFlattenedFrame = pending
         if inFlattenedFrame:
-            self.jumpToFlattenedPoint(point)  # its point is in the flattened frame
+            self.jumpToFlattenedPoint(point)  # its point is in the frame of the section F shows
             return
-        flattenedPoint = WidgetSupport.patientPointToFlattenedWorld(
-            p.outputFlattenedVolume, point, WidgetSupport.crosshairTolerance(p.outputFlattenedVolume))
+        flattenedPoint = CrossSectionViews.patientPointToSectionWorld(
+            section, point, WidgetSupport.crosshairTolerance(section), sliceNode)
         self._setCursorMarker(flattenedPoint)
 
     def _setCursorMarker(self, point_World) -> None:

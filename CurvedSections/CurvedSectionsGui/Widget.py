@@ -132,6 +132,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
         for timer in (self._autoUpdateTimer, self._crosshairTimer, self._measurementTimer):
             timer.stop()
         self._stopPlaying()
+        self._disconnectProfilePlot()
         layoutManager = slicer.app.layoutManager()
         if layoutManager is not None:
             layoutManager.disconnect("layoutChanged(int)", self.onLayoutChanged)
@@ -144,6 +145,7 @@ class CurvedSectionsWidget(ScriptedLoadableModuleWidget, VTKObservationMixin, Cu
     def enter(self) -> None:
         self.initializeParameterNode()  # the same parameter node stays connected (see setParameterNode)
         self._startFlattenedViewLink()
+        self._followStraightenedView()  # exit() stopped it
         self._updateIfInputsChanged()
 
     def exit(self) -> None:
