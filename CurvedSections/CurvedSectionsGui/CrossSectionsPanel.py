@@ -382,7 +382,7 @@ class CrossSectionsPanelMixin:
         """The module's layout, its view F showing the current rotation of the series, fitted."""
         self.showLayout()
         self.onRotationChanged(self.crossSectionsUi.rotationSliderWidget.value)
-        self.fitFlattenedView()
+        self.fitFlattenedView()  # and back to the slider's rotation (FitSliceToAll centres the view)
 
     def onPlayRotations(self, playing: bool) -> None:
         w = self.crossSectionsUi

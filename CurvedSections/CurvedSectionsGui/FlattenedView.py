@@ -96,6 +96,10 @@ class FlattenedViewMixin:
         sliceWidget = self._flattenedSliceWidget()
         if sliceWidget is not None:
             sliceWidget.sliceLogic().FitSliceToAll()
+            # FitSliceToAll also moves the view to the volume's centre (vtkMRMLSliceLogic::FitSliceToVolumes, Slicer
+            # 5.10): for a rotational series played in F, its middle rotation; back to the slider's.
+            if CrossSectionViews.isRotationSeries(self._sectionShownInViewF()):
+                self.onRotationChanged(self.crossSectionsUi.rotationSliderWidget.value)
 
     def _hideInFlattenedView(self, nodes) -> None:
         """Patient-space nodes would be drawn at meaningless places on the flattened image."""
