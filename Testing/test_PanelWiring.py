@@ -271,7 +271,8 @@ def test_clicks_on_the_profile_come_from_the_plot_views_signal_connected_once():
     assert "if self._connectedPlotView is not plotView:" in connect
     assert "self._disconnectProfilePlot" in calls(panelMethods()["_connectProfilePlot"])
     disconnect = ast.unparse(panelMethods()["_disconnectProfilePlot"])
-    assert f"self._connectedPlotView.disconnect({signature}, self.onProfilePointSelected)" in disconnect
+    assert f"plotView.disconnect({signature}, self.onProfilePointSelected)" in disconnect
+    assert "plotView, self._connectedPlotView = (self._connectedPlotView, None)" in disconnect
     assert "self._disconnectProfilePlot" in calls(panelMethods()["cleanup"])  # a reloaded panel gets no click
     assert "CrossSectionViews.planeIndexOfSelection" in calls(panelMethods()["onProfilePointSelected"])
 

@@ -77,4 +77,7 @@ class BusyIndicator:
             self._cursorSet = False
         if self.dialog is not None:
             self.dialog.close()
+            # Its parent is the main window (slicer.util.createProgressDialog): deleted, not one more hidden child
+            # of it after each computation.
+            self.dialog.deleteLater()
         return False

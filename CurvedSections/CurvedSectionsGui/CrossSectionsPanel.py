@@ -336,10 +336,12 @@ class CrossSectionsPanelMixin:
 
     def _disconnectProfilePlot(self) -> None:
         """cleanup(): the plot view's clicks no longer reach this panel."""
-        if self._connectedPlotView is not None:
-            self._connectedPlotView.disconnect("dataSelected(vtkStringArray*, vtkCollection*)",
-                                               self.onProfilePointSelected)
-            self._connectedPlotView = None
+        plotView, self._connectedPlotView = self._connectedPlotView, None
+        if plotView is not None:
+            try:
+                plotView.disconnect("dataSelected(vtkStringArray*, vtkCollection*)", self.onProfilePointSelected)
+            except (RuntimeError, ValueError):  # PythonQt: the view was deleted already (its connection with it)
+                logging.debug("The plot view of the lumen profile was deleted before its clicks were disconnected")
 
     def onProfilePointSelected(self, plotSeriesIds, selectionCollection) -> None:
         """A click on the profile: the plane of the point's table row (qMRMLPlotView's dataSelected gives the
