@@ -113,7 +113,8 @@ coordinates, lines and curves their length in the image and along the surface.</
 the lumen from a segment or an intensity threshold). <b>Compute cross-sections</b> shows the current plane in
 3D, the straightened volume across (view X) and along the curve (view L) and the lumen profile in a plot view;
 the <b>Plane</b> slider, or a click on the profile, chooses the plane. <b>Compute rotations</b> makes N ruled
-sections over 180 degrees; <b>Play</b> shows them one after the other in view F.</li>
+sections over 180 degrees; <b>Play</b> shows them one after the other in view F, where a click maps to the 3D
+point of the rotation shown.</li>
 </ol>
 <p>Computations that take over half a second show a progress dialog with Cancel; clicks and changes made
 meanwhile are not lost: they are computed when the computation ends.</p>
