@@ -135,3 +135,19 @@ def test_crosshair_set_in_view_needs_that_view_and_its_cursor_point(views):
     assert not crosshairSetInView(crosshairNode, None)
     crosshairNode.SetCursorPositionInvalid()
     assert not crosshairSetInView(crosshairNode, flattened)
+
+
+def test_the_crosshair_set_in_a_view_of_the_straightened_volume_is_not_taken_for_a_patient_point(views):
+    """Views X and L show the straightened volume in its own frame: Shift + move there is no patient point."""
+    scene, crosshairNode, flattened, red, interactor, interactionNode, recorder, link = views
+    across = aSliceView(scene, "CurvedSectionsStraightened")
+    link.start(crosshairNode, flattened, interactor, interactionNode, [across, None])
+    shiftMoveIn(crosshairNode, across, 200, 100)
+    assert recorder.crosshairMoves == []
+    shiftMoveIn(crosshairNode, red, 200, 100)  # a patient view: reported, a patient point
+    assert len(recorder.crosshairMoves) == 1 and not recorder.crosshairMoves[0][1]
+    np.testing.assert_allclose(recorder.crosshairMoves[0][0], WidgetSupport.displayToWorld(red, 200, 100))
+    link.stop()
+    link.start(crosshairNode, flattened, interactor, interactionNode)  # without them: reported as before
+    shiftMoveIn(crosshairNode, across, 220, 100)
+    assert len(recorder.crosshairMoves) == 2

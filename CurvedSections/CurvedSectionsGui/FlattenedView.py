@@ -122,8 +122,10 @@ class FlattenedViewMixin:
             return
         sliceWidget = self._flattenedSliceWidget()
         interactor = sliceWidget.sliceView().interactor() if sliceWidget is not None else None
+        straightenedViews = [WidgetSupport.sliceNodeByName(slicer.mrmlScene, name) for name in
+                             (CrossSectionViews.CROSS_SECTION_VIEW_NAME, CrossSectionViews.ALONG_VIEW_NAME)]
         self._flattenedViewLink.start(self._crosshairNode(), self._flattenedSliceNode(), interactor,
-                                      slicer.app.applicationLogic().GetInteractionNode())
+                                      slicer.app.applicationLogic().GetInteractionNode(), straightenedViews)
 
     def _stopFlattenedViewLink(self) -> None:
         """No click in F moves the patient views, and no crosshair move is followed, until the next start."""

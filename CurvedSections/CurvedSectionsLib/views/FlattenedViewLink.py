@@ -9,7 +9,8 @@ so that it runs (and is tested) without the Slicer application.
   cursor to that very view and point (vtkMRMLSliceViewInteractorStyle: SetCursorPositionXYZ on a mouse move).
   The frame is decided when the crosshair changes, from where the change came: from F when the crosshair
   is at F's cursor point (to within CROSSHAIR_MATCH_MM); from the patient's frame otherwise (another view,
-  the 3D view, a script). Where the mouse is later, when the front end gets to it, does not matter.
+  the 3D view, a script). Where the mouse is later, when the front end gets to it, does not matter. Set in a
+  view of another frame (the straightened volume's views X and L), it is not reported.
 
 The front end starts the link when its panel is shown and stops it when the panel is hidden: while another
 module is shown, clicks in F no longer move the patient views.
@@ -61,16 +62,21 @@ class FlattenedViewLink:
         self._interactorTags = []
         self._interactionNode = None
         self._sliceNode = None
+        self._otherFrameSliceNodes = []
         self._pressPosition = None
         self._ownChanges = 0
         self._lastCrosshair_RAS = None
         self.active = False
 
-    def start(self, crosshairNode, sliceNode=None, interactor=None, interactionNode=None) -> None:
+    def start(self, crosshairNode, sliceNode=None, interactor=None, interactionNode=None,
+              otherFrameSliceNodes=()) -> None:
         """Observes the crosshair, and the interactor of F (None while F is not shown). Called again when F's
-        view appears or changes (a layout change): observes the new ones, once."""
+        view appears or changes (a layout change): observes the new ones, once. otherFrameSliceNodes: slice views
+        in a frame that is neither F's nor the patient's (views X and L of the straightened volume): the crosshair
+        set there is not reported (its point is no patient point)."""
         self.active = True
         self._sliceNode = sliceNode
+        self._otherFrameSliceNodes = [node for node in otherFrameSliceNodes if node is not None]
         self._interactionNode = interactionNode
         if crosshairNode is not self._crosshairNode:
             self._removeCrosshairObserver()
@@ -93,6 +99,7 @@ class FlattenedViewLink:
         self._removeCrosshairObserver()
         self._removeInteractorObservers()
         self._sliceNode = None
+        self._otherFrameSliceNodes = []
         self._interactionNode = None
 
     @property
@@ -127,6 +134,8 @@ class FlattenedViewLink:
         if self._ownChanges or point == self._lastCrosshair_RAS:
             return  # the module's own jump, or another property of the crosshair (its mode, its thickness)
         self._lastCrosshair_RAS = point
+        if any(crosshairSetInView(crosshairNode, node) for node in self._otherFrameSliceNodes):
+            return  # set in view X or L: a point of the straightened volume's own frame
         self._onCrosshairMoved(np.array(point), crosshairSetInView(crosshairNode, self._sliceNode))
 
     def _onPress(self, interactor, event) -> None:
