@@ -379,6 +379,7 @@ class CrossSectionsPanelMixin:
             return
         angle = CrossSectionViews.showRotation(sliceNode, node, int(round(value)))
         self.crossSectionsUi.rotationLabel.text = _("Rotation {angle:.1f} degrees").format(angle=angle)
+        self._measurementTimer.start()  # measurements are made on the flattened section, not on a rotation
 
     def _showRotationsInViewF(self) -> None:
         """The module's layout, its view F showing the current rotation of the series, fitted."""

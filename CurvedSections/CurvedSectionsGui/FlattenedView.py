@@ -89,6 +89,7 @@ class FlattenedViewMixin:
         distortionOverlay = WidgetSupport.updateDistortionOverlay(slicer.mrmlScene, p.outputDistortionMap, measure)
         WidgetSupport.showInFlattenedView(sliceNode, p.outputFlattenedVolume, overlay,
                                           foregroundVolumeNode=distortionOverlay)
+        self._measurementTimer.start()  # F may have shown the rotational series: the measurement is read again
         if fit:
             self.fitFlattenedView()
 

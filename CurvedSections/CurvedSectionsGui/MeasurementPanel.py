@@ -51,12 +51,21 @@ class MeasurementPanelMixin:
         if markupsNode is None or flattened is None:
             self.ui.measurementResultLabel.text = ""
             return
+        if self._sectionShownInViewF() is not flattened:
+            self.ui.measurementResultLabel.text = self._rotationsShownText()
+            return
         try:
             reading = WidgetSupport.readMarkupsOnFlattened(flattened, markupsNode)
         except CurvedSectionsError as error:
             self.ui.measurementResultLabel.text = str(error)
             return
         self.ui.measurementResultLabel.text = self._measurementText(reading)
+
+    @staticmethod
+    def _rotationsShownText() -> str:
+        """Measurements read the flattened section: not one of the rotations view F plays meanwhile."""
+        return _("View F shows the rotational series: measurements are made on the flattened section. Click Show "
+                 "layout to show it in view F again.")
 
     @staticmethod
     def _measurementText(reading) -> str:
@@ -88,6 +97,9 @@ class MeasurementPanelMixin:
         p = self._parameterNode
         markupsNode = self.ui.measurementMarkupsSelector.currentNode()
         if p is None or p.outputFlattenedVolume is None or markupsNode is None:
+            return
+        if self._sectionShownInViewF() is not p.outputFlattenedVolume:
+            self._showStatus(self._rotationsShownText(), error=True)
             return
         try:
             patientNode = Measurement.mapMarkupsToPatient(slicer.mrmlScene, p.outputFlattenedVolume, markupsNode)
