@@ -277,6 +277,11 @@ def test_a_rotation_series_holds_each_ruled_section_on_one_canvas_with_the_curve
         np.testing.assert_array_equal(series.image[index, start:start + rows, :columns], section.image)
         np.testing.assert_array_equal(series.insideMask[index, start:start + rows, :columns], section.insideMask)
         assert not series.insideMask[index, :start].any() and not series.insideMask[index, start + rows:].any()
+        # Each pixel of each rotation maps back to its 3D point: that section's own mapping, NaN off it.
+        np.testing.assert_allclose(series.mapping_RAS[index, start:start + rows, :columns], section.mapping_RAS,
+                                   atol=1e-4, equal_nan=True)
+        assert np.isnan(series.mapping_RAS[index, :start]).all()
+        assert np.isnan(series.mapping_RAS[index, :, columns:]).all()
     with pytest.raises(CurvedSectionsError, match="number of rotations"):
         logic.computeRotationSeries(volume, curve, parameters, 0)
 

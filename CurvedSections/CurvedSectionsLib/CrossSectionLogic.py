@@ -299,7 +299,7 @@ class CrossSectionLogic(SectionLogic):
                 outputs = result.outputs
                 firstRow = int(round(result.grid.firstRowOffsetMm / result.grid.stepMm))
                 sections.append((result.image, result.insideMask, firstRow,
-                                 np.asarray(result.mapping_RAS, dtype=np.float32)))  # a copy: the cache may reuse it
+                                 np.array(result.mapping_RAS, dtype=np.float32)))  # a copy: the cache may reuse it
         finally:
             for field in dataclasses.fields(outputs):
                 node = getattr(outputs, field.name)
