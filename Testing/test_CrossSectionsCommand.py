@@ -15,6 +15,7 @@ from CurvedSectionsLib.cli.Cli import EXIT_BAD_INPUT, main
 from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic, CrossSectionParameters
 from CurvedSectionsLib.files import FileIO
 from CurvedSectionsLib.files.CrossSectionOutputs import CSV_COLUMNS, crossSectionFileNames
+from CurvedSectionsLib.files.Outputs import sectionFileNames
 from CurvedSectionsLib.geometry.Lumen import LUMEN_COLUMNS
 from CurvedSectionsLib.Logic import RuledSectionParameters
 from CurvedSectionsLib.mrml.MrmlAdapters import addCurve, createScene
@@ -162,6 +163,77 @@ def test_ruled_rotations_writes_one_ruled_section_per_slice(tube_files, tmp_path
     assert np.all(centreRow > 290)
 
 
+def test_ruled_rotations_mapping_gives_each_pixel_the_point_of_its_own_rotations_section(tube_files, tmp_path):
+    """rotations-mapping.nrrd: slice k holds, in LPS, the 3D point of every pixel of rotation k, the point of the
+    ruled section computed on its own at that rotation, NaN off it, on rotations.nrrd's grid. A bent curve, so that
+    the rotations' sections start on different rows of the canvas."""
+    scene = createScene()
+    angles = np.linspace(0.0, np.pi / 2, 20)
+    arc_RAS = np.stack((10 * np.cos(angles) - 5, 10 * np.sin(angles) - 5, 3 * angles), axis=1)
+    FileIO.writeCurve(str(tmp_path / "arc.mrk.json"), addCurve(scene, arc_RAS, "arc"), "LPS")
+    out = tmp_path / "ruled"
+    assert runCli("ruled", "--volume", tube_files / "tube.nii.gz", "--curve", tmp_path / "arc.mrk.json",
+                  "--half-width", 6, "--rotation", 30, "--rotations", 4, "--out", out) == 0
+    assert sorted(os.listdir(out)) == sorted(sectionFileNames("ruled", rotations=True))
+    report = json.loads((out / "report.json").read_text())
+    assert report["rotationSeries"]["mappingFile"] == "rotations-mapping.nrrd"
+    assert report["rotationSeries"]["rotationsDeg"] == pytest.approx([30, 75, 120, 165])
+    assert report["computedFrom"]["options"]["rotations"] == 4
+    series, mapping = sitk.ReadImage(str(out / "rotations.nrrd")), sitk.ReadImage(str(out / "rotations-mapping.nrrd"))
+    assert mapping.GetNumberOfComponentsPerPixel() == 3 and mapping.GetSize() == series.GetSize()
+    for geometry in ("GetOrigin", "GetSpacing", "GetDirection"):
+        assert getattr(mapping, geometry)() == getattr(series, geometry)()
+    mapping_LPS = sitk.GetArrayFromImage(mapping)  # (rotations, rows, columns, 3)
+    volume = FileIO.readVolume(scene, str(tube_files / "tube.nii.gz"))
+    curve = FileIO.readCurve(scene, str(tmp_path / "arc.mrk.json"))
+    logic = CrossSectionLogic(scene)
+    firstRows, offPixels = set(), 0
+    for index, rotationDeg in enumerate(report["rotationSeries"]["rotationsDeg"]):
+        section = logic.computeRuledSection(volume, curve, RuledSectionParameters(halfWidthMm=6,
+                                                                                    rotationDeg=rotationDeg))
+        rows, columns = section.image.shape
+        # where the section's pixel (0, 0) is in the file: its point of the flattened frame, in LPS, to a file index
+        corner_RAS = section.imageIjkToRas @ [0.0, 0.0, 0.0, 1.0]
+        column, row, _ = mapping.TransformPhysicalPointToContinuousIndex((-corner_RAS[0], -corner_RAS[1], 0.0))
+        column, row = int(round(column)), int(round(row))
+        assert (column, row) == pytest.approx(mapping.TransformPhysicalPointToContinuousIndex(
+            (-corner_RAS[0], -corner_RAS[1], 0.0))[:2], abs=1e-6)
+        firstRows.add(row)
+        block = mapping_LPS[index, row:row + rows, column:column + columns]
+        assert block.shape == (rows, columns, 3)
+        own_LPS = section.mapping_RAS * [-1.0, -1.0, 1.0]  # NaN off its surface
+        assert np.isfinite(own_LPS).all(axis=-1).mean() > 0.5
+        np.testing.assert_allclose(block, own_LPS, atol=1e-3, equal_nan=True)
+        off = np.ones(mapping_LPS.shape[1:3], bool)
+        off[row:row + rows, column:column + columns] = False
+        assert np.isnan(mapping_LPS[index][off]).all()  # the fill of mapping.nrrd off the surface
+        offPixels += int(off.sum())
+    assert len(firstRows) > 1 and offPixels > 0  # the sections start on different rows: some pixels are off them
+
+
+def test_ruled_rotations_files_are_never_overwritten_silently_and_go_with_overwrite(tube_files, tmp_path, capsys):
+    common = ("ruled", "--volume", tube_files / "tube.nii.gz", "--curve", tube_files / "centreline.mrk.json",
+              "--half-width", 4, "--step", 2)
+    out = tmp_path / "ruled"
+    out.mkdir()
+    (out / "rotations-mapping.nrrd").write_bytes(b"a former run's")
+    assert runCli(*common, "--rotations", 2, "--out", out) == EXIT_BAD_INPUT
+    error = capsys.readouterr().err
+    assert "rotations-mapping.nrrd" in error and "--overwrite" in error and len(error.strip().splitlines()) == 1
+    assert os.listdir(out) == ["rotations-mapping.nrrd"]
+    assert (out / "rotations-mapping.nrrd").read_bytes() == b"a former run's"
+    assert runCli(*common, "--rotations", 2, "--out", out, "--overwrite") == 0
+    assert sitk.ReadImage(str(out / "rotations-mapping.nrrd")).GetSize()[2] == 2
+    # Without --rotations, --overwrite leaves the folder with this run's files only: the series and its mapping go.
+    assert runCli(*common, "--out", out, "--overwrite") == 0
+    assert sorted(os.listdir(out)) == sorted(sectionFileNames("ruled"))
+    # A failure leaves nothing behind.
+    fresh = tmp_path / "fresh"
+    assert runCli(*common, "--rotations", 0, "--out", fresh) == EXIT_BAD_INPUT
+    assert "number of rotations" in capsys.readouterr().err
+    assert not fresh.exists()
+
+
 def test_batch_cross_sections_cases_report_the_smallest_and_largest_area(tube_files, tmp_path):
     manifest = tmp_path / "cases.csv"
     volume, curve, labels = tube_files / "tube.nii.gz", tube_files / "centreline.mrk.json", tube_files / "lumen.nii.gz"
@@ -185,10 +257,21 @@ def test_batch_cross_sections_cases_report_the_smallest_and_largest_area(tube_fi
         assert float(row["maxAreaArcLengthMm"]) == pytest.approx(arcLengths[np.argmax(areas)])
     assert summary["r1"]["status"] == "ok" and summary["r1"]["minAreaMm2"] == ""
     assert sitk.ReadImage(str(out / "r1" / "rotations.nrrd")).GetSize()[2] == 3
-    # --resume finds every case complete (rotations.nrrd and the profile counted) and runs none again.
+    mapping = sitk.ReadImage(str(out / "r1" / "rotations-mapping.nrrd"))
+    assert mapping.GetSize()[2] == 3 and mapping.GetNumberOfComponentsPerPixel() == 3
+    assert json.loads((out / "r1" / "report.json").read_text())["computedFrom"]["options"]["rotations"] == 3
+    # --resume finds every case complete (rotations.nrrd, its mapping and the profile counted) and runs none again.
     assert runCli("batch", "--manifest", manifest, "--out", out, "--jobs", 1, "--quiet", "--resume") == 1
     assert {row["case"]: row["status"] for row in Batch.readSummary(str(out))} == {
         "t1": "skipped", "t2": "skipped", "r1": "skipped", "bad": "failed"}
+    # A case folder without the series' mapping is not complete: --resume (with --overwrite) computes it again.
+    os.remove(out / "r1" / "rotations-mapping.nrrd")
+    assert runCli("batch", "--manifest", manifest, "--out", out, "--jobs", 1, "--quiet", "--resume") == 1
+    assert {row["case"]: row["status"] for row in Batch.readSummary(str(out))}["r1"] == "failed"
+    assert runCli("batch", "--manifest", manifest, "--out", out, "--jobs", 1, "--quiet", "--resume", "--overwrite") == 1
+    assert {row["case"]: row["status"] for row in Batch.readSummary(str(out))} == {
+        "t1": "skipped", "t2": "skipped", "r1": "ok", "bad": "failed"}
+    assert (out / "r1" / "rotations-mapping.nrrd").exists()
 
 
 def test_the_logic_gives_the_command_lines_numbers(tube_files):

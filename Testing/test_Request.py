@@ -50,7 +50,7 @@ def test_the_command_line_options_are_the_request_parameters(command):
             assert action.type is spec.kind, spec.option
             assert f"from {spec.minimum:g} to {spec.maximum:g}" in action.help, spec.option
     # every other option of a section command is an input or output, not a parameter (ruled --rotations N asks for
-    # one more output file, rotations.nrrd)
+    # two more output files, rotations.nrrd and rotations-mapping.nrrd)
     others = set(byOption) - {spec.option for spec in specs} - {"help"}
     assert others == {"config", "volume", "curve", "series-uid", "curve-coordinates", "scene", "labelmap", "out",
                       "overwrite", "curve-from-segmentation"} | ({"rotations"} if command == "ruled" else set())

@@ -182,8 +182,8 @@ def expectedFiles(case: BatchCase) -> tuple:
 
     if case.command == CrossSectionsCommand.COMMAND:
         return CrossSectionsCommand.fileNames(argparse.Namespace(**case.arguments))
-    rotations = ("rotations.nrrd",) if case.arguments.get("rotations") is not None else ()
-    return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"]) + rotations
+    return sectionFileNames(case.command, case.arguments["format"], case.arguments["scene"],
+                            case.arguments.get("rotations") is not None)
 
 
 # --- One case, in a worker ------------------------------------------------------------------------

@@ -4,7 +4,8 @@ straightened volume, with lumen measures) and of rotational series of ruled sect
   curved-sections cross-sections --volume FILE --curve FILE [--spacing MM] [--size MM] [--step MM]
         [--interpolation nearest|linear|cubic] [--segmentation FILE[:LABEL] | --lumen-threshold HU] --out DIR
         [--config FILE] [--series-uid UID] [--curve-coordinates LPS|RAS] [--overwrite]
-  curved-sections ruled ... --rotations N      (adds rotations.nrrd: N ruled sections over 180 degrees)
+  curved-sections ruled ... --rotations N      (adds rotations.nrrd: N ruled sections over 180 degrees, and
+                                               rotations-mapping.nrrd: the LPS point of each of their pixels)
 
 Options builds its parser (CrossSectionsOptions) and resolves its options as a section command's, and
 Run.runSection hands it to runCrossSections. Only argparse is imported here at first: --help stays fast.
@@ -113,10 +114,13 @@ def run(arguments, sourceState: dict | None = None) -> dict:
 
 
 def addRotationSeries(scene, volumeNode, curveNode, parameters, count: int, extra: dict, extraWriters: dict) -> None:
-    """ruled --rotations N: computes the series, adds rotations.nrrd to the writers and its rotations to the report."""
+    """ruled --rotations N: computes the series, adds rotations.nrrd and rotations-mapping.nrrd to the writers and its
+    rotations to the report."""
     from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic
-    from CurvedSectionsLib.files.CrossSectionOutputs import ROTATIONS_FILE, rotationsReport, rotationsWriter
+    from CurvedSectionsLib.files.CrossSectionOutputs import (ROTATIONS_FILE, ROTATIONS_MAPPING_FILE,
+                                                             rotationsMappingWriter, rotationsReport, rotationsWriter)
 
     series = CrossSectionLogic(scene).computeRotationSeries(volumeNode, curveNode, parameters, count)
     extraWriters[ROTATIONS_FILE] = rotationsWriter(series)
+    extraWriters[ROTATIONS_MAPPING_FILE] = rotationsMappingWriter(series)
     extra["rotationSeries"] = rotationsReport(series)

@@ -43,4 +43,5 @@ def addRotationsArgument(ruledParser: argparse.ArgumentParser) -> None:
     """ruled --rotations N (kept apart from the ruled options, which Cli.py defines)."""
     ruledParser.add_argument("--rotations", type=int, metavar="N",
                              help="also write rotations.nrrd: N ruled sections at rotations spread over 180 degrees "
-                                  "from --rotation, one per slice, all the same size")
+                                  "from --rotation, one per slice, all the same size, and rotations-mapping.nrrd: "
+                                  "the LPS point of each of their pixels")

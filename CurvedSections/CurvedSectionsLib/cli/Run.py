@@ -211,7 +211,8 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings) -
     kind = Request.sectionType(command)
     writeFolder = writeFolder or arguments.out
     sources = inputPaths(arguments)
-    prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene),
+    withRotations = command == "ruled" and getattr(arguments, "rotations", None) is not None
+    prepareOutputFolder(writeFolder, sectionFileNames(command, arguments.format, arguments.scene, withRotations),
                         overwrite=arguments.overwrite, inputs=sources)  # fail before the work
     parameters = Options.sectionParameters(command, arguments)
     sourceState = computedFrom(command, arguments)  # before the files are read: a change meanwhile is seen later
@@ -233,7 +234,7 @@ def _runSection(command: str, arguments, writeFolder, logged: LibraryWarnings) -
     extra = {"inputs": inputs, "options": Options.optionValues(command, arguments), "configFile": arguments.config,
              "warnings": warnings, "computedFrom": sourceState}
     extraWriters = {}
-    if command == "ruled" and getattr(arguments, "rotations", None) is not None:  # rotations.nrrd
+    if withRotations:  # rotations.nrrd, rotations-mapping.nrrd
         CrossSectionsCommand.addRotationSeries(scene, volumeNode, curveNodes[0], parameters, arguments.rotations, extra,
                                                extraWriters)
     if arguments.scene:

@@ -4,6 +4,8 @@ in place, nothing replaced without overwrite, nothing left on failure).
 
 DIR receives cross-sections.nrrd (one plane per slice, spacing along the curve in k), cross-sections.csv (one row a
 plane), mapping.nrrd (the LPS point of every voxel), report.json, and with lumen measures lumen-profile.png.
+ruled --rotations N adds rotations.nrrd (one rotation per slice) and rotations-mapping.nrrd (the LPS point of every
+pixel of every rotation, NaN off its section) to the ruled section's files.
 """
 
 from __future__ import annotations
@@ -15,12 +17,12 @@ import numpy as np
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.files import FileIO
-from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, _writeFolder, _writeJson, sectionReport
+from CurvedSectionsLib.files.Outputs import RAS_TO_LPS, ROTATION_SERIES_FILES, _writeFolder, _writeJson, sectionReport
 from CurvedSectionsLib.geometry.Lumen import LUMEN_COLUMNS
 
 CROSS_SECTION_FILES = ("cross-sections.nrrd", "cross-sections.csv", "mapping.nrrd", "report.json")
 PROFILE_FILE = "lumen-profile.png"
-ROTATIONS_FILE = "rotations.nrrd"
+ROTATIONS_FILE, ROTATIONS_MAPPING_FILE = ROTATION_SERIES_FILES  # rotations.nrrd, rotations-mapping.nrrd
 CSV_COLUMNS = ("index", "arcLengthMm", "centerL", "centerP", "centerS", "tangentL", "tangentP", "tangentS")
 
 
@@ -97,7 +99,18 @@ def rotationsWriter(series):
     return lambda path: FileIO.writeImage(path, series.image, series.imageIjkToRas)
 
 
+def rotationsMappingWriter(series):
+    """A writer(path) of rotations-mapping.nrrd: 3 components per pixel, the LPS point of each pixel of each rotation
+    (NaN off that rotation's section, as mapping.nrrd off the surface), slice k rotation k, rotations.nrrd's grid."""
+    if series.mapping_RAS is None:
+        raise CurvedSectionsError("this rotational series has no mapping: compute it again")
+    lps = np.asarray(RAS_TO_LPS, dtype=series.mapping_RAS.dtype)
+    return lambda path: FileIO.writeImage(path, series.mapping_RAS * lps, series.imageIjkToRas, isVector=True)
+
+
 def rotationsReport(series) -> dict:
+    """report.json's rotationSeries: its files, the rotation of each slice, the canvas's size and first row."""
     rotations, rows, columns = series.image.shape
-    return {"file": ROTATIONS_FILE, "rotationsDeg": [float(value) for value in series.rotationsDeg],
+    return {"file": ROTATIONS_FILE, "mappingFile": ROTATIONS_MAPPING_FILE,
+            "rotationsDeg": [float(value) for value in series.rotationsDeg],
             "imageSize": [columns, rows, rotations], "firstRowOffsetMm": series.firstRowOffsetMm}

@@ -1,7 +1,8 @@
 """Writing a computed section to a folder: the files contract of the command line.
 
 DIR receives flattened.nrrd, mapping.nrrd, mask.nrrd, surface.vtk, preview.png and report.json (and for
-free-form sections grid.nrrd, distortion.nrrd and distortion-overlay.png).
+free-form sections grid.nrrd, distortion.nrrd and distortion-overlay.png; for ruled --rotations N
+rotations.nrrd and rotations-mapping.nrrd, written by CrossSectionOutputs).
 Everything is written into a temporary folder inside DIR first and moved in place at the end, so
 an interrupted run leaves no half-written file under a final name; existing outputs are only
 replaced when the caller says so.
@@ -24,6 +25,9 @@ from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.Request import IMAGE_FORMATS, SECTION_TYPES  # one description of the choices
 
 SECTION_FILES = ("flattened.nrrd", "mapping.nrrd", "mask.nrrd", "surface.vtk", "preview.png", "report.json")
+# ruled --rotations N: the series (one ruled section per slice) and its mapping (the LPS point of every pixel), NRRD
+# in either image format (NIfTI readers would read the mapping's NaN as 0)
+ROTATION_SERIES_FILES = ("rotations.nrrd", "rotations-mapping.nrrd")
 
 RAS_TO_LPS = np.array([-1.0, -1.0, 1.0])
 
@@ -192,13 +196,17 @@ def _imageFileName(name: str, imageFormat: str) -> str:
     return name[:-len(".nrrd")] + "." + imageFormat if name.endswith(".nrrd") else name
 
 
-def sectionFileNames(sectionType: str = "ruled", imageFormat: str = "nrrd", scene: bool = False) -> tuple:
-    """The files writeSectionFolder writes for a section type, image format and with or without scene.mrb."""
+def sectionFileNames(sectionType: str = "ruled", imageFormat: str = "nrrd", scene: bool = False,
+                     rotations: bool = False) -> tuple:
+    """The files writeSectionFolder writes for a section type, image format, with or without scene.mrb and (ruled)
+    with or without a rotational series (ROTATION_SERIES_FILES, its extraWriters)."""
     names = FREEFORM_FILES if sectionType == "freeform" else SECTION_FILES
     names = tuple(_imageFileName(name, imageFormat) for name in names)
-    return names + ((SCENE_FILE,) if scene else ())
+    series = ROTATION_SERIES_FILES if rotations and sectionType == "ruled" else ()
+    return names + series + ((SCENE_FILE,) if scene else ())
 
 
-# Every file a section folder may hold: those of either section type, in either image format, with scene.mrb.
+# Every file a section folder may hold: those of either section type, in either image format, with scene.mrb and
+# a rotational series.
 ALL_SECTION_FILES = tuple(dict.fromkeys(name for sectionType in SECTION_TYPES for imageFormat in IMAGE_FORMATS
-                                        for name in sectionFileNames(sectionType, imageFormat, True)))
+                                        for name in sectionFileNames(sectionType, imageFormat, True, True)))
