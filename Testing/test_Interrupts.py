@@ -120,3 +120,29 @@ def test_a_run_stopped_mid_way_by_a_signal_ends_at_once_and_leaves_nothing_behin
         assert "interrupted" in statuses
     else:
         assert not out.exists(), sorted(os.listdir(out))
+
+
+@pytest.mark.skipif(not hasattr(signal, "setitimer"), reason="the interrupt is raised again from SIGALRM")
+def test_a_signal_during_an_import_interrupts_once_the_import_has_ended(tmp_path, monkeypatch):
+    """Raised inside an import, the interrupt would stop a module's initialisation half-way (VTK's C extensions then
+    crash the process with a segmentation fault: the library imports some modules on first use): it comes once the
+    import has ended, with the module whole."""
+    from CurvedSectionsLib.cli import Run
+
+    (tmp_path / "slowModuleForInterrupt.py").write_text(
+        "import os, signal, time\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "deadline = time.monotonic() + 0.3\n"
+        "while time.monotonic() < deadline:\n"
+        "    pass\n"
+        "initialised = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    imported = None
+    with pytest.raises(Run.Interrupted) as raised:
+        with Run.stopSignalsInterrupt():
+            import slowModuleForInterrupt as imported  # noqa: F401 (the signal comes during its import)
+            time.sleep(2.0)  # the interrupt is raised here, a retry (50 ms) after the import ended
+    assert raised.value.exitCode == 128 + signal.SIGINT
+    assert imported is not None and imported.initialised
+    assert sys.modules["slowModuleForInterrupt"].initialised
+    del sys.modules["slowModuleForInterrupt"]

@@ -53,14 +53,18 @@ _STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "S
 
 
 _COMPILER_FOLDERS = (f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
+_IMPORT_MACHINERY = "<frozen importlib"
 _RETRY_SECONDS = 0.05
 
 
-def _insideCompiler(frame) -> bool:
-    """The signal came while numba compiles or loads a kernel (its Python frames on the stack, or llvmlite's
-    callbacks): an exception raised there is lost in a ctypes callback or leaves numba's type registry broken."""
+def _unsafeToInterrupt(frame) -> bool:
+    """The signal came where an exception must not be raised: while numba compiles or loads a kernel (its Python
+    frames on the stack, or llvmlite's callbacks: the exception is lost in a ctypes callback or leaves numba's type
+    registry broken), or inside an import (a C extension's initialisation interrupted half-way, VTK's for one, makes
+    the process crash with a segmentation fault; the library imports some modules on first use)."""
     while frame is not None:
-        if any(folder in frame.f_code.co_filename for folder in _COMPILER_FOLDERS):
+        fileName = frame.f_code.co_filename
+        if fileName.startswith(_IMPORT_MACHINERY) or any(folder in fileName for folder in _COMPILER_FOLDERS):
             return hasattr(signal, "setitimer")
         frame = frame.f_back
     return False
@@ -83,7 +87,7 @@ def stopSignalsInterrupt():
     def handler(signalNumber, frame):
         ignoreStopSignals()
         _received.append(signalNumber)
-        if _insideCompiler(frame):  # raised there, it would be swallowed or break numba's registries: a bit later
+        if _unsafeToInterrupt(frame):  # in the compiler or an import: raised a little later, once out of it
             signal.signal(signal.SIGALRM, retry)
             signal.setitimer(signal.ITIMER_REAL, _RETRY_SECONDS)
             return
