@@ -32,6 +32,7 @@ from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib import Phantom
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS
 from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, createScene
+import webViewerChecks
 from test_WebController import headlessFreeform, headlessRuled  # Testing/ is on the path (pytest's rootdir)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -538,10 +539,18 @@ def test_a_wheel_step_renders_only_the_views_it_changes(browser_run):
                      f"renders {step['rendered']}; "
                      f"images {step['imagesPerView']}\n")
     assert step["after"] != step["before"]
-    # The axial view and the 3D view (its plane moves) render at each step; the others at most once (the
-    # mouse's way into the axial view), where each of them rendered at every step before.
+    # The axial view renders, and the 3D view, which shows the axial plane (it moves there); the other slice views
+    # and the flattened view never (they rendered at every step, then once each: their second, still frame).
     assert step["rendered"]["Red"] >= 1 and step["rendered"]["ThreeD"] >= 1
-    assert all(step["rendered"][tag] <= 1 for tag in ("Green", "Yellow", "Flattened")), step["rendered"]
+    assert all(step["rendered"][tag] == 0 for tag in ("Green", "Yellow", "Flattened")), step["rendered"]
+
+
+def test_window_level_drag_latency_to_every_view(browser_run):
+    webViewerChecks.checkWindowLevelLatency(browser_run["steps"]["window-level-latency"])
+
+
+def test_a_line_on_the_ruled_image_measures_its_length_in_the_image_along_the_surface_and_in_3d(browser_run, phantom):
+    webViewerChecks.checkLineMeasurement(browser_run["steps"]["measure-line"], phantom, headlessRuled)
 
 
 def test_a_volume_and_a_segmentation_uploaded_from_the_page_replace_the_volume_and_show(browser_run, phantom):

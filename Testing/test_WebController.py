@@ -505,3 +505,39 @@ def test_the_web_command_refuses_a_bad_volume_in_one_line(tmp_path, content, mes
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in run.stderr
     assert "CurvedSections web:" not in run.stdout  # no server was started
 
+
+
+def _lineOnFlattened(scene, flattenedNode, pixels_IJ):
+    """A markups line placed on the flattened image at pixels (i, j), as the page's clicks place it."""
+    line = scene.AddNewNodeByClass("vtkMRMLMarkupsLineNode", "line")
+    for i, j in pixels_IJ:
+        line.AddControlPoint(*(mrml.ijkToRasMatrix(flattenedNode) @ [i, j, 0.0, 1.0])[:3])
+    return line
+
+
+def test_the_page_line_reads_both_lengths_and_says_where_a_free_form_image_keeps_them(a_controller, a_scene):
+    pytest.importorskip("trame_slicer")
+    from CurvedSectionsWeb.LineMeasurement import FREEFORM_NOTE, measurementText
+
+    a_controller.addCurve(axialCurve(11.0))
+    a_controller.schedule.run()
+    ruled = a_controller.currentOutputs().flattenedVolumeNode
+    columns, rows = ruled.GetImageData().GetDimensions()[:2]
+    across = _lineOnFlattened(a_scene, ruled, [[0.2 * columns, 0.3 * rows], [0.8 * columns, 0.7 * rows]])
+    reading = WidgetSupport.readMarkupsOnFlattened(ruled, across)
+    text, note = measurementText(reading)
+    assert abs(reading["surfaceLengthMm"] - reading["imageLengthMm"]) < 0.01 * reading["imageLengthMm"]
+    assert text.startswith(f"in the image {reading['imageLengthMm']:.1f} mm, along the surface "
+                           f"{reading['surfaceLengthMm']:.1f} mm") and note == ""
+    a_controller.addCurve(axialCurve(27.0))
+    a_controller.setParameters(sectionType="freeform")
+    a_controller.schedule.run()
+    freeform = a_controller.currentOutputs().flattenedVolumeNode
+    columns, rows = freeform.GetImageData().GetDimensions()[:2]
+    column = _lineOnFlattened(a_scene, freeform, [[columns // 2, 0.2 * rows], [columns // 2, 0.8 * rows]])
+    assert measurementText(WidgetSupport.readMarkupsOnFlattened(freeform, column))[1] == ""  # along the kept planes
+    across = _lineOnFlattened(a_scene, freeform, [[0.2 * columns, 0.5 * rows], [0.8 * columns, 0.5 * rows]])
+    reading = WidgetSupport.readMarkupsOnFlattened(freeform, across)
+    assert not reading["alongPreservedOrientation"] and measurementText(reading)[1] == FREEFORM_NOTE
+    incomplete = a_scene.AddNewNodeByClass("vtkMRMLMarkupsLineNode", "one end")
+    assert measurementText(WidgetSupport.readMarkupsOnFlattened(freeform, incomplete))[0].startswith("click")

@@ -23,8 +23,9 @@ from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsWeb import Overlays, Page, Probe, WindowLevel
+from CurvedSectionsWeb import Overlays, Page, Probe, Rendering, WindowLevel
 from CurvedSectionsWeb.Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
+from CurvedSectionsWeb.LineMeasurement import LineMeasurement
 from CurvedSectionsWeb.Tabs import TabOwnership
 from CurvedSectionsWeb.UploadControls import UploadControls
 from CurvedSectionsWeb.Controller import WARNING, Message, SectionController, _defaultSchedule
@@ -61,7 +62,8 @@ class CurvedSectionsWebApp(TrameApp):
         scene = self.slicerApp.scene
         viewManager = self.slicerApp.view_manager
         register_rca_factories(viewManager, self.server, slice_view_ui_f=Page.sliceViewGutter,
-                               three_d_view_ui_f=Page.threeDViewGutter)
+                               three_d_view_ui_f=Page.threeDViewGutter, target_fps=Rendering.FRAMES_PER_SECOND,
+                               blur_fps=Rendering.FRAMES_PER_SECOND)
         self.layoutManager = LayoutManager(scene, viewManager, self.server)
         self.layoutManager.register_layout(LAYOUT_ID, Page.pageLayout())
         self.layoutManager.set_layout(LAYOUT_ID)
@@ -82,6 +84,7 @@ class CurvedSectionsWebApp(TrameApp):
 
         self._initializeState()
         self.overlays = Overlays.ViewOverlays(self)
+        self.lineMeasurement = LineMeasurement(self)
         self.uploadControls = UploadControls(self)
         self.tabOwnership = TabOwnership(self)
         self.ui = Page.buildPage(self)
@@ -119,6 +122,7 @@ class CurvedSectionsWebApp(TrameApp):
         self.renderCounts = {}
         for view in list(self.sliceViews.values()) + [self.threeDView, self.flattenedView]:
             view.render_window().SetMultiSamples(RENDER_MULTISAMPLES)
+            Rendering.renderOnlyWhenAsked(view)
             self._countRenders(view.get_singleton_tag(), view)
         for view in self.sliceViews.values():
             view.set_background_volume_id(volumeId)
@@ -192,6 +196,8 @@ class CurvedSectionsWebApp(TrameApp):
     def _onFlattenedRelease(self, interactor, _event) -> None:
         pressed, self._pressPosition = self._pressPosition, None
         x, y = interactor.GetEventPosition()
+        if self.lineMeasurement.placing():
+            return  # the click places the line's end
         if pressed is None or max(abs(x - pressed[0]), abs(y - pressed[1])) > CLICK_TOLERANCE_PIXELS:
             return
         try:
@@ -410,6 +416,7 @@ class CurvedSectionsWebApp(TrameApp):
         status["renderCounts"] = dict(self.renderCounts)
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
+        status["lineMeasurement"] = self.lineMeasurement.reading()
         status["ownerTab"] = self.state.cs_ownerTab
         status["interactionModes"] = {
             "patient": self.slicerApp.scene.GetNodeByID("vtkMRMLInteractionNodeSingleton").GetCurrentInteractionMode(),
@@ -429,6 +436,7 @@ class CurvedSectionsWebApp(TrameApp):
                 surfaces[sectionType] = list(surface.GetDisplayNode().GetScalarRange())
         return {"window": window, "level": level, "text": self.state.cs_wlText, "flattened": flattened,
                 "changedEpochSeconds": self.windowLevelLink.lastChangeEpochSeconds,
+                "recentChangesEpochSeconds": list(self.windowLevelLink.recentChangesEpochSeconds),
                 "surfaceScalarRange": surfaces, "scalarRange": list(self.windowLevelLink.scalarRange()),
                 "flattenedScalarRange": flattenedRanges,
                 "rulerTypes": {tag: view.get_view_node().GetRulerType() for tag, view in

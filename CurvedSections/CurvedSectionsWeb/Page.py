@@ -15,6 +15,7 @@ from trame_slicer.views import Layout, LayoutDirection, ViewLayoutDefinition, Vi
 from CurvedSectionsLib import Request
 from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.views import WidgetSupport
+from CurvedSectionsWeb.LineMeasurement import LineMeasurement
 
 PATIENT_SLICE_VIEWS = ("Red", "Green", "Yellow")
 THREED_VIEW = "ThreeD"
@@ -125,6 +126,7 @@ def _flattenedNotes() -> None:
     with html.Div(v_if="cs_hasFlattened", classes="cs-overlay-text d-flex flex-column ga-1",
                   style="bottom: 4px; left: 44px; max-width: 60%; background: rgba(0, 0, 0, 0.55)"):
         html.Div("{{ cs_probe.text }}", v_if="cs_probe && cs_probe.view === 'Flattened'", id="cs-probe-Flattened")
+        LineMeasurement.buildViewNote()
         html.Div("ruler: true mm along the columns (the kept planes) and along the u0 row only",
                  v_if="cs_sectionShownType === 'freeform'", id="cs-ruler-note")
         html.Div("ruler: true mm in both directions", v_if="cs_sectionShownType === 'ruled'", id="cs-ruler-note-ruled")
@@ -236,6 +238,7 @@ def _panel(app) -> None:
                        hide_details=True, variant="outlined", id="cs-slab-mode", style="flex: 1")
             _numberField(_label("slabThicknessMm"), "cs_slabThicknessMm", "cs-slab-thickness", style="flex: 1",
                          disabled=("cs_slabMode === 'none'",))
+        app.lineMeasurement.buildUi()
 
 
 def _saveButton() -> None:

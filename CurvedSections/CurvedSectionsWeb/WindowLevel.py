@@ -11,6 +11,7 @@ the same display node.
 
 from __future__ import annotations
 
+import collections
 import logging
 import time
 
@@ -24,6 +25,8 @@ from vtkmodules.vtkCommonCore import vtkCommand
 PRESETS = {"ctAngio": ("CT angio", 600.0, 170.0), "bone": ("Bone", 1000.0, 400.0),
            "softTissue": ("Soft tissue", 350.0, 40.0), "lung": ("Lung", 1400.0, -500.0)}
 AUTO_PRESET = "auto"
+# The wall clock of this many last changes is kept (the status reports them: the browser test's latencies).
+RECENT_CHANGES = 200
 
 
 def presetItems() -> list[dict]:
@@ -52,6 +55,7 @@ class WindowLevelLink:
         self._lastCopied = None
         self.listeners: list = []
         self.lastChangeEpochSeconds = None  # wall clock of the last change copied to the views
+        self.recentChangesEpochSeconds = collections.deque(maxlen=RECENT_CHANGES)  # (the browser test times them)
         self._volumeDisplay, self._volumeTag = None, None
         self.setVolume(volumeNode)
 
@@ -136,6 +140,7 @@ class WindowLevelLink:
             return
         self._lastCopied = (window, level)
         self.lastChangeEpochSeconds = time.time()
+        self.recentChangesEpochSeconds.append(self.lastChangeEpochSeconds)
         for listener in list(self.listeners):
             try:
                 listener(window, level)

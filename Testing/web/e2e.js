@@ -14,6 +14,7 @@ const fs = require('fs');
 const os = require('os');
 const path = require('path');
 const { chromium } = require('playwright-core');
+const viewerSteps = require('./viewerSteps.js');
 
 function option(name, fallback) {
   const index = process.argv.indexOf(`--${name}`);
@@ -639,6 +640,9 @@ async function run() {
     return { turned: turned.parameters.rotationDeg, turnedLabel, home: home.parameters.rotationDeg,
              homeLabel: await label() };
   });
+
+  await viewerSteps.run({ page, step, getStatus, waitForStatus, rasToClient, flattenedPixelToRas, viewBox, sleep,
+                          artifacts });
 
   await step('layout-1366', async () => {
     await page.setViewportSize({ width: 1366, height: 768 });
