@@ -120,9 +120,10 @@ class CurvedSectionsWebApp(TrameApp):
         # trame-slicer asks for 8 samples per pixel; rendered in software (no GPU on a server, Mesa), that
         # makes every frame several times slower, and the frames are what the page waits for.
         self.renderCounts = {}
+        self.renderLane = Rendering.RenderLane()
         for view in list(self.sliceViews.values()) + [self.threeDView, self.flattenedView]:
             view.render_window().SetMultiSamples(RENDER_MULTISAMPLES)
-            Rendering.renderOnlyWhenAsked(view)
+            Rendering.renderOnlyWhenAsked(view, self.renderLane)
             self._countRenders(view.get_singleton_tag(), view)
         for view in self.sliceViews.values():
             view.set_background_volume_id(volumeId)
@@ -414,6 +415,7 @@ class CurvedSectionsWebApp(TrameApp):
         status["views"] = self.viewsStatus()
         status["windowLevel"] = self._windowLevelStatus()
         status["renderCounts"] = dict(self.renderCounts)
+        status["framesSentEpochSeconds"] = {tag: list(sent) for tag, sent in self.renderLane.sentEpochSeconds.items()}
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
         status["lineMeasurement"] = self.lineMeasurement.reading()

@@ -10,15 +10,27 @@ view renders only when something asked for it (a change, a resize).
 The views out of the mouse's focus stream at trame-slicer's "blur" rate (10 frames a second): a change waited up
 to 100 ms for their next frame period. They stream at the focused rate here (FRAMES_PER_SECOND both), which costs
 nothing when nothing changes: the scheduler renders only on request.
+
+One change (a window/level step) asks every view for a frame at once. trame-rca renders them one after another in
+one turn of the event loop and sends the pictures after the last: each view waited for all five renders, and the
+next mouse event for all of them. The views render in one lane here (RenderLane): one frame at a time, sent before
+the next view renders, the view under the mouse first; the event loop takes the next mouse event between frames.
 """
 
 from __future__ import annotations
 
+import asyncio
+import collections
 import logging
+import time
 
 # The frame rate of every view, focused or not (trame-slicer: target_fps, blur_fps). A change waits at most one
 # frame period for the view's next frame.
 FRAMES_PER_SECOND = 60.0
+# Turns of the event loop a frame leaves its picture's push and send before the next view renders.
+SEND_TURNS = 3
+# The wall clock of this many last frames of each view is kept (the status reports them: the browser test's figures).
+RECENT_FRAMES = 200
 
 
 class _BufferedWindow:
@@ -41,7 +53,96 @@ class _BufferedWindow:
         return self._last
 
 
-def renderOnlyWhenAsked(view) -> bool:
+class RenderLane:
+    """The views' frames, one at a time: the view under the mouse (focusedTag) first, the others in turn, the still
+    frames (a view's picture sent again at a better quality) last, unless their view changed meanwhile."""
+
+    def __init__(self):
+        self.focusedTag = None
+        self._busy = False
+        self._waiting: list = []  # (order, tag, still, scheduler, future)
+        self._order = 0
+        self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
+
+    def _priority(self, waiting) -> tuple:
+        order, tag, still, scheduler, _ = waiting
+        changed = scheduler._request_event.is_set()
+        return (2 if still and not changed else 0 if tag == self.focusedTag else 1), order
+
+    async def acquire(self, tag: str, scheduler, still: bool = False) -> None:
+        if not self._busy and not self._waiting:
+            self._busy = True
+            return
+        future = asyncio.get_running_loop().create_future()
+        self._order += 1
+        self._waiting.append((self._order, tag, still, scheduler, future))
+        try:
+            await future  # release() hands the lane over
+        except asyncio.CancelledError:
+            if future.done() and not future.cancelled():
+                self.release()
+            else:
+                self._waiting = [waiting for waiting in self._waiting if waiting[-1] is not future]
+            raise
+
+    def release(self) -> None:
+        self._waiting = [waiting for waiting in self._waiting if not waiting[-1].done()]
+        if not self._waiting:
+            self._busy = False
+            return
+        first = min(self._waiting, key=self._priority)
+        self._waiting.remove(first)
+        first[-1].set_result(None)
+
+
+async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
+    """trame-rca's RcaImageRenderScheduler._render, each frame in the lane and sent before the lane goes on: the
+    quick frame of a change, then the still one once nothing changed for five frame periods."""
+    interactive, still = scheduler._interactive_quality, scheduler._still_quality
+    while not scheduler._is_closing:
+        await scheduler._request_event.wait()
+        if scheduler._is_closing:
+            break
+        stillFrame = False
+        while not scheduler._is_closing:
+            await lane.acquire(tag, scheduler, stillFrame)
+            try:
+                stillFrame = stillFrame and not scheduler._request_event.is_set()
+                if not stillFrame:  # a change's frame: what asked for one until now is in it
+                    scheduler._request_event.clear()
+                    started = time.monotonic()
+                await _sendFrame(scheduler, still if stillFrame else interactive)
+                lane.sentEpochSeconds[tag].append(time.time())
+            finally:
+                lane.release()
+            if stillFrame or interactive == still:
+                await asyncio.sleep(max(0.0, scheduler._target_period_s - (time.monotonic() - started)))
+                break
+            stillFrame = await _nothingAskedFor(scheduler, started)
+
+
+async def _nothingAskedFor(scheduler, startedAt: float) -> bool:
+    """Nothing asked for a frame for the scheduler's still wait (trame-rca's _wait_for_still, which clears the
+    request first: one made while the frame was sent would be lost)."""
+    for period in range(1, scheduler._n_period_until_still_render + 1):
+        await asyncio.sleep(max(0.0, startedAt + period * scheduler._target_period_s - time.monotonic()))
+        if scheduler._request_event.is_set():
+            return False
+    return True
+
+
+async def _sendFrame(scheduler, quality: int) -> None:
+    """trame-rca's _render_frame, awaiting the picture's encoding, then the push task's sending it."""
+    pixels, columns, rows = scheduler._rca.img_cols_rows  # renders only when asked (_BufferedWindow)
+    future = asyncio.get_running_loop().run_in_executor(scheduler._encode_pool, scheduler._rca_encoder.encode,
+                                                        pixels, columns, rows, quality)
+    scheduler._push_queue.put_nowait(future)
+    await asyncio.wait([future])
+    for _ in range(SEND_TURNS):  # the push task hands the picture to the connection, which sends it
+        await asyncio.sleep(0)
+
+
+def renderOnlyWhenAsked(view, lane: RenderLane | None = None) -> bool:
     """The view's stream renders once per change (see the module's doc); False where the view does not stream
     through trame-rca's image scheduler (another trame-slicer version): it then renders as it did."""
     strategy = getattr(view, "_scheduled_render", None)
@@ -59,4 +160,12 @@ def renderOnlyWhenAsked(view) -> bool:
         buffered.renderRequested = True
         schedule(*args)
     scheduler.schedule_render = scheduleRender
+    if lane is not None and hasattr(scheduler, "_render_task") and hasattr(scheduler, "_wait_for_still"):
+        from trame.app import asynchronous
+
+        tag = view.get_singleton_tag()
+        scheduler._render_task.cancel()
+        scheduler._render_task = asynchronous.create_task(_renderInLane(scheduler, lane, tag))
+        for event in ("MouseMoveEvent", "LeftButtonPressEvent", "MouseWheelForwardEvent", "MouseWheelBackwardEvent"):
+            view.interactor().AddObserver(event, lambda *_: setattr(lane, "focusedTag", tag), 200.0)
     return True

@@ -24,16 +24,20 @@ async function observeImages(page) {
   }, VIEWS);
 }
 
-// For each move: the server's first window/level change after it, and each view's first image after that change.
-function latencies(moveTimes, changesMs, images) {
+// For each move: the server's first window/level change after it, each view's first image after that change in
+// the page, and the server's sending of each view's first frame after it.
+function latencies(moveTimes, changesMs, images, sentMs) {
   return moveTimes.map((movedAt) => {
     const changed = changesMs.find((time) => time >= movedAt);
     const perView = {};
+    const sent = {};
     for (const tag of VIEWS) {
       const shown = changed === undefined ? undefined : images[tag].find((time) => time >= changed);
       perView[tag] = shown === undefined ? null : shown - movedAt;
+      const frame = changed === undefined ? undefined : (sentMs[tag] || []).find((time) => time >= changed);
+      sent[tag] = frame === undefined ? null : frame - changed;
     }
-    return { serverMs: changed === undefined ? null : changed - movedAt, views: perView };
+    return { serverMs: changed === undefined ? null : changed - movedAt, views: perView, sentAfterChangeMs: sent };
   });
 }
 
@@ -68,7 +72,11 @@ async function windowLevelLatency({ page, getStatus, rasToClient, sleep }) {
   const status = await getStatus();
   const changesMs = status.windowLevel.recentChangesEpochSeconds.map((seconds) => 1000 * seconds);
   const images = await page.evaluate(() => window.csLatencyImages);
-  const steady = latencies(steadyTimes, changesMs, images);
+  const sentMs = {};
+  for (const [tag, times] of Object.entries(status.framesSentEpochSeconds || {})) {
+    sentMs[tag] = times.map((seconds) => 1000 * seconds);
+  }
+  const steady = latencies(steadyTimes, changesMs, images, sentMs);
   const lastChange = changesMs[changesMs.length - 1];
   const fastSettled = {};
   for (const tag of VIEWS) {
