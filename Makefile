@@ -36,10 +36,11 @@ bench: venv
 	$(BIN)/python tools/compareVmtkCenterline.py
 	$(BIN)/python tools/benchmarkCrossSections.py
 	$(BIN)/python tools/benchmarkFirstUse.py
-	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
-	@echo "chromium and playwright-core; skipped otherwise):"
+	@echo "Web: latency from a moved control point to the updated flattened image, and from a window/level drag to every"
+	@echo "view, in the page (needs make web-install, chromium and playwright-core; skipped otherwise):"
 	-$(BIN)/python -m pytest Testing/test_Web.py -q -s -p no:cacheprovider \
-	  -k test_dragging_a_point_updates_the_section_within_a_fraction_of_a_second 2>&1 | grep -E "drag:|skipped|passed|failed"
+	  -k "test_dragging_a_point_updates_the_section_within_a_fraction_of_a_second or \
+	  test_window_level_drag_latency_to_every_view" 2>&1 | grep -E "drag:|drag latency|skipped|passed|failed"
 
 # The browser front end: installs the optional extra `web` (trame-slicer) into the venv, then serves the
 # phantom (or WEB_ARGS, e.g. WEB_ARGS="--volume ct.nrrd --port 8080") on http://127.0.0.1:8080/.

@@ -19,7 +19,9 @@ def windowLevelLatencyFigures(step) -> dict:
     perView = {tag: float(np.median([move["views"][tag] for move in steady if move["views"][tag] is not None]))
                for tag in VIEWS}
     complete = [max(move["views"].values()) for move in steady if None not in move["views"].values()]
-    return {"perView": perView, "allViews": float(np.median(complete)) if complete else None,
+    sent = {tag: float(np.median([move["sentAfterChangeMs"][tag] for move in steady
+                                  if move["sentAfterChangeMs"][tag] is not None] or [np.nan])) for tag in VIEWS}
+    return {"perView": perView, "allViews": float(np.median(complete)) if complete else None, "sent": sent,
             "server": float(np.median([move["serverMs"] for move in steady if move["serverMs"] is not None])),
             "fastSettled": step["fastSettled"]}
 
@@ -30,7 +32,9 @@ def checkWindowLevelLatency(step) -> None:
         f"\nwindow/level drag latency (mouse move to the view's image with the new W/L in the page, median of "
         f"{len(step['steady'])} moves 150 ms apart), ms: "
         + ", ".join(f"{tag} {value:.0f}" for tag, value in figures["perView"].items())
-        + f"; all views {figures['allViews']:.0f}; to the server's W/L {figures['server']:.0f}. A {step['fastMoves']}"
+        + f"; all views {figures['allViews']:.0f}; to the server's W/L {figures['server']:.0f}; from the server's W/L to "
+        "its sending each view's frame: " + ", ".join(f"{tag} {value:.0f}" for tag, value in figures["sent"].items())
+        + f". A {step['fastMoves']}"
         f"-move drag at 60 moves/s ({step['changesDuringFast']} W/L steps taken): last move to each view's image, "
         f"ms: {step['fastSettled']}. Renders per view {step['rendered']} for {step['changesDuringDrag']} W/L "
         "steps\n")
@@ -38,10 +42,11 @@ def checkWindowLevelLatency(step) -> None:
     assert all(move["serverMs"] is not None for move in step["steady"]), step["steady"]
     assert all(value is not None for move in step["steady"] for value in move["views"].values()), step["steady"]
     assert all(value is not None for value in step["fastSettled"].values()), step["fastSettled"]
-    # each view renders once per window/level step at most (no second render of the same picture), and the fast
-    # drag's steps were coalesced, not queued: fewer steps than moves
+    # each view renders once per window/level step (no second render of the same picture within the drag; a still
+    # frame, rendered again, at each of the drag's two pauses), and the fast drag's steps were coalesced, not
+    # queued: fewer steps than moves
     for tag in VIEWS:
-        assert 1 <= step["rendered"][tag] <= step["changesDuringDrag"] + 1, (tag, step["rendered"], step)
+        assert 1 <= step["rendered"][tag] <= step["changesDuringDrag"] + 2, (tag, step["rendered"], step)
     assert step["changesDuringFast"] <= step["fastMoves"]
 
 

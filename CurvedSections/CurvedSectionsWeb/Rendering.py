@@ -1,20 +1,19 @@
-"""How the page's views render and stream their frames: once per change, never again for the same picture.
+"""How the page's views render and stream their frames: once per change, one view at a time, each sent at once.
 
 trame-slicer streams each view through trame-rca's image scheduler: a change renders the view and sends a quick
-(quality 50) JPEG, then, once nothing has changed for five frame periods, renders the view again to send it at
-quality 90. In software rendering (a server has no GPU) that second render costs as much as the first, on the
+(quality 50) JPEG, then, once nothing has changed for five frame periods (0.17 s focused, 0.5 s not), renders it
+again for a quality 90 one. In software rendering (a server has no GPU) every render is dear, and it runs on the
 event loop the next mouse event waits for: a window/level drag, which changes every view, rendered each view twice
-per step. Here the second frame re-encodes the picture the view already has (its render window's buffer), and a
-view renders only when something asked for it (a change, a resize).
+per step whenever the mouse paused. The views out of the mouse's focus stream at 10 frames a second: a change
+waited up to 100 ms for their next frame period. And one change asks every view for a frame at once: trame-rca
+rendered them all in one turn of the event loop and sent the pictures after the last, so that each view waited for
+all five renders, and the next mouse event too.
 
-The views out of the mouse's focus stream at trame-slicer's "blur" rate (10 frames a second): a change waited up
-to 100 ms for their next frame period. They stream at the focused rate here (FRAMES_PER_SECOND both), which costs
-nothing when nothing changes: the scheduler renders only on request.
-
-One change (a window/level step) asks every view for a frame at once. trame-rca renders them one after another in
-one turn of the event loop and sends the pictures after the last: each view waited for all five renders, and the
-next mouse event for all of them. The views render in one lane here (RenderLane): one frame at a time, sent before
-the next view renders, the view under the mouse first; the event loop takes the next mouse event between frames.
+Here (renderOnlyWhenAsked) a view renders only when something asked for a frame (a change, a resize); the still
+frame comes once nothing asked for STILL_AFTER_SECONDS (never within a drag) and renders again, as trame-rca's did
+(it shows what changed without asking). The views render in one lane (RenderLane): one frame at a time, encoded
+and sent before the next view renders, the view under the mouse first, the still frames last; the event loop takes
+the next mouse event between frames, and a request waits for no frame period.
 """
 
 from __future__ import annotations
@@ -24,9 +23,12 @@ import collections
 import logging
 import time
 
-# The frame rate of every view, focused or not (trame-slicer: target_fps, blur_fps). A change waits at most one
-# frame period for the view's next frame.
+# The frame rate of every view, focused or not (trame-slicer: target_fps, blur_fps); in the lane a change waits for
+# no frame period (the rate counts only where the lane is not used).
 FRAMES_PER_SECOND = 60.0
+# A view's picture is sent again at a better quality (rendered again) once nothing changed for this long: never
+# within a drag, whose steps each render a view once.
+STILL_AFTER_SECONDS = 0.3
 # Turns of the event loop a frame leaves its picture's push and send before the next view renders.
 SEND_TURNS = 3
 # The wall clock of this many last frames of each view is kept (the status reports them: the browser test's figures).
@@ -35,7 +37,7 @@ RECENT_FRAMES = 200
 
 class _BufferedWindow:
     """trame-rca's window of one view (RcaWindow), rendering only when a frame was asked for since the last one;
-    the other frames read the picture the render window holds."""
+    a frame asked for nothing sends the last picture again."""
 
     def __init__(self, window):
         self._window = window
@@ -97,7 +99,7 @@ class RenderLane:
 
 async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
     """trame-rca's RcaImageRenderScheduler._render, each frame in the lane and sent before the lane goes on: the
-    quick frame of a change, then the still one once nothing changed for five frame periods."""
+    quick frame of a change, then the still one once nothing asked for a frame for STILL_AFTER_SECONDS."""
     interactive, still = scheduler._interactive_quality, scheduler._still_quality
     while not scheduler._is_closing:
         await scheduler._request_event.wait()
@@ -111,6 +113,8 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
                 if not stillFrame:  # a change's frame: what asked for one until now is in it
                     scheduler._request_event.clear()
                     started = time.monotonic()
+                else:  # rendered again: it shows what changed without asking (trame-rca's still frames did)
+                    scheduler._rca.renderRequested = True
                 await _sendFrame(scheduler, still if stillFrame else interactive)
                 lane.sentEpochSeconds[tag].append(time.time())
             finally:
@@ -118,17 +122,18 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
             if stillFrame or interactive == still:
                 await asyncio.sleep(max(0.0, scheduler._target_period_s - (time.monotonic() - started)))
                 break
-            stillFrame = await _nothingAskedFor(scheduler, started)
+            stillFrame = await _nothingAskedFor(scheduler)
 
 
-async def _nothingAskedFor(scheduler, startedAt: float) -> bool:
-    """Nothing asked for a frame for the scheduler's still wait (trame-rca's _wait_for_still, which clears the
-    request first: one made while the frame was sent would be lost)."""
-    for period in range(1, scheduler._n_period_until_still_render + 1):
-        await asyncio.sleep(max(0.0, startedAt + period * scheduler._target_period_s - time.monotonic()))
-        if scheduler._request_event.is_set():
-            return False
-    return True
+async def _nothingAskedFor(scheduler) -> bool:
+    """Nothing asked for a frame for STILL_AFTER_SECONDS (a request ends the wait at once: trame-rca's
+    _wait_for_still looked at the requests once a frame period, and cleared them first, losing one made while the
+    frame was sent)."""
+    try:
+        await asyncio.wait_for(scheduler._request_event.wait(), STILL_AFTER_SECONDS)
+    except asyncio.TimeoutError:
+        return True
+    return False
 
 
 async def _sendFrame(scheduler, quality: int) -> None:

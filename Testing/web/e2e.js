@@ -501,8 +501,15 @@ async function run() {
     const before = await getStatus();
     const box = await viewBox('Red');
     await page.mouse.move(box.x + box.width * 0.8, box.y + box.height * 0.8);
-    await sleep(300);
-    const counts = (await getStatus()).renderCounts;
+    // the views settled first (their still frames, a moment after their last change, are not the wheel's)
+    let counts = (await getStatus()).renderCounts;
+    const settleBy = Date.now() + 10000;
+    for (let stableSince = Date.now(); Date.now() - stableSince < 800 && Date.now() < settleBy;) {
+      await sleep(200);
+      const now = (await getStatus()).renderCounts;
+      if (JSON.stringify(now) !== JSON.stringify(counts)) stableSince = Date.now();
+      counts = now;
+    }
     await page.evaluate(() => { window.csAnyImage = []; for (const tag of Object.keys(window.csImages)) {
       const image = document.querySelector(`.cs-view-anchor[data-view="${tag}"]`).parentElement
         .querySelector('img.image-display-area');
