@@ -62,6 +62,7 @@ class RenderLane:
     def __init__(self):
         self.focusedTag = None
         self._busy = False
+        self._dispatching = False
         self._waiting: list = []  # (order, tag, still, scheduler, future)
         self._order = 0
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
@@ -72,14 +73,17 @@ class RenderLane:
         return (2 if still and not changed else 0 if tag == self.focusedTag else 1), order
 
     async def acquire(self, tag: str, scheduler, still: bool = False) -> None:
-        if not self._busy and not self._waiting:
-            self._busy = True
-            return
-        future = asyncio.get_running_loop().create_future()
+        """Waits for the lane. The views a change woke all ask in one turn of the event loop: the lane is handed
+        over in the next one, to the first of them in order."""
+        loop = asyncio.get_running_loop()
+        future = loop.create_future()
         self._order += 1
         self._waiting.append((self._order, tag, still, scheduler, future))
+        if not self._busy and not self._dispatching:
+            self._dispatching = True
+            loop.call_soon(self._handOver)
         try:
-            await future  # release() hands the lane over
+            await future
         except asyncio.CancelledError:
             if future.done() and not future.cancelled():
                 self.release()
@@ -88,12 +92,17 @@ class RenderLane:
             raise
 
     def release(self) -> None:
+        self._busy = False
+        self._handOver()
+
+    def _handOver(self) -> None:
+        self._dispatching = False
         self._waiting = [waiting for waiting in self._waiting if not waiting[-1].done()]
-        if not self._waiting:
-            self._busy = False
+        if self._busy or not self._waiting:
             return
         first = min(self._waiting, key=self._priority)
         self._waiting.remove(first)
+        self._busy = True
         first[-1].set_result(None)
 
 
