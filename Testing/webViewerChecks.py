@@ -37,16 +37,17 @@ def checkWindowLevelLatency(step) -> None:
         + f". A {step['fastMoves']}"
         f"-move drag at 60 moves/s ({step['changesDuringFast']} W/L steps taken): last move to each view's image, "
         f"ms: {step['fastSettled']}. Renders per view {step['rendered']} for {step['changesDuringDrag']} W/L "
-        "steps\n")
+        f"steps (frames of a change {step['changeFrames']}, still frames {step['stillFrames']})\n")
     # every move of the drag reaches the server and every view (speed targets: the figures above, make bench)
     assert all(move["serverMs"] is not None for move in step["steady"]), step["steady"]
     assert all(value is not None for move in step["steady"] for value in move["views"].values()), step["steady"]
     assert all(value is not None for value in step["fastSettled"].values()), step["fastSettled"]
-    # each view renders once per window/level step (no second render of the same picture within the drag; a still
-    # frame, rendered again, at each of the drag's two pauses), and the fast drag's steps were coalesced, not
-    # queued: fewer steps than moves
+    # each view renders once per window/level step at most: a frame of a change per step (still frames, rendered again,
+    # come where the drag pauses for Rendering.STILL_AFTER_SECONDS, the server's too when it lags), and the fast
+    # drag's steps were coalesced, not queued: fewer steps than moves
     for tag in VIEWS:
-        assert 1 <= step["rendered"][tag] <= step["changesDuringDrag"] + 2, (tag, step["rendered"], step)
+        assert 1 <= step["changeFrames"][tag] <= step["changesDuringDrag"] + 1, (tag, step)
+        assert step["rendered"][tag] <= step["changeFrames"][tag] + step["stillFrames"][tag], (tag, step)
     assert step["changesDuringFast"] <= step["fastMoves"]
 
 

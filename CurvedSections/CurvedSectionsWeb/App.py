@@ -416,6 +416,7 @@ class CurvedSectionsWebApp(TrameApp):
         status["windowLevel"] = self._windowLevelStatus()
         status["renderCounts"] = dict(self.renderCounts)
         status["framesSentEpochSeconds"] = {tag: list(sent) for tag, sent in self.renderLane.sentEpochSeconds.items()}
+        status["frameCounts"] = {tag: dict(counts) for tag, counts in self.renderLane.frameCounts.items()}
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
         status["lineMeasurement"] = self.lineMeasurement.reading()

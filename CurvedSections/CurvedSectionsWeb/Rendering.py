@@ -66,6 +66,7 @@ class RenderLane:
         self._waiting: list = []  # (order, tag, still, scheduler, future)
         self._order = 0
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
+        self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
 
     def _priority(self, waiting) -> tuple:
         order, tag, still, scheduler, _ = waiting
@@ -126,6 +127,7 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
                     scheduler._rca.renderRequested = True
                 await _sendFrame(scheduler, still if stillFrame else interactive)
                 lane.sentEpochSeconds[tag].append(time.time())
+                lane.frameCounts[tag]["still" if stillFrame else "change"] += 1
             finally:
                 lane.release()
             if stillFrame or interactive == still:

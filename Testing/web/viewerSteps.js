@@ -47,7 +47,8 @@ async function windowLevelLatency({ page, getStatus, rasToClient, sleep }) {
   await observeImages(page);
   await page.mouse.move(start[0], start[1]);
   await sleep(300);
-  const renderCountsBefore = (await getStatus()).renderCounts;
+  const statusBefore = await getStatus();
+  const renderCountsBefore = statusBefore.renderCounts;
   const dragStarted = Date.now();
   await page.mouse.down();
   await sleep(200);
@@ -84,10 +85,18 @@ async function windowLevelLatency({ page, getStatus, rasToClient, sleep }) {
     fastSettled[tag] = shown.length ? shown[0] - lastMoveAt : null;
   }
   const rendered = {};
-  for (const tag of VIEWS) rendered[tag] = status.renderCounts[tag] - renderCountsBefore[tag];
+  const changeFrames = {};
+  const stillFrames = {};
+  for (const tag of VIEWS) {
+    rendered[tag] = status.renderCounts[tag] - renderCountsBefore[tag];
+    const [after, before] = [status.frameCounts[tag], statusBefore.frameCounts[tag] || { change: 0, still: 0 }];
+    changeFrames[tag] = after.change - before.change;
+    stillFrames[tag] = after.still - before.still;
+  }
   return { steady, fastSettled, fastMoves: FAST_MOVES, fastMs: lastMoveAt - fastStarted,
            changesDuringFast: changesMs.filter((time) => time >= fastStarted).length,
-           changesDuringDrag: changesMs.filter((time) => time >= dragStarted).length, rendered,
+           changesDuringDrag: changesMs.filter((time) => time >= dragStarted).length, rendered, changeFrames,
+           stillFrames,
            windowLevel: status.windowLevel };
 }
 
