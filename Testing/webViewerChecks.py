@@ -28,16 +28,16 @@ def windowLevelLatencyFigures(step) -> dict:
 
 def checkWindowLevelLatency(step) -> None:
     figures = windowLevelLatencyFigures(step)
+    perView = ", ".join(f"{tag} {value:.0f}" for tag, value in figures["perView"].items())
+    sent = ", ".join(f"{tag} {value:.0f}" for tag, value in figures["sent"].items())
     sys.stdout.write(
         f"\nwindow/level drag latency (mouse move to the view's image with the new W/L in the page, median of "
-        f"{len(step['steady'])} moves 150 ms apart), ms: "
-        + ", ".join(f"{tag} {value:.0f}" for tag, value in figures["perView"].items())
-        + f"; all views {figures['allViews']:.0f}; to the server's W/L {figures['server']:.0f}; from the server's W/L to "
-        "its sending each view's frame: " + ", ".join(f"{tag} {value:.0f}" for tag, value in figures["sent"].items())
-        + f". A {step['fastMoves']}"
-        f"-move drag at 60 moves/s ({step['changesDuringFast']} W/L steps taken): last move to each view's image, "
-        f"ms: {step['fastSettled']}. Renders per view {step['rendered']} for {step['changesDuringDrag']} W/L "
-        f"steps (frames of a change {step['changeFrames']}, still frames {step['stillFrames']})\n")
+        f"{len(step['steady'])} moves 150 ms apart), ms: {perView}; all views {figures['allViews']:.0f}; to the "
+        f"server's W/L {figures['server']:.0f}; from the server's W/L to its sending each view's frame: {sent}. "
+        f"A {step['fastMoves']}-move drag at 60 moves/s ({step['changesDuringFast']} W/L steps taken): last move to "
+        f"each view's image, ms: {step['fastSettled']}. Renders per view {step['rendered']} for "
+        f"{step['changesDuringDrag']} W/L steps (frames of a change {step['changeFrames']}, still frames "
+        f"{step['stillFrames']})\n")
     # every move of the drag reaches the server and every view (speed targets: the figures above, make bench)
     assert all(move["serverMs"] is not None for move in step["steady"]), step["steady"]
     assert all(value is not None for move in step["steady"] for value in move["views"].values()), step["steady"]
