@@ -23,9 +23,10 @@ from CurvedSectionsLib.geometry import Distortion
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.views import WidgetSupport
 from CurvedSectionsLib.Errors import CurvedSectionsError
-from CurvedSectionsWeb import Overlays, Page, Probe, WindowLevel
+from CurvedSectionsWeb import Overlays, Page, Probe, Rendering, WindowLevel
 from CurvedSectionsWeb.CrossSectionPanel import CrossSectionPanel
 from CurvedSectionsWeb.Page import FLATTENED_VIEW, PATIENT_SLICE_VIEWS, THREED_VIEW
+from CurvedSectionsWeb.LineMeasurement import LineMeasurement
 from CurvedSectionsWeb.Tabs import TabOwnership
 from CurvedSectionsWeb.UploadControls import UploadControls
 from CurvedSectionsWeb.Controller import WARNING, Message, SectionController, _defaultSchedule
@@ -62,7 +63,8 @@ class CurvedSectionsWebApp(TrameApp):
         scene = self.slicerApp.scene
         viewManager = self.slicerApp.view_manager
         register_rca_factories(viewManager, self.server, slice_view_ui_f=Page.sliceViewGutter,
-                               three_d_view_ui_f=Page.threeDViewGutter)
+                               three_d_view_ui_f=Page.threeDViewGutter, target_fps=Rendering.FRAMES_PER_SECOND,
+                               blur_fps=Rendering.FRAMES_PER_SECOND)
         self.layoutManager = LayoutManager(scene, viewManager, self.server)
         self.layoutManager.register_layout(LAYOUT_ID, Page.pageLayout())
         self.layoutManager.set_layout(LAYOUT_ID)
@@ -83,6 +85,7 @@ class CurvedSectionsWebApp(TrameApp):
 
         self._initializeState()
         self.overlays = Overlays.ViewOverlays(self)
+        self.lineMeasurement = LineMeasurement(self)
         self.uploadControls = UploadControls(self)
         self.tabOwnership = TabOwnership(self)
         self.crossSectionPanel = CrossSectionPanel(self)  # cross-sections, rotational series, curve from segmentation
@@ -119,8 +122,10 @@ class CurvedSectionsWebApp(TrameApp):
         # trame-slicer asks for 8 samples per pixel; rendered in software (no GPU on a server, Mesa), that
         # makes every frame several times slower, and the frames are what the page waits for.
         self.renderCounts = {}
+        self.renderLane = Rendering.RenderLane()
         for view in list(self.sliceViews.values()) + [self.threeDView, self.flattenedView]:
             view.render_window().SetMultiSamples(RENDER_MULTISAMPLES)
+            Rendering.renderOnlyWhenAsked(view, self.renderLane)
             self._countRenders(view.get_singleton_tag(), view)
         for view in self.sliceViews.values():
             view.set_background_volume_id(volumeId)
@@ -194,6 +199,8 @@ class CurvedSectionsWebApp(TrameApp):
     def _onFlattenedRelease(self, interactor, _event) -> None:
         pressed, self._pressPosition = self._pressPosition, None
         x, y = interactor.GetEventPosition()
+        if self.lineMeasurement.placing():
+            return  # the click places the line's end
         if pressed is None or max(abs(x - pressed[0]), abs(y - pressed[1])) > CLICK_TOLERANCE_PIXELS:
             return
         try:
@@ -410,8 +417,11 @@ class CurvedSectionsWebApp(TrameApp):
         status["views"] = self.viewsStatus()
         status["windowLevel"] = self._windowLevelStatus()
         status["renderCounts"] = dict(self.renderCounts)
+        status["framesSentEpochSeconds"] = {tag: list(sent) for tag, sent in self.renderLane.sentEpochSeconds.items()}
+        status["frameCounts"] = {tag: dict(counts) for tag, counts in self.renderLane.frameCounts.items()}
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
+        status["lineMeasurement"] = self.lineMeasurement.reading()
         status["ownerTab"] = self.state.cs_ownerTab
         status["tools"] = self.crossSectionPanel.status()
         status["interactionModes"] = {
@@ -432,6 +442,7 @@ class CurvedSectionsWebApp(TrameApp):
                 surfaces[sectionType] = list(surface.GetDisplayNode().GetScalarRange())
         return {"window": window, "level": level, "text": self.state.cs_wlText, "flattened": flattened,
                 "changedEpochSeconds": self.windowLevelLink.lastChangeEpochSeconds,
+                "recentChangesEpochSeconds": list(self.windowLevelLink.recentChangesEpochSeconds),
                 "surfaceScalarRange": surfaces, "scalarRange": list(self.windowLevelLink.scalarRange()),
                 "flattenedScalarRange": flattenedRanges,
                 "rulerTypes": {tag: view.get_view_node().GetRulerType() for tag, view in

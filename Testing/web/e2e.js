@@ -14,6 +14,7 @@ const fs = require('fs');
 const os = require('os');
 const path = require('path');
 const { chromium } = require('playwright-core');
+const viewerSteps = require('./viewerSteps.js');
 
 function option(name, fallback) {
   const index = process.argv.indexOf(`--${name}`);
@@ -500,8 +501,15 @@ async function run() {
     const before = await getStatus();
     const box = await viewBox('Red');
     await page.mouse.move(box.x + box.width * 0.8, box.y + box.height * 0.8);
-    await sleep(300);
-    const counts = (await getStatus()).renderCounts;
+    // the views settled first (their still frames, a moment after their last change, are not the wheel's)
+    let counts = (await getStatus()).renderCounts;
+    const settleBy = Date.now() + 10000;
+    for (let stableSince = Date.now(); Date.now() - stableSince < 800 && Date.now() < settleBy;) {
+      await sleep(200);
+      const now = (await getStatus()).renderCounts;
+      if (JSON.stringify(now) !== JSON.stringify(counts)) stableSince = Date.now();
+      counts = now;
+    }
     await page.evaluate(() => { window.csAnyImage = []; for (const tag of Object.keys(window.csImages)) {
       const image = document.querySelector(`.cs-view-anchor[data-view="${tag}"]`).parentElement
         .querySelector('img.image-display-area');
@@ -639,6 +647,9 @@ async function run() {
     return { turned: turned.parameters.rotationDeg, turnedLabel, home: home.parameters.rotationDeg,
              homeLabel: await label() };
   });
+
+  await viewerSteps.run({ page, step, getStatus, waitForStatus, rasToClient, flattenedPixelToRas, viewBox, sleep,
+                          artifacts });
 
   await step('layout-1366', async () => {
     await page.setViewportSize({ width: 1366, height: 768 });

@@ -1,0 +1,187 @@
+"""How the page's views render and stream their frames: once per change, one view at a time, each sent at once.
+
+trame-slicer streams each view through trame-rca's image scheduler: a change renders the view and sends a quick
+(quality 50) JPEG, then, once nothing has changed for five frame periods (0.17 s focused, 0.5 s not), renders it
+again for a quality 90 one. In software rendering (a server has no GPU) every render is dear, and it runs on the
+event loop the next mouse event waits for: a window/level drag, which changes every view, rendered each view twice
+per step whenever the mouse paused. The views out of the mouse's focus stream at 10 frames a second: a change
+waited up to 100 ms for their next frame period. And one change asks every view for a frame at once: trame-rca
+rendered them all in one turn of the event loop and sent the pictures after the last, so that each view waited for
+all five renders, and the next mouse event too.
+
+Here (renderOnlyWhenAsked) a view renders only when something asked for a frame (a change, a resize); the still
+frame comes once nothing asked for STILL_AFTER_SECONDS (never within a drag) and renders again, as trame-rca's did
+(it shows what changed without asking). The views render in one lane (RenderLane): one frame at a time, encoded
+and sent before the next view renders, the view under the mouse first, the still frames last; the event loop takes
+the next mouse event between frames, and a request waits for no frame period.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import logging
+import time
+
+# The frame rate of every view, focused or not (trame-slicer: target_fps, blur_fps); in the lane a change waits for
+# no frame period (the rate counts only where the lane is not used).
+FRAMES_PER_SECOND = 60.0
+# A view's picture is sent again at a better quality (rendered again) once nothing changed for this long: never
+# within a drag, whose steps each render a view once.
+STILL_AFTER_SECONDS = 0.3
+# Turns of the event loop a frame leaves its picture's push and send before the next view renders.
+SEND_TURNS = 3
+# The wall clock of this many last frames of each view is kept (the status reports them: the browser test's figures).
+RECENT_FRAMES = 200
+
+
+class _BufferedWindow:
+    """trame-rca's window of one view (RcaWindow), rendering only when a frame was asked for since the last one;
+    a frame asked for nothing sends the last picture again."""
+
+    def __init__(self, window):
+        self._window = window
+        self.renderRequested = True
+        self._last = None
+
+    def __getattr__(self, name):
+        return getattr(self._window, name)
+
+    @property
+    def img_cols_rows(self):
+        if self.renderRequested or self._last is None:
+            self.renderRequested = False
+            self._last = self._window.img_cols_rows  # renders, then reads the buffer
+        return self._last
+
+
+class RenderLane:
+    """The views' frames, one at a time: the view under the mouse (focusedTag) first, the others in turn, the still
+    frames (a view's picture sent again at a better quality) last, unless their view changed meanwhile."""
+
+    def __init__(self):
+        self.focusedTag = None
+        self._busy = False
+        self._dispatching = False
+        self._waiting: list = []  # (order, tag, still, scheduler, future)
+        self._order = 0
+        self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
+        self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
+
+    def _priority(self, waiting) -> tuple:
+        order, tag, still, scheduler, _ = waiting
+        changed = scheduler._request_event.is_set()
+        return (2 if still and not changed else 0 if tag == self.focusedTag else 1), order
+
+    async def acquire(self, tag: str, scheduler, still: bool = False) -> None:
+        """Waits for the lane. The views a change woke all ask in one turn of the event loop: the lane is handed
+        over in the next one, to the first of them in order."""
+        loop = asyncio.get_running_loop()
+        future = loop.create_future()
+        self._order += 1
+        self._waiting.append((self._order, tag, still, scheduler, future))
+        if not self._busy and not self._dispatching:
+            self._dispatching = True
+            loop.call_soon(self._handOver)
+        try:
+            await future
+        except asyncio.CancelledError:
+            if future.done() and not future.cancelled():
+                self.release()
+            else:
+                self._waiting = [waiting for waiting in self._waiting if waiting[-1] is not future]
+            raise
+
+    def release(self) -> None:
+        self._busy = False
+        self._handOver()
+
+    def _handOver(self) -> None:
+        self._dispatching = False
+        self._waiting = [waiting for waiting in self._waiting if not waiting[-1].done()]
+        if self._busy or not self._waiting:
+            return
+        first = min(self._waiting, key=self._priority)
+        self._waiting.remove(first)
+        self._busy = True
+        first[-1].set_result(None)
+
+
+async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
+    """trame-rca's RcaImageRenderScheduler._render, each frame in the lane and sent before the lane goes on: the
+    quick frame of a change, then the still one once nothing asked for a frame for STILL_AFTER_SECONDS."""
+    interactive, still = scheduler._interactive_quality, scheduler._still_quality
+    while not scheduler._is_closing:
+        await scheduler._request_event.wait()
+        if scheduler._is_closing:
+            break
+        stillFrame = False
+        while not scheduler._is_closing:
+            await lane.acquire(tag, scheduler, stillFrame)
+            try:
+                stillFrame = stillFrame and not scheduler._request_event.is_set()
+                if not stillFrame:  # a change's frame: what asked for one until now is in it
+                    scheduler._request_event.clear()
+                    started = time.monotonic()
+                else:  # rendered again: it shows what changed without asking (trame-rca's still frames did)
+                    scheduler._rca.renderRequested = True
+                await _sendFrame(scheduler, still if stillFrame else interactive)
+                lane.sentEpochSeconds[tag].append(time.time())
+                lane.frameCounts[tag]["still" if stillFrame else "change"] += 1
+            finally:
+                lane.release()
+            if stillFrame or interactive == still:
+                await asyncio.sleep(max(0.0, scheduler._target_period_s - (time.monotonic() - started)))
+                break
+            stillFrame = await _nothingAskedFor(scheduler)
+
+
+async def _nothingAskedFor(scheduler) -> bool:
+    """Nothing asked for a frame for STILL_AFTER_SECONDS (a request ends the wait at once: trame-rca's
+    _wait_for_still looked at the requests once a frame period, and cleared them first, losing one made while the
+    frame was sent)."""
+    try:
+        await asyncio.wait_for(scheduler._request_event.wait(), STILL_AFTER_SECONDS)
+    except asyncio.TimeoutError:
+        return True
+    return False
+
+
+async def _sendFrame(scheduler, quality: int) -> None:
+    """trame-rca's _render_frame, awaiting the picture's encoding, then the push task's sending it."""
+    pixels, columns, rows = scheduler._rca.img_cols_rows  # renders only when asked (_BufferedWindow)
+    future = asyncio.get_running_loop().run_in_executor(scheduler._encode_pool, scheduler._rca_encoder.encode,
+                                                        pixels, columns, rows, quality)
+    scheduler._push_queue.put_nowait(future)
+    await asyncio.wait([future])
+    for _ in range(SEND_TURNS):  # the push task hands the picture to the connection, which sends it
+        await asyncio.sleep(0)
+
+
+def renderOnlyWhenAsked(view, lane: RenderLane | None = None) -> bool:
+    """The view's stream renders once per change (see the module's doc); False where the view does not stream
+    through trame-rca's image scheduler (another trame-slicer version): it then renders as it did."""
+    strategy = getattr(view, "_scheduled_render", None)
+    scheduler = getattr(strategy, "_scheduler", None)
+    window = getattr(scheduler, "_rca", None)
+    if window is None or not hasattr(scheduler, "schedule_render") or not hasattr(window, "img_cols_rows"):
+        logging.info("CurvedSections web: the %s view's frames are not buffered (no trame-rca image scheduler)",
+                     view.get_singleton_tag())
+        return False
+    buffered = window if isinstance(window, _BufferedWindow) else _BufferedWindow(window)
+    scheduler._rca = buffered
+    schedule = type(scheduler).schedule_render.__get__(scheduler)
+
+    def scheduleRender(*args):
+        buffered.renderRequested = True
+        schedule(*args)
+    scheduler.schedule_render = scheduleRender
+    if lane is not None and hasattr(scheduler, "_render_task") and hasattr(scheduler, "_wait_for_still"):
+        from trame.app import asynchronous
+
+        tag = view.get_singleton_tag()
+        scheduler._render_task.cancel()
+        scheduler._render_task = asynchronous.create_task(_renderInLane(scheduler, lane, tag))
+        for event in ("MouseMoveEvent", "LeftButtonPressEvent", "MouseWheelForwardEvent", "MouseWheelBackwardEvent"):
+            view.interactor().AddObserver(event, lambda *_: setattr(lane, "focusedTag", tag), 200.0)
+    return True
