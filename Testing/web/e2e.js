@@ -14,6 +14,7 @@ const fs = require('fs');
 const os = require('os');
 const path = require('path');
 const { chromium } = require('playwright-core');
+const { sleep, settled, statusHelpers } = require('./status.js');
 const viewerSteps = require('./viewerSteps.js');
 
 function option(name, fallback) {
@@ -47,27 +48,7 @@ let browserContext = null;
 let page = null;
 let userDataDir = null;
 
-const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
-
-async function getStatus() {
-  const response = await fetch(new URL('curved-sections/status', baseUrl));
-  if (!response.ok) throw new Error(`status endpoint answered ${response.status}`);
-  return response.json();
-}
-
-async function waitForStatus(predicate, description, waitMs = 20000) {
-  const deadline = Date.now() + waitMs;
-  let last = null;
-  while (Date.now() < deadline) {
-    last = await getStatus();
-    if (predicate(last)) return last;
-    await sleep(80);
-  }
-  throw new Error(`timed out after ${waitMs} ms waiting for: ${description}; last message: ` +
-                  `${last && JSON.stringify(last.message)}`);
-}
-
-const settled = (s) => !s.updatePending && s.section && s.section.upToDate;
+const { getStatus, waitForStatus } = statusHelpers(baseUrl);
 
 async function viewBox(tag) {
   return page.evaluate((viewTag) => {
