@@ -35,7 +35,8 @@ from CurvedSectionsLib.geometry import Mapping
 from CurvedSectionsLib.geometry.CrossSections import voxelToPoint
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.views.WidgetSupport import (FlattenedPick, _sliceView, flattenedPointToPatient,
-                                                   patientPointToFlattenedWorld, showInFlattenedView)
+                                                   patientPointToFlattenedWorld, registerLayoutDescription,
+                                                   showInFlattenedView)
 
 TABLE_REFERENCE_ROLE = "CurvedSectionsCrossSectionTable"
 CHART_REFERENCE_ROLE = "CurvedSectionsLumenProfile"
@@ -305,18 +306,8 @@ def crossSectionLayoutDescription() -> str:
 def registerCrossSectionLayout(layoutNode, firstLayoutId: int = CROSS_SECTION_LAYOUT_ID) -> int:
     """Registers the cross-sections layout with a vtkMRMLLayoutNode (an id holding another layout is skipped, one
     holding an earlier version of this one updated); returns its id."""
-    description = crossSectionLayoutDescription()
-    layoutId = firstLayoutId
-    while layoutNode.IsLayoutDescription(layoutId):
-        existing = layoutNode.GetLayoutDescription(layoutId) or ""
-        if f'singletontag="{PLOT_VIEW_NAME}"' in existing:
-            if existing != description:
-                layoutNode.SetLayoutDescription(layoutId, description)
-            return layoutId
-        layoutId += 1
-    if not layoutNode.AddLayoutDescription(layoutId, description):
-        raise CurvedSectionsError(f"could not register the cross-sections layout (id {layoutId})")
-    return layoutId
+    return registerLayoutDescription(layoutNode, crossSectionLayoutDescription(), PLOT_VIEW_NAME, firstLayoutId,
+                                     "the cross-sections layout")
 
 
 # --- Rotational series -------------------------------------------------------------------------------------

@@ -125,17 +125,24 @@ def registerLayout(layoutNode, description: str | None = None, firstLayoutId: in
     An id already holding another layout is skipped, one holding an earlier version of this layout
     (it shows the flattened view) is updated.
     """
-    description = description or layoutDescription()
+    return registerLayoutDescription(layoutNode, description or layoutDescription(), FLATTENED_VIEW_NAME,
+                                     firstLayoutId, "the Curved Sections layout")
+
+
+def registerLayoutDescription(layoutNode, description: str, viewName: str, firstLayoutId: int, what: str) -> int:
+    """Registers a layout with a vtkMRMLLayoutNode from firstLayoutId on; returns its id. The layout is known by
+    the singleton view viewName that it shows: an id holding a layout without it is skipped, one holding an earlier
+    version of this layout is updated."""
     layoutId = firstLayoutId
     while layoutNode.IsLayoutDescription(layoutId):
         existing = layoutNode.GetLayoutDescription(layoutId) or ""
-        if f'singletontag="{FLATTENED_VIEW_NAME}"' in existing:
+        if f'singletontag="{viewName}"' in existing:
             if existing != description:
                 layoutNode.SetLayoutDescription(layoutId, description)
             return layoutId
         layoutId += 1
     if not layoutNode.AddLayoutDescription(layoutId, description):
-        raise CurvedSectionsError(f"could not register the Curved Sections layout (id {layoutId})")
+        raise CurvedSectionsError(f"could not register {what} (id {layoutId})")
     return layoutId
 
 
