@@ -11,8 +11,10 @@ Builds its own volumes (random int16 CTs of 256^3, 512^3 and 768^3 voxels coveri
   kernels where numba is installed;
 - peak memory (ru_maxrss, and tracemalloc during one update), and how much of the memory-mapped
   file the sampling brings into memory;
+- vmtk's curved MPR (cubic) on as many output pixels from the same volume, per pixel beside our cubic update, where a
+  Python with vmtk is found (tools/vmtkRunner.py: VMTK_PYTHON or .vmtk-venv; skipped otherwise);
 - the free-form section update, stage by stage (tools/benchmarkFreeform.py; --freeform runs it alone).
-- last, issue 8's targets (README, Performance) beside the figures of this run that they apply to.
+- last, issues 8's and 21's targets (README, Performance) beside the figures of this run that they apply to.
 
 Times are wall-clock on whatever else the machine runs: the minimum is the least disturbed figure.
 Run: .venv/bin/python tools/benchmark.py [--quick] [--ruled] [--repeats N]   (or `make bench`)
@@ -43,6 +45,7 @@ from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleRuled
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "Testing"))
 from reference.SamplingReference import sampleArrayReference  # noqa: E402  (the tests' plain float64 sampler)
+from vmtkRunner import WHERE, runCurvedMpr, vmtkPython  # noqa: E402  (tools/, beside this file)
 
 if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
     sys.modules.setdefault("benchmark", sys.modules[__name__])
@@ -101,8 +104,8 @@ def timeRuns(function, repeats: int) -> np.ndarray:
 
 
 def cpuSnapshot():
-    """(busy seconds of all CPUs, CPU seconds of this process, wall time), to tell how busy the rest of the
-    machine was while a table was measured (Linux /proc/stat; None elsewhere)."""
+    """(busy seconds of all CPUs, CPU seconds of this process and its ended children (vmtk's runs), wall time), to tell
+    how busy the rest of the machine was while a table was measured (Linux /proc/stat; None elsewhere)."""
     try:
         with open("/proc/stat") as stat:
             fields = [int(value) for value in stat.readline().split()[1:]]
@@ -110,8 +113,9 @@ def cpuSnapshot():
         return None
     ticks = os.sysconf("SC_CLK_TCK")
     idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return (sum(fields) - idle) / ticks, usage.ru_utime + usage.ru_stime, time.perf_counter()
+    own = sum(usage.ru_utime + usage.ru_stime for usage in (resource.getrusage(resource.RUSAGE_SELF),
+                                                            resource.getrusage(resource.RUSAGE_CHILDREN)))
+    return (sum(fields) - idle) / ticks, own, time.perf_counter()
 
 
 def otherLoad(start) -> str:
@@ -142,7 +146,7 @@ class Table:
         sys.stdout.flush()
 
 
-# Issue 8's (and issue 21's cubic) targets, each recorded by the table that measures it and printed together at the
+# Issue 8's and issue 21's targets, each recorded by the table that measures it and printed together at the
 # end of the run
 TARGETS = []
 
@@ -163,7 +167,7 @@ def scalingMet(medians, pixels, slack: float = 1.25):
 def printTargets(quick: bool) -> None:
     if not TARGETS:
         return
-    table = Table("Issue 8's targets on this machine" + (" (--quick: not the targets' sizes, nothing to judge)"
+    table = Table("Issues 8's and 21's targets on this machine" + (" (--quick: not the targets' sizes, nothing to judge)"
                                                          if quick else ""), ("target", "measured", "status"))
     for row in TARGETS:
         table.add(*(row if not quick else (*row[:2], "-")))
@@ -251,6 +255,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
             recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, trilinear: full update <= 10 ms median",
                          f"{np.median(times):.1f} ms", bool(np.median(times) <= 10.0))
         if interpolation == "cubic":  # issue 21
+            cubicFull = (times, shape)
             recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, cubic (Keys): full update <= 15 ms "
                          f"median", f"{np.median(times):.1f} ms", bool(np.median(times) <= 15.0))
         if interpolation != "linear":
@@ -346,7 +351,7 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
                  "(at most 1.25 x the pixel ratio)", text, met)
     for node in list(volumeNodes.values()):
         scene.RemoveNode(node)
-    return comparisonInputs, memoryNotes
+    return comparisonInputs, memoryNotes, cubicFull
 
 
 def vtkImageFromArray(array_KJI: np.ndarray) -> vtk.vtkImageData:
@@ -357,7 +362,9 @@ def vtkImageFromArray(array_KJI: np.ndarray) -> vtk.vtkImageData:
     return image
 
 
-def benchmarkComparisons(inputs, repeats):
+def benchmarkComparisons(inputs, repeats, cubicFull):
+    """The ruled grid's points sampled by others; cubicFull: (times, shape) of our full cubic update, for issue 21's
+    targets."""
     array, origins_IJK, rowStep_IJK, rows, fill = inputs
     points_IJK = origins_IJK[np.newaxis] + np.arange(rows)[:, np.newaxis, np.newaxis] * rowStep_IJK
     shape = points_IJK.shape[:2]
@@ -382,6 +389,7 @@ def benchmarkComparisons(inputs, repeats):
         def add(method, times):
             table.add(method, interpolation, float(np.median(times)), float(times.min()), float(times.max()),
                       float(np.median(times) * 1e6 / pixels), float(oursMedian / np.median(times)))
+            return float(np.median(times))
 
         add("CurvedSections sampleRuledGrid" + (" (compiled)" if Backend.compiledEnabled() else
                                                 (" (VTK reslice)" if interpolation == "cubic" else "")), ours)
@@ -421,7 +429,14 @@ def benchmarkComparisons(inputs, repeats):
         def runImageProbe():
             imageProbe.Modified()
             imageProbe.Update()
-        add("vtkImageProbeFilter (int16 output)", timeRuns(runImageProbe, runs))
+        probeMedian = add("vtkImageProbeFilter (int16 output)", timeRuns(runImageProbe, runs))
+        if interpolation == "cubic":  # issue 21
+            fullMedian = float(np.median(cubicFull[0]))
+            recordTarget(f"cubic sampling faster than vtkImageProbeFilter on the same {shape[1]} x {shape[0]} points",
+                         f"{oursMedian:.1f} ms against {probeMedian:.1f} ms", bool(oursMedian < probeMedian))
+            recordTarget("cubic full ruled update (grid, sampling, output nodes) faster than vtkImageProbeFilter's "
+                         "sampling alone", f"{fullMedian:.1f} ms against {probeMedian:.1f} ms",
+                         bool(fullMedian < probeMedian))
 
         def runReslice():
             # A displacement grid the size of the output: transform(i, j) = point (i, j).
@@ -449,6 +464,47 @@ def benchmarkComparisons(inputs, repeats):
         add("numpy reference (float64, before)", timeRuns(
             lambda: sampleArrayReference(array, points_IJK, interpolation, fill), 2 if interpolation == "cubic" else 3))
     table.print()
+
+
+def benchmarkVmtk(array, cubicFull, repeats, quick):
+    """vmtk's curved MPR (vtkvmtkCurvedMPRImageFilter, cubic) of as many output pixels as our ruled section (64 planes
+    of 64 x 64, 1 voxel apart, along an arc), from the same volume, on one thread and on VTK's default, beside our
+    full cubic ruled update, per output pixel (issue 21)."""
+    python = vmtkPython()
+    if python is None:
+        print(f"\nvmtk: skipped (no Python with vmtk: {WHERE})")
+        return
+    side = max(8, int(round(np.sqrt(np.prod(cubicFull[1])) ** (2 / 3))))  # side^3 pixels, about the section's
+    radius, middle = 0.35 * array.shape[0], 0.5 * (np.array(array.shape) - 1)
+    angles = (np.arange(side) - side / 2) / radius
+    centres_IJK = np.column_stack([middle[2] + radius * np.sin(angles), middle[1] - radius * np.cos(angles) + radius,
+                                   np.full(side, middle[0])])
+    started = cpuSnapshot()
+    runs, problem = runCurvedMpr(python, array, centres_IJK, side, 1.0, max(3, repeats // 4), (1, 0))
+    if problem:
+        print(f"\nvmtk: skipped ({problem})")
+        return
+    oursMedian, ourPixels = float(np.median(cubicFull[0])), cubicFull[1][0] * cubicFull[1][1]
+    ours = oursMedian * 1e6 / ourPixels
+    table = Table(f"Cubic per output pixel: our full ruled update beside vmtk {runs[0]['version']}'s curved MPR, same "
+                  f"{array.shape[0]}^3 int16 volume (ratio = ours / theirs, per pixel)",
+                  ("method", "output", "pixels", "median ms", "min ms", "ns/pixel", "ours/theirs"))
+    table.started = started
+    table.add(f"CurvedSections computeRuledSection, cubic (Keys), {Threads.threadCount()} threads",
+              f"{cubicFull[1][1]} x {cubicFull[1][0]}", ourPixels, oursMedian, float(cubicFull[0].min()), ours, 1.0)
+    figures = []
+    for run in runs:
+        pixels = int(np.prod(run["dimensions"]))
+        theirs = float(np.median(run["seconds"])) * 1e9 / pixels
+        figures.append((theirs, run["threads"]))
+        table.add(f"vtkvmtkCurvedMPRImageFilter, {run['threads']} thread{'s' if run['threads'] > 1 else ''}",
+                  " x ".join(map(str, run["dimensions"])), pixels, float(np.median(run["seconds"])) * 1e3,
+                  float(np.min(run["seconds"])) * 1e3, theirs, ours / theirs)
+    table.print()
+    fastest, threads = min(figures)
+    recordTarget("cubic per pixel <= 1/2 vmtk's (vmtk at its fastest of 1 thread and VTK's default)",
+                 f"{ours:.0f} ns against {fastest:.0f} ns ({threads} thread{'s' if threads > 1 else ''}): "
+                 f"x{fastest / ours:.1f}", bool(ours <= 0.5 * fastest))
 
 
 def benchmarkMemmap(repeats, quick):
@@ -515,7 +571,8 @@ def main(argv=None) -> int:
     parser.add_argument("--freeform", action="store_true",
                         help="only the free-form section update (tools/benchmarkFreeform.py; in the default run too)")
     parser.add_argument("--ruled", action="store_true",
-                        help="only the ruled section update tables (stages and scaling; in the default run too)")
+                        help="only the ruled section update: stages, scaling, its sampling beside scipy, VTK and vmtk "
+                        "(in the default run too)")
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 20)
     started = time.perf_counter()
@@ -529,15 +586,20 @@ def main(argv=None) -> int:
     sizes = (24, 32, 48) if args.quick else (256, 512, 768)  # the same 256 mm cube
     outputs = (32, 64, 128) if args.quick else (256, 512, 1024)
     if args.ruled:
-        _, memoryNotes = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
+        comparisonInputs, memoryNotes, cubicFull = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1],
+                                                                    outputs[1])
+        benchmarkComparisons(comparisonInputs, repeats, cubicFull)
+        benchmarkVmtk(comparisonInputs[0], cubicFull, repeats, args.quick)
+        del comparisonInputs
         print()
         for note in memoryNotes:
             print(note)
         printTargets(args.quick)
         return 0
     benchmarkMemmap(repeats, args.quick)  # first, while the process holds little memory
-    comparisonInputs, memoryNotes = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
-    benchmarkComparisons(comparisonInputs, repeats)
+    comparisonInputs, memoryNotes, cubicFull = benchmarkUpdates(scene, sizes, outputs, repeats, sizes[1], outputs[1])
+    benchmarkComparisons(comparisonInputs, repeats, cubicFull)
+    benchmarkVmtk(comparisonInputs[0], cubicFull, repeats, args.quick)
     del comparisonInputs
     benchmarkFreeform(repeats, args.quick)
     print()

@@ -19,11 +19,8 @@ Run: .venv/bin/python tools/benchmarkCrossSections.py [--quick] [--repeats N]   
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -36,73 +33,7 @@ from CurvedSectionsLib.geometry import CrossSections
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.sampling.Sampling import sampleArrayWorld
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# vmtk's own Python 3.12 environment, as tools/compareVmtkCenterline.py makes it (VMTK_VENV, default .vmtk-venv)
-VMTK_PYTHONS = (os.environ.get("VMTK_PYTHON", ""),
-                os.path.join(os.environ.get("VMTK_VENV", os.path.join(REPO, ".vmtk-venv")), "bin", "python"))
-
-# Run in vmtk's interpreter: reads the volume (.npy, [k, j, i], 1 mm voxels at the origin) and the centre points, makes
-# the centreline's Frenet tangents and parallel transport normals with vmtk's own filters, then times the curved MPR.
-VMTK_WORKER = r"""
-import json, sys, time
-import numpy as np
-import vtk
-from vtk.util import numpy_support
-from vmtk import vtkvmtk, vmtkscripts
-volumePath, pointsPath = sys.argv[1], sys.argv[2]
-pixels, stepMm, repeats = int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
-array = np.load(volumePath, mmap_mode="r")
-image = vtk.vtkImageData()
-image.SetDimensions(array.shape[2], array.shape[1], array.shape[0])
-scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(array).reshape(-1), deep=False)
-image.GetPointData().SetScalars(scalars)
-points = np.load(pointsPath)
-vtkPoints = vtk.vtkPoints()
-line = vtk.vtkPolyLine()
-line.GetPointIds().SetNumberOfIds(len(points))
-for index, point in enumerate(points):
-    vtkPoints.InsertNextPoint(*point)
-    line.GetPointIds().SetId(index, index)
-cells = vtk.vtkCellArray()
-cells.InsertNextCell(line)
-polyline = vtk.vtkPolyData()
-polyline.SetPoints(vtkPoints)
-polyline.SetLines(cells)
-geometry = vmtkscripts.vmtkCenterlineGeometry()
-geometry.Centerlines = polyline
-geometry.Execute()
-attributes = vmtkscripts.vmtkCenterlineAttributes()
-attributes.Centerlines = geometry.Centerlines
-attributes.Execute()
-centerline = attributes.Centerlines
-times = []
-for _ in range(repeats):
-    start = time.perf_counter()
-    curved = vtkvmtk.vtkvmtkCurvedMPRImageFilter()
-    curved.SetInputData(image)
-    curved.SetCenterline(centerline)
-    curved.SetParallelTransportNormalsArrayName("ParallelTransportNormals")
-    curved.SetFrenetTangentArrayName("FrenetTangent")
-    curved.SetInplaneOutputSpacing(stepMm, stepMm)
-    curved.SetInplaneOutputSize(pixels, pixels)
-    curved.SetReslicingBackgroundLevel(-1024.0)
-    curved.UpdateInformation()
-    info = curved.GetOutputInformation(0)
-    output = curved.GetOutput()  # vmtk 1.5 with VTK 9 needs its output allocated before Update
-    output.SetExtent(info.Get(vtk.vtkStreamingDemandDrivenPipeline.WHOLE_EXTENT()))
-    output.AllocateScalars(image.GetScalarType(), 1)
-    vtk.vtkDataObject.SetPointDataActiveScalarInfo(info, image.GetScalarType(), 1)
-    curved.Update()
-    times.append(time.perf_counter() - start)
-dimensions = curved.GetOutput().GetDimensions()
-try:
-    from importlib.metadata import version
-    vmtkVersion = version("vmtk")
-except Exception:
-    vmtkVersion = "(version unknown)"
-print(json.dumps({"seconds": times, "dimensions": list(dimensions), "version": vmtkVersion}))
-"""
-
+from vmtkRunner import WHERE, runCurvedMpr, vmtkPython
 
 def timed(function, repeats: int):
     times = []
@@ -163,30 +94,6 @@ def probeFilter(image: vtk.vtkImageData, points: np.ndarray) -> np.ndarray:
     return numpy_support.vtk_to_numpy(probe.GetOutput().GetPointData().GetScalars())
 
 
-def vmtkPython() -> str | None:
-    for candidate in VMTK_PYTHONS:
-        if candidate and os.path.exists(candidate):
-            check = subprocess.run([candidate, "-c", "from vmtk import vtkvmtk; vtkvmtk.vtkvmtkCurvedMPRImageFilter"],
-                                   capture_output=True, text=True)
-            if check.returncode == 0:
-                return candidate
-    return None
-
-
-def runVmtk(python: str, array_KJI: np.ndarray, centres: np.ndarray, pixels: int, stepMm: float, repeats: int):
-    with tempfile.TemporaryDirectory(prefix="curved-sections-vmtk-") as folder:
-        volumePath, pointsPath = os.path.join(folder, "volume.npy"), os.path.join(folder, "points.npy")
-        np.save(volumePath, array_KJI)
-        np.save(pointsPath, centres)
-        completed = subprocess.run([python, "-c", VMTK_WORKER, volumePath, pointsPath, str(pixels), str(stepMm),
-                                    str(repeats)], capture_output=True, text=True, timeout=600)
-    if completed.returncode != 0:
-        lastLine = (completed.stderr.strip().splitlines() or ["no message"])[-1]
-        return None, f"vmtk failed: {lastLine}"
-    result = json.loads(completed.stdout.strip().splitlines()[-1])
-    return result, None
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="256^3 voxels and a 250 mm curve (a smoke run)")
@@ -230,12 +137,13 @@ def main() -> None:
                  timed(lambda: probeFilter(image, points), max(1, arguments.repeats // 2))))
     python = vmtkPython()
     if python is None:
-        print("vmtk: skipped (no Python with vmtk: .vmtk-venv, VMTK_VENV or VMTK_PYTHON)")
+        print(f"vmtk: skipped (no Python with vmtk: {WHERE})")
     else:
-        vmtkResult, problem = runVmtk(python, array, frames.centers, pixels, stepMm, arguments.repeats)
+        vmtkRuns, problem = runCurvedMpr(python, array, frames.centers, pixels, stepMm, arguments.repeats)
         if problem:
             print(f"vmtk: skipped ({problem})")
         else:
+            vmtkResult = vmtkRuns[0]
             seconds = vmtkResult["seconds"]
             rows.append((f"vmtk {vmtkResult['version']} vtkvmtkCurvedMPRImageFilter (output "
                          f"{' x '.join(map(str, vmtkResult['dimensions']))})",
