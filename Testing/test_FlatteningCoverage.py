@@ -195,3 +195,41 @@ def test_low_coverage_is_a_warning_on_stderr_in_the_report_and_in_the_batch_summ
     assert "shows only" in rows["tilted"]["warnings"] and "shows only" not in rows["default"]["warnings"]
     default = json.loads((tmp_path / "batch" / "default" / "report.json").read_text())
     assert default["coverage"] > 0.95 and default["planeNormalChoice"].startswith("automatic:")
+
+
+def roughMapping(seed: int, shape):
+    """A bent sheet's points with noise, NaN pixels, a NaN row and column, single NaN or infinite coordinates."""
+    rng = np.random.default_rng(seed)
+    j, i = np.meshgrid(np.arange(shape[0], dtype=float), np.arange(shape[1], dtype=float), indexing="ij")
+    mapping = np.stack([0.4 * i, 0.4 * j + 3 * np.sin(0.05 * i), 5 * np.cos(0.03 * j)], axis=-1)
+    mapping += rng.normal(0.0, 0.05, mapping.shape)
+    mapping[rng.random(shape) < 0.1] = np.nan
+    if min(shape) > 4:
+        mapping[rng.integers(shape[0])] = np.nan
+        mapping[:, rng.integers(shape[1])] = np.nan
+    single = rng.random(mapping.shape) < 0.01
+    mapping[single] = rng.choice([np.nan, np.inf, -np.inf], size=int(single.sum()))
+    covered = np.all(np.isfinite(mapping), axis=-1) ^ (rng.random(shape) < 0.03)
+    return mapping, covered
+
+
+@pytest.mark.parametrize("shape", [(57, 83), (1, 7), (7, 1), (2, 2), (1, 1), (3, 300)])
+def test_compiled_pixel_and_mesh_areas_are_the_numpy_paths_bit_for_bit(shape):
+    from CurvedSectionsLib.compute import Backend
+    from CurvedSectionsLib.geometry.CoonsMesh import gridAreaMm2
+    if Backend.distortionKernels() is None:
+        pytest.skip(f"compiled kernels unavailable: {Backend.unavailableReason()}")
+    surface = CoonsSurface(ribCurves())
+    flattened = flattenSurface(surface, 0.5, None, 1.5)
+    grid = surface.sampleGrid(1.5)
+    cases = [roughMapping(seed, shape) for seed in range(3)] + [(flattened.mapping_RAS, flattened.covered)]
+    with np.errstate(invalid="ignore", over="ignore"):
+        for mapping, covered in cases:
+            with Backend.compiledKernels(False):
+                expected = Coverage.pixelAreasMm2(mapping, covered, 0.4)
+            assert not np.any(np.isnan(expected[~covered]))
+            np.testing.assert_array_equal(Coverage.pixelAreasMm2(mapping, covered, 0.4), expected)
+        for points in (grid.points_RAS, np.nan_to_num(roughMapping(5, (40, 31))[0], posinf=9.0, neginf=-9.0)):
+            with Backend.compiledKernels(False):
+                expected = gridAreaMm2(points)
+            assert gridAreaMm2(points) == expected > 0

@@ -20,6 +20,10 @@ numpy's does, not an exception.
   Measured slower: a version that summed the values instead of writing them (not numpy's sum then), one that
   also kept the values above a sampled threshold for the percentile; and two threads on halves of the rows
   were no faster on 2 cores.
+- pixelAreaRows and gridQuadAreaRows: the coverage's areas (flattening.Coverage.pixelAreasMm2, each covered
+  pixel's footprint on the surface, and CoonsMesh.gridAreaMm2, the mesh's area), their numpy paths' operations in
+  their order: the same bits, in one pass instead of some twenty array passes and masked copies (together 60 to
+  120 ms of CPU of a 513 x 513 refined section on the numpy paths, about 2 ms compiled).
 """
 
 import math
@@ -172,3 +176,72 @@ def summaryValues(maps, inBand, firstRow, endRow, overall, overallStart, band, b
     counts[1, 0], counts[1, 1], counts[1, 2] = count0 - overallStart, count1 - overallStart, count2 - overallStart
     maxima[0, 0], maxima[0, 1], maxima[0, 2] = bandMax0, bandMax1, bandMax2
     maxima[1, 0], maxima[1, 1], maxima[1, 2] = max0, max1, max2
+
+
+@numba.njit(**_OPTIONS)
+def pixelAreaRows(mapping, covered, stepMm, firstRow, endRow, areas):
+    """areas[r] for r in [firstRow, endRow): Coverage.pixelAreasMm2 of mapping (rows, columns, 3) float64, its
+    operations in their order (the same bits): |dP/dx x dP/dy|, or one difference's length times stepMm where the
+    other is NaN, stepMm^2 where both are; 0 where covered is False. A difference (Coverage._differences) is the
+    central one where both steps to the neighbours have a finite first coordinate, else the one that has; none
+    where neither has. The neighbours' indices are clamped at the edges (a step of 0 there, not used), so that the
+    loop has no branch but the selects."""
+    rows, columns = mapping.shape[0], mapping.shape[1]
+    inf = np.inf
+    for r in range(firstRow, endRow):
+        up, down = max(r - 1, 0), min(r + 1, rows - 1)
+        for c in range(columns):
+            left, right = max(c - 1, 0), min(c + 1, columns - 1)
+            a0 = mapping[r, right, 0] - mapping[r, c, 0]
+            a1 = mapping[r, right, 1] - mapping[r, c, 1]
+            a2 = mapping[r, right, 2] - mapping[r, c, 2]
+            b0 = mapping[r, c, 0] - mapping[r, left, 0]
+            b1 = mapping[r, c, 1] - mapping[r, left, 1]
+            b2 = mapping[r, c, 2] - mapping[r, left, 2]
+            hasA, hasB = c < columns - 1 and abs(a0) < inf, c > 0 and abs(b0) < inf
+            both = hasA and hasB
+            x0 = (a0 + b0) * 0.5 if both else (a0 if hasA else b0)
+            x1 = (a1 + b1) * 0.5 if both else (a1 if hasA else b1)
+            x2 = (a2 + b2) * 0.5 if both else (a2 if hasA else b2)
+            hasX = hasA or hasB
+            a0 = mapping[down, c, 0] - mapping[r, c, 0]
+            a1 = mapping[down, c, 1] - mapping[r, c, 1]
+            a2 = mapping[down, c, 2] - mapping[r, c, 2]
+            b0 = mapping[r, c, 0] - mapping[up, c, 0]
+            b1 = mapping[r, c, 1] - mapping[up, c, 1]
+            b2 = mapping[r, c, 2] - mapping[up, c, 2]
+            hasA, hasB = r < rows - 1 and abs(a0) < inf, r > 0 and abs(b0) < inf
+            both = hasA and hasB
+            y0 = (a0 + b0) * 0.5 if both else (a0 if hasA else b0)
+            y1 = (a1 + b1) * 0.5 if both else (a1 if hasA else b1)
+            y2 = (a2 + b2) * 0.5 if both else (a2 if hasA else b2)
+            hasY = hasA or hasB
+            p = x1 * y2 - x2 * y1
+            q = x2 * y0 - x0 * y2
+            t = x0 * y1 - x1 * y0
+            area = math.sqrt(p * p + q * q + t * t)
+            area = area if hasY else math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) * stepMm
+            area = area if hasX else (math.sqrt(y0 * y0 + y1 * y1 + y2 * y2) * stepMm if hasY else stepMm * stepMm)
+            areas[r, c] = area if covered[r, c] else 0.0
+
+
+@numba.njit(**_OPTIONS)
+def _crossNorm(a, b, c):
+    """|(b - a) x (c - a)| of three points' coordinates, numpy's cross product and norm in their order."""
+    u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    v0, v1, v2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    x = u1 * v2 - u2 * v1
+    y = u2 * v0 - u0 * v2
+    z = u0 * v1 - u1 * v0
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@numba.njit(**_OPTIONS)
+def gridQuadAreaRows(points, firstRow, endRow, areas):
+    """areas[r, c] for quad rows r in [firstRow, endRow): CoonsMesh.gridAreaMm2's two triangles of the quad
+    P[r, c], P[r, c + 1], P[r + 1, c + 1], P[r + 1, c], in its operations' order (the same bits)."""
+    columns = points.shape[1]
+    for r in range(firstRow, endRow):
+        for c in range(columns - 1):
+            a, b, c1, d = points[r, c], points[r, c + 1], points[r + 1, c + 1], points[r + 1, c]
+            areas[r, c] = 0.5 * (_crossNorm(a, b, c1) + _crossNorm(a, c1, d))

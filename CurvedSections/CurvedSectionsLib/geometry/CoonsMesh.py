@@ -13,7 +13,14 @@ from CurvedSectionsLib.compute.Threads import forRowBlocks
 
 
 def gridAreaMm2(points: np.ndarray) -> float:
-    """Area of the triangulated grid (two triangles per quad)."""
+    """Area of the triangulated grid (two triangles per quad). Compiled where numba is installed and on
+    (DistortionKernels.gridQuadAreaRows: the same quad areas, summed by numpy alike)."""
+    kernels = Backend.distortionKernels()
+    if kernels is not None and points.ndim == 3 and points.shape[0] > 1 and points.shape[1] > 1:
+        points = np.ascontiguousarray(points, dtype=float)
+        areas = np.empty((points.shape[0] - 1, points.shape[1] - 1))
+        forRowBlocks(lambda first, end: kernels.gridQuadAreaRows(points, first, end, areas), *areas.shape)
+        return float(areas.sum())
     a, b = points[:-1, :-1], points[:-1, 1:]
     c, d = points[1:, 1:], points[1:, :-1]
     return float(0.5 * (np.linalg.norm(np.cross(b - a, c - a), axis=-1)

@@ -13,7 +13,7 @@ What is left out is found on a coarse (u, t) grid of the surface: on each iso-cu
 cuts of the first and last planes that reach it is covered; the rest lies toward the first or last boundary
 curve (t start, t end), and an iso-curve no plane reaches lies toward the u = 0 or u = 1 end of the boundary
 curves. Each is given by patch (between which boundary curves) as a fraction of the surface's area.
-Numpy only, no MRML.
+numpy, the pixels' areas compiled where numba is installed and on (compute.Backend); no MRML.
 """
 
 from __future__ import annotations
@@ -21,6 +21,9 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+
+from CurvedSectionsLib.compute import Backend
+from CurvedSectionsLib.compute.Threads import forRowBlocks
 
 LOW_COVERAGE = 0.90  # below it, a warning
 LEFT_OUT_REPORTED = 0.005  # parts leaving out less than this fraction of the surface are not listed
@@ -34,34 +37,50 @@ def _crossNorm(a, b) -> np.ndarray:
     return np.sqrt(x * x + y * y + z * z)
 
 
+def _norm(a) -> np.ndarray:
+    """|a| over the last axis (np.linalg.norm's sum of squares, in its order)."""
+    return np.sqrt(a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1] + a[..., 2] * a[..., 2])
+
+
 def _differences(mapping: np.ndarray, axis: int) -> np.ndarray:
     """(rows, columns, 3): dP along axis a pixel, central where both neighbours are covered, one-sided where one
-    is; NaN where neither (mapping NaN where uncovered)."""
-    forward = np.full(mapping.shape, np.nan)
-    step = np.diff(mapping, axis=axis)
-    if axis == 0:
-        forward[:-1] = step
-        backward = np.full(mapping.shape, np.nan)
-        backward[1:] = step
-    else:
-        forward[:, :-1] = step
-        backward = np.full(mapping.shape, np.nan)
-        backward[:, 1:] = step
-    both = np.isfinite(forward[..., 0]) & np.isfinite(backward[..., 0])
-    result = np.where(np.isfinite(forward[..., :1]), forward, backward)
-    result[both] = 0.5 * (forward[both] + backward[both])
-    return result
+    is; NaN where neither (mapping NaN where uncovered). Whole-array passes on views of the steps between
+    neighbours (no masked gathers and scatters: they took most of a refined section's coverage time)."""
+    along = np.moveaxis(mapping, axis, 0)  # views: the differences along the first axis
+    result = np.empty(along.shape)
+    if along.shape[0] < 2:
+        result[...] = np.nan
+        return np.moveaxis(result, 0, axis)
+    step = along[1:] - along[:-1]
+    result[0], result[-1] = step[0], step[-1]  # one-sided (NaN where the step is)
+    forward, backward = step[1:], step[:-1]  # of the pixels between
+    hasForward = np.isfinite(forward[..., :1])
+    central = forward + backward
+    central *= 0.5
+    np.copyto(result[1:-1], np.where(hasForward, forward, backward))
+    np.copyto(result[1:-1], central, where=hasForward & np.isfinite(backward[..., :1]))
+    return np.moveaxis(result, 0, axis)
 
 
 def pixelAreasMm2(mapping: np.ndarray, covered: np.ndarray, stepMm: float) -> np.ndarray:
-    """(rows, columns): each covered pixel's area on the surface, |dP/dx x dP/dy| step^2; 0 where uncovered."""
+    """(rows, columns): each covered pixel's area on the surface, |dP/dx x dP/dy| step^2; 0 where uncovered.
+    Compiled where numba is installed and on (DistortionKernels.pixelAreaRows: the same bits)."""
+    kernels = Backend.distortionKernels()
+    if kernels is not None and mapping.ndim == 3 and mapping.shape[-1] == 3:
+        mapping = np.ascontiguousarray(mapping, dtype=float)
+        covered = np.ascontiguousarray(covered, dtype=bool)
+        areas = np.empty(covered.shape)
+        forRowBlocks(lambda first, end: kernels.pixelAreaRows(mapping, covered, float(stepMm), first, end, areas),
+                     *covered.shape)
+        return areas
     alongX, alongY = _differences(mapping, 1), _differences(mapping, 0)
     area = _crossNorm(alongX, alongY)
     noX, noY = ~np.isfinite(alongX[..., 0]), ~np.isfinite(alongY[..., 0])
-    area = np.where(noX & ~noY, np.linalg.norm(np.nan_to_num(alongY), axis=-1) * stepMm, area)
-    area = np.where(noY & ~noX, np.linalg.norm(np.nan_to_num(alongX), axis=-1) * stepMm, area)
-    area = np.where(noX & noY, stepMm * stepMm, area)
-    return np.where(covered, area, 0.0)
+    np.copyto(area, _norm(alongY) * stepMm, where=noX & ~noY)  # finite where noY is False
+    np.copyto(area, _norm(alongX) * stepMm, where=noY & ~noX)
+    area[noX & noY] = stepMm * stepMm
+    area[~covered] = 0.0
+    return area
 
 
 def coveredAreaMm2(flattened) -> float:
