@@ -34,7 +34,8 @@ import numpy as np
 from CurvedSectionsLib.geometry import CoonsSurface as coonsModule
 from CurvedSectionsLib.compute import Backend
 from CurvedSectionsLib.geometry.flattening import Compiled as flatteningSwitch, Flatten as flatteningModule
-from CurvedSectionsLib import Logic as logicModule
+from CurvedSectionsLib.geometry.flattening import Coverage as coverageModule, Orientation as orientationModule
+from CurvedSectionsLib import Logic as logicModule, OutputNodes as outputNodesModule
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
 from CurvedSectionsLib.geometry.flattening.Flatten import flattenSurface
 from CurvedSectionsLib.Logic import SectionLogic, FreeformSectionParameters
@@ -57,9 +58,14 @@ _TIMED_FUNCTIONS = (
     ("distortion map", logicModule, "distortionMaps"),
     ("distortion summary", logicModule, "distortionSummary"),
     ("grid overlay", logicModule, "gridOverlay"),
-    ("output nodes (MRML)", SectionLogic, "_writeFreeformOutputs"),
+    ("output nodes (MRML)", outputNodesModule.OutputNodesMixin, "_writeFreeformOutputs"),
+    ("coverage (mesh area, pixel areas, left-out parts)", logicModule, "gridAreaMm2"),
+    ("coverage (mesh area, pixel areas, left-out parts)", coverageModule, "reported"),
 )
-_FLATTENING = ("flattening (flattenSurface)", logicModule, "flattenSurface")
+# The automatic orientation's choice: coarse flattenings of the candidates, timed as one stage (the flattening's
+# stages inside it not timed apart); within the flattening (flattenRemembered), not in its parts.
+_ORIENTATION = ("flattening: orientation, candidates' coarse flattenings", orientationModule, "chooseNormal")
+_FLATTENING = ("flattening (flattenRemembered)", logicModule, "flattenRemembered")
 _SAMPLER = (SectionLogic, "_volumeSampler")  # the samplers it makes are timed
 _SURFACE = (SectionLogic, "_freeformSurface")
 # The stages that run on the logic's mesh thread, beside the flattening, where the update has no progress callback
@@ -70,28 +76,38 @@ BESIDE = " (beside the flattening)"
 class StageTimer:
     """Wraps the functions above with timers while active; stage times per run, in ms."""
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
+        """clock: wall time, or time.process_time for the CPU time of all the process's threads (meaningful per
+        stage where the update runs its stages one after another: with a progress callback)."""
         self.current = {}
         self.inSurface = False
+        self.clock = clock
+        self.insideThread = None  # the thread inside an exclusive stage (_ORIENTATION), whose inner stages are not timed
 
     def _add(self, label, start):
         if threading.current_thread().name.startswith(MESH_THREAD_PREFIX):
             label += BESIDE
-        self.current[label] = self.current.get(label, 0.0) + (time.perf_counter() - start) * 1e3
+        self.current[label] = self.current.get(label, 0.0) + (self.clock() - start) * 1e3
 
-    def _timed(self, function, stage):
+    def _timed(self, function, stage, exclusive=False):
         def timed(*args, **kwargs):
-            start = time.perf_counter()
+            if self.insideThread == threading.get_ident():
+                return function(*args, **kwargs)
+            start = self.clock()
+            if exclusive:
+                self.insideThread = threading.get_ident()
             try:
                 return function(*args, **kwargs)
             finally:
+                if exclusive:
+                    self.insideThread = None
                 self._add(stage, start)
         return timed
 
-    def _wrap(self, owner, name, stage):
+    def _wrap(self, owner, name, stage, exclusive=False):
         original = owner.__dict__[name]
         function = original.__func__ if isinstance(original, staticmethod) else original
-        timed = self._timed(function, stage)
+        timed = self._timed(function, stage, exclusive)
         setattr(owner, name, staticmethod(timed) if isinstance(original, staticmethod) else timed)
         return owner, name, original
 
@@ -126,6 +142,8 @@ class StageTimer:
             for stage, owner, name in _TIMED_FUNCTIONS + (_FLATTENING,):
                 if name in owner.__dict__:
                     wrapped.append(self._wrap(owner, name, stage))
+            if _ORIENTATION[2] in _ORIENTATION[1].__dict__:
+                wrapped.append(self._wrap(*_ORIENTATION[1:], _ORIENTATION[0], exclusive=True))
             wrapped.append(self._wrapSampler(*_SAMPLER))
             wrapped.append(surface(*_SURFACE))
             yield self
@@ -137,9 +155,9 @@ class StageTimer:
         if prepare is not None:
             prepare()  # untimed
         self.current = {}
-        start = time.perf_counter()
+        start = self.clock()
         function()
-        self.current["FULL"] = (time.perf_counter() - start) * 1e3
+        self.current["FULL"] = (self.clock() - start) * 1e3
         return self.current
 
 
@@ -172,10 +190,11 @@ def aortaCurves_RAS(phantom, heightsMm=(-100.0, -70.0, -40.0, 10.0), halfLengthM
 
 STAGE_ORDER = ("surface: Coons patches", "surface: mesh grid", "sampling: mesh texture", "surface: fold check",
                "surface: mesh grid" + BESIDE, "sampling: mesh texture" + BESIDE, "surface: fold check" + BESIDE,
-               "flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
-               "flattening: raster", "flattening: rest", "sampling: flattened image", "distortion map",
-               "distortion summary", "grid overlay", "output nodes (MRML)", "rest of the update")
-FLATTENING_PARTS = ("flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
+               _ORIENTATION[0], "flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
+               "flattening: raster", "flattening: rest", "coverage (mesh area, pixel areas, left-out parts)",
+               "sampling: flattened image", "distortion map", "distortion summary", "grid overlay",
+               "output nodes (MRML)", "rest of the update")
+FLATTENING_PARTS = (_ORIENTATION[0], "flattening: reference curve", "flattening: plane cuts", "flattening: cut points",
                     "flattening: raster")
 
 
@@ -234,8 +253,8 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label, targe
     outputs, shape = first.outputs, first.image.shape
     drag = PointDrag(curveNodes[len(curveNodes) // 2])
 
-    def full(parameters=parameters):
-        return logic.computeFreeformSection(volumeNode, curveNodes, parameters, outputs)
+    def full(parameters=parameters, progress=None):
+        return logic.computeFreeformSection(volumeNode, curveNodes, parameters, outputs, progress=progress)
     previewParameters = _replace(parameters, preview=True)
     for kind, stageParameters in (("", parameters), (" (preview, as while a point is dragged)", previewParameters)):
         timer = StageTimer()
@@ -248,9 +267,11 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label, targe
                            f"{parameters.stepMm} mm", runs, shape)
         table.started = started
         table.print()
+    cpuStageTable(full, parameters, drag, repeats, shape, label)
 
     summary = Table(f"Free-form section updates without timers: {label}",
-                    ("update", "output", "median ms", "min ms", "max ms", "ns/pixel (median)"))
+                    ("update", "output", "median ms", "min ms", "max ms", "ns/pixel (median)",
+                     "CPU ms (median, all threads)"))
     references = iter(np.tile([parameters.referenceU, parameters.referenceU - 0.05], 1000))
     normal = first.flattening.planeNormal_RAS
     tilted = normal + 0.05 * np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -266,26 +287,53 @@ def timeUpdates(logic, volumeNode, curveNodes, parameters, repeats, label, targe
     medians = {}
     for name, function, prepare in cases:
         function()
-        times = []
+        times, cpuTimes = [], []
         for _ in range(repeats):
             if prepare is not None:
                 prepare()
-            start = time.perf_counter()
+            cpuStart, start = time.process_time(), time.perf_counter()
             result = function()
             times.append((time.perf_counter() - start) * 1e3)
+            cpuTimes.append((time.process_time() - cpuStart) * 1e3)
         times = np.array(times)
         rows, columns = result.image.shape
         summary.add(name, f"{columns} x {rows}", float(np.median(times)), float(times.min()), float(times.max()),
-                    float(np.median(times) * 1e6 / (rows * columns)))
-        medians[name.split()[0]] = float(np.median(times))
+                    float(np.median(times) * 1e6 / (rows * columns)), float(np.median(cpuTimes)))
+        medians[name.split()[0]] = float(np.median(times)), float(np.median(cpuTimes))
     summary.print()
+    cores = os.cpu_count() or 1
+    for name in ("FULL", "PREVIEW"):
+        wall, cpu = medians[name]
+        print(f"{name.lower()}: {wall:.1f} ms wall, {cpu:.1f} ms of CPU on all threads: at least {cpu / cores:.1f} ms "
+              f"on {cores} cores, were every stage spread over them without a wait")
     if targets:
         recordTarget(f"free-form, {columns} x {rows} ({label}): update while a point is dragged, every stage "
-                     "<= 25 ms median", f"{medians['PREVIEW']:.1f} ms", medians["PREVIEW"] <= 25.0)
+                     "<= 25 ms median", f"{medians['PREVIEW'][0]:.1f} ms", medians["PREVIEW"][0] <= 25.0)
+        wall, cpu = medians["FULL"]
         recordTarget("free-form, the same: the refined section once the point is released (4 cuts a pixel, full "
-                     "mesh, distortion map)", f"{medians['FULL']:.1f} ms", None)
+                     "mesh, distortion map and summary) <= 25 ms median",
+                     f"{wall:.1f} ms; {cpu:.1f} ms of CPU: >= {cpu / cores:.1f} ms on {cores} cores", wall <= 25.0)
     drag.reset()
     return full
+
+
+def cpuStageTable(full, parameters, drag, repeats, shape, label):
+    """The refined section's CPU time by stage, on all threads (time.process_time): the stages one after another
+    (a progress callback keeps the mesh in order before the flattening), so that each stage's figure is its own
+    CPU time wherever it ran; what bounds the section on few cores."""
+    timer = StageTimer(clock=time.process_time)
+
+    def progress(fraction, message):
+        pass
+    started = cpuSnapshot()
+    with timer.active():
+        drag()
+        full(parameters, progress)  # warm up
+        runs = [timer.run(lambda: full(parameters, progress), drag) for _ in range(repeats)]
+    table = stageTable(f"Free-form section update, CPU time by stage (ms of CPU on all threads; the stages in order: "
+                       f"a progress callback): {label}, step {parameters.stepMm} mm", runs, shape)
+    table.started = started
+    table.print()
 
 
 def samplingDensityTable(surface, parameters, repeats):

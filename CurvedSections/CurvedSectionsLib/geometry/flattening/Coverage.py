@@ -112,16 +112,18 @@ def _cellAreas(points: np.ndarray) -> np.ndarray:
 
 def _coveredT(flattened, rows, points, t) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) t covered on each iso-curve flattened.u[rows] (NaN where no plane reaches it): the t of the
-    grid points nearest the cuts of the first and last planes that reach it."""
+    grid points nearest the cuts of the first and last planes that reach it (all rows at once)."""
     low, high = np.full(len(rows), np.nan), np.full(len(rows), np.nan)
-    for index, row in enumerate(rows):
-        cuts = flattened.cut_RAS[:, row]
-        reached = np.flatnonzero(np.isfinite(cuts[:, 0]))
-        if not len(reached):
-            continue
-        ends = cuts[[reached[0], reached[-1]]]
-        nearest = np.argmin(np.linalg.norm(points[index][None, :, :] - ends[:, None, :], axis=-1), axis=1)
-        low[index], high[index] = t[nearest.min()], t[nearest.max()]
+    cuts = flattened.cut_RAS[:, rows]  # (planes, rows, 3)
+    reached = np.isfinite(cuts[..., 0])
+    some = np.flatnonzero(reached.any(axis=0))
+    if not len(some):
+        return low, high
+    first = np.argmax(reached[:, some], axis=0)
+    last = len(reached) - 1 - np.argmax(reached[::-1, some], axis=0)
+    ends = np.stack((cuts[first, some], cuts[last, some]), axis=1)  # (rows reached, 2, 3)
+    nearest = np.argmin(np.linalg.norm(points[some][:, None, :, :] - ends[:, :, None, :], axis=-1), axis=2)
+    low[some], high[some] = t[nearest.min(axis=1)], t[nearest.max(axis=1)]
     return low, high
 
 

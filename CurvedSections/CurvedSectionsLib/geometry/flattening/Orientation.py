@@ -101,12 +101,17 @@ def coarseCoverage(surface, u0: float, normal, stepMm: float, surfaceArea: float
     return Coverage.coverage(flattened, surfaceArea)
 
 
-def chooseNormal(surface, u0: float, stepMm: float, previousKind: str | None = None) -> OrientationChoice:
+def chooseNormal(surface, u0: float, stepMm: float, previousKind: str | None = None,
+                 candidates: dict | None = None) -> OrientationChoice:
     """The candidate of largest coarse coverage (the previous kind unless another covers STABILITY_MARGIN more);
-    raises CurvedSectionsError where none keeps the paper's properties."""
-    candidates = candidateNormals(surface, u0)
+    raises CurvedSectionsError where none keeps the paper's properties. candidates: candidateNormals(surface, u0)
+    where the caller has them."""
+    candidates = candidateNormals(surface, u0) if candidates is None else candidates
     area = Coverage.surfaceAreaMm2(surface)
-    coverages = {kind: coarseCoverage(surface, u0, normal, stepMm, area) for kind, normal in candidates.items()}
+    coverages = {}
+    for kind, normal in candidates.items():  # a normal equal to an earlier one's (curves on slices: the curves'
+        same = [other for other in coverages if np.array_equal(candidates[other], normal)]  # planes') flattened once
+        coverages[kind] = coverages[same[0]] if same else coarseCoverage(surface, u0, normal, stepMm, area)
     ranked = sorted((kind for kind, value in coverages.items() if value is not None),
                     key=lambda kind: -coverages[kind])  # stable: candidates' order on ties
     if not ranked:
@@ -143,8 +148,8 @@ def flattenOriented(surface, u0: float, normal_RAS, stepMm: float, remembered=No
                 return flattenSurface(surface, u0, normal, stepMm, **options), remembered[1], remembered[0]
             except CurvedSectionsError:
                 pass  # evaluated again below
-    choice = chooseNormal(surface, u0, stepMm, remembered[0] if remembered else None)
     candidates = candidateNormals(surface, u0)
+    choice = chooseNormal(surface, u0, stepMm, remembered[0] if remembered else None, candidates)
     for index, kind in enumerate(choice.ranked):
         try:
             flattened = flattenSurface(surface, u0, candidates[kind], stepMm, **options)
