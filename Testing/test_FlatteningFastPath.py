@@ -343,5 +343,6 @@ def test_the_free_form_benchmark_runs_and_prints_its_tables():
     assert completed.returncode == 0, completed.stderr
     for heading in ("Free-form section update, stages", "flattening: plane cuts", "flattening: raster",
                     "FULL UPDATE", "u0 changed (surface reused)", "descending aorta", "aorta tree",
-                    "Issue 8's targets", "update while a point is dragged"):
+                    "Issues 8's and 21's targets", "update while a point is dragged", "CPU time by stage",
+                    "the refined section once the point is released"):
         assert heading in completed.stdout

@@ -277,6 +277,8 @@ def test_the_benchmark_runs_and_prints_its_tables():
     completed = subprocess.run([sys.executable, str(script), "--quick"], capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr
     for heading in ("Ruled section update", "FULL UPDATE", "scipy map_coordinates", "vtkProbeFilter",
-                    "Memory-mapped", "ru_maxrss", "Issue 8's targets", "full update <= 10 ms median",
-                    "free-form refined section"):
+                    "Memory-mapped", "ru_maxrss", "Issues 8's and 21's targets", "full update <= 10 ms median",
+                    "free-form refined section", "faster than vtkImageProbeFilter"):
         assert heading in completed.stdout
+    # vmtk's curved MPR beside our cubic update where a Python with vmtk is found, a line saying so where not
+    assert "Cubic per output pixel" in completed.stdout or "vmtk: skipped" in completed.stdout
