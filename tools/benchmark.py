@@ -45,7 +45,7 @@ from CurvedSectionsLib.sampling.Sampling import INTERPOLATION_MODES, sampleRuled
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "Testing"))
 from reference.SamplingReference import sampleArrayReference  # noqa: E402  (the tests' plain float64 sampler)
-from vmtkRunner import WHERE, runCurvedMpr, vmtkPython  # noqa: E402  (tools/, beside this file)
+from vmtkRunner import benchmarkVmtk  # noqa: E402  (tools/, beside this file)
 
 if __name__ == "__main__":  # benchmarkFreeform imports this file as "benchmark": one module, one TARGETS list
     sys.modules.setdefault("benchmark", sys.modules[__name__])
@@ -167,8 +167,9 @@ def scalingMet(medians, pixels, slack: float = 1.25):
 def printTargets(quick: bool) -> None:
     if not TARGETS:
         return
-    table = Table("Issues 8's and 21's targets on this machine" + (" (--quick: not the targets' sizes, nothing to judge)"
-                                                         if quick else ""), ("target", "measured", "status"))
+    title = "Issues 8's and 21's targets on this machine"
+    table = Table(title + (" (--quick: not the targets' sizes, nothing to judge)" if quick else ""),
+                  ("target", "measured", "status"))
     for row in TARGETS:
         table.add(*(row if not quick else (*row[:2], "-")))
     table.print()
@@ -255,7 +256,12 @@ def benchmarkUpdates(scene, sizes, outputs, repeats, targetVoxels, targetOutput)
             recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, trilinear: full update <= 10 ms median",
                          f"{np.median(times):.1f} ms", bool(np.median(times) <= 10.0))
         if interpolation == "cubic":  # issue 21
-            cubicFull = (times, shape)
+            cpuTimes = []
+            for _ in range(runs):  # its CPU time on all threads, as vmtk's is measured (benchmarkVmtk)
+                cpuStart = time.process_time()
+                logic.computeRuledSection(volumeNode, curveNode, parameters, outputNodes)
+                cpuTimes.append((time.process_time() - cpuStart) * 1e3)
+            cubicFull = (times, shape, np.array(cpuTimes))
             recordTarget(f"ruled, {shape[1]} x {shape[0]} from {volumeLabel}, cubic (Keys): full update <= 15 ms "
                          f"median", f"{np.median(times):.1f} ms", bool(np.median(times) <= 15.0))
         if interpolation != "linear":
@@ -363,8 +369,8 @@ def vtkImageFromArray(array_KJI: np.ndarray) -> vtk.vtkImageData:
 
 
 def benchmarkComparisons(inputs, repeats, cubicFull):
-    """The ruled grid's points sampled by others; cubicFull: (times, shape) of our full cubic update, for issue 21's
-    targets."""
+    """The ruled grid's points sampled by others; cubicFull: (wall ms, shape, CPU ms) of our full cubic update, for
+    issue 21's targets."""
     array, origins_IJK, rowStep_IJK, rows, fill = inputs
     points_IJK = origins_IJK[np.newaxis] + np.arange(rows)[:, np.newaxis, np.newaxis] * rowStep_IJK
     shape = points_IJK.shape[:2]
@@ -464,47 +470,6 @@ def benchmarkComparisons(inputs, repeats, cubicFull):
         add("numpy reference (float64, before)", timeRuns(
             lambda: sampleArrayReference(array, points_IJK, interpolation, fill), 2 if interpolation == "cubic" else 3))
     table.print()
-
-
-def benchmarkVmtk(array, cubicFull, repeats, quick):
-    """vmtk's curved MPR (vtkvmtkCurvedMPRImageFilter, cubic) of as many output pixels as our ruled section (64 planes
-    of 64 x 64, 1 voxel apart, along an arc), from the same volume, on one thread and on VTK's default, beside our
-    full cubic ruled update, per output pixel (issue 21)."""
-    python = vmtkPython()
-    if python is None:
-        print(f"\nvmtk: skipped (no Python with vmtk: {WHERE})")
-        return
-    side = max(8, int(round(np.sqrt(np.prod(cubicFull[1])) ** (2 / 3))))  # side^3 pixels, about the section's
-    radius, middle = 0.35 * array.shape[0], 0.5 * (np.array(array.shape) - 1)
-    angles = (np.arange(side) - side / 2) / radius
-    centres_IJK = np.column_stack([middle[2] + radius * np.sin(angles), middle[1] - radius * np.cos(angles) + radius,
-                                   np.full(side, middle[0])])
-    started = cpuSnapshot()
-    runs, problem = runCurvedMpr(python, array, centres_IJK, side, 1.0, max(3, repeats // 4), (1, 0))
-    if problem:
-        print(f"\nvmtk: skipped ({problem})")
-        return
-    oursMedian, ourPixels = float(np.median(cubicFull[0])), cubicFull[1][0] * cubicFull[1][1]
-    ours = oursMedian * 1e6 / ourPixels
-    table = Table(f"Cubic per output pixel: our full ruled update beside vmtk {runs[0]['version']}'s curved MPR, same "
-                  f"{array.shape[0]}^3 int16 volume (ratio = ours / theirs, per pixel)",
-                  ("method", "output", "pixels", "median ms", "min ms", "ns/pixel", "ours/theirs"))
-    table.started = started
-    table.add(f"CurvedSections computeRuledSection, cubic (Keys), {Threads.threadCount()} threads",
-              f"{cubicFull[1][1]} x {cubicFull[1][0]}", ourPixels, oursMedian, float(cubicFull[0].min()), ours, 1.0)
-    figures = []
-    for run in runs:
-        pixels = int(np.prod(run["dimensions"]))
-        theirs = float(np.median(run["seconds"])) * 1e9 / pixels
-        figures.append((theirs, run["threads"]))
-        table.add(f"vtkvmtkCurvedMPRImageFilter, {run['threads']} thread{'s' if run['threads'] > 1 else ''}",
-                  " x ".join(map(str, run["dimensions"])), pixels, float(np.median(run["seconds"])) * 1e3,
-                  float(np.min(run["seconds"])) * 1e3, theirs, ours / theirs)
-    table.print()
-    fastest, threads = min(figures)
-    recordTarget("cubic per pixel <= 1/2 vmtk's (vmtk at its fastest of 1 thread and VTK's default)",
-                 f"{ours:.0f} ns against {fastest:.0f} ns ({threads} thread{'s' if threads > 1 else ''}): "
-                 f"x{fastest / ours:.1f}", bool(ours <= 0.5 * fastest))
 
 
 def benchmarkMemmap(repeats, quick):

@@ -82,7 +82,7 @@ class StageTimer:
         self.current = {}
         self.inSurface = False
         self.clock = clock
-        self.insideThread = None  # the thread inside an exclusive stage (_ORIENTATION), whose inner stages are not timed
+        self.insideThread = None  # the thread in an exclusive stage (_ORIENTATION): its inner stages are not timed
 
     def _add(self, label, start):
         if threading.current_thread().name.startswith(MESH_THREAD_PREFIX):
