@@ -11,7 +11,10 @@ SectionLogic.computeFreeformSection (timed inside one full update, so that the s
 marked "beside the flattening" ran on the logic's mesh thread meanwhile and are not in the sum),
 the full update and the preview after a control point of the middle curve moved (as in a drag: the surface
 recomputed, one curve new; the point is moved before the timer starts), and the updates that reuse the surface
-(only the reference curve u0 or only the plane normal changed). `--profile` adds the cProfile listing of a few full updates.
+(only the reference curve u0 or only the plane normal changed), each with its CPU time on all threads; the refined
+section's CPU time by stage (the stages in order, under a progress callback) and, from its total, the least it could
+take on the machine's cores (issue 21's target of 25 ms, and what bounds it). `--profile` adds the cProfile listing of
+a few full updates.
 
 Run: .venv/bin/python tools/benchmarkFreeform.py [--quick] [--repeats N] [--profile] [--numpy-flattening]
 (also part of tools/benchmark.py's default run, and alone with tools/benchmark.py --freeform).
