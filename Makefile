@@ -20,20 +20,21 @@ test: venv
 	$(BIN)/python -m pytest Testing $(PYTEST_ARGS)
 
 # Benchmarks print figures (no pass/fail). libigl is installed for the flattening comparison only.
-# tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy and VTK, and the
-# free-form update (tools/benchmarkFreeform.py); tools/benchmarkCrossSections.py: the straightened volume (61 x 61
-# planes along a 500 mm curve from a 512^3 volume) beside vtkImageReslice, vtkProbeFilter and vmtk's curved MPR
-# (vmtk from .vmtk-venv, made by tools/compareVmtkCenterline.py, or VMTK_PYTHON; skipped where absent); tools/benchmarkCenterline.py: the centerline of
-# a 512^3 mask; tools/benchmarkFirstUse.py: the first ruled and free-form sections of a new process after the
-# set-up's warm-up, and the main thread beside a background warm-up.
+# tools/compareVmtkCenterline.py first: it makes .vmtk-venv, where the benchmarks below find vmtk (or VMTK_PYTHON).
+# tools/benchmark.py: the interactive ruled-section update and its sampling beside scipy, VTK and vmtk's curved MPR
+# (cubic, per output pixel), and the free-form update (tools/benchmarkFreeform.py); tools/benchmarkCrossSections.py:
+# the straightened volume (61 x 61 planes along a 500 mm curve from a 512^3 volume) beside vtkImageReslice,
+# vtkProbeFilter and vmtk's curved MPR; tools/benchmarkCenterline.py: the centerline of a 512^3 mask;
+# tools/benchmarkFirstUse.py: the first ruled and free-form sections of a new process after the set-up's warm-up,
+# and the main thread beside a background warm-up.
 bench: venv
+	@echo "vmtk: our centerline of the real aorta mask beside vmtk's (creates .vmtk-venv, Python 3.12, once; skipped"
+	@echo "where it cannot):"
+	$(BIN)/python tools/compareVmtkCenterline.py
 	$(BIN)/python tools/benchmark.py $(BENCH_ARGS)
 	$(BIN)/python -m pip install --quiet libigl==2.6.3
 	$(BIN)/python tools/benchmarkFlattening.py
 	$(BIN)/python tools/benchmarkCenterline.py
-	@echo "vmtk: our centerline of the real aorta mask beside vmtk's (creates .vmtk-venv, Python 3.12, once; skipped"
-	@echo "where it cannot):"
-	$(BIN)/python tools/compareVmtkCenterline.py
 	$(BIN)/python tools/benchmarkCrossSections.py
 	$(BIN)/python tools/benchmarkFirstUse.py
 	@echo "Web: latency from a moved control point to the updated flattened image in the page (needs make web-install,"
