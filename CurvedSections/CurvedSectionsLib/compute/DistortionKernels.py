@@ -178,44 +178,37 @@ def summaryValues(maps, inBand, firstRow, endRow, overall, overallStart, band, b
     maxima[1, 0], maxima[1, 1], maxima[1, 2] = max0, max1, max2
 
 
+@numba.njit(inline="always", **_OPTIONS)
+def _difference(mapping, r, c, rBefore, cBefore, rAfter, cAfter, hasAfter, hasBefore):
+    """Coverage._differences at pixel (r, c) between its neighbours before and after it (indices clamped at the
+    edges; hasAfter, hasBefore: whether they exist): (d0, d1, d2, whether there is one). Central where both steps
+    have a finite first coordinate, else the one that has."""
+    inf = np.inf
+    a0 = mapping[rAfter, cAfter, 0] - mapping[r, c, 0]
+    a1 = mapping[rAfter, cAfter, 1] - mapping[r, c, 1]
+    a2 = mapping[rAfter, cAfter, 2] - mapping[r, c, 2]
+    b0 = mapping[r, c, 0] - mapping[rBefore, cBefore, 0]
+    b1 = mapping[r, c, 1] - mapping[rBefore, cBefore, 1]
+    b2 = mapping[r, c, 2] - mapping[rBefore, cBefore, 2]
+    hasA, hasB = hasAfter and abs(a0) < inf, hasBefore and abs(b0) < inf
+    both = hasA and hasB
+    return ((a0 + b0) * 0.5 if both else (a0 if hasA else b0), (a1 + b1) * 0.5 if both else (a1 if hasA else b1),
+            (a2 + b2) * 0.5 if both else (a2 if hasA else b2), hasA or hasB)
+
+
 @numba.njit(**_OPTIONS)
 def pixelAreaRows(mapping, covered, stepMm, firstRow, endRow, areas):
     """areas[r] for r in [firstRow, endRow): Coverage.pixelAreasMm2 of mapping (rows, columns, 3) float64, its
     operations in their order (the same bits): |dP/dx x dP/dy|, or one difference's length times stepMm where the
-    other is NaN, stepMm^2 where both are; 0 where covered is False. A difference (Coverage._differences) is the
-    central one where both steps to the neighbours have a finite first coordinate, else the one that has; none
-    where neither has. The neighbours' indices are clamped at the edges (a step of 0 there, not used), so that the
-    loop has no branch but the selects."""
+    other is NaN, stepMm^2 where both are; 0 where covered is False. The neighbours' indices are clamped at the
+    edges (a step of 0 there, not used), so that the loop has no branch but the selects."""
     rows, columns = mapping.shape[0], mapping.shape[1]
-    inf = np.inf
     for r in range(firstRow, endRow):
         up, down = max(r - 1, 0), min(r + 1, rows - 1)
         for c in range(columns):
             left, right = max(c - 1, 0), min(c + 1, columns - 1)
-            a0 = mapping[r, right, 0] - mapping[r, c, 0]
-            a1 = mapping[r, right, 1] - mapping[r, c, 1]
-            a2 = mapping[r, right, 2] - mapping[r, c, 2]
-            b0 = mapping[r, c, 0] - mapping[r, left, 0]
-            b1 = mapping[r, c, 1] - mapping[r, left, 1]
-            b2 = mapping[r, c, 2] - mapping[r, left, 2]
-            hasA, hasB = c < columns - 1 and abs(a0) < inf, c > 0 and abs(b0) < inf
-            both = hasA and hasB
-            x0 = (a0 + b0) * 0.5 if both else (a0 if hasA else b0)
-            x1 = (a1 + b1) * 0.5 if both else (a1 if hasA else b1)
-            x2 = (a2 + b2) * 0.5 if both else (a2 if hasA else b2)
-            hasX = hasA or hasB
-            a0 = mapping[down, c, 0] - mapping[r, c, 0]
-            a1 = mapping[down, c, 1] - mapping[r, c, 1]
-            a2 = mapping[down, c, 2] - mapping[r, c, 2]
-            b0 = mapping[r, c, 0] - mapping[up, c, 0]
-            b1 = mapping[r, c, 1] - mapping[up, c, 1]
-            b2 = mapping[r, c, 2] - mapping[up, c, 2]
-            hasA, hasB = r < rows - 1 and abs(a0) < inf, r > 0 and abs(b0) < inf
-            both = hasA and hasB
-            y0 = (a0 + b0) * 0.5 if both else (a0 if hasA else b0)
-            y1 = (a1 + b1) * 0.5 if both else (a1 if hasA else b1)
-            y2 = (a2 + b2) * 0.5 if both else (a2 if hasA else b2)
-            hasY = hasA or hasB
+            x0, x1, x2, hasX = _difference(mapping, r, c, r, left, r, right, c < columns - 1, c > 0)
+            y0, y1, y2, hasY = _difference(mapping, r, c, up, c, down, c, r < rows - 1, r > 0)
             p = x1 * y2 - x2 * y1
             q = x2 * y0 - x0 * y2
             t = x0 * y1 - x1 * y0
