@@ -145,7 +145,7 @@ def main() -> None:
         else:
             vmtkResult = vmtkRuns[0]
             seconds = vmtkResult["seconds"]
-            rows.append((f"vmtk {vmtkResult['version']} vtkvmtkCurvedMPRImageFilter (output "
+            rows.append((f"vmtk {vmtkResult['version']} vtkvmtkCurvedMPRImageFilter (cubic, its one mode; output "
                          f"{' x '.join(map(str, vmtkResult['dimensions']))})",
                          (float(np.median(seconds)), float(np.min(seconds)))))
     width = max(len(name) for name, _ in rows)
