@@ -7,9 +7,9 @@ radius), then times, in the same run, the same straightened volume of 61 x 61 pl
   sampling alone (sampleArrayWorld on the plane points);
 - vtkImageReslice, one Update a plane, on the same planes (centres and axes from our frames);
 - vtkProbeFilter on the same 1.86 million points;
-- vmtk's vtkvmtkCurvedMPRImageFilter (vmtk 1.5.2) on the same centre points, where a Python with vmtk is found
-  (.vmtk-venv in the checkout as tools/compareVmtkCenterline.py makes it, VMTK_VENV, or VMTK_PYTHON): it runs in that interpreter, on the same volume handed over as a .npy file;
-  skipped otherwise.
+- vmtk's vtkvmtkCurvedMPRImageFilter (vmtk 1.5.2, cubic) on the same centre points, where a Python with vmtk is
+  found (tools/vmtkRunner.py: VMTK_PYTHON, or .vmtk-venv in the checkout as tools/compareVmtkCenterline.py makes it,
+  VMTK_VENV): it runs in that interpreter, on the same volume handed over as a .npy file; skipped otherwise.
 Each figure: the median (min) of --repeats runs; cost per output voxel in ns, and our full update's time as a ratio to
 each (below 1: ours is faster).
 
