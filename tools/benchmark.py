@@ -121,7 +121,7 @@ def cpuSnapshot():
 def otherLoad(start) -> str:
     """How many CPUs other processes kept busy on average since the snapshot start."""
     end = cpuSnapshot()
-    if start is None or end is None or end[2] <= start[2]:
+    if start is None or end is None or end[2] - start[2] < 0.5:  # /proc/stat counts in ticks of 10 ms
         return ""
     others = max(0.0, (end[0] - start[0]) - (end[1] - start[1])) / (end[2] - start[2])
     return f" [other processes kept {others:.2f} of {os.cpu_count()} CPUs busy meanwhile]"
@@ -436,10 +436,15 @@ def benchmarkComparisons(inputs, repeats, cubicFull):
             imageProbe.Modified()
             imageProbe.Update()
         probeMedian = add("vtkImageProbeFilter (int16 output)", timeRuns(runImageProbe, runs))
-        if interpolation == "cubic":  # issue 21
+        if interpolation == "cubic":  # issue 21: judged on runs taken in turn, so that the machine's load weighs alike
+            pairs = np.array([(timeRuns(lambda: sampleRuledGrid(array, origins_IJK, rowStep_IJK, rows, interpolation,
+                                                                 fill), 1)[0], timeRuns(runImageProbe, 1)[0])
+                              for _ in range(runs)])
+            oursInTurn, probeInTurn = np.median(pairs, axis=0)
             fullMedian = float(np.median(cubicFull[0]))
-            recordTarget(f"cubic sampling faster than vtkImageProbeFilter on the same {shape[1]} x {shape[0]} points",
-                         f"{oursMedian:.1f} ms against {probeMedian:.1f} ms", bool(oursMedian < probeMedian))
+            recordTarget(f"cubic sampling faster than vtkImageProbeFilter on the same {shape[1]} x {shape[0]} points "
+                         "(runs in turn)", f"{oursInTurn:.1f} ms against {probeInTurn:.1f} ms",
+                         bool(oursInTurn < probeInTurn))
             recordTarget("cubic full ruled update (grid, sampling, output nodes) faster than vtkImageProbeFilter's "
                          "sampling alone", f"{fullMedian:.1f} ms against {probeMedian:.1f} ms",
                          bool(fullMedian < probeMedian))
