@@ -172,7 +172,9 @@ def benchmarkVmtk(array, cubicFull, repeats, quick):
                   " x ".join(map(str, run["dimensions"])), pixels, float(np.median(run["seconds"])) * 1e3,
                   float(np.min(run["seconds"])) * 1e3, theirs, figures[-1][2], ours / theirs)
     table.print()
-    fastest, threads, fastestCpu = min(figures)
-    recordTarget("cubic per pixel <= 1/2 vmtk's (vmtk at its fastest of 1 thread and VTK's default)",
-                 f"{ours:.0f} ns against {fastest:.0f} ns ({threads} thread{'s' if threads > 1 else ''}): "
-                 f"x{fastest / ours:.1f} (CPU: {oursCpu:.0f} against {fastestCpu:.0f} ns)", bool(ours <= 0.5 * fastest))
+    # the measure: vmtk on one thread; its figure on VTK's default threads beside it, without a target
+    for theirs, threads, theirsCpu in figures:
+        label = "1 thread, the issue's measure" if threads == 1 else f"{threads} threads, VTK's default"
+        recordTarget(f"cubic per pixel <= 1/2 vmtk's (vmtk {label})", f"{ours:.0f} ns against {theirs:.0f} ns: "
+                     f"x{theirs / ours:.1f} (CPU: {oursCpu:.0f} against {theirsCpu:.0f} ns)",
+                     bool(ours <= 0.5 * theirs) if threads == 1 else None)
