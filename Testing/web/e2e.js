@@ -582,21 +582,27 @@ async function run() {
   });
 
   await step('busy', async () => {
-    // A free-form section at a fine step takes over half a second here: the page says it is busy, and a click
-    // made meanwhile (a window/level preset) is done after it, not lost.
+    // A free-form section at a fine step (0.065 mm) takes about a second here: the page says it is busy, and a
+    // click made meanwhile (a window/level preset) is done after it, not lost.
     const before = await getStatus();
     await page.locator('.v-select:has(#cs-slab-mode) .v-field').click();
     await page.getByRole('option', { name: /maximum/ }).click();
     await page.fill('#cs-slab-thickness', '10');
     await waitForStatus((s) => settled(s) && s.parameters.slabThicknessMm === 10, 'a 10 mm MIP slab', 30000);
-    await page.fill('#cs-step', '0.07');
-    const seen = await page.waitForFunction(() => {
-      const busy = document.querySelector('#cs-busy');
-      return busy && Number(getComputedStyle(busy).opacity) > 0.5;
-    }, null, { timeout: 15000, polling: 50 }).then(() => true).catch(() => false);
+    // The indicator's fade-in ends (animationend) once it has shown for half a second: caught by a listener, not
+    // by polling, which can miss a short busy spell.
+    await page.evaluate(() => {
+      window.csBusyShown = false;
+      document.addEventListener('animationend', (event) => {
+        if (event.target.id === 'cs-busy') window.csBusyShown = true;
+      });
+    });
+    await page.fill('#cs-step', '0.065');
+    const seen = await page.waitForFunction(() => window.csBusyShown, null, { timeout: 15000, polling: 50 })
+      .then(() => true).catch(() => false);
     await screenshot('12-busy-page.png');
     await page.click('#cs-wl-bone');
-    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.07, 'the fine section', 60000);
+    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.065, 'the fine section', 60000);
     const afterClick = await waitForStatus((s) => s.windowLevel.window === 1000, 'the click made while busy', 10000)
       .catch(() => null);
     await page.waitForSelector('#cs-busy', { state: 'detached', timeout: 10000 }).catch(() => null);
