@@ -21,7 +21,9 @@ def windowLevelLatencyFigures(step) -> dict:
     complete = [max(move["views"].values()) for move in steady if None not in move["views"].values()]
     sent = {tag: float(np.median([move["sentAfterChangeMs"][tag] for move in steady
                                   if move["sentAfterChangeMs"][tag] is not None] or [np.nan])) for tag in VIEWS}
-    return {"perView": perView, "allViews": float(np.median(complete)) if complete else None, "sent": sent,
+    costs = {tag: np.median(np.array(step["frameCosts"][tag], float)[:, 2:], axis=0) for tag in VIEWS
+             if step.get("frameCosts", {}).get(tag)}
+    return {"costs": costs, "perView": perView, "allViews": float(np.median(complete)) if complete else None, "sent": sent,
             "server": float(np.median([move["serverMs"] for move in steady if move["serverMs"] is not None])),
             "fastSettled": step["fastSettled"]}
 
@@ -37,7 +39,9 @@ def checkWindowLevelLatency(step) -> None:
         f"A {step['fastMoves']}-move drag at 60 moves/s ({step['changesDuringFast']} W/L steps taken): last move to "
         f"each view's image, ms: {step['fastSettled']}. Renders per view {step['rendered']} for "
         f"{step['changesDuringDrag']} W/L steps (frames of a change {step['changeFrames']}, still frames "
-        f"{step['stillFrames']})\n")
+        f"{step['stillFrames']}). Each view's frame of a change during the drag (median): "
+        + ", ".join(f"{tag} render {cost[0]:.0f} ms, encode {cost[1]:.0f} ms, {cost[2] / 1000:.0f} kB, "
+                    f"{cost[3]:.0f}x{cost[4]:.0f}" for tag, cost in figures["costs"].items()) + "\n")
     # every move of the drag reaches the server and every view (speed targets: the figures above, make bench)
     assert all(move["serverMs"] is not None for move in step["steady"]), step["steady"]
     assert all(value is not None for move in step["steady"] for value in move["views"].values()), step["steady"]

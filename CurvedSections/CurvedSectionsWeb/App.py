@@ -153,6 +153,11 @@ class CurvedSectionsWebApp(TrameApp):
             view.reset_view()
         # Translucent planes drawn by plain alpha blending: depth peeling drops them on offscreen Mesa.
         self.threeDView.renderer().SetUseDepthPeeling(False)
+        # A change's frame blends the translucent planes in their order, without VTK's order independent
+        # transparency (its extra full-window passes made up a third of the view's render in software); the still
+        # frame blends them order independently.
+        Rendering.renderInteractively(self.threeDView, lambda interactive: self.threeDView.renderer().SetUseOIT(
+            not interactive))
         # An oblique camera, from anterior-left and a little above: all three slice planes are seen.
         camera = self.threeDView.renderer().GetActiveCamera()
         camera.Azimuth(40.0)
@@ -419,6 +424,7 @@ class CurvedSectionsWebApp(TrameApp):
         status["renderCounts"] = dict(self.renderCounts)
         status["framesSentEpochSeconds"] = {tag: list(sent) for tag, sent in self.renderLane.sentEpochSeconds.items()}
         status["frameCounts"] = {tag: dict(counts) for tag, counts in self.renderLane.frameCounts.items()}
+        status["frameCosts"] = {tag: [list(cost) for cost in costs] for tag, costs in self.renderLane.frameCosts.items()}
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
         status["lineMeasurement"] = self.lineMeasurement.reading()

@@ -43,6 +43,7 @@ class _BufferedWindow:
         self._window = window
         self.renderRequested = True
         self._last = None
+        self.setInteractive = None  # setInteractive(bool): the view's cheaper rendering for a change's frame
 
     def __getattr__(self, name):
         return getattr(self._window, name)
@@ -67,6 +68,9 @@ class RenderLane:
         self._order = 0
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
         self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
+        # each view's last frames of a change: (wall clock sent, wall clock its render began, render ms, encode ms,
+        # JPEG bytes, columns, rows): a frame shows the changes made before its render began
+        self.frameCosts = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
 
     def _priority(self, waiting) -> tuple:
         order, tag, still, scheduler, _ = waiting
@@ -125,7 +129,11 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
                     started = time.monotonic()
                 else:  # rendered again: it shows what changed without asking (trame-rca's still frames did)
                     scheduler._rca.renderRequested = True
-                await _sendFrame(scheduler, still if stillFrame else interactive)
+                if scheduler._rca.setInteractive is not None:
+                    scheduler._rca.setInteractive(not stillFrame)
+                cost = await _sendFrame(scheduler, still if stillFrame else interactive)
+                if not stillFrame:
+                    lane.frameCosts[tag].append((time.time(),) + cost)
                 lane.sentEpochSeconds[tag].append(time.time())
                 lane.frameCounts[tag]["still" if stillFrame else "change"] += 1
             finally:
@@ -147,15 +155,31 @@ async def _nothingAskedFor(scheduler) -> bool:
     return False
 
 
-async def _sendFrame(scheduler, quality: int) -> None:
-    """trame-rca's _render_frame, awaiting the picture's encoding, then the push task's sending it."""
+async def _sendFrame(scheduler, quality: int) -> tuple:
+    """trame-rca's _render_frame, awaiting the picture's encoding, then the push task's sending it; returns what
+    it cost: (wall clock its render began, render ms, encode ms, bytes, columns, rows)."""
+    startedEpoch, started = time.time(), time.perf_counter()
     pixels, columns, rows = scheduler._rca.img_cols_rows  # renders only when asked (_BufferedWindow)
+    rendered = time.perf_counter()
     future = asyncio.get_running_loop().run_in_executor(scheduler._encode_pool, scheduler._rca_encoder.encode,
                                                         pixels, columns, rows, quality)
     scheduler._push_queue.put_nowait(future)
     await asyncio.wait([future])
+    encoded = time.perf_counter()
     for _ in range(SEND_TURNS):  # the push task hands the picture to the connection, which sends it
         await asyncio.sleep(0)
+    size = len(future.result()[0]) if not future.exception() else 0
+    return startedEpoch, 1000.0 * (rendered - started), 1000.0 * (encoded - rendered), size, columns, rows
+
+
+def renderInteractively(view, setInteractive) -> bool:
+    """setInteractive(True) before each frame of a change of the view, (False) before its still frame: a cheaper
+    rendering while a drag goes on (the still frame shows the full one). False where the view is not buffered."""
+    window = getattr(getattr(getattr(view, "_scheduled_render", None), "_scheduler", None), "_rca", None)
+    if not isinstance(window, _BufferedWindow):
+        return False
+    window.setInteractive = setInteractive
+    return True
 
 
 def renderOnlyWhenAsked(view, lane: RenderLane | None = None) -> bool:

@@ -24,21 +24,33 @@ async function observeImages(page) {
   }, VIEWS);
 }
 
-// For each move: the server's first window/level change after it, each view's first image after that change in
-// the page, and the server's sending of each view's first frame after it.
-function latencies(moveTimes, changesMs, images, sentMs) {
+// For each move: the server's first window/level change after it, the server's sending of each view's first frame
+// rendered after that change (a frame rendered before it and sent after it shows the W/L before), and the first
+// image in the page after that frame was sent.
+function latencies(moveTimes, changesMs, images, frameCosts) {
   return moveTimes.map((movedAt) => {
     const changed = changesMs.find((time) => time >= movedAt);
     const perView = {};
     const sent = {};
     for (const tag of VIEWS) {
-      const shown = changed === undefined ? undefined : images[tag].find((time) => time >= changed);
+      const frame = changed === undefined ? undefined : (frameCosts[tag] || []).find((cost) => cost[1] >= changed);
+      sent[tag] = frame === undefined ? null : frame[0] - changed;
+      const shown = frame === undefined ? undefined : images[tag].find((time) => time >= frame[0]);
       perView[tag] = shown === undefined ? null : shown - movedAt;
-      const frame = changed === undefined ? undefined : (sentMs[tag] || []).find((time) => time >= changed);
-      sent[tag] = frame === undefined ? null : frame - changed;
     }
     return { serverMs: changed === undefined ? null : changed - movedAt, views: perView, sentAfterChangeMs: sent };
   });
+}
+
+// Each view's frames of a change sent during the drag: [sent ms, render began ms, render ms, encode ms, bytes,
+// columns, rows] (wall clock in ms).
+function dragFrameCosts(status, dragStarted) {
+  const costs = {};
+  for (const [tag, frames] of Object.entries(status.frameCosts || {})) {
+    costs[tag] = frames.filter((frame) => 1000 * frame[0] >= dragStarted)
+      .map((frame) => [1000 * frame[0], 1000 * frame[1], ...frame.slice(2)]);
+  }
+  return costs;
 }
 
 async function windowLevelLatency({ page, getStatus, rasToClient, sleep }) {
@@ -73,15 +85,13 @@ async function windowLevelLatency({ page, getStatus, rasToClient, sleep }) {
   const status = await getStatus();
   const changesMs = status.windowLevel.recentChangesEpochSeconds.map((seconds) => 1000 * seconds);
   const images = await page.evaluate(() => window.csLatencyImages);
-  const sentMs = {};
-  for (const [tag, times] of Object.entries(status.framesSentEpochSeconds || {})) {
-    sentMs[tag] = times.map((seconds) => 1000 * seconds);
-  }
-  const steady = latencies(steadyTimes, changesMs, images, sentMs);
+  const frameCosts = dragFrameCosts(status, dragStarted);
+  const steady = latencies(steadyTimes, changesMs, images, frameCosts);
   const lastChange = changesMs[changesMs.length - 1];
   const fastSettled = {};
   for (const tag of VIEWS) {
-    const shown = images[tag].filter((time) => time >= lastChange);
+    const frame = (frameCosts[tag] || []).find((cost) => cost[1] >= lastChange);
+    const shown = frame === undefined ? [] : images[tag].filter((time) => time >= frame[0]);
     fastSettled[tag] = shown.length ? shown[0] - lastMoveAt : null;
   }
   const rendered = {};
@@ -97,7 +107,7 @@ async function windowLevelLatency({ page, getStatus, rasToClient, sleep }) {
            changesDuringFast: changesMs.filter((time) => time >= fastStarted).length,
            changesDuringDrag: changesMs.filter((time) => time >= dragStarted).length, rendered, changeFrames,
            stillFrames,
-           windowLevel: status.windowLevel };
+           windowLevel: status.windowLevel, frameCosts };
 }
 
 // Two clicks on the flattened view place a line (the page's "Line on the flattened image"); its reading, as the
