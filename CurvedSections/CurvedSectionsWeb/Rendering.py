@@ -29,8 +29,13 @@ FRAMES_PER_SECOND = 60.0
 # A view's picture is sent again at a better quality (rendered again) once nothing changed for this long: never
 # within a drag, whose steps each render a view once.
 STILL_AFTER_SECONDS = 0.3
-# Turns of the event loop a frame leaves its picture's push and send before the next view renders.
-SEND_TURNS = 3
+# The 3D view's frames of a change come at most this often: its render costs three or four a slice view's, and the
+# next mouse event of a drag waited for it (a window/level step changes every view).
+THREED_CHANGE_INTERVAL_SECONDS = 0.25
+# Turns of the event loop a frame leaves its picture's push and send before the next view renders, at most: the
+# push task takes the picture, wslink schedules its sending, then a task of its own writes it. With 3 turns the
+# picture often went out only after the next view's render (tens of ms in software, the 3D view's 40 to 100).
+SEND_TURNS = 20
 # The wall clock of this many last frames of each view is kept (the status reports them: the browser test's figures).
 RECENT_FRAMES = 200
 
@@ -68,6 +73,10 @@ class RenderLane:
         self._order = 0
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
         self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
+        # a view's frames of a change at most once per this many seconds (its tag: seconds; a drag's steps in
+        # between are coalesced), and when its last one began (time.monotonic())
+        self.changeIntervalSeconds: dict = {}
+        self.lastChangeFrame: dict = {}
         # each view's last frames of a change: (wall clock sent, wall clock its render began, render ms, encode ms,
         # JPEG bytes, columns, rows): a frame shows the changes made before its render began
         self.frameCosts = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
@@ -121,12 +130,15 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
             break
         stillFrame = False
         while not scheduler._is_closing:
+            if not stillFrame and tag in lane.changeIntervalSeconds:
+                await asyncio.sleep(max(0.0, lane.lastChangeFrame.get(tag, -1e9) + lane.changeIntervalSeconds[tag]
+                                        - time.monotonic()))
             await lane.acquire(tag, scheduler, stillFrame)
             try:
                 stillFrame = stillFrame and not scheduler._request_event.is_set()
                 if not stillFrame:  # a change's frame: what asked for one until now is in it
                     scheduler._request_event.clear()
-                    started = time.monotonic()
+                    started = lane.lastChangeFrame[tag] = time.monotonic()
                 else:  # rendered again: it shows what changed without asking (trame-rca's still frames did)
                     scheduler._rca.renderRequested = True
                 if scheduler._rca.setInteractive is not None:
@@ -166,10 +178,20 @@ async def _sendFrame(scheduler, quality: int) -> tuple:
     scheduler._push_queue.put_nowait(future)
     await asyncio.wait([future])
     encoded = time.perf_counter()
-    for _ in range(SEND_TURNS):  # the push task hands the picture to the connection, which sends it
-        await asyncio.sleep(0)
+    await _untilSent(scheduler)
     size = len(future.result()[0]) if not future.exception() else 0
     return startedEpoch, 1000.0 * (rendered - started), 1000.0 * (encoded - rendered), size, columns, rows
+
+
+async def _untilSent(scheduler) -> None:
+    """Until the connection has written what it was sending (wslink's network monitor counts the messages being
+    sent; the picture's push counted in it before the frame's task resumes), SEND_TURNS turns at most."""
+    streamer = getattr(getattr(scheduler._push_callback, "__self__", None), "streamer", None)
+    monitor = getattr(getattr(streamer, "coreServer", None), "network_monitor", None)
+    for turn in range(SEND_TURNS):
+        await asyncio.sleep(0)
+        if monitor is not None and turn >= 1 and monitor.pending <= 0:
+            return
 
 
 def renderInteractively(view, setInteractive) -> bool:
