@@ -156,7 +156,6 @@ class CurvedSectionsWebApp(TrameApp):
         # A change's frame blends the translucent planes in their order, without VTK's order independent
         # transparency (its extra full-window passes made up a third of the view's render in software); the still
         # frame blends them order independently.
-        self.renderLane.changeIntervalSeconds[THREED_VIEW] = Rendering.THREED_CHANGE_INTERVAL_SECONDS
         Rendering.renderInteractively(self.threeDView, lambda interactive: self.threeDView.renderer().SetUseOIT(
             not interactive))
         # An oblique camera, from anterior-left and a little above: all three slice planes are seen.

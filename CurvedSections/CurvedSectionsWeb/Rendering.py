@@ -13,7 +13,10 @@ Here (renderOnlyWhenAsked) a view renders only when something asked for a frame 
 frame comes once nothing asked for STILL_AFTER_SECONDS (never within a drag) and renders again, as trame-rca's did
 (it shows what changed without asking). The views render in one lane (RenderLane): one frame at a time, encoded
 and sent before the next view renders, the view under the mouse first, the still frames last; the event loop takes
-the next mouse event between frames, and a request waits for no frame period.
+the next mouse event between frames, and a request waits for no frame period. A frame's picture is sent (wslink
+has written it) before the next view renders: otherwise it went out after that render. A view may render a
+change's frame more cheaply (renderInteractively: the 3D view's translucent planes without order independent
+transparency); its still frame renders in full.
 """
 
 from __future__ import annotations
@@ -29,9 +32,6 @@ FRAMES_PER_SECOND = 60.0
 # A view's picture is sent again at a better quality (rendered again) once nothing changed for this long: never
 # within a drag, whose steps each render a view once.
 STILL_AFTER_SECONDS = 0.3
-# The 3D view's frames of a change come at most this often: its render costs three or four a slice view's, and the
-# next mouse event of a drag waited for it (a window/level step changes every view).
-THREED_CHANGE_INTERVAL_SECONDS = 0.25
 # Turns of the event loop a frame leaves its picture's push and send before the next view renders, at most: the
 # push task takes the picture, wslink schedules its sending, then a task of its own writes it. With 3 turns the
 # picture often went out only after the next view's render (tens of ms in software, the 3D view's 40 to 100).
@@ -73,10 +73,6 @@ class RenderLane:
         self._order = 0
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
         self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
-        # a view's frames of a change at most once per this many seconds (its tag: seconds; a drag's steps in
-        # between are coalesced), and when its last one began (time.monotonic())
-        self.changeIntervalSeconds: dict = {}
-        self.lastChangeFrame: dict = {}
         # each view's last frames of a change: (wall clock sent, wall clock its render began, render ms, encode ms,
         # JPEG bytes, columns, rows): a frame shows the changes made before its render began
         self.frameCosts = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
@@ -130,15 +126,12 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
             break
         stillFrame = False
         while not scheduler._is_closing:
-            if not stillFrame and tag in lane.changeIntervalSeconds:
-                await asyncio.sleep(max(0.0, lane.lastChangeFrame.get(tag, -1e9) + lane.changeIntervalSeconds[tag]
-                                        - time.monotonic()))
             await lane.acquire(tag, scheduler, stillFrame)
             try:
                 stillFrame = stillFrame and not scheduler._request_event.is_set()
                 if not stillFrame:  # a change's frame: what asked for one until now is in it
                     scheduler._request_event.clear()
-                    started = lane.lastChangeFrame[tag] = time.monotonic()
+                    started = time.monotonic()
                 else:  # rendered again: it shows what changed without asking (trame-rca's still frames did)
                     scheduler._rca.renderRequested = True
                 if scheduler._rca.setInteractive is not None:
