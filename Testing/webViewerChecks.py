@@ -14,7 +14,7 @@ VIEWS = ("Red", "Green", "Yellow", "ThreeD", "Flattened")
 
 def windowLevelLatencyFigures(step) -> dict:
     """Median ms from a mouse move of the drag to each view's image with the new window/level, to all views', and
-    to the server's window/level."""
+    to the server's window/level; each view's median render ms, encode ms, bytes, columns and rows (costs)."""
     steady = step["steady"]
     perView = {tag: float(np.median([move["views"][tag] for move in steady if move["views"][tag] is not None]))
                for tag in VIEWS}
@@ -23,7 +23,8 @@ def windowLevelLatencyFigures(step) -> dict:
                                   if move["sentAfterChangeMs"][tag] is not None] or [np.nan])) for tag in VIEWS}
     costs = {tag: np.median(np.array(step["frameCosts"][tag], float)[:, 2:], axis=0) for tag in VIEWS
              if step.get("frameCosts", {}).get(tag)}
-    return {"costs": costs, "perView": perView, "allViews": float(np.median(complete)) if complete else None, "sent": sent,
+    return {"costs": costs, "perView": perView, "allViews": float(np.median(complete)) if complete else None,
+            "sent": sent,
             "server": float(np.median([move["serverMs"] for move in steady if move["serverMs"] is not None])),
             "fastSettled": step["fastSettled"]}
 

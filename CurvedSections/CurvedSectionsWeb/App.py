@@ -424,7 +424,8 @@ class CurvedSectionsWebApp(TrameApp):
         status["renderCounts"] = dict(self.renderCounts)
         status["framesSentEpochSeconds"] = {tag: list(sent) for tag, sent in self.renderLane.sentEpochSeconds.items()}
         status["frameCounts"] = {tag: dict(counts) for tag, counts in self.renderLane.frameCounts.items()}
-        status["frameCosts"] = {tag: [list(cost) for cost in costs] for tag, costs in self.renderLane.frameCosts.items()}
+        status["frameCosts"] = {tag: [list(cost) for cost in costs]  # (the browser test's breakdown)
+                                for tag, costs in self.renderLane.frameCosts.items()}
         status["probe"], status["clickProbe"] = self.state.cs_probe, self.state.cs_clickProbe
         status["overlays"] = self.state.cs_overlays
         status["lineMeasurement"] = self.lineMeasurement.reading()
