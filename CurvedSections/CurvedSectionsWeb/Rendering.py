@@ -13,7 +13,10 @@ Here (renderOnlyWhenAsked) a view renders only when something asked for a frame 
 frame comes once nothing asked for STILL_AFTER_SECONDS (never within a drag) and renders again, as trame-rca's did
 (it shows what changed without asking). The views render in one lane (RenderLane): one frame at a time, encoded
 and sent before the next view renders, the view under the mouse first, the still frames last; the event loop takes
-the next mouse event between frames, and a request waits for no frame period.
+the next mouse event between frames, and a request waits for no frame period. A frame's picture is sent (wslink
+has written it) before the next view renders: otherwise it went out after that render. A view may render a
+change's frame more cheaply (renderInteractively: the 3D view's translucent planes without order independent
+transparency); its still frame renders in full.
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ FRAMES_PER_SECOND = 60.0
 # A view's picture is sent again at a better quality (rendered again) once nothing changed for this long: never
 # within a drag, whose steps each render a view once.
 STILL_AFTER_SECONDS = 0.3
-# Turns of the event loop a frame leaves its picture's push and send before the next view renders.
-SEND_TURNS = 3
+# Turns of the event loop a frame leaves its picture's push and send before the next view renders, at most: the
+# push task takes the picture, wslink schedules its sending, then a task of its own writes it. With 3 turns the
+# picture often went out only after the next view's render (tens of ms in software, the 3D view's 40 to 100).
+SEND_TURNS = 20
 # The wall clock of this many last frames of each view is kept (the status reports them: the browser test's figures).
 RECENT_FRAMES = 200
 
@@ -43,6 +48,7 @@ class _BufferedWindow:
         self._window = window
         self.renderRequested = True
         self._last = None
+        self.setInteractive = None  # setInteractive(bool): the view's cheaper rendering for a change's frame
 
     def __getattr__(self, name):
         return getattr(self._window, name)
@@ -67,6 +73,9 @@ class RenderLane:
         self._order = 0
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
         self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
+        # each view's last frames of a change: (wall clock sent, wall clock its render began, render ms, encode ms,
+        # JPEG bytes, columns, rows): a frame shows the changes made before its render began
+        self.frameCosts = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
 
     def _priority(self, waiting) -> tuple:
         order, tag, still, scheduler, _ = waiting
@@ -125,7 +134,11 @@ async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
                     started = time.monotonic()
                 else:  # rendered again: it shows what changed without asking (trame-rca's still frames did)
                     scheduler._rca.renderRequested = True
-                await _sendFrame(scheduler, still if stillFrame else interactive)
+                if scheduler._rca.setInteractive is not None:
+                    scheduler._rca.setInteractive(not stillFrame)
+                cost = await _sendFrame(scheduler, still if stillFrame else interactive)
+                if not stillFrame:
+                    lane.frameCosts[tag].append((time.time(),) + cost)
                 lane.sentEpochSeconds[tag].append(time.time())
                 lane.frameCounts[tag]["still" if stillFrame else "change"] += 1
             finally:
@@ -147,15 +160,41 @@ async def _nothingAskedFor(scheduler) -> bool:
     return False
 
 
-async def _sendFrame(scheduler, quality: int) -> None:
-    """trame-rca's _render_frame, awaiting the picture's encoding, then the push task's sending it."""
+async def _sendFrame(scheduler, quality: int) -> tuple:
+    """trame-rca's _render_frame, awaiting the picture's encoding, then the push task's sending it; returns what
+    it cost: (wall clock its render began, render ms, encode ms, bytes, columns, rows)."""
+    startedEpoch, started = time.time(), time.perf_counter()
     pixels, columns, rows = scheduler._rca.img_cols_rows  # renders only when asked (_BufferedWindow)
+    rendered = time.perf_counter()
     future = asyncio.get_running_loop().run_in_executor(scheduler._encode_pool, scheduler._rca_encoder.encode,
                                                         pixels, columns, rows, quality)
     scheduler._push_queue.put_nowait(future)
     await asyncio.wait([future])
-    for _ in range(SEND_TURNS):  # the push task hands the picture to the connection, which sends it
+    encoded = time.perf_counter()
+    await _untilSent(scheduler)
+    size = len(future.result()[0]) if not future.exception() else 0
+    return startedEpoch, 1000.0 * (rendered - started), 1000.0 * (encoded - rendered), size, columns, rows
+
+
+async def _untilSent(scheduler) -> None:
+    """Until the connection has written what it was sending (wslink's network monitor counts the messages being
+    sent; the picture's push counted in it before the frame's task resumes), SEND_TURNS turns at most."""
+    streamer = getattr(getattr(scheduler._push_callback, "__self__", None), "streamer", None)
+    monitor = getattr(getattr(streamer, "coreServer", None), "network_monitor", None)
+    for turn in range(SEND_TURNS):
         await asyncio.sleep(0)
+        if monitor is not None and turn >= 1 and monitor.pending <= 0:
+            return
+
+
+def renderInteractively(view, setInteractive) -> bool:
+    """setInteractive(True) before each frame of a change of the view, (False) before its still frame: a cheaper
+    rendering while a drag goes on (the still frame shows the full one). False where the view is not buffered."""
+    window = getattr(getattr(getattr(view, "_scheduled_render", None), "_scheduler", None), "_rca", None)
+    if not isinstance(window, _BufferedWindow):
+        return False
+    window.setInteractive = setInteractive
+    return True
 
 
 def renderOnlyWhenAsked(view, lane: RenderLane | None = None) -> bool:
