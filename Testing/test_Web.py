@@ -510,7 +510,7 @@ def test_a_deleted_curve_comes_back_with_undo(browser_run):
 
 def test_a_long_computation_shows_the_busy_indicator_and_keeps_the_clicks(browser_run):
     step = browser_run["steps"]["busy"]
-    sys.stdout.write(f"\nbusy: a 0.065 mm free-form section with a 10 mm MIP slab computed in "
+    sys.stdout.write(f"\nbusy: a 0.063 mm cubic free-form section with a 10 mm MIP slab computed in "
                      f"{step['lastComputeSeconds']:.2f} s\n")
     assert step["lastComputeSeconds"] > 0.5  # long enough for the indicator
     assert step["seen"] and step["busyGone"]

@@ -582,13 +582,16 @@ async function run() {
   });
 
   await step('busy', async () => {
-    // A free-form section at a fine step (0.065 mm) takes about a second here: the page says it is busy, and a
+    // A free-form section at a fine step (0.063 mm), cubic, takes about a second here: the page says it is busy, and a
     // click made meanwhile (a window/level preset) is done after it, not lost.
     const before = await getStatus();
     await page.locator('.v-select:has(#cs-slab-mode) .v-field').click();
     await page.getByRole('option', { name: /maximum/ }).click();
     await page.fill('#cs-slab-thickness', '10');
     await waitForStatus((s) => settled(s) && s.parameters.slabThicknessMm === 10, 'a 10 mm MIP slab', 30000);
+    await page.locator('.v-select:has(#cs-interpolation) .v-field').click();
+    await page.getByRole('option', { name: 'cubic' }).click();
+    await waitForStatus((s) => settled(s) && s.parameters.interpolation === 'cubic', 'cubic', 30000);
     // The indicator's fade-in ends (animationend) once it has shown for half a second: caught by a listener, not
     // by polling, which can miss a short busy spell.
     await page.evaluate(() => {
@@ -597,12 +600,12 @@ async function run() {
         if (event.target.id === 'cs-busy') window.csBusyShown = true;
       });
     });
-    await page.fill('#cs-step', '0.065');
+    await page.fill('#cs-step', '0.063');
     const seen = await page.waitForFunction(() => window.csBusyShown, null, { timeout: 15000, polling: 50 })
       .then(() => true).catch(() => false);
     await screenshot('12-busy-page.png');
     await page.click('#cs-wl-bone');
-    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.065, 'the fine section', 60000);
+    const done = await waitForStatus((s) => settled(s) && s.parameters.stepMm === 0.063, 'the fine section', 60000);
     const afterClick = await waitForStatus((s) => s.windowLevel.window === 1000, 'the click made while busy', 10000)
       .catch(() => null);
     await page.waitForSelector('#cs-busy', { state: 'detached', timeout: 10000 }).catch(() => null);
@@ -610,8 +613,10 @@ async function run() {
     await page.fill('#cs-step', '1');
     await page.locator('.v-select:has(#cs-slab-mode) .v-field').click();
     await page.getByRole('option', { name: /thin section/ }).click();
-    await waitForStatus((s) => settled(s) && s.parameters.stepMm === 1 && s.parameters.slabMode === 'none',
-                        'step 1 and no slab again', 30000);
+    await page.locator('.v-select:has(#cs-interpolation) .v-field').click();
+    await page.getByRole('option', { name: 'linear' }).click();
+    await waitForStatus((s) => settled(s) && s.parameters.stepMm === 1 && s.parameters.slabMode === 'none' &&
+                        s.parameters.interpolation === 'linear', 'step 1, no slab and linear again', 30000);
     return { seen, busyGone, lastComputeSeconds: done.lastComputeSeconds,
              windowAfter: afterClick ? afterClick.windowLevel.window : null, beforeWindow: before.windowLevel.window };
   });

@@ -149,6 +149,9 @@ async function run() {
                                      'the slider at 10 mm');
     await page.waitForFunction(() => document.querySelector('#cs-xs-info').innerText.includes('at 10.0 mm'), null,
                                { timeout: 5000 });
+    const slidArea = `area ${slid.tools.crossSections.measures.lumenAreaMm2.toFixed(1)} mm²`;
+    await page.waitForFunction((expected) => ((document.querySelector('#cs-xs-measures') || {}).innerText || '')
+      .includes(expected), slidArea, { timeout: 5000 }).catch(() => null);
     const measuresText = await text('#cs-xs-measures');
     const infoText = await text('#cs-xs-info');
     const sliderLabel = await text('.v-input:has(#cs-xs-position) .v-label');
@@ -161,8 +164,10 @@ async function run() {
     const thresholded = await waitForStatus((s) => s.tools.crossSections.settings.lumenSource === 'threshold' &&
                                             s.tools.crossSections.settings.thresholdHu === 200 &&
                                             s.tools.crossSections.measures, 'the lumen measured by a threshold');
-    await page.waitForFunction(() => (document.querySelector('#cs-xs-measures') || {}).innerText, null,
-                               { timeout: 5000 });
+    // the page shows the new measures (the text of the label map's lumen stays until the state arrives)
+    const thresholdArea = `area ${thresholded.tools.crossSections.measures.lumenAreaMm2.toFixed(1)} mm²`;
+    await page.waitForFunction((expected) => ((document.querySelector('#cs-xs-measures') || {}).innerText || '')
+      .includes(expected), thresholdArea, { timeout: 5000 }).catch(() => null);
     const thresholdMeasuresText = await text('#cs-xs-measures');
     await clickPlotAt(0.75);
     const clicked = await waitForStatus((s) => Math.abs(s.tools.crossSections.arcLengthMm - 10) > 1,
