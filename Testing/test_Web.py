@@ -12,15 +12,9 @@ They are skipped, saying what is missing, without chromium, node, playwright-cor
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
-import queue
-import re
 import shutil
-import subprocess
 import sys
-import threading
 import time
 import zipfile
 from pathlib import Path
@@ -33,13 +27,10 @@ from CurvedSectionsLib import Phantom
 from CurvedSectionsLib.geometry.Distortion import DISTORTION_COMPONENTS
 from CurvedSectionsLib.mrml.MrmlAdapters import addVolumeFromArray, createScene
 import webViewerChecks
+from webServing import REPO, runBrowserScript, skipWithoutBrowser, webServer
 from test_WebController import headlessFreeform, headlessRuled  # Testing/ is on the path (pytest's rootdir)
 
-REPO = Path(__file__).resolve().parents[1]
-WEB_TEST_DIR = REPO / "Testing" / "web"
 ARTIFACTS_DIR = REPO / "Testing" / "artifacts" / "web"
-CHROMIUM = os.environ.get("CURVED_SECTIONS_CHROMIUM", "/usr/bin/chromium")
-SERVER_START_SECONDS = 90
 BROWSER_RUN_SECONDS = 170
 # The phantom aorta's centres on the axial view's default slice (S 11 mm): ascending (15, 25), descending
 # (-20, -30); the curves of e2e.js cross both.
@@ -48,25 +39,6 @@ TISSUE_HU, LUMEN_HU = Phantom.tissueHu, Phantom.lumenHu
 
 # ---------------------------------------------------------------------------------------------
 # The page in a real browser
-
-
-def missingBrowserPrerequisites() -> list[str]:
-    missing = []
-    if importlib.util.find_spec("trame_slicer") is None:
-        missing.append("trame-slicer (make web-install)")
-    if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):
-        missing.append(f"chromium at {CHROMIUM} (apt-get install chromium)")
-    if shutil.which("node") is None:
-        missing.append("node")
-    if not (WEB_TEST_DIR / "node_modules" / "playwright-core" / "package.json").exists():
-        missing.append("playwright-core (npm ci in Testing/web)")
-    return missing
-
-
-def _readLines(stream, lines: queue.Queue) -> None:
-    for line in iter(stream.readline, ""):
-        lines.put(line)
-    stream.close()
 
 
 UPLOAD_OFFSET_HU = 100
@@ -86,59 +58,21 @@ def writeUploads(folder: Path):
 @pytest.fixture(scope="module")
 def browser_run():
     """Starts the server (phantom, free port), runs e2e.js against it; yields the run's record."""
-    missing = missingBrowserPrerequisites()
-    if missing:
-        pytest.skip("browser tests need " + ", ".join(missing) + "; .ci/run installs them")
+    skipWithoutBrowser()
     shutil.rmtree(ARTIFACTS_DIR, ignore_errors=True)
     ARTIFACTS_DIR.mkdir(parents=True)
     started = time.monotonic()
-    serverLog = open(ARTIFACTS_DIR / "server-stderr.log", "w", encoding="utf-8")
-    server = subprocess.Popen([sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "web", "--port", "0",
-                               "--host", "127.0.0.1"], cwd=REPO, stdout=subprocess.PIPE, stderr=serverLog,
-                              stdin=subprocess.DEVNULL, text=True)
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=_readLines, args=(server.stdout, lines), daemon=True).start()
-    try:
-        url = None
-        deadline = time.monotonic() + SERVER_START_SECONDS
-        while url is None and time.monotonic() < deadline and server.poll() is None:
-            try:
-                match = re.search(r"CurvedSections web: (http://\S+/)", lines.get(timeout=0.5))
-                url = match.group(1) if match else None
-            except queue.Empty:
-                pass
-        if url is None:
-            serverLog.flush()
-            pytest.fail(f"the web server did not announce its address within {SERVER_START_SECONDS} s: "
-                        f"{(ARTIFACTS_DIR / 'server-stderr.log').read_text()[-2000:]}")
+    with webServer([], ARTIFACTS_DIR / "server-stderr.log") as url:
         serverSeconds = time.monotonic() - started
         uploads = writeUploads(ARTIFACTS_DIR)
-        run = subprocess.run(["node", str(WEB_TEST_DIR / "e2e.js"), "--url", url, "--artifacts", str(ARTIFACTS_DIR),
-                              "--chromium", CHROMIUM, "--timeout-ms", str(1000 * (BROWSER_RUN_SECONDS - 10)),
-                              "--upload-volume", str(uploads[0]), "--upload-segmentation", str(uploads[1])],
-                             cwd=WEB_TEST_DIR, capture_output=True, text=True, timeout=BROWSER_RUN_SECONDS,
-                             stdin=subprocess.DEVNULL)
-        (ARTIFACTS_DIR / "e2e-stdout.log").write_text(run.stdout + run.stderr, encoding="utf-8")
-        resultPath = ARTIFACTS_DIR / "e2e-result.json"
-        if not resultPath.exists():
-            pytest.fail(f"e2e.js wrote no result (exit {run.returncode}): {run.stderr[-2000:]}")
-        record = json.loads(resultPath.read_text(encoding="utf-8"))
-        if not record.get("ok"):
-            pytest.fail(f"the browser run failed: {record.get('error')} (screenshots in {ARTIFACTS_DIR})")
+        record = runBrowserScript("e2e.js", url, ARTIFACTS_DIR, "e2e-result.json", BROWSER_RUN_SECONDS,
+                                  ["--upload-volume", str(uploads[0]), "--upload-segmentation", str(uploads[1])])
         record["serverStartSeconds"] = serverSeconds
         record["totalSeconds"] = time.monotonic() - started
         steps = {step["name"]: step for step in record["steps"]}
         sys.stdout.write(f"\nbrowser run: server up in {serverSeconds:.1f} s, e2e {record['seconds']:.1f} s; "
                          + ", ".join(f"{name} {step['seconds']:.1f} s" for name, step in steps.items()) + "\n")
         yield {"record": record, "steps": steps}
-    finally:
-        server.terminate()
-        try:
-            server.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait(timeout=15)
-        serverLog.close()
 
 
 @pytest.fixture(scope="module")

@@ -7,51 +7,25 @@ is checked against the tube. Skipped as test_Web.py is, without chromium, node, 
 
 from __future__ import annotations
 
-import json
-import queue
 import re
 import shutil
-import subprocess
 import sys
-import threading
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from test_Web import CHROMIUM, WEB_TEST_DIR, _readLines, missingBrowserPrerequisites, readPng
+from test_Web import readPng
+from webServing import REPO, runBrowserScript, skipWithoutBrowser, webServer
 from test_WebCrossSectionsController import TUBE_DIRECTION_RAS, TUBE_RADIUS_MM, distancesToTubeAxis, tubeArrays
 
-REPO = Path(__file__).resolve().parents[1]
 ARTIFACTS_DIR = REPO / "Testing" / "artifacts" / "web-cross-sections"
-SERVER_START_SECONDS = 90
 BROWSER_RUN_SECONDS = 90
-
-
-def _startServer(volumePath: Path, log):
-    server = subprocess.Popen([sys.executable, "-m", "CurvedSectionsLib.cli.Cli", "web", "--port", "0", "--host",
-                               "127.0.0.1", "--volume", str(volumePath)], cwd=REPO, stdout=subprocess.PIPE,
-                              stderr=log, stdin=subprocess.DEVNULL, text=True)
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=_readLines, args=(server.stdout, lines), daemon=True).start()
-    deadline = time.monotonic() + SERVER_START_SECONDS
-    while time.monotonic() < deadline and server.poll() is None:
-        try:
-            match = re.search(r"CurvedSections web: (http://\S+/)", lines.get(timeout=0.5))
-        except queue.Empty:
-            continue
-        if match:
-            return server, match.group(1)
-    return server, None
 
 
 @pytest.fixture(scope="module")
 def tools_run():
     """The tube served, e2eCrossSections.js run against it; yields its steps by name."""
-    missing = missingBrowserPrerequisites()
-    if missing:
-        pytest.skip("browser tests need " + ", ".join(missing) + "; .ci/run installs them")
+    skipWithoutBrowser()
     from CurvedSectionsLib.files import FileIO
 
     shutil.rmtree(ARTIFACTS_DIR, ignore_errors=True)
@@ -60,33 +34,11 @@ def tools_run():
     volumePath, labelsPath = ARTIFACTS_DIR / "tube.nrrd", ARTIFACTS_DIR / "tube-labels.nrrd"
     FileIO.writeImage(str(volumePath), volume, ijkToRas)
     FileIO.writeImage(str(labelsPath), labels, ijkToRas)
-    log = open(ARTIFACTS_DIR / "server-stderr.log", "w", encoding="utf-8")
-    server, url = _startServer(volumePath, log)
-    try:
-        if url is None:
-            log.flush()
-            pytest.fail(f"the web server did not start: {(ARTIFACTS_DIR / 'server-stderr.log').read_text()[-2000:]}")
-        run = subprocess.run(["node", str(WEB_TEST_DIR / "e2eCrossSections.js"), "--url", url, "--artifacts",
-                              str(ARTIFACTS_DIR), "--chromium", CHROMIUM, "--segmentation", str(labelsPath),
-                              "--timeout-ms", str(1000 * (BROWSER_RUN_SECONDS - 10))], cwd=WEB_TEST_DIR,
-                             capture_output=True, text=True, timeout=BROWSER_RUN_SECONDS, stdin=subprocess.DEVNULL)
-        (ARTIFACTS_DIR / "e2e-stdout.log").write_text(run.stdout + run.stderr, encoding="utf-8")
-        resultPath = ARTIFACTS_DIR / "e2e-cross-sections-result.json"
-        if not resultPath.exists():
-            pytest.fail(f"e2eCrossSections.js wrote no result (exit {run.returncode}): {run.stderr[-2000:]}")
-        record = json.loads(resultPath.read_text(encoding="utf-8"))
-        if not record.get("ok"):
-            pytest.fail(f"the browser run failed: {record.get('error')} (screenshots in {ARTIFACTS_DIR})")
+    with webServer(["--volume", str(volumePath)], ARTIFACTS_DIR / "server-stderr.log") as url:
+        record = runBrowserScript("e2eCrossSections.js", url, ARTIFACTS_DIR, "e2e-cross-sections-result.json",
+                                  BROWSER_RUN_SECONDS, ["--segmentation", str(labelsPath)])
         sys.stdout.write(f"\ntools browser run: {record['seconds']:.1f} s\n")
         yield {step["name"]: step for step in record["steps"]} | {"record": record}
-    finally:
-        server.terminate()
-        try:
-            server.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait(timeout=15)
-        log.close()
 
 
 def test_the_curve_from_the_uploaded_tube_segmentation_lies_on_its_axis_and_its_creation_undoes(tools_run):

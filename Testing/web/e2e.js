@@ -11,16 +11,9 @@
 'use strict';
 
 const fs = require('fs');
-const os = require('os');
 const path = require('path');
-const { chromium } = require('playwright-core');
-const { sleep, settled, statusHelpers } = require('./status.js');
+const { launchChromium, option, sleep, settled, statusHelpers } = require('./common.js');
 const viewerSteps = require('./viewerSteps.js');
-
-function option(name, fallback) {
-  const index = process.argv.indexOf(`--${name}`);
-  return index > 0 && index + 1 < process.argv.length ? process.argv[index + 1] : fallback;
-}
 
 const baseUrl = option('url');
 const artifacts = option('artifacts', path.join(__dirname, '..', 'artifacts', 'web'));
@@ -155,19 +148,7 @@ function writeResult() {
 }
 
 async function run() {
-  userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'curved-sections-chromium-'));
-  browserContext = await chromium.launchPersistentContext(userDataDir, {
-    executablePath: chromiumPath,
-    headless: true,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-           '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-    viewport: { width: 1600, height: 1000 },
-    deviceScaleFactor: 1,
-    acceptDownloads: true,
-    timeout: 30000,
-  });
-  page = browserContext.pages()[0] || await browserContext.newPage();
-  page.setDefaultTimeout(15000);
+  ({ browserContext, page, userDataDir } = await launchChromium(chromiumPath, { acceptDownloads: true }));
   const consoleErrors = [];
   page.on('pageerror', (error) => consoleErrors.push(String(error)));
   result.consoleErrors = consoleErrors;

@@ -11,15 +11,8 @@
 'use strict';
 
 const fs = require('fs');
-const os = require('os');
 const path = require('path');
-const { chromium } = require('playwright-core');
-const { sleep, settled, statusHelpers } = require('./status.js');
-
-function option(name, fallback) {
-  const index = process.argv.indexOf(`--${name}`);
-  return index > 0 && index + 1 < process.argv.length ? process.argv[index + 1] : fallback;
-}
+const { launchChromium, option, sleep, settled, statusHelpers } = require('./common.js');
 
 const baseUrl = option('url');
 const artifacts = option('artifacts');
@@ -93,15 +86,7 @@ async function clickPlotAt(fraction) {
 }
 
 async function run() {
-  userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'curved-sections-chromium-'));
-  browserContext = await chromium.launchPersistentContext(userDataDir, {
-    executablePath: chromiumPath, headless: true,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-           '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-    viewport: { width: 1600, height: 1000 }, deviceScaleFactor: 1, timeout: 30000,
-  });
-  page = browserContext.pages()[0] || await browserContext.newPage();
-  page.setDefaultTimeout(15000);
+  ({ browserContext, page, userDataDir } = await launchChromium(chromiumPath));
   const consoleErrors = [];
   page.on('pageerror', (error) => consoleErrors.push(String(error)));
   result.consoleErrors = consoleErrors;
