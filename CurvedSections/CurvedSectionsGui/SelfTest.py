@@ -367,19 +367,11 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin,
         sliceNode = sliceWidget.mrmlSliceNode()
         mapping = Measurement.flattenedMapping(flattened)
         rows, columns = mapping.shape[:2]
-        i, j = columns // 3, rows // 2
-        self.assertTrue(np.all(np.isfinite(mapping[j, i])))
-        x, y = np.rint(WidgetSupport.worldToDisplay(sliceNode, Measurement.pixelsToFlattenedWorld(flattened, [[i, j]])[0]))
-        expected = WidgetSupport.flattenedPointToPatient(flattened, WidgetSupport.displayToWorld(sliceNode, x, y)).point_RAS
+        self.assertTrue(np.all(np.isfinite(mapping[rows // 2, columns // 3])))  # the pixel clicked is on the surface
+        x, y = self._clickInFlattenedView(flattened)
+        clicked_RAS = WidgetSupport.displayToWorld(sliceNode, x, y)
+        expected = WidgetSupport.flattenedPointToPatient(flattened, clicked_RAS).point_RAS
         self.assertIsNotNone(expected)
-
-        interactionNode = slicer.app.applicationLogic().GetInteractionNode()
-        interactionNode.SetCurrentInteractionMode(interactionNode.ViewTransform)
-        interactor = sliceWidget.sliceView().interactor()
-        interactor.SetEventPosition(int(x), int(y))
-        interactor.InvokeEvent(vtk.vtkCommand.LeftButtonPressEvent)
-        interactor.InvokeEvent(vtk.vtkCommand.LeftButtonReleaseEvent)
-        slicer.app.processEvents()
 
         crosshairNode = slicer.mrmlScene.GetFirstNodeByClass("vtkMRMLCrosshairNode")
         np.testing.assert_allclose(crosshairNode.GetCrosshairRAS(), expected, atol=1e-3)
@@ -501,6 +493,8 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin,
         self.delayDisplay("Test passed")
 
     def _clickInFlattenedView(self, flattened):
+        """Clicks view F on the pixel a third across and halfway down the flattened image; returns where (display
+        coordinates of the view)."""
         import numpy as np
 
         sliceWidget = slicer.app.layoutManager().sliceWidget(WidgetSupport.FLATTENED_VIEW_NAME)
@@ -515,6 +509,7 @@ class CurvedSectionsTest(ScriptedLoadableModuleTest, CrossSectionsSelfTestMixin,
         interactor.InvokeEvent(vtk.vtkCommand.LeftButtonPressEvent)
         interactor.InvokeEvent(vtk.vtkCommand.LeftButtonReleaseEvent)
         slicer.app.processEvents()
+        return x, y
 
     def test_LeavingTheModuleStopsViewFAndComingBackRecomputesEditsMadeMeanwhile(self):
         self.delayDisplay("Widget: another module shown, then the module again")
