@@ -165,14 +165,17 @@ def zoomed(rgb: np.ndarray, scale: float, order: int = 1) -> np.ndarray:
     return np.clip(ndimage.zoom(rgb.astype(float), (scale, scale, 1), order=order), 0, 255).astype(np.uint8)
 
 
+def rgbRows(image) -> np.ndarray:
+    columns, rows, _ = image.GetDimensions()
+    pixels = numpy_support.vtk_to_numpy(image.GetPointData().GetScalars()).reshape(rows, columns, -1)
+    return np.ascontiguousarray(pixels[::-1, :, :3])  # top row first: VTK's row 0 is the bottom one
+
+
 def readPng(path: Path) -> np.ndarray:
     reader = vtk.vtkPNGReader()
     reader.SetFileName(str(path))
     reader.Update()
-    image = reader.GetOutput()
-    columns, rows, _ = image.GetDimensions()
-    pixels = numpy_support.vtk_to_numpy(image.GetPointData().GetScalars()).reshape(rows, columns, -1)
-    return np.ascontiguousarray(pixels[::-1, :, :3])
+    return rgbRows(reader.GetOutput())
 
 
 def grab(window) -> np.ndarray:
@@ -181,10 +184,7 @@ def grab(window) -> np.ndarray:
     grabber.SetInput(window)
     grabber.ReadFrontBufferOff()
     grabber.Update()
-    image = grabber.GetOutput()
-    columns, rows, _ = image.GetDimensions()
-    pixels = numpy_support.vtk_to_numpy(image.GetPointData().GetScalars()).reshape(rows, columns, -1)
-    return np.ascontiguousarray(pixels[::-1, :, :3])
+    return rgbRows(grabber.GetOutput())
 
 
 class Canvas:
