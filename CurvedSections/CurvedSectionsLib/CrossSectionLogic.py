@@ -158,6 +158,11 @@ class RotationSeries:
         return mrml.flattenedIjkToRas(self.stepMm, self.firstRowOffsetMm)
 
 
+def rotationSeriesDeg(firstDeg: float, count: int) -> np.ndarray:
+    """The rotations of a rotational series of count sections: firstDeg + 180 k / count, k = 0 .. count - 1."""
+    return firstDeg + 180.0 * np.arange(count) / count
+
+
 class CrossSectionLogic(SectionLogic):
     """SectionLogic with cross-sections along a curve and rotational series of ruled sections."""
 
@@ -287,7 +292,7 @@ class CrossSectionLogic(SectionLogic):
             raise CurvedSectionsError(f"the number of rotations must be an integer from 1 to {MAX_ROTATIONS}, "
                                       f"got {count!r}")
         parameters = dataclasses.replace(parameters) if parameters else RuledSectionParameters()
-        rotationsDeg = parameters.rotationDeg + 180.0 * np.arange(count) / count
+        rotationsDeg = rotationSeriesDeg(parameters.rotationDeg, count)
         outputs = SectionOutputs()
         sections = []
         try:

@@ -21,7 +21,8 @@ import numpy as np
 import vtk
 from vtk.util import numpy_support
 
-from CurvedSectionsLib.CrossSectionLogic import CrossSectionLogic, CrossSectionOutputs, CrossSectionParameters
+from CurvedSectionsLib.CrossSectionLogic import (CrossSectionLogic, CrossSectionOutputs, CrossSectionParameters,
+                                                rotationSeriesDeg)
 from CurvedSectionsLib.Errors import CurvedSectionsError
 from CurvedSectionsLib.geometry.Lumen import LUMEN_COLUMNS
 from CurvedSectionsLib.mrml import MrmlAdapters as mrml
@@ -323,7 +324,7 @@ class RotationPlayer:
     def angleDeg(self) -> float | None:
         if self.index < 0:
             return None
-        return wrappedRotationDeg(float(self.baseRotation()) + 180.0 * self.index / self.count)
+        return wrappedRotationDeg(float(rotationSeriesDeg(float(self.baseRotation()), self.count)[self.index]))
 
     def start(self, count: int, frameSeconds: float | None = None) -> None:
         try:
