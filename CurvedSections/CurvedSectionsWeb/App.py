@@ -36,6 +36,10 @@ LAYOUT_ID = "CurvedSections"
 CLICK_TOLERANCE_PIXELS = 3
 SLICE_PLANE_OPACITY_3D = 0.5
 RENDER_MULTISAMPLES = 0
+# The 3D view renders the frames of a window/level change at this fraction of its size: its translucent slice
+# planes fill it, and in software rendering its cost is mostly pixels (Rendering's doc). Other changes (a point
+# dragged, the camera turned) render in full: their control point spheres keep their size.
+THREED_CHANGE_RENDER_SCALE = 0.5
 # The flattened view is fitted to its image again when the image leaves it or fills less than this of it.
 FLATTENED_MIN_FILL = 0.5
 # The flattened view's title and notes take this band at its top: the fitted image stays clear of it.
@@ -82,6 +86,7 @@ class CurvedSectionsWebApp(TrameApp):
         self._pressPosition = None
         self._threeDFitPending = False
         self._setUpViews()
+        self.windowLevelControls.deferReadout = self.renderLane.afterChangesSent
 
         self._initializeState()
         self.overlays = Overlays.ViewOverlays(self)
@@ -154,10 +159,17 @@ class CurvedSectionsWebApp(TrameApp):
         # Translucent planes drawn by plain alpha blending: depth peeling drops them on offscreen Mesa.
         self.threeDView.renderer().SetUseDepthPeeling(False)
         # A change's frame blends the translucent planes in their order, without VTK's order independent
-        # transparency (its extra full-window passes made up a third of the view's render in software); the still
-        # frame blends them order independently.
+        # transparency (its extra full-window passes made up a third of the view's render in software), at
+        # THREED_CHANGE_RENDER_SCALE of the view's size when the window/level changed; the still frame blends them
+        # order independently, in full.
+        windowLevelChanged = [False]
+        self.windowLevelLink.listeners.append(lambda *_: windowLevelChanged.__setitem__(0, True))
+
+        def threeDRenderScale() -> float:
+            changed, windowLevelChanged[0] = windowLevelChanged[0], False
+            return THREED_CHANGE_RENDER_SCALE if changed else 1.0
         Rendering.renderInteractively(self.threeDView, lambda interactive: self.threeDView.renderer().SetUseOIT(
-            not interactive))
+            not interactive), threeDRenderScale)
         # An oblique camera, from anterior-left and a little above: all three slice planes are seen.
         camera = self.threeDView.renderer().GetActiveCamera()
         camera.Azimuth(40.0)

@@ -105,8 +105,13 @@ class ViewOverlays:
         return probe
 
     def _onMove(self, tag: str, view, interactor) -> None:
+        # after the pictures a move changed (a window/level drag): the readout's page update would delay them
+        position = interactor.GetEventPosition()
+        self.app.renderLane.afterChangesSent("probe", lambda: self._writeProbe(tag, view, position))
+
+    def _writeProbe(self, tag: str, view, position) -> None:
         try:
-            probe = self.probe(tag, view, *interactor.GetEventPosition())
+            probe = self.probe(tag, view, *position)
         except Exception:  # the probe never breaks the view's interaction
             logging.exception("CurvedSections web: probing %s failed", tag)
             return

@@ -33,6 +33,7 @@ html { overflow-y: hidden; }
 .cs-busy { position: fixed; top: 8px; left: 50%; z-index: 3000; opacity: 0; pointer-events: none;
   animation: cs-appear 0.1s linear BUSY_AFTERs forwards; }
 .cs-panel .v-input { margin-bottom: 2px; }
+#cs-wl-slider, #cs-wl-slider * { transition: none !important; }
 .cs-flattened-empty { position: absolute; inset: 0; display: flex; align-items: center; justify-content: center;
   text-align: center; padding: 24px; color: #bbb; pointer-events: none; font-size: 0.9rem; }
 .cs-view-title { position: absolute; top: 4px; right: 8px; color: #ddd; font-size: 0.75rem; pointer-events: none; }

@@ -16,7 +16,16 @@ and sent before the next view renders, the view under the mouse first, the still
 the next mouse event between frames, and a request waits for no frame period. A frame's picture is sent (wslink
 has written it) before the next view renders: otherwise it went out after that render. A view may render a
 change's frame more cheaply (renderInteractively: the 3D view's translucent planes without order independent
-transparency); its still frame renders in full.
+transparency, at a lower resolution); its still frame renders in full.
+
+A lower resolution (renderScale below 1): the window renders at that fraction of its size, its DPI scaled alike
+(text keeps its size in the picture), and the picture is scaled back up (nearest pixel) before it is sent, so the
+page gets the size it asked for. In software rendering the 3D view's cost is mostly its pixels (its translucent
+slice planes fill it): at half size its raster work drops to about a third. Control point spheres, whose size Slicer
+derives from the view's millimetres per pixel, look twice as large in those frames; the still frame is the full one.
+
+The page's readouts (the W/L text, the value under the mouse) go out after the pictures of the change that moved
+them (RenderLane.afterChangesSent): their page update in the browser (layout, paint) delayed those pictures.
 """
 
 from __future__ import annotations
@@ -25,6 +34,8 @@ import asyncio
 import collections
 import logging
 import time
+
+import numpy as np
 
 # The frame rate of every view, focused or not (trame-slicer: target_fps, blur_fps); in the lane a change waits for
 # no frame period (the rate counts only where the lane is not used).
@@ -38,6 +49,9 @@ STILL_AFTER_SECONDS = 0.3
 SEND_TURNS = 20
 # The wall clock of this many last frames of each view is kept (the status reports them: the browser test's figures).
 RECENT_FRAMES = 200
+# A page readout given to afterChangesSent waits for the views' pictures this long at most (a fast drag keeps them
+# coming): the readouts follow a drag at least this often.
+READOUT_WAIT_SECONDS = 0.25
 
 
 class _BufferedWindow:
@@ -49,6 +63,8 @@ class _BufferedWindow:
         self.renderRequested = True
         self._last = None
         self.setInteractive = None  # setInteractive(bool): the view's cheaper rendering for a change's frame
+        self.renderScale = 1.0  # the fraction of the window's size the next frames render at (module doc)
+        self.ignoringRequests = False  # while the window is resized for a frame at renderScale
 
     def __getattr__(self, name):
         return getattr(self._window, name)
@@ -57,8 +73,34 @@ class _BufferedWindow:
     def img_cols_rows(self):
         if self.renderRequested or self._last is None:
             self.renderRequested = False
-            self._last = self._window.img_cols_rows  # renders, then reads the buffer
+            # renders, then reads the buffer
+            self._last = self._scaledFrame() if self.renderScale < 1.0 else self._window.img_cols_rows
         return self._last
+
+    def _resize(self, window, size, dpi) -> None:
+        """The window's size and DPI, the frames its resize event asks for dropped: the view shows the same."""
+        self.ignoringRequests = True
+        try:
+            window.SetSize(*size)
+            window.SetDPI(dpi)
+        finally:
+            self.ignoringRequests = False
+
+    def _scaledFrame(self):
+        """The frame rendered at renderScale of the window's size, scaled back up to it. Returns what trame-rca's
+        img_cols_rows does: the pixels (rows, columns, RGB; top row first) and their two sizes in its order."""
+        window = self._window._vtk_render_window
+        size, dpi = tuple(window.GetSize()), window.GetDPI()
+        self._resize(window, (max(1, round(size[0] * self.renderScale)), max(1, round(size[1] * self.renderScale))),
+                     max(1, round(dpi * self.renderScale)))
+        try:
+            pixels, first, second = self._window.img_cols_rows
+        finally:
+            self._resize(window, size, dpi)
+        rows, columns = pixels.shape[:2]
+        scaled = np.ascontiguousarray(  # the encoder wants C order (an array indexed this way is not: 9 ms more)
+            pixels[(np.arange(size[1]) * rows) // size[1]][:, (np.arange(size[0]) * columns) // size[0]])
+        return (scaled, size[1], size[0]) if (first, second) == (rows, columns) else (scaled, size[0], size[1])
 
 
 class RenderLane:
@@ -71,6 +113,10 @@ class RenderLane:
         self._dispatching = False
         self._waiting: list = []  # (order, tag, still, scheduler, future)
         self._order = 0
+        self._current = None  # the frame being rendered and sent: (order, tag, still, scheduler, future)
+        self.schedulers: list = []  # every view's image scheduler in the lane
+        self._readouts: dict = {}  # key -> the latest page update waiting for the pictures (afterChangesSent)
+        self._readoutHandles: list = []
         self.sentEpochSeconds = collections.defaultdict(lambda: collections.deque(maxlen=RECENT_FRAMES))
         self.frameCounts = collections.defaultdict(lambda: {"change": 0, "still": 0})  # frames sent, by kind
         # each view's last frames of a change: (wall clock sent, wall clock its render began, render ms, encode ms,
@@ -103,7 +149,10 @@ class RenderLane:
 
     def release(self) -> None:
         self._busy = False
+        self._current = None
         self._handOver()
+        if self._readouts and self.changesSent():
+            asyncio.get_running_loop().call_soon(self._writeReadouts)
 
     def _handOver(self) -> None:
         self._dispatching = False
@@ -113,7 +162,54 @@ class RenderLane:
         first = min(self._waiting, key=self._priority)
         self._waiting.remove(first)
         self._busy = True
+        self._current = first
         first[-1].set_result(None)
+
+    # --- Page readouts after the pictures ------------------------------------------------
+
+    @staticmethod
+    def _isStill(waiting) -> bool:
+        return waiting[2] and not waiting[3]._request_event.is_set()
+
+    def changesSent(self) -> bool:
+        """Every picture of a change asked for so far is sent (still frames may still come)."""
+        if self._current is not None and not self._isStill(self._current):
+            return False
+        if any(not self._isStill(waiting) for waiting in self._waiting):
+            return False
+        return not any(scheduler._request_event.is_set() for scheduler in self.schedulers)
+
+    def afterChangesSent(self, key: str, write) -> None:
+        """Calls write once the views' pictures of the changes made so far are sent, or READOUT_WAIT_SECONDS
+        from now at the latest; a later write of the same key replaces it. A readout of the page (the W/L text,
+        the value under the mouse) goes out after the pictures a drag step changed, not before them: in the
+        browser its page update (layout, paint) delayed them by 20 to 40 ms. Without a running event loop (a test
+        driving the app directly) write is called at once."""
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            write()
+            return
+        first = not self._readouts
+        self._readouts[key] = write
+        if first:  # the views a change wakes ask for their frames after this turn of the event loop
+            self._readoutHandles = [loop.call_soon(self._writeReadoutsIfSent),
+                                    loop.call_later(READOUT_WAIT_SECONDS, self._writeReadouts)]
+
+    def _writeReadoutsIfSent(self) -> None:
+        if self.changesSent():
+            self._writeReadouts()
+
+    def _writeReadouts(self) -> None:
+        for handle in self._readoutHandles:
+            handle.cancel()
+        self._readoutHandles = []
+        readouts, self._readouts = self._readouts, {}
+        for key, write in readouts.items():
+            try:
+                write()
+            except Exception:  # a readout never breaks the frames
+                logging.exception("CurvedSections web: the page readout %s failed", key)
 
 
 async def _renderInLane(scheduler, lane: RenderLane, tag: str) -> None:
@@ -187,13 +283,18 @@ async def _untilSent(scheduler) -> None:
             return
 
 
-def renderInteractively(view, setInteractive) -> bool:
+def renderInteractively(view, setInteractive, renderScale=None) -> bool:
     """setInteractive(True) before each frame of a change of the view, (False) before its still frame: a cheaper
-    rendering while a drag goes on (the still frame shows the full one). False where the view is not buffered."""
+    rendering while a drag goes on (the still frame shows the full one); a change's frame renders at renderScale()
+    of the view's size (module doc; None: in full). False where the view is not buffered."""
     window = getattr(getattr(getattr(view, "_scheduled_render", None), "_scheduler", None), "_rca", None)
     if not isinstance(window, _BufferedWindow):
         return False
-    window.setInteractive = setInteractive
+
+    def setInteractiveAndScale(interactive: bool) -> None:
+        window.renderScale = float(renderScale()) if interactive and renderScale is not None else 1.0
+        setInteractive(interactive)
+    window.setInteractive = setInteractiveAndScale
     return True
 
 
@@ -209,9 +310,13 @@ def renderOnlyWhenAsked(view, lane: RenderLane | None = None) -> bool:
         return False
     buffered = window if isinstance(window, _BufferedWindow) else _BufferedWindow(window)
     scheduler._rca = buffered
+    if lane is not None and scheduler not in lane.schedulers:
+        lane.schedulers.append(scheduler)
     schedule = type(scheduler).schedule_render.__get__(scheduler)
 
     def scheduleRender(*args):
+        if buffered.ignoringRequests:
+            return
         buffered.renderRequested = True
         schedule(*args)
     scheduler.schedule_render = scheduleRender

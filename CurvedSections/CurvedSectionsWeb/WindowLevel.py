@@ -11,6 +11,7 @@ the same display node.
 
 from __future__ import annotations
 
+import asyncio
 import collections
 import logging
 import time
@@ -27,6 +28,10 @@ PRESETS = {"ctAngio": ("CT angio", 600.0, 170.0), "bone": ("Bone", 1000.0, 400.0
 AUTO_PRESET = "auto"
 # The wall clock of this many last changes is kept (the status reports them: the browser test's latencies).
 RECENT_CHANGES = 200
+# The side panel's range slider follows the W/L once it has not changed for this long (a drag's pause or end), or
+# at once after a pause as long: re-rendering trame-slicer's (Vuetify's) slider made the browser lay out its page
+# again, some 20 ms a step, and the views' new pictures waited for it. The W/L text follows every step.
+SLIDER_SETTLE_SECONDS = 0.3
 
 
 def presetItems() -> list[dict]:
@@ -168,6 +173,10 @@ class WindowLevelControls:
         from trame_slicer.app.ui.slider import RangeSliderState
 
         self.server, self.link = server, link
+        # deferReadout(key, write): the app sends the readout after the views' new pictures (RenderLane)
+        self.deferReadout = lambda key, write: write()
+        self._sliderHandle = None
+        self._lastChangeSeconds = None
         self.typedState = TypedState(server.state, RangeSliderState, namespace=self.STATE_NAMESPACE)
         self.setVolume(unit)
         self.typedState.bind_changes({self.typedState.name.value: self._onSliderMoved})
@@ -193,14 +202,42 @@ class WindowLevelControls:
             self.link.setRange(low, high)
 
     def _onWindowLevelChanged(self, window: float, level: float) -> None:
+        def writeText():
+            with self.server.state:
+                self._writeText(window, level)
+        self.deferReadout("windowLevel", writeText)
+        now = time.monotonic()
+        settled = self._lastChangeSeconds is None or now - self._lastChangeSeconds >= SLIDER_SETTLE_SECONDS
+        self._lastChangeSeconds = now
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            loop = None
+        if self._sliderHandle is not None:
+            self._sliderHandle.cancel()
+            self._sliderHandle = None
+        if loop is None or settled:
+            self._writeSliderNow()
+        else:
+            self._sliderHandle = loop.call_later(SLIDER_SETTLE_SECONDS, self._writeSliderNow)
+
+    def _writeSliderNow(self) -> None:
+        """The slider at the W/L of now."""
+        self._sliderHandle = None
         with self.server.state:
-            self._writeState(window, level)
+            self._writeSlider(*self.link.windowLevel())
 
     def _writeState(self, window: float, level: float) -> None:
+        self._writeSlider(window, level)
+        self._writeText(window, level)
+
+    def _writeSlider(self, window: float, level: float) -> None:
         data = self.typedState.data
         low, high = level - window / 2.0, level + window / 2.0
         data.min_value, data.max_value = min(data.min_value, low), max(data.max_value, high)
         data.value = [low, high]
+
+    def _writeText(self, window: float, level: float) -> None:
         self.server.state.cs_wlText = f"W {window:.0f} / L {level:.0f}{(' ' + self.unit) if self.unit else ''}"
 
     def buildUi(self) -> None:

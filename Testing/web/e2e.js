@@ -401,7 +401,9 @@ async function run() {
     const presets = {};
     for (const key of ['ctAngio', 'bone', 'softTissue', 'lung']) {
       await page.click(`#cs-wl-${key}`);
-      const status = await waitForStatus((s) => s.windowLevel.window !== (presets.last || dragged).windowLevel.window,
+      // the text follows the views' pictures (Rendering.afterChangesSent): the status once it shows the new W/L too
+      const status = await waitForStatus((s) => s.windowLevel.window !== (presets.last || dragged).windowLevel.window &&
+        s.windowLevel.text.startsWith(`W ${s.windowLevel.window.toFixed(0)} / L ${s.windowLevel.level.toFixed(0)}`),
                                          `the ${key} preset`);
       await page.waitForFunction((text) => document.querySelector('#cs-wl-text').innerText.trim() === text,
                                  status.windowLevel.text, { timeout: 5000 }).catch(() => null);
