@@ -98,8 +98,10 @@ class _BufferedWindow:
         finally:
             self._resize(window, size, dpi)
         rows, columns = pixels.shape[:2]
-        scaled = np.ascontiguousarray(  # the encoder wants C order (an array indexed this way is not: 9 ms more)
-            pixels[(np.arange(size[1]) * rows) // size[1]][:, (np.arange(size[0]) * columns) // size[0]])
+        # nearest pixel; take gives C order, which the encoder wants (fancy indexing did not: 9 ms more to encode),
+        # in 1 ms (6 ms fancy indexing)
+        scaled = pixels.take((np.arange(size[1]) * rows) // size[1], axis=0).take(
+            (np.arange(size[0]) * columns) // size[0], axis=1)
         return (scaled, size[1], size[0]) if (first, second) == (rows, columns) else (scaled, size[0], size[1])
 
 
