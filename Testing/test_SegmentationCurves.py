@@ -4,6 +4,7 @@ the Radius measurement, bad input leaving the scene as it was, the input segment
 
 import numpy as np
 import pytest
+import slicer
 from vtkmodules import vtkFiltersCore, vtkFiltersSources
 from vtkmodules.util import numpy_support
 
@@ -115,6 +116,15 @@ def test_a_closed_surface_segment_is_converted_on_a_copy_and_a_linear_transform_
     triangles.SetInputConnection(cylinder.GetOutputPort())
     triangles.Update()
     segmentId = node.AddSegmentFromClosedSurfaceRepresentation(triangles.GetOutput(), "tube", [0.0, 1.0, 0.0])
+    # A 0.25 mm reference geometry, as a segmentation made in Slicer has (its source volume's). Without one,
+    # Slicer's conversion picks 0.06 mm here: 16 million voxels, and 40 s for the centerline.
+    grid = slicer.vtkOrientedImageData()
+    grid.SetSpacing(0.25, 0.25, 0.25)
+    grid.SetOrigin(-5.0, -26.0, -5.0)
+    grid.SetExtent(0, 40, 0, 208, 0, 40)
+    node.GetSegmentation().SetConversionParameter(
+        slicer.vtkSegmentationConverter.GetReferenceImageGeometryParameterName(),
+        slicer.vtkSegmentationConverter.SerializeImageGeometry(grid))
     transform = scene.AddNewNodeByClass("vtkMRMLLinearTransformNode", "shift")
     shift = np.eye(4)
     shift[:3, 3] = [10.0, -5.0, 3.0]
