@@ -84,7 +84,7 @@ def _threeDFrames(app):
     return window, frames
 
 
-def test_the_3d_view_renders_a_window_level_step_at_half_size_and_sends_it_at_full_size():
+def test_the_3d_view_renders_a_window_level_step_at_half_size_and_in_full_once_it_is_still():
     import numpy as np
 
     from CurvedSectionsWeb import App
@@ -107,17 +107,17 @@ def test_the_3d_view_renders_a_window_level_step_at_half_size_and_sends_it_at_fu
 
     size, dpi, sizeAfter, dpiAfter, step, stepFrames, changeFrame, stillFrame, turned, turnedFrames = _runApp(body)
     scale = App.THREED_CHANGE_RENDER_SCALE
-    assert scale < 1.0
+    assert scale == 0.5
     # the step's frame: one render at the scaled size and DPI (its resize asked for no other frame), then the still
     # frame in full; the window is left as it was
     assert step["ThreeD"] == 1
     assert stepFrames == [(round(size[0] * scale), round(size[1] * scale), round(dpi * scale))], stepFrames
     assert (sizeAfter, dpiAfter) == (size, dpi)
-    # the picture sent has the view's size, and shows what the full frame shows (the same framing: a transposed or
-    # shifted picture would differ by tens of grey levels on average)
-    assert changeFrame.shape == stillFrame.shape == (size[1], size[0], 3)
-    assert changeFrame.flags["C_CONTIGUOUS"]
-    difference = np.abs(changeFrame.astype(float) - stillFrame.astype(float)).mean()
+    # the step's picture is the half-size one (the page scales it up), and shows what the full frame shows at
+    # half its pixels (the same framing: a transposed or shifted picture differs by tens of grey levels on average)
+    assert changeFrame.shape == (round(size[1] * scale), round(size[0] * scale), 3)
+    assert stillFrame.shape == (size[1], size[0], 3)
+    difference = np.abs(changeFrame.astype(float) - stillFrame[::2, ::2].astype(float)).mean()
     assert difference < 6.0, difference
     # a change other than the window/level (the camera turned) renders in full
     assert turned["ThreeD"] == 1 and turnedFrames[0] == (*size, dpi), turnedFrames

@@ -19,9 +19,9 @@ change's frame more cheaply (renderInteractively: the 3D view's translucent plan
 transparency, at a lower resolution); its still frame renders in full.
 
 A lower resolution (renderScale below 1): the window renders at that fraction of its size, its DPI scaled alike
-(text keeps its size in the picture), and the picture is scaled back up (nearest pixel) before it is sent, so the
-page gets the size it asked for. In software rendering the 3D view's cost is mostly its pixels (its translucent
-slice planes fill it): at half size its raster work drops to about a third. Control point spheres, whose size Slicer
+(text keeps its size in the picture), and the picture goes out at that size: the page scales it up to the view
+(the browser decodes a quarter of the pixels, and interpolates them). In software rendering the 3D view's cost
+is mostly its pixels (its translucent slice planes fill it): at half size its raster work drops to a third. Control point spheres, whose size Slicer
 derives from the view's millimetres per pixel, look twice as large in those frames; the still frame is the full one.
 
 The page's readouts (the W/L text, the value under the mouse) go out after the pictures of the change that moved
@@ -34,8 +34,6 @@ import asyncio
 import collections
 import logging
 import time
-
-import numpy as np
 
 # The frame rate of every view, focused or not (trame-slicer: target_fps, blur_fps); in the lane a change waits for
 # no frame period (the rate counts only where the lane is not used).
@@ -87,22 +85,17 @@ class _BufferedWindow:
             self.ignoringRequests = False
 
     def _scaledFrame(self):
-        """The frame rendered at renderScale of the window's size, scaled back up to it. Returns what trame-rca's
-        img_cols_rows does: the pixels (rows, columns, RGB; top row first) and their two sizes in its order."""
+        """The frame rendered at renderScale of the window's size, sent at that size: the page shows a picture at
+        its view's width, scaling a smaller one up (an img at width 100 %), and the view's mouse events carry the
+        page's sizes, not the picture's. Returns what trame-rca's img_cols_rows does."""
         window = self._window._vtk_render_window
         size, dpi = tuple(window.GetSize()), window.GetDPI()
         self._resize(window, (max(1, round(size[0] * self.renderScale)), max(1, round(size[1] * self.renderScale))),
                      max(1, round(dpi * self.renderScale)))
         try:
-            pixels, first, second = self._window.img_cols_rows
+            return self._window.img_cols_rows
         finally:
             self._resize(window, size, dpi)
-        rows, columns = pixels.shape[:2]
-        # nearest pixel; take gives C order, which the encoder wants (fancy indexing did not: 9 ms more to encode),
-        # in 1 ms (6 ms fancy indexing)
-        scaled = pixels.take((np.arange(size[1]) * rows) // size[1], axis=0).take(
-            (np.arange(size[0]) * columns) // size[0], axis=1)
-        return (scaled, size[1], size[0]) if (first, second) == (rows, columns) else (scaled, size[0], size[1])
 
 
 class RenderLane:
