@@ -104,7 +104,9 @@ def test_a_segment_chosen_by_name_sharing_its_labelmap_on_a_reference_volumes_gr
     assert distances[inner].max() < 0.4
 
 
-def test_a_closed_surface_segment_is_converted_on_a_copy_and_a_linear_transform_is_applied():
+@pytest.mark.parametrize("referenceGeometry", [True, False], ids=["its reference geometry", "a grid of its own"])
+def test_a_closed_surface_segment_is_converted_on_a_copy_and_a_linear_transform_is_applied(referenceGeometry,
+                                                                                         monkeypatch):
     scene = mrml.createScene()
     node = scene.AddNewNodeByClass("vtkMRMLSegmentationNode", "surfaces")
     node.SetSourceRepresentationToClosedSurface()
@@ -116,21 +118,32 @@ def test_a_closed_surface_segment_is_converted_on_a_copy_and_a_linear_transform_
     triangles.SetInputConnection(cylinder.GetOutputPort())
     triangles.Update()
     segmentId = node.AddSegmentFromClosedSurfaceRepresentation(triangles.GetOutput(), "tube", [0.0, 1.0, 0.0])
-    # A 0.25 mm reference geometry, as a segmentation made in Slicer has (its source volume's). Without one,
-    # Slicer's conversion picks 0.06 mm here: 16 million voxels, and 40 s for the centerline.
-    grid = slicer.vtkOrientedImageData()
-    grid.SetSpacing(0.25, 0.25, 0.25)
-    grid.SetOrigin(-5.0, -26.0, -5.0)
-    grid.SetExtent(0, 40, 0, 208, 0, 40)
-    node.GetSegmentation().SetConversionParameter(
-        slicer.vtkSegmentationConverter.GetReferenceImageGeometryParameterName(),
-        slicer.vtkSegmentationConverter.SerializeImageGeometry(grid))
+    if referenceGeometry:  # 0.25 mm, as a segmentation made in Slicer has one (its source volume's)
+        grid = slicer.vtkOrientedImageData()
+        grid.SetSpacing(0.25, 0.25, 0.25)
+        grid.SetOrigin(-5.0, -26.0, -5.0)
+        grid.SetExtent(0, 40, 0, 208, 0, 40)
+        node.GetSegmentation().SetConversionParameter(
+            slicer.vtkSegmentationConverter.GetReferenceImageGeometryParameterName(),
+            slicer.vtkSegmentationConverter.SerializeImageGeometry(grid))
+    else:  # a grid of its own (Slicer's default would be 0.06 mm: 16 million voxels, 40 s); fewer voxels here
+        monkeypatch.setattr(SegmentationCurves, "SURFACE_GRID_VOXELS", 500_000)
     transform = scene.AddNewNodeByClass("vtkMRMLLinearTransformNode", "shift")
     shift = np.eye(4)
     shift[:3, 3] = [10.0, -5.0, 3.0]
     transform.SetMatrixTransformToParent(mrml.numpyToMatrix(shift))
     node.SetAndObserveTransformNodeID(transform.GetID())
     before = segmentationState(node)
+    nodesBefore = scene.GetNumberOfNodes()
+    mask_KJI, ijkToRas = SegmentationCurves.segmentMask(node, segmentId)
+    spacingMm = np.linalg.norm(ijkToRas[:3, :3], axis=0)
+    if referenceGeometry:
+        np.testing.assert_allclose(spacingMm, 0.25, rtol=1e-6)
+    else:  # isotropic, the finest that keeps the grid around the cylinder's bounds within its voxels
+        finest = np.cbrt(8.0 * 50.0 * 8.0 / 500_000)
+        assert np.ptp(spacingMm) < 1e-9 and finest <= spacingMm[0] < 1.2 * finest, spacingMm
+        assert mask_KJI.size <= 500_000, mask_KJI.shape
+    assert scene.GetNumberOfNodes() == nodesBefore  # the copy was converted in a scene of its own
     curve, = SegmentationCurves.curveFromSegment(node, segmentId, pointSpacingMm=5.0)
     points = mrml.curvePoints_World(curve)
     # The axis is x = 10, z = 3 (world); the curve runs along y, the cylinder's length but for its rounded ends.

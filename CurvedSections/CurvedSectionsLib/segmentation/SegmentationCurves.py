@@ -4,7 +4,11 @@ radius at each control point as the curve's "Radius" measurement, as `curved-sec
 
 The segment is taken as a binary labelmap in world RAS (the segmentation's parent transform applied): its own
 labelmap where that is its source representation, else converted from its closed surface on a copy (the input
-segmentation gains no representation), and resampled onto the reference volume's grid where one is given.
+segmentation gains no representation), and resampled onto the reference volume's grid where one is given. A
+closed surface is converted on the segmentation's reference geometry where it has one (a segmentation made in
+Slicer has its source volume's); without one, on a grid of its own, isotropic, of SURFACE_GRID_VOXELS at most
+around the surface: Slicer's default grid for it is very fine (0.06 mm for an 8 mm tube, 16 million voxels, and
+40 s for the centerline).
 Nothing is added to the scene until the centerline is found, and a failure after that removes what was added:
 the scene is left as it was. Every function takes its scene or nodes (no slicer.mrmlScene).
 """
@@ -16,7 +20,7 @@ import logging
 
 import numpy as np
 import slicer
-from vtkmodules import vtkCommonMath
+from vtkmodules import vtkCommonDataModel, vtkCommonMath, vtkCommonTransforms
 from vtkmodules.util import numpy_support
 
 from CurvedSectionsLib.Errors import CurvedSectionsError
@@ -27,6 +31,11 @@ from CurvedSectionsLib.segmentation.Centerline import computeCenterline
 # The conversion rules Slicer's Segmentations module registers (vtkSlicerSegmentationsModuleLogic::RegisterNodes);
 # a headless scene has none, so a segment stored as a closed surface could not become a labelmap.
 CONVERSION_RULES = ("vtkBinaryLabelmapToClosedSurfaceConversionRule", "vtkClosedSurfaceToBinaryLabelmapConversionRule")
+# The voxels, at most, of the grid a closed surface without a reference geometry is converted on (module doc): an
+# aorta's surface (120 x 160 x 450 mm) at 1.3 mm, an 8 mm tube 50 mm long at 0.1 mm (8 s for its centerline).
+SURFACE_GRID_VOXELS = 4_000_000
+# Voxels of margin around the surface on that grid.
+SURFACE_GRID_MARGIN_VOXELS = 2
 
 
 def ensureConversionRules() -> None:
@@ -89,9 +98,12 @@ def segmentMask(segmentationNode, segmentId: str, referenceVolumeNode=None) -> t
     description = f"segment {segment.GetName()!r} of segmentation {mrml.nodeName(segmentationNode)}"
     ensureConversionRules()
     labelmap = slicer.vtkOrientedImageData()
+    converted = _onAGridOfItsOwn(segmentationNode, segmentId)  # (node, its scene): the scene keeps the copy alive
     if not slicer.vtkSlicerSegmentationsModuleLogic.GetSegmentBinaryLabelmapRepresentation(
-            segmentationNode, segmentId, labelmap, True):
+            converted[0] if converted else segmentationNode, segmentId, labelmap, True):
         raise CurvedSectionsError(f"{description} cannot be converted to a binary labelmap")
+    if converted:
+        segment = converted[0].GetSegmentation().GetSegment(segmentId)  # its label value in the copy
     if referenceVolumeNode is not None:
         resampled = slicer.vtkOrientedImageData()
         if not slicer.vtkOrientedImageDataResample.ResampleOrientedImageToReferenceOrientedImage(
@@ -115,6 +127,50 @@ def segmentMask(segmentationNode, segmentId: str, referenceVolumeNode=None) -> t
         raise CurvedSectionsError(f"{description} is empty: it holds no voxel" + (
             f" within the reference volume {mrml.nodeName(referenceVolumeNode)}" if referenceVolumeNode else ""))
     return mask_KJI, ijkToRas
+
+
+def _onAGridOfItsOwn(segmentationNode, segmentId: str):
+    """A copy of the segment in a scene of its own, under the segmentation's transform to world, to be converted
+    on a grid of SURFACE_GRID_VOXELS (module doc): (node, scene); None where Slicer's conversion applies as it is
+    (the segment has a labelmap, or the segmentation a reference geometry)."""
+    converter = slicer.vtkSegmentationConverter
+    segmentation = segmentationNode.GetSegmentation()
+    surface = segmentation.GetSegment(segmentId).GetRepresentation(
+        converter.GetSegmentationClosedSurfaceRepresentationName())
+    if (segmentation.ContainsRepresentation(converter.GetSegmentationBinaryLabelmapRepresentationName())
+            or segmentation.GetConversionParameter(converter.GetReferenceImageGeometryParameterName())
+            or surface is None or surface.GetNumberOfPoints() == 0):
+        return None
+    bounds = np.array(surface.GetBounds(), dtype=float).reshape(3, 2)
+    sizeMm = np.maximum(bounds[:, 1] - bounds[:, 0], 1e-3)
+    spacingMm = max(float(np.cbrt(np.prod(sizeMm) / SURFACE_GRID_VOXELS)), 1e-3)
+    voxels = lambda spacing: np.ceil(sizeMm / spacing).astype(int) + 2 * SURFACE_GRID_MARGIN_VOXELS  # noqa: E731
+    while np.prod(voxels(spacingMm).astype(float)) > SURFACE_GRID_VOXELS:  # the margins count too
+        spacingMm *= 1.02
+    grid = slicer.vtkOrientedImageData()
+    grid.SetSpacing(spacingMm, spacingMm, spacingMm)
+    grid.SetOrigin(*(bounds[:, 0] - SURFACE_GRID_MARGIN_VOXELS * spacingMm))
+    counts = voxels(spacingMm) - 1  # the extent's last index
+    grid.SetExtent(0, int(counts[0]), 0, int(counts[1]), 0, int(counts[2]))
+    scene = mrml.createScene()
+    copy = scene.AddNewNodeByClass("vtkMRMLSegmentationNode", segmentationNode.GetName())
+    copy.SetSourceRepresentationToClosedSurface()
+    surfaceCopy = vtkCommonDataModel.vtkPolyData()
+    surfaceCopy.DeepCopy(surface)
+    segment = segmentation.GetSegment(segmentId)
+    if copy.AddSegmentFromClosedSurfaceRepresentation(surfaceCopy, segment.GetName(), segment.GetColor(),
+                                                      segmentId) != segmentId:
+        return None
+    copy.GetSegmentation().SetConversionParameter(converter.GetReferenceImageGeometryParameterName(),
+                                                  converter.SerializeImageGeometry(grid))
+    parent = segmentationNode.GetParentTransformNode()
+    if parent is not None:
+        toWorld = vtkCommonTransforms.vtkGeneralTransform()
+        slicer.vtkMRMLTransformNode.GetTransformBetweenNodes(parent, None, toWorld)
+        transform = scene.AddNewNodeByClass("vtkMRMLTransformNode", parent.GetName())
+        transform.SetAndObserveTransformToParent(toWorld)
+        copy.SetAndObserveTransformNodeID(transform.GetID())
+    return copy, scene
 
 
 def centerlineAvailable() -> bool:
