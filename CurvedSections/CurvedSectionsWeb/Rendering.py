@@ -21,8 +21,9 @@ transparency, at a lower resolution); its still frame renders in full.
 A lower resolution (renderScale below 1): the window renders at that fraction of its size, its DPI scaled alike
 (text keeps its size in the picture), and the picture goes out at that size: the page scales it up to the view
 (the browser decodes a quarter of the pixels, and interpolates them). In software rendering the 3D view's cost
-is mostly its pixels (its translucent slice planes fill it): at half size its raster work drops to a third. Control point spheres, whose size Slicer
-derives from the view's millimetres per pixel, look twice as large in those frames; the still frame is the full one.
+is mostly its pixels (its translucent slice planes fill it): at half size its raster work drops to a third.
+Control point spheres, whose size Slicer derives from the view's millimetres per pixel, look twice as large in
+those frames; the still frame is the full one.
 
 The page's readouts (the W/L text, the value under the mouse) go out after the pictures of the change that moved
 them (RenderLane.afterChangesSent): their page update in the browser (layout, paint) delayed those pictures.
