@@ -337,7 +337,7 @@ def test_any_input_gives_a_ruled_section_that_keeps_every_invariant_or_a_documen
         assertOutputNodesHoldTheResult(result)
         # Again into the same outputs, with another rotation: updated in place, no new node.
         nodesAfter = scene.GetNumberOfNodes()
-        values["rotationDeg"] = rotationDeg + 37.0
+        values["rotationDeg"] = rotationDeg + 37.0 if rotationDeg + 37.0 <= 360.0 else rotationDeg - 37.0  # in range
         try:
             again = computeSection(kind, scene, volumeNode, [curveNode], **values, outputs=result.outputs)
         except CurvedSectionsError as error:  # turned away from the volume: refused, the outputs kept
