@@ -55,4 +55,37 @@ function statusHelpers(baseUrl) {
   return { getStatus, waitForStatus };
 }
 
-module.exports = { launchChromium, option, sleep, settled, statusHelpers };
+// Runs run() under a watchdog of timeoutMs and ends the process: writes result (with its seconds since started, and
+// the error where run failed or took too long) to resultPath; where run failed, a screenshot of the page
+// (failureScreenshot) and the server's status (getStatus) join it; closes the browser and removes its profile
+// folder. browser(): { page, browserContext, userDataDir } as run left them. Exits 0 when result.ok.
+function runScript(run, { result, resultPath, started, timeoutMs, failureScreenshot, getStatus, browser }) {
+  const writeResult = () => {
+    result.seconds = (Date.now() - started) / 1000;
+    fs.writeFileSync(resultPath, JSON.stringify(result, null, 1));
+  };
+  const watchdog = setTimeout(() => {
+    result.error = `the browser test took over ${timeoutMs} ms`;
+    writeResult();
+    console.error(result.error);
+    process.exit(1);
+  }, timeoutMs);
+  run().catch(async (error) => {
+    result.error = String(error && error.stack || error);
+    console.error(`e2e failed: ${result.error}`);
+    try {
+      const { page } = browser();
+      if (page) await page.screenshot({ path: failureScreenshot });
+      result.failureStatus = await getStatus();
+    } catch (ignored) { /* the server may be gone */ }
+  }).finally(async () => {
+    clearTimeout(watchdog);
+    writeResult();
+    const { browserContext, userDataDir } = browser();
+    if (browserContext) await browserContext.close().catch(() => null);
+    if (userDataDir) fs.rmSync(userDataDir, { recursive: true, force: true });
+    process.exit(result.ok ? 0 : 1);
+  });
+}
+
+module.exports = { launchChromium, option, runScript, sleep, settled, statusHelpers };

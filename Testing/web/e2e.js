@@ -12,7 +12,7 @@
 
 const fs = require('fs');
 const path = require('path');
-const { launchChromium, option, sleep, settled, statusHelpers } = require('./common.js');
+const { launchChromium, option, runScript, sleep, settled, statusHelpers } = require('./common.js');
 const viewerSteps = require('./viewerSteps.js');
 
 const baseUrl = option('url');
@@ -140,11 +140,6 @@ async function step(name, body) {
   Object.assign(record, await body());
   record.seconds = (Date.now() - stepStarted) / 1000;
   console.log(`step ${name}: ${record.seconds.toFixed(2)} s`);
-}
-
-function writeResult() {
-  result.seconds = (Date.now() - started) / 1000;
-  fs.writeFileSync(path.join(artifacts, 'e2e-result.json'), JSON.stringify(result, null, 1));
 }
 
 async function run() {
@@ -683,24 +678,6 @@ async function run() {
   result.ok = true;
 }
 
-const watchdog = setTimeout(async () => {
-  result.error = `the browser test took over ${timeoutMs} ms`;
-  writeResult();
-  console.error(result.error);
-  process.exit(1);
-}, timeoutMs);
-
-run().catch(async (error) => {
-  result.error = String(error && error.stack || error);
-  console.error(`e2e failed: ${result.error}`);
-  try {
-    if (page) await page.screenshot({ path: path.join(artifacts, 'failure-page.png') });
-    result.failureStatus = await getStatus();
-  } catch (ignored) { /* the server may be gone */ }
-}).finally(async () => {
-  clearTimeout(watchdog);
-  writeResult();
-  if (browserContext) await browserContext.close().catch(() => null);
-  if (userDataDir) fs.rmSync(userDataDir, { recursive: true, force: true });
-  process.exit(result.ok ? 0 : 1);
-});
+runScript(run, { result, resultPath: path.join(artifacts, 'e2e-result.json'), started, timeoutMs, getStatus,
+                 failureScreenshot: path.join(artifacts, 'failure-page.png'),
+                 browser: () => ({ page, browserContext, userDataDir }) });

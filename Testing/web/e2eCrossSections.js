@@ -12,7 +12,7 @@
 
 const fs = require('fs');
 const path = require('path');
-const { launchChromium, option, sleep, settled, statusHelpers } = require('./common.js');
+const { launchChromium, option, runScript, sleep, settled, statusHelpers } = require('./common.js');
 
 const baseUrl = option('url');
 const artifacts = option('artifacts');
@@ -216,25 +216,6 @@ async function run() {
   result.ok = true;
 }
 
-const watchdog = setTimeout(() => {
-  result.error = `the browser test took over ${timeoutMs} ms`;
-  result.seconds = (Date.now() - started) / 1000;
-  fs.writeFileSync(resultPath, JSON.stringify(result, null, 1));
-  process.exit(1);
-}, timeoutMs);
-
-run().catch(async (error) => {
-  result.error = String(error && error.stack || error);
-  console.error(`e2e failed: ${result.error}`);
-  try {
-    if (page) await page.screenshot({ path: path.join(artifacts, 'xs-failure-page.png') });
-    result.failureStatus = await getStatus();
-  } catch (ignored) { /* the server may be gone */ }
-}).finally(async () => {
-  clearTimeout(watchdog);
-  result.seconds = (Date.now() - started) / 1000;
-  fs.writeFileSync(resultPath, JSON.stringify(result, null, 1));
-  if (browserContext) await browserContext.close().catch(() => null);
-  if (userDataDir) fs.rmSync(userDataDir, { recursive: true, force: true });
-  process.exit(result.ok ? 0 : 1);
-});
+runScript(run, { result, resultPath, started, timeoutMs, getStatus,
+                 failureScreenshot: path.join(artifacts, 'xs-failure-page.png'),
+                 browser: () => ({ page, browserContext, userDataDir }) });
